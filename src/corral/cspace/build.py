@@ -1,0 +1,264 @@
+"""Build the polytopic C-space of a scenario: cells per (slice, district) (METHOD.md 2-4)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from shapely.geometry import Polygon
+from shapely.strtree import STRtree
+
+from ..errors import GeometryError
+from ..geometry.hpoly import readonly
+from ..scenario import Abstraction, Scenario
+from ..tolerance import Tolerance
+from .decompose import Piece, decompose, make_piece
+from .districts import auto_districts, relevant_obstacles
+from .rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
+from .slices import Slice, make_slices
+
+__all__ = ["Cell", "CSpace", "build_cspace", "box_reach"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True, eq=False)
+class Cell:
+    """A convex 4-D cell P (in z = (x, y, w, h)) of one slice; the 5-D cell is P × Θ^k.
+
+    Attributes
+    ----------
+    index : int
+        Position in ``CSpace.cells``.
+    slice : int
+        Slice index k.
+    district : int
+        District number (1-based, as in the scenario's list).
+    A, b : ndarray
+        Irredundant unit-normal rows ``A z <= b``.
+    vertices : (k, 4) ndarray
+    center : (4,) ndarray
+        Chebyshev centre.
+    radius : float
+        Chebyshev radius, m.
+    """
+
+    index: int
+    slice: int
+    district: int
+    A: FloatArray
+    b: FloatArray
+    vertices: FloatArray
+    center: FloatArray
+    radius: float
+
+    @cached_property
+    def bbox(self) -> FloatArray:
+        """(2, 4): lower and upper corners of the bounding box."""
+        return readonly(np.vstack([self.vertices.min(axis=0), self.vertices.max(axis=0)]))
+
+    def contains(self, Z: ArrayLike, *, tol: Tolerance) -> NDArray[np.bool_]:
+        """Membership of 4-D points (n, 4)."""
+        Z = np.atleast_2d(np.asarray(Z, float))
+        return np.all(Z @ self.A.T <= self.b + tol.feas, axis=1)
+
+
+def box_reach(abstraction: Abstraction, slices: Sequence[Slice]) -> float:
+    """Largest half-diagonal (m) of any over-approximating box allowed by the shape rows."""
+    V = abstraction.shape_vertices
+    WH = V @ slices[0].M.T
+    return float(np.max(np.hypot(WH[:, 0], WH[:, 1])))
+
+
+@dataclass(frozen=True, eq=False)
+class CSpace:
+    """The exact polytopic C-space of a scenario: slices, districts and convex cells.
+
+    It depends only on the workspace and the abstraction (not on start, goal or costs).
+
+    Attributes
+    ----------
+    slices : tuple of Slice
+    districts : tuple of (k, 2) ndarray
+        Convex districts (district number i + 1 is ``districts[i]``).
+    obstacles : tuple of (k, 2) ndarray
+        The convex obstacle pieces the C-obstacles were built from.
+    cells : tuple of Cell
+        Ordered by (slice, district, piece order).
+    clearance : float
+    tol : Tolerance
+    build_seconds : float
+    cspace_hash : str
+    """
+
+    slices: tuple[Slice, ...]
+    districts: tuple[FloatArray, ...]
+    obstacles: tuple[FloatArray, ...]
+    cells: tuple[Cell, ...]
+    clearance: float
+    abstraction: Abstraction
+    tol: Tolerance
+    build_seconds: float = 0.0
+    cspace_hash: str = ""
+    stats: dict = field(default_factory=dict)
+
+    @cached_property
+    def cells_per_slice(self) -> tuple[int, ...]:
+        counts = np.bincount([c.slice for c in self.cells], minlength=len(self.slices))
+        return tuple(int(x) for x in counts)
+
+    @cached_property
+    def _slice_rows(self):
+        """Per slice: stacked rows of all its cells, segment starts and cell ids."""
+        out = []
+        for k in range(len(self.slices)):
+            ids = [c.index for c in self.cells if c.slice == k]
+            if not ids:
+                out.append((np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.intp),
+                            np.zeros(0, np.intp)))
+                continue
+            A = np.vstack([self.cells[i].A for i in ids])
+            b = np.concatenate([self.cells[i].b for i in ids])
+            starts = np.cumsum([0] + [len(self.cells[i].b) for i in ids[:-1]])
+            out.append((A, b, starts.astype(np.intp), np.asarray(ids, np.intp)))
+        return out
+
+    def slices_of(self, theta: float) -> list[int]:
+        """Indices of the (closed) slices containing θ (rad): one, or two on a border."""
+        return [s.index for s in self.slices if bool(s.contains_angle(theta, tol=self.tol))]
+
+    def cells_containing(self, Z4: ArrayLike, k: int) -> NDArray[np.bool_]:
+        """(n, m_k) membership of 4-D points in the cells of slice k (columns in cell order)."""
+        A, b, starts, _ = self._slice_rows[k]
+        Z4 = np.atleast_2d(np.asarray(Z4, float))
+        if len(starts) == 0:
+            return np.zeros((len(Z4), 0), bool)
+        out = np.empty((len(Z4), len(starts)), bool)
+        chunk = max(1, 2_000_000 // max(1, len(b)))
+        for i in range(0, len(Z4), chunk):
+            viol = Z4[i:i + chunk] @ A.T > b + self.tol.feas
+            out[i:i + chunk] = ~np.logical_or.reduceat(viol, starts, axis=1)
+        return out
+
+    def locate(self, states: ArrayLike) -> NDArray[np.intp]:
+        """For each state (n, 5) ``(x, y, θ, w, h)``, the lowest-index cell containing it, or -1.
+
+        A state on a slice border may lie in cells of two slices; the lower cell index wins.
+        """
+        S = np.atleast_2d(np.asarray(states, float))
+        res = np.full(len(S), -1, np.intp)
+        Z4 = S[:, [0, 1, 3, 4]]
+        for sl in self.slices:
+            mask = np.asarray(sl.contains_angle(S[:, 2], tol=self.tol)) & (res < 0)
+            if not np.any(mask):
+                continue
+            inside = self.cells_containing(Z4[mask], sl.index)
+            ids = self._slice_rows[sl.index][3]
+            if inside.shape[1] == 0:
+                continue
+            hit = inside.any(axis=1)
+            first = np.argmax(inside, axis=1)
+            sub = np.flatnonzero(mask)
+            res[sub[hit]] = ids[first[hit]]
+        return res
+
+    def cells_of_state(self, state: ArrayLike) -> list[int]:
+        """Every cell containing the state ``(x, y, θ, w, h)`` (all slices that hold θ)."""
+        s = np.asarray(state, float)
+        out: list[int] = []
+        for k in self.slices_of(float(s[2])):
+            inside = self.cells_containing(s[[0, 1, 3, 4]][None, :], k)[0]
+            out.extend(int(i) for i in self._slice_rows[k][3][inside])
+        return sorted(out)
+
+
+def _slice_task(
+    sl: Slice,
+    district_id: int,
+    district: FloatArray,
+    obstacle_ids: NDArray[np.intp],
+    obstacles: Sequence[FloatArray],
+    hull: tuple[FloatArray, FloatArray],
+    abstraction: Abstraction,
+    clearance: float,
+    tol: Tolerance,
+) -> list[Piece]:
+    """Cells of one (slice, district): the base prism minus the relevant C-obstacles."""
+    Ad, bd = district_rows(district)
+    As, bs = shape_rows4(abstraction)
+    Aw, bw = workspace_rows(hull[0], hull[1], sl, clearance, tol=tol)
+    base = make_piece(np.vstack([Ad, As, Aw]), np.concatenate([bd, bs, bw]), tol=tol)
+    if base is None:
+        return []
+    cos = [cobstacle_rows(obstacles[i], sl, clearance, tol=tol) for i in obstacle_ids]
+    return decompose(base, cos, tol=tol)
+
+
+def build_cspace(
+    scenario: Scenario,
+    *,
+    tol: Tolerance | None = None,
+    progress: Progress | None = None,
+) -> CSpace:
+    """Build the C-space of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    tol : Tolerance, optional
+        Defaults to ``scenario.tol``.
+    progress : callable(done, total), optional
+        Called after each (slice, district) task.
+
+    Returns
+    -------
+    CSpace
+    """
+    t0 = time.perf_counter()
+    tol = tol or scenario.tol
+    ws = scenario.workspace
+    ab = scenario.abstraction
+    slices = make_slices(ab, tol=tol)
+    reach = box_reach(ab, slices) + ws.clearance
+    obstacles = ws.convex_obstacles
+    if ws.districts is not None:
+        districts = tuple(ws.districts)
+    else:
+        districts = tuple(readonly(d) for d in auto_districts(
+            ws.boundary_polygon, obstacles, reach, ws.max_obstacles_per_district, tol=tol))
+    tree = STRtree([Polygon(o) for o in obstacles])
+    relevant = [relevant_obstacles(Polygon(d), tree, reach) for d in districts]
+    total = len(slices) * len(districts)
+    log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces",
+             len(slices), len(districts), len(obstacles))
+    cells: list[Cell] = []
+    done = 0
+    for sl in slices:
+        for di, d in enumerate(districts):
+            pieces = _slice_task(sl, di + 1, d, relevant[di], obstacles, ws.hull_rows, ab,
+                                 ws.clearance, tol)
+            for p in pieces:
+                cells.append(Cell(index=len(cells), slice=sl.index, district=di + 1,
+                                  A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
+                                  center=readonly(p.center), radius=p.radius))
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    if not cells:
+        raise GeometryError("the C-space has no cells: no rectangle allowed by the shape rows "
+                            "fits anywhere in the workspace")
+    dt = time.perf_counter() - t0
+    log.info("C-space: %d cells in %.2f s", len(cells), dt)
+    return CSpace(slices=slices, districts=districts, obstacles=obstacles, cells=tuple(cells),
+                  clearance=ws.clearance, abstraction=ab, tol=tol, build_seconds=dt,
+                  cspace_hash=scenario.cspace_hash,
+                  stats={"reach": reach, "relevant_per_district": [len(r) for r in relevant]})
+
+

@@ -1,0 +1,111 @@
+"""The exception hierarchy of corral.
+
+All exceptions raised on purpose derive from :class:`CorralError`; the CLI turns them into a
+message and an exit code (``ScenarioError`` and ``MapError``: 2, ``NoPathError``: 3) without a
+traceback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "CorralError",
+    "ScenarioError",
+    "MapError",
+    "GeometryError",
+    "NoPathError",
+    "NoPathCertificate",
+]
+
+
+class CorralError(Exception):
+    """Base class of every error corral raises on purpose."""
+
+    exit_code: int = 1
+
+
+class ScenarioError(CorralError, ValueError):
+    """A scenario is malformed or inconsistent.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, in words.
+    source : str, optional
+        The file the scenario came from.
+    key : str, optional
+        The dotted key inside the file (``"workspace.obstacles[2]"``).
+    """
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, source: str | None = None, key: str | None = None):
+        self.message = message
+        self.source = source
+        self.key = key
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = ""
+        if self.source:
+            where += f"{self.source}: "
+        if self.key:
+            where += f"[{self.key}] "
+        return f"{where}{self.message}"
+
+    def with_source(self, source: str) -> ScenarioError:
+        """Return a copy that names ``source`` as the file."""
+        return type(self)(self.message, source=source, key=self.key)
+
+
+class MapError(ScenarioError):
+    """A map file (occupancy grid, polygon file) cannot be read or is invalid."""
+
+
+class GeometryError(CorralError):
+    """A geometric computation failed in a way the input does not explain (report it)."""
+
+
+@dataclass(frozen=True)
+class NoPathCertificate:
+    """Why there is no path: the start's and the goal's components of the cell graph.
+
+    Attributes
+    ----------
+    start_cells : tuple of int
+        The cells that contain the start state.
+    goal_cells : tuple of int
+        The cells that contain the goal state.
+    start_component : frozenset of int
+        Every cell reachable from the start cells.
+    goal_component : frozenset of int
+        Every cell reachable from the goal cells.
+    """
+
+    start_cells: tuple[int, ...]
+    goal_cells: tuple[int, ...]
+    start_component: frozenset[int]
+    goal_component: frozenset[int]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def check(self) -> bool:
+        """True when the certificate is self-consistent: the components are disjoint."""
+        return self.start_component.isdisjoint(self.goal_component)
+
+
+class NoPathError(CorralError):
+    """No sequence of cells joins the start to the goal.
+
+    Attributes
+    ----------
+    certificate : NoPathCertificate
+        The start and goal components; they are disjoint (``certificate.check()``).
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, certificate: NoPathCertificate):
+        self.certificate = certificate
+        super().__init__(message)

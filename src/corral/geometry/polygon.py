@@ -1,0 +1,184 @@
+"""2-D polygon helpers on vertex arrays: orientation, half-planes, support functions, and the
+split of non-convex polygons into few convex pieces.
+
+Polygons are ``(k, 2)`` float arrays of vertices without the closing vertex. Convex pieces are
+returned counter-clockwise, with repeated and collinear vertices removed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from shapely.geometry import MultiPolygon, Polygon
+
+from ..tolerance import DEFAULT_TOL, Tolerance
+
+__all__ = [
+    "clean_ring",
+    "is_convex",
+    "halfplanes",
+    "support",
+    "convex_pieces",
+    "to_shapely",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray:
+    """Counter-clockwise vertices with the closing, repeated and collinear vertices removed.
+
+    Parameters
+    ----------
+    coords : (k, 2) array_like
+        A simple polygon, either orientation, closed or not.
+
+    Returns
+    -------
+    (k', 2) ndarray, counter-clockwise.
+    """
+    P = np.asarray(coords, dtype=float).reshape(-1, 2)
+    if len(P) > 1 and np.allclose(P[0], P[-1], atol=tol.feas, rtol=0):
+        P = P[:-1]
+    # repeated vertices
+    keep = np.ones(len(P), bool)
+    for i in range(len(P)):
+        if np.linalg.norm(P[i] - P[i - 1]) <= tol.feas and i > 0:
+            keep[i] = False
+    P = P[keep]
+    if len(P) > 1 and np.linalg.norm(P[0] - P[-1]) <= tol.feas:
+        P = P[:-1]
+    # collinear vertices (repeat: removing one can make its neighbour collinear)
+    changed = True
+    while changed and len(P) > 3:
+        changed = False
+        prev = np.roll(P, 1, axis=0)
+        nxt = np.roll(P, -1, axis=0)
+        e1 = P - prev
+        e2 = nxt - P
+        cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+        dot = np.einsum("ij,ij->i", e1, e2)
+        coll = (np.abs(cross) <= tol.match * np.maximum(scale, tol.feas)) & (dot > 0)
+        if np.any(coll):
+            i = int(np.flatnonzero(coll)[0])
+            P = np.delete(P, i, axis=0)
+            changed = True
+    area2 = np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    if area2 < 0:
+        P = P[::-1]
+    return P
+
+
+def is_convex(V: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> bool:
+    """True when the counter-clockwise polygon ``V`` is convex (within ``tol.match``)."""
+    V = np.asarray(V, float)
+    e1 = V - np.roll(V, 1, axis=0)
+    e2 = np.roll(V, -1, axis=0) - V
+    cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    return bool(np.all(cross >= -tol.match * scale))
+
+
+def halfplanes(V: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Half-planes ``G p <= e`` (unit outward normals) of the convex counter-clockwise ``V``.
+
+    Row i belongs to the edge from ``V[i]`` to ``V[i+1]``.
+    """
+    V = np.asarray(V, float)
+    E = np.roll(V, -1, axis=0) - V
+    G = np.column_stack([E[:, 1], -E[:, 0]])
+    G /= np.linalg.norm(G, axis=1, keepdims=True)
+    e = np.einsum("ij,ij->i", G, V)
+    return G, e
+
+
+def support(V: ArrayLike, U: ArrayLike) -> FloatArray:
+    """Support function ``h_V(u) = max_v u . v`` for every row ``u`` of ``U``.
+
+    Parameters
+    ----------
+    V : (k, 2) array_like
+        Points (e.g. polygon vertices).
+    U : (m, 2) array_like
+        Directions.
+
+    Returns
+    -------
+    (m,) ndarray
+    """
+    return np.max(np.asarray(U, float) @ np.asarray(V, float).T, axis=1)
+
+
+def to_shapely(V: ArrayLike) -> Polygon:
+    """A shapely polygon of the vertex array ``V``."""
+    return Polygon(np.asarray(V, float))
+
+
+def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
+    if poly.is_empty or poly.area <= tol.feas**2:
+        return []
+    hull = poly.convex_hull
+    if hull.area - poly.area <= tol.feas * max(1.0, hull.length):
+        return [clean_ring(np.asarray(poly.exterior.coords), tol=tol)]
+    tris = [t for t in shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+            if t.area > 0]
+    # Hertel-Mehlhorn: start from a constrained triangulation and remove diagonals while the
+    # two pieces they separate merge into a convex polygon. At most 4x the optimum number of
+    # pieces; no library offers a convex partition of polygons with holes, hence by hand.
+    pieces: list[Polygon | None] = list(tris)
+    merged = True
+    while merged:
+        merged = False
+        # diagonals: shared edges between live pieces, longest first (fewer, rounder pieces)
+        live = [i for i, p in enumerate(pieces) if p is not None]
+        edges: dict[tuple, list[int]] = {}
+        for i in live:
+            ring = np.asarray(pieces[i].exterior.coords)[:-1]  # type: ignore[union-attr]
+            for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+                key = tuple(sorted([tuple(np.round(a, 12)), tuple(np.round(b, 12))]))
+                edges.setdefault(key, []).append(i)
+        diags = [(k, v) for k, v in edges.items() if len(v) == 2 and v[0] != v[1]]
+        diags.sort(key=lambda kv: -np.hypot(kv[0][0][0] - kv[0][1][0], kv[0][0][1] - kv[0][1][1]))
+        for _, (i, j) in diags:
+            pi, pj = pieces[i], pieces[j]
+            if pi is None or pj is None:
+                continue
+            u = shapely.union(pi, pj)
+            if not isinstance(u, Polygon) or len(u.interiors):
+                continue
+            if u.convex_hull.area - u.area <= tol.feas * max(1.0, u.length):
+                pieces[i] = shapely.simplify(u, 0.0)
+                pieces[j] = None
+                merged = True
+    out = []
+    for p in pieces:
+        if p is not None and p.area > tol.feas**2:
+            out.append(clean_ring(np.asarray(p.exterior.coords), tol=tol))
+    return out
+
+
+def convex_pieces(
+    poly: Polygon | MultiPolygon, *, tol: Tolerance = DEFAULT_TOL
+) -> list[FloatArray]:
+    """Split a polygon (holes allowed) into convex pieces that cover it exactly.
+
+    The pieces have disjoint interiors and their union is ``poly``. Convex polygons come back
+    as one piece.
+
+    Parameters
+    ----------
+    poly : shapely Polygon or MultiPolygon
+        Must be valid.
+
+    Returns
+    -------
+    list of (k, 2) ndarray
+        Counter-clockwise convex pieces, in a deterministic order.
+    """
+    parts = shapely.get_parts(poly) if isinstance(poly, MultiPolygon) else [poly]
+    out: list[FloatArray] = []
+    for p in parts:
+        out.extend(_pieces_of(p, tol))
+    return out

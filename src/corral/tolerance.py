@@ -1,0 +1,64 @@
+"""The one tolerance object of corral.
+
+Every geometric decision (is a point inside, is a polytope empty, do two hyperplanes coincide)
+takes a :class:`Tolerance`, passed explicitly as ``tol=``. No other module hard-codes a
+tolerance literal.
+
+Lengths are in the scenario's length unit (metres in the examples). A scenario built in
+millimetres or at map coordinates far from the origin should use :meth:`Tolerance.scaled`
+with its characteristic length, so that the tolerances keep their relative meaning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+__all__ = ["Tolerance", "DEFAULT_TOL"]
+
+
+@dataclass(frozen=True, slots=True)
+class Tolerance:
+    """Named tolerances, all absolute, in the scene's length unit.
+
+    Attributes
+    ----------
+    feas : float
+        Slack allowed when testing ``A @ z <= b`` for membership (m). Points within ``feas``
+        of a facet count as on it.
+    min_radius : float
+        A polytope whose Chebyshev radius (largest inscribed ball, m) is below this is
+        treated as empty or lower-dimensional and dropped. This is the only place where free
+        space can be lost; the lost volume is at most ``min_radius`` thick.
+    match : float
+        Two unit-normal rows ``(a, b)`` describe the same hyperplane when ``a`` agrees to
+        ``match`` (dimensionless) and ``b`` to ``match * length`` (m).
+    length : float
+        The scene's characteristic length (m); ``scaled`` uses it.
+    angle : float
+        Angles closer than this are equal (rad).
+    """
+
+    feas: float = 1e-9
+    min_radius: float = 1e-6
+    match: float = 1e-8
+    length: float = 1.0
+    angle: float = 1e-9
+
+    def scaled(self, length: float) -> Tolerance:
+        """Return the tolerances for a scene whose characteristic length is ``length`` (m).
+
+        Length-valued tolerances are multiplied by ``length / self.length``.
+        """
+        if not length > 0:
+            raise ValueError(f"characteristic length must be positive, got {length!r}")
+        f = length / self.length
+        return replace(
+            self,
+            feas=self.feas * f,
+            min_radius=self.min_radius * f,
+            length=length,
+        )
+
+
+#: Default tolerances for scenes measured in metres with extents of 1-1000 m.
+DEFAULT_TOL = Tolerance()
