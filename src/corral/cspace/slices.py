@@ -91,7 +91,7 @@ def make_slices(abstraction: Abstraction, *, tol: Tolerance = DEFAULT_TOL) -> tu
     """The q slices of an abstraction, with κ chosen by the rule of METHOD.md section 2."""
     q = abstraction.num_slices
     d = abstraction.slice_width
-    off = float(wrap_angle(abstraction.slice_offset))
+    off = float(wrap_angle(abstraction.slice_offset, -math.pi))  # in [-π, π)
     delta = d / 2.0
     kappa = math.cos(delta) if tight_kappa_ok(abstraction, delta, tol=tol) else 1.0
     sig = math.sin(min(delta, math.pi / 2))
