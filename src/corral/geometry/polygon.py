@@ -21,6 +21,7 @@ __all__ = [
     "support",
     "convex_pieces",
     "to_shapely",
+    "polygon_from_halfplanes",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -182,3 +183,21 @@ def convex_pieces(
     for p in parts:
         out.extend(_pieces_of(p, tol))
     return out
+
+
+def polygon_from_halfplanes(G: ArrayLike, e: ArrayLike, *,
+                            tol: Tolerance = DEFAULT_TOL) -> FloatArray | None:
+    """Counter-clockwise vertices of the bounded polygon ``{p : G p <= e}``, or ``None`` when
+    it is empty or thinner than ``tol.min_radius``."""
+    from scipy.spatial import ConvexHull
+
+    from .hpoly import chebyshev_ball, vertices
+
+    G = np.asarray(G, float)
+    e = np.asarray(e, float)
+    c, r = chebyshev_ball(G, e)
+    if c is None or r <= tol.min_radius:
+        return None
+    V = vertices(G, e, c)
+    hull = ConvexHull(V)
+    return V[hull.vertices]  # counter-clockwise for 2-D hulls

@@ -1,0 +1,94 @@
+"""``corral plan SCENARIO --out DIR``: build the C-space, the graph and the feedback plan."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..cspace.coverage import coverage
+from ..pipeline import Planned, plan_scenario, plan_summary
+from .common import atomic_outdir, load, progress_bar, write_json
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="build the C-space and plan; write plan.json and figures",
+                       description=__doc__)
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder (created; files replaced)")
+    add_plan_options(p)
+    p.set_defaults(func=run)
+
+
+def add_plan_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by every command that plans."""
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the coverage sampling (numpy Generator; default 0)")
+    p.add_argument("--coverage-samples", type=int, default=2000, metavar="N",
+                   help="truly-free states sampled to measure coverage (0: skip; default 2000)")
+    p.add_argument("--no-figures", action="store_true", help="write plan.json only")
+
+
+def plan_with_outputs(args: argparse.Namespace, out: Path) -> tuple[Planned, dict]:
+    """Load, plan, write plan.json and figures into ``out``; return the result and summary."""
+    scenario = load(args.scenario)
+    update, close = progress_bar("C-space", enabled=not args.quiet)
+    try:
+        planned = plan_scenario(scenario, progress=update)
+    finally:
+        close()
+    summary = plan_summary(planned)
+    if args.coverage_samples > 0:
+        cov = coverage(planned.cspace, scenario, samples=args.coverage_samples,
+                       rng=np.random.default_rng(args.seed), seed=args.seed)
+        summary["coverage"] = cov.fraction
+        summary["coverage_detail"] = cov.to_dict()
+    summary["seed"] = args.seed
+    write_json(out / "plan.json", summary)
+    if not args.no_figures:
+        write_plan_figures(planned, out)
+    return planned, summary
+
+
+def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
+    """Figs. 2a, 3a, 3b and the route, as PNG files in ``out``."""
+    from ..viz.scene import (
+        new_axes,
+        plot_cobstacles,
+        plot_route,
+        plot_slice_overlay,
+        plot_workspace,
+    )
+
+    sc, cs = planned.scenario, planned.cspace
+    k = cs.slices_of(sc.start.theta)[-1]
+    w, h = sc.start.w, sc.start.h
+    files = []
+    for name, draw in [
+        ("workspace.png", lambda ax: plot_workspace(sc, cs.districts, ax)),
+        ("cobstacles.png", lambda ax: plot_cobstacles(cs, sc, k, w, h, ax)),
+        ("slices_overlay.png", lambda ax: plot_slice_overlay(cs, sc, k, w, h, ax)),
+        ("route.png", lambda ax: plot_route(planned, ax)),
+    ]:
+        ax = new_axes()
+        draw(ax)
+        ax.figure.savefig(out / name, dpi=120)
+        files.append(out / name)
+    return files
+
+
+def run(args: argparse.Namespace) -> int:
+    with atomic_outdir(args.out) as tmp:
+        planned, summary = plan_with_outputs(args, tmp)
+    log.info("wrote %s", args.out)
+    if planned.plan is None:
+        assert planned.error is not None
+        raise planned.error
+    print(f"plan: {summary['cells']} cells, {summary['edges']} edges, route of "
+          f"{len(summary['path'])} cells, cost {summary['cost']:g}, "
+          f"built in {summary['build_seconds']:.2f} s; wrote {args.out}")
+    return 0

@@ -1,0 +1,1 @@
+"""Figures (matplotlib lives only here). Each ``plot_x(obj, ax=None, **kw)`` returns its artists."""
