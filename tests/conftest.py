@@ -1,0 +1,55 @@
+"""Shared fixtures: small scenarios built in code, and the paper example planned once."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from corral import scenario_from_dict
+from corral.pipeline import plan_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+SMALL: dict[str, Any] = {
+    "name": "small",
+    "workspace": {
+        "boundary": [[0, 0], [16, 0], [16, 9], [0, 9]],
+        "obstacles": [[[5.5, 0], [5.8, 0], [5.8, 4.9], [5.5, 4.9]],
+                      [[10, 3], [11, 3], [11, 9], [10, 9]]],
+        "districts": "auto",
+        "clearance": 0.05,
+    },
+    "abstraction": {"slice_deg": 20, "slice_offset_deg": -10, "width": [2.1, 5.9],
+                    "height": [2.1, 5.9], "w_plus_h": [4.2, 8.0]},
+    "start": {"x": 2.5, "y": 2.5, "theta_deg": 0, "width": 3.3, "height": 3.8},
+    "goal": {"x": 13.0, "y": 4.0, "theta_deg": 0, "width": 2.5, "height": 4.0},
+    "costs": {"lateral": 1.0, "rotation": 1.0},
+    "group": {"robots": 9, "radius": 0.15, "controller": "formation"},
+}
+
+
+def small_dict(**overrides: Any) -> dict[str, Any]:
+    """A deep copy of SMALL with top-level tables updated: small_dict(workspace={...})."""
+    d = copy.deepcopy(SMALL)
+    for k, v in overrides.items():
+        if isinstance(v, dict) and isinstance(d.get(k), dict):
+            d[k].update(v)
+        else:
+            d[k] = v
+    return d
+
+
+@pytest.fixture(scope="session")
+def small_planned():
+    return plan_scenario(scenario_from_dict(small_dict()))
+
+
+@pytest.fixture(scope="session")
+def paper_planned():
+    from corral import load_scenario
+
+    return plan_scenario(load_scenario(EXAMPLES / "paper.toml"))

@@ -1,0 +1,266 @@
+"""The C-space: cells tile the model's free set exactly, every cell is truly free, exit regions
+lie on both cells, on the small fixture, the paper example and generated scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from corral import scenario_from_dict
+from corral.cspace import build_cspace
+from corral.cspace.build import _slice_task
+from corral.cspace.coverage import coverage, sample_states, truly_free
+from corral.cspace.rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
+from corral.geometry.rect import clearance
+from corral.pipeline import plan_scenario
+
+from .conftest import small_dict
+
+
+def model_free(cs, scenario, k, Z4):
+    """The model's free set of slice k, from the rows alone (independent of the cells):
+    in some district, inside workspace and shape rows, outside every C-obstacle."""
+    sl = cs.slices[k]
+    As, bs = shape_rows4(scenario.abstraction)
+    G, e = scenario.workspace.hull_rows
+    Aw, bw = workspace_rows(G, e, sl, cs.clearance, tol=cs.tol)
+    ok = np.all(Z4 @ As.T <= bs, axis=1) & np.all(Z4 @ Aw.T <= bw, axis=1)
+    ind = np.zeros(len(Z4), bool)
+    for D in cs.districts:
+        Ad, bd = district_rows(D)
+        ind |= np.all(Z4 @ Ad.T <= bd, axis=1)
+    ok &= ind
+    for B in cs.obstacles:
+        A, b = cobstacle_rows(B, sl, cs.clearance, tol=cs.tol)
+        ok &= np.any(Z4 @ A.T > b, axis=1)
+    return ok
+
+
+def _sample4(scenario, n, rng):
+    S = sample_states(scenario, n, rng)
+    return S[:, [0, 1, 3, 4]]
+
+
+def check_tiling(planned, n=3000, seed=0):
+    cs, sc = planned.cspace, planned.scenario
+    rng = np.random.default_rng(seed)
+    for k in range(len(cs.slices)):
+        Z = _sample4(sc, n, rng)
+        free = model_free(cs, sc, k, Z)
+        counts = cs.cells_containing(Z, k).sum(axis=1)
+        assert np.all(counts[free] == 1), f"slice {k}: a free state in {counts[free].max()} cells"
+        assert np.all(counts[~free] == 0), f"slice {k}: an occupied state inside a cell"
+
+
+def sample_in_cells(cs, rng, per_cell=20):
+    """Random points inside each cell: convex combinations of its vertices."""
+    out, owner = [], []
+    for c in cs.cells:
+        Wt = rng.dirichlet(np.ones(len(c.vertices)) * 0.3, size=per_cell)
+        out.append(Wt @ c.vertices)
+        owner.append(np.full(per_cell, c.index))
+        out.append(c.vertices)  # the vertices themselves: the extreme states
+        owner.append(np.full(len(c.vertices), c.index))
+    return np.vstack(out), np.concatenate(owner)
+
+
+def check_cells_truly_free(planned, seed=0, per_cell=20):
+    cs, sc = planned.cspace, planned.scenario
+    rng = np.random.default_rng(seed)
+    Z, owner = sample_in_cells(cs, rng, per_cell)
+    slc = np.array([cs.cells[i].slice for i in owner])
+    lo = np.array([cs.slices[k].lo for k in slc])
+    hi = np.array([cs.slices[k].hi for k in slc])
+    for frac in (0.0, 0.25, 0.5, 0.81, 1.0):
+        th = lo + frac * (hi - lo)
+        S = np.column_stack([Z[:, :2], th, Z[:, 2:]])
+        gap = clearance(S, sc.workspace.blocked)
+        worst = int(np.argmin(gap))
+        assert gap[worst] >= cs.clearance - cs.tol.feas, (
+            f"cell {owner[worst]} state {S[worst]} has clearance {gap[worst]:.6g} < "
+            f"{cs.clearance}")
+        H, K = sc.abstraction.shape_rows()
+        assert np.all(Z[:, 2:] @ H.T <= K + cs.tol.feas)
+
+
+def check_exit_regions(planned, samples=5, seed=0):
+    g, cs = planned.graph, planned.cspace
+    tol = cs.tol
+    rng = np.random.default_rng(seed)
+    for e in g.edges:
+        P, Q = cs.cells[e.u], cs.cells[e.v]
+        reg = e.region
+        c4 = reg.center[[0, 1, 3, 4]]
+        assert P.contains(c4, tol=tol)[0] and Q.contains(c4, tol=tol)[0]
+        assert reg.radius > tol.min_radius
+        if e.kind == "lateral":
+            assert P.slice == Q.slice
+            # the region is on the boundary of both: on a facet row of P and of Q
+            assert np.min(np.abs(P.A @ c4 - P.b)) <= tol.feas
+            assert np.min(np.abs(Q.A @ c4 - Q.b)) <= tol.feas
+            assert abs(reg.normal @ c4 - reg.offset) <= tol.feas
+            # points of P just inside the exit facet, pushed across, land in Q
+            step = 1e-4 * reg.radius
+            assert Q.contains(c4 + step * reg.normal, tol=tol)[0]
+            assert P.contains(c4 - step * reg.normal, tol=tol)[0]
+            assert not P.contains(c4 + step * reg.normal, tol=tol)[0]
+        else:
+            q = len(cs.slices)
+            assert (Q.slice - P.slice) % q in (1, q - 1)
+            th = reg.theta[0]
+            assert bool(cs.slices[P.slice].contains_angle(th, tol=tol))
+            assert bool(cs.slices[Q.slice].contains_angle(th, tol=tol))
+        # random points of the region lie in both cells
+        if e.kind == "lateral":
+            pts = _points_in_region(reg.A, reg.b, reg.normal, reg.offset, rng, samples)
+        else:
+            pts = _points_in_region(reg.A, reg.b, None, 0.0, rng, samples)
+        assert np.all(P.contains(pts, tol=tol)) and np.all(Q.contains(pts, tol=tol))
+
+
+def _points_in_region(A, b, normal, offset, rng, n):
+    """Random points of {A z <= b} (∩ {normal.z = offset}) by hit-and-run from its centre."""
+    from corral.geometry.hpoly import chebyshev_ball
+
+    if normal is None:
+        c, _ = chebyshev_ball(A, b)
+        basis = np.eye(4)
+    else:
+        c, _ = chebyshev_ball(A, b, A_eq=normal[None, :], b_eq=[offset])
+        basis = np.linalg.svd(normal[None, :])[2][1:]  # 3 directions in the hyperplane
+    pts = []
+    z = c.copy()
+    for _ in range(n):
+        d = rng.normal(size=len(basis)) @ basis
+        d /= np.linalg.norm(d)
+        Ad = A @ d
+        slack = b - A @ z
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = slack / Ad
+        hi = np.min(t[Ad > 1e-15], initial=np.inf)
+        lo = np.max(t[Ad < -1e-15], initial=-np.inf)
+        z = z + rng.uniform(lo, hi) * d
+        pts.append(z.copy())
+    return np.array(pts)
+
+
+def test_small_tiles_free_set(small_planned):
+    check_tiling(small_planned)
+
+
+def test_small_cells_truly_free(small_planned):
+    check_cells_truly_free(small_planned)
+
+
+def test_small_exit_regions(small_planned):
+    check_exit_regions(small_planned)
+    assert len(small_planned.graph.edges) > 0
+
+
+def test_paper_tiles_free_set(paper_planned):
+    check_tiling(paper_planned, n=2000)
+
+
+def test_paper_cells_truly_free(paper_planned):
+    check_cells_truly_free(paper_planned, per_cell=10)
+
+
+def test_paper_exit_regions(paper_planned):
+    check_exit_regions(paper_planned)
+
+
+def test_cells_are_immutable(small_planned):
+    c = small_planned.cspace.cells[0]
+    with pytest.raises(ValueError):
+        c.A[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        c.radius = 3.0  # type: ignore[misc]
+
+
+def test_cells_disjoint_interiors_by_lp(small_planned):
+    """No two cells of one slice share interior (LP on each pair with overlapping boxes)."""
+    from corral.geometry.hpoly import chebyshev_ball
+
+    cs = small_planned.cspace
+    for k in range(len(cs.slices)):
+        ids = [c.index for c in cs.cells if c.slice == k]
+        for i in ids:
+            for j in ids:
+                if j <= i:
+                    continue
+                P, Q = cs.cells[i], cs.cells[j]
+                if np.any(P.bbox[1] <= Q.bbox[0]) or np.any(Q.bbox[1] <= P.bbox[0]):
+                    continue
+                _, r = chebyshev_ball(np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b]))
+                assert r <= cs.tol.min_radius, f"cells {i} and {j} overlap (ball {r})"
+
+
+def test_coverage_is_a_fraction_and_improves_with_finer_slices():
+    sc20 = scenario_from_dict(small_dict())
+    sc10 = scenario_from_dict(small_dict(abstraction={"slice_deg": 10, "slice_offset_deg": -5}))
+    c20 = coverage(build_cspace(sc20), sc20, samples=1500, seed=1)
+    c10 = coverage(build_cspace(sc10), sc10, samples=1500, seed=1)
+    assert 0.0 < c20.fraction < 1.0 and c20.free == 1500
+    assert c10.fraction > c20.fraction
+
+
+def test_truly_free_agrees_with_clearance():
+    sc = scenario_from_dict(small_dict())
+    rng = np.random.default_rng(0)
+    S = sample_states(sc, 500, rng)
+    f = truly_free(sc, S)
+    assert f.any() and (~f).any()
+
+
+def test_slice_task_base_respects_districts():
+    sc = scenario_from_dict(small_dict())
+    cs = build_cspace(sc)
+    sl = cs.slices[0]
+    pieces = _slice_task(sl, 1, cs.districts[0], np.arange(0), cs.obstacles,
+                         sc.workspace.hull_rows, sc.abstraction, sc.workspace.clearance, cs.tol)
+    assert len(pieces) == 1  # no obstacles: the base prism itself
+
+
+# ---- generated scenes -----------------------------------------------------------------------
+
+@st.composite
+def scenes(draw):
+    n = draw(st.integers(0, 4))
+    obs = []
+    for _ in range(n):
+        x = draw(st.floats(1.5, 10.5))
+        y = draw(st.floats(1.5, 6.5))
+        kind = draw(st.sampled_from(["rect", "tri"]))
+        a = draw(st.floats(0.2, 1.5))
+        b = draw(st.floats(0.2, 1.5))
+        if kind == "rect":
+            obs.append([[x, y], [x + a, y], [x + a, y + b], [x, y + b]])
+        else:
+            obs.append([[x, y], [x + a, y + 0.1 * b], [x + 0.3 * a, y + b]])
+    slice_deg = draw(st.sampled_from([30, 45, 60]))
+    return {
+        "name": "gen",
+        "workspace": {"boundary": [[0, 0], [12, 0], [12, 8], [0, 8]], "obstacles": obs,
+                      "districts": "auto", "clearance": 0.05},
+        "abstraction": {"slice_deg": slice_deg, "slice_offset_deg": -slice_deg / 2,
+                        "width": [0.5, 2.0], "height": [0.5, 2.0], "w_plus_h": [1.0, 3.5]},
+        "start": {"x": 0.7, "y": 0.7, "theta_deg": 0, "width": 0.6, "height": 0.6},
+        "goal": {"x": 11.3, "y": 7.3, "theta_deg": 0, "width": 0.6, "height": 0.6},
+    }
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes())
+def test_generated_scenes_cells_match_free_set(d):
+    from corral.errors import ScenarioError
+
+    try:
+        sc = scenario_from_dict(d)
+    except ScenarioError:
+        return  # an obstacle drawn over the start or goal: not a scene
+    planned = plan_scenario(sc)
+    check_tiling(planned, n=400)
+    check_cells_truly_free(planned, per_cell=4)
+    check_exit_regions(planned)

@@ -1,0 +1,151 @@
+"""The geometry core: polytopes, polygons, the over-approximating box and C-obstacle rows,
+checked against exact polygon geometry (shapely)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon
+
+from corral.cspace.rows import cobstacle_rows, workspace_rows
+from corral.cspace.slices import make_slices, tight_kappa_ok
+from corral.geometry import Polytope
+from corral.geometry.polygon import clean_ring, convex_pieces, is_convex
+from corral.geometry.rect import rectangle_corners
+from corral.scenario import Abstraction
+
+
+def test_polytope_is_immutable_and_derives_data():
+    P = Polytope(np.vstack([np.eye(4), -np.eye(4)]), 2 * np.ones(8))
+    with pytest.raises(ValueError):
+        P.A[0, 0] = 5.0
+    with pytest.raises(AttributeError):
+        P.A = np.zeros((1, 4))  # type: ignore[misc]
+    assert P.radius == pytest.approx(2.0)
+    assert len(P.vertices) == 16
+    assert P.volume == pytest.approx(4.0**4)
+
+
+def test_clean_ring_orientation_duplicates_and_collinear():
+    cw = [[0, 0], [0, 1], [0, 1], [1, 1], [1, 0.5], [1, 0], [0, 0]]
+    V = clean_ring(cw)
+    assert len(V) == 4
+    assert Polygon(V).exterior.is_ccw
+
+
+@pytest.mark.parametrize("poly", [
+    Polygon([(0, 0), (4, 0), (4, 4), (3, 4), (3, 1), (0, 1)]),
+    Polygon([(0, 0), (4, 0), (4, 4), (0, 4)], holes=[[(1, 1), (2, 1), (2, 2), (1, 2)]]),
+    Polygon([(0, 0), (2, 1), (4, 0), (3, 2), (4, 4), (2, 3), (0, 4), (1, 2)]),
+])
+def test_convex_pieces_cover_exactly(poly):
+    pieces = convex_pieces(poly)
+    polys = [Polygon(p) for p in pieces]
+    assert all(is_convex(p) for p in pieces)
+    union = shapely.union_all(polys)
+    assert union.symmetric_difference(poly).area < 1e-9
+    assert sum(p.area for p in polys) == pytest.approx(poly.area)  # disjoint interiors
+
+
+def _abstraction(wmin, wmax, hmin, hmax, slice_deg):
+    return Abstraction(slice_deg=slice_deg, width=(wmin, wmax), height=(hmin, hmax))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    slice_deg=st.sampled_from([5, 10, 20, 30, 45, 60, 90, 120]),
+    w=st.floats(0.05, 6), h=st.floats(0.05, 6), frac=st.floats(0, 1), k=st.integers(0, 71),
+)
+def test_box_contains_every_rectangle_of_its_slice(slice_deg, w, h, frac, k):
+    """κ rule: the box of slice k contains the true rectangle for every θ in the slice, for
+    every shape the rows allow (thin rectangles and large slices included)."""
+    ab = _abstraction(0.05, 6, 0.05, 6, slice_deg)
+    slices = make_slices(ab)
+    sl = slices[k % len(slices)]
+    theta = sl.lo + frac * (sl.hi - sl.lo)
+    C = rectangle_corners([0, 0, theta, w, h])
+    W, H = sl.M @ np.array([w, h])
+    local = C @ sl.axes.T
+    assert np.all(np.abs(local[:, 0]) <= W + 1e-12)
+    assert np.all(np.abs(local[:, 1]) <= H + 1e-12)
+
+
+def test_kappa_rule_uses_cos_only_when_ratios_allow():
+    d = math.radians(10)
+    assert tight_kappa_ok(_abstraction(2.1, 5.9, 2.1, 5.9, 20), d)
+    assert not tight_kappa_ok(_abstraction(0.1, 5.9, 2.1, 5.9, 20), d)  # w/h can be tiny
+    # cos δ would be wrong for a thin rectangle: at φ = atan(h/w) inside the slice its
+    # projection on r1 is the half-diagonal, more than the "tight" half-extent
+    w, h = 4.0, 0.1
+    sl = make_slices(_abstraction(0.1, 5.9, 0.1, 5.9, 20))[3]
+    phi = math.atan2(h, w)
+    C = rectangle_corners([0, 0, sl.mid + phi, w, h])
+    along_r1 = np.max(np.abs(C @ sl.axes[0]))
+    W_tight = (w / 2) * math.cos(d) + (h / 2) * math.sin(d)
+    assert along_r1 > W_tight + 1e-3
+    assert sl.kappa == 1.0
+    W = (sl.M @ np.array([w, h]))[0]
+    assert along_r1 <= W
+
+
+def _random_convex(rng, n=None):
+    n = n or int(rng.integers(3, 8))
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+    r = rng.uniform(0.2, 2.0)
+    P = np.column_stack([np.cos(ang), np.sin(ang)]) * r * rng.uniform(0.3, 1.0, (n, 1))
+    P = P + rng.uniform(-3, 3, 2)
+    hull = Polygon(P).convex_hull
+    return clean_ring(np.asarray(hull.exterior.coords))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cobstacle_rows_are_sound_against_exact_geometry(seed):
+    """A state outside CO_k(B) (some row violated) has its true rectangle at distance >= m
+    from B for every θ of the slice."""
+    rng = np.random.default_rng(seed)
+    slice_deg = [10, 20, 45, 90, 120, 30][seed]
+    ab = _abstraction(0.1, 4.0, 0.1, 4.0, slice_deg)
+    slices = make_slices(ab)
+    m = 0.05
+    n_free = n_hit = 0
+    for _ in range(15):
+        B = _random_convex(rng)
+        PB = Polygon(B)
+        sl = slices[int(rng.integers(len(slices)))]
+        A, b = cobstacle_rows(B, sl, m)
+        Z = np.column_stack([rng.uniform(-6, 6, (300, 2)), rng.uniform(0.1, 4.0, (300, 2))])
+        slack = Z @ A.T - b
+        free = np.any(slack > 1e-9, axis=1)
+        for frac in (0.0, 0.37, 1.0):
+            th = sl.lo + frac * (sl.hi - sl.lo)
+            S = np.column_stack([Z[:, :2], np.full(len(Z), th), Z[:, 2:]])
+            R = shapely.polygons(rectangle_corners(S))
+            dist = shapely.distance(R, PB)
+            assert np.all(dist[free] >= m - 1e-9), "model-free state too close to obstacle"
+        n_free += int(free.sum())
+        n_hit += int((~free).sum())
+    assert n_free > 0 and n_hit > 0  # both sides exercised
+
+
+def test_workspace_rows_keep_box_inside():
+    ab = _abstraction(0.5, 3.0, 0.5, 3.0, 30)
+    sl = make_slices(ab)[1]
+    G = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
+    e = np.array([10.0, 0, 5, 0])
+    A, b = workspace_rows(G, e, sl, 0.1)
+    rng = np.random.default_rng(3)
+    Z = np.column_stack([rng.uniform(0, 10, 2000), rng.uniform(0, 5, 2000),
+                         rng.uniform(0.5, 3, (2000, 2))])
+    ok = np.all(Z @ A.T <= b, axis=1)
+    assert ok.any()
+    box = shapely.box(0.1, 0.1, 9.9, 4.9)
+    for frac in (0, 0.5, 1):
+        th = sl.lo + frac * (sl.hi - sl.lo)
+        S = np.column_stack([Z[ok, :2], np.full(ok.sum(), th), Z[ok, 2:]])
+        R = shapely.polygons(rectangle_corners(S))
+        assert np.all(shapely.covers(box, R))
