@@ -1,8 +1,8 @@
 """The exception hierarchy of corral.
 
 All exceptions raised on purpose derive from :class:`CorralError`; the CLI turns them into a
-message and an exit code (``ScenarioError`` and ``MapError``: 2, ``NoPathError``: 3) without a
-traceback.
+message and an exit code (``ScenarioError``, ``MapError`` and ``RunFileError``: 2,
+``NoPathError``: 3, ``VerificationError``: 4) without a traceback.
 """
 
 from __future__ import annotations
@@ -17,6 +17,9 @@ __all__ = [
     "GeometryError",
     "NoPathError",
     "NoPathCertificate",
+    "ControlError",
+    "RunFileError",
+    "VerificationError",
 ]
 
 
@@ -108,4 +111,29 @@ class NoPathError(CorralError):
 
     def __init__(self, message: str, certificate: NoPathCertificate):
         self.certificate = certificate
+        super().__init__(message)
+
+
+class ControlError(CorralError):
+    """A state lies outside the feedback plan's domain, or a simulation broke an invariant the
+    controller guarantees (the latter is a bug: report it)."""
+
+
+class RunFileError(ScenarioError):
+    """A run folder's file (``abstraction.csv``, ``summary.json``, ...) is missing or garbled."""
+
+
+class VerificationError(CorralError):
+    """An independent check of a run found violations.
+
+    Attributes
+    ----------
+    violations : list
+        What was violated, where and when (see :mod:`corral.verify`).
+    """
+
+    exit_code = 4
+
+    def __init__(self, message: str, violations: list[Any] | None = None):
+        self.violations = list(violations or [])
         super().__init__(message)

@@ -1,0 +1,436 @@
+"""Per-cell vector fields to the planned exit regions, and the :class:`FeedbackPlan` (METHOD.md 6).
+
+Coordinates
+-----------
+A state is ``(x, y, θ, w, h)`` (m, rad, m, m). Inside a cell of slice k the controller works in
+the *scaled local* coordinates ``z = (x, y, ℓ_θ θ_loc, w, h)`` (all in m), where ℓ_θ is
+``ControlConfig.theta_scale`` (m/rad) and ``θ_loc`` is θ wrapped into
+``[mid_k − π, mid_k + π)`` so that the slice is the interval ``[lo_k, hi_k]``. The 5-D cell is
+``{A5 z <= b5}``: the rows of its 4-D polytope P (with a zero θ column) and the two θ rows.
+
+The field of a cell with a successor
+------------------------------------
+Exit facet ``a·z = β`` (unit normal ``a`` pointing out of the cell) and exit region E inside it:
+
+- lateral edge: the shared hyperplane ``normal·z4 = offset`` (negated when leaving from the
+  edge's ``v`` cell), ``E = (P ∩ Q) × Θ^k``;
+- rotational edge: ``θ = θ_b`` (the slice's upper border when the successor is slice k+1, else
+  its lower border), ``E = (P ∩ P') × {θ_b}``.
+
+``e`` is E's Chebyshev centre inside the hyperplane with radius ``r_E`` (lateral:
+``min(r_4, ℓ_θ Δθ/2)``: the ball of a product is the smaller ball). With
+``t = (I − a aᵀ)(z − e)``, ``s = |t|/ρ`` and ``σ(s) = cos(π s)`` for ``s < 1``, ``−1`` beyond
+(continuous, C¹, σ(0) = 1, σ < 0 for s > 1/2, |σ| <= 1)::
+
+    V(z) = (e − z) + ε σ(s) a,   ρ = rho_fraction · r_E,
+    ε = eps_fraction · min_{j ≠ exit, a_j·a ≠ 0} (b_j − a_j·e) / |a_j·a|.
+
+Guarantees (proved in METHOD.md 6, checked by the tests): on every non-exit facet
+``a_j·V = −(b_j − a_j·e) + ε σ a_j·a < 0`` (invariance); ``t' = −t`` and ``d' = −d − εσ`` for
+``d = β − a·z``, so the exit hyperplane is reached only where ``s <= 1/2``, i.e. inside the ball
+of radius ρ/2 < r_E around e, which lies in E; V has no zero in the cell (a zero needs
+``t = 0``, then ``z = e + ε a`` lies outside). The goal cell uses ``V = g − z``.
+
+The applied velocity is ``u = λ(z) k V(z)`` with gain k and ``λ = min(1, speed / |k V|)`` (norm
+limit) or ``min(1, speed / max_i |k V_i|)`` (axis limit): a positive multiple of V, so every
+path (and every guarantee above) is unchanged; only time is reparametrised.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import ControlError, GeometryError
+from ..geometry.hpoly import readonly
+from ..planning.plan import Plan
+from ..tolerance import Tolerance
+from .config import ControlConfig
+
+__all__ = ["CellField", "FeedbackPlan", "build_feedback", "sigma", "TWO_PI"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+THETA = 2  # index of the scaled θ coordinate in z
+
+
+def sigma(s: FloatArray | float) -> FloatArray:
+    """The exit-steering profile σ(s) = cos(π s) for s < 1, −1 beyond (dimensionless)."""
+    s = np.asarray(s, float)
+    return np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
+
+
+def _lift(A4: FloatArray) -> FloatArray:
+    """Rows over z4 = (x, y, w, h) as rows over z = (x, y, ℓθ, w, h) (zero θ column)."""
+    A4 = np.atleast_2d(A4)
+    return np.column_stack([A4[:, :2], np.zeros(len(A4)), A4[:, 2:]])
+
+
+@dataclass(frozen=True, eq=False)
+class CellField:
+    """The precomputed field of one cell, in scaled local coordinates (see the module notes).
+
+    Attributes
+    ----------
+    cell : int
+    kind : {"exit", "goal"}
+    successor, edge : int
+        Successor cell and edge index (-1 for a goal cell).
+    edge_kind : {"lateral", "rotational", ""}
+    A, b : ndarray
+        5-D rows of the cell ``A z <= b`` (m); the last two rows are θ ≥ lo, θ <= hi.
+    exit_row : int
+        Row of ``A`` that is the exit facet (-1 for a goal cell).
+    a : (5,) ndarray
+        Unit outward normal of the exit facet; ``beta``: its offset (m).
+    EA, Eb : ndarray
+        Rows of the exit region inside the exit hyperplane (5-D, m).
+    e : (5,) ndarray
+        Centre of the exit region (or the goal ``g``), m.
+    r_exit, rho, eps : float
+        r_E, ρ and ε, m.
+    lo, hi : float
+        The slice, rad (θ_loc is taken in ``[mid − π, mid + π)``).
+    """
+
+    cell: int
+    kind: Literal["exit", "goal"]
+    successor: int
+    edge: int
+    edge_kind: str
+    A: FloatArray
+    b: FloatArray
+    exit_row: int
+    a: FloatArray
+    beta: float
+    EA: FloatArray
+    Eb: FloatArray
+    e: FloatArray
+    r_exit: float
+    rho: float
+    eps: float
+    lo: float
+    hi: float
+
+    @property
+    def mid(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+    @cached_property
+    def nonexit(self) -> NDArray[np.bool_]:
+        """Mask of the rows that are not the exit facet."""
+        m = np.ones(len(self.b), bool)
+        if self.exit_row >= 0:
+            m[self.exit_row] = False
+        return readonly(m, dtype=bool)
+
+    def raw_field(self, Z: FloatArray) -> FloatArray:
+        """The unlimited, unit-gain field V at scaled points ``Z`` (n, 5), m."""
+        if self.kind == "goal":
+            return self.e - Z
+        D = Z - self.e
+        t = D - (D @ self.a)[:, None] * self.a
+        s = np.sqrt(np.einsum("ij,ij->i", t, t)) / self.rho
+        return -D + (self.eps * sigma(s))[:, None] * self.a
+
+
+@dataclass(frozen=True, eq=False)
+class FeedbackPlan:
+    """The abstraction's feedback controller over the goal's component of the cell graph.
+
+    Build it with :func:`build_feedback`. ``velocity``/``velocity_batch`` return
+    ``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (m/s, rad/s) for physical states ``(x, y, θ, w, h)``; a state on
+    shared boundaries is assigned to the containing cell of least cost-to-go, then least index.
+
+    Attributes
+    ----------
+    plan : Plan
+    config : ControlConfig
+    fields : tuple of CellField or None
+        One per cell; ``None`` outside the goal's component.
+    tol : Tolerance
+    """
+
+    plan: Plan
+    config: ControlConfig
+    fields: tuple[CellField | None, ...]
+    tol: Tolerance
+
+    # ---------------------------------------------------------------- coordinates
+    @property
+    def theta_scale(self) -> float:
+        return self.config.theta_scale
+
+    def to_z(self, cell: int, states: ArrayLike) -> FloatArray:
+        """Scaled local coordinates (n, 5) of physical states in ``cell``'s slice."""
+        S = np.atleast_2d(np.asarray(states, float))
+        f = self.fields[cell]
+        if f is None:
+            raise ControlError(f"cell {cell} is not in the goal's component")
+        Z = S.copy()
+        mid = f.mid
+        Z[:, THETA] = self.theta_scale * (mid + np.mod(S[:, THETA] - mid + np.pi, TWO_PI) - np.pi)
+        return Z
+
+    def from_z(self, Z: ArrayLike) -> FloatArray:
+        """Physical states (θ = θ_loc, not wrapped further) from scaled coordinates."""
+        S = np.array(np.atleast_2d(Z), float)
+        S[:, THETA] /= self.theta_scale
+        return S
+
+    # ---------------------------------------------------------------- fields
+    def limit(self, V: FloatArray) -> FloatArray:
+        """Apply gain and speed limit to unit-gain fields ``V`` (n, 5), scaled m/s."""
+        cfg = self.config
+        U = cfg.gain * V
+        if cfg.limit == "norm":
+            n = np.sqrt(np.einsum("ij,ij->i", U, U))
+        else:
+            n = np.max(np.abs(U), axis=1)
+        lam = np.where(n > cfg.speed, cfg.speed / np.where(n > 0, n, 1.0), 1.0)
+        return U * lam[:, None]
+
+    def field_z(self, cell: int, Z: ArrayLike) -> FloatArray:
+        """Applied velocity (scaled, m/s) of ``cell``'s field at scaled local points (n, 5)."""
+        f = self.fields[cell]
+        if f is None:
+            raise ControlError(f"cell {cell} is not in the goal's component")
+        return self.limit(f.raw_field(np.atleast_2d(np.asarray(Z, float))))
+
+    def cell_velocity(self, cell: int, states: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of ``cell``'s field at physical states (the cell's mode,
+        whether or not the states lie in it)."""
+        U = self.field_z(cell, self.to_z(cell, states))
+        U[:, THETA] /= self.theta_scale
+        return U
+
+    # ---------------------------------------------------------------- point location
+    @cached_property
+    def _cost(self) -> FloatArray:
+        return readonly(self.plan.cost_to_go)
+
+    def locate(self, states: ArrayLike) -> NDArray[np.intp]:
+        """The controlling cell of each physical state (n, 5); -1 outside the goal's component.
+
+        Among the cells that contain the state (closed, within ``tol.feas``/``tol.angle``) the
+        one of least cost-to-go wins, then the least index.
+        """
+        S = np.atleast_2d(np.asarray(states, float))
+        cs = self.plan.graph.cspace
+        best = np.full(len(S), -1, np.intp)
+        best_cost = np.full(len(S), np.inf)
+        Z4 = S[:, [0, 1, 3, 4]]
+        for sl in cs.slices:
+            mask = np.asarray(sl.contains_angle(S[:, THETA], tol=self.tol), bool)
+            if not np.any(mask):
+                continue
+            ids = cs._slice_rows[sl.index][3]
+            if len(ids) == 0:
+                continue
+            sub = np.flatnonzero(mask)
+            inside = cs.cells_containing(Z4[sub], sl.index)
+            cost = np.where(inside, self._cost[ids][None, :], np.inf)
+            j = np.argmin(cost, axis=1)  # first minimum: the least index (ids ascending)
+            c = cost[np.arange(len(sub)), j]
+            cand = ids[j]
+            better = np.isfinite(c) & ((c < best_cost[sub])
+                                       | ((c == best_cost[sub]) & (cand < best[sub])))
+            best[sub[better]] = cand[better]
+            best_cost[sub[better]] = c[better]
+        return best
+
+    def cell_of(self, state: ArrayLike) -> int:
+        """The controlling cell of one state, -1 when it is outside the goal's component."""
+        return int(self.locate(np.asarray(state, float)[None, :])[0])
+
+    def velocity_batch(self, states: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) at physical states; NaN rows outside the goal's
+        component. Vectorised per cell."""
+        S = np.atleast_2d(np.asarray(states, float))
+        cells = self.locate(S)
+        out = np.full(S.shape, np.nan)
+        order = np.argsort(cells, kind="stable")
+        cs_sorted = cells[order]
+        starts = np.flatnonzero(np.r_[True, cs_sorted[1:] != cs_sorted[:-1]])
+        ends = np.r_[starts[1:], len(order)]
+        for a, b in zip(starts, ends, strict=True):
+            c = int(cs_sorted[a])
+            if c < 0:
+                continue
+            idx = order[a:b]
+            out[idx] = self.cell_velocity(c, S[idx])
+        return out
+
+    def velocity(self, state: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at one physical state (m/s, rad/s).
+
+        Raises
+        ------
+        ControlError
+            When the state is in no cell of the goal's component.
+        """
+        s = np.asarray(state, float)
+        c = self.cell_of(s)
+        if c < 0:
+            raise ControlError(f"state {s.tolist()} is in no cell of the goal's component")
+        return self.cell_velocity(c, s[None, :])[0]
+
+    # ---------------------------------------------------------------- bounds
+    def cell_vertices_z(self, cell: int) -> FloatArray:
+        """Vertices (scaled local) of the 5-D cell P × Θ^k."""
+        f = self.fields[cell]
+        assert f is not None
+        V4 = self.plan.graph.cspace.cells[cell].vertices
+        out = []
+        for th in (f.lo, f.hi):
+            V = np.column_stack([V4[:, :2], np.full(len(V4), self.theta_scale * th), V4[:, 2:]])
+            out.append(V)
+        return np.vstack(out)
+
+    def exit_time_bound(self, cell: int) -> float:
+        """Upper bound (s) on the time from any state of ``cell`` to its exit (goal cell: to
+        within ``goal_tolerance`` of the goal) under the unblended field.
+
+        In field time τ (unit gain, no limit): ``s = s0 e^{−τ}`` reaches 1/3 (σ >= 1/2) by
+        ``ln(max(1, 3 s0))``; meanwhile ``d <= max(d0, ε)``; then ``d' <= −d − ε/2`` crosses 0
+        within ``ln(1 + 2 d/ε)``. Real time is τ / (k λ) with
+        ``λ >= min(1, speed / (k · max|V|))`` and ``|V| <= max_v |e − v| + ε`` on the cell.
+        """
+        f = self.fields[cell]
+        if f is None:
+            return math.inf
+        cfg = self.config
+        V = self.cell_vertices_z(cell)
+        D = V - f.e
+        vmax = float(np.max(np.linalg.norm(D, axis=1)))
+        if f.kind == "goal":
+            tau = math.log(max(1.0, vmax / cfg.goal_tolerance))
+            return tau / cfg.gain * max(1.0, cfg.gain * vmax / cfg.speed)
+        T = D - np.outer(D @ f.a, f.a)
+        s0 = float(np.max(np.linalg.norm(T, axis=1))) / f.rho
+        d0 = float(np.max(f.beta - V @ f.a))
+        tau = math.log(max(1.0, 3.0 * s0)) + math.log1p(2.0 * max(d0, f.eps) / f.eps)
+        return tau / cfg.gain * max(1.0, cfg.gain * (vmax + f.eps) / cfg.speed)
+
+    def route_time_bound(self, cell: int) -> float:
+        """Upper bound (s) on the time from any state of ``cell`` to the goal, blending
+        windows included."""
+        total = 0.0
+        c = cell
+        while c >= 0:
+            total += self.exit_time_bound(c) + (self.config.blend_time if self.config.blend
+                                                else 0.0)
+            c = int(self.plan.successor[c])
+        return total
+
+
+def _exit_geometry(plan: Plan, cell: int, cfg: ControlConfig, tol: Tolerance):
+    """(A5, b5, exit_row, a, beta, EA, Eb, e, r_E) of a cell with a successor."""
+    g = plan.graph
+    cs = g.cspace
+    C = cs.cells[cell]
+    sl = cs.slices[C.slice]
+    L = cfg.theta_scale
+    A5 = np.vstack([_lift(C.A), [[0, 0, -1, 0, 0], [0, 0, 1, 0, 0]]]).astype(float)
+    b5 = np.concatenate([C.b, [-L * sl.lo, L * sl.hi]])
+    succ = int(plan.successor[cell])
+    edge = g.edges[int(plan.successor_edge[cell])]
+    reg = edge.region
+    if edge.kind == "lateral":
+        sign = 1.0 if cell == edge.u else -1.0
+        a = _lift(sign * reg.normal)[0]
+        beta = sign * reg.offset
+        dev = np.abs(A5 @ a - 1.0) + np.abs(b5 - beta) / max(1.0, abs(beta))
+        row = int(np.argmin(dev))
+        if not (np.max(np.abs(A5[row] - a)) <= tol.match * 10
+                and abs(b5[row] - beta) <= tol.feas * 10):
+            raise GeometryError(f"cell {cell}: exit hyperplane of edge {edge.index} is not a "
+                                "facet of the cell")
+        EA = np.vstack([_lift(reg.A), A5[-2:]])
+        Eb = np.concatenate([reg.b, b5[-2:]])
+        c4 = reg.center[[0, 1, 3, 4]]
+        e = np.array([c4[0], c4[1], L * sl.mid, c4[2], c4[3]])
+        r_E = min(float(reg.radius), L * sl.half)
+    else:
+        q = len(cs.slices)
+        up = cs.cells[succ].slice == (C.slice + 1) % q
+        row = len(b5) - 1 if up else len(b5) - 2
+        th_b = sl.hi if up else sl.lo
+        a = A5[row].copy()
+        beta = float(b5[row])
+        EA = _lift(reg.A)
+        Eb = np.asarray(reg.b, float)
+        c4 = reg.center[[0, 1, 3, 4]]
+        e = np.array([c4[0], c4[1], L * th_b, c4[2], c4[3]])
+        r_E = float(reg.radius)
+    if r_E <= tol.min_radius:
+        raise GeometryError(f"cell {cell}: exit region of edge {edge.index} is too thin")
+    if np.any(A5 @ e > b5 + tol.feas) or np.any(EA @ e > Eb + tol.feas):
+        raise GeometryError(f"cell {cell}: exit centre of edge {edge.index} not in the region")
+    return A5, b5, row, a, float(beta), EA, Eb, e, r_E, succ, edge
+
+
+def build_feedback(plan: Plan, config: ControlConfig, *, tol: Tolerance | None = None
+                   ) -> FeedbackPlan:
+    """Precompute the field of every cell in the goal's component.
+
+    Parameters
+    ----------
+    plan : Plan
+    config : ControlConfig
+    tol : Tolerance, optional
+        Defaults to the C-space's.
+
+    Returns
+    -------
+    FeedbackPlan
+    """
+    cs = plan.graph.cspace
+    tol = tol or cs.tol
+    L = config.theta_scale
+    fields: list[CellField | None] = []
+    goal = plan.goal.as_array()
+    for C in cs.cells:
+        i = C.index
+        sl = cs.slices[C.slice]
+        if not np.isfinite(plan.cost_to_go[i]):
+            fields.append(None)
+            continue
+        if plan.successor[i] < 0:  # a goal cell
+            A5 = np.vstack([_lift(C.A), [[0, 0, -1, 0, 0], [0, 0, 1, 0, 0]]]).astype(float)
+            b5 = np.concatenate([C.b, [-L * sl.lo, L * sl.hi]])
+            th = sl.mid + math.remainder(goal[THETA] - sl.mid, TWO_PI)
+            g = np.array([goal[0], goal[1], L * th, goal[3], goal[4]])
+            fields.append(CellField(
+                cell=i, kind="goal", successor=-1, edge=-1, edge_kind="",
+                A=readonly(A5), b=readonly(b5), exit_row=-1, a=readonly(np.zeros(5)),
+                beta=0.0, EA=readonly(np.zeros((0, 5))), Eb=readonly(np.zeros(0)),
+                e=readonly(g), r_exit=0.0, rho=0.0, eps=0.0, lo=sl.lo, hi=sl.hi))
+            continue
+        A5, b5, row, a, beta, EA, Eb, e, r_E, succ, edge = _exit_geometry(plan, i, config, tol)
+        others = np.ones(len(b5), bool)
+        others[row] = False
+        dots = A5[others] @ a
+        dist = b5[others] - A5[others] @ e
+        use = np.abs(dots) > tol.match
+        if not np.any(use):  # pragma: no cover - a bounded cell has an opposite facet
+            raise GeometryError(f"cell {i}: no facet bounds ε")
+        if np.any(dist[use] <= 0):
+            raise GeometryError(f"cell {i}: exit centre lies on another facet")
+        eps_max = float(np.min(dist[use] / np.abs(dots[use])))
+        fields.append(CellField(
+            cell=i, kind="exit", successor=succ, edge=edge.index, edge_kind=edge.kind,
+            A=readonly(A5), b=readonly(b5), exit_row=row, a=readonly(a), beta=beta,
+            EA=readonly(EA), Eb=readonly(Eb), e=readonly(e), r_exit=r_E,
+            rho=config.rho_fraction * r_E, eps=config.eps_fraction * eps_max,
+            lo=sl.lo, hi=sl.hi))
+    n = sum(f is not None for f in fields)
+    log.info("feedback plan: fields for %d of %d cells", n, len(fields))
+    return FeedbackPlan(plan=plan, config=config, fields=tuple(fields), tol=tol)

@@ -1,0 +1,332 @@
+"""Hybrid simulation of the abstraction ``ẋ_A = u_A`` under a :class:`FeedbackPlan`.
+
+The discrete state is the active cell; the continuous state is z (scaled local coordinates,
+see :mod:`corral.control.feedback`). Inside a cell the field is smooth, so the flow is
+integrated with classical RK4 steps of at most ``max_step``; a step that ends beyond the exit
+hyperplane is cut back to the crossing by Brent's method on ``a·z(τ) − β`` (each evaluation is
+one RK4 step of length τ from the step's start), the crossing point is put exactly on the
+hyperplane and checked to lie in the exit region, and the successor becomes active (its field
+points into it there, so there is no chattering). A step that would leave through any other
+facet is halved; if that does not help, the controller is broken and :class:`ControlError` is
+raised. Tunnelling across a thin cell cannot happen: only the active cell's exit hyperplane
+ends a step, and the next cell is integrated from the crossing point.
+
+θ is integrated in the active cell's local range; the reported θ is continuous
+(``θ_loc + 2π n`` with n updated at every transition).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq
+
+from ..control.blend import Blend, blend_window, entry_row
+from ..control.feedback import THETA, TWO_PI, CellField, FeedbackPlan
+from ..errors import ControlError
+
+__all__ = ["Transition", "Run", "simulate"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+_HALVINGS = 30  # step halvings before a non-exit facet crossing is declared a controller bug
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One cell transition.
+
+    Attributes
+    ----------
+    t : float
+        Time, s.
+    from_cell, to_cell : int
+    state : tuple of float
+        Physical state ``(x, y, θ, w, h)`` at the crossing.
+    jump : float
+        ``|u(t⁺) − u(t⁻)|`` of the applied velocity, scaled metric (m/s).
+    jump_unblended : float
+        The jump the successor's own field would have given (= ``jump`` without blending).
+    """
+
+    t: float
+    from_cell: int
+    to_cell: int
+    state: tuple[float, ...]
+    jump: float
+    jump_unblended: float
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A simulated run, sampled every ``sample_dt`` and twice at every transition (the
+    crossing state with the old cell, then with the new one).
+
+    Attributes
+    ----------
+    t : (n,) ndarray, s
+    states : (n, 5) ndarray
+        ``(x, y, θ, w, h)``, θ continuous (rad).
+    cells : (n,) int ndarray
+        Active cell at each sample.
+    velocities : (n, 5) ndarray
+        Applied ``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (m/s, rad/s) at each sample.
+    transitions : tuple of Transition
+    reached_goal : bool
+    stop_reason : {"goal", "max_time", "max_transitions"}
+    blend : bool
+    steps : int
+        RK4 steps taken.
+    final_distance : float
+        Scaled distance to the goal at the end (m; inf when not in a goal cell).
+    wall_seconds : float
+    """
+
+    t: FloatArray
+    states: FloatArray
+    cells: NDArray[np.intp]
+    velocities: FloatArray
+    transitions: tuple[Transition, ...]
+    reached_goal: bool
+    stop_reason: str
+    blend: bool
+    steps: int
+    final_distance: float
+    wall_seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+
+    @property
+    def cells_visited(self) -> tuple[int, ...]:
+        """Active cells in order, consecutive repeats removed."""
+        c = self.cells
+        if len(c) == 0:
+            return ()
+        keep = np.r_[True, c[1:] != c[:-1]]
+        return tuple(int(x) for x in c[keep])
+
+    @property
+    def max_velocity_jump(self) -> float:
+        """Largest ``|u(t⁺) − u(t⁻)|`` over the transitions (scaled m/s; 0 without any)."""
+        return max((tr.jump for tr in self.transitions), default=0.0)
+
+    @property
+    def max_unblended_jump(self) -> float:
+        return max((tr.jump_unblended for tr in self.transitions), default=0.0)
+
+
+class _Fields:
+    """Fast single-point evaluation of a cell's applied field (scaled m/s)."""
+
+    def __init__(self, fp: FeedbackPlan):
+        cfg = fp.config
+        self.gain = cfg.gain
+        self.speed = cfg.speed
+        self.norm = cfg.limit == "norm"
+
+    def u(self, f: CellField, z: FloatArray) -> FloatArray:
+        if f.kind == "goal":
+            V = f.e - z
+        else:
+            D = z - f.e
+            t = D - float(D @ f.a) * f.a
+            s = math.sqrt(float(t @ t)) / f.rho
+            sig = math.cos(math.pi * s) if s < 1.0 else -1.0
+            V = f.eps * sig * f.a - D
+        U = self.gain * V
+        n = math.sqrt(float(U @ U)) if self.norm else float(np.max(np.abs(U)))
+        if n > self.speed:
+            U = U * (self.speed / n)
+        return U
+
+
+def _rk4(F, t: float, z: FloatArray, h: float) -> FloatArray:
+    k1 = F(t, z)
+    k2 = F(t + h / 2, z + h / 2 * k1)
+    k3 = F(t + h / 2, z + h / 2 * k2)
+    k4 = F(t + h, z + h * k3)
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _gap(tau: float, F, t: float, z: FloatArray, a: FloatArray, beta: float) -> float:
+    """Signed distance past the exit hyperplane after an RK4 step of length tau (m)."""
+    return float(a @ _rk4(F, t, z, tau)) - beta
+
+
+def simulate(
+    fp: FeedbackPlan,
+    state: ArrayLike,
+    *,
+    cell: int | None = None,
+    blend: bool | None = None,
+    max_time: float | None = None,
+    max_transitions: int | None = None,
+) -> Run:
+    """Simulate ``ẋ_A = u_A`` from ``state`` until the goal (within ``goal_tolerance``).
+
+    Parameters
+    ----------
+    fp : FeedbackPlan
+    state : (5,) array_like
+        Physical start ``(x, y, θ, w, h)``.
+    cell : int, optional
+        Start cell (default: ``fp.cell_of(state)``; it must contain the state).
+    blend : bool, optional
+        Override ``fp.config.blend``.
+    max_time : float, optional
+        s; default: ``fp.route_time_bound(cell)``, a proved bound (plus one sample period).
+    max_transitions : int, optional
+        Stop right after this many transitions.
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    ControlError
+        When the state is outside the goal's component, or (a bug) the trajectory leaves a cell
+        other than through its exit region.
+    """
+    t_wall = time.perf_counter()
+    cfg = fp.config
+    tol = fp.tol
+    blend = cfg.blend if blend is None else blend
+    L = cfg.theta_scale
+    s0 = np.asarray(state, float)
+    c = fp.cell_of(s0) if cell is None else int(cell)
+    if c < 0 or fp.fields[c] is None:
+        raise ControlError(f"start {s0.tolist()} is in no cell of the goal's component")
+    f = fp.fields[c]
+    z = fp.to_z(c, s0)[0]
+    if np.any(f.A @ z > f.b + tol.feas):
+        raise ControlError(f"start {s0.tolist()} is not in cell {c}")
+    turns = round((s0[THETA] - z[THETA] / L) / TWO_PI)
+    if max_time is None:
+        max_time = fp.route_time_bound(c) + cfg.sample_dt
+    ev = _Fields(fp)
+    xtol = tol.feas / cfg.speed_bound  # s: the time to move by tol.feas
+    ts: list[float] = []
+    zs: list[FloatArray] = []
+    cl: list[int] = []
+    us: list[FloatArray] = []
+    trans: list[Transition] = []
+
+    def record(t: float, zz: FloatArray, cc: int, u: FloatArray) -> None:
+        p = zz.copy()
+        p[THETA] = zz[THETA] / L + TWO_PI * turns
+        v = u.copy()
+        v[THETA] /= L
+        ts.append(t)
+        zs.append(p)
+        cl.append(cc)
+        us.append(v)
+
+    bl: Blend | None = None
+
+    def make_F(f: CellField, bl: Blend | None):
+        if bl is None:
+            return lambda tt, zz: ev.u(f, zz)
+        return lambda tt, zz: bl.apply(tt, ev.u(f, zz))
+
+    F = make_F(f, bl)
+    t = 0.0
+    record(t, z, c, F(t, z))
+    next_sample = cfg.sample_dt
+    steps = 0
+    reason = "max_time"
+    reached = False
+
+    def at_goal(f: CellField, z: FloatArray) -> bool:
+        return f.kind == "goal" and float(np.linalg.norm(z - f.e)) <= cfg.goal_tolerance
+
+    if at_goal(f, z):
+        reached, reason = True, "goal"
+    while not reached and t < max_time:
+        while next_sample <= t:
+            next_sample += cfg.sample_dt
+        h = min(cfg.max_step, next_sample - t, max_time - t)
+        h_try = h
+        for _ in range(_HALVINGS + 1):
+            z1 = _rk4(F, t, z, h_try)
+            steps += 1
+            crossed = f.kind == "exit" and float(f.a @ z1) > f.beta
+            if crossed:
+                break
+            if np.all(f.A[f.nonexit] @ z1 <= f.b[f.nonexit] + tol.feas):
+                break
+            h_try /= 2
+        else:
+            raise ControlError(f"cell {c}: the trajectory leaves through a non-exit facet at "
+                               f"t = {t:.6g} s (controller bug)")
+        if not crossed:
+            on_grid = h_try == h and h == next_sample - t
+            t = next_sample if on_grid else t + h_try
+            z = z1
+            if on_grid:
+                record(t, z, c, F(t, z))
+                next_sample += cfg.sample_dt
+            if at_goal(f, z):
+                if ts[-1] != t:
+                    record(t, z, c, F(t, z))
+                reached, reason = True, "goal"
+            continue
+        # ---- a crossing of the exit hyperplane inside (t, t + h_try]
+        g0 = float(f.a @ z) - f.beta
+        if g0 < 0:
+            tau = brentq(_gap, 0.0, h_try, args=(F, t, z, f.a, f.beta), xtol=xtol)
+            steps += 1
+            z_c = _rk4(F, t, z, tau)
+        else:
+            tau, z_c = 0.0, z.copy()
+        z_c = z_c - (float(f.a @ z_c) - f.beta) * f.a
+        t_c = t + tau
+        if np.any(f.A[f.nonexit] @ z_c > f.b[f.nonexit] + tol.feas):
+            raise ControlError(f"cell {c}: crossing at t = {t_c:.6g} s is outside the cell")
+        if np.any(f.EA @ z_c > f.Eb + tol.feas):
+            raise ControlError(f"cell {c}: exit at t = {t_c:.6g} s is outside the exit region "
+                               "(controller bug)")
+        u_minus = F(t_c, z_c)
+        record(t_c, z_c, c, u_minus)
+        c_new = f.successor
+        f_new = fp.fields[c_new]
+        assert f_new is not None
+        th_phys = z_c[THETA] / L + TWO_PI * turns
+        z_new = z_c.copy()
+        z_new[THETA] = L * (f_new.mid + math.remainder(th_phys - f_new.mid, TWO_PI))
+        turns = round((th_phys - z_new[THETA] / L) / TWO_PI)
+        if np.any(f_new.A @ z_new > f_new.b + tol.feas):
+            raise ControlError(f"cell {c} -> {c_new}: crossing at t = {t_c:.6g} s is not in the "
+                               "successor")
+        u_own = ev.u(f_new, z_new)
+        bl = None
+        if blend:
+            bl = blend_window(f_new, z_new, u_minus, t_c, entry_row(f_new, f.a),
+                              blend_time=cfg.blend_time, speed_bound=cfg.speed_bound)
+        F = make_F(f_new, bl)
+        u_plus = F(t_c, z_new)
+        trans.append(Transition(
+            t=t_c, from_cell=c, to_cell=c_new, state=tuple(float(x) for x in zs[-1]),
+            jump=float(np.linalg.norm(u_plus - u_minus)),
+            jump_unblended=float(np.linalg.norm(u_own - u_minus))))
+        c, f, z, t = c_new, f_new, z_new, t_c
+        record(t, z, c, u_plus)
+        log.debug("t = %.4f s: cell %d -> %d", t_c, trans[-1].from_cell, c)
+        if at_goal(f, z):
+            reached, reason = True, "goal"
+        if max_transitions is not None and len(trans) >= max_transitions:
+            reason = "max_transitions"
+            break
+    final = float(np.linalg.norm(z - f.e)) if f.kind == "goal" else math.inf
+    return Run(t=np.asarray(ts), states=np.asarray(zs), cells=np.asarray(cl, np.intp),
+               velocities=np.asarray(us), transitions=tuple(trans), reached_goal=reached,
+               stop_reason=reason, blend=blend, steps=steps, final_distance=final,
+               wall_seconds=time.perf_counter() - t_wall)
