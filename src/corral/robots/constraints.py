@@ -1,0 +1,223 @@
+"""Shape constraints a robot group puts on the abstraction (METHOD.md sections 1 and 7).
+
+The planner may choose any shape ``s = (w, h)`` allowed by the abstraction's rows
+``H_s s ≤ K_s`` (the polygon ``S``), so the group must fit in *every* shape of ``S``:
+
+- grid (``formation``, ``navigation``): the x-pitch of the grid is ``λ_x (w − 2r)/(n_c − 1)``,
+  so spacing ``d_min`` needs ``w ≥ 2r + (n_c − 1) d_min / λ_x`` (likewise ``h``; with
+  ``λ = 1`` this is METHOD.md's ``w ≥ (n_c − 1)·d_min + 2r``), hence also
+  ``w + h ≥ 4r + ((n_c − 1)/λ_x + (n_r − 1)/λ_y) d_min``. These rows are exact (necessary and
+  sufficient for the grid).
+- coverage (``voronoi``): the inner box ``(w − 2r)(h − 2r)`` must hold N robots at spacing
+  ``d_min``. Bound used: the hexagonal packing area ``(w − 2r)(h − 2r) ≥ (√3/2)·N·d_min²``
+  (a regular hexagon of area ``(√3/2) d²`` per robot; a centroidal Voronoi configuration is
+  asymptotically hexagonal, Fejes Tóth/Gersho). It is an area rule, not a packing proof: near
+  the walls the true capacity differs by ``O(perimeter / d_min)`` robots (Groemer's inequality
+  ``N ≤ 2A/(√3 d²) + P/(2d) + 1`` is the necessary version). Since ``(w − 2r)(h − 2r)`` is
+  quasi-concave, its minimum over ``S`` is at a vertex of ``S``. The linear rows implied are
+  ``w + h ≥ 4r + 2√A_req`` (AM-GM) and, given the largest allowed ``h`` (``w``),
+  ``w ≥ 2r + A_req/(h_max − 2r)`` (``h`` likewise); they are necessary, not sufficient.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..scenario import Abstraction, Group
+from ..tolerance import DEFAULT_TOL, Tolerance
+from .controllers import CONTROLLERS, default_spread, grid_shape
+from .frame import RobotError
+
+__all__ = [
+    "ShapeRequirement",
+    "grid_requirement",
+    "coverage_requirement",
+    "group_requirement",
+    "choose_grid",
+    "check_group_fits",
+]
+
+FloatArray = NDArray[np.float64]
+_HEX = math.sqrt(3.0) / 2.0
+
+
+@dataclass(frozen=True)
+class ShapeRequirement:
+    """Lower bounds a group puts on the shape ``(w, h)``, m (m² for the area).
+
+    Attributes
+    ----------
+    controller : str
+    robots : int
+    radius, d_min : float
+        m.
+    grid : (int, int) or None
+        ``(n_c, n_r)`` for the grid controllers.
+    width_min, height_min, w_plus_h_min : float
+        Linear rows ``w ≥ width_min``, ``h ≥ height_min``, ``w + h ≥ w_plus_h_min``.
+    inner_area_min : float
+        ``(w − 2r)(h − 2r) ≥ inner_area_min`` (coverage only; 0 for grids).
+    """
+
+    controller: str
+    robots: int
+    radius: float
+    d_min: float
+    grid: tuple[int, int] | None
+    width_min: float
+    height_min: float
+    w_plus_h_min: float
+    inner_area_min: float = 0.0
+
+    def rows(self) -> tuple[FloatArray, FloatArray]:
+        """The linear rows as ``H s ≤ K`` over ``s = (w, h)`` (unit normals), like
+        :meth:`corral.scenario.Abstraction.shape_rows`."""
+        r2 = 1.0 / math.sqrt(2.0)
+        H = np.array([[-1.0, 0.0], [0.0, -1.0], [-r2, -r2]])
+        K = np.array([-self.width_min, -self.height_min, -self.w_plus_h_min * r2])
+        return H, K
+
+    def violations(self, w: float, h: float, *, tol: Tolerance = DEFAULT_TOL) -> list[str]:
+        """What the shape ``(w, h)`` (m) violates, in words; empty when it fits."""
+        out = []
+        if w < self.width_min - tol.feas:
+            out.append(f"width {w:.4g} < {self.width_min:.4g}")
+        if h < self.height_min - tol.feas:
+            out.append(f"height {h:.4g} < {self.height_min:.4g}")
+        if w + h < self.w_plus_h_min - tol.feas:
+            out.append(f"w + h {w + h:.4g} < {self.w_plus_h_min:.4g}")
+        area = max(w - 2 * self.radius, 0.0) * max(h - 2 * self.radius, 0.0)
+        if self.inner_area_min > 0 and area < self.inner_area_min - tol.feas * (w + h):
+            out.append(f"inner area {area:.4g} m² < {self.inner_area_min:.4g} m² "
+                       f"(hexagonal packing of {self.robots} robots at spacing {self.d_min:g})")
+        return out
+
+
+def grid_requirement(n: int, radius: float, d_min: float, grid: tuple[int, int] | None = None,
+                     spread: float | tuple[float, float] = 1.0,
+                     controller: str = "formation") -> ShapeRequirement:
+    """Rows for an ``n_c × n_r`` grid of ``n`` robots of radius ``radius`` at spacing ``d_min``
+    (m): ``w ≥ 2r + (n_c − 1) d_min / λ_x``, likewise ``h``, and their sum."""
+    _check(n, radius, d_min)
+    nc, nr = grid if grid is not None else grid_shape(n)
+    lx, ly = np.broadcast_to(np.asarray(spread, dtype=float), (2,))
+    wmin = 2 * radius + (nc - 1) * d_min / lx
+    hmin = 2 * radius + (nr - 1) * d_min / ly
+    return ShapeRequirement(controller, n, radius, d_min, (nc, nr), float(wmin), float(hmin),
+                            float(wmin + hmin))
+
+
+def coverage_requirement(n: int, radius: float, d_min: float,
+                         abstraction: Abstraction | None = None) -> ShapeRequirement:
+    """Rows for Voronoi coverage: inner area ``≥ (√3/2) n d_min²`` and the linear rows it
+    implies (with the abstraction's largest ``w``, ``h`` when given; see the module notes)."""
+    _check(n, radius, d_min)
+    area = _HEX * n * d_min**2 if n > 1 else 0.0
+    wmin = hmin = 2 * radius
+    if abstraction is not None and area > 0:
+        hmax, wmax = abstraction.height[1], abstraction.width[1]
+        if wmax > 2 * radius and hmax > 2 * radius:
+            wmin = 2 * radius + area / (hmax - 2 * radius)
+            hmin = 2 * radius + area / (wmax - 2 * radius)
+        else:
+            wmin, hmin = max(wmin, wmax), max(hmin, hmax)
+    return ShapeRequirement("voronoi", n, radius, d_min, None, float(wmin), float(hmin),
+                            float(max(4 * radius + 2 * math.sqrt(area), wmin + hmin)),
+                            float(area))
+
+
+def group_requirement(group: Group, controller: str | None = None, d_min: float | None = None,
+                      *, abstraction: Abstraction | None = None,
+                      grid: tuple[int, int] | None = None,
+                      spread: float | tuple[float, float] | None = None) -> ShapeRequirement:
+    """The :class:`ShapeRequirement` of ``group`` under ``controller`` (default
+    ``group.controller``); ``d_min`` defaults to ``2 r`` (touching discs)."""
+    ctrl = controller if controller is not None else group.controller
+    if ctrl not in CONTROLLERS:
+        raise RobotError(f"unknown controller {ctrl!r}")
+    d = 2 * group.radius if d_min is None else float(d_min)
+    if ctrl == "voronoi":
+        return coverage_requirement(group.robots, group.radius, d, abstraction)
+    if grid is None:
+        grid = (choose_grid(group.robots, abstraction, group.radius, d, ctrl, spread)
+                if abstraction is not None else grid_shape(group.robots))
+    lam = default_spread(ctrl, grid) if spread is None else spread
+    return grid_requirement(group.robots, group.radius, d, grid, lam, ctrl)
+
+
+def choose_grid(n: int, abstraction: Abstraction | None, radius: float, d_min: float,
+                controller: str = "formation",
+                spread: float | tuple[float, float] | None = None) -> tuple[int, int]:
+    """The grid ``(n_c, n_r)`` with ``n_c n_r ≥ n`` that fits every shape of the abstraction
+    with the most room (largest worst-case slack of the width and height rows over the
+    vertices of ``S``); without an abstraction, :func:`grid_shape`.
+
+    All ``n_c = 1..n`` (with ``n_r = ceil(n / n_c)``) are scored at once with NumPy.
+    """
+    if abstraction is None or len(abstraction.shape_vertices) == 0:
+        return grid_shape(n)
+    nc = np.arange(1, n + 1)
+    nr = -(-n // nc)
+    V = np.asarray(abstraction.shape_vertices)
+    if spread is None:
+        lx = np.where(nc > 1, (nc - 1) / nc, 1.0) if controller == "navigation" else 1.0
+        ly = np.where(nr > 1, (nr - 1) / nr, 1.0) if controller == "navigation" else 1.0
+    else:
+        lx, ly = np.broadcast_to(np.asarray(spread, dtype=float), (2,))
+    wreq = 2 * radius + (nc - 1) * d_min / lx
+    hreq = 2 * radius + (nr - 1) * d_min / ly
+    slack = np.minimum(V[:, 0].min() - wreq, V[:, 1].min() - hreq)
+    best = int(np.argmax(slack))
+    return int(nc[best]), int(nr[best])
+
+
+def check_group_fits(abstraction: Abstraction, group: Group, controller: str | None = None,
+                     d_min: float | None = None, *, grid: tuple[int, int] | None = None,
+                     spread: float | tuple[float, float] | None = None,
+                     tol: Tolerance = DEFAULT_TOL) -> list[str]:
+    """Problems, in words, with putting ``group`` in every shape the abstraction allows.
+
+    Checks every vertex of the shape polygon ``S`` against :func:`group_requirement` (linear
+    rows: their minimum over ``S`` is at a vertex; the coverage area is quasi-concave, so also),
+    and that ``d_min ≥ 2r``. An empty list means the group fits every allowed shape. The CLI
+    decides whether a problem is a warning or an error.
+
+    Parameters
+    ----------
+    abstraction : Abstraction
+    group : Group
+    controller : str, optional
+        Default ``group.controller``.
+    d_min : float, optional
+        Required centre-to-centre spacing, m; default ``2 r``.
+    grid, spread : optional
+        As in :func:`~corral.robots.simulate.simulate_group`.
+    tol : Tolerance
+    """
+    ctrl = controller if controller is not None else group.controller
+    d = 2 * group.radius if d_min is None else float(d_min)
+    problems: list[str] = []
+    if d < 2 * group.radius - tol.feas:
+        problems.append(f"d_min {d:g} is below 2 × radius {2 * group.radius:g}: discs may "
+                        "overlap")
+    V = np.asarray(abstraction.shape_vertices)
+    if len(V) == 0:
+        return [*problems, "the abstraction allows no shape"]
+    req = group_requirement(group, ctrl, d, abstraction=abstraction, grid=grid, spread=spread)
+    what = (f"{ctrl} of {group.robots} robots (radius {group.radius:g}, spacing {d:g}"
+            + (f", grid {req.grid[0]} x {req.grid[1]}" if req.grid else "") + ")")
+    for w, h in V:
+        v = req.violations(float(w), float(h), tol=tol)
+        if v:
+            problems.append(f"{what} does not fit the allowed shape (w={w:.4g}, h={h:.4g}): "
+                            + "; ".join(v))
+    return problems
+
+
+def _check(n: int, radius: float, d_min: float) -> None:
+    if n < 1 or not radius > 0 or not d_min >= 0:
+        raise RobotError(f"need robots >= 1, radius > 0, d_min >= 0; got {n}, {radius}, {d_min}")

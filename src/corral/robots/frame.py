@@ -1,0 +1,224 @@
+"""The abstraction's moving, stretching frame and the composition of robot motion with it.
+
+A robot ``j`` has local coordinates ``ℓ_j`` in the abstraction's body frame (origin at the
+rectangle's centre ``c``, axes rotated by ``θ``) and world position (METHOD.md section 7)
+
+    p_j = c + R(θ) ℓ_j,
+    ṗ_j = ċ + θ̇ J R(θ) ℓ_j + R(θ) ℓ̇_j,        J = [[0, -1], [1, 0]].
+
+The middle term is the frame's rotation (the paper's eq. 2 omits it). Robots are also described
+by *normalised* coordinates ``ζ = ℓ / A`` with ``A = (w/2 − r, h/2 − r)`` the half-extents of the
+inner box: a disc of radius ``r`` lies in the true rectangle iff ``|ζ_x| ≤ 1`` and ``|ζ_y| ≤ 1``.
+
+Arrays of states are ``(n, 5)`` = ``(x, y, θ, w, h)``: m, m, rad, m, m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import CorralError
+from ..geometry.hpoly import readonly
+
+__all__ = [
+    "AbstractionTrajectory",
+    "RobotError",
+    "rotation",
+    "world_positions",
+    "to_local",
+    "world_velocity",
+    "inner_half_extents",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class RobotError(CorralError, ValueError):
+    """Bad input to the robot layer (trajectory arrays, group, controller parameters)."""
+
+
+def rotation(theta: ArrayLike) -> FloatArray:
+    """Rotation matrices ``R(θ)``, shape ``(..., 2, 2)`` for θ of shape ``(...)`` (rad)."""
+    th = np.asarray(theta, dtype=float)
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def world_positions(states: ArrayLike, local: ArrayLike) -> FloatArray:
+    """``p = c + R(θ) ℓ``.
+
+    Parameters
+    ----------
+    states : (n, 5) array_like
+        Abstraction states, world frame.
+    local : (n, N, 2) array_like
+        Local coordinates ℓ, body frame, m.
+
+    Returns
+    -------
+    (n, N, 2) ndarray, world frame, m.
+    """
+    S = np.asarray(states, dtype=float)
+    L = np.asarray(local, dtype=float)
+    R = rotation(S[:, 2])  # (n, 2, 2)
+    return S[:, None, 0:2] + np.einsum("nij,nkj->nki", R, L)
+
+
+def to_local(states: ArrayLike, positions: ArrayLike) -> FloatArray:
+    """``ℓ = R(θ)ᵀ (p − c)``; shapes as in :func:`world_positions`."""
+    S = np.asarray(states, dtype=float)
+    P = np.asarray(positions, dtype=float)
+    R = rotation(S[:, 2])
+    return np.einsum("nji,nkj->nki", R, P - S[:, None, 0:2])
+
+
+def world_velocity(states: ArrayLike, rates: ArrayLike, local: ArrayLike, local_dot: ArrayLike,
+                   *, frame_motion: bool = True) -> FloatArray:
+    """The world-frame robot velocity ``ṗ = ċ + θ̇ J R(θ) ℓ + R(θ) ℓ̇`` (METHOD.md section 7).
+
+    Parameters
+    ----------
+    states : (n, 5) array_like
+        Abstraction states.
+    rates : (n, 5) array_like
+        Their time derivatives ``(ẋ, ẏ, θ̇, ẇ, ḣ)``: m/s, m/s, rad/s, m/s, m/s.
+    local, local_dot : (n, N, 2) array_like
+        ``ℓ`` (m) and ``ℓ̇`` (m/s), body frame.
+    frame_motion : bool
+        Include the frame-rotation term ``θ̇ J R ℓ``. ``False`` reproduces the paper's eq. (2),
+        with which robots drift relative to a turning rectangle (kept for the tests that show
+        this).
+
+    Returns
+    -------
+    (n, N, 2) ndarray, world frame, m/s.
+    """
+    S = np.asarray(states, dtype=float)
+    V = np.asarray(rates, dtype=float)
+    L = np.asarray(local, dtype=float)
+    Ld = np.asarray(local_dot, dtype=float)
+    R = rotation(S[:, 2])
+    out = V[:, None, 0:2] + np.einsum("nij,nkj->nki", R, Ld)
+    if frame_motion:
+        RL = np.einsum("nij,nkj->nki", R, L)
+        JRL = np.stack([-RL[..., 1], RL[..., 0]], axis=-1)
+        out = out + V[:, None, 2:3] * JRL
+    return out
+
+
+def inner_half_extents(states: ArrayLike, radius: float) -> FloatArray:
+    """Half-extents ``A = (w/2 − r, h/2 − r)`` of the box robot centres must stay in, m.
+
+    Parameters
+    ----------
+    states : (n, 5) array_like
+    radius : float
+        Robot radius r, m.
+
+    Returns
+    -------
+    (n, 2) ndarray (may be ≤ 0 when the rectangle is too small for a robot).
+    """
+    S = np.asarray(states, dtype=float)
+    return S[..., 3:5] / 2.0 - radius
+
+
+@dataclass(frozen=True, eq=False)
+class AbstractionTrajectory:
+    """A sampled abstraction trajectory, θ unwrapped, with its rates.
+
+    Between samples the state is interpolated linearly (so the rates are piecewise constant);
+    this is how the robot simulation moves the frame between samples.
+
+    Attributes
+    ----------
+    t : (n,) ndarray
+        Strictly increasing sample times, s.
+    states : (n, 5) ndarray
+        ``(x, y, θ, w, h)`` with θ unwrapped (rad).
+    sample_rates : (n, 5) ndarray
+        Rates at the samples: given, or second-order finite differences (``numpy.gradient``).
+    """
+
+    t: FloatArray
+    states: FloatArray
+    sample_rates: FloatArray
+
+    @classmethod
+    def from_arrays(cls, t: ArrayLike, states: ArrayLike,
+                    rates: ArrayLike | None = None) -> AbstractionTrajectory:
+        """Validate and wrap trajectory arrays.
+
+        Parameters
+        ----------
+        t : (n,) array_like
+            Times, s, strictly increasing, n ≥ 2.
+        states : (n, 5) array_like
+            ``(x, y, θ, w, h)``; θ in rad (unwrapped here).
+        rates : (n, 5) array_like, optional
+            ``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at the samples (e.g. the controller's ``u_A``); by default
+            finite differences of ``states``.
+
+        Raises
+        ------
+        RobotError
+            Wrong shapes, non-finite values, times not increasing, non-positive w or h.
+        """
+        T = np.asarray(t, dtype=float)
+        S = np.array(states, dtype=float)
+        if T.ndim != 1 or T.size < 2:
+            raise RobotError(f"t must be 1-D with at least 2 samples, got shape {T.shape}")
+        if S.shape != (T.size, 5):
+            raise RobotError(f"states must have shape ({T.size}, 5), got {S.shape}")
+        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(S))):
+            raise RobotError("t and states must be finite")
+        if np.any(np.diff(T) <= 0):
+            raise RobotError("t must be strictly increasing")
+        if np.any(S[:, 3:5] <= 0):
+            raise RobotError("width and height must be positive")
+        S[:, 2] = np.unwrap(S[:, 2])
+        if rates is None:
+            V = np.gradient(S, T, axis=0)
+        else:
+            V = np.asarray(rates, dtype=float)
+            if V.shape != S.shape or not np.all(np.isfinite(V)):
+                raise RobotError(f"rates must be finite with shape {S.shape}, got {V.shape}")
+        return cls(readonly(T), readonly(S), readonly(V))
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    @cached_property
+    def interval_rates(self) -> FloatArray:
+        """``(n − 1, 5)`` constant rates of the linear interpolation on each interval."""
+        return readonly(np.diff(self.states, axis=0) / np.diff(self.t)[:, None])
+
+    def at(self, tq: ArrayLike) -> FloatArray:
+        """States at times ``tq`` (linear interpolation, clamped to the ends), ``(m, 5)``."""
+        q = np.atleast_1d(np.asarray(tq, dtype=float))
+        return np.stack([np.interp(q, self.t, self.states[:, i]) for i in range(5)], axis=-1)
+
+    def max_relative_rate(self, radius: float) -> float:
+        """Largest rate (1/s) at which the frame moves robots relative to their box.
+
+        ``max(|θ̇|, |ȧ|/a, |ḃ|/b)`` over the samples (``sample_rates``) and the intervals
+        (``interval_rates``, with the smaller half-extents of the two ends), where ``(a, b)``
+        are the inner half-extents. Translation does not move robots relative to the box.
+        ``inf`` when the inner box is empty somewhere.
+        """
+        A = inner_half_extents(self.states, radius)
+        if np.any(A <= 0):
+            return float("inf")
+        Ai = np.minimum(A[:-1], A[1:])
+
+        def rate(V: FloatArray, Ah: FloatArray) -> float:
+            V = np.asarray(V)
+            return float(np.max(np.maximum(np.abs(V[:, 2]),
+                                           np.max(np.abs(V[:, 3:5]) / 2.0 / Ah, axis=1))))
+
+        return max(rate(self.sample_rates, A), rate(self.interval_rates, Ai))

@@ -1,0 +1,193 @@
+"""``robots.csv``, the robots' summary fields and an independent containment verifier.
+
+``robots.csv`` has the header ``t,robot,x,y``: one row per sample time (those of the abstraction
+trajectory) and robot (0-based), world frame, m; numbers written with 17 significant digits so
+that they read back exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+
+from ..geometry.rect import rectangles
+from ..tolerance import DEFAULT_TOL, Tolerance
+from .simulate import GroupRun
+
+__all__ = [
+    "CSV_HEADER",
+    "RobotViolation",
+    "robots_rows",
+    "write_robots_csv",
+    "read_robots_csv",
+    "robots_summary",
+    "verify_robots",
+]
+
+FloatArray = NDArray[np.float64]
+CSV_HEADER = "t,robot,x,y"
+
+
+def robots_rows(run: GroupRun) -> FloatArray:
+    """``(n_t · N, 4)`` rows ``t, robot, x, y``, time-major."""
+    nt, n = run.positions.shape[:2]
+    tt = np.repeat(np.asarray(run.t), n)
+    jj = np.tile(np.arange(n, dtype=float), nt)
+    P = np.asarray(run.positions).reshape(-1, 2)
+    return np.column_stack([tt, jj, P])
+
+
+def write_robots_csv(path: str | Path, run: GroupRun) -> Path:
+    """Write ``robots.csv`` (header ``t,robot,x,y``) and return its path."""
+    path = Path(path)
+    np.savetxt(path, robots_rows(run), fmt=["%.17g", "%d", "%.17g", "%.17g"], delimiter=",",
+               header=CSV_HEADER, comments="")
+    return path
+
+
+def read_robots_csv(path: str | Path) -> FloatArray:
+    """Read ``robots.csv`` back as ``(m, 4)`` rows ``t, robot, x, y``.
+
+    Raises
+    ------
+    ValueError
+        When the header is not ``t,robot,x,y``.
+    """
+    path = Path(path)
+    with path.open() as f:
+        head = f.readline().strip()
+    if head != CSV_HEADER:
+        raise ValueError(f"{path}: expected header {CSV_HEADER!r}, got {head!r}")
+    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2).reshape(-1, 4)
+
+
+def robots_summary(run: GroupRun) -> dict[str, Any]:
+    """Summary fields for the run's JSON output: ``robots_inside``, ``min_robot_distance``
+    (centre-to-centre, m; ``None`` for one robot), ``max_robot_escape`` (m), plus the
+    controller, N, radius, gain (1/s) and ``time_scale_margin`` (``None`` when infinite)."""
+    return run.summary()
+
+
+@dataclass(frozen=True)
+class RobotViolation:
+    """One problem found by :func:`verify_robots`.
+
+    Attributes
+    ----------
+    kind : {"escape", "rows"}
+        A disc outside the rectangle, or malformed rows.
+    robot : int or None
+    t : float or None
+        Time of the worst sample, s.
+    amount : float
+        Worst penetration, m (escape); number of bad rows (rows).
+    message : str
+    """
+
+    kind: str
+    robot: int | None
+    t: float | None
+    amount: float
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _as_rows(rows: ArrayLike | Iterable[Mapping[str, Any]]) -> FloatArray:
+    if isinstance(rows, np.ndarray):
+        return np.asarray(rows, dtype=float).reshape(-1, 4)
+    rows = list(rows)  # type: ignore[arg-type]
+    if rows and isinstance(rows[0], Mapping):
+        return np.array([[float(r["t"]), float(r["robot"]), float(r["x"]), float(r["y"])]
+                         for r in rows], dtype=float).reshape(-1, 4)
+    return np.asarray(rows, dtype=float).reshape(-1, 4)
+
+
+def verify_robots(states_t: ArrayLike, states: ArrayLike,
+                  robots_csv_rows: ArrayLike | Iterable[Mapping[str, Any]], radius: float,
+                  tol: Tolerance = DEFAULT_TOL) -> list[RobotViolation]:
+    """Re-check from the outputs alone that every robot disc lies in the true rectangle.
+
+    Independent of the simulation's local-frame arithmetic: the rectangle at each row's time
+    is built as a polygon (linear interpolation of ``states``, θ unwrapped; exact at the sample
+    times) and GEOS decides whether the centre is inside and how far it is from the
+    rectangle's boundary. A disc is inside iff its centre is inside and at distance ≥ r from
+    the boundary.
+
+    Parameters
+    ----------
+    states_t : (n,) array_like
+        Abstraction sample times, s.
+    states : (n, 5) array_like
+        Abstraction states.
+    robots_csv_rows : (m, 4) array_like, or iterable of mappings with keys t, robot, x, y
+        E.g. :func:`read_robots_csv` or ``csv.DictReader`` rows.
+    radius : float
+        Robot radius, m.
+    tol : Tolerance
+        Penetrations up to ``tol.feas`` are accepted.
+
+    Returns
+    -------
+    list of RobotViolation
+        At most one ``escape`` per robot (its worst sample, with the count of bad samples),
+        plus ``rows`` problems (non-finite values, times outside the trajectory, a time with
+        a different set of robots than the first); empty when all is well.
+    """
+    T = np.asarray(states_t, dtype=float)
+    S = np.array(states, dtype=float)
+    S[:, 2] = np.unwrap(S[:, 2])
+    R = _as_rows(robots_csv_rows)
+    out: list[RobotViolation] = []
+    bad = ~np.all(np.isfinite(R), axis=1)
+    if np.any(bad):
+        out.append(RobotViolation("rows", None, None, float(bad.sum()),
+                                  f"{int(bad.sum())} rows with non-finite values"))
+    R = R[~bad]
+    if R.size == 0:
+        return [*out, RobotViolation("rows", None, None, 0.0, "no robot rows")]
+    outside_t = (R[:, 0] < T[0]) | (R[:, 0] > T[-1])
+    if np.any(outside_t):
+        out.append(RobotViolation("rows", None, None, float(outside_t.sum()),
+                                  f"{int(outside_t.sum())} rows at times outside the trajectory "
+                                  f"[{T[0]:g}, {T[-1]:g}]"))
+        R = R[~outside_t]
+    ut, inv = np.unique(R[:, 0], return_inverse=True)
+    ids = R[:, 1].astype(np.int64)
+    counts = np.bincount(inv)
+    first = np.sort(ids[inv == 0])
+    same = counts == first.size
+    if np.all(same):
+        order = np.lexsort((ids, inv))
+        same = np.all(ids[order].reshape(ut.size, -1) == first[None, :], axis=1)
+    if not np.all(same):
+        out.append(RobotViolation("rows", None, None, float((~same).sum()),
+                                  f"{int((~same).sum())} times have a different set of robots "
+                                  "than the first time"))
+    St = np.column_stack([np.interp(ut, T, S[:, i]) for i in range(5)])
+    rects = rectangles(St)
+    rings = shapely.get_exterior_ring(rects)
+    pts = shapely.points(R[:, 2:4])
+    inside = shapely.contains_xy(rects[inv], R[:, 2], R[:, 3]) | shapely.intersects(
+        rings[inv], pts)
+    dist = shapely.distance(rings[inv], pts)
+    escape = np.where(inside, radius - dist, radius + dist)
+    esc = np.maximum(escape, 0.0)
+    viol = esc > tol.feas
+    if np.any(viol):
+        robots = np.unique(ids[viol])
+        for j in robots:  # one report per offending robot, not per row
+            sel = np.flatnonzero(viol & (ids == j))
+            w = sel[np.argmax(esc[sel])]
+            out.append(RobotViolation(
+                "escape", int(j), float(R[w, 0]), float(esc[w]),
+                f"robot {int(j)} leaves the rectangle by {esc[w]:.3g} m at t={R[w, 0]:g} "
+                f"({sel.size} samples outside)"))
+    return out
