@@ -1,11 +1,19 @@
 """Automatic districts: a convex tiling of the boundary with few obstacles per district.
 
-The boundary is first split into convex pieces; each piece is then bisected recursively
-(k-d-tree fashion, along its longer side) while more than ``max_obstacles`` obstacle pieces lie
-within ``reach`` of it and it is still larger than ``2 * reach`` (below that, splitting cannot
-reduce the count: those obstacles stay within the rectangle's reach). The bound is therefore:
-every district has at most ``max_obstacles`` relevant obstacles, or is no wider than
-``2 * reach`` along either axis.
+The boundary is first split into convex pieces; each piece is then cut recursively (k-d-tree
+fashion, across its longer side) while more than ``max_obstacles`` obstacle pieces lie within
+``reach`` of it and it is still larger than ``2 * reach`` (below that, splitting barely reduces
+the count: those obstacles stay within the rectangle's reach). The bound is therefore: every
+district has at most ``max_obstacles`` relevant obstacles, or is no wider than ``2 * reach``
+along either axis, so that its relevant obstacles all meet a ``4 * reach`` square: a bound set
+by the local obstacle density, not by the size of the map. The number of districts, and the
+work per district, are then proportional to the area, and the total build work is about linear
+in it.
+
+Where to cut: an obstacle within ``reach`` of the cut line is relevant to both halves (its work
+is done twice). The cut is placed, among ``CUT_CANDIDATES`` evenly spaced positions in the
+middle half of the extent, where the fewest obstacles lie within ``reach`` of the line (ties:
+nearest the middle), which keeps cuts in the gaps between obstacles. Deterministic.
 """
 
 from __future__ import annotations
@@ -21,9 +29,28 @@ from shapely.strtree import STRtree
 from ..geometry.polygon import clean_ring, convex_pieces
 from ..tolerance import DEFAULT_TOL, Tolerance
 
-__all__ = ["auto_districts", "relevant_obstacles"]
+__all__ = ["auto_districts", "relevant_obstacles", "CUT_CANDIDATES"]
 
 FloatArray = NDArray[np.float64]
+
+#: Number of cut positions tried in the middle half of a district's extent (odd: the middle
+#: itself is one of them).
+CUT_CANDIDATES = 17
+
+
+def _best_cut(lo: float, hi: float, obs_lo: FloatArray, obs_hi: FloatArray,
+              reach: float) -> float:
+    """Cut position in ``[lo + q, hi - q]`` (``q`` = quarter of the extent, m) met by the fewest
+    obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle."""
+    mid = 0.5 * (lo + hi)
+    q = 0.25 * (hi - lo)
+    t = np.linspace(mid - q, mid + q, CUT_CANDIDATES)
+    if len(obs_lo) == 0:
+        return mid
+    hits = ((obs_lo[None, :] - reach <= t[:, None])
+            & (t[:, None] <= obs_hi[None, :] + reach)).sum(axis=1)
+    order = np.lexsort((np.abs(t - mid), hits))
+    return float(t[order[0]])
 
 
 def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArray[np.intp]:
@@ -59,21 +86,23 @@ def auto_districts(
     """
     polys = [Polygon(o) for o in obstacles]
     tree = STRtree(polys)
+    bounds = (np.array([p.bounds for p in polys], float).reshape(-1, 4))
     out: list[FloatArray] = []
 
     def split(P: Polygon) -> None:
         minx, miny, maxx, maxy = P.bounds
-        n = len(relevant_obstacles(P, tree, reach))
+        idx = relevant_obstacles(P, tree, reach)
         wide = max(maxx - minx, maxy - miny)
-        if n <= max_obstacles or wide <= 2.0 * reach:
+        if len(idx) <= max_obstacles or wide <= 2.0 * reach:
             out.append(clean_ring(np.asarray(P.exterior.coords), tol=tol))
             return
+        ob = bounds[idx]
         if maxx - minx >= maxy - miny:
-            m = 0.5 * (minx + maxx)
+            m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
             halves = [shapely.box(minx - 1, miny - 1, m, maxy + 1),
                       shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
         else:
-            m = 0.5 * (miny + maxy)
+            m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
             halves = [shapely.box(minx - 1, miny - 1, maxx + 1, m),
                       shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
         for H in halves:
