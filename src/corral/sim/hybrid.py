@@ -240,6 +240,7 @@ def simulate(
     F = make_F(f, bl)
     t = 0.0
     record(t, z, c, F(t, z))
+    k_sample = 1
     next_sample = cfg.sample_dt
     steps = 0
     reason = "max_time"
@@ -252,7 +253,8 @@ def simulate(
         reached, reason = True, "goal"
     while not reached and t < max_time:
         while next_sample <= t:
-            next_sample += cfg.sample_dt
+            k_sample += 1
+            next_sample = k_sample * cfg.sample_dt
         h = min(cfg.max_step, next_sample - t, max_time - t)
         h_try = h
         for _ in range(_HALVINGS + 1):
@@ -271,9 +273,10 @@ def simulate(
             on_grid = h_try == h and h == next_sample - t
             t = next_sample if on_grid else t + h_try
             z = z1
-            if on_grid:
+            if t >= next_sample:  # on the grid (or within rounding of it)
                 record(t, z, c, F(t, z))
-                next_sample += cfg.sample_dt
+                k_sample += 1
+                next_sample = k_sample * cfg.sample_dt
             if at_goal(f, z):
                 if ts[-1] != t:
                     record(t, z, c, F(t, z))

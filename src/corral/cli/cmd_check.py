@@ -1,0 +1,37 @@
+"""``corral check SCENARIO DIR``: re-verify a run folder with exact geometry.
+
+Exit codes: 0 all checks pass, 2 missing or garbled files, 4 violations (each printed with its
+time, state and the obstacle or boundary involved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import VerificationError
+from ..verify import verify_run
+from .common import load
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="re-verify a run folder with exact geometry",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("run_dir", metavar="DIR", help="folder written by `corral run`")
+    p.add_argument("--max-dt", type=float, default=0.01,
+                   help="longest interpolation sub-step, s (default 0.01)")
+    p.set_defaults(func=check)
+
+
+def check(args: argparse.Namespace) -> int:
+    scen = load(args.scenario)
+    rep = verify_run(scen, args.run_dir, max_dt=args.max_dt)
+    if not rep.ok:
+        for v in rep.violations:
+            print(f"violation: {v}", file=sys.stderr)
+        raise VerificationError(f"{len(rep.violations)} violation(s) in {args.run_dir}",
+                                list(rep.violations))
+    print(f"corral check: ok: {rep.samples} samples ({rep.dense_samples} dense), min clearance "
+          f"{rep.min_clearance:.6f} m, certified >= {rep.certified_min_clearance:.6f} m")
+    return 0

@@ -1,0 +1,113 @@
+"""``corral run SCENARIO --out DIR``: plan, control and simulate the abstraction.
+
+Writes ``DIR/plan.json`` (as ``corral plan``, plus the controller's parameters),
+``DIR/abstraction.csv`` (``t,x,y,theta,w,h,cell``) and ``DIR/summary.json``. Exit codes:
+0 success, 2 bad input, 3 no path, 4 the run's own exact check found a violation (files are
+still written, for inspection).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..control import FeedbackPlan, build_feedback, control_config
+from ..errors import VerificationError
+from ..pipeline import Planned, plan_scenario, plan_summary
+from ..sim import Run, simulate
+from ..sim.output import write_abstraction_csv
+from ..verify import CheckReport, check_trajectory
+from .common import atomic_outdir, load, progress_bar, write_json
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="plan, control and simulate the abstraction",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--blend", dest="blend", action="store_true", default=None,
+                   help="continuous u_A at cell transitions (default: [control] blend)")
+    g.add_argument("--no-blend", dest="blend", action="store_false")
+    p.add_argument("--speed", type=float, default=None, help="speed limit, m/s")
+    p.add_argument("--max-time", type=float, default=None,
+                   help="stop after this many seconds (default: the proved bound)")
+    p.set_defaults(func=run)
+
+
+def plan_json(planned: Planned, fp: FeedbackPlan) -> dict[str, Any]:
+    """``plan.json``: the planner's summary plus the controller's parameters."""
+    out = plan_summary(planned)
+    out["control"] = fp.config.to_dict()
+    out["fields"] = []
+    for c in planned.plan.route if planned.plan is not None else ():
+        f = fp.fields[c]
+        out["fields"].append({"cell": c, "kind": f.kind, "edge_kind": f.edge_kind,
+                              "eps": f.eps, "rho": f.rho, "r_exit": f.r_exit,
+                              "exit_time_bound": fp.exit_time_bound(c)})
+    return out
+
+
+def build_summary(planned: Planned, fp: FeedbackPlan, run: Run,
+                  report: CheckReport) -> dict[str, Any]:
+    """``summary.json`` in one dict; add new entries here (e.g. the robots' numbers)."""
+    return {
+        "name": planned.scenario.name,
+        "reached_goal": run.reached_goal,
+        "stop_reason": run.stop_reason,
+        "duration": run.duration,
+        "min_clearance": report.min_clearance,
+        "certified_min_clearance": report.certified_min_clearance,
+        "required_clearance": planned.scenario.workspace.clearance,
+        "violations": [v.to_dict() for v in report.violations],
+        "cells_visited": list(run.cells_visited),
+        "planned_route": list(planned.plan.route) if planned.plan is not None else [],
+        "max_velocity_jump": run.max_velocity_jump,
+        "max_velocity_jump_unblended": run.max_unblended_jump,
+        "blend": run.blend,
+        "transitions": [{"t": tr.t, "from": tr.from_cell, "to": tr.to_cell, "jump": tr.jump}
+                        for tr in run.transitions],
+        "final_distance": run.final_distance,
+        "samples": len(run.t),
+        "dense_samples": report.dense_samples,
+        "steps": run.steps,
+        "sim_seconds": run.wall_seconds,
+        "plan_seconds": planned.seconds,
+        "time_bound": fp.route_time_bound(planned.plan.start_cell)
+        if planned.plan is not None else None,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    scen = load(args.scenario)
+    cfg = control_config(scen, blend=args.blend, speed=args.speed)
+    update, close = progress_bar("C-space", enabled=not args.quiet)
+    try:
+        planned = plan_scenario(scen, progress=update)
+    finally:
+        close()
+    if planned.plan is None:
+        assert planned.error is not None
+        raise planned.error
+    fp = build_feedback(planned.plan, cfg)
+    r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell,
+                 max_time=args.max_time)
+    report = check_trajectory(scen, r.t, r.states)
+    with atomic_outdir(args.out) as tmp:
+        write_json(tmp / "plan.json", plan_json(planned, fp))
+        write_abstraction_csv(tmp / "abstraction.csv", r)
+        write_json(tmp / "summary.json", build_summary(planned, fp, r, report))
+    out = Path(args.out)
+    print(f"corral run: {'reached the goal' if r.reached_goal else 'did NOT reach the goal'} "
+          f"in {r.duration:.2f} s through {len(r.cells_visited)} cells; min clearance "
+          f"{report.min_clearance:.4f} m; max |Δu| at transitions {r.max_velocity_jump:.3g} m/s; "
+          f"wrote {out}/", file=sys.stderr)
+    if not report.ok:
+        raise VerificationError(f"{len(report.violations)} violation(s); first: "
+                                f"{report.violations[0]}", list(report.violations))
+    return 0 if r.reached_goal else 1
