@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import QhullError, Voronoi
+from scipy.spatial import Delaunay, QhullError
 
 from ..tolerance import DEFAULT_TOL, Tolerance
 from .frame import RobotError
@@ -128,16 +128,62 @@ _MIRROR = np.array([[-1.0, 1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, -1.0]])
 _SIGN = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
+def _circumcentres(pts: FloatArray, simp: NDArray[np.intp]) -> FloatArray:
+    """Circumcentres of the triangles ``pts[simp]`` (``(m, 3)`` indices), ``(m, 2)``."""
+    A, B, C = pts[simp[:, 0]], pts[simp[:, 1]], pts[simp[:, 2]]
+    B = B - A
+    C = C - A
+    d = 2.0 * (B[:, 0] * C[:, 1] - B[:, 1] * C[:, 0])
+    b2 = np.sum(B**2, axis=1)
+    c2 = np.sum(C**2, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (C[:, 1] * b2 - B[:, 1] * c2) / d
+        uy = (B[:, 0] * c2 - C[:, 0] * b2) / d
+    return A + np.column_stack([ux, uy])
+
+
+def _delaunay(pts: FloatArray) -> Delaunay:
+    try:
+        return Delaunay(pts)
+    except QhullError as exc:  # pragma: no cover - degenerate inputs only
+        raise RobotError(f"Delaunay triangulation failed: {exc}") from exc
+
+
+def _walls_reached(P: FloatArray, a: float, b: float) -> NDArray[np.bool_]:
+    """``(N, 4)``: does site i's unclipped Voronoi cell (sites only) reach beyond wall
+    x = a, x = -a, y = b, y = -b? Hull sites (unbounded cells) reach all four."""
+    n = P.shape[0]
+    if n < 4:
+        return np.ones((n, 4), dtype=bool)
+    try:
+        tri = Delaunay(P)
+    except QhullError:  # collinear sites: be conservative
+        return np.ones((n, 4), dtype=bool)
+    cc = _circumcentres(P, tri.simplices)
+    idx = tri.simplices.ravel()
+    hi = np.full((n, 2), -np.inf)
+    lo = np.full((n, 2), np.inf)
+    np.maximum.at(hi, idx, np.repeat(cc, 3, axis=0))
+    np.minimum.at(lo, idx, np.repeat(cc, 3, axis=0))
+    out = np.column_stack([hi[:, 0] >= a, lo[:, 0] <= -a, hi[:, 1] >= b, lo[:, 1] <= -b])
+    out[np.unique(tri.convex_hull)] = True
+    out |= ~np.isfinite(np.column_stack([hi, lo]))  # degenerate triangles: conservative
+    return out
+
+
 def voronoi_centroids(sites: ArrayLike, half: ArrayLike, *,
                       tol: Tolerance = DEFAULT_TOL) -> tuple[FloatArray, FloatArray]:
     """Centroids and areas of the Voronoi cells of ``sites`` clipped to the box ``|x| ≤ a``,
     ``|y| ≤ b``.
 
-    Each site is mirrored across the four walls; in the Voronoi diagram of the ``5N`` points the
-    cell of an original site is exactly its cell clipped to the box (a mirror's bisector with
-    its original is the wall, and no mirror is closer to a point of the box than its original).
-    Centroids are accumulated over the triangles (site, ridge) with ``numpy.bincount``: no
-    per-robot Python loop. Cost: one 2-D Qhull call, ``O(N log N)``.
+    Sites are mirrored across the walls; in the Voronoi diagram of sites and mirrors the cell
+    of a site is exactly its cell clipped to the box (a mirror's bisector with its original is
+    the wall, and no mirror is closer to a point of the box than its original). Only sites
+    whose unclipped cell reaches beyond a wall need their mirror across it (a mirror ``q'``
+    can bound another cell only at wall points of ``q``'s own cell), so a first Delaunay
+    triangulation of the sites selects ``O(√N)`` mirrors and a second one of sites + mirrors
+    gives the cells. Centroids are accumulated over the triangles (site, Voronoi edge) with
+    ``numpy.bincount``: no per-robot Python loop. Cost: two 2-D Qhull calls, ``O(N log N)``.
 
     Parameters
     ----------
@@ -162,33 +208,31 @@ def voronoi_centroids(sites: ArrayLike, half: ArrayLike, *,
     if not (a > 0 and b > 0):
         raise RobotError(f"the inner box is empty (half-extents {a!r}, {b!r})")
     n = P.shape[0]
-    m = tol.min_radius
-    P = np.column_stack([np.clip(P[:, 0], -a + min(m, a), a - min(m, a)),
-                         np.clip(P[:, 1], -b + min(m, b), b - min(m, b))])
+    ma, mb = min(tol.min_radius, a / 2), min(tol.min_radius, b / 2)
+    P = np.column_stack([np.clip(P[:, 0], -a + ma, a - ma), np.clip(P[:, 1], -b + mb, b - mb)])
+    need = _walls_reached(P, a, b)
     walls = np.array([a, a, b, b])
-    # mirror across x = a, x = -a, y = b, y = -b:  p' = p * mirror + 2 * wall * sign
-    mirrors = P[None, :, :] * _MIRROR[:, None, :] + 2.0 * (walls[:, None] * _SIGN)[:, None, :]
-    pts = np.concatenate([P, mirrors.reshape(-1, 2)])
-    try:
-        vor = Voronoi(pts)
-    except QhullError as exc:  # pragma: no cover - degenerate inputs only
-        raise RobotError(f"Voronoi diagram failed: {exc}") from exc
-    rp = vor.ridge_points
-    rv = np.asarray(vor.ridge_vertices, dtype=np.int64)
-    V = vor.vertices
+    mirrors = [P[need[:, w]] * _MIRROR[w] + 2.0 * walls[w] * _SIGN[w] for w in range(4)]
+    pts = np.concatenate([P, *mirrors])
+    tri = _delaunay(pts)
+    simp = tri.simplices
+    cc = _circumcentres(pts, simp)
     area = np.zeros(n)
     moment = np.zeros((n, 2))
-    for side in (0, 1):
-        own = (rp[:, side] < n) & np.all(rv >= 0, axis=1)
-        i = rp[own, side]
-        s = P[i]
-        v1, v2 = V[rv[own, 0]], V[rv[own, 1]]
-        e1, e2 = v1 - s, v2 - s
-        tri = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        cen = (s + v1 + v2) / 3.0
-        area += np.bincount(i, weights=tri, minlength=n)
-        moment[:, 0] += np.bincount(i, weights=tri * cen[:, 0], minlength=n)
-        moment[:, 1] += np.bincount(i, weights=tri * cen[:, 1], minlength=n)
+    T = np.arange(simp.shape[0])
+    for m in range(3):  # the edge of each triangle opposite its vertex m
+        nb = tri.neighbors[:, m]
+        keep = nb > T  # each Voronoi edge once; hull edges (nb = -1) belong to mirrors only
+        c1, c2 = cc[T[keep]], cc[nb[keep]]
+        for i in (simp[keep, (m + 1) % 3], simp[keep, (m + 2) % 3]):
+            own = i < n
+            s = P[i[own]]
+            e1, e2 = c1[own] - s, c2[own] - s
+            tri_a = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+            cen = (s + c1[own] + c2[own]) / 3.0
+            area += np.bincount(i[own], weights=tri_a, minlength=n)
+            moment[:, 0] += np.bincount(i[own], weights=tri_a * cen[:, 0], minlength=n)
+            moment[:, 1] += np.bincount(i[own], weights=tri_a * cen[:, 1], minlength=n)
     ok = area > 0
     C = P.copy()
     C[ok] = moment[ok] / area[ok, None]
