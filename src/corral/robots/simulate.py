@@ -273,8 +273,8 @@ def simulate_group(
     d_min : float, optional
         Spacing for ``init="jittered"`` (m); default ``2 r``.
     grid : (int, int), optional
-        ``(n_c, n_r)``; default :func:`~corral.robots.controllers.grid_shape` with the start
-        inner box's aspect ratio.
+        ``(n_c, n_r)``; default :func:`~corral.robots.controllers.grid_shape` (near-square;
+        :func:`~corral.robots.constraints.choose_grid` picks one that fits an abstraction).
     spread : float or (float, float), optional
         Grid spread λ; default :func:`~corral.robots.controllers.default_spread`.
     init : {"random", "jittered", "targets"} or (N, 2) array_like
@@ -330,8 +330,7 @@ def simulate_group(
         log.warning("robot gain %.3g 1/s is slower than the abstraction (rate %.3g 1/s)", k, rate)
 
     if grid is None:
-        A0 = A_all[0]
-        grid = grid_shape(n, float(A0[0] / A0[1]))
+        grid = grid_shape(n)
     grid = (int(grid[0]), int(grid[1]))
     grid_cells(n, grid)  # validates
     lam = default_spread(ctrl, grid) if spread is None else spread
