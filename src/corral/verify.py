@@ -198,15 +198,19 @@ def check_trajectory(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
     td, Sd, delta = dense_trajectory(t, S, max_dt=max_dt, resolution=resolution)
     f = clearance(Sd, ws.blocked)
     bad = np.flatnonzero(f < m - tol.feas)
-    for i in bad[:max_report]:
-        where, d = nearest_blocker(scenario, Sd[i])
+    # one violation per contiguous stretch of bad dense samples: its worst sample
+    runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1) if len(bad) else []
+    for run in runs[:max_report]:
+        i = int(run[np.argmin(f[run])])
+        where, _ = nearest_blocker(scenario, Sd[i])
         kind = "collision" if f[i] <= 0 else "clearance"
         out.append(Violation(kind, float(td[i]), tuple(float(x) for x in Sd[i]), where,
                              float(f[i]), f"true rectangle is {f[i]:.6g} m from {where} "
-                             f"(required clearance {m:g} m)"))
-    if len(bad) > max_report:
-        out.append(Violation("clearance", None, None, "", float(len(bad)),
-                             f"{len(bad) - max_report} more dense samples violate the clearance"))
+                             f"(required clearance {m:g} m; violated from t={td[run[0]]:.4f} s "
+                             f"to t={td[run[-1]]:.4f} s)"))
+    if len(runs) > max_report:
+        out.append(Violation("clearance", None, None, "", float(len(runs) - max_report),
+                             f"{len(runs) - max_report} more stretches violate the clearance"))
     cert = (f[:-1] + f[1:] - delta) / 2 if len(f) > 1 else f
     if len(bad) == 0 and np.any(cert <= 0):
         i = int(np.argmin(cert))

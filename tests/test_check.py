@@ -1,0 +1,183 @@
+"""``corral run`` / ``corral check`` end to end, and the exact checker catching tampering."""
+
+from __future__ import annotations
+
+import csv
+import json
+import tomllib  # noqa: F401 - the scenario files below are TOML
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corral import scenario_from_dict
+from corral.cli import main
+from corral.verify import CSV_HEADER, check_trajectory, verify_run
+from tests.test_control import small_dict
+
+
+def _toml(d, path: Path) -> Path:
+    def val(v):
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return json.dumps(v)
+
+    lines = [f"name = {val(d['name'])}"]
+    for table in ("workspace", "abstraction", "start", "goal", "control"):
+        if table in d:
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {val(v)}" for k, v in d[table].items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    scen = _toml(small_dict(), tmp / "small.toml")
+    out = tmp / "out"
+    assert main(["-q", "run", str(scen), "--out", str(out)]) == 0
+    return scen, out
+
+
+def _rows(out: Path):
+    with (out / "abstraction.csv").open() as fh:
+        return list(csv.reader(fh))
+
+
+def _write_rows(out: Path, rows):
+    with (out / "abstraction.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for f in src.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+    return dst
+
+
+def test_run_writes_the_three_files(run_dir):
+    _, out = run_dir
+    assert sorted(p.name for p in out.iterdir()) == ["abstraction.csv", "plan.json",
+                                                     "summary.json"]
+    rows = _rows(out)
+    assert tuple(rows[0]) == CSV_HEADER
+    data = np.array([[float(x) for x in r] for r in rows[1:]])
+    t = data[:, 0]
+    assert t[0] == 0 and np.all(np.diff(t) >= 0) and np.max(np.diff(t)) <= 0.05 + 1e-12
+    summary = json.loads((out / "summary.json").read_text())
+    plan = json.loads((out / "plan.json").read_text())
+    for k in ("reached_goal", "duration", "min_clearance", "cells_visited", "max_velocity_jump"):
+        assert k in summary
+    assert summary["reached_goal"] is True
+    assert summary["cells_visited"] == [p["cell"] for p in plan["path"]]
+    assert summary["min_clearance"] >= 0.05
+    assert plan["status"] == "ok" and "control" in plan
+    # the transitions are sampled: the cell column changes between two rows at the same time
+    cells = data[:, 6].astype(int)
+    ch = np.flatnonzero(cells[1:] != cells[:-1])
+    assert len(ch) == len(summary["cells_visited"]) - 1
+    assert np.all(t[ch] == t[ch + 1])
+
+
+def test_check_passes_on_an_untouched_run(run_dir, capsys):
+    scen, out = run_dir
+    assert main(["check", str(scen), str(out)]) == 0
+    assert "ok" in capsys.readouterr().out
+
+
+def test_check_catches_a_sample_moved_into_an_obstacle(run_dir, tmp_path, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    rows = _rows(bad)
+    i = len(rows) // 2
+    rows[i][1], rows[i][2] = "10.5", "6.0"  # centre inside obstacle 2
+    _write_rows(bad, rows)
+    assert main(["check", str(scen), str(bad)]) == 4
+    err = capsys.readouterr().err
+    assert "collision" in err and "obstacle 2" in err
+    import re
+
+    lo, hi = map(float, re.search(r"from t=([\d.]+) s to t=([\d.]+) s", err).groups())
+    assert lo < float(rows[i][0]) < hi and hi - lo <= 0.1
+
+
+def test_check_catches_leaving_the_boundary(run_dir, tmp_path, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    rows = _rows(bad)
+    rows[5][2] = "1.0"  # y = 1 with h about 3.8: the rectangle pokes below y = 0
+    _write_rows(bad, rows)
+    assert main(["check", str(scen), str(bad)]) == 4
+    assert "boundary" in capsys.readouterr().err
+
+
+def test_check_catches_a_collision_between_samples():
+    """Two clear samples either side of the thin wall: only the dense check sees the hit."""
+    scen = scenario_from_dict(small_dict())
+    S = np.array([[3.0, 2.5, 0.0, 2.2, 2.2], [8.3, 2.5, 0.0, 2.2, 2.2]])
+    t = np.array([0.0, 0.04])
+    rep = check_trajectory(scen, t, S)
+    assert not rep.ok
+    v = rep.violations[0]
+    assert v.kind == "collision" and v.where == "obstacle 1" and 0 < v.t < 0.04
+    # and a harmless straight move passes, with a positive certified bound
+    ok = check_trajectory(scen, t, np.array([[3.0, 2.5, 0.0, 2.2, 2.2], [3.0, 2.6, 0.0, 2.2, 2.2]]))
+    assert ok.ok and ok.certified_min_clearance > 0
+
+
+def test_check_catches_sample_gaps_and_wrong_cells(run_dir, tmp_path):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    rows = _rows(bad)
+    del rows[10:14]
+    rows[-1][6] = "999"
+    _write_rows(bad, rows)
+    from corral import load_scenario
+
+    rep = verify_run(load_scenario(scen), bad)
+    kinds = {v.kind for v in rep.violations}
+    assert {"sampling", "cells"} <= kinds
+
+
+@pytest.mark.parametrize("damage", ["missing_csv", "header", "number", "summary"])
+def test_check_garbled_files_exit_2(run_dir, tmp_path, damage, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    if damage == "missing_csv":
+        (bad / "abstraction.csv").unlink()
+    elif damage == "header":
+        rows = _rows(bad)
+        rows[0] = ["t", "x", "y"]
+        _write_rows(bad, rows)
+    elif damage == "number":
+        rows = _rows(bad)
+        rows[3][2] = "abc"
+        _write_rows(bad, rows)
+    else:
+        (bad / "summary.json").write_text("{not json")
+    assert main(["check", str(scen), str(bad)]) == 2
+    assert "error" in capsys.readouterr().err
+    assert main(["check", str(scen), str(tmp_path / "nowhere")]) == 2
+
+
+def test_run_without_path_exits_3_and_writes_nothing(tmp_path, capsys):
+    d = small_dict()
+    d["workspace"]["obstacles"].append([[7.0, 0.0], [7.3, 0.0], [7.3, 9.0], [7.0, 9.0]])
+    scen = _toml(d, tmp_path / "wall.toml")
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(scen), "--out", str(out)]) == 3
+    assert "no sequence of cells" in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_run_no_blend_reports_the_jump(tmp_path):
+    scen = _toml(small_dict(), tmp_path / "s.toml")
+    out = tmp_path / "o"
+    assert main(["-q", "run", str(scen), "--out", str(out), "--no-blend"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["blend"] is False and s["max_velocity_jump"] > 0.1
+    assert main(["check", str(scen), str(out)]) == 0
