@@ -310,6 +310,19 @@ def test_reproducible_from_the_generator_only():
         simulate_group(t, S, Group(12, R, "voronoi"), rng=None, init="random")
 
 
+def test_repeated_samples_are_dropped_and_jumps_refused():
+    t, S = moving_box(duration=2.0)
+    t2 = np.insert(t, 10, t[10])  # a cell transition logged twice (abstraction.csv does this)
+    S2 = np.insert(S, 10, S[10], axis=0)
+    a = simulate_group(t, S, Group(9, R, "voronoi"), rng=rng(1))
+    b = simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1))
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.positions, b.positions)
+    assert verify_robots(t2, S2, robots_rows(b), R) == []
+    S2[10, 0] += 0.1
+    with pytest.raises(RobotError, match="jumps"):
+        simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1))
+
+
 def test_bad_inputs_raise():
     t, S = moving_box(duration=1.0)
     with pytest.raises(RobotError):

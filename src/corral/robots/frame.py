@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import CorralError
 from ..geometry.hpoly import readonly
+from ..tolerance import DEFAULT_TOL, Tolerance
 
 __all__ = [
     "AbstractionTrajectory",
@@ -137,7 +138,7 @@ class AbstractionTrajectory:
     Attributes
     ----------
     t : (n,) ndarray
-        Strictly increasing sample times, s.
+        Strictly increasing sample times, s (repeated input samples removed).
     states : (n, 5) ndarray
         ``(x, y, θ, w, h)`` with θ unwrapped (rad).
     sample_rates : (n, 5) ndarray
@@ -149,24 +150,27 @@ class AbstractionTrajectory:
     sample_rates: FloatArray
 
     @classmethod
-    def from_arrays(cls, t: ArrayLike, states: ArrayLike,
-                    rates: ArrayLike | None = None) -> AbstractionTrajectory:
+    def from_arrays(cls, t: ArrayLike, states: ArrayLike, rates: ArrayLike | None = None, *,
+                    tol: Tolerance = DEFAULT_TOL) -> AbstractionTrajectory:
         """Validate and wrap trajectory arrays.
 
         Parameters
         ----------
         t : (n,) array_like
-            Times, s, strictly increasing, n ≥ 2.
+            Times, s, non-decreasing, at least 2 distinct. A repeated time must repeat the
+            state (within ``tol.feas``, θ within ``tol.angle``); the repeat is dropped.
         states : (n, 5) array_like
             ``(x, y, θ, w, h)``; θ in rad (unwrapped here).
         rates : (n, 5) array_like, optional
             ``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at the samples (e.g. the controller's ``u_A``); by default
             finite differences of ``states``.
+        tol : Tolerance
 
         Raises
         ------
         RobotError
-            Wrong shapes, non-finite values, times not increasing, non-positive w or h.
+            Wrong shapes, non-finite values, times decreasing, a repeated time with a different
+            state, non-positive w or h.
         """
         T = np.asarray(t, dtype=float)
         S = np.array(states, dtype=float)
@@ -176,8 +180,27 @@ class AbstractionTrajectory:
             raise RobotError(f"states must have shape ({T.size}, 5), got {S.shape}")
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(S))):
             raise RobotError("t and states must be finite")
-        if np.any(np.diff(T) <= 0):
-            raise RobotError("t must be strictly increasing")
+        dT = np.diff(T)
+        if np.any(dT < 0):
+            raise RobotError("t must be non-decreasing")
+        dup = np.flatnonzero(dT == 0)
+        if dup.size:
+            # repeated samples (e.g. a cell transition logged twice) must repeat the state
+            d = S[dup + 1] - S[dup]
+            d[:, 2] = np.angle(np.exp(1j * d[:, 2]))
+            bad = (np.max(np.abs(d[:, [0, 1, 3, 4]]), axis=1) > tol.feas) | (
+                np.abs(d[:, 2]) > tol.angle)
+            if np.any(bad):
+                i = int(dup[np.argmax(bad)])
+                raise RobotError(f"two samples at t={T[i]:g} with different states: the "
+                                 "abstraction jumps")
+            keep = np.ones(T.size, dtype=bool)
+            keep[dup + 1] = False
+            T, S = T[keep], S[keep]
+            if rates is not None:
+                rates = np.asarray(rates, dtype=float)[keep]
+        if T.size < 2:
+            raise RobotError("need at least 2 distinct sample times")
         if np.any(S[:, 3:5] <= 0):
             raise RobotError("width and height must be positive")
         S[:, 2] = np.unwrap(S[:, 2])

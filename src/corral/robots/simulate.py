@@ -256,7 +256,9 @@ def simulate_group(
     Parameters
     ----------
     t : (n_t,) array_like
-        Sample times, s, strictly increasing.
+        Sample times, s, non-decreasing; a repeated sample (same time and state, as
+        ``abstraction.csv`` has at cell transitions) is dropped, so the run's ``t`` holds the
+        distinct times.
     states : (n_t, 5) array_like
         Abstraction states ``(x, y, θ, w, h)``, world frame (θ rad, unwrapped here).
     group : Group
@@ -300,7 +302,7 @@ def simulate_group(
     -------
     GroupRun
     """
-    traj = AbstractionTrajectory.from_arrays(t, states, rates)
+    traj = AbstractionTrajectory.from_arrays(t, states, rates, tol=tol)
     ctrl = controller if controller is not None else group.controller
     if ctrl not in CONTROLLERS:
         raise RobotError(f"unknown controller {ctrl!r}; use one of {', '.join(CONTROLLERS)}")

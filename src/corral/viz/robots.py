@@ -99,11 +99,12 @@ def plot_snapshots(t: ArrayLike, states: ArrayLike, run: GroupRun,
     Parameters
     ----------
     t : (n_t,) array_like
-        Sample times, s.
+        Sample times, s (kept for the call signature; the snapshots use ``run.t``).
     states : (n_t, 5) array_like
-        Abstraction states (world frame).
+        Abstraction states (world frame); their centres draw the path.
     run : GroupRun
-        Robots simulated along ``(t, states)``; its samples are used at the chosen indices.
+        Robots simulated along ``(t, states)``; the rectangles and robots are drawn from its
+        samples (``run.t``, ``run.states``, ``run.positions``).
     obstacles_polys : sequence of (k, 2) arrays or shapely polygons
         Obstacles, drawn grey.
     boundary_poly : (k, 2) array or shapely polygon, optional
@@ -124,14 +125,12 @@ def plot_snapshots(t: ArrayLike, states: ArrayLike, run: GroupRun,
     list of matplotlib artists
     """
     ax = ax if ax is not None else _new_axes(figsize)
-    T = np.asarray(t, dtype=float)
-    S = np.asarray(states, dtype=float)
-    if S.shape[0] != run.positions.shape[0]:
-        raise ValueError(f"states has {S.shape[0]} samples but the run has "
-                         f"{run.positions.shape[0]}")
+    path_xy = np.asarray(states, dtype=float)[:, 0:2]
+    del t  # the snapshots use the run's own samples (repeated input samples are dropped)
+    T, S = np.asarray(run.t), np.asarray(run.states)
     arts = _draw_scene(ax, obstacles_polys, boundary_poly)
     if path:
-        arts += ax.plot(S[:, 0], S[:, 1], color="0.3", lw=0.8, ls=":", zorder=2)
+        arts += ax.plot(path_xy[:, 0], path_xy[:, 1], color="0.3", lw=0.8, ls=":", zorder=2)
     idx = snapshot_indices(T, times, count)
     cm = colormaps[cmap]
     C = rectangle_corners(S[idx])
@@ -181,8 +180,9 @@ def animate_run(t: ArrayLike, states: ArrayLike, run: GroupRun,
     Path
         The file written.
     """
-    T = np.asarray(t, dtype=float)
-    S = np.asarray(states, dtype=float)
+    path_xy = np.asarray(states, dtype=float)[:, 0:2]
+    del t  # frames use the run's own samples
+    T, S = np.asarray(run.t), np.asarray(run.states)
     out = Path(path)
     if out.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
         writer: Any = FFMpegWriter(fps=fps)
@@ -196,7 +196,7 @@ def animate_run(t: ArrayLike, states: ArrayLike, run: GroupRun,
     ax = _new_axes(figsize)
     fig = ax.figure
     _draw_scene(ax, obstacles_polys, boundary_poly)
-    ax.plot(S[:, 0], S[:, 1], color="0.3", lw=0.8, ls=":", zorder=2)
+    ax.plot(path_xy[:, 0], path_xy[:, 1], color="0.3", lw=0.8, ls=":", zorder=2)
     C = rectangle_corners(S)
     rect = MplPolygon(C[0], closed=True, fill=False, edgecolor="tab:blue", lw=1.5, zorder=3)
     ax.add_patch(rect)
