@@ -323,6 +323,16 @@ def test_repeated_samples_are_dropped_and_jumps_refused():
         simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1))
 
 
+def test_progress_and_memory_options():
+    t, S = moving_box(duration=1.0)
+    calls = []
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), record_velocities=False,
+                         progress=lambda i, n: calls.append((i, n)))
+    ref = simulate_group(t, S, Group(9, R, "formation"), rng=rng())
+    assert run.velocities is None and np.array_equal(run.positions, ref.positions)
+    assert calls == [(i, t.size - 1) for i in range(1, t.size)]
+
+
 def test_bad_inputs_raise():
     t, S = moving_box(duration=1.0)
     with pytest.raises(RobotError):

@@ -32,6 +32,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 CSV_HEADER = "t,robot,x,y"
+_CHUNK = 200_000
 
 
 def robots_rows(run: GroupRun) -> FloatArray:
@@ -174,12 +175,14 @@ def verify_robots(states_t: ArrayLike, states: ArrayLike,
     St = np.column_stack([np.interp(ut, T, S[:, i]) for i in range(5)])
     rects = rectangles(St)
     rings = shapely.get_exterior_ring(rects)
-    pts = shapely.points(R[:, 2:4])
-    inside = shapely.contains_xy(rects[inv], R[:, 2], R[:, 3]) | shapely.intersects(
-        rings[inv], pts)
-    dist = shapely.distance(rings[inv], pts)
-    escape = np.where(inside, radius - dist, radius + dist)
-    esc = np.maximum(escape, 0.0)
+    esc = np.empty(R.shape[0])
+    for lo in range(0, R.shape[0], _CHUNK):  # bounded memory for millions of rows
+        sl = slice(lo, lo + _CHUNK)
+        x, y, k = R[sl, 2], R[sl, 3], inv[sl]
+        pts = shapely.points(R[sl, 2:4])
+        inside = shapely.contains_xy(rects[k], x, y) | shapely.intersects(rings[k], pts)
+        dist = shapely.distance(rings[k], pts)
+        esc[sl] = np.maximum(np.where(inside, radius - dist, radius + dist), 0.0)
     viol = esc > tol.feas
     if np.any(viol):
         robots = np.unique(ids[viol])

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
@@ -77,8 +78,9 @@ class GroupRun:
         Robot centres, world frame, m.
     local : (n_t, N, 2) ndarray
         Robot centres ``ℓ`` in the abstraction's body frame, m.
-    velocities : (n_t, N, 2) ndarray
-        Commanded (= actual) world velocities ``ṗ`` at the samples, m/s.
+    velocities : (n_t, N, 2) ndarray or None
+        Commanded (= actual) world velocities ``ṗ`` at the samples, m/s (``None`` when not
+        recorded).
     radius : float
         Robot radius, m.
     controller : str
@@ -100,7 +102,7 @@ class GroupRun:
     states: FloatArray
     positions: FloatArray
     local: FloatArray
-    velocities: FloatArray
+    velocities: FloatArray | None
     radius: float
     controller: str
     gain: float
@@ -249,6 +251,8 @@ def simulate_group(
     max_step: float = 0.5,
     kappa_factor: float = 1.5,
     nav_safety: float = 0.5,
+    record_velocities: bool = True,
+    progress: Callable[[int, int], None] | None = None,
     tol: Tolerance = DEFAULT_TOL,
 ) -> GroupRun:
     """Move a robot group inside a sampled abstraction trajectory.
@@ -295,6 +299,11 @@ def simulate_group(
         Safety factor of the navigation exponents (:func:`navigation_kappa`).
     nav_safety : float
         Fraction of the distance to the wall a navigation step may use, in (0, 1).
+    record_velocities : bool
+        Keep ``GroupRun.velocities`` (another ``n_t × N × 2`` array; off saves memory for
+        large groups on long routes).
+    progress : callable, optional
+        ``progress(done, total)`` after every sample interval (e.g. a tqdm bar's update).
     tol : Tolerance
         For the metrics and the Voronoi clamping.
 
@@ -357,7 +366,7 @@ def simulate_group(
 
     nt = traj.n
     Z = np.empty((nt, n, 2))
-    Zdot = np.empty((nt, n, 2))
+    Zdot = np.empty((nt, n, 2)) if record_velocities else None
     T = np.asarray(traj.t)
     total = 0
     for i in range(nt - 1):
@@ -372,7 +381,7 @@ def simulate_group(
             A0 = s0[3:5] / 2.0 - r
             A1 = s1[3:5] / 2.0 - r
             F, tau = field_and_target(zeta, A0)
-            if j == 0:
+            if j == 0 and Zdot is not None:
                 Zdot[i] = k * F
             if tau is not None:
                 zeta = tau + (zeta - tau) * decay
@@ -385,20 +394,25 @@ def simulate_group(
                     L = L @ rotation(-(s1[2] - s0[2])).T
                 zeta = L / (A0 if shape_feedforward else A1)
             total += 1
+        if progress is not None:
+            progress(i + 1, nt - 1)
     Z[-1] = zeta
-    F, _ = field_and_target(zeta, A_all[-1])
-    Zdot[-1] = k * F
+    if Zdot is not None:
+        F, _ = field_and_target(zeta, A_all[-1])
+        Zdot[-1] = k * F
 
     local = Z * A_all[:, None, :]
-    V = np.asarray(traj.sample_rates)
-    Adot = V[:, 3:5] / 2.0
-    local_dot = Zdot * A_all[:, None, :]
-    if shape_feedforward:
-        local_dot = local_dot + Z * Adot[:, None, :]
-    vel = world_velocity(S, V, local, local_dot, frame_motion=frame_motion)
+    vel = None
+    if Zdot is not None:
+        V = np.asarray(traj.sample_rates)
+        local_dot = Zdot * A_all[:, None, :]
+        if shape_feedforward:
+            local_dot = local_dot + Z * (V[:, None, 3:5] / 2.0)
+        vel = readonly(world_velocity(S, V, local, local_dot, frame_motion=frame_motion))
+    del Zdot
     run = GroupRun(
         t=traj.t, states=traj.states, positions=readonly(world_positions(S, local)),
-        local=readonly(local), velocities=readonly(vel), radius=r, controller=ctrl, gain=k,
+        local=readonly(local), velocities=vel, radius=r, controller=ctrl, gain=k,
         abstraction_rate=rate, targets=None if targets is None else readonly(targets),
         grid=grid, substeps=total, frame_motion=frame_motion,
         shape_feedforward=shape_feedforward, tol=tol)
