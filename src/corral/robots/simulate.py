@@ -244,7 +244,7 @@ def simulate_group(
     d_min: float | None = None,
     grid: tuple[int, int] | None = None,
     spread: float | tuple[float, float] | None = None,
-    init: Init | ArrayLike = "random",
+    init: Init | ArrayLike = "jittered",
     rates: ArrayLike | None = None,
     frame_motion: bool = True,
     shape_feedforward: bool = True,
@@ -283,8 +283,10 @@ def simulate_group(
         :func:`~corral.robots.constraints.choose_grid` picks one that fits an abstraction).
     spread : float or (float, float), optional
         Grid spread λ; default :func:`~corral.robots.controllers.default_spread`.
-    init : {"random", "jittered", "targets"} or (N, 2) array_like
-        See :func:`initial_positions`.
+    init : {"jittered", "random", "targets"} or (N, 2) array_like
+        See :func:`initial_positions`. Default ``jittered``: random (from ``rng``) but at least
+        ``d_min`` apart when the grid fits the start shape; ``random`` may start with
+        overlapping discs.
     rates : (n_t, 5) array_like, optional
         Abstraction rates at the samples (e.g. ``u_A``); default finite differences. Between
         samples the frame follows the linear interpolation of ``states``.
