@@ -285,9 +285,22 @@ class Scenario:
 
     @cached_property
     def cspace_hash(self) -> str:
-        """SHA-256 of everything the C-space depends on (workspace and abstraction)."""
-        payload = {k: self.raw.get(k) for k in ("workspace", "abstraction")}
-        return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+        """SHA-256 of everything the C-space depends on: the loaded workspace geometry (so a
+        changed map file changes it), districts, clearance and the abstraction."""
+        ws, ab = self.workspace, self.abstraction
+        h = hashlib.sha256()
+        h.update(b"corral-cspace-v1")
+        for arr in (ws.boundary, *ws.obstacles, *(x for hs in ws.obstacle_holes for x in hs)):
+            h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+            h.update(b"|")
+        h.update(json.dumps({
+            "districts": None if ws.districts is None else [d.tolist() for d in ws.districts],
+            "clearance": ws.clearance, "max_obs": ws.max_obstacles_per_district,
+            "holes": [len(x) for x in ws.obstacle_holes],
+            "abstraction": [ab.slice_deg, ab.slice_offset_deg, list(ab.width), list(ab.height),
+                            [ab.w_plus_h[0], str(ab.w_plus_h[1])]],
+        }, sort_keys=True).encode())
+        return h.hexdigest()
 
     def with_(self, **changes: Any) -> Scenario:
         """A copy with some fields replaced (``start``, ``goal``, ``costs`` ...)."""
