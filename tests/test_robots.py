@@ -212,6 +212,16 @@ def test_composed_world_velocity_matches_the_motion():
     assert np.max(gap) > 100 * bound
 
 
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_every_controller_needs_the_frame_motion_term(controller):
+    t, S = turning_box(omega=1.5, dt=0.05)
+    kw = dict(rng=rng(8), init="jittered", gain=5.0)
+    good = simulate_group(t, S, Group(9, R, controller), **kw)
+    bad = simulate_group(t, S, Group(9, R, controller), frame_motion=False, **kw)
+    assert good.robots_inside
+    assert not bad.robots_inside
+
+
 def test_shape_feedforward_is_needed_when_the_box_shrinks():
     t = np.arange(0.0, 2.0 + 1e-9, 0.05)
     S = np.column_stack([t * 0, t * 0, t * 0, 3.0 - 0.8 * t, 2.5 - 0.5 * t])

@@ -428,4 +428,6 @@ def _boundary_fraction(z: FloatArray, step: FloatArray, safety: float) -> FloatA
     wall of ``[-1, 1]²`` (fraction-to-the-boundary rule; keeps every step strictly inside)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         room = np.where(step > 0, (1.0 - z) / step, np.where(step < 0, (-1.0 - z) / step, np.inf))
-    return np.minimum(1.0, safety * np.min(room, axis=1))
+    # a robot already outside (only when a feed-forward term is switched off) does not move
+    # further out
+    return np.minimum(1.0, safety * np.maximum(np.min(room, axis=1), 0.0))
