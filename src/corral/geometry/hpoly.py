@@ -116,7 +116,14 @@ def chebyshev_ball(
     c[-1] = -1.0
     Aub = np.hstack([A, norms[:, None]])
     bounds = [(None, None)] * d + [(0.0, radius_cap)]
-    res = linprog(c, A_ub=Aub, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=bounds, method="highs")
+    # HiGHS' default (dual simplex with presolve) can end with "model status unknown" on
+    # nearly degenerate inputs; the interior-point solver and presolve-free simplex are tried
+    # before giving up.
+    for method, opts in (("highs", {}), ("highs-ipm", {}), ("highs-ds", {"presolve": False})):
+        res = linprog(c, A_ub=Aub, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=bounds, method=method,
+                      options=opts)
+        if res.status in (0, 2, 3):
+            break
     if res.status == 2:  # infeasible
         return None, -np.inf
     if res.status == 3:  # unbounded: only possible without a cap
