@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from corral import ScenarioError, scenario_from_dict
 from corral.control import ControlConfig, build_feedback, control_config
-from corral.errors import ControlError, GeometryError, NoPathError
+from corral.errors import ControlError, NoPathError
 from corral.pipeline import plan_scenario
 
 
@@ -298,13 +298,7 @@ def planned_or_none(d):
         scen = scenario_from_dict(d)
     except ScenarioError:
         return None
-    try:
-        p = plan_scenario(scen)
-    except GeometryError:
-        # a core (planning) failure, not the controller's: HiGHS occasionally returns
-        # "model status unknown" in chebyshev_ball for near-degenerate 3-D exit regions
-        # (reported upstream); such scenes are out of scope for these controller tests
-        return None
+    p = plan_scenario(scen)
     if p.plan is None:
         assert isinstance(p.error, NoPathError)
         return None
