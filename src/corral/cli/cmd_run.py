@@ -37,6 +37,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=None, help="speed limit, m/s")
     p.add_argument("--max-time", type=float, default=None,
                    help="stop after this many seconds (default: the proved bound)")
+    p.add_argument("--controller", choices=("formation", "voronoi", "navigation"),
+                   default=None, help="robot controller (default: [group] controller)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the robots' initial positions (numpy Generator; default 0)")
+    p.add_argument("--no-robots", action="store_true",
+                   help="simulate the abstraction only (no robots.csv)")
     p.set_defaults(func=run)
 
 
@@ -83,6 +89,24 @@ def build_summary(planned: Planned, fp: FeedbackPlan, run: Run,
     }
 
 
+def simulate_robots(scen, r: Run, args: argparse.Namespace):
+    """The robots inside the simulated abstraction (METHOD.md 7)."""
+    import dataclasses
+
+    import numpy as np
+
+    from ..robots import check_group_fits, group_requirement, simulate_group
+
+    group = scen.group
+    if args.controller is not None:
+        group = dataclasses.replace(group, controller=args.controller)
+    for problem in check_group_fits(scen.abstraction, group):
+        log.warning("group: %s", problem)
+    grid = group_requirement(group, abstraction=scen.abstraction).grid
+    return simulate_group(r.t, r.states, group, rng=np.random.default_rng(args.seed), grid=grid,
+                          rates=r.velocities)
+
+
 def run(args: argparse.Namespace) -> int:
     scen = load(args.scenario)
     cfg = control_config(scen, blend=args.blend, speed=args.speed)
@@ -98,10 +122,19 @@ def run(args: argparse.Namespace) -> int:
     r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell,
                  max_time=args.max_time)
     report = check_trajectory(scen, r.t, r.states)
+    grun = None if args.no_robots else simulate_robots(scen, r, args)
     with atomic_outdir(args.out) as tmp:
         write_json(tmp / "plan.json", plan_json(planned, fp))
         write_abstraction_csv(tmp / "abstraction.csv", r)
-        write_json(tmp / "summary.json", build_summary(planned, fp, r, report))
+        summary = build_summary(planned, fp, r, report)
+        summary["seed"] = args.seed
+        if grun is not None:
+            from ..robots import robots_summary, write_robots_csv
+
+            write_robots_csv(tmp / "robots.csv", grun)
+            summary.update(robots_summary(grun))
+            summary["controller"] = grun.controller
+        write_json(tmp / "summary.json", summary)
     out = Path(args.out)
     print(f"corral run: {'reached the goal' if r.reached_goal else 'did NOT reach the goal'} "
           f"in {r.duration:.2f} s through {len(r.cells_visited)} cells; min clearance "
