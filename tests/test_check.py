@@ -58,10 +58,10 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_run_writes_the_three_files(run_dir):
+def test_run_writes_the_four_files(run_dir):
     _, out = run_dir
     assert sorted(p.name for p in out.iterdir()) == ["abstraction.csv", "plan.json",
-                                                     "summary.json"]
+                                                     "robots.csv", "summary.json"]
     rows = _rows(out)
     assert tuple(rows[0]) == CSV_HEADER
     data = np.array([[float(x) for x in r] for r in rows[1:]])
@@ -69,8 +69,10 @@ def test_run_writes_the_three_files(run_dir):
     assert t[0] == 0 and np.all(np.diff(t) >= 0) and np.max(np.diff(t)) <= 0.05 + 1e-12
     summary = json.loads((out / "summary.json").read_text())
     plan = json.loads((out / "plan.json").read_text())
-    for k in ("reached_goal", "duration", "min_clearance", "cells_visited", "max_velocity_jump"):
+    for k in ("reached_goal", "duration", "min_clearance", "cells_visited", "max_velocity_jump",
+              "robots_inside", "min_robot_distance", "max_robot_escape"):
         assert k in summary
+    assert summary["robots_inside"] is True and summary["max_robot_escape"] == 0.0
     assert summary["reached_goal"] is True
     assert summary["cells_visited"] == [p["cell"] for p in plan["path"]]
     assert summary["min_clearance"] >= 0.05
