@@ -594,10 +594,9 @@ def _check_state(scen: Scenario, which: str) -> None:
 
 def _check_districts(ws: Workspace, key: str, tol: Tolerance) -> None:
     polys = [Polygon(p) for p in ws.districts or ()]
-    for i, (P, p) in enumerate(zip(ws.districts or (), polys, strict=True)):
+    for i, P in enumerate(ws.districts or ()):
         if not is_convex(P, tol=tol):
             raise ScenarioError("district is not convex", key=f"{key}[{i}]")
-        del p
     area_tol = tol.feas * max(1.0, ws.boundary_polygon.length)
     for i in range(len(polys)):
         for j in range(i + 1, len(polys)):

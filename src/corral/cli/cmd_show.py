@@ -16,19 +16,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..cspace.build import box_reach
-    from ..cspace.districts import auto_districts
-    from ..cspace.slices import make_slices
+    from ..cspace.build import scenario_districts
     from ..viz.scene import new_axes, plot_workspace
 
     sc = load(args.scenario)
     ws = sc.workspace
-    if ws.districts is not None:
-        districts = ws.districts
-    else:
-        reach = box_reach(sc.abstraction, make_slices(sc.abstraction, tol=sc.tol)) + ws.clearance
-        districts = auto_districts(ws.boundary_polygon, ws.convex_obstacles, reach,
-                                   ws.max_obstacles_per_district, tol=sc.tol)
+    districts = scenario_districts(sc)
     with atomic_outdir(args.out) as tmp:
         ax = new_axes()
         plot_workspace(sc, districts, ax, convex_pieces=True,

@@ -22,7 +22,7 @@ from .districts import auto_districts, relevant_obstacles
 from .rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
 from .slices import Slice, make_slices
 
-__all__ = ["Cell", "CSpace", "build_cspace", "box_reach"]
+__all__ = ["Cell", "CSpace", "build_cspace", "box_reach", "scenario_districts"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -179,6 +179,19 @@ class CSpace:
         return sorted(out)
 
 
+def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
+                       tol: Tolerance | None = None) -> tuple[FloatArray, ...]:
+    """The scenario's districts: as given, or automatic (``districts = "auto"``)."""
+    tol = tol or scenario.tol
+    ws = scenario.workspace
+    if ws.districts is not None:
+        return tuple(ws.districts)
+    slices = slices if slices is not None else make_slices(scenario.abstraction, tol=tol)
+    reach = box_reach(scenario.abstraction, slices) + ws.clearance
+    return tuple(readonly(d) for d in auto_districts(
+        ws.boundary_polygon, ws.convex_obstacles, reach, ws.max_obstacles_per_district, tol=tol))
+
+
 def _slice_task(
     sl: Slice,
     district_id: int,
@@ -228,11 +241,7 @@ def build_cspace(
     slices = make_slices(ab, tol=tol)
     reach = box_reach(ab, slices) + ws.clearance
     obstacles = ws.convex_obstacles
-    if ws.districts is not None:
-        districts = tuple(ws.districts)
-    else:
-        districts = tuple(readonly(d) for d in auto_districts(
-            ws.boundary_polygon, obstacles, reach, ws.max_obstacles_per_district, tol=tol))
+    districts = scenario_districts(scenario, slices, tol=tol)
     tree = STRtree([Polygon(o) for o in obstacles])
     relevant = [relevant_obstacles(Polygon(d), tree, reach) for d in districts]
     total = len(slices) * len(districts)
