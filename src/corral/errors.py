@@ -2,7 +2,7 @@
 
 All exceptions raised on purpose derive from :class:`CorralError`; the CLI turns them into a
 message and an exit code (``ScenarioError``, ``MapError`` and ``RunFileError``: 2,
-``NoPathError``: 3, ``VerificationError``: 4) without a traceback.
+``PolicyError``: 2, ``NoPathError``: 3, ``VerificationError``: 4) without a traceback.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ __all__ = [
     "NoPathCertificate",
     "ControlError",
     "RunFileError",
+    "PolicyError",
     "VerificationError",
 ]
 
@@ -121,6 +122,13 @@ class ControlError(CorralError):
 
 class RunFileError(ScenarioError):
     """A run folder's file (``abstraction.csv``, ``summary.json``, ...) is missing or garbled."""
+
+
+class PolicyError(CorralError, ValueError):
+    """A policy file (``corral export``, :func:`corral.load_policy`) is missing, garbled, of
+    another schema version, or made for another scenario."""
+
+    exit_code = 2
 
 
 class VerificationError(CorralError):
