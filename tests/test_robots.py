@@ -472,3 +472,56 @@ def test_thousand_robots_stay_inside(controller):
     run = simulate_group(t, S, Group(1000, R, controller), rng=rng(), init="jittered")
     assert run.robots_inside
     assert run.min_robot_distance >= 2 * R - TOL.feas
+
+
+# --------------------------------------------------------------------------------------------
+# the whole hierarchy: planned and simulated abstraction, robots inside, re-checked from rows
+
+
+def _robots_on_planned(planned, controller: str, seed: int = 0):
+    from corral.control import build_feedback, control_config
+    from corral.robots import group_requirement
+    from corral.sim import simulate
+
+    scen = planned.scenario
+    fp = build_feedback(planned.plan, control_config(scen))
+    r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell)
+    group = Group(scen.group.robots, scen.group.radius, controller)
+    grid = group_requirement(group, abstraction=scen.abstraction).grid
+    run = simulate_group(r.t, r.states, group, rng=rng(seed), grid=grid, rates=r.velocities)
+    return r, run
+
+
+@pytest.mark.parametrize("controller", ["formation", "voronoi"])
+def test_paper_example_robots_stay_inside_at_every_sample(paper_planned, controller):
+    r, run = _robots_on_planned(paper_planned, controller)
+    assert r.reached_goal
+    assert run.robots_inside and run.max_robot_escape == 0.0
+    # independent re-check: GEOS on the true rectangle at every written sample
+    assert verify_robots(r.t, r.states, robots_rows(run), R) == []
+    # spacing (measured on this example, seed 0: 0.430 m for both controllers, reached at
+    # t = 0 by the initial positions; the targets are farther apart; 2 r = 0.3 m)
+    assert run.min_robot_distance >= 2 * R
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_random_scenes_robots_stay_inside(seed):
+    """Random obstacle layouts in the small scene; both controllers inside at every sample."""
+    from corral import scenario_from_dict
+    from corral.pipeline import plan_scenario
+    from tests.conftest import small_dict
+
+    g = np.random.default_rng(seed)
+    obstacles = []
+    for _ in range(3):  # three small boxes in the middle band, away from start and goal
+        cx, cy = g.uniform(6.5, 9.5), g.uniform(0.8, 8.2)
+        s = g.uniform(0.2, 0.6)
+        obstacles.append([[cx - s, cy - s], [cx + s, cy - s], [cx + s, cy + s], [cx - s, cy + s]])
+    d = small_dict()
+    d["workspace"]["obstacles"] = obstacles
+    planned = plan_scenario(scenario_from_dict(d))
+    assert planned.plan is not None
+    for controller in ("formation", "voronoi"):
+        r, run = _robots_on_planned(planned, controller, seed)
+        assert run.robots_inside, controller
+        assert verify_robots(r.t, r.states, robots_rows(run), R) == [], controller

@@ -28,14 +28,17 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from .control.config import control_config
 from .errors import RunFileError
 from .geometry.rect import clearance, rectangles
+from .robots import read_robots_csv, verify_robots
 from .scenario import Scenario
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
-           "nearest_blocker", "read_run", "verify_run", "CSV_HEADER", "MAX_SAMPLE_GAP"]
+           "check_robots", "nearest_blocker", "read_run", "verify_run", "CSV_HEADER",
+           "MAX_SAMPLE_GAP"]
 
 FloatArray = NDArray[np.float64]
 CSV_HEADER = ("t", "x", "y", "theta", "w", "h", "cell")
@@ -236,6 +239,7 @@ class RunFiles:
     cells: NDArray[np.intp]
     summary: dict[str, Any]
     plan: dict[str, Any]
+    robots: FloatArray | None = None
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -293,8 +297,95 @@ def read_run(run_dir: str | Path) -> RunFiles:
     dec = np.flatnonzero(np.diff(vals[:, 0]) < 0)
     if len(dec):
         raise RunFileError("time decreases", source=str(path), key=f"line {int(dec[0]) + 3}")
+    robots = None
+    rpath = d / "robots.csv"
+    if rpath.exists():
+        try:
+            robots = read_robots_csv(rpath)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise RunFileError(f"cannot read: {exc}", source=str(rpath)) from None
     return RunFiles(t=vals[:, 0], states=vals[:, 1:6], cells=cells,
-                    summary=_read_json(d / "summary.json"), plan=_read_json(d / "plan.json"))
+                    summary=_read_json(d / "summary.json"), plan=_read_json(d / "plan.json"),
+                    robots=robots)
+
+
+def _min_distance_per_time(rows: FloatArray) -> float:
+    """Smallest centre-to-centre distance between two robots at one time over all times, m
+    (``inf`` with fewer than two robots). A k-d tree per time: ``O(N log N)`` each."""
+    best = math.inf
+    times, start = np.unique(rows[:, 0], return_index=True)
+    bounds = np.r_[start, len(rows)]
+    order = np.argsort(rows[:, 0], kind="stable")
+    R = rows[order]
+    for i in range(len(times)):
+        P = R[bounds[i]:bounds[i + 1], 2:4]
+        if len(P) >= 2:
+            d, _ = cKDTree(P).query(P, k=2)
+            best = min(best, float(d[:, 1].min()))
+    return best
+
+
+def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: ArrayLike,
+                 summary: dict[str, Any] | None = None) -> tuple[list[Violation], dict[str, Any]]:
+    """Re-check the robots of a run (``robots.csv`` rows ``t, robot, x, y``) from the files.
+
+    Every disc (radius ``scenario.group.radius``, m) must lie in the true rectangle at every
+    sample (:func:`corral.robots.verify_robots`, GEOS on the rectangle polygon), and the
+    summary's ``robots_inside``, ``min_robot_distance`` and ``max_robot_escape`` must be what
+    the rows give. Overlapping discs (centre distance < 2 r) are reported in
+    ``measured["warnings"]``: the method guarantees containment, not spacing.
+
+    Returns
+    -------
+    violations : list of Violation
+    measured : dict
+        ``robots_inside``, ``min_robot_distance`` (m, ``None`` for one robot),
+        ``max_robot_escape`` (m), ``robots`` (count) as re-measured from the rows, and
+        ``warnings`` (list of str).
+    """
+    tol = scenario.tol
+    radius = scenario.group.radius
+    R = np.asarray(rows, dtype=float).reshape(-1, 4)
+    T = np.asarray(t, dtype=float)
+    S = np.asarray(states, dtype=float)
+    out: list[Violation] = []
+    escapes = []
+    for rv in verify_robots(T, S, R, radius, tol=tol):
+        if rv.kind == "escape":
+            escapes.append(rv.amount)
+            out.append(Violation("robot_escape", rv.t, None, f"robot {rv.robot}", rv.amount,
+                                 rv.message))
+        else:
+            out.append(Violation("robots_rows", rv.t, None, "", rv.amount, rv.message))
+    dmin = _min_distance_per_time(R) if len(R) else math.inf
+    measured: dict[str, Any] = {
+        "robots_inside": not escapes, "robots": int(len(np.unique(R[:, 1]))),
+        "min_robot_distance": dmin if math.isfinite(dmin) else None,
+        "max_robot_escape": max(escapes, default=0.0), "warnings": []}
+    if dmin < 2 * radius - tol.feas:
+        # Containment is the method's guarantee (METHOD.md 7); spacing is not: Lloyd coverage
+        # and the transients from random initial positions can bring discs together, and a
+        # shrinking rectangle compresses the group. Reported, not a violation.
+        measured["warnings"].append(
+            f"two robots' discs overlap: centre distance {dmin:.6g} m < 2 r = {2 * radius:g} m "
+            "(the controllers guarantee containment, not spacing; docs/robots.md)")
+    for key in ("robots_inside", "min_robot_distance", "max_robot_escape") if summary else ():
+        if key not in summary:
+            continue
+        claimed, got = summary[key], measured[key]
+        if key == "robots_inside":
+            bad = bool(claimed) != got
+        elif claimed is None or got is None:
+            bad = (claimed is None) != (got is None)
+        elif key == "max_robot_escape" and got == 0.0:
+            # the rows are checked against tol.feas: a claimed escape below it is consistent
+            bad = float(claimed) > tol.feas
+        else:
+            bad = abs(float(claimed) - float(got)) > tol.feas
+        if bad:
+            out.append(Violation("summary", None, None, "", None,
+                                 f"summary {key} = {claimed} but robots.csv gives {got}"))
+    return out, measured
 
 
 def verify_run(scenario: Scenario, run_dir: str | Path, **kwargs: Any) -> CheckReport:
@@ -341,7 +432,14 @@ def verify_run(scenario: Scenario, run_dir: str | Path, **kwargs: Any) -> CheckR
             out.append(Violation("goal", float(rf.t[-1]), tuple(rf.states[-1]), "", err,
                                  f"reached_goal is claimed but the final state is {err:.4g} m "
                                  f"from the goal (tolerance {cfg.goal_tolerance:g} m)"))
+    extra: dict[str, Any] = {"cells": seq}
+    if rf.robots is not None:
+        robot_viol, extra["robots"] = check_robots(scenario, rf.t, rf.states, rf.robots,
+                                                   rf.summary)
+        out.extend(robot_viol)
+    elif "robots_inside" in rf.summary:
+        out.append(Violation("summary", None, None, "", None,
+                             "summary.json reports robots but robots.csv is missing"))
     return CheckReport(violations=tuple(out), samples=rep.samples,
                        dense_samples=rep.dense_samples, min_clearance=rep.min_clearance,
-                       certified_min_clearance=rep.certified_min_clearance,
-                       extra={"cells": seq})
+                       certified_min_clearance=rep.certified_min_clearance, extra=extra)

@@ -1,5 +1,9 @@
 """``corral check SCENARIO DIR``: re-verify a run folder with exact geometry.
 
+When the folder has ``robots.csv``, every robot disc is re-checked against the true
+rectangle and the summary's robot numbers must match the rows; overlapping discs are reported
+as a warning (the method guarantees containment, not spacing).
+
 Exit codes: 0 all checks pass, 2 missing or garbled files, 4 violations (each printed with its
 time, state and the obstacle or boundary involved).
 """
@@ -32,6 +36,14 @@ def check(args: argparse.Namespace) -> int:
             print(f"violation: {v}", file=sys.stderr)
         raise VerificationError(f"{len(rep.violations)} violation(s) in {args.run_dir}",
                                 list(rep.violations))
+    robots = rep.extra.get("robots")
+    for w in robots["warnings"] if robots is not None else ():
+        print(f"warning: {w}", file=sys.stderr)
+    extra = ""
+    if robots is not None:
+        dmin = robots["min_robot_distance"]
+        extra = (f"; {robots['robots']} robots inside at every sample, min robot distance "
+                 f"{'n/a' if dmin is None else f'{dmin:.4f} m'}")
     print(f"corral check: ok: {rep.samples} samples ({rep.dense_samples} dense), min clearance "
-          f"{rep.min_clearance:.6f} m, certified >= {rep.certified_min_clearance:.6f} m")
+          f"{rep.min_clearance:.6f} m, certified >= {rep.certified_min_clearance:.6f} m{extra}")
     return 0
