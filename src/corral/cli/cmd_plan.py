@@ -48,9 +48,12 @@ def plan_with_outputs(args: argparse.Namespace, out: Path) -> tuple[Planned, dic
         summary["coverage"] = cov.fraction
         summary["coverage_detail"] = cov.to_dict()
     summary["seed"] = args.seed
+    explanation = explain_no_path_outputs(planned, summary)
     write_json(out / "plan.json", summary)
     if not args.no_figures:
         write_plan_figures(planned, out)
+        if explanation is not None:
+            write_explanation_figure(explanation, planned, out)
     return planned, summary
 
 
@@ -81,12 +84,37 @@ def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
     return files
 
 
+def explain_no_path_outputs(planned: Planned, summary: dict):
+    """No path: add ``explanation`` (docs/explain.md) to ``summary``; return the Explanation,
+    or None when there is a path."""
+    if planned.plan is not None or planned.error is None:
+        return None
+    from ..planning.explain import explain_no_path
+
+    explanation = explain_no_path(planned.scenario, planned.graph, planned.error.certificate)
+    summary["explanation"] = explanation.to_dict()
+    return explanation
+
+
+def write_explanation_figure(explanation, planned: Planned, out: Path) -> Path:
+    """``no_path.png``: why there is no path."""
+    from ..viz.explain import plot_explanation
+    from ..viz.scene import new_axes
+
+    ax = new_axes()
+    plot_explanation(explanation, planned, ax)
+    ax.figure.savefig(out / "no_path.png", dpi=120)
+    return out / "no_path.png"
+
+
 def run(args: argparse.Namespace) -> int:
     with atomic_outdir(args.out) as tmp:
         planned, summary = plan_with_outputs(args, tmp)
     log.info("wrote %s", args.out)
     if planned.plan is None:
         assert planned.error is not None
+        if "explanation" in summary:
+            print(summary["explanation"]["text"])
         raise planned.error
     print(f"plan: {summary['cells']} cells, {summary['edges']} edges, route of "
           f"{len(summary['path'])} cells, cost {summary['cost']:g}, "

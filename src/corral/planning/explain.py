@@ -198,7 +198,8 @@ class Explanation:
         Districts reached by each component.
     num_districts : int
     frontier : tuple of Doorway
-        Doorways the start's component reaches but does not cross.
+        Doorways (shared district boundaries not wholly inside obstacles) between a district
+        the start's component reaches and one it does not.
     slice_deg, slice_offset_deg : float
         The scenario's slices, degrees.
     min_side : float
@@ -652,7 +653,8 @@ def explain_no_path(
     frontier = []
     for d in doors:
         i, j = d.districts
-        if (i in reached) != (j in reached):
+        # a shared boundary wholly inside obstacles is a wall, not a doorway
+        if (i in reached) != (j in reached) and d.open_width > tol.min_radius:
             if j in reached:
                 d = Doorway((j, i), readonly(d.segment[::-1]), d.open_width, d.disc_fits)
             frontier.append(d)
