@@ -7,25 +7,32 @@ control update (one update of all N robots) as a table, normalised by N and by N
 plot goes to ``--out`` (default ``out/scaling.png``; ``out/`` is gitignored).
 
 The robot radius shrinks with N (r = 0.4 w_min / n_c) so that every group fits its grid: the
-geometry changes, the work per robot does not. Planning never sees N (the planner works on the
-rectangle only), so its time is flat in N by construction; plan-time columns are not measured
-here.
+geometry changes, the work per robot does not.
+
+Planning is measured too: the scenario (default ``examples/paper.toml``) is planned once per N
+with its group replaced by N robots of that radius (build + graph + Dijkstra, best of
+``--plan-repeat``), and the table shows that the plan time is flat in N and the plan (cost,
+route) the same: the planner works on the rectangle only.
 
 Usage::
 
     python benchmarks/scaling.py [--sizes 9 100 1000 10000] [--samples 41] [--repeat 3]
+                                 [--scenario examples/paper.toml] [--plan-repeat 2]
                                  [--out out/scaling.png]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from corral import load_scenario
+from corral.pipeline import plan_scenario
 from corral.robots import grid_shape, simulate_group
 from corral.scenario import Group
 
@@ -62,17 +69,51 @@ def measure(n: int, controller: str, t: np.ndarray, S: np.ndarray, repeat: int) 
     }
 
 
+def plan_time(scenario_path: Path, n: int, radius: float,
+              repeat: int) -> tuple[float, float, tuple]:
+    """Best-of-``repeat`` wall time (s) of planning ``scenario_path`` with an N-robot group."""
+    base = load_scenario(scenario_path)
+    scen = dataclasses.replace(base, group=dataclasses.replace(base.group, robots=n,
+                                                               radius=radius))
+    best = math.inf
+    plan = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        planned = plan_scenario(scen)
+        best = min(best, time.perf_counter() - t0)
+        plan = planned.plan
+    assert plan is not None, "the benchmark scenario must have a path"
+    return best, plan.cost, tuple(plan.route)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[9, 100, 1000, 10000])
     ap.add_argument("--samples", type=int, default=41, help="trajectory samples (0.05 s apart)")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     ap.add_argument("--controllers", nargs="+", default=["formation", "voronoi"])
+    ap.add_argument("--scenario", type=Path, default=Path("examples/paper.toml"),
+                    help="scenario planned once per N (default examples/paper.toml)")
+    ap.add_argument("--plan-repeat", type=int, default=2, help="best of this many plans per N")
     ap.add_argument("--out", type=Path, default=Path("out/scaling.png"))
     args = ap.parse_args(argv)
 
     t, S = trajectory(args.samples)
     rows = [measure(n, c, t, S, args.repeat) for c in args.controllers for n in args.sizes]
+
+    plans = {}
+    for n in args.sizes:
+        nc, _ = grid_shape(n)
+        plans[n] = plan_time(args.scenario, n, 0.15 * 3 / nc, args.plan_repeat)
+    print(f"planning {args.scenario} with N robots (build + graph + Dijkstra):")
+    print(f"{'N':>6} {'plan s':>8} {'/ plan s at N=' + str(args.sizes[0]):>16} {'cost':>6} "
+          f"{'same route':>10}")
+    n0 = args.sizes[0]
+    for n in args.sizes:
+        sec, cost, route = plans[n]
+        print(f"{n:>6} {sec:>8.2f} {sec / plans[n0][0]:>16.2f} {cost:>6g} "
+              f"{str(route == plans[n0][2]):>10}")
+    print()
 
     head = (f"{'controller':<10} {'N':>6} {'ms/step':>10} {'us/robot':>9} {'ns/(NlnN)':>10} "
             f"{'inside':>6} {'escape m':>9} {'dmin/2r':>8} {'margin':>7}")
@@ -88,9 +129,15 @@ def main(argv: list[str] | None = None) -> int:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    fig = Figure(figsize=(10.4, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    ax, ax2 = fig.subplots(1, 2)
+    N = np.array(args.sizes, float)
+    ax2.semilogx(N, [plans[n][0] for n in args.sizes], "o-", color="tab:green")
+    ax2.set_ylim(bottom=0)
+    ax2.set_xlabel("robots N")
+    ax2.set_ylabel("plan time (s)")
+    ax2.set_title(f"planning {args.scenario.name}: flat in N")
     for c in args.controllers:
         sel = [r for r in rows if r["controller"] == c]
         N = np.array([r["N"] for r in sel], float)
