@@ -304,7 +304,12 @@ class Explanation:
                 f"{dl(self.start_districts)} of {self.num_districts}; the goal's "
                 f"({self.goal_component_size} cells) reaches {dl(self.goal_districts)}.")
         if self.frontier:
-            doors = ", ".join(f"{d.name} ({d.open_width:.3f} m open)" for d in self.frontier)
+            doors = ", ".join(
+                f"{d.name} ({d.open_width:.3f} m open"
+                + ("" if d.disc_fits else ", too narrow for the group") + ")"
+                for d in self.frontier[:10])
+            if len(self.frontier) > 10:
+                doors += f" and {len(self.frontier) - 10} more"
             lines.append(f"It reaches doorway{'s' if len(self.frontier) > 1 else ''} {doors} "
                          "but crosses none.")
         p = self.passage
@@ -353,8 +358,13 @@ class Explanation:
         return "\n".join(lines)
 
 
-def _nums(xs: Sequence[int]) -> str:
-    return ", ".join(str(x) for x in xs) if xs else "none"
+def _nums(xs: Sequence[int], limit: int = 10) -> str:
+    """``1, 2, 3``; long lists shortened to their first ``limit`` numbers and the count."""
+    if not xs:
+        return "none"
+    if len(xs) > limit:
+        return ", ".join(str(x) for x in xs[:limit]) + f", ... ({len(xs)} in all)"
+    return ", ".join(str(x) for x in xs)
 
 
 def _district_list(xs: Sequence[int]) -> str:
