@@ -6,7 +6,8 @@ kept and ordered,
     C \\ int(O) = ∪_i  C ∩ {g_i . z >= f_i} ∩ {g_j . z <= f_j, j < i}
 
 (pieces with disjoint interiors). Cheap tests run first: vertex signs decide most cases; a
-linear programme runs only when they cannot.
+linear programme runs only when they cannot, and the LPs of one obstacle's step are solved in
+batches (one HiGHS solve for many small LPs).
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry.hpoly import chebyshev_ball, vertices
+from ..geometry.hpoly import chebyshev_ball, chebyshev_balls, vertices
 from ..tolerance import DEFAULT_TOL, Tolerance
 
-__all__ = ["Piece", "make_piece", "subtract", "decompose"]
+__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
 
 FloatArray = NDArray[np.float64]
 
@@ -44,39 +45,70 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance = DEFAULT_TOL) ->
     c, r = chebyshev_ball(A, b)
     if c is None or r <= tol.min_radius:
         return None
+    return _piece(A, b, c, r, tol)
+
+
+def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance) -> Piece:
+    """The piece ``{A z <= b}`` with Chebyshev ball ``(c, r)``, ``r > tol.min_radius``."""
     V = vertices(A, b, c)
     d = A.shape[1]
     tight = np.abs(V @ A.T - b) <= max(tol.feas, 1e-9 * max(1.0, float(np.abs(b).max())))
     keep = tight.sum(axis=0) >= d
-    return Piece(A=A[keep], b=b[keep], V=V, center=c, radius=r)
+    return Piece(A=A[keep], b=b[keep], V=V, center=c, radius=float(r))
 
 
 def subtract(piece: Piece, G: FloatArray, f: FloatArray, *,
              tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
     """Convex pieces of ``piece \\ int({G z <= f})``; the piece itself when they do not overlap."""
-    s = piece.V @ G.T - f  # (nv, r): > 0 outside row j
+    return subtract_all([piece], G, f, tol=tol)
+
+
+def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
+                 tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+    """:func:`subtract` for each of ``pieces``, concatenated in order.
+
+    The cheap tests run per piece on its vertices; the linear programmes that remain for the
+    whole list are solved in two batches (:func:`~corral.geometry.hpoly.chebyshev_balls`): one
+    for the overlap tests, one for the candidate pieces.
+    """
     eps = tol.feas
-    # some row of O has all of C on its outer side: disjoint interiors
-    if np.any(s.min(axis=0) >= -eps):
-        return [piece]
-    cutting = np.flatnonzero(s.max(axis=0) > eps)
-    if len(cutting) == 0:
-        return []  # C inside O
+    slots: list[list[Piece]] = []
+    pending: list[tuple[int, Piece, NDArray[np.intp], FloatArray]] = []
+    for idx, p in enumerate(pieces):
+        s = p.V @ G.T - f  # (nv, r): > 0 outside row j
+        # some row of O has all of C on its outer side: disjoint interiors
+        if np.any(s.min(axis=0) >= -eps):
+            slots.append([p])
+            continue
+        cutting = np.flatnonzero(s.max(axis=0) > eps)
+        slots.append([])
+        if len(cutting) == 0:
+            continue  # C inside O
+        pending.append((idx, p, cutting, s))
+    if not pending:
+        return [q for sl in slots for q in sl]
     # inconclusive by vertices: a separating hyperplane may be one of C's rows
-    c, r = chebyshev_ball(np.vstack([piece.A, G]), np.concatenate([piece.b, f]))
-    if c is None or r <= tol.min_radius:
-        return [piece]
-    # order: the row leaving most of C outside first gives the largest first piece
-    cutting = cutting[np.argsort(-s[:, cutting].max(axis=0), kind="stable")]
-    out: list[Piece] = []
-    for i, j in enumerate(cutting):
-        prev = cutting[:i]
-        A = np.vstack([piece.A, -G[j:j + 1], G[prev]])
-        b = np.concatenate([piece.b, -f[j:j + 1], f[prev]])
-        p = make_piece(A, b, tol=tol)
-        if p is not None:
-            out.append(p)
-    return out
+    _, r_overlap = chebyshev_balls([(np.vstack([p.A, G]), np.concatenate([p.b, f]))
+                                    for _, p, _, _ in pending])
+    cands: list[tuple[FloatArray, FloatArray]] = []
+    owner: list[int] = []
+    for (idx, p, cutting, s), r in zip(pending, r_overlap, strict=True):
+        if r <= tol.min_radius:
+            slots[idx] = [p]
+            continue
+        # order: the row leaving most of C outside first gives the largest first piece
+        cutting = cutting[np.argsort(-s[:, cutting].max(axis=0), kind="stable")]
+        for i, j in enumerate(cutting):
+            prev = cutting[:i]
+            cands.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
+                          np.concatenate([p.b, -f[j:j + 1], f[prev]])))
+            owner.append(idx)
+    if cands:
+        C, R = chebyshev_balls(cands)
+        for (A, b), o, c, r in zip(cands, owner, C, R, strict=True):
+            if r > tol.min_radius:
+                slots[o].append(_piece(A, b, c, float(r), tol))
+    return [q for sl in slots for q in sl]
 
 
 def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *,
@@ -91,10 +123,7 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     """
     pieces = [base]
     for G, f in obstacles:
-        nxt: list[Piece] = []
-        for p in pieces:
-            nxt.extend(subtract(p, G, f, tol=tol))
-        pieces = nxt
+        pieces = subtract_all(pieces, G, f, tol=tol)
         if not pieces:
             break
     return pieces

@@ -8,30 +8,30 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..geometry.hpoly import normalize_rows
+from ..geometry.hpoly import normalize_rows, readonly
 from ..geometry.polygon import halfplanes, support
 from ..scenario import Abstraction
 from ..tolerance import DEFAULT_TOL, Tolerance
 from .slices import Slice
 
-__all__ = ["cobstacle_rows", "workspace_rows", "shape_rows4", "district_rows", "dedupe_rows"]
+__all__ = ["cobstacle_rows", "cobstacle_rows_cached", "workspace_rows", "shape_rows4",
+           "district_rows", "dedupe_rows"]
 
 FloatArray = NDArray[np.float64]
 
 
 def dedupe_rows(A: FloatArray, b: FloatArray, *, tol: Tolerance = DEFAULT_TOL):
-    """Merge rows with the same unit normal, keeping the tightest offset (intersection)."""
+    """Merge rows with the same unit normal, keeping the tightest offset (intersection).
+
+    Rows keep the order of their first occurrence.
+    """
     if len(A) == 0:
         return A, b
     key = np.round(A / tol.match).astype(np.int64)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
     inv = inv.ravel()
-    n = inv.max() + 1
-    bb = np.full(n, np.inf)
+    bb = np.full(len(first), np.inf)
     np.minimum.at(bb, inv, b)
-    first = np.full(n, -1)
-    for i in range(len(A) - 1, -1, -1):
-        first[inv[i]] = i
     order = np.sort(first)
     return A[order], bb[inv[order]]
 
@@ -65,6 +65,32 @@ def cobstacle_rows(
     b = hB + clearance
     A, b = normalize_rows(A, b, tol=tol)
     return dedupe_rows(A, b, tol=tol)
+
+
+_CO_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+_CO_CACHE_MAX = 4096
+
+
+def cobstacle_rows_cached(
+    obstacle: FloatArray, sl: Slice, clearance: float, *, tol: Tolerance = DEFAULT_TOL
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`cobstacle_rows`, memoised in this process on the values of its arguments.
+
+    The same (obstacle, slice) pair is needed by every district near the obstacle; the rows
+    are returned read-only, so sharing them is safe. The key holds the obstacle's and the
+    slice's numbers themselves (not object identities), so a hit is always the same input.
+    """
+    V = np.ascontiguousarray(obstacle, dtype=float)
+    key = (V.shape, V.tobytes(), sl.index, sl.lo, sl.hi, sl.axes.tobytes(), sl.M.tobytes(),
+           float(clearance), tol)
+    hit = _CO_CACHE.get(key)
+    if hit is None:
+        if len(_CO_CACHE) >= _CO_CACHE_MAX:
+            _CO_CACHE.clear()
+        A, b = cobstacle_rows(V, sl, clearance, tol=tol)
+        hit = (readonly(A), readonly(b))
+        _CO_CACHE[key] = hit
+    return hit
 
 
 def workspace_rows(

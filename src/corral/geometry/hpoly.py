@@ -1,15 +1,21 @@
 """H-polytopes ``{z : A z <= b}`` as plain functions on arrays, and the :class:`Polytope` value.
 
 This is the bottom layer of corral: it imports nothing from the rest of the package except the
-tolerance object and the errors. Linear programmes are solved with SciPy's HiGHS; vertices are
-enumerated with Qhull (``scipy.spatial.HalfspaceIntersection``).
+tolerance object and the errors. Linear programmes are solved with HiGHS through its own Python
+binding ``highspy`` (the small LPs here cost ~0.15 ms each that way, against ~2.4 ms through
+``scipy.optimize.linprog``, whose input checking dominates), with SciPy's ``linprog`` as the
+fallback; vertices are enumerated with Qhull (``scipy.spatial.HalfspaceIntersection``).
 """
 
 from __future__ import annotations
 
+import threading
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
+import highspy
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linprog
@@ -23,9 +29,11 @@ __all__ = [
     "normalize_rows",
     "chebyshev_ball",
     "chebyshev_ball_in_hyperplane",
+    "chebyshev_balls",
     "contains",
     "vertices",
     "readonly",
+    "lp_counts",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -112,25 +120,219 @@ def chebyshev_ball(
         norms = np.linalg.norm(A, axis=1)
         Aeq = None
         beq = None
-    c = np.zeros(d + 1)
-    c[-1] = -1.0
     Aub = np.hstack([A, norms[:, None]])
-    bounds = [(None, None)] * d + [(0.0, radius_cap)]
-    # HiGHS' default (dual simplex with presolve) can end with "model status unknown" on
-    # nearly degenerate inputs; the interior-point solver and presolve-free simplex are tried
-    # before giving up.
+    x, status = _highs_ball(Aub, b, Aeq, beq, radius_cap)
+    if status == "failed":
+        x, status = _linprog_ball(Aub, b, Aeq, beq, radius_cap)
+    if status == "infeasible":
+        return None, -np.inf
+    if status == "unbounded":  # only possible without a cap
+        raise GeometryError("unbounded polytope: give radius_cap or add bounding rows")
+    return x[:d].copy(), float(x[d])
+
+
+#: How many linear programmes were solved, by solver ("highs", "linprog"); read by the
+#: benchmarks (``lp_counts()``), per process.
+_LP_COUNTS: Counter = Counter()
+_LOCAL = threading.local()
+_INF = highspy.kHighsInf
+_MS = highspy.HighsModelStatus
+
+
+def lp_counts(reset: bool = False) -> dict[str, int]:
+    """Number of LPs solved in this process so far, by solver; ``reset`` zeroes the counts."""
+    out = dict(_LP_COUNTS)
+    if reset:
+        _LP_COUNTS.clear()
+    return out
+
+
+def _highs():
+    """This thread's HiGHS instance (one per thread: a Highs object is not thread-safe).
+
+    ``highspy._Highs`` (exported in ``highspy.__all__``) is the plain binding; the ``Highs``
+    subclass prints a banner on stdout when constructed and installs callbacks we do not use.
+    """
+    h = getattr(_LOCAL, "highs", None)
+    if h is None:
+        h = highspy._Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)
+        _LOCAL.highs = h
+    return h
+
+
+def _highs_ball(Aub: FloatArray, b: FloatArray, Aeq: FloatArray | None, beq: FloatArray | None,
+                radius_cap: float | None) -> tuple[FloatArray | None, str]:
+    """Maximise the last variable of ``{Aub x <= b, Aeq x = beq, x[-1] in [0, cap]}`` in HiGHS.
+
+    Presolve is off first (for LPs this small it costs more than the solve); HiGHS' dual
+    simplex can end with an undecided status on nearly degenerate inputs, so presolve and
+    then the interior-point solver are tried before reporting ``"failed"``.
+    """
+    m, n = Aub.shape
+    if Aeq is not None:
+        M = np.vstack([Aub, Aeq])
+        lo = np.concatenate([np.full(m, -_INF), beq])
+        up = np.concatenate([b, beq])
+    else:
+        M, lo, up = Aub, np.full(m, -_INF), np.asarray(b, float)
+    M = np.ascontiguousarray(M, dtype=float)
+    rows = M.shape[0]
+    cost = np.zeros(n)
+    cost[-1] = -1.0
+    clo = np.full(n, -_INF)
+    clo[-1] = 0.0
+    cup = np.full(n, _INF)
+    cup[-1] = _INF if radius_cap is None else float(radius_cap)
+    start = np.arange(0, rows * n + 1, n, dtype=np.int32)
+    index = np.tile(np.arange(n, dtype=np.int32), rows)
+    h = _highs()
+    for opts in ({"presolve": "off", "solver": "simplex"}, {"presolve": "on", "solver": "simplex"},
+                 {"presolve": "on", "solver": "ipm"}):
+        for k, v in opts.items():
+            h.setOptionValue(k, v)
+        h.passModel(n, rows, rows * n, int(highspy.MatrixFormat.kRowwise), 1, 0.0, cost, clo, cup,
+                    lo, up, start, index, M.ravel(), np.zeros(n, np.int32))
+        h.run()
+        _LP_COUNTS["highs"] += 1
+        st = h.getModelStatus()
+        if st == _MS.kOptimal:
+            return np.array(h.getSolution().col_value, float), "optimal"
+        if st == _MS.kInfeasible:
+            return None, "infeasible"
+        if st == _MS.kUnbounded:
+            return None, "unbounded"
+    return None, "failed"
+
+
+def _linprog_ball(Aub: FloatArray, b: FloatArray, Aeq: FloatArray | None,
+                  beq: FloatArray | None,
+                  radius_cap: float | None) -> tuple[FloatArray | None, str]:
+    """The same LP through ``scipy.optimize.linprog`` (the fallback of :func:`_highs_ball`)."""
+    n = Aub.shape[1]
+    c = np.zeros(n)
+    c[-1] = -1.0
+    bounds = [(None, None)] * (n - 1) + [(0.0, radius_cap)]
     for method, opts in (("highs", {}), ("highs-ipm", {}), ("highs-ds", {"presolve": False})):
         res = linprog(c, A_ub=Aub, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=bounds, method=method,
                       options=opts)
+        _LP_COUNTS["linprog"] += 1
         if res.status in (0, 2, 3):
             break
-    if res.status == 2:  # infeasible
-        return None, -np.inf
-    if res.status == 3:  # unbounded: only possible without a cap
-        raise GeometryError("unbounded polytope: give radius_cap or add bounding rows")
+    if res.status == 2:
+        return None, "infeasible"
+    if res.status == 3:
+        return None, "unbounded"
     if res.status != 0:
         raise GeometryError(f"linear programme failed: {res.message}")
-    return res.x[:d].copy(), float(res.x[d])
+    return res.x, "optimal"
+
+
+def chebyshev_balls(
+    blocks: Sequence[tuple[ArrayLike, ArrayLike]]
+    | Sequence[tuple[ArrayLike, ArrayLike, ArrayLike | None, ArrayLike | None]],
+    *,
+    radius_cap: float | None = None,
+    chunk: int = 48,
+) -> tuple[FloatArray, FloatArray]:
+    """Chebyshev balls of many small polytopes, ``chunk`` of them per HiGHS solve.
+
+    The LPs are independent, so a block-diagonal LP that maximises the sum of the radii has
+    every block at its own optimum. The radius is a free variable there (an empty block then
+    has a negative optimum instead of making the whole LP infeasible). One solve per chunk
+    saves the per-call set-up of HiGHS; when a chunk does not end optimal (a block empty for a
+    reason the radius cannot absorb, e.g. a row parallel to an equality), its blocks are solved
+    one by one with :func:`chebyshev_ball`.
+
+    Parameters
+    ----------
+    blocks : sequence of (A, b) or (A, b, A_eq, b_eq)
+        As for :func:`chebyshev_ball`; all in the same dimension d.
+    radius_cap : float, optional
+    chunk : int
+        Blocks per solve.
+
+    Returns
+    -------
+    centers : (n, d) ndarray
+        NaN rows for empty blocks.
+    radii : (n,) ndarray
+        ``-inf`` for empty blocks; about 0 for lower-dimensional ones. The same decisions as
+        :func:`chebyshev_ball` block by block (the centre may differ where it is not unique).
+    """
+    n = len(blocks)
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros(0)
+    d = np.atleast_2d(np.asarray(blocks[0][0], float)).shape[1]
+    centers = np.full((n, d), np.nan)
+    radii = np.full(n, -np.inf)
+    for lo in range(0, n, chunk):
+        part = blocks[lo:lo + chunk]
+        res = _highs_batch(part, d, radius_cap)
+        if res is None:
+            for i, blk in enumerate(part):
+                A, b = blk[0], blk[1]
+                A_eq, b_eq = (blk[2], blk[3]) if len(blk) > 2 else (None, None)
+                c, r = chebyshev_ball(A, b, A_eq=A_eq, b_eq=b_eq, radius_cap=radius_cap)
+                if c is not None:
+                    centers[lo + i], radii[lo + i] = c, r
+            continue
+        X = res
+        for i in range(len(part)):
+            r = X[i, d]
+            if r >= 0.0:
+                centers[lo + i], radii[lo + i] = X[i, :d], r
+    return centers, radii
+
+
+def _highs_batch(part, d: int, radius_cap: float | None) -> FloatArray | None:
+    """Solve the block-diagonal Chebyshev LP of ``part``; (k, d + 1) solutions or None."""
+    mats, ubs, lbs = [], [], []
+    for blk in part:
+        A = np.asarray(blk[0], float)
+        b = np.asarray(blk[1], float)
+        A_eq = blk[2] if len(blk) > 2 else None
+        if A_eq is not None:
+            E = np.atleast_2d(np.asarray(A_eq, float))
+            Q, _ = np.linalg.qr(E.T)
+            norms = np.linalg.norm(A - (A @ Q) @ Q.T, axis=1)
+            beq = np.atleast_1d(np.asarray(blk[3], float))
+            mats.append(np.vstack([np.hstack([A, norms[:, None]]),
+                                   np.hstack([E, np.zeros((len(E), 1))])]))
+            ubs.append(np.concatenate([b, beq]))
+            lbs.append(np.concatenate([np.full(len(b), -_INF), beq]))
+        else:
+            mats.append(np.hstack([A, np.linalg.norm(A, axis=1)[:, None]]))
+            ubs.append(b)
+            lbs.append(np.full(len(b), -_INF))
+    k = len(part)
+    nc = d + 1
+    rows = np.array([len(M) for M in mats])
+    M = np.vstack(mats)
+    nrow = len(M)
+    # rows of block i use columns i*nc .. i*nc + nc - 1: a dense block-diagonal in CSR form
+    col0 = np.repeat(np.arange(k) * nc, rows)
+    index = (col0[:, None] + np.arange(nc)[None, :]).astype(np.int32).ravel()
+    start = np.arange(0, nrow * nc + 1, nc, dtype=np.int32)
+    cost = np.zeros(k * nc)
+    cost[d::nc] = -1.0
+    clo = np.full(k * nc, -_INF)
+    cup = np.full(k * nc, _INF)
+    if radius_cap is not None:
+        cup[d::nc] = float(radius_cap)
+    h = _highs()
+    h.setOptionValue("presolve", "off")
+    h.setOptionValue("solver", "simplex")
+    h.passModel(k * nc, nrow, nrow * nc, int(highspy.MatrixFormat.kRowwise), 1, 0.0, cost, clo,
+                cup, np.concatenate(lbs), np.concatenate(ubs), start, index,
+                np.ascontiguousarray(M).ravel(), np.zeros(k * nc, np.int32))
+    h.run()
+    _LP_COUNTS["highs_batch"] += 1
+    _LP_COUNTS["highs_batch_blocks"] += k
+    if h.getModelStatus() != _MS.kOptimal:
+        return None
+    return np.array(h.getSolution().col_value, float).reshape(k, nc)
 
 
 def chebyshev_ball_in_hyperplane(
@@ -188,14 +390,19 @@ def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike) -> FloatArray:
         raise GeometryError(f"vertex enumeration failed: {exc}") from exc
     V = hi.intersections
     V = V[np.all(np.isfinite(V), axis=1)]
+    if len(V) == 0:
+        return V
     # Qhull reports one intersection per facet of the dual hull; a degenerate vertex (more
-    # than d facets through it) appears several times: merge them.
-    scale = max(1.0, float(np.max(np.abs(V)))) if len(V) else 1.0
+    # than d facets through it) appears several times: merge them. The order is the
+    # lexicographic order of the rounded coordinates, so it does not depend on the last bits
+    # (which depend on the interior point).
+    scale = max(1.0, float(np.max(np.abs(V))))
     key = np.round(V / (scale * 1e-10)).astype(np.int64)
-    _, idx = np.unique(key, axis=0, return_index=True)
-    V = V[np.sort(idx)]
-    order = np.lexsort(V.T[::-1])
-    return V[order]
+    order = np.lexsort(key.T[::-1])
+    key, V = key[order], V[order]
+    first = np.ones(len(V), bool)
+    first[1:] = np.any(key[1:] != key[:-1], axis=1)
+    return V[first]
 
 
 @dataclass(frozen=True, eq=False)

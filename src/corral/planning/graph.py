@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..cspace.build import CSpace
-from ..geometry.hpoly import chebyshev_ball, readonly
+from ..geometry.hpoly import chebyshev_balls, readonly
 
 __all__ = ["ExitRegion", "Edge", "CellGraph", "build_graph"]
 
@@ -139,46 +139,88 @@ class CellGraph:
         return readonly(remap[lab], dtype=np.intp)
 
 
+def _tight_tol(cs: CSpace, P) -> float:
+    """Distance (m) within which a vertex of cell P counts as on one of its facets."""
+    return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
+
+
+def _separated(V: FloatArray, A: FloatArray, b: FloatArray, eps: float,
+               normal: FloatArray | None = None) -> bool:
+    """Whether one row of ``A z <= b`` has all points ``V`` on or beyond it, within ``eps``: a
+    separating hyperplane, so ``conv(V) ∩ {A z <= b}`` is thinner than ``eps`` across it.
+
+    With ``normal`` (the points lie in the hyperplane ``normal . z = const``) distances are
+    measured inside that hyperplane (a row nearly parallel to it cannot separate).
+    """
+    if len(V) == 0:
+        return True
+    S = V @ A.T - b
+    if normal is not None:
+        pn = np.sqrt(np.clip(1.0 - (A @ normal) ** 2, 0.0, None))
+        ok = pn > 1e-6
+        S = S[:, ok] / pn[ok]
+    return bool(S.shape[1] and np.any(S.min(axis=0) >= -eps))
+
+
+def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int, int]]:
+    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
+    (same hyperplane, opposite normals), first matching rows ``(ra, rb)`` of each pair."""
+    cells = cs.cells
+    if not ids:
+        return []
+    L = cs.tol.length
+    F = np.vstack([np.column_stack([cells[i].A, cells[i].b / L]) for i in ids])
+    own = np.concatenate([np.full(len(cells[i].b), i) for i in ids])
+    row = np.concatenate([np.arange(len(cells[i].b)) for i in ids])
+    # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than 1e-7 (a kd-tree
+    # query for all rows at once)
+    D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), 1e-7, output_type="ndarray")
+    p, q = D["i"].astype(np.intp), D["j"].astype(np.intp)
+    keep = own[p] < own[q]
+    p, q = p[keep], q[keep]
+    if len(p) == 0:
+        return []
+    order = np.lexsort((q, p))
+    p, q = p[order], q[order]
+    pairs = np.column_stack([own[p], own[q]])
+    _, first = np.unique(pairs, axis=0, return_index=True)
+    first = np.sort(first)
+    return [(int(own[p[t]]), int(own[q[t]]), int(row[p[t]]), int(row[q[t]]))
+            for t in first]
+
+
 def _lateral_edges(cs: CSpace, k: int, ids: list[int]) -> list[tuple[int, int, ExitRegion]]:
     tol = cs.tol
     cells = cs.cells
     sl = cs.slices[k]
-    feats, owner, rowi = [], [], []
-    L = tol.length
-    for i in ids:
-        c = cells[i]
-        feats.append(np.column_stack([c.A, c.b / L]))
-        owner.append(np.full(len(c.b), i))
-        rowi.append(np.arange(len(c.b)))
-    if not feats:
-        return []
-    F = np.vstack(feats)
-    own = np.concatenate(owner)
-    row = np.concatenate(rowi)
-    tree = cKDTree(F)
-    pairs = tree.query_ball_point(-F, r=1e-7)
-    found: dict[tuple[int, int], tuple[int, int]] = {}
-    for p, qs in enumerate(pairs):
-        for q in qs:
-            a, b = own[p], own[q]
-            if a < b and (a, b) not in found:
-                found[(a, b)] = (row[p], row[q])
-    out = []
-    for (a, b), (ra, rb) in sorted(found.items()):
+    todo = []
+    for a, b, ra, rb in sorted(_lateral_candidates(cs, ids)):
         P, Q = cells[a], cells[b]
         if np.any(P.bbox[1] < Q.bbox[0] - tol.feas) or np.any(Q.bbox[1] < P.bbox[0] - tol.feas):
             continue
         keepP = np.arange(len(P.b)) != ra
         keepQ = np.arange(len(Q.b)) != rb
+        n, off = P.A[ra], P.b[ra]
+        # vertex test before any LP: the facet's vertices of P against Q's other rows and
+        # vice versa; a separating row leaves a lower-dimensional intersection
+        VP = P.vertices[np.abs(P.vertices @ n - off) <= _tight_tol(cs, P)]
+        VQ = Q.vertices[np.abs(Q.vertices @ n - off) <= _tight_tol(cs, Q)]
+        if (_separated(VP, Q.A[keepQ], Q.b[keepQ], tol.feas, n)
+                or _separated(VQ, P.A[keepP], P.b[keepP], tol.feas, n)):
+            continue
         A = np.vstack([P.A[keepP], Q.A[keepQ]])
         bb = np.concatenate([P.b[keepP], Q.b[keepQ]])
-        n, off = P.A[ra], P.b[ra]
-        c, r = chebyshev_ball(A, bb, A_eq=n[None, :], b_eq=[off])
-        if c is None or r <= tol.min_radius:
+        todo.append((a, b, A, bb, n, float(off)))
+    if not todo:
+        return []
+    C, R = chebyshev_balls([(A, bb, n[None, :], [off]) for _, _, A, bb, n, off in todo])
+    out = []
+    for (a, b, A, bb, n, off), c, r in zip(todo, C, R, strict=True):
+        if not r > tol.min_radius:
             continue
         center = np.array([c[0], c[1], sl.mid, c[2], c[3]])
         out.append((a, b, ExitRegion("lateral", readonly(A), readonly(bb), readonly(n),
-                                     float(off), (sl.lo, sl.hi), readonly(center), float(r))))
+                                     off, (sl.lo, sl.hi), readonly(center), float(r))))
     return out
 
 
@@ -195,13 +237,20 @@ def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
     hi_n = np.array([cells[i].bbox[1] for i in ids_n])
     overlap = np.all((lo_k[:, None, :] < hi_n[None, :, :] - tol.min_radius)
                      & (lo_n[None, :, :] < hi_k[:, None, :] - tol.min_radius), axis=2)
-    out = []
+    todo = []
     for i, j in zip(*np.nonzero(overlap), strict=True):
         P, Q = cells[ids_k[i]], cells[ids_n[j]]
-        A = np.vstack([P.A, Q.A])
-        b = np.concatenate([P.b, Q.b])
-        c, r = chebyshev_ball(A, b)
-        if c is None or r <= tol.min_radius:
+        # vertex test before any LP: a row of one cell with the other's vertices beyond it
+        if (_separated(Q.vertices, P.A, P.b, tol.feas)
+                or _separated(P.vertices, Q.A, Q.b, tol.feas)):
+            continue
+        todo.append((P, Q, np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b])))
+    if not todo:
+        return []
+    C, R = chebyshev_balls([(A, b) for _, _, A, b in todo])
+    out = []
+    for (P, Q, A, b), c, r in zip(todo, C, R, strict=True):
+        if not r > tol.min_radius:
             continue
         center = np.array([c[0], c[1], theta, c[2], c[3]])
         region = ExitRegion("rotational", readonly(A), readonly(b), None, 0.0, (theta, theta),
