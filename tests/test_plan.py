@@ -106,8 +106,9 @@ def test_metric_costs_give_valid_plan(small_planned):
 def test_plan_is_deterministic():
     a = plan_summary(plan_scenario(scenario_from_dict(small_dict())))
     b = plan_summary(plan_scenario(scenario_from_dict(small_dict())))
-    a.pop("build_seconds")
-    b.pop("build_seconds")
+    for k in ("build_seconds", "plan_seconds"):  # timing fields
+        a.pop(k)
+        b.pop(k)
     assert a == b
 
 

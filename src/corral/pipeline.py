@@ -5,13 +5,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .cspace import CSpace, build_cspace
-from .errors import NoPathError
+from .cspace.parallel import Executor
+from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
+from .planning.store import load_graph
 from .scenario import Scenario
 
 __all__ = ["Planned", "plan_scenario", "plan_summary"]
@@ -20,7 +23,10 @@ __all__ = ["Planned", "plan_scenario", "plan_summary"]
 @dataclass(frozen=True, eq=False)
 class Planned:
     """Everything planning produced. ``plan`` is ``None`` when there is no path (then
-    ``error`` holds the :class:`NoPathError` with its certificate)."""
+    ``error`` holds the :class:`NoPathError` with its certificate).
+
+    ``cspace_file`` is the stored C-space the graph was loaded from (``None``: built here);
+    ``seconds`` is the wall time of :func:`plan_scenario` (build or load, and Dijkstra)."""
 
     scenario: Scenario
     cspace: CSpace
@@ -28,20 +34,54 @@ class Planned:
     plan: Plan | None
     error: NoPathError | None
     seconds: float
+    cspace_file: str | None = None
 
 
 def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
-                  cspace: CSpace | None = None) -> Planned:
-    """Build (or reuse) the C-space, build the graph and plan; never raises NoPathError."""
+                  cspace: CSpace | None = None, graph: CellGraph | None = None,
+                  cspace_file: str | Path | None = None, workers: int | str = "auto",
+                  executor: Executor | None = None) -> Planned:
+    """Build (or reuse) the C-space and the graph, and plan; never raises NoPathError.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable(done, total), optional
+        Progress of the C-space build.
+    cspace : CSpace, optional
+        A C-space already built for this scenario's workspace and abstraction.
+    graph : CellGraph, optional
+        A graph already built (then only Dijkstra runs).
+    cspace_file : path, optional
+        A file written by ``corral build`` / :func:`corral.planning.store.save_graph`; checked
+        against the scenario (hash, format version) and used as ``graph``.
+    workers, executor
+        How the C-space is built when it is: see :func:`corral.cspace.build_cspace`.
+
+    Raises
+    ------
+    ScenarioError
+        A given C-space, graph or file that was built for another workspace or abstraction.
+    """
     t0 = time.perf_counter()
-    cs = cspace if cspace is not None else build_cspace(scenario, progress=progress)
-    graph = build_graph(cs)
+    source = None
+    if cspace_file is not None:
+        graph = load_graph(cspace_file, scenario)
+        source = str(cspace_file)
+    given = graph.cspace if graph is not None else cspace
+    if given is not None and given.cspace_hash and given.cspace_hash != scenario.cspace_hash:
+        raise ScenarioError("the given C-space was built for another workspace or abstraction "
+                            "(cspace_hash differs)", source=scenario.source)
+    if graph is None:
+        cs = cspace if cspace is not None else build_cspace(
+            scenario, progress=progress, workers=workers, executor=executor)
+        graph = build_graph(cs)
     try:
         plan = plan_route(graph, scenario.start, scenario.goal, scenario.costs)
         err = None
     except NoPathError as exc:
         plan, err = None, exc
-    return Planned(scenario, cs, graph, plan, err, time.perf_counter() - t0)
+    return Planned(scenario, graph.cspace, graph, plan, err, time.perf_counter() - t0, source)
 
 
 def plan_summary(p: Planned) -> dict[str, Any]:
@@ -60,6 +100,8 @@ def plan_summary(p: Planned) -> dict[str, Any]:
         "obstacle_pieces": len(cs.obstacles),
         "build_seconds": cs.build_seconds + g.build_seconds,
         "cspace_hash": cs.cspace_hash,
+        "cspace_file": p.cspace_file,
+        "plan_seconds": p.seconds,
     }
     if p.plan is None:
         cert = p.error.certificate if p.error is not None else None

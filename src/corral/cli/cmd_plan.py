@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..cspace.coverage import coverage
+from ..cspace.parallel import make_executor
 from ..pipeline import Planned, plan_scenario, plan_summary
+from ..scenario import Scenario
 from .common import atomic_outdir, load, progress_bar, write_json
 
 log = logging.getLogger(__name__)
@@ -24,6 +26,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None:
+    """``--workers``, ``--dask`` and (``reuse``) ``--cspace``: how the C-space is had."""
+    p.add_argument("--workers", default="auto", metavar="N|auto",
+                   help="C-space build: 1 serial, N a local process pool of N, 'auto' (default) "
+                        "serial switching to a pool of all CPUs when the build proves long")
+    p.add_argument("--dask", default=None, metavar="tcp://HOST:PORT",
+                   help="build the C-space on this Dask scheduler (needs corral[dask] and corral "
+                        "on the workers); overrides --workers")
+    if reuse:
+        p.add_argument("--cspace", default=None, metavar="FILE",
+                       help="use the C-space and graph stored by `corral build` (same workspace "
+                            "and abstraction; start, goal and costs may differ): Dijkstra only")
+
+
+def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
+    """:func:`plan_scenario` with the options of :func:`add_build_options` and a progress bar."""
+    cspace_file = getattr(args, "cspace", None)
+    executor = make_executor(args.workers, args.dask)
+    update, close = progress_bar("C-space", enabled=not args.quiet and cspace_file is None)
+    try:
+        return plan_scenario(scenario, progress=update, cspace_file=cspace_file,
+                             executor=executor)
+    finally:
+        close()
+
+
 def add_plan_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that plans."""
     p.add_argument("--seed", type=int, default=0,
@@ -31,16 +59,13 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coverage-samples", type=int, default=2000, metavar="N",
                    help="truly-free states sampled to measure coverage (0: skip; default 2000)")
     p.add_argument("--no-figures", action="store_true", help="write plan.json only")
+    add_build_options(p)
 
 
 def plan_with_outputs(args: argparse.Namespace, out: Path) -> tuple[Planned, dict]:
     """Load, plan, write plan.json and figures into ``out``; return the result and summary."""
     scenario = load(args.scenario)
-    update, close = progress_bar("C-space", enabled=not args.quiet)
-    try:
-        planned = plan_scenario(scenario, progress=update)
-    finally:
-        close()
+    planned = plan_from_args(scenario, args)
     summary = plan_summary(planned)
     if args.coverage_samples > 0:
         cov = coverage(planned.cspace, scenario, samples=args.coverage_samples,
@@ -118,5 +143,7 @@ def run(args: argparse.Namespace) -> int:
         raise planned.error
     print(f"plan: {summary['cells']} cells, {summary['edges']} edges, route of "
           f"{len(summary['path'])} cells, cost {summary['cost']:g}, "
-          f"built in {summary['build_seconds']:.2f} s; wrote {args.out}")
+          + (f"built in {summary['build_seconds']:.2f} s" if planned.cspace_file is None
+             else f"C-space and graph from {planned.cspace_file}")
+          + f", planned in {planned.seconds:.3f} s; wrote {args.out}")
     return 0

@@ -16,11 +16,12 @@ from typing import Any
 
 from ..control import FeedbackPlan, build_feedback, control_config
 from ..errors import VerificationError
-from ..pipeline import Planned, plan_scenario, plan_summary
+from ..pipeline import Planned, plan_summary
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
 from ..verify import CheckReport, check_trajectory
-from .common import atomic_outdir, load, progress_bar, write_json
+from .cmd_plan import add_build_options, plan_from_args
+from .common import atomic_outdir, load, write_json
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed of the robots' initial positions (numpy Generator; default 0)")
     p.add_argument("--no-robots", action="store_true",
                    help="simulate the abstraction only (no robots.csv)")
+    add_build_options(p)
     p.set_defaults(func=run)
 
 
@@ -110,11 +112,7 @@ def simulate_robots(scen, r: Run, args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     scen = load(args.scenario)
     cfg = control_config(scen, blend=args.blend, speed=args.speed)
-    update, close = progress_bar("C-space", enabled=not args.quiet)
-    try:
-        planned = plan_scenario(scen, progress=update)
-    finally:
-        close()
+    planned = plan_from_args(scen, args)
     if planned.plan is None:
         assert planned.error is not None
         raise planned.error
@@ -124,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     report = check_trajectory(scen, r.t, r.states)
     grun = None if args.no_robots else simulate_robots(scen, r, args)
     with atomic_outdir(args.out) as tmp:
-        write_json(tmp / "plan.json", plan_json(planned, fp))
+        write_json(tmp / "plan.json", {**plan_json(planned, fp), "seed": args.seed})
         write_abstraction_csv(tmp / "abstraction.csv", r)
         summary = build_summary(planned, fp, r, report)
         summary["seed"] = args.seed

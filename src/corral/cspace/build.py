@@ -19,6 +19,7 @@ from ..scenario import Abstraction, Scenario
 from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles
+from .parallel import Executor, make_executor
 from .rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
 from .slices import Slice, make_slices
 
@@ -214,11 +215,21 @@ def _slice_task(
     return decompose(base, cos, tol=tol)
 
 
+def _cell_task(shared: tuple, item: tuple[int, int]) -> list[Piece]:
+    """One (slice k, district index di) task for :mod:`corral.cspace.parallel` executors."""
+    slices, districts, relevant, obstacles, hull, ab, clearance, tol = shared
+    k, di = item
+    return _slice_task(slices[k], di + 1, districts[di], relevant[di], obstacles, hull, ab,
+                       clearance, tol)
+
+
 def build_cspace(
     scenario: Scenario,
     *,
     tol: Tolerance | None = None,
     progress: Progress | None = None,
+    workers: int | str = "auto",
+    executor: Executor | None = None,
 ) -> CSpace:
     """Build the C-space of ``scenario``.
 
@@ -228,11 +239,18 @@ def build_cspace(
     tol : Tolerance, optional
         Defaults to ``scenario.tol``.
     progress : callable(done, total), optional
-        Called after each (slice, district) task.
+        Called after each (slice, district) task (or chunk of tasks, in parallel).
+    workers : int or "auto"
+        1: serial; n > 1: a local process pool of n; ``"auto"`` (default): serial, switching
+        to a pool when the first tasks show the build is long (see
+        :class:`~corral.cspace.parallel.AutoExecutor`). Ignored when ``executor`` is given.
+    executor : Executor, optional
+        Any executor of :mod:`corral.cspace.parallel` (e.g. a ``DaskExecutor``).
 
     Returns
     -------
     CSpace
+        The same cells in the same order whatever the executor.
     """
     t0 = time.perf_counter()
     tol = tol or scenario.tol
@@ -244,22 +262,18 @@ def build_cspace(
     districts = scenario_districts(scenario, slices, tol=tol)
     tree = STRtree([Polygon(o) for o in obstacles])
     relevant = [relevant_obstacles(Polygon(d), tree, reach) for d in districts]
-    total = len(slices) * len(districts)
-    log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces",
-             len(slices), len(districts), len(obstacles))
+    executor = executor if executor is not None else make_executor(workers)
+    log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces (%s)",
+             len(slices), len(districts), len(obstacles), executor.description)
+    items = [(sl.index, di) for sl in slices for di in range(len(districts))]
+    shared = (slices, districts, relevant, obstacles, ws.hull_rows, ab, ws.clearance, tol)
+    results = executor.map(_cell_task, shared, items, progress)
     cells: list[Cell] = []
-    done = 0
-    for sl in slices:
-        for di, d in enumerate(districts):
-            pieces = _slice_task(sl, di + 1, d, relevant[di], obstacles, ws.hull_rows, ab,
-                                 ws.clearance, tol)
-            for p in pieces:
-                cells.append(Cell(index=len(cells), slice=sl.index, district=di + 1,
-                                  A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
-                                  center=readonly(p.center), radius=p.radius))
-            done += 1
-            if progress is not None:
-                progress(done, total)
+    for (k, di), pieces in zip(items, results, strict=True):
+        for p in pieces:
+            cells.append(Cell(index=len(cells), slice=k, district=di + 1,
+                              A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
+                              center=readonly(p.center), radius=p.radius))
     if not cells:
         raise GeometryError("the C-space has no cells: no rectangle allowed by the shape rows "
                             "fits anywhere in the workspace")
@@ -268,6 +282,5 @@ def build_cspace(
     return CSpace(slices=slices, districts=districts, obstacles=obstacles, cells=tuple(cells),
                   clearance=ws.clearance, abstraction=ab, tol=tol, build_seconds=dt,
                   cspace_hash=scenario.cspace_hash,
-                  stats={"reach": reach, "relevant_per_district": [len(r) for r in relevant]})
-
-
+                  stats={"reach": reach, "relevant_per_district": [len(r) for r in relevant],
+                         "executor": executor.description})

@@ -1,0 +1,185 @@
+"""Parallel C-space builds and reuse: speed-up vs workers, pool start-up, reuse time.
+
+    python benchmarks/parallel.py [--repeat 2] [--workers 1,2] [--dask] [--scale 1.0]
+
+Scenes: a generated warehouse (100 x 60 m, rack rows in two blocks with cross aisles,
+automatic districts) and examples/paper.toml. For each worker count the C-space is built
+--repeat times (serial = 1, a local process pool otherwise; ``--dask`` adds a LocalCluster
+of 2 worker processes) and the cells are checked identical to the serial build. Also printed:
+the start-up cost of an idle process pool (fork, forkserver cold and warm, spawn) and the
+reuse path (``corral build`` file loaded and planned with another goal: Dijkstra only).
+Medians; wall-clock on a shared machine is noisy. Writes out/parallel_speedup.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from corral import load_scenario, scenario_from_dict
+from corral.cspace import build_cspace
+from corral.cspace.parallel import DaskExecutor, available_cpus, make_executor
+from corral.pipeline import plan_scenario
+from corral.planning import build_graph
+from corral.planning.store import save_graph
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out"
+
+
+def warehouse(scale: float = 1.0) -> dict:
+    """100 x 60 m (times ``scale``): two blocks of rack rows (1.2 m deep, 3.3 m aisles), a
+    main cross aisle, a dock strip along the south wall and a few pillars."""
+    L, W = 100.0 * scale, 60.0 * scale
+    obs = []
+    depth, aisle = 1.2, 3.3
+    blocks = [(8.0 * scale, 46.0 * scale), (54.0 * scale, 92.0 * scale)]
+    y = 10.0 * scale
+    while y + depth < W - 4.0:
+        for x0, x1 in blocks:
+            obs.append([[x0, y], [x1, y], [x1, y + depth], [x0, y + depth]])
+        y += depth + aisle
+    for px in np.linspace(15.0, L - 15.0, 6):
+        obs.append([[px, 4.0], [px + 0.6, 4.0], [px + 0.6, 4.6], [px, 4.6]])
+    return {
+        "name": "warehouse",
+        "workspace": {"boundary": [[0, 0], [L, 0], [L, W], [0, W]], "obstacles": obs,
+                      "districts": "auto", "clearance": 0.05},
+        "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [0.6, 2.5],
+                        "height": [0.6, 2.5], "w_plus_h": [1.2, 4.0]},
+        "start": {"x": 3.0, "y": 3.0, "theta_deg": 0, "width": 1.0, "height": 1.0},
+        "goal": {"x": L - 3.0, "y": W - 2.0, "theta_deg": 0, "width": 1.0, "height": 1.0},
+    }
+
+
+def same_cells(a, b) -> bool:
+    return len(a.cells) == len(b.cells) and all(
+        x.slice == y.slice and x.district == y.district and np.array_equal(x.A, y.A)
+        and np.array_equal(x.b, y.b) and np.array_equal(x.vertices, y.vertices)
+        for x, y in zip(a.cells, b.cells, strict=True))
+
+
+def _noop(x):
+    return x
+
+
+def pool_startup(method: str, repeat: int) -> list[float]:
+    ctx = mp.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(["corral.cspace.build"])
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        with ProcessPoolExecutor(2, mp_context=ctx) as ex:
+            list(ex.map(_noop, range(2)))
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
+    ap.add_argument("--dask", action="store_true", help="also a Dask LocalCluster of 2")
+    ap.add_argument("--scale", type=float, default=1.0, help="warehouse size factor")
+    args = ap.parse_args(argv)
+    counts = [int(w) for w in args.workers.split(",")]
+    print(f"CPUs available: {available_cpus()}\n")
+
+    # -- pool start-up ----------------------------------------------------------------------
+    print("pool of 2, idle start-up + shutdown (s): method | first | median of the rest")
+    for m in ("fork", "forkserver", "spawn"):
+        if m in mp.get_all_start_methods():
+            ts = pool_startup(m, 4)
+            print(f"{m} | {ts[0]:.3f} | {statistics.median(ts[1:]):.3f}")
+    print()
+
+    # -- speed-up ---------------------------------------------------------------------------
+    scenes = [("warehouse", scenario_from_dict(warehouse(args.scale))),
+              ("paper", load_scenario(ROOT / "examples" / "paper.toml"))]
+    rows, curves = [], {}
+    for name, sc in scenes:
+        ref = None
+        execs = [(str(w), make_executor(w)) for w in counts]
+        cluster = client = None
+        if args.dask:
+            from distributed import Client, LocalCluster
+
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+            execs.append(("dask-2", DaskExecutor(client=client)))
+        base = None
+        for label, ex in execs:
+            ts = []
+            for _ in range(args.repeat):
+                t = time.perf_counter()
+                cs = build_cspace(sc, executor=ex)
+                ts.append(time.perf_counter() - t)
+            ref = ref or cs
+            med = statistics.median(ts)
+            base = base or med
+            ok = same_cells(ref, cs)
+            rows.append((name, label, len(cs.slices) * len(cs.districts), len(cs.cells), med,
+                         base / med, "yes" if ok else "NO"))
+            if label.isdigit():
+                curves.setdefault(name, []).append((int(label), base / med))
+            print(" | ".join(str(x) if not isinstance(x, float) else f"{x:.2f}"
+                             for x in rows[-1]), flush=True)
+        if client is not None:
+            client.close()
+            cluster.close()
+    hdr = ("scene", "workers", "tasks", "cells", "build_s", "speed-up", "identical")
+    print("\n" + " | ".join(hdr))
+    print(" | ".join("---" for _ in hdr))
+    for r in rows:
+        print(" | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in r))
+
+    # -- reuse ------------------------------------------------------------------------------
+    sc = load_scenario(ROOT / "examples" / "paper.toml")
+    OUT.mkdir(exist_ok=True)
+    f = save_graph(OUT / "paper_cspace.npz", build_graph(build_cspace(sc, workers=1)))
+    other = load_scenario(ROOT / "examples" / "paper_rotation_cost2.toml")
+    ts = []
+    for _ in range(7):
+        t = time.perf_counter()
+        p = plan_scenario(other, cspace_file=f)
+        ts.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    full = plan_scenario(other, workers=1)
+    tfull = time.perf_counter() - t
+    assert p.plan.route == full.plan.route
+    print(f"\nreuse (paper, rotation cost 2, from {f.name}: load + Dijkstra): median "
+          f"{1000 * statistics.median(ts):.1f} ms of 7; full build + graph + plan "
+          f"{tfull:.2f} s; same route: yes")
+
+    # -- plot -------------------------------------------------------------------------------
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name, pts in curves.items():
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=name)
+    ax.plot(counts, counts, "k:", label="ideal")
+    ax.set_xlabel("workers (local processes)")
+    ax.set_ylabel("speed-up vs serial")
+    ax.set_xticks(counts)
+    ax.legend()
+    ax.set_title(f"C-space build, {available_cpus()} CPUs")
+    fig.tight_layout()
+    fig.savefig(OUT / "parallel_speedup.png", dpi=120)
+    print(f"wrote {OUT / 'parallel_speedup.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,335 @@
+"""Executors for the independent (slice, district) tasks of a C-space build.
+
+Every executor runs ``fn(shared, item)`` for each item and returns the results **in item
+order**, so a build gives the same cells in the same order whatever runs it:
+
+- :class:`SerialExecutor`: in this process, one task after the other.
+- :class:`ProcessExecutor`: a local process pool (``concurrent.futures``). The shared data
+  (obstacles, districts, abstraction, ...) reaches each worker once, through the pool's
+  initializer, not once per task.
+- :class:`DaskExecutor`: a Dask distributed cluster (``tcp://HOST:PORT`` or a ``Client``);
+  the shared data is scattered to every worker once. Needs the ``dask`` extra and corral
+  installed on the workers.
+- :class:`AutoExecutor`: serial first; when the first tasks show that the rest would take
+  long enough to pay for a pool, hands the rest to a :class:`ProcessExecutor`.
+
+``fn`` must be a module-level function (it is pickled by reference) and deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from ..errors import ScenarioError
+
+__all__ = [
+    "Executor",
+    "SerialExecutor",
+    "ProcessExecutor",
+    "DaskExecutor",
+    "AutoExecutor",
+    "available_cpus",
+    "make_executor",
+]
+
+log = logging.getLogger(__name__)
+Progress = Callable[[int, int], None]
+TaskFn = Callable[[Any, Any], Any]
+
+#: Seconds of serial work :class:`AutoExecutor` measures before deciding.
+AUTO_PROBE_SECONDS = 0.5
+#: Estimated remaining serial seconds above which :class:`AutoExecutor` starts a pool. A
+#: forked pool of 2 starts in ~0.05-0.15 s (forkserver: ~0.15 s warm, ~3 s cold; spawn ~3 s,
+#: measured on the 2-core development machine; see docs/performance.md), so 2 s of remaining
+#: work leaves a clear gain.
+AUTO_MIN_PARALLEL_SECONDS = 2.0
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (affinity-aware where the OS tells)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+class Executor(Protocol):
+    """Runs ``fn(shared, item)`` for every item; results in item order."""
+
+    def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
+            progress: Progress | None = None) -> list[Any]: ...
+
+    @property
+    def description(self) -> str: ...
+
+
+def _strided_chunks(n: int, chunks: int) -> list[list[int]]:
+    """Item indices split into ``chunks`` interleaved groups (i, i + c, i + 2c, ...).
+
+    Interleaving mixes cheap and expensive tasks (costs cluster by district) in every chunk.
+    """
+    chunks = max(1, min(n, chunks))
+    return [list(range(j, n, chunks)) for j in range(chunks)]
+
+
+@dataclass(frozen=True)
+class SerialExecutor:
+    """Run every task in this process, in order."""
+
+    @property
+    def description(self) -> str:
+        return "serial"
+
+    def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
+            progress: Progress | None = None) -> list[Any]:
+        out = []
+        for i, it in enumerate(items):
+            out.append(fn(shared, it))
+            if progress is not None:
+                progress(i + 1, len(items))
+        return out
+
+
+# -- process pool --------------------------------------------------------------------------
+
+_WORKER_STATE: tuple[TaskFn, Any] | None = None
+
+
+def _init_worker(fn: TaskFn, shared: Any) -> None:
+    global _WORKER_STATE
+    _WORKER_STATE = (fn, shared)
+
+
+def _run_chunk(items: list[Any]) -> list[Any]:
+    assert _WORKER_STATE is not None, "worker not initialised"
+    fn, shared = _WORKER_STATE
+    return [fn(shared, it) for it in items]
+
+
+def _mp_context(start_method: str | None):
+    """``fork`` where it is safe (POSIX, not macOS, no other thread alive), else forkserver.
+
+    Fork starts a pool of 2 in ~0.05 s and shares the parent's memory; with other threads
+    alive (a Dask client, a progress-bar monitor) forking can deadlock, so then forkserver.
+    """
+    if start_method is not None:
+        return multiprocessing.get_context(start_method)
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and sys.platform != "darwin" and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    if "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["corral.cspace.build"])
+        return ctx
+    return multiprocessing.get_context("spawn")  # pragma: no cover - Windows
+
+
+@dataclass(frozen=True)
+class ProcessExecutor:
+    """A local process pool of ``workers`` processes.
+
+    Parameters
+    ----------
+    workers : int
+    chunks_per_worker : int
+        Tasks are sent in ``workers * chunks_per_worker`` interleaved chunks.
+    start_method : str, optional
+        ``"fork"``, ``"forkserver"`` or ``"spawn"``; default: see :func:`_mp_context`.
+    """
+
+    workers: int
+    chunks_per_worker: int = 8
+    start_method: str | None = None
+
+    @property
+    def description(self) -> str:
+        return f"process pool of {self.workers}"
+
+    def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
+            progress: Progress | None = None) -> list[Any]:
+        items = list(items)
+        n = len(items)
+        if n == 0:
+            return []
+        chunks = _strided_chunks(n, self.workers * self.chunks_per_worker)
+        out: list[Any] = [None] * n
+        done = 0
+        ctx = _mp_context(self.start_method)
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(chunks)), mp_context=ctx,
+                                 initializer=_init_worker, initargs=(fn, shared)) as pool:
+            futs = {pool.submit(_run_chunk, [items[i] for i in ch]): ch for ch in chunks}
+            pending = set(futs)
+            try:
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in finished:
+                        for i, r in zip(futs[f], f.result(), strict=True):
+                            out[i] = r
+                        done += len(futs[f])
+                        if progress is not None:
+                            progress(done, n)
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+        return out
+
+
+# -- dask ----------------------------------------------------------------------------------
+
+def _dask_chunk(items: list[Any], fn: TaskFn, shared: Any) -> list[Any]:
+    return [fn(shared, it) for it in items]
+
+
+@dataclass(frozen=True)
+class DaskExecutor:
+    """Tasks on a Dask distributed cluster.
+
+    Parameters
+    ----------
+    address : str, optional
+        Scheduler address, ``tcp://HOST:PORT``. A client is opened and closed per ``map``.
+    client : distributed.Client, optional
+        An open client (used as is, not closed). One of ``address``/``client`` is required.
+    chunks_per_worker : int
+    timeout : float
+        Seconds to wait for the scheduler when connecting to ``address``.
+    """
+
+    address: str | None = None
+    client: Any = None
+    chunks_per_worker: int = 4
+    timeout: float = 30.0
+
+    @property
+    def description(self) -> str:
+        return f"dask {self.address or getattr(self.client, 'scheduler', None) or ''}".strip()
+
+    def _open(self):
+        if self.client is not None:
+            return self.client, False
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ScenarioError("--dask needs the 'dask' extra: pip install 'corral[dask]'") \
+                from None
+        try:
+            return Client(self.address, timeout=self.timeout), True
+        except (OSError, TimeoutError) as exc:
+            raise ScenarioError(f"cannot reach the Dask scheduler {self.address}: {exc}") \
+                from None
+
+    def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
+            progress: Progress | None = None) -> list[Any]:
+        from distributed import as_completed
+
+        items = list(items)
+        n = len(items)
+        if n == 0:
+            return []
+        client, owned = self._open()
+        try:
+            nworkers = max(1, len(client.scheduler_info().get("workers", {})))
+            chunks = _strided_chunks(n, nworkers * self.chunks_per_worker)
+            [shared_f] = client.scatter([shared], broadcast=True)
+            futs = client.map(_dask_chunk, [[items[i] for i in ch] for ch in chunks],
+                              fn=fn, shared=shared_f, pure=False)
+            where = {f.key: ch for f, ch in zip(futs, chunks, strict=True)}
+            out: list[Any] = [None] * n
+            done = 0
+            for f in as_completed(futs):
+                ch = where[f.key]
+                for i, r in zip(ch, f.result(), strict=True):
+                    out[i] = r
+                done += len(ch)
+                if progress is not None:
+                    progress(done, n)
+            return out
+        finally:
+            if owned:
+                client.close()
+
+
+# -- auto ----------------------------------------------------------------------------------
+
+def _offset(progress: Progress | None, done0: int, total: int) -> Progress | None:
+    """``progress`` for the tasks after the first ``done0`` of ``total``."""
+    if progress is None:
+        return None
+    return lambda d, _t: progress(done0 + d, total)
+
+
+@dataclass(frozen=True)
+class AutoExecutor:
+    """Serial until the first tasks show that a pool pays, then a process pool for the rest.
+
+    After ``probe_seconds`` of serial work, the remaining time is estimated from the mean time
+    per task so far; when it exceeds ``min_parallel_seconds`` and more than one CPU is
+    available, the remaining tasks go to a :class:`ProcessExecutor`. Results are identical to
+    a serial run (same function, same order).
+    """
+
+    workers: int = 0  # 0: available_cpus()
+    probe_seconds: float = AUTO_PROBE_SECONDS
+    min_parallel_seconds: float = AUTO_MIN_PARALLEL_SECONDS
+
+    @property
+    def description(self) -> str:
+        return f"auto (up to {self.workers or available_cpus()} processes)"
+
+    def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
+            progress: Progress | None = None) -> list[Any]:
+        items = list(items)
+        n = len(items)
+        workers = self.workers or available_cpus()
+        out: list[Any] = []
+        t0 = time.perf_counter()
+        for i, it in enumerate(items):
+            out.append(fn(shared, it))
+            if progress is not None:
+                progress(i + 1, n)
+            elapsed = time.perf_counter() - t0
+            rest = n - (i + 1)
+            if workers > 1 and rest > 1 and elapsed >= self.probe_seconds:
+                estimate = elapsed / (i + 1) * rest
+                rest_exec: Executor = SerialExecutor()
+                if estimate >= self.min_parallel_seconds:
+                    log.info("auto: %d tasks left (~%.1f s serial): process pool of %d",
+                             rest, estimate, workers)
+                    rest_exec = ProcessExecutor(workers)
+                # decided once: the rest runs on one executor
+                out.extend(rest_exec.map(fn, shared, items[i + 1:], _offset(progress, i + 1, n)))
+                return out
+        return out
+
+
+def make_executor(workers: int | str = "auto", dask: str | Any | None = None) -> Executor:
+    """The executor for ``--workers`` / ``--dask``.
+
+    Parameters
+    ----------
+    workers : int or "auto"
+        1: serial; n > 1: a process pool of n; ``"auto"``: :class:`AutoExecutor`.
+    dask : str or distributed.Client, optional
+        Scheduler address (``tcp://HOST:PORT``) or client; overrides ``workers``.
+    """
+    if dask is not None:
+        return DaskExecutor(address=dask) if isinstance(dask, str) else DaskExecutor(client=dask)
+    if workers == "auto":
+        return AutoExecutor()
+    try:
+        n = int(workers)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"--workers must be a positive integer or 'auto', got {workers!r}") \
+            from None
+    if n < 1:
+        raise ScenarioError(f"--workers must be a positive integer or 'auto', got {workers!r}")
+    return SerialExecutor() if n == 1 else ProcessExecutor(n)

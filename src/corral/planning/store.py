@@ -1,0 +1,272 @@
+"""Save and load a built C-space with its cell graph (``corral build``, ``--cspace FILE``).
+
+The C-space and the graph depend only on the workspace and the abstraction, not on the start,
+goal or costs; a stored graph answers a new start, goal or costs with Dijkstra alone.
+
+File format: a NumPy ``.npz`` archive (no pickled objects; read with ``allow_pickle=False``)
+holding
+
+- ``meta``: a JSON string: ``format`` (``"corral-cspace"``), ``version`` (:data:`FORMAT_VERSION`),
+  ``cspace_hash`` (the scenario's :attr:`~corral.scenario.Scenario.cspace_hash`, the hash of
+  the inputs), ``digest`` (SHA-256 of every array below), the tolerances, clearance, build
+  times, counts and the corral version;
+- ragged arrays, as concatenated rows plus offsets: districts and obstacle pieces (x, y),
+  cells (rows ``A z <= b``, vertices, Chebyshev centre and radius, slice, district), edges
+  (u, v, kind, exit-region rows, normal, offset, θ range, centre, radius), and the slices'
+  ``(lo, hi)`` (rad) as a check: the slices themselves are rebuilt from the abstraction.
+
+:func:`load_graph` refuses, with a :class:`~corral.errors.ScenarioError`, a file that is not
+such an archive or is damaged, has another format version, or was built for another
+workspace/abstraction (hash) or other tolerances.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import secrets
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import __version__
+from ..cspace.build import Cell, CSpace
+from ..cspace.slices import make_slices
+from ..errors import ScenarioError
+from ..scenario import Scenario
+from ..tolerance import Tolerance
+from .graph import CellGraph, Edge, ExitRegion
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_graph", "load_graph", "read_meta"]
+
+FORMAT = "corral-cspace"
+#: Bump when the layout or the meaning of any stored array changes.
+FORMAT_VERSION = 1
+_KINDS = ("lateral", "rotational")
+
+
+def _ragged(parts: list[NDArray], width: int) -> tuple[NDArray, NDArray]:
+    """Concatenate 2-D (or 1-D when ``width == 0``) arrays; offsets of length n + 1."""
+    off = np.zeros(len(parts) + 1, np.int64)
+    off[1:] = np.cumsum([len(p) for p in parts])
+    if not parts:
+        return (np.zeros((0, width)) if width else np.zeros(0)), off
+    return np.concatenate([np.asarray(p, float) for p in parts]), off
+
+
+def _digest(arrays: dict[str, NDArray]) -> str:
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _arrays(graph: CellGraph) -> dict[str, NDArray]:
+    cs = graph.cspace
+    cells, edges = cs.cells, graph.edges
+    out: dict[str, NDArray] = {}
+    out["districts_xy"], out["districts_off"] = _ragged(list(cs.districts), 2)
+    out["obstacles_xy"], out["obstacles_off"] = _ragged(list(cs.obstacles), 2)
+    out["slice_lohi"] = np.array([[s.lo, s.hi] for s in cs.slices], float).reshape(-1, 2)
+    out["cell_slice"] = np.array([c.slice for c in cells], np.int64)
+    out["cell_district"] = np.array([c.district for c in cells], np.int64)
+    out["cell_A"], out["cell_rows_off"] = _ragged([c.A for c in cells], 4)
+    out["cell_b"], _ = _ragged([c.b for c in cells], 0)
+    out["cell_V"], out["cell_vert_off"] = _ragged([c.vertices for c in cells], 4)
+    out["cell_center"] = np.array([c.center for c in cells], float).reshape(-1, 4)
+    out["cell_radius"] = np.array([c.radius for c in cells], float)
+    out["edge_u"] = np.array([e.u for e in edges], np.int64)
+    out["edge_v"] = np.array([e.v for e in edges], np.int64)
+    out["edge_kind"] = np.array([_KINDS.index(e.kind) for e in edges], np.int64)
+    out["edge_A"], out["edge_rows_off"] = _ragged([e.region.A for e in edges], 4)
+    out["edge_b"], _ = _ragged([e.region.b for e in edges], 0)
+    out["edge_normal"] = np.array(
+        [e.region.normal if e.region.normal is not None else np.full(4, np.nan) for e in edges],
+        float).reshape(-1, 4)
+    out["edge_offset"] = np.array([e.region.offset for e in edges], float)
+    out["edge_theta"] = np.array([e.region.theta for e in edges], float).reshape(-1, 2)
+    out["edge_center"] = np.array([e.region.center for e in edges], float).reshape(-1, 5)
+    out["edge_radius"] = np.array([e.region.radius for e in edges], float)
+    return out
+
+
+def save_graph(path: str | Path, graph: CellGraph) -> Path:
+    """Write ``graph`` (and its C-space) to ``path`` atomically (a temporary file, renamed).
+
+    Returns
+    -------
+    Path
+        ``path`` as given (no ``.npz`` is appended).
+    """
+    path = Path(path)
+    cs = graph.cspace
+    arrays = _arrays(graph)
+    meta = {
+        "format": FORMAT, "version": FORMAT_VERSION, "corral_version": __version__,
+        "cspace_hash": cs.cspace_hash, "digest": _digest(arrays),
+        "tol": dataclasses.asdict(cs.tol), "clearance": cs.clearance,
+        "cspace_seconds": cs.build_seconds, "graph_seconds": graph.build_seconds,
+        "cells": len(cs.cells), "edges": len(graph.edges), "slices": len(cs.slices),
+        "stats": cs.stats,
+    }
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        # a fresh name opened O_EXCL with mode 0o666, so the umask applies (mkstemp: 0o600)
+        tmp = parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as exc:
+        raise ScenarioError(f"cannot write {path}: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _garbled(path: Path, why: str) -> ScenarioError:
+    return ScenarioError(f"{path} is not a readable corral C-space file ({why}); "
+                         f"rebuild it with `corral build`")
+
+
+def _read(path: Path) -> tuple[dict[str, Any], dict[str, NDArray]]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such C-space file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path} is a folder, not a C-space file") from None
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
+        raise _garbled(path, f"{type(exc).__name__}: {exc}") from None
+    if "meta" not in data:
+        raise _garbled(path, "no 'meta' entry")
+    try:
+        meta = json.loads(str(data.pop("meta")))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise _garbled(path, f"bad meta: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise _garbled(path, f"format is {meta.get('format') if isinstance(meta, dict) else meta!r}"
+                             f", expected {FORMAT!r}")
+    return meta, data
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The ``meta`` entry of a stored C-space (format, version, hash, counts, times)."""
+    return _read(Path(path))[0]
+
+
+def load_graph(path: str | Path, scenario: Scenario) -> CellGraph:
+    """Load a graph saved by :func:`save_graph`, checked against ``scenario``.
+
+    Parameters
+    ----------
+    path : str or Path
+    scenario : Scenario
+        Its workspace and abstraction must be those the file was built from (same
+        ``cspace_hash``); start, goal and costs may differ.
+
+    Returns
+    -------
+    CellGraph
+        With its :class:`CSpace`; arrays are read-only views into the loaded data.
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable or damaged file, other format version, other hash or tolerances.
+    """
+    path = Path(path)
+    meta, a = _read(path)
+    if meta.get("version") != FORMAT_VERSION:
+        raise ScenarioError(
+            f"{path} has C-space format version {meta.get('version')!r} (written by corral "
+            f"{meta.get('corral_version', '?')}); this corral reads version {FORMAT_VERSION}: "
+            f"rebuild it with `corral build`")
+    if meta.get("cspace_hash") != scenario.cspace_hash:
+        raise ScenarioError(
+            f"{path} was built for another workspace or abstraction (cspace_hash "
+            f"{str(meta.get('cspace_hash'))[:12]}…, this scenario's is "
+            f"{scenario.cspace_hash[:12]}…): rebuild it with `corral build`",
+            source=scenario.source)
+    try:
+        tol = Tolerance(**meta["tol"])
+    except (KeyError, TypeError) as exc:
+        raise _garbled(path, f"bad tolerances: {exc}") from None
+    if tol != scenario.tol:
+        raise ScenarioError(f"{path} was built with other tolerances ({tol}) than this "
+                            f"scenario's ({scenario.tol}): rebuild it with `corral build`")
+    if meta.get("digest") != _digest(a):
+        raise _garbled(path, "content digest does not match")
+    try:
+        return _rebuild(meta, a, scenario, tol)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise _garbled(path, f"inconsistent arrays: {type(exc).__name__}: {exc}") from None
+
+
+def _ro(x: NDArray, dtype=np.float64) -> NDArray:
+    x = np.ascontiguousarray(x, dtype=dtype)
+    x.setflags(write=False)
+    return x
+
+
+def _split(flat: NDArray, off: NDArray) -> list[NDArray]:
+    off = np.asarray(off, np.int64)
+    if off.ndim != 1 or off[0] != 0 or off[-1] != len(flat) or np.any(np.diff(off) < 0):
+        raise ValueError("bad offsets")
+    return [flat[off[i]:off[i + 1]] for i in range(len(off) - 1)]
+
+
+def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Tolerance) -> CellGraph:
+    # read-only base arrays: the per-cell / per-edge slices below are read-only views
+    f = {k: _ro(v, np.int64 if v.dtype.kind in "iu" else np.float64) for k, v in a.items()}
+    slices = make_slices(scenario.abstraction, tol=tol)
+    if f["slice_lohi"].shape != (len(slices), 2) or not np.array_equal(
+            f["slice_lohi"], np.array([[s.lo, s.hi] for s in slices], float).reshape(-1, 2)):
+        raise ValueError("the stored slices differ from the abstraction's")
+    districts = tuple(_split(f["districts_xy"], f["districts_off"]))
+    obstacles = tuple(_split(f["obstacles_xy"], f["obstacles_off"]))
+    n = len(f["cell_slice"])
+    As = _split(f["cell_A"], f["cell_rows_off"])
+    bs = _split(f["cell_b"], f["cell_rows_off"])
+    Vs = _split(f["cell_V"], f["cell_vert_off"])
+    sl, di = f["cell_slice"].tolist(), f["cell_district"].tolist()
+    if not (len(As) == len(Vs) == len(f["cell_center"]) == len(f["cell_radius"]) == n
+            == len(di)) or (n and (min(sl) < 0 or max(sl) >= len(slices))):
+        raise ValueError("cell arrays of different lengths or slices out of range")
+    rad = f["cell_radius"].tolist()
+    cells = tuple(Cell(index=i, slice=sl[i], district=di[i], A=As[i], b=bs[i], vertices=Vs[i],
+                       center=f["cell_center"][i], radius=rad[i]) for i in range(n))
+    cs = CSpace(slices=slices, districts=districts, obstacles=obstacles, cells=cells,
+                clearance=float(meta["clearance"]), abstraction=scenario.abstraction, tol=tol,
+                build_seconds=float(meta.get("cspace_seconds", 0.0)),
+                cspace_hash=str(meta["cspace_hash"]), stats=dict(meta.get("stats", {})))
+    m = len(f["edge_u"])
+    u, v, kind = f["edge_u"].tolist(), f["edge_v"].tolist(), f["edge_kind"].tolist()
+    EA = _split(f["edge_A"], f["edge_rows_off"])
+    Eb = _split(f["edge_b"], f["edge_rows_off"])
+    if not (len(EA) == len(v) == len(kind) == len(f["edge_center"]) == m) or (
+            m and (min(u) < 0 or max(v) >= n or any(x >= y for x, y in zip(u, v, strict=True))
+                   or not set(kind) <= {0, 1})):
+        raise ValueError("edge arrays of different lengths or cells out of range")
+    normal, off = f["edge_normal"], f["edge_offset"].tolist()
+    theta, erad = f["edge_theta"].tolist(), f["edge_radius"].tolist()
+    edges = []
+    for i in range(m):
+        k = _KINDS[kind[i]]
+        region = ExitRegion(k, EA[i], Eb[i], normal[i] if k == "lateral" else None, off[i],
+                            (theta[i][0], theta[i][1]), f["edge_center"][i], erad[i])
+        edges.append(Edge(i, u[i], v[i], k, region))
+    return CellGraph(cspace=cs, edges=tuple(edges),
+                     build_seconds=float(meta.get("graph_seconds", 0.0)))
