@@ -9,12 +9,20 @@ of 2 worker processes) and the cells are checked identical to the serial build. 
 the start-up cost of an idle process pool (fork, forkserver cold and warm, spawn) and the
 reuse path (``corral build`` file loaded and planned with another goal: Dijkstra only).
 Medians; wall-clock on a shared machine is noisy. Writes out/parallel_speedup.png.
+
+Columns: build_s (wall, median), cpu_s (CPU of this process plus its pool workers: the
+parallel overhead shows as cpu_s above the serial one), speed-up (serial build_s / build_s)
+and idle-CPU bound (the speed-up the measured serial task times allow on idle CPUs with the
+executor's chunking and a forked pool's start-up: what the hardware would give if nothing
+else ran; the gap to speed-up is other load on the machine).
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
+import resource
 import statistics
 import sys
 import time
@@ -25,7 +33,13 @@ import numpy as np
 
 from corral import load_scenario, scenario_from_dict
 from corral.cspace import build_cspace
-from corral.cspace.parallel import DaskExecutor, available_cpus, make_executor
+from corral.cspace.parallel import (
+    DaskExecutor,
+    SerialExecutor,
+    _strided_chunks,
+    available_cpus,
+    make_executor,
+)
 from corral.pipeline import plan_scenario
 from corral.planning import build_graph
 from corral.planning.store import save_graph
@@ -66,6 +80,37 @@ def same_cells(a, b) -> bool:
         for x, y in zip(a.cells, b.cells, strict=True))
 
 
+class TimedSerial(SerialExecutor):
+    """Serial, recording the seconds of every task."""
+
+    def __init__(self):
+        self.times: list[float] = []
+
+    def map(self, fn, shared, items, progress=None):
+        out = []
+        for it in items:
+            t = time.perf_counter()
+            out.append(fn(shared, it))
+            self.times.append(time.perf_counter() - t)
+        return out
+
+
+def predicted_makespan(times: list[float], workers: int, chunks_per_worker: int = 8) -> float:
+    """Seconds a pool of ``workers`` idle CPUs needs for these task times, chunked as
+    ProcessExecutor does and handed out in order to the first free worker."""
+    free = [0.0] * workers
+    for ch in _strided_chunks(len(times), workers * chunks_per_worker):
+        k = free.index(min(free))
+        free[k] += sum(times[i] for i in ch)
+    return max(free)
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and of its reaped children (pool workers)."""
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 def _noop(x):
     return x
 
@@ -91,7 +136,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=float, default=1.0, help="warehouse size factor")
     args = ap.parse_args(argv)
     counts = [int(w) for w in args.workers.split(",")]
-    print(f"CPUs available: {available_cpus()}\n")
+    print(f"CPUs available: {available_cpus()}; load average {os.getloadavg()[0]:.1f} "
+          f"(other processes share these CPUs: wall-clock speed-up is bounded by that)\n")
 
     # -- pool start-up ----------------------------------------------------------------------
     print("pool of 2, idle start-up + shutdown (s): method | first | median of the rest")
@@ -116,19 +162,27 @@ def main(argv=None) -> int:
                                    dashboard_address=None)
             client = Client(cluster)
             execs.append(("dask-2", DaskExecutor(client=client)))
+        timed = TimedSerial()
+        build_cspace(sc, executor=timed)
+        task_total = sum(timed.times)
+        fork_start = statistics.median(pool_startup("fork", 3))
         base = None
         for label, ex in execs:
-            ts = []
+            ts, cpu = [], []
             for _ in range(args.repeat):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), cpu_seconds()
                 cs = build_cspace(sc, executor=ex)
                 ts.append(time.perf_counter() - t)
+                cpu.append(cpu_seconds() - c)
             ref = ref or cs
             med = statistics.median(ts)
             base = base or med
             ok = same_cells(ref, cs)
+            w = int(label) if label.isdigit() else 2
+            pred = task_total / (predicted_makespan(timed.times, w) + (fork_start if w > 1
+                                                                      else 0.0))
             rows.append((name, label, len(cs.slices) * len(cs.districts), len(cs.cells), med,
-                         base / med, "yes" if ok else "NO"))
+                         statistics.median(cpu), base / med, pred, "yes" if ok else "NO"))
             if label.isdigit():
                 curves.setdefault(name, []).append((int(label), base / med))
             print(" | ".join(str(x) if not isinstance(x, float) else f"{x:.2f}"
@@ -136,7 +190,8 @@ def main(argv=None) -> int:
         if client is not None:
             client.close()
             cluster.close()
-    hdr = ("scene", "workers", "tasks", "cells", "build_s", "speed-up", "identical")
+    hdr = ("scene", "workers", "tasks", "cells", "build_s", "cpu_s", "speed-up",
+           "idle-CPU bound", "identical")
     print("\n" + " | ".join(hdr))
     print(" | ".join("---" for _ in hdr))
     for r in rows:

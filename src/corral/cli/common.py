@@ -56,6 +56,9 @@ def progress_bar(desc: str, enabled: bool = True) -> tuple[Callable[[int, int], 
         return (lambda done, total: None), (lambda: None)
     from tqdm import tqdm
 
+    # no monitor thread: with another thread alive a process pool cannot safely fork
+    # (corral.cspace.parallel falls back to the slower forkserver start)
+    tqdm.monitor_interval = 0
     bar: dict[str, Any] = {}
 
     def update(done: int, total: int) -> None:
