@@ -19,7 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
@@ -38,6 +38,7 @@ __all__ = [
     "Scenario",
     "load_scenario",
     "scenario_from_dict",
+    "scene_tolerance",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -280,8 +281,8 @@ class Scenario:
 
     @cached_property
     def tol(self) -> Tolerance:
-        """Tolerances scaled to this scene's size."""
-        return DEFAULT_TOL.scaled(max(self.workspace.length_scale, 1e-12) / 10.0)
+        """Tolerances scaled to this scene (:func:`scene_tolerance` of the boundary)."""
+        return scene_tolerance(self.workspace.boundary)
 
     @cached_property
     def cspace_hash(self) -> str:
@@ -387,7 +388,7 @@ class _Reader:
         return lo, hi
 
 
-def _polygon(v: Any, key: str, tol: Tolerance) -> FloatArray:
+def _coords(v: Any, key: str) -> FloatArray:
     try:
         P = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
@@ -396,15 +397,70 @@ def _polygon(v: Any, key: str, tol: Tolerance) -> FloatArray:
         raise ScenarioError("expected a list of [x, y] pairs", key=key)
     if not np.all(np.isfinite(P)):
         raise ScenarioError("coordinates must be finite", key=key)
-    P = clean_ring(P, tol=tol)
+    return P
+
+
+def _polygon(v: Any, key: str, tol: Tolerance) -> FloatArray:
+    """A validated polygon: closing, repeated and collinear vertices removed (within
+    ``tol.feas``), counter-clockwise whatever the given orientation.
+
+    Rejected (ScenarioError naming ``key``): fewer than 3 distinct vertices; all vertices on
+    one line (zero area); self-intersecting or self-touching rings (shapely's reason); a ring
+    whose mean thickness (area / half the perimeter) is at most ``tol.feas``.
+    """
+    P = clean_ring(_coords(v, key), tol=tol)
     if len(P) < 3:
-        raise ScenarioError("a polygon needs at least 3 distinct, non-collinear vertices", key=key)
+        raise ScenarioError("a polygon needs at least 3 distinct, non-collinear vertices "
+                            f"(got {len(P)} distinct)", key=key)
+    perimeter = float(np.sum(np.linalg.norm(P - np.roll(P, 1, axis=0), axis=1)))
+    if shapely.MultiPoint(P).convex_hull.area <= 0.5 * tol.feas * perimeter:
+        raise ScenarioError("polygon has zero area: its vertices lie on one line", key=key)
     poly = Polygon(P)
     if not poly.is_valid:
         raise ScenarioError(f"invalid polygon: {explain_validity(poly)}", key=key)
-    if poly.area <= tol.feas**2:
-        raise ScenarioError("polygon has zero area", key=key)
+    if poly.area <= 0.5 * tol.feas * perimeter:
+        raise ScenarioError(f"polygon has zero area (area {poly.area:.3g}, thinner than "
+                            f"{tol.feas:.3g})", key=key)
     return P
+
+
+#: Rounding floor: ``feas`` is kept at least this many units in the last place of the largest
+#: coordinate, so that a scene far from the origin is never judged below its own rounding.
+ROUNDING_ULPS = 64.0
+
+
+def scene_tolerance(boundary: ArrayLike, base: Tolerance = DEFAULT_TOL) -> Tolerance:
+    """The tolerances of a scene with this boundary.
+
+    ``base`` scaled to a tenth of the boundary's extent ``L`` (so a scene in millimetres keeps
+    the relative tolerances of the same scene in metres), but never finer than the rounding
+    of the coordinates: with ``C`` the largest ``|coordinate|``, the scale is at least the one
+    that makes ``feas = ROUNDING_ULPS · eps · C``. A 16 m scene near the origin gets
+    ``feas = 1.6e-9`` m; the same scene at a 5·10⁵ m offset ``feas ≈ 7e-9`` m; in UTM-like
+    coordinates (``C ~ 5·10⁶`` m, where a double resolves about 1e-9 m) ``feas ≈ 7e-8`` m and
+    ``min_radius ≈ 7e-5`` m. Without the floor a scene at 5·10⁶ m had ``feas`` at the
+    rounding of its coordinates and exit regions that failed their own membership checks.
+
+    Parameters
+    ----------
+    boundary : (k, 2) array_like
+        Workspace boundary, m (any length unit).
+    base : Tolerance
+        The tolerances at ``length == base.length``.
+    """
+    B = np.asarray(boundary, float).reshape(-1, 2)
+    if len(B) == 0:
+        return base
+    extent = float(np.max(np.ptp(B, axis=0))) / 10.0
+    floor = ROUNDING_ULPS * float(np.finfo(float).eps) * float(np.max(np.abs(B)))
+    length = max(extent, floor * base.length / base.feas)
+    return base.scaled(length) if length > 0 else base
+
+
+def _scene_tol(boundary: FloatArray, tol: Tolerance) -> Tolerance:
+    """:func:`scene_tolerance` when ``tol`` is the default; a tolerance given by the caller is
+    kept."""
+    return scene_tolerance(boundary) if tol is DEFAULT_TOL else tol
 
 
 def _state(r: _Reader) -> State:
@@ -468,6 +524,10 @@ def scenario_from_dict(
         Named in error messages.
     base_dir : path, optional
         Relative map and polygon file names are resolved against it.
+    tol : Tolerance, optional
+        Tolerances for cleaning and validating polygons. Default: :data:`DEFAULT_TOL` scaled
+        to the boundary's extent (the rule of :attr:`Scenario.tol`), so that a scene in
+        millimetres or in map coordinates is cleaned with the same relative tolerances.
     """
     top = _Reader(data)
     name = top.string("name", "scenario")
@@ -478,15 +538,20 @@ def scenario_from_dict(
     obstacles: list[FloatArray] = []
     holes: list[tuple[FloatArray, ...]] = []
     boundary: FloatArray | None = None
+    if "boundary" in ws.data:
+        raw_boundary = _coords(ws.get("boundary"), ws.key("boundary"))
+        tol = _scene_tol(raw_boundary, tol)
+        boundary = _polygon(raw_boundary, ws.key("boundary"), tol)
     if "map" in ws.data:
         from .maps import load_map_workspace  # maps layer: optional, imported when asked
 
-        boundary, map_obs, map_holes = load_map_workspace(ws.data, base, key_prefix=ws.prefix,
-                                                          tol=tol)
+        map_boundary, map_obs, map_holes = load_map_workspace(ws.data, base,
+                                                              key_prefix=ws.prefix, tol=tol)
+        if boundary is None:
+            boundary = map_boundary
+            tol = _scene_tol(boundary, tol)
         obstacles.extend(map_obs)
         holes.extend(map_holes)
-    if "boundary" in ws.data:
-        boundary = _polygon(ws.get("boundary"), ws.key("boundary"), tol)
     if boundary is None:
         raise ScenarioError("missing key (give `boundary` or `map`)", key=ws.key("boundary"))
     raw_obs = ws.get("obstacles", [])

@@ -50,18 +50,23 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     P = P[keep]
     if len(P) > 1 and np.linalg.norm(P[0] - P[-1]) <= tol.feas:
         P = P[:-1]
-    # collinear vertices (repeat: removing one can make its neighbour collinear)
+    # collinear vertices: a vertex within tol.feas of the chord joining its neighbours, and
+    # between them (not a spike), is dropped. The test is a distance, not an angle, so that
+    # cleaning never moves the boundary by more than tol.feas whatever the edge lengths
+    # (repeat: removing one can make its neighbour collinear).
     changed = True
     while changed and len(P) > 3:
         changed = False
         prev = np.roll(P, 1, axis=0)
         nxt = np.roll(P, -1, axis=0)
-        e1 = P - prev
-        e2 = nxt - P
-        cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
-        dot = np.einsum("ij,ij->i", e1, e2)
-        coll = (np.abs(cross) <= tol.match * np.maximum(scale, tol.feas)) & (dot > 0)
+        chord = nxt - prev
+        rel = P - prev
+        cross = rel[:, 0] * chord[:, 1] - rel[:, 1] * chord[:, 0]
+        clen2 = np.einsum("ij,ij->i", chord, chord)
+        along = np.einsum("ij,ij->i", rel, chord)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = np.abs(cross) / np.sqrt(clen2)
+        coll = (clen2 > 0) & (dist <= tol.feas) & (along > 0) & (along < clen2)
         if np.any(coll):
             i = int(np.flatnonzero(coll)[0])
             P = np.delete(P, i, axis=0)
@@ -122,7 +127,10 @@ def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
         return []
     hull = poly.convex_hull
     if hull.area - poly.area <= tol.feas * max(1.0, hull.length):
-        return [clean_ring(np.asarray(poly.exterior.coords), tol=tol)]
+        # convex up to a dent thinner than about tol.feas: its hull, which contains it, so an
+        # obstacle piece never shrinks (the ring itself would give half-planes of a
+        # non-convex polygon)
+        return [clean_ring(np.asarray(hull.exterior.coords), tol=tol)]
     tris = [t for t in shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
             if t.area > 0]
     # Hertel-Mehlhorn: start from a constrained triangulation and remove diagonals while the
@@ -166,7 +174,10 @@ def convex_pieces(
     """Split a polygon (holes allowed) into convex pieces that cover it exactly.
 
     The pieces have disjoint interiors and their union is ``poly``. Convex polygons come back
-    as one piece.
+    as one piece; so does a polygon whose convex hull exceeds it by at most
+    ``tol.feas · perimeter`` in area (a dent thinner than about ``tol.feas``): that piece is
+    the hull, so the pieces never leave part of ``poly`` uncovered. Pieces of area at most
+    ``tol.feas²`` are dropped.
 
     Parameters
     ----------
