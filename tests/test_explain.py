@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -227,3 +228,23 @@ def test_cli_diagonal_no_figures(tmp_path, capsys):
     assert ex["refinement"]["opened"] == {"slice_deg": 15.0, "slice_offset_deg": -7.5}
     assert not (out / "no_path.png").exists()
     assert "finer slice_deg would open it" in capsys.readouterr().out
+
+
+def test_refinement_skipped_over_district_limit(diagonal):
+    p, _ = diagonal
+    ex = explain_no_path(p.scenario, p.graph, p.error.certificate, max_refine_districts=2)
+    assert ex.refinement.skipped and ex.refinement.tried == ()
+    assert ex.verdict == "unknown" and ex.finer_slice_helps is None
+    assert "not tried" in ex.text
+
+
+def test_plot_explanation_draws_the_passage(door):
+    from corral.viz.explain import plot_explanation
+
+    p, ex = door
+    arts = plot_explanation(ex, p)
+    ax = arts[0].axes
+    assert "geometry closes it" in ax.get_title()
+    # the passage segment is drawn where it was measured
+    drawn = [ln.get_xydata() for ln in ax.get_lines()]
+    assert any(len(X) == 2 and abs(np.ptp(X[:, 1]) - (DOOR_HI - DOOR_LO)) < 1e-9 for X in drawn)
