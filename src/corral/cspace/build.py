@@ -20,7 +20,7 @@ from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles
 from .parallel import Executor, make_executor
-from .rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
+from .rows import cobstacle_rows_cached, district_rows, shape_rows4, workspace_rows
 from .slices import Slice, make_slices
 
 __all__ = ["Cell", "CSpace", "build_cspace", "box_reach", "scenario_districts"]
@@ -211,7 +211,7 @@ def _slice_task(
     base = make_piece(np.vstack([Ad, As, Aw]), np.concatenate([bd, bs, bw]), tol=tol)
     if base is None:
         return []
-    cos = [cobstacle_rows(obstacles[i], sl, clearance, tol=tol) for i in obstacle_ids]
+    cos = [cobstacle_rows_cached(obstacles[i], sl, clearance, tol=tol) for i in obstacle_ids]
     return decompose(base, cos, tol=tol)
 
 
