@@ -119,7 +119,8 @@ class Workspace:
     def hull_rows(self) -> tuple[FloatArray, FloatArray]:
         """Half-planes ``G p <= e`` of the boundary's convex hull."""
         hull = self.boundary_polygon.convex_hull
-        G, e = halfplanes(clean_ring(np.asarray(hull.exterior.coords)))
+        G, e = halfplanes(clean_ring(np.asarray(hull.exterior.coords),
+                                     tol=scene_tolerance(self.boundary)))
         return readonly(G), readonly(e)
 
     @cached_property
@@ -127,15 +128,16 @@ class Workspace:
         """Convex pieces of every obstacle and of (boundary hull minus boundary), clipped to the
         hull, in a deterministic order. Their union is exactly the blocked part of the hull."""
         hull = self.boundary_polygon.convex_hull
+        tol = scene_tolerance(self.boundary)
         pieces: list[FloatArray] = []
         for poly in self.obstacle_polygons:
             clipped = poly.intersection(hull)
             if clipped.is_empty:
                 continue
-            pieces.extend(convex_pieces(_polygonal(clipped)))
+            pieces.extend(convex_pieces(_polygonal(clipped), tol=tol))
         outside = hull.difference(self.boundary_polygon)
         if not outside.is_empty and outside.area > 0:
-            pieces.extend(convex_pieces(_polygonal(outside)))
+            pieces.extend(convex_pieces(_polygonal(outside), tol=tol))
         return tuple(readonly(p) for p in pieces if len(p) >= 3)
 
     @cached_property

@@ -122,15 +122,21 @@ def to_shapely(V: ArrayLike) -> Polygon:
     return Polygon(np.asarray(V, float))
 
 
+def _thin(poly: Polygon, tol: Tolerance) -> bool:
+    """Zero area for corral: mean thickness (area / half the perimeter) at most ``tol.feas``."""
+    return bool(poly.area <= 0.5 * tol.feas * poly.length)
+
+
 def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
-    if poly.is_empty or poly.area <= tol.feas**2:
+    if poly.is_empty or _thin(poly, tol):
         return []
     hull = poly.convex_hull
     if hull.area - poly.area <= tol.feas * max(1.0, hull.length):
         # convex up to a dent thinner than about tol.feas: its hull, which contains it, so an
         # obstacle piece never shrinks (the ring itself would give half-planes of a
         # non-convex polygon)
-        return [clean_ring(np.asarray(hull.exterior.coords), tol=tol)]
+        ring = clean_ring(np.asarray(hull.exterior.coords), tol=tol)
+        return [ring] if len(ring) >= 3 else []
     tris = [t for t in shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
             if t.area > 0]
     # Hertel-Mehlhorn: start from a constrained triangulation and remove diagonals while the
@@ -163,8 +169,10 @@ def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
                 merged = True
     out = []
     for p in pieces:
-        if p is not None and p.area > tol.feas**2:
-            out.append(clean_ring(np.asarray(p.exterior.coords), tol=tol))
+        if p is not None and not _thin(p, tol):
+            ring = clean_ring(np.asarray(p.exterior.coords), tol=tol)
+            if len(ring) >= 3:
+                out.append(ring)
     return out
 
 
@@ -176,8 +184,9 @@ def convex_pieces(
     The pieces have disjoint interiors and their union is ``poly``. Convex polygons come back
     as one piece; so does a polygon whose convex hull exceeds it by at most
     ``tol.feas · perimeter`` in area (a dent thinner than about ``tol.feas``): that piece is
-    the hull, so the pieces never leave part of ``poly`` uncovered. Pieces of area at most
-    ``tol.feas²`` are dropped.
+    the hull, so the pieces never leave part of ``poly`` uncovered. Pieces thinner than
+    ``tol.feas`` (area at most ``tol.feas`` times half the perimeter; shapely leftovers such as
+    the slivers of a difference) are dropped, and so every piece has at least 3 vertices.
 
     Parameters
     ----------
