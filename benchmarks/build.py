@@ -1,28 +1,36 @@
-"""Build time and cell counts of the C-space, graph and plan, printed as a table.
+"""Build time, LP count and cell counts of the C-space, graph and plan, printed as a table.
 
-    python benchmarks/build.py [--repeat 3]
+    python benchmarks/build.py [--repeat 3] [--scenes paper,cluttered] [--baseline REV]
+                               [--workers 1]
 
 Scenes: examples/paper.toml and a harder generated one (a 30 x 20 m room with 24 obstacles,
-automatic districts). Times are medians over --repeat runs in this one process; peak memory
-is the process's maximum resident set size after all runs.
+automatic districts). Each (code version, scene) runs in its own Python process, so the peak
+memory (maximum resident set size) is that scene's. Times are medians over --repeat builds in
+that process, wall-clock and CPU; the memoised C-obstacle rows are cleared before each build,
+so every repeat is a cold build.
+
+``--baseline REV`` also runs the code of git revision REV (e.g. ``3105f10``, the last commit
+before the fast build: scipy ``linprog`` for every LP, no batching, no vertex tests in the
+graph), extracted with ``git archive`` under ``out/bench_baseline/REV``, side by side, and
+prints the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from corral import load_scenario, scenario_from_dict
-from corral.cspace import build_cspace
-from corral.planning import build_graph, plan_route
-
 ROOT = Path(__file__).resolve().parents[1]
+SCENES = ("paper", "cluttered")
 
 
 def cluttered(seed: int = 7) -> dict:
@@ -47,44 +55,163 @@ def cluttered(seed: int = 7) -> dict:
     }
 
 
+def _lp_counter():
+    """A function returning the LPs solved so far in this process, for any code version."""
+    from corral.geometry import hpoly
+
+    if hasattr(hpoly, "lp_counts"):
+        def count() -> int:
+            c = hpoly.lp_counts()
+            return int(c.get("highs", 0) + c.get("highs_batch_blocks", 0)
+                       + c.get("linprog", 0))
+        return count
+    calls = [0]
+    orig = hpoly.linprog
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return orig(*a, **k)
+
+    hpoly.linprog = counted
+    return lambda: calls[0]
+
+
+def _clear_caches() -> None:
+    from corral.cspace import rows
+
+    cache = getattr(rows, "_CO_CACHE", None)
+    if cache is not None:
+        cache.clear()
+
+
+def measure(scene: str, repeat: int, workers: int) -> dict:
+    """Build, graph and plan ``scene`` ``repeat`` times in this process; medians."""
+    from corral import load_scenario, scenario_from_dict
+    from corral.cspace import build_cspace
+    from corral.planning import build_graph, plan_route
+
+    sc = (load_scenario(ROOT / "examples" / "paper.toml") if scene == "paper"
+          else scenario_from_dict(cluttered()))
+    count = _lp_counter()
+    kw = {"workers": workers}
+    try:
+        build_cspace(sc, **kw)  # warm-up: imports, Qhull and HiGHS set-up
+    except TypeError:  # a version without the workers argument: serial anyway
+        kw = {}
+        build_cspace(sc)
+    wall: dict[str, list[float]] = {"cspace": [], "graph": [], "plan": []}
+    cpu: dict[str, list[float]] = {"cspace": [], "graph": [], "plan": []}
+    lps = []
+    status = "ok"
+    for _ in range(repeat):
+        _clear_caches()
+        n0 = count()
+        w0, c0 = time.perf_counter(), time.process_time()
+        cs = build_cspace(sc, **kw)
+        w1, c1 = time.perf_counter(), time.process_time()
+        g = build_graph(cs)
+        w2, c2 = time.perf_counter(), time.process_time()
+        try:
+            plan_route(g, sc.start, sc.goal, sc.costs)
+        except Exception:  # noqa: BLE001 - reported in the table
+            status = "no_path"
+        w3, c3 = time.perf_counter(), time.process_time()
+        lps.append(count() - n0)
+        for key, a, b in (("cspace", w0, w1), ("graph", w1, w2), ("plan", w2, w3)):
+            wall[key].append(b - a)
+        for key, a, b in (("cspace", c0, c1), ("graph", c1, c2), ("plan", c2, c3)):
+            cpu[key].append(b - a)
+    tot_w = [sum(x) for x in zip(*wall.values(), strict=True)]
+    tot_c = [sum(x) for x in zip(*cpu.values(), strict=True)]
+    per = {}
+    for c in cs.cells:
+        per[(c.slice, c.district)] = per.get((c.slice, c.district), 0) + 1
+    return {
+        "scene": scene, "slices": len(cs.slices), "districts": len(cs.districts),
+        "obstacles": len(cs.obstacles), "cells": len(cs.cells), "edges": len(g.edges),
+        "max_cells_per_task": max(per.values()), "lps": int(statistics.median(lps)),
+        **{f"{k}_s": statistics.median(v) for k, v in wall.items()},
+        "total_s": statistics.median(tot_w), "total_cpu_s": statistics.median(tot_c),
+        "cspace_cpu_s": statistics.median(cpu["cspace"]),
+        "graph_cpu_s": statistics.median(cpu["graph"]),
+        "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "status": status, "repeat": repeat,
+    }
+
+
+def _baseline_src(rev: str) -> Path:
+    """The ``src`` tree of git revision ``rev``, extracted once under out/bench_baseline."""
+    dest = ROOT / "out" / "bench_baseline" / rev
+    if not (dest / "src" / "corral").is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest / "src"
+
+
+def run_worker(scene: str, repeat: int, workers: int, src: Path | None) -> dict:
+    """:func:`measure` in a fresh Python process (with ``src`` first on the path)."""
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, __file__, "--worker", scene, "--repeat", str(repeat),
+           "--workers", str(workers)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        raise RuntimeError(f"{scene}: worker failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task", "edges",
+        "LPs", "cspace_s", "graph_s", "plan_s", "total_s", "total_cpu_s", "peak_MiB", "status")
+
+
+def _row(r: dict, version: str) -> tuple:
+    return (r["scene"], version, r["slices"], r["districts"], r["obstacles"], r["cells"],
+            r["max_cells_per_task"], r["edges"], r["lps"], r["cspace_s"], r["graph_s"],
+            r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("--workers", type=int, default=1,
+                    help="build_cspace(workers=...); 1 = serial (the default)")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="also run git revision REV's code and print the ratios")
+    ap.add_argument("--worker", metavar="SCENE", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    scenes = [("paper", load_scenario(ROOT / "examples" / "paper.toml"))]
-    try:
-        scenes.append(("cluttered", scenario_from_dict(cluttered())))
-    except Exception as exc:  # noqa: BLE001 - report and go on with the others
-        print(f"cluttered scene rejected: {exc}", file=sys.stderr)
-    rows = []
-    for name, sc in scenes:
-        tb, tg, tp = [], [], []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            cs = build_cspace(sc)
-            t1 = time.perf_counter()
-            g = build_graph(cs)
-            t2 = time.perf_counter()
-            try:
-                plan_route(g, sc.start, sc.goal, sc.costs)
-                ok = "ok"
-            except Exception:  # noqa: BLE001
-                ok = "no_path"
-            t3 = time.perf_counter()
-            tb.append(t1 - t0)
-            tg.append(t2 - t1)
-            tp.append(t3 - t2)
-        rows.append((name, len(cs.slices), len(cs.districts), len(cs.obstacles), len(cs.cells),
-                     len(g.edges), statistics.median(tb), statistics.median(tg),
-                     statistics.median(tp), ok))
-    hdr = ("scene", "slices", "districts", "obst", "cells", "edges", "cspace_s", "graph_s",
-           "plan_s", "status")
-    print(" | ".join(hdr))
-    print(" | ".join("---" for _ in hdr))
+    if args.worker:
+        print(json.dumps(measure(args.worker, args.repeat, args.workers)))
+        return 0
+    scenes = [s for s in args.scenes.split(",") if s]
+    rows, ratios = [], []
+    base_src = _baseline_src(args.baseline) if args.baseline else None
+    for scene in scenes:
+        new = run_worker(scene, args.repeat, args.workers, ROOT / "src")
+        rows.append(_row(new, "now"))
+        if base_src is not None:
+            old = run_worker(scene, args.repeat, args.workers, base_src)
+            rows.append(_row(old, args.baseline))
+            ratios.append((scene, old["cspace_s"] / new["cspace_s"],
+                           old["graph_s"] / new["graph_s"], old["total_s"] / new["total_s"],
+                           old["total_cpu_s"] / new["total_cpu_s"], old["lps"] / new["lps"]))
+    print(" | ".join(COLS))
+    print(" | ".join("---" for _ in COLS))
     for r in rows:
         print(" | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r))
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\npeak RSS {rss:.0f} MiB; median of {args.repeat} runs")
+    if ratios:
+        print(f"\nspeed-up of now over {args.baseline} (old / new):\n")
+        hdr = ("scene", "cspace", "graph", "total", "total_cpu", "LPs")
+        print(" | ".join(hdr))
+        print(" | ".join("---" for _ in hdr))
+        for r in ratios:
+            print(" | ".join(f"{v:.1f}x" if isinstance(v, float) else str(v) for v in r))
+    print(f"\nmedian of {args.repeat} builds per scene after one warm-up, wall-clock seconds "
+          f"except total_cpu_s; build_cspace(workers={args.workers}); peak_MiB = the scene's "
+          f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph)")
     return 0
 
 

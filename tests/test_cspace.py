@@ -264,3 +264,109 @@ def test_generated_scenes_cells_match_free_set(d):
     check_tiling(planned, n=400)
     check_cells_truly_free(planned, per_cell=4)
     check_exit_regions(planned)
+
+
+# ---- fast build: batched subtraction, convex merging, graph vertex tests ------------------
+
+def _pieces_of(cs, k, district):
+    from corral.cspace.decompose import Piece
+
+    return [Piece(c.A, c.b, c.vertices, c.center, c.radius) for c in cs.cells
+            if c.slice == k and c.district == district]
+
+
+def test_subtract_all_is_subtract_piece_by_piece(small_planned):
+    from corral.cspace.decompose import subtract, subtract_all
+
+    cs = small_planned.cspace
+    pieces = [p for k in range(3) for d in range(1, len(cs.districts) + 1)
+              for p in _pieces_of(cs, k, d)]
+    for B in cs.obstacles:
+        G, f = cobstacle_rows(B, cs.slices[0], cs.clearance, tol=cs.tol)
+        together = subtract_all(pieces, G, f, tol=cs.tol)
+        alone = [q for p in pieces for q in subtract(p, G, f, tol=cs.tol)]
+        assert len(together) == len(alone)
+        for x, y in zip(together, alone, strict=True):
+            np.testing.assert_array_equal(x.A, y.A)
+            np.testing.assert_allclose(x.V, y.V, atol=1e-9)
+
+
+def _box(lo, hi):
+    from corral.cspace.decompose import make_piece
+
+    I = np.eye(4)
+    return make_piece(np.vstack([I, -I]), np.concatenate([hi, -np.asarray(lo, float)]))
+
+
+def _prism(poly2d):
+    """The 2-D convex polygon (ccw) times [0, 1]^2, as a piece."""
+    from corral.cspace.decompose import make_piece
+    from corral.geometry.polygon import halfplanes
+
+    G, e = halfplanes(np.asarray(poly2d, float))
+    A = np.vstack([np.column_stack([G, np.zeros((len(G), 2))]),
+                   np.hstack([np.zeros((4, 2)), np.vstack([np.eye(2), -np.eye(2)])])])
+    return make_piece(A, np.concatenate([e, [1, 1, 0, 0]]))
+
+
+def test_convex_union_merges_exactly_the_convex_pairs():
+    from corral.cspace.decompose import convex_union
+
+    P = _box([0, 0, 0, 0], [1, 1, 1, 1])
+    Q = _box([1, 0, 0, 0], [2, 1, 1, 1])
+    M = convex_union(P, Q)
+    assert M is not None and len(M.V) == 16
+    np.testing.assert_allclose(M.V.min(axis=0), [0, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(M.V.max(axis=0), [2, 1, 1, 1], atol=1e-12)
+    assert convex_union(Q, P) is not None
+    # a T-junction (the union is an L-shape) and a dart (every vertex of the envelope is a
+    # vertex of P or Q, yet the union is not convex): both refused
+    assert convex_union(P, _box([1, 0, 0, 0], [2, 2, 1, 1])) is None
+    T1 = _prism([[0, 0], [2, 0], [1, 0.5]])
+    T2 = _prism([[0, 0], [1, 0.5], [1, 2]])
+    assert convex_union(T1, T2) is None
+    # two triangles making a convex quadrilateral: merged
+    assert convex_union(_prism([[0, 0], [2, 0], [1, 1]]), _prism([[0, 0], [1, 1], [0, 2]]))
+    # not touching: refused
+    assert convex_union(P, _box([3, 0, 0, 0], [4, 1, 1, 1])) is None
+
+
+def test_merge_convex_keeps_the_union_and_disjoint_interiors(small_planned):
+    from corral.cspace.decompose import merge_convex
+
+    cs = small_planned.cspace
+    rng = np.random.default_rng(4)
+    # slabs of a box, out of order: one piece again
+    slabs = [_box([x, 0, 0, 0], [x + 1, 1, 1, 1]) for x in (2, 0, 3, 1)]
+    one = merge_convex(slabs)
+    assert len(one) == 1
+    np.testing.assert_allclose(one[0].V.max(axis=0) - one[0].V.min(axis=0), [4, 1, 1, 1])
+    for k in range(0, len(cs.slices), 4):
+        for d in range(1, len(cs.districts) + 1):
+            before = _pieces_of(cs, k, d)
+            if not before:
+                continue
+            after = merge_convex(before, tol=cs.tol)
+            assert len(after) <= len(before)
+            V = np.vstack([p.V for p in before])
+            Z = rng.uniform(V.min(axis=0), V.max(axis=0), size=(3000, 4))
+
+            def count(ps, margin, Z=Z):
+                return sum(np.all(Z @ p.A.T <= p.b + margin, axis=1).astype(int) for p in ps)
+
+            # same union: inside some piece before <=> inside some piece after
+            assert np.array_equal(count(before, 1e-9) > 0, count(after, 1e-9) > 0)
+            # disjoint interiors: no point strictly inside two merged pieces
+            assert np.all(count(after, -1e-7) <= 1)
+
+
+def test_graph_vertex_tests_drop_no_edge(small_planned, monkeypatch):
+    """The vertex separation tests before the graph's LPs only skip LPs that find no edge."""
+    import corral.planning.graph as graph
+
+    cs, g = small_planned.cspace, small_planned.graph
+    monkeypatch.setattr(graph, "_separated", lambda *a, **k: False)
+    g_all = graph.build_graph(cs)
+    assert [(e.u, e.v, e.kind) for e in g_all.edges] == [(e.u, e.v, e.kind) for e in g.edges]
+    for e, f in zip(g.edges, g_all.edges, strict=True):
+        assert e.region.radius == pytest.approx(f.region.radius, abs=1e-7)

@@ -149,3 +149,103 @@ def test_workspace_rows_keep_box_inside():
         S = np.column_stack([Z[ok, :2], np.full(ok.sum(), th), Z[ok, 2:]])
         R = shapely.polygons(rectangle_corners(S))
         assert np.all(shapely.covers(box, R))
+
+
+# ---- the LP core: HiGHS through highspy, batched Chebyshev balls, stable vertex order ----
+
+def _random_polytope(rng, m, d=4, empty=False):
+    """m random unit rows around the origin (bounded: a box is added), optionally emptied."""
+    A = rng.normal(size=(m, d))
+    b = rng.uniform(0.2, 1.5, m)
+    I = np.eye(d)
+    A = np.vstack([A, I, -I])
+    b = np.concatenate([b, np.full(2 * d, 2.0)])
+    if empty:  # a row and its opposite, shifted apart
+        A = np.vstack([A, I[:1], -I[:1]])
+        b = np.concatenate([b, [-0.5], [-0.5]])
+    return A, b
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 12))
+def test_chebyshev_balls_match_single_solves(seed, n):
+    from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls
+
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for _ in range(n):
+        A, b = _random_polytope(rng, int(rng.integers(3, 12)), empty=bool(rng.random() < 0.3))
+        if rng.random() < 0.3:  # inside a hyperplane through the interior
+            a = rng.normal(size=4)
+            a /= np.linalg.norm(a)
+            blocks.append((A, b, a[None, :], [float(rng.uniform(-0.1, 0.1))]))
+        else:
+            blocks.append((A, b))
+    C, R = chebyshev_balls(blocks, chunk=int(rng.integers(1, 6)))
+    for blk, c, r in zip(blocks, C, R, strict=True):
+        eq = (blk[2], blk[3]) if len(blk) > 2 else (None, None)
+        c1, r1 = chebyshev_ball(blk[0], blk[1], A_eq=eq[0], b_eq=eq[1])
+        if c1 is None or r1 < 1e-7:  # empty or flat: both say "no ball"
+            assert not r > 1e-6
+            continue
+        assert r == pytest.approx(r1, abs=1e-7)
+        A, b = np.asarray(blk[0]), np.asarray(blk[1])
+        assert np.all(A @ c + r * np.linalg.norm(A, axis=1) <= b + 1e-6) or eq[0] is not None
+        assert np.all(A @ c <= b + 1e-7)
+        if eq[0] is not None:
+            assert abs(float(eq[0][0] @ c) - eq[1][0]) <= 1e-7
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_chebyshev_ball_agrees_with_linprog(seed):
+    from scipy.optimize import linprog
+
+    from corral.geometry.hpoly import chebyshev_ball
+
+    rng = np.random.default_rng(seed)
+    A, b = _random_polytope(rng, 8, empty=bool(rng.random() < 0.3))
+    n = np.linalg.norm(A, axis=1)
+    res = linprog(np.r_[np.zeros(4), -1.0], A_ub=np.column_stack([A, n]), b_ub=b,
+                  bounds=[(None, None)] * 4 + [(0, None)], method="highs")
+    c, r = chebyshev_ball(A, b)
+    if res.status == 2:
+        assert c is None and r == -np.inf
+    else:
+        assert res.status == 0 and r == pytest.approx(-res.fun, abs=1e-8)
+
+
+def test_lp_counts_count_and_reset():
+    from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls, lp_counts
+
+    lp_counts(reset=True)
+    A, b = _random_polytope(np.random.default_rng(0), 5)
+    chebyshev_ball(A, b)
+    chebyshev_balls([(A, b)] * 5, chunk=2)
+    c = lp_counts(reset=True)
+    assert c["highs"] == 1 and c["highs_batch"] == 3 and c["highs_batch_blocks"] == 5
+    assert lp_counts() == {}
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_vertex_order_does_not_depend_on_the_interior_point(seed):
+    """Degenerate polytopes (boxes cut by random rows): the vertex list, order included, is
+    the same from two different interior points."""
+    from corral.geometry.hpoly import chebyshev_ball, vertices
+
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-1, 0, 4).round(1)
+    hi = lo + rng.uniform(0.5, 2, 4).round(1)
+    I = np.eye(4)
+    a = rng.normal(size=4)
+    a /= np.linalg.norm(a)
+    mid = (lo + hi) / 2
+    A = np.vstack([I, -I, a])
+    b = np.concatenate([hi, -lo, [a @ mid + 0.2]])
+    c, r = chebyshev_ball(A, b)
+    assert r > 0.1
+    V1 = vertices(A, b, c)
+    V2 = vertices(A, b, c + 0.5 * r * rng.uniform(-1, 1, 4) / 2)
+    assert V1.shape == V2.shape and len(V1) >= 16
+    np.testing.assert_allclose(V1, V2, atol=1e-9)

@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 from ..geometry.hpoly import chebyshev_ball, chebyshev_balls, vertices
 from ..tolerance import DEFAULT_TOL, Tolerance
 
-__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
+__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
+           "merge_convex"]
 
 FloatArray = NDArray[np.float64]
 
@@ -127,3 +128,65 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
         if not pieces:
             break
     return pieces
+
+
+def _opposite_rows(P: Piece, Q: Piece, tol: Tolerance) -> bool:
+    """Whether some row of P and some row of Q describe the same hyperplane, opposite sides."""
+    dn = np.abs(P.A[:, None, :] + Q.A[None, :, :]).max(axis=2)
+    db = np.abs(P.b[:, None] + Q.b[None, :])
+    return bool(np.any((dn <= tol.match) & (db <= tol.match * tol.length)))
+
+
+def convex_union(P: Piece, Q: Piece, *, tol: Tolerance = DEFAULT_TOL) -> Piece | None:
+    """``P ∪ Q`` as one piece when it is convex (P, Q with disjoint interiors), else ``None``.
+
+    The envelope ``env`` (the rows of P valid on Q and the rows of Q valid on P) contains
+    ``P ∪ Q``; the union is convex exactly when ``env = P ∪ Q`` (Bemporad, Fukuda and Torrisi,
+    2001). That is checked exactly, up to ``tol.feas``: ``env \\ int(P)`` is decomposed into
+    convex pieces (:func:`subtract`) and each must have every vertex in Q. The merged piece's
+    rows are rows of P and Q (no new numbers).
+    """
+    if not _opposite_rows(P, Q, tol):
+        return None  # convex union of interior-disjoint pieces needs a shared facet
+    eps = tol.feas
+    okP = np.all(Q.V @ P.A.T - P.b <= eps, axis=0)
+    okQ = np.all(P.V @ Q.A.T - Q.b <= eps, axis=0)
+    # env may be unbounded (then the union is not convex): cut it with a box strictly around
+    # P ∪ Q, which leaves the test exact (a point of env outside P ∪ Q implies one inside
+    # the box, on a segment from P's interior)
+    V = np.vstack([P.V, Q.V])
+    lo, hi = V.min(axis=0) - 1.0 * tol.length, V.max(axis=0) + 1.0 * tol.length
+    I = np.eye(V.shape[1])
+    A = np.vstack([P.A[okP], Q.A[okQ], I, -I])
+    b = np.concatenate([P.b[okP], Q.b[okQ], hi, -lo])
+    env = make_piece(A, b, tol=tol)
+    if env is None:
+        return None
+    for R in subtract(env, P.A, P.b, tol=tol):
+        if not np.all(R.V @ Q.A.T - Q.b <= eps):
+            return None
+    return env
+
+
+def merge_convex(pieces: Sequence[Piece], *, tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+    """Greedily merge pairs of pieces whose union is convex, until no pair is left.
+
+    Deterministic: the first mergeable pair ``(i, j)`` in index order is merged into slot i
+    (j removed) and the scan restarts. The union of the pieces and the disjointness of their
+    interiors are unchanged, so an exact decomposition stays exact, with fewer cells.
+    """
+    out = list(pieces)
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                m = convex_union(out[i], out[j], tol=tol)
+                if m is not None:
+                    out[i] = m
+                    del out[j]
+                    changed = True
+                    break
+            if changed:
+                break
+    return out
