@@ -37,7 +37,7 @@ def run_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("run")
     scen = _toml(small_dict(), tmp / "small.toml")
     out = tmp / "out"
-    assert main(["-q", "run", str(scen), "--out", str(out)]) == 0
+    assert main(["-q", "run", str(scen), "--out", str(out), "--frames", "4"]) == 0
     return scen, out
 
 
@@ -58,10 +58,17 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_run_writes_the_four_files(run_dir):
+def test_run_writes_its_files(run_dir):
     _, out = run_dir
     assert sorted(p.name for p in out.iterdir()) == ["abstraction.csv", "plan.json",
-                                                     "robots.csv", "summary.json"]
+                                                     "robots.csv", "robots.gif",
+                                                     "snapshots.png", "summary.json"]
+    from PIL import Image
+
+    with Image.open(out / "robots.gif") as im:
+        assert im.n_frames == 4
+    with Image.open(out / "snapshots.png") as im:
+        assert im.size[0] > 500
     rows = _rows(out)
     assert tuple(rows[0]) == CSV_HEADER
     data = np.array([[float(x) for x in r] for r in rows[1:]])
@@ -182,3 +189,86 @@ def test_run_no_blend_reports_the_jump(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["blend"] is False and s["max_velocity_jump"] > 0.1
     assert main(["check", str(scen), str(out)]) == 0
+
+
+def _robot_rows(out: Path) -> np.ndarray:
+    from corral.robots import read_robots_csv
+
+    return read_robots_csv(out / "robots.csv")
+
+
+def _write_robot_rows(out: Path, R: np.ndarray) -> None:
+    np.savetxt(out / "robots.csv", R, fmt=["%.17g", "%d", "%.17g", "%.17g"], delimiter=",",
+               header="t,robot,x,y", comments="")
+
+
+def test_check_reverifies_the_robots(run_dir, capsys):
+    scen, out = run_dir
+    from corral import load_scenario
+
+    rep = verify_run(load_scenario(scen), out)
+    rob = rep.extra["robots"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert rob["robots"] == 9 and rob["robots_inside"] is True
+    assert rob["min_robot_distance"] == pytest.approx(summary["min_robot_distance"], abs=1e-9)
+    assert main(["check", str(scen), str(out)]) == 0
+    assert "9 robots inside" in capsys.readouterr().out
+
+
+def test_check_catches_a_robot_moved_out_of_the_rectangle(run_dir, tmp_path, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    R = _robot_rows(bad)
+    rows = np.flatnonzero(R[:, 1] == 4)
+    i = rows[len(rows) // 2]
+    ab = np.loadtxt(bad / "abstraction.csv", delimiter=",", skiprows=1)
+    k = int(np.flatnonzero(ab[:, 0] == R[i, 0])[0])
+    x, y, th, w, h = ab[k, 1:6]
+    # 1 cm beyond the rectangle's +x side, in the world frame
+    R[i, 2] = x + (w / 2 + 0.01) * np.cos(th)
+    R[i, 3] = y + (w / 2 + 0.01) * np.sin(th)
+    _write_robot_rows(bad, R)
+    assert main(["check", str(scen), str(bad)]) == 4
+    err = capsys.readouterr().err
+    assert "robot_escape" in err and "robot 4" in err
+
+
+@pytest.mark.parametrize("key", ["robots_inside", "min_robot_distance", "missing"])
+def test_check_catches_false_robot_claims(run_dir, tmp_path, key, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    summary = json.loads((bad / "summary.json").read_text())
+    if key == "robots_inside":
+        summary["robots_inside"] = False
+    elif key == "min_robot_distance":
+        summary["min_robot_distance"] += 0.01
+    else:
+        (bad / "robots.csv").unlink()
+    (bad / "summary.json").write_text(json.dumps(summary))
+    assert main(["check", str(scen), str(bad)]) == 4
+    assert "summary" in capsys.readouterr().err
+
+
+def test_check_warns_on_overlapping_discs_without_failing(run_dir, tmp_path, capsys):
+    scen, out = run_dir
+    bad = _copy(out, tmp_path / "bad")
+    R = _robot_rows(bad)
+    t_last = R[-1, 0]
+    last = np.flatnonzero(R[:, 0] == t_last)
+    ab = np.loadtxt(bad / "abstraction.csv", delimiter=",", skiprows=1)
+    centre = ab[-1, 1:3]
+    p0 = R[last[0], 2:4]
+    # robot 1 0.1 m from robot 0 towards the centre: still inside (the inner box is convex and
+    # holds both points), but the discs (2 r = 0.3 m) overlap
+    R[last[1], 2:4] = p0 + 0.1 * (centre - p0) / np.linalg.norm(centre - p0)
+    _write_robot_rows(bad, R)
+    summary = json.loads((bad / "summary.json").read_text())
+    from corral import load_scenario
+
+    measured = verify_run(load_scenario(scen), bad).extra["robots"]
+    assert measured["min_robot_distance"] == pytest.approx(0.1, abs=1e-9)
+    assert measured["robots_inside"] is True
+    summary["min_robot_distance"] = measured["min_robot_distance"]
+    (bad / "summary.json").write_text(json.dumps(summary))
+    assert main(["check", str(scen), str(bad)]) == 0
+    assert "overlap" in capsys.readouterr().err

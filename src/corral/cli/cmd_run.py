@@ -1,7 +1,10 @@
 """``corral run SCENARIO --out DIR``: plan, control and simulate the abstraction.
 
 Writes ``DIR/plan.json`` (as ``corral plan``, plus the controller's parameters),
-``DIR/abstraction.csv`` (``t,x,y,theta,w,h,cell``) and ``DIR/summary.json``. Exit codes:
+``DIR/abstraction.csv`` (``t,x,y,theta,w,h,cell``), ``DIR/robots.csv`` (``t,robot,x,y``),
+``DIR/summary.json``, the snapshot figure ``DIR/snapshots.png`` (the rectangle and its robots
+along the route, the paper's Figs. 4 and 5) and the animation ``DIR/robots.gif`` (or
+``robots.mp4`` with ``--animation mp4`` when ffmpeg is installed). Exit codes:
 0 success, 2 bad input, 3 no path, 4 the run's own exact check found a violation (files are
 still written, for inspection).
 """
@@ -10,18 +13,19 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
 from ..control import FeedbackPlan, build_feedback, control_config
-from ..errors import VerificationError
+from ..errors import ScenarioError, VerificationError
 from ..pipeline import Planned, plan_summary
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
 from ..verify import CheckReport, check_trajectory
 from .cmd_plan import add_build_options, plan_from_args
-from .common import atomic_outdir, load, write_json
+from .common import atomic_outdir, load, progress_bar, write_json
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +47,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the robots' initial positions (numpy Generator; default 0)")
     p.add_argument("--no-robots", action="store_true",
-                   help="simulate the abstraction only (no robots.csv)")
+                   help="simulate the abstraction only (no robots.csv, no figures)")
+    p.add_argument("--no-figures", action="store_true",
+                   help="write no snapshot figure and no animation")
+    p.add_argument("--animation", choices=("gif", "mp4", "none"), default="gif",
+                   help="animation format (default gif; mp4 needs ffmpeg, else a GIF is "
+                        "written with a warning)")
+    p.add_argument("--frames", type=int, default=200, metavar="N",
+                   help="at most N animation frames (default 200)")
     add_build_options(p)
     p.set_defaults(func=run)
 
@@ -109,7 +120,31 @@ def simulate_robots(scen, r: Run, args: argparse.Namespace):
                           rates=r.velocities)
 
 
+def write_run_figures(scen, r: Run, grun, out: Path, args: argparse.Namespace) -> list[Path]:
+    """``snapshots.png`` (Figs. 4 and 5) and the animation, with a progress bar."""
+    from ..viz.robots import animate_run, plot_snapshots
+
+    ws = scen.workspace
+    obstacles = list(ws.obstacle_polygons)
+    files = []
+    arts = plot_snapshots(r.t, r.states, grun, obstacles, ws.boundary_polygon)
+    fig = arts[0].figure
+    fig.savefig(out / "snapshots.png", dpi=130)
+    files.append(out / "snapshots.png")
+    if args.animation != "none":
+        update, close = progress_bar("render", enabled=not args.quiet)
+        try:
+            files.append(animate_run(r.t, r.states, grun, obstacles, ws.boundary_polygon,
+                                     path=out / f"robots.{args.animation}",
+                                     max_frames=args.frames, progress=update))
+        finally:
+            close()
+    return files
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.frames < 1:
+        raise ScenarioError(f"--frames must be at least 1, got {args.frames}")
     scen = load(args.scenario)
     cfg = control_config(scen, blend=args.blend, speed=args.speed)
     planned = plan_from_args(scen, args)
@@ -133,11 +168,22 @@ def run(args: argparse.Namespace) -> int:
             summary.update(robots_summary(grun))
             summary["controller"] = grun.controller
         write_json(tmp / "summary.json", summary)
+        if grun is not None and not args.no_figures:
+            write_run_figures(scen, r, grun, tmp, args)
     out = Path(args.out)
+    robots = ""
+    if grun is not None:
+        dmin = grun.min_robot_distance
+        dist = f", min robot distance {dmin:.3f} m" if math.isfinite(dmin) else ""
+        robots = (f"; {grun.n_robots} robots ({grun.controller}) inside: "
+                  f"{'yes' if grun.robots_inside else 'NO'}{dist}")
     print(f"corral run: {'reached the goal' if r.reached_goal else 'did NOT reach the goal'} "
           f"in {r.duration:.2f} s through {len(r.cells_visited)} cells; min clearance "
-          f"{report.min_clearance:.4f} m; max |Δu| at transitions {r.max_velocity_jump:.3g} m/s; "
-          f"wrote {out}/", file=sys.stderr)
+          f"{report.min_clearance:.4f} m; max |Δu| at transitions {r.max_velocity_jump:.3g} m/s"
+          f"{robots}; wrote {out}/", file=sys.stderr)
+    if grun is not None and not grun.robots_inside:
+        raise VerificationError(f"robots leave the rectangle by up to {grun.max_robot_escape:.3g}"
+                                " m (see robots.csv)", [])
     if not report.ok:
         raise VerificationError(f"{len(report.violations)} violation(s); first: "
                                 f"{report.violations[0]}", list(report.violations))
