@@ -178,7 +178,9 @@ def test_run_without_path_exits_3_and_writes_nothing(tmp_path, capsys):
     scen = _toml(d, tmp_path / "wall.toml")
     out = tmp_path / "out"
     assert main(["-q", "run", str(scen), "--out", str(out)]) == 3
-    assert "no sequence of cells" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no sequence of cells" in err
+    assert "No path from the start to the goal" in err  # the explanation, in words
     assert not out.exists() or not any(out.iterdir())
 
 

@@ -24,7 +24,7 @@ from ..pipeline import Planned, plan_summary
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
 from ..verify import CheckReport, check_trajectory
-from .cmd_plan import add_build_options, plan_from_args
+from .cmd_plan import add_build_options, explain_no_path_outputs, plan_from_args
 from .common import atomic_outdir, load, progress_bar, write_json
 
 log = logging.getLogger(__name__)
@@ -150,6 +150,9 @@ def run(args: argparse.Namespace) -> int:
     planned = plan_from_args(scen, args)
     if planned.plan is None:
         assert planned.error is not None
+        explanation = explain_no_path_outputs(planned, {})
+        if explanation is not None:  # nothing is written: say why here (docs/explain.md)
+            print(explanation.text, file=sys.stderr)
         raise planned.error
     fp = build_feedback(planned.plan, cfg)
     r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell,
