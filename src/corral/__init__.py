@@ -6,7 +6,8 @@ Layers, bottom up: :mod:`corral.geometry` (arrays, polytopes, polygons), :mod:`c
 (cell graph, Dijkstra feedback plan), :mod:`corral.viz` (matplotlib figures), :mod:`corral.cli`.
 """
 
-from .errors import CorralError, GeometryError, MapError, NoPathError, ScenarioError
+from .errors import CorralError, GeometryError, MapError, NoPathError, PolicyError, ScenarioError
+from .policy import Policy, load_policy
 from .scenario import Scenario, State, load_scenario, scenario_from_dict
 from .tolerance import DEFAULT_TOL, Tolerance
 
@@ -18,10 +19,13 @@ __all__ = [
     "GeometryError",
     "MapError",
     "NoPathError",
+    "Policy",
+    "PolicyError",
     "Scenario",
     "ScenarioError",
     "State",
     "Tolerance",
+    "load_policy",
     "load_scenario",
     "scenario_from_dict",
 ]

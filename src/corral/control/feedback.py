@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import ControlError, GeometryError
 from ..geometry.hpoly import readonly
 from ..planning.plan import Plan
+from ..policy import Policy, policy_from_feedback
 from ..tolerance import Tolerance
 from .config import ControlConfig
 
@@ -213,8 +214,11 @@ class FeedbackPlan:
 
     # ---------------------------------------------------------------- point location
     @cached_property
-    def _cost(self) -> FloatArray:
-        return readonly(self.plan.cost_to_go)
+    def policy(self) -> Policy:
+        """This plan as a :class:`corral.policy.Policy` (plain arrays). The queries below
+        (``locate``, ``cell_of``, ``velocity``, ``velocity_batch``) are answered by it, so an
+        exported and reloaded policy gives exactly the same answers."""
+        return policy_from_feedback(self)
 
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
         """The controlling cell of each physical state (n, 5); -1 outside the goal's component.
@@ -222,51 +226,16 @@ class FeedbackPlan:
         Among the cells that contain the state (closed, within ``tol.feas``/``tol.angle``) the
         one of least cost-to-go wins, then the least index.
         """
-        S = np.atleast_2d(np.asarray(states, float))
-        cs = self.plan.graph.cspace
-        best = np.full(len(S), -1, np.intp)
-        best_cost = np.full(len(S), np.inf)
-        Z4 = S[:, [0, 1, 3, 4]]
-        for sl in cs.slices:
-            mask = np.asarray(sl.contains_angle(S[:, THETA], tol=self.tol), bool)
-            if not np.any(mask):
-                continue
-            ids = cs._slice_rows[sl.index][3]
-            if len(ids) == 0:
-                continue
-            sub = np.flatnonzero(mask)
-            inside = cs.cells_containing(Z4[sub], sl.index)
-            cost = np.where(inside, self._cost[ids][None, :], np.inf)
-            j = np.argmin(cost, axis=1)  # first minimum: the least index (ids ascending)
-            c = cost[np.arange(len(sub)), j]
-            cand = ids[j]
-            better = np.isfinite(c) & ((c < best_cost[sub])
-                                       | ((c == best_cost[sub]) & (cand < best[sub])))
-            best[sub[better]] = cand[better]
-            best_cost[sub[better]] = c[better]
-        return best
+        return self.policy.locate(states)
 
     def cell_of(self, state: ArrayLike) -> int:
         """The controlling cell of one state, -1 when it is outside the goal's component."""
-        return int(self.locate(np.asarray(state, float)[None, :])[0])
+        return self.policy.cell_of(state)
 
     def velocity_batch(self, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) at physical states; NaN rows outside the goal's
-        component. Vectorised per cell."""
-        S = np.atleast_2d(np.asarray(states, float))
-        cells = self.locate(S)
-        out = np.full(S.shape, np.nan)
-        order = np.argsort(cells, kind="stable")
-        cs_sorted = cells[order]
-        starts = np.flatnonzero(np.r_[True, cs_sorted[1:] != cs_sorted[:-1]])
-        ends = np.r_[starts[1:], len(order)]
-        for a, b in zip(starts, ends, strict=True):
-            c = int(cs_sorted[a])
-            if c < 0:
-                continue
-            idx = order[a:b]
-            out[idx] = self.cell_velocity(c, S[idx])
-        return out
+        component. Vectorised over all states at once."""
+        return self.policy.velocity_batch(states)
 
     def velocity(self, state: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at one physical state (m/s, rad/s).
@@ -276,11 +245,7 @@ class FeedbackPlan:
         ControlError
             When the state is in no cell of the goal's component.
         """
-        s = np.asarray(state, float)
-        c = self.cell_of(s)
-        if c < 0:
-            raise ControlError(f"state {s.tolist()} is in no cell of the goal's component")
-        return self.cell_velocity(c, s[None, :])[0]
+        return self.policy.velocity(state)
 
     # ---------------------------------------------------------------- bounds
     def cell_vertices_z(self, cell: int) -> FloatArray:

@@ -1,0 +1,763 @@
+"""A portable feedback policy: the abstraction's controller as plain arrays (docs/policy.md).
+
+:func:`export_policy` writes a :class:`~corral.control.FeedbackPlan` to ``policy.json`` or
+``policy.npz`` (schema :data:`SCHEMA_VERSION`); :func:`load_policy` reads it back as a
+:class:`Policy` whose :meth:`~Policy.velocity` gives the same answer as the in-memory plan,
+without rebuilding anything (no C-space, no LPs, no Qhull).
+
+This module is a leaf: it needs NumPy, the standard library and :mod:`corral.errors` only, so a
+robot can run it. :class:`~corral.control.FeedbackPlan` itself answers its queries through a
+:class:`Policy` built in memory (:func:`policy_from_feedback`), so the two share one
+implementation of the point location and of the fields, and agree bit for bit.
+
+Coordinates
+-----------
+A state is ``(x, y, θ, w, h)``: centre in the world frame (m), orientation θ (rad, any value,
+counter-clockwise from the world x axis), width and height (m). A velocity is
+``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (m/s, rad/s). The fields are stored in the *scaled local* coordinates of
+each cell's slice, ``z = (x, y, ℓ_θ θ_loc, w, h)`` (all m), with ``θ_loc`` θ wrapped into
+``[mid − π, mid + π)`` (``mid`` the slice's middle angle) and ℓ_θ = ``theta_scale`` (m/rad).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ControlError, PolicyError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .control.feedback import FeedbackPlan
+
+__all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "export_policy", "load_policy",
+           "policy_format", "policy_from_feedback", "scenario_hash"]
+
+FORMAT = "corral-policy"
+#: Version of the file schema written by :func:`export_policy` (docs/policy.md). Bump it on
+#: any change of meaning, name, shape or unit of a field; :func:`load_policy` reads only it.
+SCHEMA_VERSION = 1
+
+FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+THETA = 2
+KIND_NONE, KIND_EXIT, KIND_GOAL = 0, 1, 2
+EXIT_NONE, EXIT_LATERAL, EXIT_ROTATIONAL = 0, 1, 2
+_CHUNK = 1 << 18  # rows x states per block of the batch point location (cache-sized)
+_EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
+
+# (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
+# n = cells, q = slices, R = 4-D cell rows, X = exit-region rows.
+_ARRAYS: tuple[tuple[str, str, tuple[str | int, ...]], ...] = (
+    ("slice_lo", "f8", ("q",)),
+    ("slice_hi", "f8", ("q",)),
+    ("goal", "f8", (5,)),
+    ("cell_slice", "i8", ("n",)),
+    ("cell_row_start", "i8", ("n+1",)),
+    ("cell_A", "f8", ("R", 4)),
+    ("cell_b", "f8", ("R",)),
+    ("cost_to_go", "f8", ("n",)),
+    ("successor", "i8", ("n",)),
+    ("successor_edge", "i8", ("n",)),
+    ("field_kind", "i8", ("n",)),
+    ("exit_kind", "i8", ("n",)),
+    ("exit_row", "i8", ("n",)),
+    ("exit_normal", "f8", ("n", 5)),
+    ("exit_offset", "f8", ("n",)),
+    ("exit_center", "f8", ("n", 5)),
+    ("exit_radius", "f8", ("n",)),
+    ("rho", "f8", ("n",)),
+    ("eps", "f8", ("n",)),
+    ("exit_region_row_start", "i8", ("n+1",)),
+    ("exit_region_A", "f8", ("X", 5)),
+    ("exit_region_b", "f8", ("X",)),
+)
+_ARRAY_NAMES = tuple(a[0] for a in _ARRAYS)
+# header entries: name -> accepted Python types
+_HEADER: dict[str, tuple[type, ...]] = {
+    "format": (str,), "schema_version": (int,), "corral_version": (str,), "name": (str,),
+    "cspace_hash": (str,), "scenario_hash": (str,), "theta_scale": (float, int),
+    "gain": (float, int), "speed": (float, int), "limit": (str,),
+    "goal_tolerance": (float, int), "tol_feas": (float, int), "tol_angle": (float, int),
+    "num_cells": (int,), "num_slices": (int,), "checksum": (str,),
+}
+
+
+def _ro(x: ArrayLike, dtype: str) -> NDArray:
+    """A read-only C-contiguous copy (``corral.geometry.hpoly.readonly`` is not used: it would
+    import SciPy, and this module must stay NumPy-only)."""
+    a = np.array(x, dtype=np.dtype(dtype).newbyteorder("="), copy=True, order="C")
+    a.setflags(write=False)
+    return a
+
+
+def scenario_hash(cspace_hash: str, goal: ArrayLike, costs: Mapping[str, Any],
+                  control: Mapping[str, Any]) -> str:
+    """SHA-256 of everything a policy depends on: the C-space (``cspace_hash``, the scenario's
+    workspace and abstraction), the goal ``(x, y, θ, w, h)``, the costs and the control
+    parameters. The start does not enter: the plan covers the goal's whole component."""
+    doc = {"cspace_hash": cspace_hash, "goal": [float(v) for v in np.asarray(goal, float)],
+           "costs": dict(costs), "control": dict(control)}
+    h = hashlib.sha256(b"corral-policy-scenario-v1")
+    h.update(json.dumps(doc, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class Policy:
+    """The feedback controller of the abstraction as plain read-only arrays.
+
+    Build it with :func:`load_policy` (from a file) or :func:`policy_from_feedback` (from a
+    :class:`~corral.control.FeedbackPlan`). The field meanings, units and frames are those of
+    docs/policy.md (schema :data:`SCHEMA_VERSION`); in short, per cell i: its 4-D rows
+    ``cell_A[r] · (x, y, w, h) <= cell_b[r]`` for ``r`` in
+    ``cell_row_start[i]:cell_row_start[i+1]`` (m), its slice ``[slice_lo, slice_hi]`` (rad),
+    and, for ``field_kind[i] != 0``, the field ``V = (e − z) + ε σ(|t|/ρ) a`` of METHOD.md 6
+    (``e = exit_center``, ``a = exit_normal``, scaled local coordinates, m).
+    """
+
+    name: str
+    cspace_hash: str
+    scenario_hash: str
+    corral_version: str
+    theta_scale: float
+    gain: float
+    speed: float
+    limit: str
+    goal_tolerance: float
+    tol_feas: float
+    tol_angle: float
+    slice_lo: FloatArray
+    slice_hi: FloatArray
+    goal: FloatArray
+    cell_slice: NDArray[np.int64]
+    cell_row_start: NDArray[np.int64]
+    cell_A: FloatArray
+    cell_b: FloatArray
+    cost_to_go: FloatArray
+    successor: NDArray[np.int64]
+    successor_edge: NDArray[np.int64]
+    field_kind: NDArray[np.int64]
+    exit_kind: NDArray[np.int64]
+    exit_row: NDArray[np.int64]
+    exit_normal: FloatArray
+    exit_offset: FloatArray
+    exit_center: FloatArray
+    exit_radius: FloatArray
+    rho: FloatArray
+    eps: FloatArray
+    exit_region_row_start: NDArray[np.int64]
+    exit_region_A: FloatArray
+    exit_region_b: FloatArray
+
+    def __post_init__(self) -> None:
+        for name, dtype, _ in _ARRAYS:
+            a = getattr(self, name)
+            if not (isinstance(a, np.ndarray) and not a.flags.writeable
+                    and a.dtype == np.dtype(dtype)):
+                object.__setattr__(self, name, _ro(a, dtype))
+        _validate(self)
+
+    # ---------------------------------------------------------------- sizes
+    @property
+    def num_cells(self) -> int:
+        return len(self.cell_slice)
+
+    @property
+    def num_slices(self) -> int:
+        return len(self.slice_lo)
+
+    @property
+    def schema_version(self) -> int:
+        return SCHEMA_VERSION
+
+    def cell_rows(self, cell: int) -> tuple[FloatArray, FloatArray]:
+        """``(A, b)``: the 4-D rows of ``cell`` over ``(x, y, w, h)`` (m)."""
+        r0, r1 = self.cell_row_start[cell], self.cell_row_start[cell + 1]
+        return self.cell_A[r0:r1], self.cell_b[r0:r1]
+
+    def exit_region_rows(self, cell: int) -> tuple[FloatArray, FloatArray]:
+        """``(A, b)``: the exit region's rows (5-D, scaled local, m) inside the exit
+        hyperplane ``exit_normal · z = exit_offset``; empty for goal cells."""
+        r0, r1 = self.exit_region_row_start[cell], self.exit_region_row_start[cell + 1]
+        return self.exit_region_A[r0:r1], self.exit_region_b[r0:r1]
+
+    # ---------------------------------------------------------------- derived tables
+    @cached_property
+    def _mid(self) -> FloatArray:
+        """Middle angle of every cell's slice (rad)."""
+        return _ro(0.5 * (self.slice_lo + self.slice_hi), "f8")[self.cell_slice]
+
+    @cached_property
+    def _slice_tables(self) -> tuple[tuple[FloatArray, FloatArray, NDArray[np.intp],
+                                           NDArray[np.intp], FloatArray] | None, ...]:
+        """Per slice, over its cells with a field: stacked rows ``Aᵀ`` (4, m), ``b + tol_feas``,
+        segment starts, cell ids and their cost-to-go, the cells ordered by (cost-to-go,
+        index), so the first cell holding a state is the one that controls it; ``None`` when
+        the slice has no such cell.
+        """
+        out = []
+        for k in range(self.num_slices):
+            ids = np.flatnonzero((self.cell_slice == k) & (self.field_kind != KIND_NONE))
+            if len(ids) == 0:
+                out.append(None)
+                continue
+            ids = ids[np.lexsort((ids, self.cost_to_go[ids]))]
+            rows = np.concatenate([np.arange(self.cell_row_start[i], self.cell_row_start[i + 1])
+                                   for i in ids])
+            lens = self.cell_row_start[ids + 1] - self.cell_row_start[ids]
+            starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
+            AT = np.ascontiguousarray(self.cell_A[rows].T)
+            out.append((AT, self.cell_b[rows] + self.tol_feas,
+                        starts, ids.astype(np.intp), self.cost_to_go[ids].copy()))
+        return tuple(out)
+
+    @cached_property
+    def _widths(self) -> FloatArray:
+        return self.slice_hi - self.slice_lo
+
+    # ---------------------------------------------------------------- point location
+    def _slice_mask(self, theta: FloatArray) -> NDArray[np.bool_]:
+        """(n, q): θ (rad) lies in the closed slice (within ``tol_angle``); the formula of
+        ``corral.cspace.slices.Slice.contains_angle``."""
+        t = np.mod(theta[:, None] - self.slice_lo[None, :], TWO_PI)
+        return (t <= self._widths + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
+
+    def locate(self, states: ArrayLike) -> NDArray[np.intp]:
+        """The controlling cell of each state ``(x, y, θ, w, h)`` (n, 5); -1 outside the goal's
+        component. Among the cells holding the state (closed, within ``tol_feas`` and
+        ``tol_angle``) the least cost-to-go wins, then the least index."""
+        S = np.atleast_2d(np.asarray(states, float))
+        n = len(S)
+        best = np.full(n, -1, np.intp)
+        best_cost = np.full(n, np.inf)
+        if n == 0:
+            return best
+        M = self._slice_mask(S[:, THETA])
+        Z4 = S[:, [0, 1, 3, 4]]
+        for k, tab in enumerate(self._slice_tables):
+            if tab is None:
+                continue
+            sub = np.flatnonzero(M[:, k])
+            if len(sub) == 0:
+                continue
+            AT, bf, starts, ids, cost = tab
+            chunk = max(1, _CHUNK // len(bf))
+            for i in range(0, len(sub), chunk):
+                s = sub[i:i + chunk]
+                # einsum, not @: BLAS threads for this thin product (k = 4) only contend
+                # with other work on a loaded machine; einsum's loop is as fast single-threaded
+                P = np.einsum("ij,jk->ik", Z4[s], AT)
+                inside = ~np.logical_or.reduceat(P > bf, starts, axis=1)
+                j = np.argmax(inside, axis=1)  # the first cell holding it: least (cost, index)
+                hit = inside[np.arange(len(s)), j]
+                s, j = s[hit], j[hit]
+                c, cand = cost[j], ids[j]
+                better = (c < best_cost[s]) | ((c == best_cost[s]) & (cand < best[s]))
+                best[s[better]] = cand[better]
+                best_cost[s[better]] = c[better]
+        return best
+
+    @cached_property
+    def _uniform_slices(self) -> tuple[float, float] | None:
+        """``(lo_0, Δ)`` when slice k is ``[lo_0 + kΔ, lo_0 + (k+1)Δ]`` and the q slices
+        cover 2π (as ``corral.cspace.make_slices`` makes them), else ``None``. Then only the
+        slices k₀ − 1, k₀, k₀ + 1 around ``k₀ = ⌊(θ − lo_0) mod 2π / Δ⌋`` can hold θ."""
+        q = self.num_slices
+        d = float(self._widths[0]) if q else 0.0
+        k = np.arange(q)
+        if (q == 0 or d < 1e-3 or abs(q * d - TWO_PI) > 1e-9
+                or np.max(np.abs(self.slice_lo - (self.slice_lo[0] + k * d))) > 1e-9
+                or np.max(np.abs(self._widths - d)) > 1e-9 or self.tol_angle > 1e-6):
+            return None
+        return float(self.slice_lo[0]), d
+
+    @cached_property
+    def _scalars(self) -> tuple[list, list, list, list]:
+        """Plain-Python copies for the one-state queries (NumPy calls on 5-vectors cost more
+        than the arithmetic): slice bounds, widths; per cell (kind, mid, e, a, ρ, ε)."""
+        cells = [(int(k), float(m), tuple(e.tolist()), tuple(a.tolist()), float(r), float(p))
+                 for k, m, e, a, r, p in zip(self.field_kind, self._mid, self.exit_center,
+                                             self.exit_normal, self.rho, self.eps, strict=True)]
+        return (self.slice_lo.tolist(), self._widths.tolist(), cells,
+                [None if t is None else (t[0], t[1], t[2], t[3].tolist(), t[4].tolist())
+                 for t in self._slice_tables])
+
+    def _slices_holding(self, theta: float) -> list[int]:
+        """The slices holding θ (rad): the formula of ``Slice.contains_angle`` (Python's
+        float ``%`` is NumPy's ``mod``), on the candidate slices only."""
+        lo, widths, _, _ = self._scalars
+        q = len(lo)
+        u = self._uniform_slices
+        if u is None:
+            cand: Any = range(q)
+        else:
+            k0 = int(((theta - u[0]) % TWO_PI) // u[1])
+            cand = sorted({(k0 - 1) % q, k0 % q, (k0 + 1) % q})
+        ta = self.tol_angle
+        out = []
+        for k in cand:
+            t = (theta - lo[k]) % TWO_PI
+            if t <= widths[k] + ta or t >= TWO_PI - ta:
+                out.append(k)
+        return out
+
+    def cell_of(self, state: ArrayLike) -> int:
+        """The controlling cell of one state (see :meth:`locate`); -1 outside the goal's
+        component. A fast path for one query (no batch machinery)."""
+        s = np.asarray(state, float)
+        if s.shape != (5,):
+            raise ControlError(f"a state is (x, y, theta, w, h); got shape {s.shape}")
+        return self._cell_of(s)
+
+    def _cell_of(self, s: FloatArray) -> int:
+        tabs = self._scalars[3]
+        z4 = s[[0, 1, 3, 4]]
+        best, best_cost = -1, math.inf
+        for k in self._slices_holding(float(s[THETA])):
+            tab = tabs[k]
+            if tab is None:
+                continue
+            AT, bf, starts, ids, cost = tab
+            inside = np.logical_or.reduceat(z4 @ AT > bf, starts)  # True: outside the cell
+            j = int(np.argmin(inside))  # the first cell holding it: least (cost, index)
+            if inside[j]:
+                continue
+            c, cand = cost[j], ids[j]
+            if c < best_cost or (c == best_cost and cand < best):
+                best, best_cost = cand, c
+        return best
+
+    # ---------------------------------------------------------------- fields
+    def _limit(self, U: FloatArray) -> FloatArray:
+        """Speed-limit gained fields ``U = k V`` (n, 5), scaled m/s (a positive multiple)."""
+        if self.limit == "norm":
+            n = np.sqrt(np.einsum("ij,ij->i", U, U))
+        else:
+            n = np.max(np.abs(U), axis=1)
+        lam = np.where(n > self.speed, self.speed / np.where(n > 0, n, 1.0), 1.0)
+        return U * lam[:, None]
+
+    def cell_velocity(self, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of the field of ``cell`` (one int, or one per state)
+        at physical states, whether or not the states lie in it."""
+        S = np.atleast_2d(np.asarray(states, float))
+        ci = np.broadcast_to(np.asarray(cell, np.intp), (len(S),))
+        if len(ci) and (np.any(ci < 0) or np.any(ci >= self.num_cells)
+                        or np.any(self.field_kind[ci] == KIND_NONE)):
+            raise ControlError("a cell is not in the goal's component")
+        mid = self._mid[ci]
+        Z = S.copy()
+        Z[:, THETA] = self.theta_scale * (mid + np.mod(S[:, THETA] - mid + np.pi, TWO_PI)
+                                          - np.pi)
+        D = Z - self.exit_center[ci]
+        V = -D
+        ex = np.flatnonzero(self.field_kind[ci] == KIND_EXIT)
+        if len(ex):
+            cx = ci[ex]
+            a = self.exit_normal[cx]
+            De = D[ex]
+            t = De - np.einsum("ij,ij->i", De, a)[:, None] * a
+            s = np.sqrt(np.einsum("ij,ij->i", t, t)) / self.rho[cx]
+            sig = np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
+            V[ex] = -De + (self.eps[cx] * sig)[:, None] * a
+        U = self._limit(self.gain * V)
+        U[:, THETA] /= self.theta_scale
+        return U
+
+    def velocity_batch(self, states: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) at physical states (m/s, rad/s); NaN rows outside the
+        goal's component. Vectorised over all states at once."""
+        S = np.atleast_2d(np.asarray(states, float))
+        cells = self.locate(S)
+        out = np.full(S.shape, np.nan)
+        ok = np.flatnonzero(cells >= 0)
+        if len(ok):
+            out[ok] = self.cell_velocity(cells[ok], S[ok])
+        return out
+
+    def velocity(self, state: ArrayLike) -> FloatArray:
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at one physical state (m/s, rad/s).
+
+        The arithmetic of :meth:`cell_velocity`, in plain Python floats for one state (equal
+        to it up to rounding in the last bits: sums in another order, libm's cos).
+
+        Raises
+        ------
+        ControlError
+            When the state is in no cell of the goal's component.
+        """
+        s = np.asarray(state, float)
+        if s.shape != (5,):
+            raise ControlError(f"a state is (x, y, theta, w, h); got shape {s.shape}")
+        c = self._cell_of(s)
+        if c < 0:
+            raise ControlError(f"state {s.tolist()} is in no cell of the goal's component")
+        kind, mid, e, a, rho, eps = self._scalars[2][c]
+        x, y, th, w, h = s.tolist()
+        L = self.theta_scale
+        zt = L * (mid + ((th - mid + math.pi) % TWO_PI) - math.pi)
+        D = (x - e[0], y - e[1], zt - e[2], w - e[3], h - e[4])
+        if kind == KIND_EXIT:
+            da = D[0] * a[0] + D[1] * a[1] + D[2] * a[2] + D[3] * a[3] + D[4] * a[4]
+            t = [D[i] - da * a[i] for i in range(5)]
+            r = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3]
+                          + t[4] * t[4]) / rho
+            es = eps * (math.cos(math.pi * r) if r < 1.0 else -1.0)
+            U = [self.gain * (-D[i] + es * a[i]) for i in range(5)]
+        else:
+            U = [self.gain * -D[i] for i in range(5)]
+        if self.limit == "norm":
+            n = math.sqrt(U[0] * U[0] + U[1] * U[1] + U[2] * U[2] + U[3] * U[3] + U[4] * U[4])
+        else:
+            n = max(abs(u) for u in U)
+        if n > self.speed:
+            lam = self.speed / n
+            U = [u * lam for u in U]
+        U[THETA] /= L
+        return np.array(U)
+
+    # ---------------------------------------------------------------- files
+    def header(self) -> dict[str, Any]:
+        """The scalar entries of the file (docs/policy.md), checksum included."""
+        h = {
+            "format": FORMAT, "schema_version": SCHEMA_VERSION,
+            "corral_version": self.corral_version, "name": self.name,
+            "cspace_hash": self.cspace_hash, "scenario_hash": self.scenario_hash,
+            "theta_scale": self.theta_scale, "gain": self.gain, "speed": self.speed,
+            "limit": self.limit, "goal_tolerance": self.goal_tolerance,
+            "tol_feas": self.tol_feas, "tol_angle": self.tol_angle,
+            "num_cells": self.num_cells, "num_slices": self.num_slices,
+        }
+        h["checksum"] = _checksum(h, self.arrays())
+        return h
+
+    def arrays(self) -> dict[str, NDArray]:
+        """The arrays of the file by name (read-only views)."""
+        return {name: getattr(self, name) for name in _ARRAY_NAMES}
+
+
+# -------------------------------------------------------------------- validation
+def _validate(p: Policy) -> None:
+    """Shapes, index ranges and consistency; raises PolicyError."""
+    n, q = len(p.cell_slice), len(p.slice_lo)
+    R, X = len(p.cell_b), len(p.exit_region_b)
+    sizes = {"n": n, "n+1": n + 1, "q": q, "R": R, "X": X}
+    for name, _, shape in _ARRAYS:
+        want = tuple(sizes[d] if isinstance(d, str) else d for d in shape)
+        got = getattr(p, name).shape
+        if got != want:
+            raise PolicyError(f"array {name!r} has shape {got}, expected {want}")
+    if p.limit not in ("norm", "axis"):
+        raise PolicyError(f"limit must be 'norm' or 'axis', got {p.limit!r}")
+    for k in ("theta_scale", "gain", "speed", "goal_tolerance"):
+        v = getattr(p, k)
+        if not (math.isfinite(v) and v > 0):
+            raise PolicyError(f"{k} must be a finite number > 0, got {v!r}")
+    if not (p.tol_feas >= 0 and p.tol_angle >= 0):
+        raise PolicyError("tolerances must be >= 0")
+    for start, total, what in ((p.cell_row_start, R, "cell"),
+                               (p.exit_region_row_start, X, "exit_region")):
+        if n and (start[0] != 0 or start[-1] != total or np.any(np.diff(start) < 0)):
+            raise PolicyError(f"{what}_row_start is not a partition of the rows")
+    if np.any(np.diff(p.cell_row_start) == 0):
+        raise PolicyError("a cell has no rows")
+    if np.any((p.cell_slice < 0) | (p.cell_slice >= q)):
+        raise PolicyError("cell_slice out of range")
+    if np.any(~np.isin(p.field_kind, (KIND_NONE, KIND_EXIT, KIND_GOAL))):
+        raise PolicyError("field_kind must be 0, 1 or 2")
+    has = p.field_kind != KIND_NONE
+    ex = p.field_kind == KIND_EXIT
+    if np.any(np.isnan(p.cost_to_go)) or np.any(~np.isfinite(p.cost_to_go[has])):
+        raise PolicyError("cost_to_go must be finite exactly on the cells with a field")
+    if np.any(np.isfinite(p.cost_to_go[~has])):
+        raise PolicyError("cost_to_go must be finite exactly on the cells with a field")
+    if np.any((p.successor[ex] < 0) | (p.successor[ex] >= n)) or np.any(p.successor[~ex] != -1):
+        raise PolicyError("successor must be a cell for exit fields and -1 elsewhere")
+    if np.any(p.field_kind[p.successor[ex]] == KIND_NONE):
+        raise PolicyError("a successor has no field")
+    if np.any(~np.isin(p.exit_kind[ex], (EXIT_LATERAL, EXIT_ROTATIONAL))):
+        raise PolicyError("exit_kind must be 1 or 2 for exit fields")
+    floats = ("slice_lo", "slice_hi", "goal", "cell_A", "cell_b", "exit_normal", "exit_offset",
+              "exit_center", "exit_radius", "rho", "eps", "exit_region_A", "exit_region_b")
+    for name in floats:
+        if not np.all(np.isfinite(getattr(p, name))):
+            raise PolicyError(f"array {name!r} has non-finite entries")
+    if np.any(p.slice_hi <= p.slice_lo):
+        raise PolicyError("every slice needs slice_hi > slice_lo")
+    if np.any(p.rho[ex] <= 0) or np.any(p.eps[ex] <= 0):
+        raise PolicyError("rho and eps must be > 0 for exit fields")
+
+
+def _canonical(name: str, a: ArrayLike, dtype: str) -> NDArray:
+    return np.ascontiguousarray(np.asarray(a), dtype=np.dtype(dtype).newbyteorder("<"))
+
+
+def _checksum(header: Mapping[str, Any], arrays: Mapping[str, ArrayLike]) -> str:
+    """SHA-256 of the header (without ``checksum``, canonical JSON) and of every array
+    (little-endian, C order, in schema order): the same for a JSON and an npz file."""
+    h = hashlib.sha256(b"corral-policy-checksum-v1")
+    hd = {k: v for k, v in header.items() if k != "checksum"}
+    h.update(json.dumps(hd, sort_keys=True).encode())
+    for name, dtype, _ in _ARRAYS:
+        a = _canonical(name, arrays[name], dtype)
+        h.update(f"|{name}:{dtype}:{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+# -------------------------------------------------------------------- building
+def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
+    """The :class:`Policy` of a feedback plan (arrays copied from its fields and C-space)."""
+    from . import __version__
+
+    plan = fp.plan
+    cs = plan.graph.cspace
+    cfg = fp.config
+    cells = cs.cells
+    n = len(cells)
+    rows_A = [np.asarray(c.A, float) for c in cells]
+    rows_b = [np.asarray(c.b, float) for c in cells]
+    lens = [len(b) for b in rows_b]
+    kind = np.zeros(n, np.int64)
+    ekind = np.zeros(n, np.int64)
+    erow = np.full(n, -1, np.int64)
+    a = np.zeros((n, 5))
+    beta = np.zeros(n)
+    e = np.zeros((n, 5))
+    r_e = np.zeros(n)
+    rho = np.zeros(n)
+    eps = np.zeros(n)
+    succ = np.full(n, -1, np.int64)
+    sedge = np.full(n, -1, np.int64)
+    EA: list[FloatArray] = []
+    Eb: list[FloatArray] = []
+    elens = []
+    for i, f in enumerate(fp.fields):
+        if f is None:
+            elens.append(0)
+            continue
+        kind[i] = KIND_EXIT if f.kind == "exit" else KIND_GOAL
+        ekind[i] = _EDGE_KINDS[f.edge_kind]
+        erow[i] = f.exit_row
+        a[i], beta[i], e[i] = f.a, f.beta, f.e
+        r_e[i], rho[i], eps[i] = f.r_exit, f.rho, f.eps
+        succ[i], sedge[i] = f.successor, f.edge
+        EA.append(np.asarray(f.EA, float).reshape(-1, 5))
+        Eb.append(np.asarray(f.Eb, float).reshape(-1))
+        elens.append(len(f.Eb))
+    cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
+    costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
+    goal = plan.goal.as_array()
+    return Policy(
+        name=name, cspace_hash=cs.cspace_hash,
+        scenario_hash=scenario_hash(cs.cspace_hash, goal, costs, cfg.to_dict()),
+        corral_version=__version__, theta_scale=float(cfg.theta_scale), gain=float(cfg.gain),
+        speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
+        tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
+        slice_lo=[s.lo for s in cs.slices], slice_hi=[s.hi for s in cs.slices], goal=goal,
+        cell_slice=[c.slice for c in cells], cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
+        cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
+        cell_b=np.concatenate(rows_b) if n else np.zeros(0),
+        cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
+        exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
+        exit_radius=r_e, rho=rho, eps=eps,
+        exit_region_row_start=np.concatenate([[0], np.cumsum(elens)]),
+        exit_region_A=np.vstack(EA) if EA else np.zeros((0, 5)),
+        exit_region_b=np.concatenate(Eb) if Eb else np.zeros(0))
+
+
+# -------------------------------------------------------------------- files
+def policy_format(path: str | os.PathLike, fmt: str | None = None) -> str:
+    """``"json"`` or ``"npz"``: ``fmt`` if given, else from the suffix of ``path``.
+
+    Raises
+    ------
+    PolicyError
+        For any other format or suffix.
+    """
+    path = Path(path)
+    fmt = fmt or path.suffix.lower().lstrip(".")
+    if fmt not in ("json", "npz"):
+        raise PolicyError(f"{path}: a policy file ends in .json or .npz (or give the format)")
+    return fmt
+
+
+def _json_array(a: NDArray) -> Any:
+    """Nested lists; non-finite floats (only +inf in cost_to_go) as null."""
+    if a.dtype.kind == "f":
+        obj = a.astype(object)
+        obj[~np.isfinite(a)] = None
+        return obj.tolist()
+    return a.tolist()
+
+
+def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
+                  format: str | None = None, name: str = "") -> Path:
+    """Write a policy file (schema :data:`SCHEMA_VERSION`, docs/policy.md), atomically.
+
+    Parameters
+    ----------
+    source : FeedbackPlan or Policy
+    path : path-like
+        ``*.json`` (text, exact: floats are written with ``repr``) or ``*.npz`` (compressed
+        NumPy arrays plus a JSON header); or choose with ``format``.
+    format : {"json", "npz"}, optional
+    name : str
+        Stored as ``name`` (e.g. the scenario's), when ``source`` is a FeedbackPlan.
+
+    Returns
+    -------
+    Path
+        The file written. On any error nothing is left at ``path`` (or the old file stays).
+    """
+    path = Path(path)
+    fmt = policy_format(path, format)
+    pol = source if isinstance(source, Policy) else policy_from_feedback(source, name=name)
+    header = pol.header()
+    arrays = pol.arrays()
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
+    except OSError as exc:
+        raise PolicyError(f"cannot write {path}: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            if fmt == "json":
+                doc = dict(header)
+                doc["arrays"] = {k: _json_array(v) for k, v in arrays.items()}
+                fh.write((json.dumps(doc, allow_nan=False, separators=(",", ":")) + "\n")
+                         .encode())
+            else:
+                hb = np.frombuffer(json.dumps(header, sort_keys=True).encode(), np.uint8)
+                np.savez_compressed(fh, header=hb, **arrays)
+        mask = os.umask(0)  # mkstemp makes 0600 files; give the usual umask-based mode
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise PolicyError(f"cannot write {path}: {exc.strerror}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _read(path: Path, fmt: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    if fmt == "json":
+        try:
+            doc = json.loads(path.read_bytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise PolicyError(f"{path}: not a JSON policy file ({exc})") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("arrays"), dict):
+            raise PolicyError(f"{path}: not a policy file (no 'arrays' object)")
+        raw = doc.pop("arrays")
+        return doc, raw
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, ValueError, EOFError, KeyError, OSError) as exc:
+        raise PolicyError(f"{path}: not an npz policy file ({exc})") from None
+    if "header" not in data or data["header"].dtype != np.uint8:
+        raise PolicyError(f"{path}: not a policy file (no header)")
+    try:
+        header = json.loads(data.pop("header").tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PolicyError(f"{path}: garbled header ({exc})") from None
+    if not isinstance(header, dict):
+        raise PolicyError(f"{path}: garbled header")
+    return header, data
+
+
+def _none_to_inf(v: Any) -> Any:
+    if v is None:
+        return math.inf
+    if isinstance(v, list):
+        return [_none_to_inf(x) for x in v]
+    return v
+
+
+def _as_array(name: str, value: Any, dtype: str, path: Path) -> NDArray:
+    try:
+        if dtype == "f8" and isinstance(value, list):
+            # JSON null stands for +inf (cost_to_go outside the goal's component)
+            a = np.asarray(_none_to_inf(value))
+            if a.dtype.kind not in "fiu" and a.size:
+                raise TypeError("not numbers")
+            a = a.astype(float)
+        else:
+            a = np.asarray(value)
+            if dtype == "i8" and a.dtype.kind not in "iu" and a.size:
+                raise TypeError("not integers")
+            if dtype == "f8" and a.dtype.kind not in "fiu" and a.size:
+                raise TypeError("not numbers")
+            a = a.astype(dtype)
+    except (TypeError, ValueError) as exc:
+        raise PolicyError(f"{path}: array {name!r} is garbled ({exc})") from None
+    return a
+
+
+def load_policy(path: str | os.PathLike, *, format: str | None = None,
+                expect_scenario_hash: str | None = None) -> Policy:
+    """Read a policy file written by :func:`export_policy`; nothing is rebuilt.
+
+    Parameters
+    ----------
+    path : path-like
+        ``*.json`` or ``*.npz`` (or choose with ``format``).
+    expect_scenario_hash : str, optional
+        Reject the file unless its ``scenario_hash`` is this one.
+
+    Raises
+    ------
+    PolicyError
+        Missing, garbled or truncated file, wrong format or schema version, failed checksum,
+        inconsistent arrays, or a different scenario hash.
+    """
+    path = Path(path)
+    fmt = policy_format(path, format)
+    if not path.is_file():
+        raise PolicyError(f"{path}: no such file")
+    header, raw = _read(path, fmt)
+    if header.get("format") != FORMAT:
+        raise PolicyError(f"{path}: not a corral policy file (format {header.get('format')!r})")
+    ver = header.get("schema_version")
+    if ver != SCHEMA_VERSION:
+        raise PolicyError(f"{path}: schema version {ver!r} is not supported (this corral reads "
+                          f"version {SCHEMA_VERSION})")
+    for k, types in _HEADER.items():
+        v = header.get(k)
+        if not isinstance(v, types) or isinstance(v, bool):
+            raise PolicyError(f"{path}: header entry {k!r} is missing or garbled ({v!r})")
+    missing = [n for n in _ARRAY_NAMES if n not in raw]
+    if missing:
+        raise PolicyError(f"{path}: missing arrays {', '.join(missing)}")
+    arrays = {name: _as_array(name, raw[name], dtype, path) for name, dtype, _ in _ARRAYS}
+    try:
+        want = _checksum(header, arrays)
+    except ValueError as exc:
+        raise PolicyError(f"{path}: garbled arrays ({exc})") from None
+    if want != header["checksum"]:
+        raise PolicyError(f"{path}: checksum mismatch (the file was modified or damaged)")
+    if expect_scenario_hash is not None and header["scenario_hash"] != expect_scenario_hash:
+        raise PolicyError(f"{path}: made for scenario hash {header['scenario_hash'][:12]}..., "
+                          f"expected {expect_scenario_hash[:12]}...")
+    kw = {f.name: header[f.name] for f in fields(Policy) if f.name in header}
+    for k in ("theta_scale", "gain", "speed", "goal_tolerance", "tol_feas", "tol_angle"):
+        kw[k] = float(kw[k])
+    pol = Policy(**kw, **arrays)
+    if pol.num_cells != header["num_cells"] or pol.num_slices != header["num_slices"]:
+        raise PolicyError(f"{path}: num_cells/num_slices do not match the arrays")
+    return pol
