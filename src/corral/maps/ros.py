@@ -4,13 +4,20 @@ YAML keys: ``image`` (path, relative to the YAML file's folder), ``resolution`` 
 ``origin`` ``[x, y, yaw]`` (pose of the lower-left pixel's corner, m and rad), ``occupied_thresh``,
 ``free_thresh``, ``negate`` (0/1) and optional ``mode`` (``trinary`` default, ``scale``, ``raw``).
 
-Classification follows ``map_server``'s image loader. For each pixel the mean ``x`` of its
-colour channels (alpha excluded) is taken, ``x ← 255 − x`` when ``negate``, then
+Classification follows ``map_server``'s image loader (ROS 1 ``map_server`` and ROS 2
+``nav2_map_server`` agree on it). For each pixel the mean ``x`` of its channels is taken,
+``x ← 255 − x`` when ``negate``, then
 
-- ``trinary`` and ``scale``: ``p = (255 − x) / 255``; occupied when ``p > occupied_thresh``, free
-  when ``p < free_thresh``, otherwise unknown (``trinary``) or a partial cost (``scale``);
-- ``raw``: the value ``x`` itself is the occupancy in percent (0 free ... 100 occupied, larger
-  values such as 255 unknown); free when ``x < 100 · free_thresh``.
+- ``trinary`` (default): the mean includes the alpha channel (``(R + G + B + A) / 4``, a grey
+  and alpha pixel counting as ``(3 L + A) / 4``), as both loaders do "to preserve existing
+  behaviour"; ``p = (255 − x) / 255``; occupied when ``p > occupied_thresh``, free when
+  ``p < free_thresh`` (strictly), otherwise unknown;
+- ``scale``: the mean of the colour channels only (alpha excluded), the same ``p`` and
+  thresholds, in between a partial cost; a pixel that is not fully opaque is unknown
+  (``nav2``; ROS 1 lets a transparent pixel below ``free_thresh`` be free: corral takes the
+  stricter reading);
+- ``raw``: the colour mean ``x`` itself is the occupancy in percent (0 free ... 100 occupied,
+  larger values such as 255 unknown); free when ``x < 100 · free_thresh``.
 
 corral keeps only *free* cells free: occupied, unknown and partially occupied cells are
 obstacles. Image row 0 is the top of the map; the yaw rotates the map about the origin.
@@ -53,10 +60,20 @@ def classify_pixels(pixels: np.ndarray, *, negate: bool, occupied_thresh: float,
         ``True`` where the cell is blocked (not free), rows in image order (top first).
     """
     P = np.asarray(pixels, float)
+    alpha = None
     if P.ndim == 3:
         nch = P.shape[2]
-        colour = P[:, :, : nch - 1] if nch in (2, 4) else P
-        x = colour.mean(axis=2)
+        has_alpha = nch in (2, 4)
+        colour = P[:, :, : nch - 1] if has_alpha else P
+        if has_alpha:
+            alpha = P[:, :, nch - 1]
+        if has_alpha and mode == "trinary":
+            # the loaders average alpha in with the colour channels; a grey+alpha pixel is
+            # seen as RGBA with R = G = B
+            rgb_sum = colour.sum(axis=2) * (3.0 / colour.shape[2])
+            x = (rgb_sum + alpha) / 4.0
+        else:
+            x = colour.mean(axis=2)
     else:
         x = P
     if negate:
@@ -65,7 +82,10 @@ def classify_pixels(pixels: np.ndarray, *, negate: bool, occupied_thresh: float,
         return ~(x < 100.0 * free_thresh)
     occ = (255.0 - x) / 255.0
     del occupied_thresh  # occupied and unknown cells are both obstacles for corral
-    return ~(occ < free_thresh)
+    blocked = ~(occ < free_thresh)
+    if mode == "scale" and alpha is not None:
+        blocked |= alpha < 255.0
+    return blocked
 
 
 def _image_array(path: Path, yaml_src: str, key: str | None) -> np.ndarray:

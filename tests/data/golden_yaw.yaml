@@ -1,0 +1,6 @@
+image: golden.pgm
+origin: [-2.0, 1.0, 1.5707963267948966]
+resolution: 0.5
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
