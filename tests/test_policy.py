@@ -4,16 +4,16 @@ fields; damaged or mismatched files are rejected with a PolicyError; ``corral ex
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import json
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import corral
 from corral import CorralError, PolicyError, load_policy, scenario_from_dict
 from corral.cli import main
 from corral.control import build_feedback, control_config
@@ -247,20 +247,19 @@ def test_failed_export_leaves_nothing(small_fp, tmp_path):
     assert not any((tmp_path / "d.json").iterdir())
 
 
-def test_policy_module_needs_only_numpy():
-    """corral.policy imports the standard library, NumPy and corral.errors only (at run
-    time), so a robot needs no SciPy, shapely or HiGHS to run a policy."""
-    tree = ast.parse(Path(corral.policy.__file__).read_text())
-    mods = set()
-    for node in tree.body:  # top-level imports only: TYPE_CHECKING blocks are not run
-        if isinstance(node, ast.Import):
-            mods |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            mods.add(("." * node.level) + (node.module or "").split(".")[0])
-    import sys
-
-    stdlib = set(sys.stdlib_module_names)
-    assert {m for m in mods if m not in stdlib} == {"numpy", ".errors"}
+def test_loading_and_querying_needs_only_numpy(files):
+    """A fresh interpreter loads a policy and queries it without importing SciPy, shapely,
+    networkx or the C-space code: a robot needs NumPy (and corral's leaf modules) only."""
+    code = (
+        "import sys, numpy as np, corral\n"
+        f"p = corral.load_policy({str(files['npz'])!r})\n"
+        "p.velocity_batch(np.zeros((3, 5))); p.cell_of(np.zeros(5))\n"
+        "bad = {'scipy', 'shapely', 'networkx', 'highspy', 'matplotlib'}\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & bad),"
+        " sorted(m for m in sys.modules if m.startswith('corral')))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["[]", "['corral',", "'corral.errors',", "'corral.policy',",
+                                "'corral.tolerance']"]
 
 
 def test_cli_export_round_trip(tmp_path, small_fp, capsys):
