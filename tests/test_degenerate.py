@@ -317,3 +317,26 @@ def test_scene_in_millimetres(metres):
     assert math.isclose(p.cspace.tol.feas, 1e3 * metres.cspace.tol.feas, rel_tol=1e-12)
     assert math.isclose(p.cspace.tol.min_radius, 1e3 * metres.cspace.tol.min_radius,
                         rel_tol=1e-12)
+
+
+# ---- exact fits of the whole problem -----------------------------------------------------------
+
+
+def test_room_exactly_as_large_as_the_rectangle_plus_clearance():
+    from corral.errors import GeometryError
+
+    d = scene(boundary=[[0, 0], [1.1, 0], [1.1, 1.1], [0, 1.1]],
+              abstraction={"width": [1.0, 2.0], "height": [1.0, 2.0], "w_plus_h": [2.0, 3.5]},
+              start={"x": 0.55, "y": 0.55, "width": 1.0, "height": 1.0},
+              goal={"x": 0.55, "y": 0.55, "width": 1.0, "height": 1.0})
+    sc = scenario_from_dict(d)  # the start fits with exactly the clearance: accepted
+    with pytest.raises(GeometryError, match="the C-space has no cells"):
+        plan_scenario(sc)
+
+
+@pytest.mark.parametrize("key", ["width", "height"])
+def test_shape_interval_of_zero_width_is_rejected(key):
+    d = scene(abstraction={key: [1.0, 1.0]})
+    with pytest.raises(ScenarioError, match="min equals max") as exc:
+        scenario_from_dict(d)
+    assert exc.value.key == f"abstraction.{key}"

@@ -608,6 +608,12 @@ def scenario_from_dict(
         w_plus_h=ab.interval("w_plus_h", [0.0, math.inf], positive=False),
     )
     if len(abstraction.shape_vertices) < 3:
+        for k in ("width", "height"):
+            lo, hi = getattr(abstraction, k)
+            if lo == hi:
+                raise ScenarioError(f"min equals max ({lo:g}): the shapes (w, h) form a set of "
+                                    "zero area; give a range, e.g. [min, 1.01 * min]",
+                                    key=ab.key(k))
         raise ScenarioError("the shape constraints (width, height, w_plus_h) leave no shape with "
                             "positive area", key=ab.key("w_plus_h"))
 
