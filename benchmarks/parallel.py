@@ -14,7 +14,9 @@ Columns: build_s (wall, median), cpu_s (CPU of this process plus its pool worker
 parallel overhead shows as cpu_s above the serial one), speed-up (serial build_s / build_s)
 and idle-CPU bound (the speed-up the measured serial task times allow on idle CPUs with the
 executor's chunking and a forked pool's start-up: what the hardware would give if nothing
-else ran; the gap to speed-up is other load on the machine).
+else ran). The pure-CPU toy line before the table shows the speed-up the machine allows at
+that moment: when other processes use the CPUs it is well below the worker count, and so is
+every measured speed-up.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from corral.cspace import build_cspace
 from corral.cspace.parallel import (
     DaskExecutor,
     SerialExecutor,
-    _strided_chunks,
+    _chunks,
     available_cpus,
     make_executor,
 )
@@ -99,7 +101,7 @@ def predicted_makespan(times: list[float], workers: int, chunks_per_worker: int 
     """Seconds a pool of ``workers`` idle CPUs needs for these task times, chunked as
     ProcessExecutor does and handed out in order to the first free worker."""
     free = [0.0] * workers
-    for ch in _strided_chunks(len(times), workers * chunks_per_worker):
+    for ch in _chunks(len(times), workers * chunks_per_worker):
         k = free.index(min(free))
         free[k] += sum(times[i] for i in ch)
     return max(free)
@@ -109,6 +111,26 @@ def cpu_seconds() -> float:
     """CPU seconds of this process and of its reaped children (pool workers)."""
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def _busy(_shared, _item) -> bool:
+    """0.2 s of pure CPU."""
+    t, x = time.process_time(), 0
+    while time.process_time() - t < 0.2:
+        x += 1
+    return x > 0
+
+
+def cpu_ceiling(workers: int) -> float:
+    """Speed-up of a pool of ``workers`` on pure-CPU toy tasks: the most any build can get
+    on this machine right now (below ``workers`` when other processes use the CPUs)."""
+    items = list(range(4 * workers))
+    t = time.perf_counter()
+    SerialExecutor().map(_busy, None, items)
+    ts = time.perf_counter() - t
+    t = time.perf_counter()
+    make_executor(workers).map(_busy, None, items)
+    return ts / (time.perf_counter() - t)
 
 
 def _noop(x):
@@ -147,49 +169,57 @@ def main(argv=None) -> int:
             print(f"{m} | {ts[0]:.3f} | {statistics.median(ts[1:]):.3f}")
     print()
 
+    ceilings = {w: cpu_ceiling(w) for w in counts if w > 1}
+    print("pure-CPU toy tasks, speed-up of a pool (the ceiling right now): "
+          + ", ".join(f"{w} workers {c:.2f}x" for w, c in ceilings.items()) + "\n")
+
     # -- speed-up ---------------------------------------------------------------------------
     scenes = [("warehouse", scenario_from_dict(warehouse(args.scale))),
               ("paper", load_scenario(ROOT / "examples" / "paper.toml"))]
     rows, curves = [], {}
-    for name, sc in scenes:
-        ref = None
-        execs = [(str(w), make_executor(w)) for w in counts]
-        cluster = client = None
-        if args.dask:
+    info = {}
+    for name, sc in scenes:  # serial task times, for the idle-CPU bound
+        timed = TimedSerial()
+        ref = build_cspace(sc, executor=timed)
+        info[name] = (ref, timed.times)
+    fork_start = statistics.median(pool_startup("fork", 3))
+    phases = [(str(w), lambda w=w: (make_executor(w), None)) for w in counts]
+    if args.dask:  # last: a Dask client's threads would make later local pools forkserver
+        def dask_phase():
             from distributed import Client, LocalCluster
 
             cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
-            execs.append(("dask-2", DaskExecutor(client=client)))
-        timed = TimedSerial()
-        build_cspace(sc, executor=timed)
-        task_total = sum(timed.times)
-        fork_start = statistics.median(pool_startup("fork", 3))
-        base = None
-        for label, ex in execs:
+            return DaskExecutor(client=client), (client, cluster)
+
+        phases.append(("dask-2", dask_phase))
+    base = {}
+    for label, make in phases:
+        ex, owned = make()
+        for name, sc in scenes:
+            ref, times = info[name]
             ts, cpu = [], []
             for _ in range(args.repeat):
                 t, c = time.perf_counter(), cpu_seconds()
                 cs = build_cspace(sc, executor=ex)
                 ts.append(time.perf_counter() - t)
                 cpu.append(cpu_seconds() - c)
-            ref = ref or cs
             med = statistics.median(ts)
-            base = base or med
-            ok = same_cells(ref, cs)
+            base.setdefault(name, med)
             w = int(label) if label.isdigit() else 2
-            pred = task_total / (predicted_makespan(timed.times, w) + (fork_start if w > 1
-                                                                      else 0.0))
+            pred = sum(times) / (predicted_makespan(times, w) + (fork_start if w > 1 else 0.0))
             rows.append((name, label, len(cs.slices) * len(cs.districts), len(cs.cells), med,
-                         statistics.median(cpu), base / med, pred, "yes" if ok else "NO"))
+                         statistics.median(cpu), base[name] / med, pred,
+                         "yes" if same_cells(ref, cs) else "NO"))
             if label.isdigit():
-                curves.setdefault(name, []).append((int(label), base / med))
+                curves.setdefault(name, []).append((int(label), base[name] / med))
             print(" | ".join(str(x) if not isinstance(x, float) else f"{x:.2f}"
                              for x in rows[-1]), flush=True)
-        if client is not None:
-            client.close()
-            cluster.close()
+        if owned is not None:
+            for o in owned:
+                o.close()
+    rows.sort(key=lambda r: [s for s, _ in scenes].index(r[0]))
     hdr = ("scene", "workers", "tasks", "cells", "build_s", "cpu_s", "speed-up",
            "idle-CPU bound", "identical")
     print("\n" + " | ".join(hdr))

@@ -16,7 +16,7 @@ from corral.cspace.parallel import (
     DaskExecutor,
     ProcessExecutor,
     SerialExecutor,
-    _strided_chunks,
+    _chunks,
     make_executor,
 )
 
@@ -38,12 +38,12 @@ def assert_same_cells(a, b):
 
 
 @given(st.integers(0, 300), st.integers(1, 40))
-def test_strided_chunks_partition_the_items(n, chunks):
-    parts = _strided_chunks(n, chunks)
-    flat = sorted(i for p in parts for i in p)
-    assert flat == list(range(n))
+def test_chunks_partition_the_items_into_runs(n, chunks):
+    parts = _chunks(n, chunks)
+    assert [i for p in parts for i in p] == list(range(n))  # in order, each item once
     assert len(parts) == max(1, min(n, chunks))
-    assert all(p == sorted(p) for p in parts)
+    sizes = [len(p) for p in parts]
+    assert max(sizes) - min(sizes) <= 1 and (n == 0 or min(sizes) >= 1)
 
 
 @pytest.mark.parametrize("executor", [
@@ -125,7 +125,9 @@ def test_dask_local_cluster_build_is_identical_to_serial(small_serial):
         cs = build_cspace(sc, executor=DaskExecutor(client=client),
                           progress=lambda d, t: seen.append(d))
         assert len(client.scheduler_info()["workers"]) == 2
+        again = build_cspace(sc, executor=DaskExecutor(client=client))  # same client again
     assert_same_cells(ref, cs)
+    assert_same_cells(ref, again)
     assert seen[-1] == len(cs.slices) * len(cs.districts)
 
 
@@ -135,8 +137,10 @@ def test_dask_worker_processes_build_is_identical_to_serial(small_serial):
     sc, ref = small_serial
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        cs = build_cspace(sc, executor=DaskExecutor(address=cluster.scheduler_address))
-    assert_same_cells(ref, cs)
+        ex = DaskExecutor(address=cluster.scheduler_address)
+        runs = [build_cspace(sc, executor=ex) for _ in range(2)]
+    for cs in runs:
+        assert_same_cells(ref, cs)
 
 
 def test_unreachable_dask_scheduler_is_a_scenario_error(small_serial):

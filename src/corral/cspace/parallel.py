@@ -4,7 +4,8 @@ Every executor runs ``fn(shared, item)`` for each item and returns the results *
 order**, so a build gives the same cells in the same order whatever runs it:
 
 - :class:`SerialExecutor`: in this process, one task after the other.
-- :class:`ProcessExecutor`: a local process pool (``concurrent.futures``). The shared data
+- :class:`ProcessExecutor`: a local process pool (``concurrent.futures``), tasks sent in
+  chunks of consecutive items. The shared data
   (obstacles, districts, abstraction, ...) reaches each worker once, through the pool's
   initializer, not once per task.
 - :class:`DaskExecutor`: a Dask distributed cluster (``tcp://HOST:PORT`` or a ``Client``);
@@ -72,13 +73,21 @@ class Executor(Protocol):
     def description(self) -> str: ...
 
 
-def _strided_chunks(n: int, chunks: int) -> list[list[int]]:
-    """Item indices split into ``chunks`` interleaved groups (i, i + c, i + 2c, ...).
+def _chunks(n: int, chunks: int) -> list[list[int]]:
+    """Item indices split into ``chunks`` runs of consecutive items, sizes differing by <= 1.
 
-    Interleaving mixes cheap and expensive tasks (costs cluster by district) in every chunk.
+    Consecutive (slice, district) tasks share their slice, so a worker's memoised C-obstacle
+    rows of that slice serve the next districts too (interleaved chunks lost that: +28 % CPU
+    on the warehouse benchmark); there are enough chunks per worker to balance the load.
     """
     chunks = max(1, min(n, chunks))
-    return [list(range(j, n, chunks)) for j in range(chunks)]
+    q, r = divmod(n, chunks)
+    out, start = [], 0
+    for j in range(chunks):
+        size = q + (1 if j < r else 0)
+        out.append(list(range(start, start + size)))
+        start += size
+    return out
 
 
 @dataclass(frozen=True)
@@ -141,7 +150,7 @@ class ProcessExecutor:
     ----------
     workers : int
     chunks_per_worker : int
-        Tasks are sent in ``workers * chunks_per_worker`` interleaved chunks.
+        Tasks are sent in ``workers * chunks_per_worker`` chunks of consecutive tasks.
     start_method : str, optional
         ``"fork"``, ``"forkserver"`` or ``"spawn"``; default: see :func:`_mp_context`.
     """
@@ -160,7 +169,7 @@ class ProcessExecutor:
         n = len(items)
         if n == 0:
             return []
-        chunks = _strided_chunks(n, self.workers * self.chunks_per_worker)
+        chunks = _chunks(n, self.workers * self.chunks_per_worker)
         out: list[Any] = [None] * n
         done = 0
         ctx = _mp_context(self.start_method)
@@ -238,8 +247,10 @@ class DaskExecutor:
         client, owned = self._open()
         try:
             nworkers = max(1, len(client.scheduler_info().get("workers", {})))
-            chunks = _strided_chunks(n, nworkers * self.chunks_per_worker)
-            [shared_f] = client.scatter([shared], broadcast=True)
+            chunks = _chunks(n, nworkers * self.chunks_per_worker)
+            # a fresh key per call (hash=False): a repeated build with a content-hashed key
+            # can race the release of the previous call's copy ('lost dependencies')
+            [shared_f] = client.scatter([shared], broadcast=True, hash=False)
             futs = client.map(_dask_chunk, [[items[i] for i in ch] for ch in chunks],
                               fn=fn, shared=shared_f, pure=False)
             where = {f.key: ch for f, ch in zip(futs, chunks, strict=True)}
