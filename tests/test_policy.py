@@ -101,6 +101,25 @@ def test_loaded_policy_answers_as_the_feedback_plan(small_fp, files, ext):
                 pol.velocity(S[i])
 
 
+def test_slice_borders_located_as_the_cspace_does(small_fp, small_planned):
+    """θ on, just inside and just outside the slice borders (within and beyond tol_angle, in
+    other turns): the same cells as the C-space's own ``contains_angle``/membership."""
+    pol = small_fp.policy
+    tol = small_planned.cspace.tol.angle
+    rot = [e.region.center for e in small_planned.graph.edges if e.kind == "rotational"]
+    assert len(rot) > 10
+    S = []
+    for c in rot:
+        for d in (0.0, 0.5 * tol, -0.5 * tol, 2 * tol, -2 * tol, 1e-6, -1e-6):
+            for turns in (-2, 0, 1):
+                S.append([c[0], c[1], c[2] + d + 2 * np.pi * turns, c[3], c[4]])
+    S = np.array(S)
+    cells = pol.locate(S)
+    assert np.array_equal(cells, reference_cells(small_fp, S))
+    assert [pol.cell_of(s) for s in S] == cells.tolist()
+    assert np.all(cells[::21] >= 0)  # the centres themselves are in the component
+
+
 def test_json_and_npz_hold_the_same_policy(small_fp, files, small_planned):
     a, b = load_policy(files["json"]), load_policy(files["npz"])
     assert a.header() == b.header()
@@ -228,7 +247,7 @@ def test_consistency_checks_on_construction(files):
     arrays = pol.arrays()
     kw = {k: getattr(pol, k) for k in ("name", "cspace_hash", "scenario_hash", "corral_version",
                                       "theta_scale", "gain", "speed", "limit", "goal_tolerance",
-                                      "tol_feas", "tol_angle")}
+                                      "blend", "blend_time", "tol_feas", "tol_angle")}
     succ = arrays["successor"].copy()
     succ[np.flatnonzero(arrays["field_kind"] == 1)[0]] = len(succ)  # out of range
     with pytest.raises(PolicyError, match="successor"):

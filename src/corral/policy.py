@@ -89,7 +89,8 @@ _HEADER: dict[str, tuple[type, ...]] = {
     "format": (str,), "schema_version": (int,), "corral_version": (str,), "name": (str,),
     "cspace_hash": (str,), "scenario_hash": (str,), "theta_scale": (float, int),
     "gain": (float, int), "speed": (float, int), "limit": (str,),
-    "goal_tolerance": (float, int), "tol_feas": (float, int), "tol_angle": (float, int),
+    "goal_tolerance": (float, int), "blend": (bool,), "blend_time": (float, int),
+    "tol_feas": (float, int), "tol_angle": (float, int),
     "num_cells": (int,), "num_slices": (int,), "checksum": (str,),
 }
 
@@ -136,6 +137,8 @@ class Policy:
     speed: float
     limit: str
     goal_tolerance: float
+    blend: bool
+    blend_time: float
     tol_feas: float
     tol_angle: float
     slice_lo: FloatArray
@@ -230,9 +233,20 @@ class Policy:
     # ---------------------------------------------------------------- point location
     def _slice_mask(self, theta: FloatArray) -> NDArray[np.bool_]:
         """(n, q): θ (rad) lies in the closed slice (within ``tol_angle``); the formula of
-        ``corral.cspace.slices.Slice.contains_angle``."""
-        t = np.mod(theta[:, None] - self.slice_lo[None, :], TWO_PI)
-        return (t <= self._widths + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
+        ``corral.cspace.slices.Slice.contains_angle``, evaluated on the candidate slices
+        only when the slices are uniform (see ``_uniform_slices``)."""
+        q = self.num_slices
+        u = self._uniform_slices
+        if u is None or q <= 3:
+            t = np.mod(theta[:, None] - self.slice_lo[None, :], TWO_PI)
+            return (t <= self._widths + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
+        k0 = np.floor_divide(np.mod(theta - u[0], TWO_PI), u[1]).astype(np.intp)
+        K = np.mod(k0[:, None] + np.array([-1, 0, 1]), q)  # (n, 3) candidate slices
+        t = np.mod(theta[:, None] - self.slice_lo[K], TWO_PI)
+        hold = (t <= self._widths[K] + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
+        M = np.zeros((len(theta), q), bool)
+        M[np.repeat(np.arange(len(theta)), 3)[hold.ravel()], K[hold]] = True
+        return M
 
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
         """The controlling cell of each state ``(x, y, θ, w, h)`` (n, 5); -1 outside the goal's
@@ -437,7 +451,8 @@ class Policy:
             "cspace_hash": self.cspace_hash, "scenario_hash": self.scenario_hash,
             "theta_scale": self.theta_scale, "gain": self.gain, "speed": self.speed,
             "limit": self.limit, "goal_tolerance": self.goal_tolerance,
-            "tol_feas": self.tol_feas, "tol_angle": self.tol_angle,
+            "blend": self.blend, "blend_time": self.blend_time, "tol_feas": self.tol_feas,
+            "tol_angle": self.tol_angle,
             "num_cells": self.num_cells, "num_slices": self.num_slices,
         }
         h["checksum"] = _checksum(h, self.arrays())
@@ -461,7 +476,7 @@ def _validate(p: Policy) -> None:
             raise PolicyError(f"array {name!r} has shape {got}, expected {want}")
     if p.limit not in ("norm", "axis"):
         raise PolicyError(f"limit must be 'norm' or 'axis', got {p.limit!r}")
-    for k in ("theta_scale", "gain", "speed", "goal_tolerance"):
+    for k in ("theta_scale", "gain", "speed", "goal_tolerance", "blend_time"):
         v = getattr(p, k)
         if not (math.isfinite(v) and v > 0):
             raise PolicyError(f"{k} must be a finite number > 0, got {v!r}")
@@ -565,6 +580,7 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         scenario_hash=scenario_hash(cs.cspace_hash, goal, costs, cfg.to_dict()),
         corral_version=__version__, theta_scale=float(cfg.theta_scale), gain=float(cfg.gain),
         speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
+        blend=bool(cfg.blend), blend_time=float(cfg.blend_time),
         tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
         slice_lo=[s.lo for s in cs.slices], slice_hi=[s.hi for s in cs.slices], goal=goal,
         cell_slice=[c.slice for c in cells], cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
@@ -739,7 +755,7 @@ def load_policy(path: str | os.PathLike, *, format: str | None = None,
                           f"version {SCHEMA_VERSION})")
     for k, types in _HEADER.items():
         v = header.get(k)
-        if not isinstance(v, types) or isinstance(v, bool):
+        if not isinstance(v, types) or (isinstance(v, bool) and bool not in types):
             raise PolicyError(f"{path}: header entry {k!r} is missing or garbled ({v!r})")
     missing = [n for n in _ARRAY_NAMES if n not in raw]
     if missing:
@@ -755,7 +771,8 @@ def load_policy(path: str | os.PathLike, *, format: str | None = None,
         raise PolicyError(f"{path}: made for scenario hash {header['scenario_hash'][:12]}..., "
                           f"expected {expect_scenario_hash[:12]}...")
     kw = {f.name: header[f.name] for f in fields(Policy) if f.name in header}
-    for k in ("theta_scale", "gain", "speed", "goal_tolerance", "tol_feas", "tol_angle"):
+    for k in ("theta_scale", "gain", "speed", "goal_tolerance", "blend_time", "tol_feas",
+              "tol_angle"):
         kw[k] = float(kw[k])
     pol = Policy(**kw, **arrays)
     if pol.num_cells != header["num_cells"] or pol.num_slices != header["num_slices"]:
