@@ -69,8 +69,8 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
     """:func:`subtract` for each of ``pieces``, concatenated in order.
 
     The cheap tests run per piece on its vertices; the linear programmes that remain for the
-    whole list are solved in two batches (:func:`~corral.geometry.hpoly.chebyshev_balls`): one
-    for the overlap tests, one for the candidate pieces.
+    whole list are solved in one batch (:func:`~corral.geometry.hpoly.chebyshev_balls`): the
+    overlap tests and the candidate pieces together.
     """
     eps = tol.feas
     slots: list[list[Piece]] = []
@@ -88,27 +88,29 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
         pending.append((idx, p, cutting, s))
     if not pending:
         return [q for sl in slots for q in sl]
-    # inconclusive by vertices: a separating hyperplane may be one of C's rows
-    _, r_overlap = chebyshev_balls([(np.vstack([p.A, G]), np.concatenate([p.b, f]))
-                                    for _, p, _, _ in pending])
-    cands: list[tuple[FloatArray, FloatArray]] = []
-    owner: list[int] = []
-    for (idx, p, cutting, s), r in zip(pending, r_overlap, strict=True):
-        if r <= tol.min_radius:
-            slots[idx] = [p]
-            continue
+    # inconclusive by vertices: a separating hyperplane may be one of C's rows. The overlap
+    # test and the candidate pieces go into one batch (the candidates of a piece whose
+    # overlap turns out thin are dropped unused: fewer HiGHS calls pay for them).
+    blocks: list[tuple[FloatArray, FloatArray]] = []
+    owner: list[int] = []  # -1 - k: the overlap test of pending[k]; else the slot
+    for k, (idx, p, cutting, s) in enumerate(pending):
+        blocks.append((np.vstack([p.A, G]), np.concatenate([p.b, f])))
+        owner.append(-1 - k)
         # order: the row leaving most of C outside first gives the largest first piece
         cutting = cutting[np.argsort(-s[:, cutting].max(axis=0), kind="stable")]
         for i, j in enumerate(cutting):
             prev = cutting[:i]
-            cands.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
-                          np.concatenate([p.b, -f[j:j + 1], f[prev]])))
+            blocks.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
+                           np.concatenate([p.b, -f[j:j + 1], f[prev]])))
             owner.append(idx)
-    if cands:
-        C, R = chebyshev_balls(cands)
-        for (A, b), o, c, r in zip(cands, owner, C, R, strict=True):
-            if r > tol.min_radius:
-                slots[o].append(_piece(A, b, c, float(r), tol))
+    C, R = chebyshev_balls(blocks)
+    thin = {pending[-1 - o][0] for o, r in zip(owner, R, strict=True)
+            if o < 0 and not r > tol.min_radius}
+    for k in thin:
+        slots[k] = [pieces[k]]
+    for (A, b), o, c, r in zip(blocks, owner, C, R, strict=True):
+        if o >= 0 and o not in thin and r > tol.min_radius:
+            slots[o].append(_piece(A, b, c, float(r), tol))
     return [q for sl in slots for q in sl]
 
 
