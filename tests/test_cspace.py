@@ -366,6 +366,8 @@ def test_graph_vertex_tests_drop_no_edge(small_planned, monkeypatch):
 
     cs, g = small_planned.cspace, small_planned.graph
     monkeypatch.setattr(graph, "_separated", lambda *a, **k: False)
+    monkeypatch.setattr(graph, "_pairs_separated",
+                        lambda rows, verts, pi, pj, eps, **k: np.zeros(len(pi), bool))
     g_all = graph.build_graph(cs)
     assert [(e.u, e.v, e.kind) for e in g_all.edges] == [(e.u, e.v, e.kind) for e in g.edges]
     for e, f in zip(g.edges, g_all.edges, strict=True):

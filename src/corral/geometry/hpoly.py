@@ -286,6 +286,18 @@ def chebyshev_balls(
     return centers, radii
 
 
+def _projected_norms(A: FloatArray, E: FloatArray) -> FloatArray:
+    """Norms of the rows of A projected onto the null space of E (the affine set's directions).
+
+    One equality row (the graph's hyperplanes) needs no factorisation: ``a - (a.e / e.e) e``.
+    """
+    if len(E) == 1:
+        e = E[0]
+        return np.linalg.norm(A - np.outer(A @ e / float(e @ e), e), axis=1)
+    Q, _ = np.linalg.qr(E.T)
+    return np.linalg.norm(A - (A @ Q) @ Q.T, axis=1)
+
+
 def _highs_batch(part, d: int, radius_cap: float | None) -> FloatArray | None:
     """Solve the block-diagonal Chebyshev LP of ``part``; (k, d + 1) solutions or None."""
     mats, ubs, lbs = [], [], []
@@ -295,8 +307,7 @@ def _highs_batch(part, d: int, radius_cap: float | None) -> FloatArray | None:
         A_eq = blk[2] if len(blk) > 2 else None
         if A_eq is not None:
             E = np.atleast_2d(np.asarray(A_eq, float))
-            Q, _ = np.linalg.qr(E.T)
-            norms = np.linalg.norm(A - (A @ Q) @ Q.T, axis=1)
+            norms = _projected_norms(A, E)
             beq = np.atleast_1d(np.asarray(blk[3], float))
             mats.append(np.vstack([np.hstack([A, norms[:, None]]),
                                    np.hstack([E, np.zeros((len(E), 1))])]))

@@ -162,6 +162,43 @@ def _separated(V: FloatArray, A: FloatArray, b: FloatArray, eps: float,
     return bool(S.shape[1] and np.any(S.min(axis=0) >= -eps))
 
 
+def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Rows and vertices of cells ``ids`` as padded arrays, (n, r, 4), (n, r), (n, v, 4).
+
+    Padding repeats a cell's first row and first vertex, which changes no minimum over
+    vertices and no "some row" test.
+    """
+    cells = cs.cells
+    r = max(len(cells[i].b) for i in ids)
+    v = max(len(cells[i].vertices) for i in ids)
+    A = np.empty((len(ids), r, 4))
+    b = np.empty((len(ids), r))
+    V = np.empty((len(ids), v, 4))
+    for t, i in enumerate(ids):
+        c = cells[i]
+        A[t] = c.A[np.minimum(np.arange(r), len(c.b) - 1)]
+        b[t] = c.b[np.minimum(np.arange(r), len(c.b) - 1)]
+        V[t] = c.vertices[np.minimum(np.arange(v), len(c.vertices) - 1)]
+    return A, b, V
+
+
+def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: FloatArray,
+                     pi: NDArray[np.intp], pj: NDArray[np.intp], eps: float,
+                     budget: int = 2_000_000) -> NDArray[np.bool_]:
+    """For pairs ``(pi[t], pj[t])``: some row of cell pi (``rows``, from :func:`_padded`) has
+    every vertex of cell pj (``verts``) on or beyond it within ``eps``, i.e. the two cells'
+    intersection has no interior. Vectorised over the pairs (in chunks), no loop per pair.
+    """
+    A, b, _ = rows
+    out = np.zeros(len(pi), bool)
+    per = max(1, budget // max(1, A.shape[1] * verts.shape[1]))
+    for lo in range(0, len(pi), per):
+        i, j = pi[lo:lo + per], pj[lo:lo + per]
+        S = np.einsum("pvd,prd->pvr", verts[j], A[i]) - b[i][:, None, :]
+        out[lo:lo + per] = np.any(S.min(axis=1) >= -eps, axis=1)
+    return out
+
+
 def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int, int]]:
     """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
     (same hyperplane, opposite normals), first matching rows ``(ra, rb)`` of each pair."""
@@ -237,13 +274,17 @@ def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
     hi_n = np.array([cells[i].bbox[1] for i in ids_n])
     overlap = np.all((lo_k[:, None, :] < hi_n[None, :, :] - tol.min_radius)
                      & (lo_n[None, :, :] < hi_k[:, None, :] - tol.min_radius), axis=2)
+    # vertex test before any LP, for all candidate pairs at once: a row of one cell with all
+    # the other's vertices beyond it
+    pi, pj = np.nonzero(overlap)
+    if len(pi):
+        Pk, Pn = _padded(cs, ids_k), _padded(cs, ids_n)
+        sep = (_pairs_separated(Pk, Pn[2], pi, pj, tol.feas)
+               | _pairs_separated(Pn, Pk[2], pj, pi, tol.feas))
+        pi, pj = pi[~sep], pj[~sep]
     todo = []
-    for i, j in zip(*np.nonzero(overlap), strict=True):
+    for i, j in zip(pi, pj, strict=True):
         P, Q = cells[ids_k[i]], cells[ids_n[j]]
-        # vertex test before any LP: a row of one cell with the other's vertices beyond it
-        if (_separated(Q.vertices, P.A, P.b, tol.feas)
-                or _separated(P.vertices, Q.A, Q.b, tol.feas)):
-            continue
         todo.append((P, Q, np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b])))
     if not todo:
         return []
