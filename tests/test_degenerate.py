@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from corral import scenario_from_dict
@@ -343,3 +345,39 @@ def test_shape_interval_of_zero_width_is_rejected(key):
     with pytest.raises(ScenarioError, match="min equals max") as exc:
         scenario_from_dict(d)
     assert exc.value.key == f"abstraction.{key}"
+
+
+# ---- generated contacts: obstacles snapped to a coarse grid touch each other and the walls ------
+
+
+@st.composite
+def snapped_scenes(draw) -> dict[str, Any]:
+    obs = []
+    for _ in range(draw(st.integers(1, 5))):
+        x0 = draw(st.integers(0, 11)) / 2 + 2.0   # x in [2, 7.5]: away from start and goal
+        y0 = draw(st.integers(0, 14)) / 2          # from the bottom wall up to y = 7
+        w = draw(st.integers(1, 4)) / 2
+        h = draw(st.integers(1, 4)) / 2
+        y1 = min(y0 + h, 8.0)                      # clipped to the top wall: touches it
+        kind = draw(st.sampled_from(["rect", "tri", "rect-cw"]))
+        if kind == "tri":
+            obs.append([[x0, y0], [x0 + w, y0], [x0, y1]])
+        else:
+            r = [[x0, y0], [x0 + w, y0], [x0 + w, y1], [x0, y1]]
+            obs.append(r[::-1] if kind == "rect-cw" else r)
+    return scene(obs, abstraction={"slice_deg": draw(st.sampled_from([45, 90])),
+                                   "slice_offset_deg": 0})
+
+
+@settings(max_examples=8, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(snapped_scenes())
+def test_generated_contacts_tile_the_free_set(d):
+    try:
+        sc = scenario_from_dict(d)
+    except ScenarioError:
+        assume(False)
+    p = plan_scenario(sc)
+    check_tiling(p, n=500)
+    check_cells_truly_free(p, per_cell=4)
+    check_exit_centres(p)
