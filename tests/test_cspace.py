@@ -365,7 +365,8 @@ def test_graph_vertex_tests_drop_no_edge(small_planned, monkeypatch):
     import corral.planning.graph as graph
 
     cs, g = small_planned.cspace, small_planned.graph
-    monkeypatch.setattr(graph, "_separated", lambda *a, **k: False)
+    monkeypatch.setattr(graph, "_facets_separated", lambda P, nr, tt, ia, *a, **k:
+                        np.zeros(len(ia), bool))
     monkeypatch.setattr(graph, "_pairs_separated",
                         lambda rows, verts, pi, pj, eps, **k: np.zeros(len(pi), bool))
     g_all = graph.build_graph(cs)

@@ -144,24 +144,6 @@ def _tight_tol(cs: CSpace, P) -> float:
     return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
 
 
-def _separated(V: FloatArray, A: FloatArray, b: FloatArray, eps: float,
-               normal: FloatArray | None = None) -> bool:
-    """Whether one row of ``A z <= b`` has all points ``V`` on or beyond it, within ``eps``: a
-    separating hyperplane, so ``conv(V) ∩ {A z <= b}`` is thinner than ``eps`` across it.
-
-    With ``normal`` (the points lie in the hyperplane ``normal . z = const``) distances are
-    measured inside that hyperplane (a row nearly parallel to it cannot separate).
-    """
-    if len(V) == 0:
-        return True
-    S = V @ A.T - b
-    if normal is not None:
-        pn = np.sqrt(np.clip(1.0 - (A @ normal) ** 2, 0.0, None))
-        ok = pn > 1e-6
-        S = S[:, ok] / pn[ok]
-    return bool(S.shape[1] and np.any(S.min(axis=0) >= -eps))
-
-
 def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Rows and vertices of cells ``ids`` as padded arrays, (n, r, 4), (n, r), (n, v, 4).
 
@@ -226,28 +208,73 @@ def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int,
             for t in first]
 
 
+def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
+                      tight: FloatArray, ia: NDArray[np.intp], ib: NDArray[np.intp],
+                      ra: NDArray[np.intp], rb: NDArray[np.intp], eps: float,
+                      budget: int = 2_000_000) -> NDArray[np.bool_]:
+    """For lateral candidates ``t`` (cell ``ia[t]``'s row ``ra[t]`` opposite cell ``ib[t]``'s
+    row ``rb[t]``): some row of ib other than rb has all the vertices of ia on the shared
+    hyperplane on or beyond it, distances measured inside the hyperplane (within ``eps``).
+    Then the facets' intersection is lower-dimensional. Also True when no vertex of ia lies on
+    the hyperplane. Vectorised over the candidates (in chunks).
+
+    ``P`` is :func:`_padded` of the slice's cells, ``nrows`` their row counts, ``tight`` the
+    per-cell distance within which a vertex is on a facet.
+    """
+    A, b, V = P
+    R = A.shape[1]
+    out = np.zeros(len(ia), bool)
+    per = max(1, budget // max(1, R * V.shape[1]))
+    r_idx = np.arange(R)
+    for lo in range(0, len(ia), per):
+        i, j = ia[lo:lo + per], ib[lo:lo + per]
+        n = A[i, ra[lo:lo + per]]  # (m, 4) unit normals of the shared hyperplanes
+        off = b[i, ra[lo:lo + per]]
+        on = np.abs(np.einsum("mvd,md->mv", V[i], n) - off[:, None]) <= tight[i][:, None]
+        pn = np.sqrt(np.clip(1.0 - np.einsum("mrd,md->mr", A[j], n) ** 2, 0.0, None))
+        r_b = rb[lo:lo + per][:, None]
+        # rows that cannot separate inside the hyperplane: the shared row itself (and the
+        # padding copies of row 0), rows (nearly) parallel to the hyperplane
+        skip = ((r_idx[None, :] == r_b) | ((r_idx[None, :] >= nrows[j][:, None]) & (r_b == 0))
+                | (pn <= 1e-6))
+        S = (np.einsum("mvd,mrd->mvr", V[i], A[j]) - b[j][:, None, :]) / np.maximum(pn, 1e-6)[
+            :, None, :]
+        S = np.where(skip[:, None, :], -np.inf, S)
+        S = np.where(on[:, :, None], S, np.inf)
+        out[lo:lo + per] = np.any(S.min(axis=1) >= -eps, axis=1)
+    return out
+
+
 def _lateral_edges(cs: CSpace, k: int, ids: list[int]) -> list[tuple[int, int, ExitRegion]]:
     tol = cs.tol
     cells = cs.cells
     sl = cs.slices[k]
+    cand = sorted(_lateral_candidates(cs, ids))
+    if not cand:
+        return []
+    C4 = np.array(cand, dtype=np.intp)
+    pos = {c: t for t, c in enumerate(ids)}
+    ia = np.array([pos[a] for a in C4[:, 0]], np.intp)
+    ib = np.array([pos[b] for b in C4[:, 1]], np.intp)
+    ra, rb = C4[:, 2], C4[:, 3]
+    lo = np.array([cells[i].bbox[0] for i in ids])
+    hi = np.array([cells[i].bbox[1] for i in ids])
+    keep = ~(np.any(hi[ia] < lo[ib] - tol.feas, axis=1)
+             | np.any(hi[ib] < lo[ia] - tol.feas, axis=1))
+    # vertex test before any LP: the facet's vertices of P against Q's other rows and vice
+    # versa; a separating row leaves a lower-dimensional intersection
+    P = _padded(cs, ids)
+    nrows = np.array([len(cells[i].b) for i in ids], np.intp)
+    tight = np.array([_tight_tol(cs, cells[i]) for i in ids])
+    t = np.flatnonzero(keep)
+    sep = (_facets_separated(P, nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas)
+           | _facets_separated(P, nrows, tight, ib[t], ia[t], rb[t], ra[t], tol.feas))
     todo = []
-    for a, b, ra, rb in sorted(_lateral_candidates(cs, ids)):
-        P, Q = cells[a], cells[b]
-        if np.any(P.bbox[1] < Q.bbox[0] - tol.feas) or np.any(Q.bbox[1] < P.bbox[0] - tol.feas):
-            continue
-        keepP = np.arange(len(P.b)) != ra
-        keepQ = np.arange(len(Q.b)) != rb
-        n, off = P.A[ra], P.b[ra]
-        # vertex test before any LP: the facet's vertices of P against Q's other rows and
-        # vice versa; a separating row leaves a lower-dimensional intersection
-        VP = P.vertices[np.abs(P.vertices @ n - off) <= _tight_tol(cs, P)]
-        VQ = Q.vertices[np.abs(Q.vertices @ n - off) <= _tight_tol(cs, Q)]
-        if (_separated(VP, Q.A[keepQ], Q.b[keepQ], tol.feas, n)
-                or _separated(VQ, P.A[keepP], P.b[keepP], tol.feas, n)):
-            continue
-        A = np.vstack([P.A[keepP], Q.A[keepQ]])
-        bb = np.concatenate([P.b[keepP], Q.b[keepQ]])
-        todo.append((a, b, A, bb, n, float(off)))
+    for a, b, r_a, r_b in C4[t[~sep]]:
+        Pc, Qc = cells[a], cells[b]
+        A = np.vstack([np.delete(Pc.A, r_a, axis=0), np.delete(Qc.A, r_b, axis=0)])
+        bb = np.concatenate([np.delete(Pc.b, r_a), np.delete(Qc.b, r_b)])
+        todo.append((int(a), int(b), A, bb, Pc.A[r_a], float(Pc.b[r_a])))
     if not todo:
         return []
     C, R = chebyshev_balls([(A, bb, n[None, :], [off]) for _, _, A, bb, n, off in todo])
