@@ -75,11 +75,15 @@ def warehouse(scale: float = 1.0) -> dict:
     }
 
 
-def same_cells(a, b) -> bool:
-    return len(a.cells) == len(b.cells) and all(
-        x.slice == y.slice and x.district == y.district and np.array_equal(x.A, y.A)
-        and np.array_equal(x.b, y.b) and np.array_equal(x.vertices, y.vertices)
-        for x, y in zip(a.cells, b.cells, strict=True))
+def same_cells(a, b) -> str:
+    """"yes", or how the cells differ (a worker running other code gives other cells)."""
+    if len(a.cells) != len(b.cells):
+        return f"NO ({len(b.cells)} cells)"
+    bad = sum(not (x.slice == y.slice and x.district == y.district
+                   and np.array_equal(x.A, y.A) and np.array_equal(x.b, y.b)
+                   and np.array_equal(x.vertices, y.vertices))
+              for x, y in zip(a.cells, b.cells, strict=True))
+    return "yes" if bad == 0 else f"NO ({bad} cells differ)"
 
 
 class TimedSerial(SerialExecutor):
@@ -211,9 +215,9 @@ def main(argv=None) -> int:
             pred = sum(times) / (predicted_makespan(times, w) + (fork_start if w > 1 else 0.0))
             rows.append((name, label, len(cs.slices) * len(cs.districts), len(cs.cells), med,
                          statistics.median(cpu), base[name] / med, pred,
-                         "yes" if same_cells(ref, cs) else "NO"))
+                         same_cells(ref, cs)))
             if label.isdigit():
-                curves.setdefault(name, []).append((int(label), base[name] / med))
+                curves.setdefault(name, []).append((int(label), base[name] / med, pred))
             print(" | ".join(str(x) if not isinstance(x, float) else f"{x:.2f}"
                              for x in rows[-1]), flush=True)
         if owned is not None:
@@ -251,15 +255,21 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    for name, pts in curves.items():
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=name)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for n, (name, pts) in enumerate(curves.items()):
+        ws = [p[0] for p in pts]
+        ax.plot(ws, [p[1] for p in pts], "o-", color=f"C{n}", label=f"{name}, measured")
+        ax.plot(ws, [p[2] for p in pts], "s--", color=f"C{n}", alpha=0.6,
+                label=f"{name}, idle-CPU bound")
+    if ceilings:
+        ax.plot([1, *ceilings], [1.0, *ceilings.values()], "x-.", color="grey",
+                label="pure-CPU toy (machine now)")
     ax.plot(counts, counts, "k:", label="ideal")
     ax.set_xlabel("workers (local processes)")
     ax.set_ylabel("speed-up vs serial")
     ax.set_xticks(counts)
-    ax.legend()
-    ax.set_title(f"C-space build, {available_cpus()} CPUs")
+    ax.legend(fontsize=7)
+    ax.set_title(f"C-space build, {available_cpus()} CPUs, load {os.getloadavg()[0]:.1f}")
     fig.tight_layout()
     fig.savefig(OUT / "parallel_speedup.png", dpi=120)
     print(f"wrote {OUT / 'parallel_speedup.png'}")
