@@ -183,7 +183,7 @@ def assert_corresponding(base, other, kind: str, p: Any, *, samples: int = 400,
         assert a.any() or per[k] == 0
 
 
-@settings(max_examples=10, deadline=None,
+@settings(max_examples=15, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(small_scenes(), transforms)
 def test_transformed_scene_gives_corresponding_plan(d, tr):
