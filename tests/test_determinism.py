@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import random
 
+import numpy as np
 import pytest
 
 from corral import scenario_from_dict
@@ -81,7 +83,12 @@ def test_run_outputs_are_the_same_for_a_seed_and_change_with_it(scen_file, tmp_p
         assert code == 0
         return out
 
+    np_state, py_state = np.random.get_state(), random.getstate()
     a, b, c = run("a", 7, "1"), run("b", 7, "2"), run("c", 8, "1")
+    # no global random state drawn from (or reseeded): only Generators made from --seed
+    after = np.random.get_state()
+    assert after[0] == np_state[0] and np.array_equal(after[1], np_state[1])
+    assert after[2:] == np_state[2:] and random.getstate() == py_state
     for f in ("plan.json", "summary.json"):
         assert read(a / f)["seed"] == 7 and read(c / f)["seed"] == 8
         assert untimed(read(a / f)) == untimed(read(b / f))
