@@ -126,7 +126,9 @@ class Workspace:
     @cached_property
     def convex_obstacles(self) -> tuple[FloatArray, ...]:
         """Convex pieces of every obstacle and of (boundary hull minus boundary), clipped to the
-        hull, in a deterministic order. Their union is exactly the blocked part of the hull."""
+        hull, in a deterministic order. Their union is the blocked part of the hull, up to
+        ``feas`` (:func:`scene_tolerance`): dents thinner than it are filled and leftovers
+        thinner than it dropped (see :func:`~corral.geometry.polygon.convex_pieces`)."""
         hull = self.boundary_polygon.convex_hull
         tol = scene_tolerance(self.boundary)
         pieces: list[FloatArray] = []
