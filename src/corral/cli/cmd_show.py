@@ -1,4 +1,8 @@
-"""``corral show SCENARIO --out DIR``: a quick picture of the scene before any planning."""
+"""``corral show SCENARIO --out DIR``: a quick picture of the scene before any planning.
+
+Also prints the shape rows the group needs (``corral.robots.group_requirement``: grid or
+coverage case, spacing 2 r) and warns when the scenario's rows allow a shape too small for it.
+"""
 
 from __future__ import annotations
 
@@ -30,4 +34,21 @@ def run(args: argparse.Namespace) -> int:
                              f"{len(districts)} districts")
         ax.figure.savefig(tmp / "scene.png", dpi=120)
     print(f"show: wrote {args.out}/scene.png")
+    for line in group_rows_report(sc):
+        print(line)
     return 0
+
+
+def group_rows_report(sc) -> list[str]:
+    """The group's minimum shape rows, and what in the scenario's rows violates them."""
+    from ..robots import check_group_fits, group_requirement
+
+    g = sc.group
+    req = group_requirement(g, abstraction=sc.abstraction)
+    grid = f", grid {req.grid[0]} x {req.grid[1]}" if req.grid else ""
+    lines = [f"group: {g.robots} robots, radius {g.radius:g} m, {g.controller}{grid}, spacing "
+             f"{req.d_min:g} m needs w >= {req.width_min:.4g}, h >= {req.height_min:.4g}, "
+             f"w + h >= {req.w_plus_h_min:.4g}"
+             + (f", inner area >= {req.inner_area_min:.4g} m²" if req.inner_area_min else "")]
+    lines += [f"warning: {p}" for p in check_group_fits(sc.abstraction, g)]
+    return lines
