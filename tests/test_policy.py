@@ -120,6 +120,21 @@ def test_slice_borders_located_as_the_cspace_does(small_fp, small_planned):
     assert np.all(cells[::21] >= 0)  # the centres themselves are in the component
 
 
+def test_non_finite_states_are_outside(small_fp, small_planned):
+    s0 = small_planned.scenario.start.as_array()
+    assert small_fp.policy.cell_of(s0) >= 0
+    S = np.repeat(s0[None, :], 10, axis=0)
+    for i in range(5):
+        S[2 * i, i] = np.nan
+        S[2 * i + 1, i] = np.inf if i != 2 else -np.inf
+    pol = small_fp.policy
+    assert np.all(pol.locate(S) == -1) and np.all(np.isnan(pol.velocity_batch(S)))
+    for s in S:
+        assert pol.cell_of(s) == -1
+        with pytest.raises(ControlError):
+            pol.velocity(s)
+
+
 def test_json_and_npz_hold_the_same_policy(small_fp, files, small_planned):
     a, b = load_policy(files["json"]), load_policy(files["npz"])
     assert a.header() == b.header()

@@ -172,6 +172,10 @@ class Policy:
                 object.__setattr__(self, name, _ro(a, dtype))
         _validate(self)
 
+    def __repr__(self) -> str:
+        return (f"Policy(name={self.name!r}, cells={self.num_cells}, slices={self.num_slices}, "
+                f"schema_version={SCHEMA_VERSION}, scenario_hash={self.scenario_hash[:12]!r})")
+
     # ---------------------------------------------------------------- sizes
     @property
     def num_cells(self) -> int:
@@ -258,7 +262,9 @@ class Policy:
         best_cost = np.full(n, np.inf)
         if n == 0:
             return best
-        M = self._slice_mask(S[:, THETA])
+        finite = np.isfinite(S).all(axis=1)  # NaN compares False: it would pass every row
+        M = self._slice_mask(np.where(finite, S[:, THETA], 0.0))
+        M[~finite] = False
         Z4 = S[:, [0, 1, 3, 4]]
         for k, tab in enumerate(self._slice_tables):
             if tab is None:
@@ -336,6 +342,8 @@ class Policy:
         return self._cell_of(s)
 
     def _cell_of(self, s: FloatArray) -> int:
+        if not all(map(math.isfinite, s.tolist())):
+            return -1  # NaN compares False: it would pass every row
         tabs = self._scalars[3]
         z4 = s[[0, 1, 3, 4]]
         best, best_cost = -1, math.inf
