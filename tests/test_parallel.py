@@ -149,3 +149,16 @@ def test_unreachable_dask_scheduler_is_a_scenario_error(small_serial):
     ex = DaskExecutor(address="tcp://127.0.0.1:9", timeout=1.0)
     with pytest.raises(ScenarioError, match="Dask scheduler"):
         build_cspace(sc, executor=ex)
+
+
+def test_dask_workers_running_other_code_are_refused(small_serial, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from corral.cspace import parallel
+
+    sc, _ = small_serial
+    monkeypatch.setattr(parallel, "_fingerprint_here", lambda: "another corral")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        with pytest.raises(ScenarioError, match="run other corral code"):
+            build_cspace(sc, executor=DaskExecutor(client=client))

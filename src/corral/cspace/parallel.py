@@ -9,8 +9,8 @@ order**, so a build gives the same cells in the same order whatever runs it:
   (obstacles, districts, abstraction, ...) reaches each worker once, through the pool's
   initializer, not once per task.
 - :class:`DaskExecutor`: a Dask distributed cluster (``tcp://HOST:PORT`` or a ``Client``);
-  the shared data is scattered to every worker once. Needs the ``dask`` extra and corral
-  installed on the workers.
+  the shared data is scattered to every worker once. Needs the ``dask`` extra and the same
+  corral on the workers (checked: :func:`code_fingerprint`).
 - :class:`AutoExecutor`: serial first; when the first tasks show that the rest would take
   long enough to pay for a pool, hands the rest to a :class:`ProcessExecutor`.
 
@@ -19,6 +19,8 @@ order**, so a build gives the same cells in the same order whatever runs it:
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import logging
 import multiprocessing
 import os
@@ -28,6 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 from ..errors import ScenarioError
@@ -194,6 +197,28 @@ class ProcessExecutor:
 
 # -- dask ----------------------------------------------------------------------------------
 
+@functools.cache
+def code_fingerprint() -> str:
+    """SHA-256 of corral's version and the source of every module of the package.
+
+    A Dask worker running other corral code (another version, an edited checkout) would give
+    other cells; :class:`DaskExecutor` refuses such workers. Read once per process.
+    """
+    import corral
+
+    root = Path(corral.__file__).resolve().parent
+    h = hashlib.sha256(corral.__version__.encode())
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _fingerprint_here() -> str:
+    """This process's :func:`code_fingerprint` (a seam for tests)."""
+    return code_fingerprint()
+
+
 def _dask_chunk(items: list[Any], fn: TaskFn, shared: Any) -> list[Any]:
     return [fn(shared, it) for it in items]
 
@@ -246,6 +271,12 @@ class DaskExecutor:
             return []
         client, owned = self._open()
         try:
+            here = _fingerprint_here()
+            other = sorted(w for w, f in client.run(code_fingerprint).items() if f != here)
+            if other:
+                raise ScenarioError(
+                    f"Dask worker(s) {', '.join(other)} run other corral code than this process "
+                    f"(source fingerprint differs): install the same corral on every worker")
             nworkers = max(1, len(client.scheduler_info().get("workers", {})))
             chunks = _chunks(n, nworkers * self.chunks_per_worker)
             # a fresh key per call (hash=False): a repeated build with a content-hashed key
