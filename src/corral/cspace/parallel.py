@@ -5,9 +5,8 @@ order**, so a build gives the same cells in the same order whatever runs it:
 
 - :class:`SerialExecutor`: in this process, one task after the other.
 - :class:`ProcessExecutor`: a local process pool (``concurrent.futures``), tasks sent in
-  chunks of consecutive items. The shared data
-  (obstacles, districts, abstraction, ...) reaches each worker once, through the pool's
-  initializer, not once per task.
+  chunks of consecutive items. The shared data (obstacles, districts, abstraction, ...)
+  reaches each worker once, through the pool's initializer, not once per task.
 - :class:`DaskExecutor`: a Dask distributed cluster (``tcp://HOST:PORT`` or a ``Client``);
   the shared data is scattered to every worker once. Needs the ``dask`` extra and the same
   corral on the workers (checked: :func:`code_fingerprint`).
@@ -52,9 +51,9 @@ TaskFn = Callable[[Any, Any], Any]
 #: Seconds of serial work :class:`AutoExecutor` measures before deciding.
 AUTO_PROBE_SECONDS = 0.5
 #: Estimated remaining serial seconds above which :class:`AutoExecutor` starts a pool. A
-#: forked pool of 2 starts in ~0.05-0.15 s (forkserver: ~0.15 s warm, ~3 s cold; spawn ~3 s,
-#: measured on the 2-core development machine; see docs/performance.md), so 2 s of remaining
-#: work leaves a clear gain.
+#: forked pool of 2 starts and stops in 0.025-0.06 s (forkserver 0.1-0.2 s warm, 0.8-2 s
+#: cold; spawn 1.6-5 s) and costs +25-30 % CPU, measured on the 2-core development machine
+#: (benchmarks/parallel.py, docs/performance.md): 2 s of remaining work leaves a clear gain.
 AUTO_MIN_PARALLEL_SECONDS = 2.0
 
 
