@@ -7,7 +7,8 @@ Usage::
 Plans the scenario (default examples/paper.toml), builds the feedback plan, exports it to
 ``DIR/policy.json`` and ``DIR/policy.npz`` (default ``out/bench_query``), reloads both and times
 ``cell_of`` and ``velocity`` for one state (µs, median over states and repeats) and
-``velocity_batch`` (states/s, median of repeats) on N states sampled uniformly inside the cells
+``velocity_batch`` (states/s, median of repeats), and the 99th percentile of single
+``velocity`` calls on N states sampled uniformly inside the cells
 of the goal's component (so every query hits the controller). Targets: ≤ 50 µs per single
 query, ≥ 10⁵ states/s in batch. Prints a table; timings are noisy on a shared machine.
 """
@@ -54,6 +55,17 @@ def time_single(fn, S: np.ndarray, repeats: int) -> float:
     return statistics.median(per)
 
 
+def p99_single(fn, S: np.ndarray) -> float:
+    """99th percentile µs of single calls (each timed on its own)."""
+    per = np.empty(len(S))
+    clock = time.perf_counter
+    for i, s in enumerate(S):
+        t0 = clock()
+        fn(s)
+        per[i] = clock() - t0
+    return float(np.percentile(per, 99) * 1e6)
+
+
 def time_batch(fn, S: np.ndarray, repeats: int) -> float:
     """Median states/s of ``fn(S)``."""
     fn(S[:10])
@@ -97,14 +109,15 @@ def main() -> None:
     ref = fp.velocity_batch(S)
     print(f"scenario {scen.name}: {len(fp.fields)} cells, plan+fields {t_plan:.1f} s, "
           f"export both {t_export * 1e3:.0f} ms; {len(S)} batch states, {len(S1)} single")
-    print(f"{'controller':<26} {'cell_of µs':>11} {'velocity µs':>12} {'batch states/s':>15}"
-          f"  file")
+    print(f"{'controller':<26} {'cell_of µs':>11} {'velocity µs':>12} {'p99 µs':>7} "
+          f"{'batch states/s':>15}  file")
     for label, ctl, extra in rows:
         assert np.array_equal(ctl.velocity_batch(S), ref), label  # same answers, bit for bit
         c1 = time_single(ctl.cell_of, S1, args.repeats)
         v1 = time_single(ctl.velocity, S1, args.repeats)
+        p99 = p99_single(ctl.velocity, S1)
         vb = time_batch(ctl.velocity_batch, S, args.repeats)
-        print(f"{label:<26} {c1:>11.1f} {v1:>12.1f} {vb:>15,.0f}  {extra}")
+        print(f"{label:<26} {c1:>11.1f} {v1:>12.1f} {p99:>7.1f} {vb:>15,.0f}  {extra}")
 
 
 if __name__ == "__main__":
