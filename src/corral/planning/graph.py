@@ -166,7 +166,7 @@ def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatAr
 
 def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: FloatArray,
                      pi: NDArray[np.intp], pj: NDArray[np.intp], eps: float,
-                     budget: int = 2_000_000) -> NDArray[np.bool_]:
+                     budget: int = 500_000) -> NDArray[np.bool_]:
     """For pairs ``(pi[t], pj[t])``: some row of cell pi (``rows``, from :func:`_padded`) has
     every vertex of cell pj (``verts``) on or beyond it within ``eps``, i.e. the two cells'
     intersection has no interior. Vectorised over the pairs (in chunks), no loop per pair.
@@ -211,7 +211,7 @@ def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int,
 def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
                       tight: FloatArray, ia: NDArray[np.intp], ib: NDArray[np.intp],
                       ra: NDArray[np.intp], rb: NDArray[np.intp], eps: float,
-                      budget: int = 2_000_000) -> NDArray[np.bool_]:
+                      budget: int = 500_000) -> NDArray[np.bool_]:
     """For lateral candidates ``t`` (cell ``ia[t]``'s row ``ra[t]`` opposite cell ``ib[t]``'s
     row ``rb[t]``): some row of ib other than rb has all the vertices of ia on the shared
     hyperplane on or beyond it, distances measured inside the hyperplane (within ``eps``).
