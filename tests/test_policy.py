@@ -135,6 +135,35 @@ def test_non_finite_states_are_outside(small_fp, small_planned):
             pol.velocity(s)
 
 
+def test_grid_prefilter_changes_no_answer(small_fp, files, monkeypatch):
+    """The (x, y) grid of outer boxes (used for slices with many rows) finds exactly the
+    cells the exhaustive test finds; the outer boxes hold every state a cell holds."""
+    import corral.policy as mod
+
+    rng = np.random.default_rng(13)
+    S = sample_states(small_fp, rng)
+    exhaustive = load_policy(files["npz"])
+    assert all(g is None for g in exhaustive._grids)  # the small scene: few rows per slice
+    monkeypatch.setattr(mod, "_GRID_MIN_ROWS", 0)
+    gridded = load_policy(files["npz"])
+    assert all(g is not None for g, t in zip(gridded._grids, gridded._slice_tables,
+                                              strict=True) if t is not None)
+    cells = gridded.locate(S)
+    assert np.array_equal(cells, exhaustive.locate(S))
+    assert np.array_equal(gridded.velocity_batch(S), exhaustive.velocity_batch(S),
+                          equal_nan=True)
+    ok = cells >= 0
+    box = gridded.cell_box[cells[ok]]
+    Z4 = S[ok][:, [0, 1, 3, 4]]
+    assert np.all((Z4 >= box[:, 0]) & (Z4 <= box[:, 1]))
+    # the boxes hold the cells' vertices
+    cs = small_fp.plan.graph.cspace
+    for c in cs.cells[:40]:
+        V = c.vertices
+        lo, hi = gridded.cell_box[c.index]
+        assert np.all(V >= lo) and np.all(V <= hi)
+
+
 def test_json_and_npz_hold_the_same_policy(small_fp, files, small_planned):
     a, b = load_policy(files["json"]), load_policy(files["npz"])
     assert a.header() == b.header()

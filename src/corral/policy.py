@@ -55,6 +55,9 @@ THETA = 2
 KIND_NONE, KIND_EXIT, KIND_GOAL = 0, 1, 2
 EXIT_NONE, EXIT_LATERAL, EXIT_ROTATIONAL = 0, 1, 2
 _CHUNK = 1 << 18  # rows x states per block of the batch point location (cache-sized)
+_GRID_MIN_ROWS = 600  # slices with more rows than this use the (x, y) grid prefilter
+_GRID_CHUNK = 1 << 14  # states per block of the grid point location
+_HUGE = 1e300  # the outer box of a cell without a usable interior point (never expected)
 _EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
 
 # (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
@@ -67,6 +70,7 @@ _ARRAYS: tuple[tuple[str, str, tuple[str | int, ...]], ...] = (
     ("cell_row_start", "i8", ("n+1",)),
     ("cell_A", "f8", ("R", 4)),
     ("cell_b", "f8", ("R",)),
+    ("cell_box", "f8", ("n", 2, 4)),
     ("cost_to_go", "f8", ("n",)),
     ("successor", "i8", ("n",)),
     ("successor_edge", "i8", ("n",)),
@@ -115,6 +119,115 @@ def scenario_hash(cspace_hash: str, goal: ArrayLike, costs: Mapping[str, Any],
     return h.hexdigest()
 
 
+def outer_box(A: ArrayLike, b: ArrayLike, vertices: ArrayLike, center: ArrayLike,
+              feas: float) -> FloatArray:
+    """(2, 4): a box holding ``{z : A z <= b + feas}`` (the cell as membership tests see it).
+
+    With ``r = min_j (b_j − a_j·c) / |a_j|`` > 0 for the interior point c and
+    ``t = feas / (r · min_j |a_j|)``, every z with ``A z <= b + feas`` satisfies
+    ``c + (z − c) / (1 + t) ∈ P`` (row j: ``(t a_j·c + a_j·z) / (1 + t) <= b_j``), so
+    ``z ∈ c + (1 + t)(P − c)``: the vertices' box scaled by ``1 + t`` about c holds it. A
+    further margin ``feas`` covers the rounding of the vertices. If c is not interior
+    (``r <= 0``, not expected: cells have a Chebyshev radius >= ``tol.min_radius``), the box
+    is ``±_HUGE`` in every coordinate: the cell is then tested for every state.
+    """
+    A = np.asarray(A, float)
+    b = np.asarray(b, float)
+    c = np.asarray(center, float)
+    V = np.asarray(vertices, float)
+    na = np.linalg.norm(A, axis=1)
+    r = float(np.min((b - A @ c) / na))
+    if not r > 0:
+        return np.vstack([np.full(4, -_HUGE), np.full(4, _HUGE)])
+    t = feas / (r * float(np.min(na)))
+    lo = c + (1.0 + t) * (V.min(axis=0) - c) - feas
+    hi = c + (1.0 + t) * (V.max(axis=0) - c) + feas
+    return np.vstack([lo, hi])
+
+
+@dataclass(frozen=True, eq=False)
+class _Grid:
+    """A uniform (x, y) grid over one slice's cells: the cells whose outer box meets each grid
+    cell, so a state is tested against a few cells only (exactly the same answer: a cell that
+    holds a state has it in its box, and its box meets the state's grid cell).
+
+    Cells are numbered by rank (their position in the slice's (cost-to-go, index) order), and
+    every list is in rank order, so the first cell holding a state controls it.
+    """
+
+    x0: float
+    y0: float
+    hx: float
+    hy: float
+    nx: int
+    ny: int
+    start: NDArray[np.intp]  # (nx·ny + 1,): candidates of grid cell g: cand[start[g]:start[g+1]]
+    cand: NDArray[np.intp]
+    box_lo: FloatArray  # (m, 4) per rank
+    box_hi: FloatArray
+    A: FloatArray  # (m, r_max, 4) rows per rank, padded with 0 · z <= inf
+    bf: FloatArray  # (m, r_max): b + tol_feas
+
+    @classmethod
+    def build(cls, pol: Policy, ids: NDArray[np.intp]) -> _Grid:
+        m = len(ids)
+        box = pol.cell_box[ids]
+        reg = np.all(np.abs(box) < _HUGE, axis=(1, 2))  # extents from the regular boxes
+        ext = box[reg] if np.any(reg) else np.zeros((1, 2, 4))
+        x0, y0 = float(ext[:, 0, 0].min()), float(ext[:, 0, 1].min())
+        x1, y1 = float(ext[:, 1, 0].max()), float(ext[:, 1, 1].max())
+        n_side = int(np.clip(np.ceil(np.sqrt(m)), 1, 256))
+        nx = ny = n_side
+        hx = max((x1 - x0) / nx, 1e-300)
+        hy = max((y1 - y0) / ny, 1e-300)
+        ix = cls._index(box[:, :, 0], x0, hx, nx)  # (m, 2): first and last column
+        iy = cls._index(box[:, :, 1], y0, hy, ny)
+        lists: list[list[int]] = [[] for _ in range(nx * ny)]
+        for rank in range(m):  # ascending rank: every list comes out in rank order
+            for gx in range(ix[rank, 0], ix[rank, 1] + 1):
+                for gy in range(iy[rank, 0], iy[rank, 1] + 1):
+                    lists[gx * ny + gy].append(rank)
+        start = np.concatenate([[0], np.cumsum([len(li) for li in lists])]).astype(np.intp)
+        cand = np.array([r for li in lists for r in li], np.intp)
+        lens = pol.cell_row_start[ids + 1] - pol.cell_row_start[ids]
+        rmax = int(lens.max())
+        A = np.zeros((m, rmax, 4))
+        bf = np.full((m, rmax), np.inf)
+        for rank, i in enumerate(ids):
+            Ai, bi = pol.cell_rows(int(i))
+            A[rank, :len(bi)] = Ai
+            bf[rank, :len(bi)] = bi + pol.tol_feas
+        return cls(x0, y0, hx, hy, nx, ny, start, cand, np.ascontiguousarray(box[:, 0]),
+                   np.ascontiguousarray(box[:, 1]), A, bf)
+
+    @staticmethod
+    def _index(x: FloatArray, x0: float, h: float, n: int) -> NDArray[np.intp]:
+        """Grid column of coordinates x (clipped: monotone in x, so an interval's columns
+        run from its lower end's to its upper end's)."""
+        return np.clip(np.floor((x - x0) / h), 0, n - 1).astype(np.intp)
+
+    def first_holding(self, Z4: FloatArray, idx: NDArray[np.intp]
+                      ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """For states ``Z4`` (n, 4) labelled ``idx``: the labels of those in some cell and the
+        rank of the first such cell."""
+        g = (self._index(Z4[:, 0], self.x0, self.hx, self.nx) * self.ny
+             + self._index(Z4[:, 1], self.y0, self.hy, self.ny))
+        counts = self.start[g + 1] - self.start[g]
+        tot = int(counts.sum())
+        ps = np.repeat(np.arange(len(Z4)), counts)
+        pos = np.repeat(self.start[g] - (np.cumsum(counts) - counts), counts) + np.arange(tot)
+        pc = self.cand[pos]
+        Zp = Z4[ps]
+        ok = np.all((Zp >= self.box_lo[pc]) & (Zp <= self.box_hi[pc]), axis=1)
+        ps, pc, Zp = ps[ok], pc[ok], Zp[ok]
+        P = np.einsum("pk,prk->pr", Zp, self.A[pc])
+        inside = ~np.any(P > self.bf[pc], axis=1)
+        ps, pc = ps[inside], pc[inside]
+        first = np.ones(len(ps), bool)  # pairs run by state, then by rank
+        first[1:] = ps[1:] != ps[:-1]
+        return idx[ps[first]], pc[first]
+
+
 @dataclass(frozen=True, eq=False)
 class Policy:
     """The feedback controller of the abstraction as plain read-only arrays.
@@ -148,6 +261,7 @@ class Policy:
     cell_row_start: NDArray[np.int64]
     cell_A: FloatArray
     cell_b: FloatArray
+    cell_box: FloatArray
     cost_to_go: FloatArray
     successor: NDArray[np.int64]
     successor_edge: NDArray[np.int64]
@@ -231,6 +345,18 @@ class Policy:
         return tuple(out)
 
     @cached_property
+    def _grids(self) -> tuple[_Grid | None, ...]:
+        """Per slice with more than ``_GRID_MIN_ROWS`` rows: the (x, y) grid prefilter
+        (``None``: the slice's rows are few, test them all)."""
+        out: list[_Grid | None] = []
+        for tab in self._slice_tables:
+            if tab is None or len(tab[1]) <= _GRID_MIN_ROWS:
+                out.append(None)
+                continue
+            out.append(_Grid.build(self, tab[3]))
+        return tuple(out)
+
+    @cached_property
     def _widths(self) -> FloatArray:
         return self.slice_hi - self.slice_lo
 
@@ -273,6 +399,16 @@ class Policy:
             if len(sub) == 0:
                 continue
             AT, bf, starts, ids, cost = tab
+            grid = self._grids[k]
+            if grid is not None:
+                for i in range(0, len(sub), _GRID_CHUNK):
+                    s = sub[i:i + _GRID_CHUNK]
+                    s, j = grid.first_holding(Z4[s], s)
+                    c, cand = cost[j], ids[j]
+                    better = (c < best_cost[s]) | ((c == best_cost[s]) & (cand < best[s]))
+                    best[s[better]] = cand[better]
+                    best_cost[s[better]] = c[better]
+                continue
             chunk = max(1, _CHUNK // len(bf))
             for i in range(0, len(sub), chunk):
                 s = sub[i:i + chunk]
@@ -351,6 +487,7 @@ class Policy:
             tab = tabs[k]
             if tab is None:
                 continue
+            # every row of the slice: one product beats the grid's dozen NumPy calls here
             AT, bf, starts, ids, cost = tab
             inside = np.logical_or.reduceat(z4 @ AT > bf, starts)  # True: outside the cell
             j = int(np.argmin(inside))  # the first cell holding it: least (cost, index)
@@ -512,11 +649,14 @@ def _validate(p: Policy) -> None:
         raise PolicyError("a successor has no field")
     if np.any(~np.isin(p.exit_kind[ex], (EXIT_LATERAL, EXIT_ROTATIONAL))):
         raise PolicyError("exit_kind must be 1 or 2 for exit fields")
-    floats = ("slice_lo", "slice_hi", "goal", "cell_A", "cell_b", "exit_normal", "exit_offset",
-              "exit_center", "exit_radius", "rho", "eps", "exit_region_A", "exit_region_b")
+    floats = ("slice_lo", "slice_hi", "goal", "cell_A", "cell_b", "cell_box", "exit_normal",
+              "exit_offset", "exit_center", "exit_radius", "rho", "eps", "exit_region_A",
+              "exit_region_b")
     for name in floats:
         if not np.all(np.isfinite(getattr(p, name))):
             raise PolicyError(f"array {name!r} has non-finite entries")
+    if np.any(p.cell_box[:, 0] > p.cell_box[:, 1]):
+        raise PolicyError("cell_box: a lower corner above its upper corner")
     if np.any(p.slice_hi <= p.slice_lo):
         raise PolicyError("every slice needs slice_hi > slice_lo")
     if np.any(p.rho[ex] <= 0) or np.any(p.eps[ex] <= 0):
@@ -581,6 +721,7 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         Eb.append(np.asarray(f.Eb, float).reshape(-1))
         elens.append(len(f.Eb))
     cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
+    boxes = np.array([outer_box(c.A, c.b, c.vertices, c.center, fp.tol.feas) for c in cells])
     costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
     goal = plan.goal.as_array()
     return Policy(
@@ -594,6 +735,7 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         cell_slice=[c.slice for c in cells], cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
         cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
         cell_b=np.concatenate(rows_b) if n else np.zeros(0),
+        cell_box=boxes.reshape(n, 2, 4),
         cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
         exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
         exit_radius=r_e, rho=rho, eps=eps,
