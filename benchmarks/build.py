@@ -123,13 +123,15 @@ def measure(scene: str, repeat: int, workers: int) -> dict:
             cpu[key].append(b - a)
     tot_w = [sum(x) for x in zip(*wall.values(), strict=True)]
     tot_c = [sum(x) for x in zip(*cpu.values(), strict=True)]
-    per = {}
+    per: dict[tuple[int, int], list] = {}
     for c in cs.cells:
-        per[(c.slice, c.district)] = per.get((c.slice, c.district), 0) + 1
+        per.setdefault((c.slice, c.district), []).append(c)
+    merged, merge_s = _merged_cells(cs, per)
     return {
         "scene": scene, "slices": len(cs.slices), "districts": len(cs.districts),
         "obstacles": len(cs.obstacles), "cells": len(cs.cells), "edges": len(g.edges),
-        "max_cells_per_task": max(per.values()), "lps": int(statistics.median(lps)),
+        "max_cells_per_task": max(len(v) for v in per.values()),
+        "lps": int(statistics.median(lps)), "cells_merged": merged, "merge_s": merge_s,
         **{f"{k}_s": statistics.median(v) for k, v in wall.items()},
         "total_s": statistics.median(tot_w), "total_cpu_s": statistics.median(tot_c),
         "cspace_cpu_s": statistics.median(cpu["cspace"]),
@@ -137,6 +139,21 @@ def measure(scene: str, repeat: int, workers: int) -> dict:
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "status": status, "repeat": repeat,
     }
+
+
+def _merged_cells(cs, per) -> tuple[int | str, float | str]:
+    """Cells left if pieces with a convex union were merged (``decompose.merge_convex``, not
+    applied by the build), and the CPU seconds it takes; "-" for versions without it."""
+    from corral.cspace import decompose
+
+    if not hasattr(decompose, "merge_convex"):
+        return "-", "-"
+    t0 = time.process_time()
+    n = 0
+    for cells in per.values():
+        pieces = [decompose.Piece(c.A, c.b, c.vertices, c.center, c.radius) for c in cells]
+        n += len(decompose.merge_convex(pieces, tol=cs.tol))
+    return n, time.process_time() - t0
 
 
 def _baseline_src(rev: str) -> Path:
@@ -163,13 +180,15 @@ def run_worker(scene: str, repeat: int, workers: int, src: Path | None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task", "edges",
-        "LPs", "cspace_s", "graph_s", "plan_s", "total_s", "total_cpu_s", "peak_MiB", "status")
+COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task",
+        "cells_if_merged", "edges", "LPs", "cspace_s", "graph_s", "plan_s", "total_s",
+        "total_cpu_s", "peak_MiB", "status")
 
 
 def _row(r: dict, version: str) -> tuple:
     return (r["scene"], version, r["slices"], r["districts"], r["obstacles"], r["cells"],
-            r["max_cells_per_task"], r["edges"], r["lps"], r["cspace_s"], r["graph_s"],
+            r["max_cells_per_task"], r["cells_merged"], r["edges"], r["lps"], r["cspace_s"],
+            r["graph_s"],
             r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
 
 
@@ -211,7 +230,9 @@ def main(argv=None) -> int:
             print(" | ".join(f"{v:.1f}x" if isinstance(v, float) else str(v) for v in r))
     print(f"\nmedian of {args.repeat} builds per scene after one warm-up, wall-clock seconds "
           f"except total_cpu_s; build_cspace(workers={args.workers}); peak_MiB = the scene's "
-          f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph)")
+          f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph); "
+          f"cells_if_merged = cells left if pieces with a convex union were merged "
+          f"(decompose.merge_convex, not applied by the build)")
     return 0
 
 

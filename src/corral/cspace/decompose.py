@@ -132,11 +132,26 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     return pieces
 
 
-def _opposite_rows(P: Piece, Q: Piece, tol: Tolerance) -> bool:
-    """Whether some row of P and some row of Q describe the same hyperplane, opposite sides."""
+def _matching_facet(P: Piece, Q: Piece, tol: Tolerance) -> bool:
+    """Whether P and Q have a common facet hyperplane (opposite rows) on which their facets
+    have the same vertices. Necessary for a convex union of interior-disjoint P, Q: then
+    ``P ∩ H = Q ∩ H`` (a point of Q ∩ H outside P would make the segment to P's interior leave
+    P ∪ Q). A cheap test before the exact one."""
     dn = np.abs(P.A[:, None, :] + Q.A[None, :, :]).max(axis=2)
     db = np.abs(P.b[:, None] + Q.b[None, :])
-    return bool(np.any((dn <= tol.match) & (db <= tol.match * tol.length)))
+    scale = max(1.0, float(np.abs(P.V).max()), float(np.abs(Q.V).max()))
+    near = 1e-7 * scale
+    for i, _ in zip(*np.nonzero((dn <= tol.match) & (db <= tol.match * tol.length)),
+                    strict=True):
+        n, off = P.A[i], P.b[i]
+        FP = P.V[np.abs(P.V @ n - off) <= near]
+        FQ = Q.V[np.abs(Q.V @ n - off) <= near]
+        if len(FP) != len(FQ) or len(FP) == 0:
+            continue
+        D = np.abs(FP[:, None, :] - FQ[None, :, :]).max(axis=2)
+        if np.all(D.min(axis=1) <= near) and np.all(D.min(axis=0) <= near):
+            return True
+    return False
 
 
 def convex_union(P: Piece, Q: Piece, *, tol: Tolerance = DEFAULT_TOL) -> Piece | None:
@@ -148,8 +163,8 @@ def convex_union(P: Piece, Q: Piece, *, tol: Tolerance = DEFAULT_TOL) -> Piece |
     convex pieces (:func:`subtract`) and each must have every vertex in Q. The merged piece's
     rows are rows of P and Q (no new numbers).
     """
-    if not _opposite_rows(P, Q, tol):
-        return None  # convex union of interior-disjoint pieces needs a shared facet
+    if not _matching_facet(P, Q, tol):
+        return None  # a convex union of interior-disjoint pieces needs a common facet
     eps = tol.feas
     okP = np.all(Q.V @ P.A.T - P.b <= eps, axis=0)
     okQ = np.all(P.V @ Q.A.T - Q.b <= eps, axis=0)
@@ -174,21 +189,31 @@ def merge_convex(pieces: Sequence[Piece], *, tol: Tolerance = DEFAULT_TOL) -> li
     """Greedily merge pairs of pieces whose union is convex, until no pair is left.
 
     Deterministic: the first mergeable pair ``(i, j)`` in index order is merged into slot i
-    (j removed) and the scan restarts. The union of the pieces and the disjointness of their
-    interiors are unchanged, so an exact decomposition stays exact, with fewer cells.
+    (j removed) and the scan restarts (pairs already refused are not tested again). The union
+    of the pieces and the disjointness of their interiors are unchanged, so an exact
+    decomposition stays exact, with fewer cells.
     """
     out = list(pieces)
-    changed = True
-    while changed:
-        changed = False
+    tag = list(range(len(out)))  # a new number for every merged piece
+    fresh = len(out)
+    failed: set[tuple[int, int]] = set()  # pairs already refused (pieces unchanged since)
+    while True:
+        hit = None
         for i in range(len(out)):
             for j in range(i + 1, len(out)):
+                if (tag[i], tag[j]) in failed:
+                    continue
                 m = convex_union(out[i], out[j], tol=tol)
-                if m is not None:
-                    out[i] = m
-                    del out[j]
-                    changed = True
-                    break
-            if changed:
+                if m is None:
+                    failed.add((tag[i], tag[j]))
+                    continue
+                hit = (i, j, m)
                 break
-    return out
+            if hit is not None:
+                break
+        if hit is None:
+            return out
+        i, j, m = hit
+        out[i], tag[i] = m, fresh
+        fresh += 1
+        del out[j], tag[j]
