@@ -231,6 +231,7 @@ BAD_JSON = {
     "shape": (lambda d: d["arrays"].update(goal=[1.0, 2.0]), "checksum"),
     "type": (lambda d: d["arrays"].update(successor="x"), "garbled"),
     "header": (lambda d: d.pop("gain"), "header entry 'gain'"),
+    "null": (lambda d: d["arrays"]["cell_A"][0].__setitem__(0, None), "'cell_A' is garbled"),
 }
 
 

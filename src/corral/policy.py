@@ -847,29 +847,17 @@ def _read(path: Path, fmt: str) -> tuple[dict[str, Any], dict[str, Any]]:
     return header, data
 
 
-def _none_to_inf(v: Any) -> Any:
-    if v is None:
-        return math.inf
-    if isinstance(v, list):
-        return [_none_to_inf(x) for x in v]
-    return v
-
-
 def _as_array(name: str, value: Any, dtype: str, path: Path) -> NDArray:
     try:
-        if dtype == "f8" and isinstance(value, list):
-            # JSON null stands for +inf (cost_to_go outside the goal's component)
-            a = np.asarray(_none_to_inf(value))
-            if a.dtype.kind not in "fiu" and a.size:
-                raise TypeError("not numbers")
-            a = a.astype(float)
-        else:
-            a = np.asarray(value)
-            if dtype == "i8" and a.dtype.kind not in "iu" and a.size:
-                raise TypeError("not integers")
-            if dtype == "f8" and a.dtype.kind not in "fiu" and a.size:
-                raise TypeError("not numbers")
-            a = a.astype(dtype)
+        if name == "cost_to_go" and isinstance(value, list):
+            # JSON null stands for +inf (outside the goal's component), here only
+            value = [math.inf if v is None else v for v in value]
+        a = np.asarray(value)
+        if dtype == "i8" and a.dtype.kind not in "iu" and a.size:
+            raise TypeError("not integers")
+        if dtype == "f8" and a.dtype.kind not in "fiu" and a.size:
+            raise TypeError("not numbers")
+        a = a.astype(dtype)
     except (TypeError, ValueError) as exc:
         raise PolicyError(f"{path}: array {name!r} is garbled ({exc})") from None
     return a
