@@ -249,3 +249,29 @@ def test_vertex_order_does_not_depend_on_the_interior_point(seed):
     V2 = vertices(A, b, c + 0.5 * r * rng.uniform(-1, 1, 4) / 2)
     assert V1.shape == V2.shape and len(V1) >= 16
     np.testing.assert_allclose(V1, V2, atol=1e-9)
+
+
+def test_cobstacle_rows_cached_is_the_uncached_value_read_only():
+    from corral.cspace.rows import cobstacle_rows_cached, dedupe_rows
+
+    ab = _abstraction(0.5, 3.0, 0.5, 3.0, 30)
+    sl = make_slices(ab)
+    B = np.array([[1.0, 1], [2, 1], [2, 2.5], [1, 2.5]])
+    for s in sl[:3]:
+        A0, b0 = cobstacle_rows(B, s, 0.1)
+        A1, b1 = cobstacle_rows_cached(B.copy(), s, 0.1)
+        A2, b2 = cobstacle_rows_cached(B.copy(), s, 0.1)
+        np.testing.assert_array_equal(A0, A1)
+        np.testing.assert_array_equal(b0, b1)
+        assert A1 is A2 and not A1.flags.writeable
+    # another obstacle or clearance: another value
+    assert not np.array_equal(cobstacle_rows_cached(B + 1, sl[0], 0.1)[1],
+                              cobstacle_rows_cached(B, sl[0], 0.1)[1])
+    assert not np.array_equal(cobstacle_rows_cached(B, sl[0], 0.2)[1],
+                              cobstacle_rows_cached(B, sl[0], 0.1)[1])
+    # dedupe: duplicates merged to the tightest offset, first-occurrence order kept
+    A = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0]])
+    b = np.array([3.0, 2, 1, 5, 4])
+    Ad, bd = dedupe_rows(A, b)
+    np.testing.assert_array_equal(Ad, A[[0, 1, 3]])
+    np.testing.assert_array_equal(bd, [1.0, 2, 5])
