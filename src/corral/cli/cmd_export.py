@@ -1,9 +1,10 @@
 """``corral export SCENARIO --out policy.json|policy.npz``: write the portable feedback policy.
 
-Plans the scenario, builds the feedback fields (as ``corral run``) and writes them with the
-cells (H-representation), exit regions, successors, field parameters and the scenario hash
-(schema in docs/policy.md). The file is written atomically. Read it with
-``corral.load_policy(path)``; ``.velocity(state)`` gives the in-memory plan's answer.
+Plans the scenario (or reuses ``--cspace FILE`` from ``corral build``), builds the feedback
+fields (as ``corral run``) and writes them with the cells (H-representation), exit regions,
+successors, field parameters and the scenario hash (schema in docs/policy.md). The file is
+written atomically. Read it with ``corral.load_policy(path)``; ``.velocity(state)`` gives the
+in-memory plan's answer.
 Exit codes: 0 success, 2 bad input, 3 no path.
 """
 
@@ -14,9 +15,9 @@ import logging
 import sys
 
 from ..control import build_feedback, control_config
-from ..pipeline import plan_scenario
 from ..policy import SCHEMA_VERSION, export_policy, policy_format, policy_from_feedback
-from .common import load, progress_bar
+from .cmd_plan import add_build_options, plan_from_args
+from .common import load
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="file format (default: from the --out suffix)")
     p.add_argument("--speed", type=float, default=None,
                    help="speed limit, m/s (default: [control] speed)")
+    add_build_options(p)
     p.set_defaults(func=run)
 
 
@@ -37,11 +39,7 @@ def run(args: argparse.Namespace) -> int:
     policy_format(args.out, args.format)  # a wrong suffix fails before planning
     scen = load(args.scenario)
     cfg = control_config(scen, speed=args.speed)
-    update, close = progress_bar("C-space", enabled=not args.quiet)
-    try:
-        planned = plan_scenario(scen, progress=update)
-    finally:
-        close()
+    planned = plan_from_args(scen, args)
     if planned.plan is None:
         assert planned.error is not None
         raise planned.error
