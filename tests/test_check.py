@@ -187,7 +187,7 @@ def test_run_without_path_exits_3_and_writes_nothing(tmp_path, capsys):
 def test_run_no_blend_reports_the_jump(tmp_path):
     scen = _toml(small_dict(), tmp_path / "s.toml")
     out = tmp_path / "o"
-    assert main(["-q", "run", str(scen), "--out", str(out), "--no-blend"]) == 0
+    assert main(["-q", "run", str(scen), "--out", str(out), "--no-blend", "--no-figures"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["blend"] is False and s["max_velocity_jump"] > 0.1
     assert main(["check", str(scen), str(out)]) == 0
