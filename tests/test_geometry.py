@@ -275,3 +275,17 @@ def test_cobstacle_rows_cached_is_the_uncached_value_read_only():
     Ad, bd = dedupe_rows(A, b)
     np.testing.assert_array_equal(Ad, A[[0, 1, 3]])
     np.testing.assert_array_equal(bd, [1.0, 2, 5])
+
+
+def test_chebyshev_ball_falls_back_to_linprog(monkeypatch):
+    from corral.geometry import hpoly
+
+    A, b = _random_polytope(np.random.default_rng(5), 6)
+    c0, r0 = hpoly.chebyshev_ball(A, b)
+    monkeypatch.setattr(hpoly, "_highs_ball", lambda *a: (None, "failed"))
+    hpoly.lp_counts(reset=True)
+    c1, r1 = hpoly.chebyshev_ball(A, b)
+    assert hpoly.lp_counts()["linprog"] >= 1
+    assert r1 == pytest.approx(r0, abs=1e-8)
+    Ae, be = _random_polytope(np.random.default_rng(6), 6, empty=True)
+    assert hpoly.chebyshev_ball(Ae, be)[0] is None  # infeasible, through linprog too

@@ -18,7 +18,6 @@ from functools import cached_property
 import highspy
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from ..errors import GeometryError
@@ -209,7 +208,13 @@ def _highs_ball(Aub: FloatArray, b: FloatArray, Aeq: FloatArray | None, beq: Flo
 def _linprog_ball(Aub: FloatArray, b: FloatArray, Aeq: FloatArray | None,
                   beq: FloatArray | None,
                   radius_cap: float | None) -> tuple[FloatArray | None, str]:
-    """The same LP through ``scipy.optimize.linprog`` (the fallback of :func:`_highs_ball`)."""
+    """The same LP through ``scipy.optimize.linprog`` (the fallback of :func:`_highs_ball`).
+
+    Imported here, not at module level: ``scipy.optimize`` takes ~0.5 s to import and is
+    rarely needed.
+    """
+    from scipy.optimize import linprog
+
     n = Aub.shape[1]
     c = np.zeros(n)
     c[-1] = -1.0
