@@ -96,8 +96,12 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
     for k, (idx, p, cutting, s) in enumerate(pending):
         blocks.append((np.vstack([p.A, G]), np.concatenate([p.b, f])))
         owner.append(-1 - k)
-        # order: the row leaving most of C outside first gives the largest first piece
-        cutting = cutting[np.argsort(-s[:, cutting].max(axis=0), kind="stable")]
+        # order: the row leaving most of C outside first gives the largest first piece. The
+        # distances are compared in steps of tol.feas, so rows at the same distance (common:
+        # symmetric obstacles) stay in row order whatever the last bits of the vertices
+        # (which depend on the interior point Qhull was given)
+        far = np.round(s[:, cutting].max(axis=0) / tol.feas)
+        cutting = cutting[np.argsort(-far, kind="stable")]
         for i, j in enumerate(cutting):
             prev = cutting[:i]
             blocks.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
