@@ -242,11 +242,6 @@ def test_metric_cost_invariant_under_translation_and_scaling(fixed_base):
         assert math.isclose(other.plan.cost, factor * base.plan.cost, rel_tol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "metric edge costs use the cells' Chebyshev centres, an LP optimum that is not unique when "
-    "the largest inscribed ball can slide (equal radii, different centres): the centre the "
-    "solver picks in the rotated scene is not the rotated centre (15 of 104 cells here), so "
-    "the metric cost changes by ~40% under a 90° rotation"))
 def test_metric_cost_invariant_under_rotation(fixed_base):
     d = copy.deepcopy(FIXED)
     d["costs"] = {"kind": "metric"}

@@ -239,8 +239,8 @@ class Costs:
     rotation : float
         Per slice change (unit), or weight of the rotation (metric).
     kind : {"unit", "metric"}
-        ``"unit"``: the paper's counts; ``"metric"``: distance between consecutive exit
-        centres in (x, y, w, h), plus ``rotation * theta_scale * |Δθ|``.
+        ``"unit"``: the paper's counts; ``"metric"``: distance in (x, y, w, h) between the
+        vertex means of consecutive cells, plus ``rotation * theta_scale * |Δθ|``.
     theta_scale : float
         Length ℓ_θ (m per rad) that makes θ comparable to lengths.
     """

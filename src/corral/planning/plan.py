@@ -26,13 +26,21 @@ __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 FloatArray = NDArray[np.float64]
 
 
+def _vertex_mean(cell) -> FloatArray:
+    """The mean of a cell's vertices: unique, and it moves with the scene under translations,
+    rotations and scalings (a Chebyshev centre is an LP optimum that need not be unique, so
+    the solver's choice does not follow a rotated scene)."""
+    return cell.vertices.mean(axis=0)
+
+
 def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     """The cost of every edge under ``costs``.
 
     ``kind="unit"``: ``lateral`` per lateral edge, ``rotation`` per rotational edge (the
-    paper's). ``kind="metric"``: ``lateral`` × (|c_u − e| + |e − c_v|) in (x, y, w, h) with
-    c the cells' Chebyshev centres and e the exit centre, plus, for rotational edges,
-    ``rotation × theta_scale × Δθ``.
+    paper's). ``kind="metric"``: ``lateral`` × |c_u − c_v| in (x, y, w, h) with c the cells'
+    vertex means, plus, for rotational edges, ``rotation × theta_scale × Δθ``. Vertex means
+    (not Chebyshev or exit centres, LP optima that need not be unique) make the metric
+    costs follow a translated, rotated or scaled scene (tests/test_invariance.py).
     """
     out = np.empty(len(graph.edges))
     cells = graph.cspace.cells
@@ -41,8 +49,7 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
         if costs.kind == "unit":
             out[e.index] = costs.lateral if e.kind == "lateral" else costs.rotation
             continue
-        ex = e.region.center[[0, 1, 3, 4]]
-        d = np.linalg.norm(cells[e.u].center - ex) + np.linalg.norm(ex - cells[e.v].center)
+        d = np.linalg.norm(_vertex_mean(cells[e.u]) - _vertex_mean(cells[e.v]))
         out[e.index] = costs.lateral * d
         if e.kind == "rotational":
             out[e.index] += costs.rotation * costs.theta_scale * dth
