@@ -115,9 +115,11 @@ def test_obstacles_touching_and_crossing_the_boundary():
     assert all(Polygon(q).area > 0 for q in sc.workspace.convex_obstacles)
 
 
-def test_obstacle_outside_the_boundary_is_ignored():
-    p = plan_scenario(scenario_from_dict(scene([[[20, 20], [21, 20], [21, 21]]])))
+def test_obstacle_outside_the_boundary_is_ignored(caplog):
+    with caplog.at_level("WARNING", logger="corral.scenario"):
+        p = plan_scenario(scenario_from_dict(scene([[[20, 20], [21, 20], [21, 21]]])))
     assert p.scenario.workspace.convex_obstacles == ()
+    assert "workspace.obstacles[0]) lies outside the boundary" in caplog.text
     ref = plan_scenario(scenario_from_dict(scene()))
     assert p.cspace.cells_per_slice == ref.cspace.cells_per_slice
 

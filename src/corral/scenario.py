@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import tomllib
 from collections.abc import Mapping
@@ -28,6 +29,8 @@ from .geometry.hpoly import readonly
 from .geometry.polygon import clean_ring, convex_pieces, halfplanes, is_convex
 from .geometry.rect import blocked_region, clearance
 from .tolerance import DEFAULT_TOL, Tolerance
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "State",
@@ -132,7 +135,11 @@ class Workspace:
         hull = self.boundary_polygon.convex_hull
         tol = scene_tolerance(self.boundary)
         pieces: list[FloatArray] = []
-        for poly in self.obstacle_polygons:
+        inside = self.boundary_polygon
+        for i, poly in enumerate(self.obstacle_polygons):
+            if poly.intersection(inside).area <= tol.feas * poly.length:
+                log.warning("obstacle %d (workspace.obstacles[%d]) lies outside the boundary "
+                            "(or only touches it) and is ignored", i + 1, i)
             clipped = poly.intersection(hull)
             if clipped.is_empty:
                 continue
