@@ -279,6 +279,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=float, default=None,
                     help="OMPL state validity checking resolution, a fraction of the space's "
                          "extent (default: OMPL's, 0.01)")
+    ap.add_argument("--per-seed", action="store_true", help="also print every OMPL seed")
     args = ap.parse_args(argv)
     try:
         import ompl  # noqa: F401
@@ -289,7 +290,7 @@ def main(argv=None) -> int:
         return 0
     ou.setLogLevel(ou.LOG_WARN)
 
-    rows, settings = [], {}
+    rows, settings, per_seed = [], {}, []
     for name in args.scenes:
         sc = load_scene(name)
         checker = ExactChecker(sc)
@@ -298,6 +299,7 @@ def main(argv=None) -> int:
         om = Ompl(sc, checker, range_=args.range_, resolution=args.resolution)
         seeds = [om.solve(s, args.time_limit) for s in range(1, args.seeds + 1)]
         settings[name] = om.settings
+        per_seed += [(name, r) for r in seeds]
         solved = [r for r in seeds if r.solved]
         censored = [r.seconds if r.solved else max(r.seconds, args.time_limit) for r in seeds]
         med = statistics.median(censored)
@@ -339,6 +341,12 @@ def main(argv=None) -> int:
     for r in rows:
         print("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v)
                                 for v in r.values()) + " |")
+    if args.per_seed:
+        print("\n| scene | seed | seconds | solved | checks | waypoints | collide | touch |")
+        print("|---|---|---|---|---|---|---|---|")
+        for name, r in per_seed:
+            print(f"| {name} | {r.seed} | {r.seconds:.4g} | {r.solved} | {r.checks} | "
+                  f"{r.waypoints} | {r.violates} | {r.touches} |")
     print()
     for name, s in settings.items():
         print(f"OMPL {name}: RRTConnect range {s['range']:.3f}, validity-checking resolution "
