@@ -43,6 +43,20 @@ def small_dict(**overrides: Any) -> dict[str, Any]:
     return d
 
 
+def control_dict(**control: Any) -> dict[str, Any]:
+    """SMALL with a ``[control]`` table (empty: none)."""
+    return small_dict(control=control) if control else small_dict()
+
+
+@pytest.fixture(scope="session")
+def small_feedback(small_planned):
+    """``(scenario, planned, feedback plan)`` of SMALL with the default control settings."""
+    from corral.control import build_feedback, control_config
+
+    scen = small_planned.scenario
+    return scen, small_planned, build_feedback(small_planned.plan, control_config(scen))
+
+
 @pytest.fixture(scope="session")
 def small_planned():
     return plan_scenario(scenario_from_dict(small_dict()))

@@ -12,7 +12,7 @@ import pytest
 from corral import scenario_from_dict
 from corral.cli import main
 from corral.verify import CSV_HEADER, check_trajectory, verify_run
-from tests.test_control import small_dict
+from tests.conftest import small_dict
 
 
 def _toml(d, path: Path) -> Path:

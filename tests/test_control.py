@@ -15,33 +15,12 @@ from corral import ScenarioError, scenario_from_dict
 from corral.control import ControlConfig, build_feedback, control_config
 from corral.errors import ControlError, NoPathError
 from corral.pipeline import plan_scenario
-
-
-def small_dict(**control):
-    d = {
-        "name": "small",
-        "workspace": {
-            "boundary": [[0, 0], [16, 0], [16, 9], [0, 9]],
-            "obstacles": [[[5.5, 0], [5.8, 0], [5.8, 4.9], [5.5, 4.9]],
-                          [[10, 3], [11, 3], [11, 9], [10, 9]]],
-            "clearance": 0.05,
-        },
-        "abstraction": {"slice_deg": 20, "slice_offset_deg": -10, "width": [2.1, 5.9],
-                        "height": [2.1, 5.9], "w_plus_h": [4.2, 8.0]},
-        "start": {"x": 2.5, "y": 2.5, "theta_deg": 0, "width": 3.3, "height": 3.8},
-        "goal": {"x": 13, "y": 4, "theta_deg": 0, "width": 2.5, "height": 4},
-    }
-    if control:
-        d["control"] = control
-    return d
+from tests.conftest import control_dict
 
 
 @pytest.fixture(scope="module")
-def small():
-    scen = scenario_from_dict(small_dict())
-    planned = plan_scenario(scen)
-    fp = build_feedback(planned.plan, control_config(scen))
-    return scen, planned, fp
+def small(small_feedback):
+    return small_feedback
 
 
 def _dirichlet_points(V: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -152,7 +131,7 @@ def check_no_equilibrium(planned, fp, c: int, rng, n: int = 64) -> None:
 
 
 def test_config_defaults_and_overrides():
-    scen = scenario_from_dict(small_dict(speed=0.3, limit="axis", blend=False))
+    scen = scenario_from_dict(control_dict(speed=0.3, limit="axis", blend=False))
     cfg = control_config(scen)
     assert (cfg.speed, cfg.limit, cfg.blend) == (0.3, "axis", False)
     assert cfg.theta_scale == scen.costs.theta_scale
@@ -166,7 +145,7 @@ def test_config_defaults_and_overrides():
                                      ({"rho_fraction": 1.0}, "control.rho_fraction"),
                                      ({"sped": 1.0}, "control.sped")])
 def test_config_errors_name_the_key(bad, key):
-    scen = scenario_from_dict(small_dict(**bad))
+    scen = scenario_from_dict(control_dict(**bad))
     with pytest.raises(ScenarioError) as ei:
         control_config(scen)
     assert ei.value.key == key
@@ -237,7 +216,7 @@ def test_velocity_batch_matches_single_and_outside_is_nan(small):
 
 
 def test_axis_limit_bounds_every_component():
-    scen = scenario_from_dict(small_dict(limit="axis", speed=0.2))
+    scen = scenario_from_dict(control_dict(limit="axis", speed=0.2))
     planned = plan_scenario(scen)
     fp = build_feedback(planned.plan, control_config(scen))
     rng = np.random.default_rng(5)

@@ -14,15 +14,13 @@ from corral.control import build_feedback, control_config
 from corral.pipeline import plan_scenario
 from corral.sim import simulate
 from corral.verify import check_trajectory
-from tests.test_control import planned_or_none, scenes, small_dict
+from tests.conftest import small_dict
+from tests.test_control import planned_or_none, scenes
 
 
 @pytest.fixture(scope="module")
-def small():
-    scen = scenario_from_dict(small_dict())
-    planned = plan_scenario(scen)
-    fp = build_feedback(planned.plan, control_config(scen))
-    return scen, planned, fp
+def small(small_feedback):
+    return small_feedback
 
 
 @pytest.mark.parametrize("blend", [False, True])
