@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import MapError
+from .files import read_text
 from .grid import OccupancyGrid
 
 __all__ = ["FREE_TERRAIN", "read_movingai"]
@@ -54,12 +55,7 @@ def read_movingai(path: Path, *, resolution: float = 1.0, origin: ArrayLike = (0
         Unreadable file, wrong header, missing or ragged rows, empty map.
     """
     src = str(path)
-    try:
-        text = path.read_text(encoding="ascii", errors="strict")
-    except FileNotFoundError:
-        raise MapError("map file not found", key=key, source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"cannot read the map file: {exc}", key=key, source=src) from None
+    text = read_text(path, "map file", key=key, encoding="ascii")
     lines = text.splitlines()
     header: dict[str, str] = {}
     n = 0

@@ -27,6 +27,7 @@ from ..errors import MapError
 from ..geometry.hpoly import readonly
 from ..geometry.polygon import clean_ring
 from ..tolerance import DEFAULT_TOL, Tolerance
+from .files import read_text
 
 __all__ = ["read_polygon_file", "POLYGON_SUFFIXES"]
 
@@ -136,12 +137,7 @@ def read_polygon_file(path: Path, *, key: str | None = None,
     if suffix not in POLYGON_SUFFIXES:
         raise MapError(f"unknown polygon file type {suffix or '(none)'!r}; expected one of "
                        f"{', '.join(POLYGON_SUFFIXES)}", key=key, source=src)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MapError("polygon file not found", key=key, source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"cannot read the polygon file: {exc}", key=key, source=src) from None
+    text = read_text(path, "polygon file", key=key)
     if suffix == ".wkt":
         items = _wkt_geometries(text, src, key)
     else:

@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from ..errors import MapError
+from .files import read_text
 from .grid import OccupancyGrid
 
 __all__ = ["MODES", "read_ros_map", "classify_pixels"]
@@ -147,12 +148,7 @@ def read_ros_map(path: Path, *, key: str | None = None) -> OccupancyGrid:
         Unreadable YAML, missing or invalid keys, missing or unreadable image, empty image.
     """
     src = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MapError("map file not found", key=key, source=src) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapError(f"cannot read the map file: {exc}", key=key, source=src) from None
+    text = read_text(path, "map file", key=key)
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
