@@ -274,3 +274,15 @@ def test_check_warns_on_overlapping_discs_without_failing(run_dir, tmp_path, cap
     (bad / "summary.json").write_text(json.dumps(summary))
     assert main(["check", str(scen), str(bad)]) == 0
     assert "overlap" in capsys.readouterr().err
+
+
+def test_min_robot_distance_does_not_depend_on_row_order(run_dir):
+    from corral import load_scenario
+    from corral.verify import check_robots, read_run
+
+    scen, out = run_dir
+    rf = read_run(out)
+    _, ordered = check_robots(load_scenario(scen), rf.t, rf.states, rf.robots)
+    shuffled = rf.robots[np.random.default_rng(0).permutation(len(rf.robots))]
+    _, measured = check_robots(load_scenario(scen), rf.t, rf.states, shuffled)
+    assert measured["min_robot_distance"] == ordered["min_robot_distance"]

@@ -313,12 +313,11 @@ def _min_distance_per_time(rows: FloatArray) -> float:
     """Smallest centre-to-centre distance between two robots at one time over all times, m
     (``inf`` with fewer than two robots). A k-d tree per time: ``O(N log N)`` each."""
     best = math.inf
-    times, start = np.unique(rows[:, 0], return_index=True)
-    bounds = np.r_[start, len(rows)]
-    order = np.argsort(rows[:, 0], kind="stable")
-    R = rows[order]
-    for i in range(len(times)):
-        P = R[bounds[i]:bounds[i + 1], 2:4]
+    R = rows[np.argsort(rows[:, 0], kind="stable")]
+    _, start = np.unique(R[:, 0], return_index=True)  # first row of each time, in R
+    bounds = np.r_[start, len(R)]
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        P = R[lo:hi, 2:4]
         if len(P) >= 2:
             d, _ = cKDTree(P).query(P, k=2)
             best = min(best, float(d[:, 1].min()))
