@@ -27,7 +27,7 @@ import math
 import os
 import tempfile
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
@@ -42,7 +42,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .control.feedback import FeedbackPlan
 
 __all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "export_policy", "load_policy",
-           "policy_format", "policy_from_feedback", "scenario_hash"]
+           "policy_format", "policy_from_feedback", "scenario_hash", "speed_limited",
+           "field_at"]
 
 FORMAT = "corral-policy"
 #: Version of the file schema written by :func:`export_policy` (docs/policy.md). Bump it on
@@ -144,6 +145,50 @@ def outer_box(A: ArrayLike, b: ArrayLike, vertices: ArrayLike, center: ArrayLike
     hi = c + (1.0 + t) * (V.max(axis=0) - c) + feas
     return np.vstack([lo, hi])
 
+
+
+# -------------------------------------------------------------------- the field law
+# One formula (METHOD.md 6) for every caller: the in-memory plan, a loaded policy, the
+# simulation's integrator. ``speed_limited`` for arrays of states, ``field_at`` for one state
+# in plain floats (NumPy calls on 5-vectors cost more than the arithmetic).
+
+def speed_limited(U: FloatArray, speed: float, limit: str) -> FloatArray:
+    """Rows of ``U`` (n, 5), scaled m/s, scaled down to ``speed`` where they exceed it
+    (``limit``: ``"norm"``, the Euclidean norm, or ``"axis"``, the largest component)."""
+    if limit == "norm":
+        n = np.sqrt(np.einsum("ij,ij->i", U, U))
+    else:
+        n = np.max(np.abs(U), axis=1)
+    lam = np.where(n > speed, speed / np.where(n > 0, n, 1.0), 1.0)
+    return U * lam[:, None]
+
+
+def field_at(kind: int, e: Sequence[float], a: Sequence[float], rho: float, eps: float,
+             z: Sequence[float], *, gain: float, speed: float, limit: str) -> list[float]:
+    """The applied field ``u`` (scaled m/s) of one cell at one scaled local point ``z``.
+
+    ``kind`` is ``KIND_EXIT`` (``V = (e − z) + ε σ(|t|/ρ) a``, ``t`` the part of ``z − e``
+    across the exit normal ``a``) or ``KIND_GOAL`` (``V = e − z``); ``u = λ gain V`` with the
+    speed limit λ of :func:`speed_limited`.
+    """
+    D = [z[i] - e[i] for i in range(5)]
+    if kind == KIND_EXIT:
+        da = D[0] * a[0] + D[1] * a[1] + D[2] * a[2] + D[3] * a[3] + D[4] * a[4]
+        t = [D[i] - da * a[i] for i in range(5)]
+        r = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3]
+                      + t[4] * t[4]) / rho
+        es = eps * (math.cos(math.pi * r) if r < 1.0 else -1.0)
+        U = [gain * (-D[i] + es * a[i]) for i in range(5)]
+    else:
+        U = [gain * -D[i] for i in range(5)]
+    if limit == "norm":
+        n = math.sqrt(U[0] * U[0] + U[1] * U[1] + U[2] * U[2] + U[3] * U[3] + U[4] * U[4])
+    else:
+        n = max(abs(u) for u in U)
+    if n > speed:
+        lam = speed / n
+        U = [u * lam for u in U]
+    return U
 
 @dataclass(frozen=True, eq=False)
 class _Grid:
@@ -499,15 +544,6 @@ class Policy:
         return best
 
     # ---------------------------------------------------------------- fields
-    def _limit(self, U: FloatArray) -> FloatArray:
-        """Speed-limit gained fields ``U = k V`` (n, 5), scaled m/s (a positive multiple)."""
-        if self.limit == "norm":
-            n = np.sqrt(np.einsum("ij,ij->i", U, U))
-        else:
-            n = np.max(np.abs(U), axis=1)
-        lam = np.where(n > self.speed, self.speed / np.where(n > 0, n, 1.0), 1.0)
-        return U * lam[:, None]
-
     def cell_velocity(self, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of the field of ``cell`` (one int, or one per state)
         at physical states, whether or not the states lie in it."""
@@ -531,7 +567,7 @@ class Policy:
             s = np.sqrt(np.einsum("ij,ij->i", t, t)) / self.rho[cx]
             sig = np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
             V[ex] = -De + (self.eps[cx] * sig)[:, None] * a
-        U = self._limit(self.gain * V)
+        U = speed_limited(self.gain * V, self.speed, self.limit)
         U[:, THETA] /= self.theta_scale
         return U
 
@@ -567,23 +603,8 @@ class Policy:
         x, y, th, w, h = s.tolist()
         L = self.theta_scale
         zt = L * (mid + ((th - mid + math.pi) % TWO_PI) - math.pi)
-        D = (x - e[0], y - e[1], zt - e[2], w - e[3], h - e[4])
-        if kind == KIND_EXIT:
-            da = D[0] * a[0] + D[1] * a[1] + D[2] * a[2] + D[3] * a[3] + D[4] * a[4]
-            t = [D[i] - da * a[i] for i in range(5)]
-            r = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3]
-                          + t[4] * t[4]) / rho
-            es = eps * (math.cos(math.pi * r) if r < 1.0 else -1.0)
-            U = [self.gain * (-D[i] + es * a[i]) for i in range(5)]
-        else:
-            U = [self.gain * -D[i] for i in range(5)]
-        if self.limit == "norm":
-            n = math.sqrt(U[0] * U[0] + U[1] * U[1] + U[2] * U[2] + U[3] * U[3] + U[4] * U[4])
-        else:
-            n = max(abs(u) for u in U)
-        if n > self.speed:
-            lam = self.speed / n
-            U = [u * lam for u in U]
+        U = field_at(kind, e, a, rho, eps, (x, y, zt, w, h), gain=self.gain, speed=self.speed,
+                     limit=self.limit)
         U[THETA] /= L
         return np.array(U)
 

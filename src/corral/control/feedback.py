@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import ControlError, GeometryError
 from ..geometry.hpoly import readonly
 from ..planning.plan import Plan
-from ..policy import Policy, policy_from_feedback
+from ..policy import Policy, policy_from_feedback, speed_limited
 from ..tolerance import Tolerance
 from .config import ControlConfig
 
@@ -190,13 +190,7 @@ class FeedbackPlan:
     def limit(self, V: FloatArray) -> FloatArray:
         """Apply gain and speed limit to unit-gain fields ``V`` (n, 5), scaled m/s."""
         cfg = self.config
-        U = cfg.gain * V
-        if cfg.limit == "norm":
-            n = np.sqrt(np.einsum("ij,ij->i", U, U))
-        else:
-            n = np.max(np.abs(U), axis=1)
-        lam = np.where(n > cfg.speed, cfg.speed / np.where(n > 0, n, 1.0), 1.0)
-        return U * lam[:, None]
+        return speed_limited(cfg.gain * V, cfg.speed, cfg.limit)
 
     def field_z(self, cell: int, Z: ArrayLike) -> FloatArray:
         """Applied velocity (scaled, m/s) of ``cell``'s field at scaled local points (n, 5)."""

@@ -29,6 +29,7 @@ from scipy.optimize import brentq
 from ..control.blend import Blend, blend_window, entry_row
 from ..control.feedback import THETA, TWO_PI, CellField, FeedbackPlan
 from ..errors import ControlError
+from ..policy import KIND_EXIT, KIND_GOAL, field_at
 
 __all__ = ["Transition", "Run", "simulate"]
 
@@ -124,28 +125,21 @@ class Run:
 
 
 class _Fields:
-    """Fast single-point evaluation of a cell's applied field (scaled m/s)."""
+    """Single-point evaluation of a cell's applied field (scaled m/s): the policy's
+    :func:`~corral.policy.field_at` on plain-float copies of the field's parameters."""
 
     def __init__(self, fp: FeedbackPlan):
         cfg = fp.config
-        self.gain = cfg.gain
-        self.speed = cfg.speed
-        self.norm = cfg.limit == "norm"
+        self.opts = {"gain": cfg.gain, "speed": cfg.speed, "limit": cfg.limit}
+        self._params: dict[int, tuple] = {}
 
     def u(self, f: CellField, z: FloatArray) -> FloatArray:
-        if f.kind == "goal":
-            V = f.e - z
-        else:
-            D = z - f.e
-            t = D - float(D @ f.a) * f.a
-            s = math.sqrt(float(t @ t)) / f.rho
-            sig = math.cos(math.pi * s) if s < 1.0 else -1.0
-            V = f.eps * sig * f.a - D
-        U = self.gain * V
-        n = math.sqrt(float(U @ U)) if self.norm else float(np.max(np.abs(U)))
-        if n > self.speed:
-            U = U * (self.speed / n)
-        return U
+        p = self._params.get(f.cell)
+        if p is None:
+            kind = KIND_GOAL if f.kind == "goal" else KIND_EXIT
+            p = self._params[f.cell] = (kind, tuple(f.e.tolist()), tuple(f.a.tolist()),
+                                        f.rho, f.eps)
+        return np.array(field_at(*p, z.tolist(), **self.opts))
 
 
 def _rk4(F, t: float, z: FloatArray, h: float) -> FloatArray:
