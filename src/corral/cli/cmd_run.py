@@ -168,8 +168,7 @@ def run(args: argparse.Namespace) -> int:
             from ..robots import robots_summary, write_robots_csv
 
             write_robots_csv(tmp / "robots.csv", grun)
-            summary.update(robots_summary(grun))
-            summary["controller"] = grun.controller
+            summary.update(robots_summary(grun))  # with the controller's name
         write_json(tmp / "summary.json", summary)
         if grun is not None and not args.no_figures:
             write_run_figures(scen, r, grun, tmp, args)
@@ -184,10 +183,10 @@ def run(args: argparse.Namespace) -> int:
           f"in {r.duration:.2f} s through {len(r.cells_visited)} cells; min clearance "
           f"{report.min_clearance:.4f} m; max |Δu| at transitions {r.max_velocity_jump:.3g} m/s"
           f"{robots}; wrote {out}/", file=sys.stderr)
-    if grun is not None and not grun.robots_inside:
-        raise VerificationError(f"robots leave the rectangle by up to {grun.max_robot_escape:.3g}"
-                                " m (see robots.csv)", [])
     if not report.ok:
         raise VerificationError(f"{len(report.violations)} violation(s); first: "
                                 f"{report.violations[0]}", list(report.violations))
+    if grun is not None and not grun.robots_inside:
+        raise VerificationError(f"robots leave the rectangle by up to {grun.max_robot_escape:.3g}"
+                                " m (see robots.csv)", [])
     return 0 if r.reached_goal else 1
