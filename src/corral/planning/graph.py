@@ -245,11 +245,16 @@ def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArr
     return out
 
 
-def _lateral_edges(cs: CSpace, k: int, ids: list[int]) -> list[tuple[int, int, ExitRegion]]:
+def _lateral_edges(cs: CSpace, k: int, ids: list[int], *,
+                   only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
+    """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
+    least one cell in that set (the pairs among the others are known already: a lazy build)."""
     tol = cs.tol
     cells = cs.cells
     sl = cs.slices[k]
     cand = sorted(_lateral_candidates(cs, ids))
+    if only_with is not None:
+        cand = [c for c in cand if c[0] in only_with or c[1] in only_with]
     if not cand:
         return []
     C4 = np.array(cand, dtype=np.intp)
