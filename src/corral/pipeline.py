@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,10 +15,13 @@ from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
+from .planning.lazy import LazyStats, lazy_graph
 from .planning.store import load_graph
 from .scenario import Scenario
 
 __all__ = ["Planned", "plan_scenario", "plan_summary"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,7 +30,8 @@ class Planned:
     ``error`` holds the :class:`NoPathError` with its certificate).
 
     ``cspace_file`` is the stored C-space the graph was loaded from (``None``: built here);
-    ``seconds`` is the wall time of :func:`plan_scenario` (build or load, and Dijkstra)."""
+    ``seconds`` is the wall time of :func:`plan_scenario` (build or load, and Dijkstra);
+    ``lazy`` what a lazy build did (``None``: not asked for)."""
 
     scenario: Scenario
     cspace: CSpace
@@ -35,12 +40,13 @@ class Planned:
     error: NoPathError | None
     seconds: float
     cspace_file: str | None = None
+    lazy: LazyStats | None = None
 
 
 def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                   cspace: CSpace | None = None, graph: CellGraph | None = None,
                   cspace_file: str | Path | None = None, workers: int | str = "auto",
-                  executor: Executor | None = None) -> Planned:
+                  executor: Executor | None = None, lazy: bool = False) -> Planned:
     """Build (or reuse) the C-space and the graph, and plan; never raises NoPathError.
 
     Parameters
@@ -57,6 +63,13 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
         against the scenario (hash, format version) and used as ``graph``.
     workers, executor
         How the C-space is built when it is: see :func:`corral.cspace.build_cspace`.
+    lazy : bool
+        Build only the (slice, district) tasks a first route needs
+        (:func:`corral.planning.lazy.lazy_graph`): exact cells and edges, a valid route, but
+        not the cheapest one for sure, and a feedback plan over the built cells only
+        (``cspace.complete`` is False). When the lazy search finds no route, everything is
+        built, so a "no path" answer carries the whole graph's certificate. Ignored when a
+        C-space, graph or file is given.
 
     Raises
     ------
@@ -72,6 +85,12 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     if given is not None and given.cspace_hash and given.cspace_hash != scenario.cspace_hash:
         raise ScenarioError("the given C-space was built for another workspace or abstraction "
                             "(cspace_hash differs)", source=scenario.source)
+    stats = None
+    if graph is None and cspace is None and lazy:
+        graph, stats = lazy_graph(scenario)
+        if graph is None:
+            log.info("lazy build found no route (%d of %d tasks built): building the whole "
+                     "C-space", stats.tasks_built, stats.tasks_total)
     if graph is None:
         cs = cspace if cspace is not None else build_cspace(
             scenario, progress=progress, workers=workers, executor=executor)
@@ -81,7 +100,8 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
         err = None
     except NoPathError as exc:
         plan, err = None, exc
-    return Planned(scenario, graph.cspace, graph, plan, err, time.perf_counter() - t0, source)
+    return Planned(scenario, graph.cspace, graph, plan, err, time.perf_counter() - t0, source,
+                   stats)
 
 
 def plan_summary(p: Planned) -> dict[str, Any]:
@@ -102,7 +122,11 @@ def plan_summary(p: Planned) -> dict[str, Any]:
         "cspace_hash": cs.cspace_hash,
         "cspace_file": p.cspace_file,
         "plan_seconds": p.seconds,
+        "complete": cs.complete,
     }
+    if p.lazy is not None:
+        out["lazy"] = {"tasks_built": p.lazy.tasks_built, "tasks_total": p.lazy.tasks_total,
+                       "joined": p.lazy.joined, "seconds": p.lazy.seconds}
     if p.plan is None:
         cert = p.error.certificate if p.error is not None else None
         out.update({"cost": None, "path": [], "message": str(p.error)})

@@ -38,6 +38,10 @@ def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None
         p.add_argument("--cspace", default=None, metavar="FILE",
                        help="use the C-space and graph stored by `corral build` (same workspace "
                             "and abstraction; start, goal and costs may differ): Dijkstra only")
+        p.add_argument("--lazy", action="store_true",
+                       help="build only the slices and districts a first route needs (fast; "
+                            "exact, but the route need not be the cheapest and the feedback "
+                            "plan covers the built cells only); ignored with --cspace")
 
 
 def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
@@ -47,7 +51,7 @@ def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
     update, close = progress_bar("C-space", enabled=not args.quiet and cspace_file is None)
     try:
         return plan_scenario(scenario, progress=update, cspace_file=cspace_file,
-                             executor=executor)
+                             executor=executor, lazy=getattr(args, "lazy", False))
     finally:
         close()
 
@@ -141,9 +145,13 @@ def run(args: argparse.Namespace) -> int:
         if "explanation" in summary:
             print(summary["explanation"]["text"])
         raise planned.error
+    lazy = summary.get("lazy")
     print(f"plan: {summary['cells']} cells, {summary['edges']} edges, route of "
           f"{len(summary['path'])} cells, cost {summary['cost']:g}, "
           + (f"built in {summary['build_seconds']:.2f} s" if planned.cspace_file is None
              else f"C-space and graph from {planned.cspace_file}")
+          + (f" (lazy: {lazy['tasks_built']} of {lazy['tasks_total']} slice-district tasks; "
+             "the route need not be the cheapest)" if lazy and not summary["complete"]
+             else "")
           + f", planned in {planned.seconds:.3f} s; wrote {args.out}")
     return 0

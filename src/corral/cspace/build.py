@@ -23,7 +23,8 @@ from .parallel import Executor, make_executor
 from .rows import cobstacle_rows_cached, district_rows, shape_rows4, workspace_rows
 from .slices import Slice, make_slices
 
-__all__ = ["Cell", "CSpace", "build_cspace", "box_reach", "scenario_districts"]
+__all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
+           "cspace_from_tasks", "scenario_districts", "task_pieces"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -97,6 +98,9 @@ class CSpace:
     tol : Tolerance
     build_seconds : float
     cspace_hash : str
+    complete : bool
+        False for a lazy build (:func:`corral.planning.lazy.lazy_graph`): only the
+        (slice, district) tasks a first route needed were built.
     """
 
     slices: tuple[Slice, ...]
@@ -109,6 +113,7 @@ class CSpace:
     build_seconds: float = 0.0
     cspace_hash: str = ""
     stats: dict = field(default_factory=dict)
+    complete: bool = True
 
     @cached_property
     def cells_per_slice(self) -> tuple[int, ...]:
@@ -215,12 +220,84 @@ def _slice_task(
     return decompose(base, cos, tol=tol)
 
 
+@dataclass(frozen=True, eq=False)
+class BuildInputs:
+    """What every (slice, district) task of a build needs: the scenario's slices, districts,
+    convex obstacle pieces and, per district, the obstacles within the rectangle's reach.
+
+    ``reach`` (m) is the largest half-diagonal of an over-approximating box plus the clearance.
+    """
+
+    slices: tuple[Slice, ...]
+    districts: tuple[FloatArray, ...]
+    obstacles: tuple[FloatArray, ...]
+    relevant: tuple[NDArray[np.intp], ...]
+    hull: tuple[FloatArray, FloatArray]
+    abstraction: Abstraction
+    clearance: float
+    reach: float
+    tol: Tolerance
+
+    @property
+    def shared(self) -> tuple:
+        """The argument every :func:`_cell_task` call shares (sent once to each worker)."""
+        return (self.slices, self.districts, self.relevant, self.obstacles, self.hull,
+                self.abstraction, self.clearance, self.tol)
+
+    @property
+    def tasks(self) -> list[tuple[int, int]]:
+        """Every task ``(slice k, district index di)``, in build order."""
+        return [(sl.index, di) for sl in self.slices for di in range(len(self.districts))]
+
+
+def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildInputs:
+    """Slices, districts and relevant obstacles of ``scenario`` (cheap: no LP)."""
+    tol = tol or scenario.tol
+    ws = scenario.workspace
+    ab = scenario.abstraction
+    slices = make_slices(ab, tol=tol)
+    reach = box_reach(ab, slices) + ws.clearance
+    obstacles = ws.convex_obstacles
+    districts = scenario_districts(scenario, slices, tol=tol)
+    tree = STRtree([Polygon(o) for o in obstacles])
+    relevant = tuple(relevant_obstacles(Polygon(d), tree, reach) for d in districts)
+    return BuildInputs(slices=tuple(slices), districts=tuple(districts),
+                       obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
+                       abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
+
+
+def task_pieces(inputs: BuildInputs, k: int, di: int) -> list[Piece]:
+    """The cells (as pieces, in piece order) of slice k in district index di."""
+    return _cell_task(inputs.shared, (k, di))
+
+
 def _cell_task(shared: tuple, item: tuple[int, int]) -> list[Piece]:
     """One (slice k, district index di) task for :mod:`corral.cspace.parallel` executors."""
     slices, districts, relevant, obstacles, hull, ab, clearance, tol = shared
     k, di = item
     return _slice_task(slices[k], di + 1, districts[di], relevant[di], obstacles, hull, ab,
                        clearance, tol)
+
+
+def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
+                      results: Sequence[tuple[tuple[int, int], Sequence[Piece]]], *,
+                      seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
+    """The :class:`CSpace` of the tasks' pieces, cells numbered in the order given.
+
+    ``complete=False`` marks a C-space holding only some tasks (a lazy build): its cells are
+    exact, but places outside the built tasks have no cells although they may be free.
+    """
+    cells: list[Cell] = []
+    for (k, di), pieces in results:
+        for p in pieces:
+            cells.append(Cell(index=len(cells), slice=k, district=di + 1,
+                              A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
+                              center=readonly(p.center), radius=p.radius))
+    base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
+    return CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
+                  cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
+                  tol=inputs.tol, build_seconds=seconds, cspace_hash=scenario.cspace_hash,
+                  stats=base | (stats or {}), complete=complete)
 
 
 def build_cspace(
@@ -253,34 +330,18 @@ def build_cspace(
         The same cells in the same order whatever the executor.
     """
     t0 = time.perf_counter()
-    tol = tol or scenario.tol
-    ws = scenario.workspace
-    ab = scenario.abstraction
-    slices = make_slices(ab, tol=tol)
-    reach = box_reach(ab, slices) + ws.clearance
-    obstacles = ws.convex_obstacles
-    districts = scenario_districts(scenario, slices, tol=tol)
-    tree = STRtree([Polygon(o) for o in obstacles])
-    relevant = [relevant_obstacles(Polygon(d), tree, reach) for d in districts]
+    inputs = build_inputs(scenario, tol=tol)
     executor = executor if executor is not None else make_executor(workers)
     log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces (%s)",
-             len(slices), len(districts), len(obstacles), executor.description)
-    items = [(sl.index, di) for sl in slices for di in range(len(districts))]
-    shared = (slices, districts, relevant, obstacles, ws.hull_rows, ab, ws.clearance, tol)
-    results = executor.map(_cell_task, shared, items, progress)
-    cells: list[Cell] = []
-    for (k, di), pieces in zip(items, results, strict=True):
-        for p in pieces:
-            cells.append(Cell(index=len(cells), slice=k, district=di + 1,
-                              A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
-                              center=readonly(p.center), radius=p.radius))
-    if not cells:
+             len(inputs.slices), len(inputs.districts), len(inputs.obstacles),
+             executor.description)
+    items = inputs.tasks
+    results = executor.map(_cell_task, inputs.shared, items, progress)
+    if not any(results):
         raise GeometryError("the C-space has no cells: no rectangle allowed by the shape rows "
                             "fits anywhere in the workspace")
     dt = time.perf_counter() - t0
-    log.info("C-space: %d cells in %.2f s", len(cells), dt)
-    return CSpace(slices=slices, districts=districts, obstacles=obstacles, cells=tuple(cells),
-                  clearance=ws.clearance, abstraction=ab, tol=tol, build_seconds=dt,
-                  cspace_hash=scenario.cspace_hash,
-                  stats={"reach": reach, "relevant_per_district": [len(r) for r in relevant],
-                         "executor": executor.description})
+    cs = cspace_from_tasks(scenario, inputs, list(zip(items, results, strict=True)), seconds=dt,
+                           stats={"executor": executor.description})
+    log.info("C-space: %d cells in %.2f s", len(cs.cells), dt)
+    return cs

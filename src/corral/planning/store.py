@@ -105,9 +105,18 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     -------
     Path
         ``path`` as given (no ``.npz`` is appended).
+
+    Raises
+    ------
+    ValueError
+        For the graph of a lazy build (``cspace.complete`` false): a stored C-space is reused
+        for any start and goal, so it must hold every cell.
     """
     path = Path(path)
     cs = graph.cspace
+    if not cs.complete:
+        raise ValueError("this C-space is a lazy build's (only the tasks of one route were "
+                         "built); store a complete build (`corral build`, lazy=False)")
     arrays = _arrays(graph)
     meta = {
         "format": FORMAT, "version": FORMAT_VERSION, "corral_version": __version__,

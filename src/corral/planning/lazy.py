@@ -1,0 +1,343 @@
+"""A lazy, goal-directed build: only the (slice, district) tasks a first route needs.
+
+The full build decomposes every (slice k, district m) prism and joins all the cells; its cost
+is the whole map's, whatever the start and goal. The first plan of one query needs less: a
+chain of cells from the start to the goal. :func:`lazy_graph` builds tasks one at a time, in
+the order of a cheap estimate of how far a route through them would be, and stops as soon as
+a start cell and a goal cell are joined.
+
+What stays exact. A task's cells are the full build's (the same function makes them, in the
+same piece order) and an edge between two built cells is the full graph's edge (adjacency and
+exit region depend on the two cells only). So the returned graph is the full graph restricted
+to the built tasks, the route is a route of the full graph, and the feedback plan over the
+built cells keeps every guarantee of METHOD.md sections 5-6 for the states it covers. What is
+not kept: optimality (a cheaper route may cross tasks never built) and a cost-to-go for cells
+outside the built tasks (the C-space is marked ``complete=False`` and cannot be stored).
+
+Search. Tasks form a graph: (k, m)-(k, m') for districts that share a border, (k, m)-(k±1, m)
+(θ wraps). Its weights are the distance between district centroids (m) and the distance a
+corner of the largest box moves over one slice (``reach × Δ``, m). Each task gets
+``f = d(start tasks, task) + d(task, goal tasks)`` on that graph (two Dijkstra runs over
+q × districts nodes, cheap). The start and goal tasks are built first; then the unbuilt
+neighbour with the least ``f`` of any built task holding a cell of the start's or the goal's
+component (ties: lower slice, then district). When nothing is left to build the two
+components are closed in the full graph too: no route exists (the caller then builds all, for
+the certificate and the explanation).
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from shapely.geometry import Point, Polygon
+from shapely.strtree import STRtree
+
+from ..cspace.build import BuildInputs, Cell, build_inputs, cspace_from_tasks, task_pieces
+from ..cspace.decompose import Piece
+from ..cspace.slices import Slice
+from ..geometry.hpoly import readonly
+from ..scenario import Scenario, State
+from ..tolerance import Tolerance
+from .graph import CellGraph, Edge, ExitRegion, _lateral_edges, _rotational_edges
+
+__all__ = ["LazyStats", "lazy_graph", "task_graph"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+Task = tuple[int, int]  # (slice k, district index di)
+
+
+@dataclass
+class _Partial:
+    """The cells built so far, as the graph functions read a C-space (``cells``, ``tol``,
+    ``slices``); cells are numbered in build order."""
+
+    slices: tuple[Slice, ...]
+    tol: Tolerance
+    cells: list[Cell] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class LazyStats:
+    """What a lazy build did: tasks built of all, in order, and the wall time (s)."""
+
+    tasks_built: int
+    tasks_total: int
+    order: tuple[Task, ...]
+    seconds: float
+    joined: bool
+
+
+def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
+    """For each district, the districts whose polygons touch it (within ``tol.feas``): a
+    superset of the pairs that can hold laterally adjacent cells (those share a segment)."""
+    polys = [Polygon(d) for d in inputs.districts]
+    tree = STRtree(polys)
+    out: list[list[int]] = [[] for _ in polys]
+    for i, p in enumerate(polys):
+        for j in tree.query(p, predicate="dwithin", distance=inputs.tol.feas):
+            if int(j) != i:
+                out[i].append(int(j))
+    return [sorted(x) for x in out]
+
+
+def task_graph(inputs: BuildInputs) -> tuple[list[list[int]], coo_matrix]:
+    """District adjacency and the weighted task graph (nodes ``k * n_districts + di``).
+
+    Weights (m): centroid distance between touching districts of one slice; ``reach × Δ``
+    between the same district in neighbouring slices.
+    """
+    nd, q = len(inputs.districts), len(inputs.slices)
+    adj = _district_adjacency(inputs)
+    cen = shapely.centroid(np.array([Polygon(d) for d in inputs.districts], dtype=object))
+    C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
+    rows, cols, w = [], [], []
+    for k in range(q):
+        for di in range(nd):
+            u = k * nd + di
+            for dj in adj[di]:
+                rows.append(u)
+                cols.append(k * nd + dj)
+                w.append(max(float(np.hypot(*(C[di] - C[dj]))), inputs.tol.feas))
+            for k2 in {(k + 1) % q, (k - 1) % q} - {k}:
+                rows.append(u)
+                cols.append(k2 * nd + di)
+                sl = inputs.slices[k]
+                w.append(max(inputs.reach * (sl.hi - sl.lo), inputs.tol.feas))
+    M = coo_matrix((np.asarray(w, float), (np.asarray(rows, np.intp), np.asarray(cols, np.intp))),
+                   shape=(q * nd, q * nd))
+    return adj, M
+
+
+def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
+    """Tasks whose cells may hold ``state``: the slices containing θ, the districts within
+    ``10 tol.feas`` of (x, y) (generous: a task too many only costs time)."""
+    z = state.as_array()
+    ks = [sl.index for sl in inputs.slices if bool(sl.contains_angle(float(z[2]), tol=inputs.tol))]
+    p = Point(float(z[0]), float(z[1]))
+    ds = [di for di, d in enumerate(inputs.districts)
+          if Polygon(d).distance(p) <= 10 * inputs.tol.feas]
+    return [(k, di) for k in ks for di in ds]
+
+
+def _holds(cell: Cell, sl: Slice, z5: FloatArray, tol: Tolerance) -> bool:
+    return bool(sl.contains_angle(float(z5[2]), tol=tol)) and bool(
+        cell.contains(z5[[0, 1, 3, 4]], tol=tol)[0])
+
+
+class _UnionFind:
+    """Connected components of the built cells, grown edge by edge (a hand-written union-find:
+    SciPy's connected_components would redo the whole graph after every task)."""
+
+    def __init__(self) -> None:
+        self.parent: list[int] = []
+
+    def add(self, n: int) -> None:
+        self.parent.extend(range(len(self.parent), len(self.parent) + n))
+
+    def find(self, a: int) -> int:
+        p = self.parent
+        while p[a] != a:
+            p[a] = p[p[a]]
+            a = p[a]
+        return a
+
+    def union(self, a: int, b: int) -> None:
+        ra, rb = self.find(a), self.find(b)
+        if ra != rb:
+            self.parent[max(ra, rb)] = min(ra, rb)
+
+
+def _flip(region: ExitRegion) -> ExitRegion:
+    """The same lateral region seen from the other cell (normal and offset negated)."""
+    return ExitRegion(region.kind, region.A, region.b, readonly(-region.normal), -region.offset,
+                      region.theta, region.center, region.radius)
+
+
+def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
+               inputs: BuildInputs | None = None) -> tuple[CellGraph | None, LazyStats]:
+    """Build only the tasks a first route from the scenario's start to its goal needs.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    tol : Tolerance, optional
+        Defaults to ``scenario.tol``.
+    inputs : BuildInputs, optional
+        :func:`corral.cspace.build.build_inputs` of the scenario, when already made.
+
+    Returns
+    -------
+    graph : CellGraph or None
+        The full cell graph restricted to the built tasks (cells numbered in (slice,
+        district, piece) order, as a full build numbers them; ``graph.cspace.complete`` is
+        False), in which a start cell and a goal cell are joined, or the whole graph when the
+        search had to build every task (``complete`` True, joined or not); ``None`` when the
+        search closed without joining them before that (no route exists), when the start or
+        the goal lies in no cell, or with fewer than 3 slices (the neighbouring slices of a
+        task are then not two distinct ones; build everything).
+    stats : LazyStats
+    """
+    t0 = time.perf_counter()
+    inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
+    tol = inputs.tol
+    q, nd = len(inputs.slices), len(inputs.districts)
+    start_tasks = _state_tasks(inputs, scenario.start)
+    goal_tasks = _state_tasks(inputs, scenario.goal)
+    if q < 3 or not start_tasks or not goal_tasks:
+        return None, LazyStats(0, q * nd, (), time.perf_counter() - t0, False)
+    adj, M = task_graph(inputs)
+    d_start = dijkstra(M, indices=[k * nd + d for k, d in start_tasks], min_only=True)
+    d_goal = dijkstra(M, indices=[k * nd + d for k, d in goal_tasks], min_only=True)
+    f = d_start + d_goal
+
+    part = _Partial(inputs.slices, tol)
+    uf = _UnionFind()
+    built: dict[Task, list[int]] = {}
+    order: list[Task] = []
+    raw: list[tuple[int, int, ExitRegion]] = []
+    z_start, z_goal = scenario.start.as_array(), scenario.goal.as_array()
+    start_cells: list[int] = []
+    goal_cells: list[int] = []
+    # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close the
+    # nearest cell of the start's (goal's) component in a built neighbour comes to the goal
+    # (start), then by f, then (k, di)
+    heap: list[tuple[int, float, float, int, int]] = []
+    queued: dict[Task, float] = {}
+    for t in dict.fromkeys(start_tasks + goal_tasks):
+        heapq.heappush(heap, (0, 0.0, 0.0, *t))
+        queued[t] = -np.inf
+    xy: list[FloatArray] = []  # vertex mean (x, y) of every built cell
+    turn = inputs.reach * (inputs.slices[0].hi - inputs.slices[0].lo)  # m per slice step
+    ks_start = [k for k, _ in start_tasks]
+    ks_goal = [k for k, _ in goal_tasks]
+    joined = False
+    while heap:
+        _, _, _, k, di = heapq.heappop(heap)
+        if (k, di) in built:
+            continue
+        new = _build_task(part, inputs, k, di)
+        uf.add(len(new))
+        xy += [part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
+        built[(k, di)] = new
+        order.append((k, di))
+        sl = inputs.slices[k]
+        start_cells += [i for i in new if _holds(part.cells[i], sl, z_start, tol)]
+        goal_cells += [i for i in new if _holds(part.cells[i], sl, z_goal, tol)]
+        for a, b, reg in _new_edges(part, built, adj, q, k, di, new):
+            raw.append((a, b, reg))
+            uf.union(a, b)
+        roots_s = {uf.find(c) for c in start_cells}
+        roots_g = {uf.find(c) for c in goal_cells}
+        if roots_s & roots_g:
+            joined = True
+            break
+        if not start_cells and all(t in built for t in start_tasks):
+            break  # the start lies in no cell
+        if not goal_cells and all(t in built for t in goal_tasks):
+            break
+        for t, ids in built.items():
+            h = np.inf
+            for i in ids:
+                r = uf.find(i)
+                if r in roots_s:
+                    h = min(h, float(np.hypot(*(xy[i] - z_goal[:2])))
+                            + turn * _slice_steps(t[0], ks_goal, q))
+                if r in roots_g:
+                    h = min(h, float(np.hypot(*(xy[i] - z_start[:2])))
+                            + turn * _slice_steps(t[0], ks_start, q))
+            if not np.isfinite(h):
+                continue
+            tk, td = t
+            for nb in [(tk, dj) for dj in adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]:
+                if nb not in built and h < queued.get(nb, np.inf):
+                    queued[nb] = h
+                    heapq.heappush(heap, (1, h, float(f[nb[0] * nd + nb[1]]), *nb))
+    seconds = time.perf_counter() - t0
+    stats = LazyStats(len(built), q * nd, tuple(order), seconds, joined)
+    log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(built), q * nd,
+             len(part.cells), "joined" if joined else "not joined", seconds)
+    complete = len(built) == q * nd
+    if not joined and not complete:
+        return None, stats
+    return _assemble(scenario, inputs, part, built, raw, stats, complete), stats
+
+
+def _slice_steps(k: int, targets: list[int], q: int) -> int:
+    """Fewest slice steps from slice k to any of ``targets`` (θ wraps)."""
+    return min(min((k - t) % q, (t - k) % q) for t in targets)
+
+
+def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[int]:
+    """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
+    ids = []
+    for p in task_pieces(inputs, k, di):
+        i = len(part.cells)
+        part.cells.append(Cell(index=i, slice=k, district=di + 1, A=readonly(p.A),
+                               b=readonly(p.b), vertices=readonly(p.V),
+                               center=readonly(p.center), radius=p.radius))
+        ids.append(i)
+    return ids
+
+
+def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
+               k: int, di: int, new: list[int]) -> list[tuple[int, int, ExitRegion]]:
+    """Edges between the new cells of task (k, di) and every built cell (and among
+    themselves), as the full graph has them."""
+    if not new:
+        return []
+    out = []
+    ids = list(new)
+    for dj in adj[di]:
+        ids += built.get((k, dj), [])
+    out += _lateral_edges(part, k, sorted(ids), only_with=set(new))
+    up, down = (k + 1) % q, (k - 1) % q
+    if built.get((up, di)):
+        out += _rotational_edges(part, k, new, built[(up, di)])
+    if built.get((down, di)):
+        out += _rotational_edges(part, down, built[(down, di)], new)
+    return out
+
+
+def _assemble(scenario: Scenario, inputs: BuildInputs, part: _Partial,
+              built: dict[Task, list[int]], raw: list[tuple[int, int, ExitRegion]],
+              stats: LazyStats, complete: bool) -> CellGraph:
+    """Renumber the built cells in (slice, district, piece) order and make the graph."""
+    tasks = sorted(built)
+    remap = np.empty(len(part.cells), np.intp)
+    n = 0
+    for t in tasks:
+        for i in built[t]:
+            remap[i] = n
+            n += 1
+    results = [(t, [part.cells[i] for i in built[t]]) for t in tasks]
+    cs = cspace_from_tasks(
+        scenario, inputs, [(t, [_as_piece(c) for c in cells]) for t, cells in results],
+        seconds=stats.seconds, complete=complete,
+        stats={"executor": "lazy", "tasks_built": stats.tasks_built,
+               "tasks_total": stats.tasks_total})
+    edges = []
+    for a, b, reg in raw:
+        u, v = int(remap[a]), int(remap[b])
+        if u > v:
+            u, v = v, u
+            if reg.kind == "lateral":
+                reg = _flip(reg)
+        edges.append((u, v, reg))
+    edges.sort(key=lambda e: (e[0], e[1]))
+    graph = CellGraph(cspace=cs, edges=tuple(Edge(i, u, v, reg.kind, reg)
+                                             for i, (u, v, reg) in enumerate(edges)),
+                      build_seconds=0.0)
+    return graph
+
+
+def _as_piece(cell: Cell) -> Piece:
+    return Piece(A=cell.A, b=cell.b, V=cell.vertices, center=cell.center, radius=cell.radius)

@@ -1,0 +1,168 @@
+"""The lazy, goal-directed build (corral.planning.lazy): the full graph restricted to the built
+tasks, a valid route, a safe simulated run, and the same "no path" answer as a full build."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from corral import load_scenario, scenario_from_dict
+from corral.cli import main
+from corral.control import build_feedback, control_config
+from corral.cspace import build_cspace
+from corral.pipeline import plan_scenario
+from corral.planning import build_graph, plan_route
+from corral.planning.lazy import lazy_graph
+from corral.planning.store import save_graph
+from corral.sim import simulate
+from corral.verify import check_trajectory
+
+from .conftest import EXAMPLES, small_dict
+
+
+def _random_scene(seed: int) -> dict:
+    """A 14 x 9 m room with 6 random boxes; start and goal in opposite corners."""
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    for _ in range(6):
+        x, y = rng.uniform([3.5, 0.5], [10.5, 8.0])
+        w, h = rng.uniform(0.3, 1.6, size=2)
+        obstacles.append([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+    return small_dict(
+        workspace={"boundary": [[0, 0], [14, 0], [14, 9], [0, 9]], "obstacles": obstacles,
+                   "max_obstacles_per_district": 2},
+        abstraction={"width": [1.0, 3.0], "height": [1.0, 3.0], "w_plus_h": [2.0, 4.0]},
+        start={"x": 1.6, "y": 1.6, "theta_deg": 0, "width": 1.5, "height": 1.5},
+        goal={"x": 12.4, "y": 7.4, "theta_deg": 0, "width": 1.5, "height": 1.5})
+
+
+SCENES = {
+    "paper": lambda: load_scenario(EXAMPLES / "paper.toml"),
+    "doorway": lambda: load_scenario(EXAMPLES / "doorway.toml"),
+    "small": lambda: scenario_from_dict(small_dict()),
+    **{f"random{s}": (lambda s=s: scenario_from_dict(_random_scene(s))) for s in (1, 2, 3)},
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SCENES))
+def both(request):
+    """(scenario, lazy graph, full graph) of one scene."""
+    sc = SCENES[request.param]()
+    lazy, stats = lazy_graph(sc)
+    assert lazy is not None and stats.joined, request.param
+    return sc, lazy, build_graph(build_cspace(sc, workers=1))
+
+
+def _cell_map(lazy, full) -> dict[int, int]:
+    """Lazy cell index -> full cell index: same (slice, district) and rank inside it."""
+    def keyed(cs):
+        seen: dict[tuple[int, int], int] = {}
+        out = {}
+        for c in cs.cells:
+            t = (c.slice, c.district)
+            out[(*t, seen.get(t, 0))] = c.index
+            seen[t] = seen.get(t, 0) + 1
+        return out
+
+    lk, fk = keyed(lazy.cspace), keyed(full.cspace)
+    return {i: fk[key] for key, i in lk.items()}
+
+
+def test_cells_are_the_full_builds_cells_of_the_built_tasks(both):
+    _, lazy, full = both
+    assert not lazy.cspace.complete and full.cspace.complete
+    m = _cell_map(lazy, full)
+    tasks = {(c.slice, c.district) for c in lazy.cspace.cells}
+    # every cell of a built task is there, and only those
+    assert sorted(m.values()) == [c.index for c in full.cspace.cells
+                                  if (c.slice, c.district) in tasks]
+    for i, j in m.items():
+        a, b = lazy.cspace.cells[i], full.cspace.cells[j]
+        assert np.array_equal(a.A, b.A) and np.array_equal(a.b, b.b)
+        assert np.array_equal(a.vertices, b.vertices)
+    # numbered in (slice, district, piece) order, like a full build
+    keys = [(c.slice, c.district) for c in lazy.cspace.cells]
+    assert keys == sorted(keys)
+
+
+def test_edges_are_the_full_graphs_edges_among_built_cells(both):
+    _, lazy, full = both
+    tol = full.cspace.tol
+    m = _cell_map(lazy, full)
+    built = set(m.values())
+    want = {(e.u, e.v, e.kind) for e in full.edges if e.u in built and e.v in built}
+    got = {(min(m[e.u], m[e.v]), max(m[e.u], m[e.v]), e.kind) for e in lazy.edges}
+    assert got == want
+    for e in lazy.edges:
+        f = full.edge(m[e.u], m[e.v])
+        r, s = e.region, f.region
+        assert r.radius == pytest.approx(s.radius, rel=1e-7, abs=tol.feas)
+        assert r.theta == s.theta
+        # the same region: each centre lies in the other's region
+        assert s.contains(r.center, tol=tol) and r.contains(s.center, tol=tol)
+        if e.kind == "lateral":
+            # the normal points out of the edge's u cell, as in a full build
+            u = lazy.cspace.cells[e.u]
+            assert np.min(np.abs(u.A - r.normal).max(axis=1)) <= 1e-7
+
+
+def test_route_is_valid_and_its_run_is_safe(both):
+    sc, lazy, full = both
+    plan = plan_route(lazy, sc.start, sc.goal, sc.costs)
+    plan.check()
+    m = _cell_map(lazy, full)
+    for a, b in zip(plan.route[:-1], plan.route[1:], strict=True):
+        assert full.has_edge(m[a], m[b])
+    fp = build_feedback(plan, control_config(sc))
+    run = simulate(fp, sc.start.as_array(), cell=plan.start_cell)
+    assert run.reached_goal
+    rep = check_trajectory(sc, run.t, run.states)
+    assert rep.ok, rep.violations[:3]
+
+
+def test_builds_fewer_tasks_than_the_whole_map():
+    sc = SCENES["paper"]()
+    _, stats = lazy_graph(sc)
+    assert stats.joined and stats.tasks_built < stats.tasks_total / 4
+    assert len(stats.order) == len(set(stats.order)) == stats.tasks_built
+
+
+def test_no_path_gives_the_full_builds_certificate():
+    sc = load_scenario(EXAMPLES / "blocked.toml")
+    lazy = plan_scenario(sc, lazy=True, workers=1)
+    full = plan_scenario(sc, workers=1)
+    assert lazy.plan is None and full.plan is None
+    a, b = lazy.error.certificate, full.error.certificate
+    assert (len(a.start_component), len(a.goal_component)) == (
+        len(b.start_component), len(b.goal_component))
+    assert lazy.cspace.complete and len(lazy.cspace.cells) == len(full.cspace.cells)
+
+
+def test_uncovered_goal_falls_back_to_the_full_build():
+    # a goal θ between slices that its shape cannot take (the paper's 20° slices exclude it)
+    d = small_dict(goal={"x": 13.0, "y": 4.0, "theta_deg": 10, "width": 2.1, "height": 5.9})
+    sc = scenario_from_dict(d)
+    graph, stats = lazy_graph(sc)
+    p = plan_scenario(sc, lazy=True, workers=1)
+    if graph is None:
+        assert not stats.joined and p.cspace.complete
+    assert (p.plan is None) == (plan_scenario(sc, workers=1).plan is None)
+
+
+def test_a_lazy_cspace_cannot_be_stored(tmp_path):
+    graph, _ = lazy_graph(SCENES["doorway"]())
+    with pytest.raises(ValueError, match="lazy"):
+        save_graph(tmp_path / "c.npz", graph)
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_plan_lazy(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["-q", "plan", str(EXAMPLES / "doorway.toml"), "--lazy", "--out", str(out),
+                 "--no-figures", "--coverage-samples", "0"]) == 0
+    d = json.loads((out / "plan.json").read_text())
+    assert d["status"] == "ok" and d["complete"] is False
+    assert d["lazy"]["joined"] and d["lazy"]["tasks_built"] < d["lazy"]["tasks_total"]
+    assert "lazy" in capsys.readouterr().out
