@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..cspace.build import CSpace
+from ..cspace.parallel import Executor, make_executor
 from ..geometry.hpoly import chebyshev_balls, readonly
 
 __all__ = ["ExitRegion", "Edge", "CellGraph", "build_graph"]
@@ -144,24 +145,56 @@ def _tight_tol(cs: CSpace, P) -> float:
     return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
 
 
+@dataclass(frozen=True)
+class _Stack:
+    """Rows and vertices of some cells stacked into flat arrays (one slice's worth).
+
+    ``A[off[t]:off[t] + nrows[t]]`` are the rows of cell ``ids[t]``, likewise ``b``, and
+    ``V[voff[t]:voff[t] + nverts[t]]`` its vertices. Gathering from these flat arrays with
+    integer indices replaces per-cell and per-pair Python loops (the values are copied, never
+    recomputed, so every result is bit-identical to a loop over the cells).
+    """
+
+    A: FloatArray
+    b: FloatArray
+    V: FloatArray
+    off: NDArray[np.intp]
+    nrows: NDArray[np.intp]
+    voff: NDArray[np.intp]
+    nverts: NDArray[np.intp]
+
+
+def _stack(cs: CSpace, ids: list[int]) -> _Stack:
+    cells = [cs.cells[i] for i in ids]
+    nrows = np.array([len(c.b) for c in cells], np.intp)
+    nverts = np.array([len(c.vertices) for c in cells], np.intp)
+    return _Stack(np.concatenate([c.A for c in cells]), np.concatenate([c.b for c in cells]),
+                  np.concatenate([c.vertices for c in cells]),
+                  np.cumsum(nrows) - nrows, nrows, np.cumsum(nverts) - nverts, nverts)
+
+
+def _padded_from(st: _Stack) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`_padded` of the stacked cells."""
+    r, v = int(st.nrows.max()), int(st.nverts.max())
+    ri = st.off[:, None] + np.minimum(np.arange(r)[None, :], st.nrows[:, None] - 1)
+    vi = st.voff[:, None] + np.minimum(np.arange(v)[None, :], st.nverts[:, None] - 1)
+    return st.A[ri], st.b[ri], st.V[vi]
+
+
 def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Rows and vertices of cells ``ids`` as padded arrays, (n, r, 4), (n, r), (n, v, 4).
 
     Padding repeats a cell's first row and first vertex, which changes no minimum over
     vertices and no "some row" test.
     """
-    cells = cs.cells
-    r = max(len(cells[i].b) for i in ids)
-    v = max(len(cells[i].vertices) for i in ids)
-    A = np.empty((len(ids), r, 4))
-    b = np.empty((len(ids), r))
-    V = np.empty((len(ids), v, 4))
-    for t, i in enumerate(ids):
-        c = cells[i]
-        A[t] = c.A[np.minimum(np.arange(r), len(c.b) - 1)]
-        b[t] = c.b[np.minimum(np.arange(r), len(c.b) - 1)]
-        V[t] = c.vertices[np.minimum(np.arange(v), len(c.vertices) - 1)]
-    return A, b, V
+    return _padded_from(_stack(cs, ids))
+
+
+def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.intp]:
+    """``concatenate([arange(s, s + n) for s, n in zip(starts, lengths)])``, without a loop."""
+    total = int(lengths.sum())
+    first = np.cumsum(lengths) - lengths
+    return np.repeat(starts - first, lengths) + np.arange(total)
 
 
 def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: FloatArray,
@@ -176,21 +209,33 @@ def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: Flo
     per = max(1, budget // max(1, A.shape[1] * verts.shape[1]))
     for lo in range(0, len(pi), per):
         i, j = pi[lo:lo + per], pj[lo:lo + per]
-        S = np.einsum("pvd,prd->pvr", verts[j], A[i]) - b[i][:, None, :]
-        out[lo:lo + per] = np.any(S.min(axis=1) >= -eps, axis=1)
+        # min over vertices of a.v, then - b: subtracting b is monotone in floating point, so
+        # this is the same number as the minimum of a.v - b (one pass less over the products)
+        S = np.einsum("pvd,prd->pvr", verts[j], A[i]).min(axis=1) - b[i]
+        out[lo:lo + per] = np.any(S >= -eps, axis=1)
     return out
 
 
-def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int, int]]:
-    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
-    (same hyperplane, opposite normals), first matching rows ``(ra, rb)`` of each pair."""
-    cells = cs.cells
+def _separated_both(rows_i, rows_j, pi: NDArray[np.intp], pj: NDArray[np.intp],
+                    eps: float) -> NDArray[np.bool_]:
+    """``_pairs_separated`` both ways (rows of i against vertices of j, and vice versa); the
+    second test only for the pairs the first leaves open."""
+    sep = _pairs_separated(rows_i, rows_j[2], pi, pj, eps)
+    open_ = ~sep
+    sep[open_] = _pairs_separated(rows_j, rows_i[2], pj[open_], pi[open_], eps)
+    return sep
+
+
+def _lateral_candidate_array(cs: CSpace, ids: list[int],
+                             st: _Stack | None = None) -> NDArray[np.intp]:
+    """:func:`_lateral_candidates` as an (n, 4) array ``(a, b, ra, rb)`` sorted by (a, b)."""
     if not ids:
-        return []
+        return np.zeros((0, 4), np.intp)
+    st = _stack(cs, ids) if st is None else st
     L = cs.tol.length
-    F = np.vstack([np.column_stack([cells[i].A, cells[i].b / L]) for i in ids])
-    own = np.concatenate([np.full(len(cells[i].b), i) for i in ids])
-    row = np.concatenate([np.arange(len(cells[i].b)) for i in ids])
+    F = np.column_stack([st.A, st.b / L])
+    own = np.repeat(np.asarray(ids, np.intp), st.nrows)
+    row = np.arange(len(st.b)) - np.repeat(st.off, st.nrows)
     # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than 1e-7 (a kd-tree
     # query for all rows at once)
     D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), 1e-7, output_type="ndarray")
@@ -198,14 +243,21 @@ def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int,
     keep = own[p] < own[q]
     p, q = p[keep], q[keep]
     if len(p) == 0:
-        return []
+        return np.zeros((0, 4), np.intp)
     order = np.lexsort((q, p))
     p, q = p[order], q[order]
     pairs = np.column_stack([own[p], own[q]])
+    # np.unique sorts the pairs and gives the first occurrence of each: the first matching
+    # rows in (p, q) order, the pairs sorted by (a, b)
     _, first = np.unique(pairs, axis=0, return_index=True)
-    first = np.sort(first)
-    return [(int(own[p[t]]), int(own[q[t]]), int(row[p[t]]), int(row[q[t]]))
-            for t in first]
+    return np.column_stack([own[p[first]], own[q[first]], row[p[first]], row[q[first]]])
+
+
+def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int, int]]:
+    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
+    (same hyperplane, opposite normals), first matching rows ``(ra, rb)`` of each pair,
+    sorted by ``(a, b)``."""
+    return [tuple(int(x) for x in r) for r in _lateral_candidate_array(cs, ids)]
 
 
 def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
@@ -237,30 +289,84 @@ def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArr
         # padding copies of row 0), rows (nearly) parallel to the hyperplane
         skip = ((r_idx[None, :] == r_b) | ((r_idx[None, :] >= nrows[j][:, None]) & (r_b == 0))
                 | (pn <= 1e-6))
-        S = (np.einsum("mvd,mrd->mvr", V[i], A[j]) - b[j][:, None, :]) / np.maximum(pn, 1e-6)[
-            :, None, :]
-        S = np.where(skip[:, None, :], -np.inf, S)
-        S = np.where(on[:, :, None], S, np.inf)
-        out[lo:lo + per] = np.any(S.min(axis=1) >= -eps, axis=1)
+        # the minimum over the on-hyperplane vertices of a.v first, then (. - b) / pn: both
+        # maps are monotone in floating point (pn > 0), so this is the same number as the
+        # minimum of (a.v - b) / pn, with two passes less over the (m, v, r) products
+        E = np.einsum("mvd,mrd->mvr", V[i], A[j])
+        E[~on] = np.inf
+        S = (E.min(axis=1) - b[j]) / np.maximum(pn, 1e-6)
+        S[skip] = -np.inf
+        # no vertex on the hyperplane: True (every row's minimum is +inf)
+        out[lo:lo + per] = np.any(S >= -eps, axis=1) | ~on.any(axis=1)
     return out
 
 
-def _lateral_edges(cs: CSpace, k: int, ids: list[int], *,
-                   only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
-    """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
-    least one cell in that set (the pairs among the others are known already: a lazy build)."""
+@dataclass(frozen=True)
+class _Found:
+    """The edges one task found, as flat arrays (cheap to send between processes).
+
+    Edge t joins ``u[t] < v[t]`` (lateral: ``u`` is the cell ``normal[t]`` points out of);
+    its region's rows are ``A[roff[t]:roff[t] + rlen[t]]`` (and ``b``).
+    """
+
+    kind: Literal["lateral", "rotational"]
+    u: NDArray[np.intp]
+    v: NDArray[np.intp]
+    A: FloatArray
+    b: FloatArray
+    rlen: NDArray[np.intp]
+    normal: FloatArray | None
+    offset: FloatArray | None
+    theta: tuple[float, float]
+    center: FloatArray
+    radius: FloatArray
+
+    def regions(self) -> list[tuple[int, int, ExitRegion]]:
+        """``(u, v, ExitRegion)`` per edge; the regions' arrays are read-only views of this
+        task's read-only arrays (the values are those of the per-edge arrays of a loop)."""
+        if len(self.u) == 0:
+            return []
+        A, b, center = readonly(self.A), readonly(self.b), readonly(self.center)
+        cut = np.cumsum(self.rlen)[:-1]
+        As, bs = np.split(A, cut), np.split(b, cut)
+        u, v, rad = self.u.tolist(), self.v.tolist(), self.radius.tolist()
+        if self.kind == "lateral":
+            normal = readonly(self.normal)
+            off = self.offset.tolist()
+            return [(u[t], v[t], ExitRegion("lateral", As[t], bs[t], normal[t], off[t],
+                                            self.theta, center[t], rad[t]))
+                    for t in range(len(u))]
+        return [(u[t], v[t], ExitRegion("rotational", As[t], bs[t], None, 0.0, self.theta,
+                                        center[t], rad[t]))
+                for t in range(len(u))]
+
+
+def _empty_found(kind, theta) -> _Found:
+    z = np.zeros(0, np.intp)
+    return _Found(kind, z, z, np.zeros((0, 4)), np.zeros(0), z, None, None, theta,
+                  np.zeros((0, 5)), np.zeros(0))
+
+
+def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
+                   only_with: set[int] | None = None) -> _Found:
+    """:func:`_lateral_edges` as a :class:`_Found`."""
     tol = cs.tol
     cells = cs.cells
     sl = cs.slices[k]
-    cand = sorted(_lateral_candidates(cs, ids))
-    if only_with is not None:
-        cand = [c for c in cand if c[0] in only_with or c[1] in only_with]
-    if not cand:
-        return []
-    C4 = np.array(cand, dtype=np.intp)
-    pos = {c: t for t, c in enumerate(ids)}
-    ia = np.array([pos[a] for a in C4[:, 0]], np.intp)
-    ib = np.array([pos[b] for b in C4[:, 1]], np.intp)
+    theta = (sl.lo, sl.hi)
+    if not ids:
+        return _empty_found("lateral", theta)
+    st = _stack(cs, ids)
+    C4 = _lateral_candidate_array(cs, ids, st)
+    if only_with is not None and len(C4):
+        w = np.fromiter(only_with, np.intp, len(only_with))
+        C4 = C4[np.isin(C4[:, 0], w) | np.isin(C4[:, 1], w)]
+    if not len(C4):
+        return _empty_found("lateral", theta)
+    ids_arr = np.asarray(ids, np.intp)
+    order = np.argsort(ids_arr, kind="stable")
+    ia = order[np.searchsorted(ids_arr, C4[:, 0], sorter=order)]
+    ib = order[np.searchsorted(ids_arr, C4[:, 1], sorter=order)]
     ra, rb = C4[:, 2], C4[:, 3]
     lo = np.array([cells[i].bbox[0] for i in ids])
     hi = np.array([cells[i].bbox[1] for i in ids])
@@ -268,38 +374,56 @@ def _lateral_edges(cs: CSpace, k: int, ids: list[int], *,
              | np.any(hi[ib] < lo[ia] - tol.feas, axis=1))
     # vertex test before any LP: the facet's vertices of P against Q's other rows and vice
     # versa; a separating row leaves a lower-dimensional intersection
-    P = _padded(cs, ids)
-    nrows = np.array([len(cells[i].b) for i in ids], np.intp)
+    P = _padded_from(st)
     tight = np.array([_tight_tol(cs, cells[i]) for i in ids])
     t = np.flatnonzero(keep)
-    sep = (_facets_separated(P, nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas)
-           | _facets_separated(P, nrows, tight, ib[t], ia[t], rb[t], ra[t], tol.feas))
-    todo = []
-    for a, b, r_a, r_b in C4[t[~sep]]:
-        Pc, Qc = cells[a], cells[b]
-        A = np.vstack([np.delete(Pc.A, r_a, axis=0), np.delete(Qc.A, r_b, axis=0)])
-        bb = np.concatenate([np.delete(Pc.b, r_a), np.delete(Qc.b, r_b)])
-        todo.append((int(a), int(b), A, bb, Pc.A[r_a], float(Pc.b[r_a])))
-    if not todo:
-        return []
-    C, R = chebyshev_balls([(A, bb, n[None, :], [off]) for _, _, A, bb, n, off in todo])
-    out = []
-    for (a, b, A, bb, n, off), c, r in zip(todo, C, R, strict=True):
-        if not r > tol.min_radius:
-            continue
-        center = np.array([c[0], c[1], sl.mid, c[2], c[3]])
-        out.append((a, b, ExitRegion("lateral", readonly(A), readonly(bb), readonly(n),
-                                     off, (sl.lo, sl.hi), readonly(center), float(r))))
-    return out
+    sep = _facets_separated(P, st.nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas)
+    open_ = ~sep
+    sep[open_] = _facets_separated(P, st.nrows, tight, ib[t[open_]], ia[t[open_]],
+                                   rb[t[open_]], ra[t[open_]], tol.feas)
+    t = t[~sep]
+    if not len(t):
+        return _empty_found("lateral", theta)
+    ia, ib, ra, rb = ia[t], ib[t], ra[t], rb[t]
+    # rows of P but r_a, then rows of Q but r_b, for every pair at once (one gather)
+    na, nb = st.nrows[ia], st.nrows[ib]
+    m = len(t)
+    pos = _ragged(np.zeros(m, np.intp), na + nb)
+    na_r = np.repeat(na, na + nb)
+    src = np.where(pos < na_r, np.repeat(st.off[ia], na + nb) + pos,
+                   np.repeat(st.off[ib], na + nb) + pos - na_r)
+    src = src[(pos != np.repeat(ra, na + nb)) & (pos != na_r + np.repeat(rb, na + nb))]
+    A, bb = st.A[src], st.b[src]
+    rlen = na + nb - 2
+    N = st.A[st.off[ia] + ra]
+    off = st.b[st.off[ia] + ra]
+    cut = np.cumsum(rlen)[:-1]
+    As, bs = np.split(A, cut), np.split(bb, cut)
+    C, R = chebyshev_balls([(As[s], bs[s], N[s][None, :], [float(off[s])]) for s in range(m)])
+    ok = R > tol.min_radius
+    if not ok.all():
+        rows_ok = np.repeat(ok, rlen)
+        A, bb = A[rows_ok], bb[rows_ok]
+    C, R = C[ok], R[ok]
+    center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), sl.mid), C[:, 2], C[:, 3]])
+    return _Found("lateral", ids_arr[ia[ok]], ids_arr[ib[ok]], A, bb, rlen[ok], N[ok],
+                  off[ok], theta, center, R)
 
 
-def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
-                      ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
+def _lateral_edges(cs: CSpace, k: int, ids: list[int], *,
+                   only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
+    """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
+    least one cell in that set (the pairs among the others are known already: a lazy build)."""
+    return _lateral_found(cs, k, ids, only_with=only_with).regions()
+
+
+def _rotational_found(cs: CSpace, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
+    """:func:`_rotational_edges` as a :class:`_Found`."""
     tol = cs.tol
     cells = cs.cells
-    if not ids_k or not ids_n:
-        return []
     theta = cs.slices[k].hi
+    if not ids_k or not ids_n:
+        return _empty_found("rotational", (theta, theta))
     lo_k = np.array([cells[i].bbox[0] for i in ids_k])
     hi_k = np.array([cells[i].bbox[1] for i in ids_k])
     lo_n = np.array([cells[i].bbox[0] for i in ids_n])
@@ -309,36 +433,66 @@ def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
     # vertex test before any LP, for all candidate pairs at once: a row of one cell with all
     # the other's vertices beyond it
     pi, pj = np.nonzero(overlap)
-    if len(pi):
-        Pk, Pn = _padded(cs, ids_k), _padded(cs, ids_n)
-        sep = (_pairs_separated(Pk, Pn[2], pi, pj, tol.feas)
-               | _pairs_separated(Pn, Pk[2], pj, pi, tol.feas))
-        pi, pj = pi[~sep], pj[~sep]
-    todo = []
-    for i, j in zip(pi, pj, strict=True):
-        P, Q = cells[ids_k[i]], cells[ids_n[j]]
-        todo.append((P, Q, np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b])))
-    if not todo:
-        return []
-    C, R = chebyshev_balls([(A, b) for _, _, A, b in todo])
-    out = []
-    for (P, Q, A, b), c, r in zip(todo, C, R, strict=True):
-        if not r > tol.min_radius:
-            continue
-        center = np.array([c[0], c[1], theta, c[2], c[3]])
-        region = ExitRegion("rotational", readonly(A), readonly(b), None, 0.0, (theta, theta),
-                            readonly(center), float(r))
-        a, bq = P.index, Q.index
-        out.append((min(a, bq), max(a, bq), region))
-    return out
+    if not len(pi):
+        return _empty_found("rotational", (theta, theta))
+    sk, sn = _stack(cs, ids_k), _stack(cs, ids_n)
+    sep = _separated_both(_padded_from(sk), _padded_from(sn), pi, pj, tol.feas)
+    pi, pj = pi[~sep], pj[~sep]
+    if not len(pi):
+        return _empty_found("rotational", (theta, theta))
+    # rows of P then rows of Q, every pair at once: one gather from both slices' rows
+    AA, BB = np.concatenate([sk.A, sn.A]), np.concatenate([sk.b, sn.b])
+    nk, nn = sk.nrows[pi], sn.nrows[pj]
+    src = np.concatenate([sk.off[pi, None], sn.off[pj, None] + len(sk.b)], axis=1).ravel()
+    src = _ragged(src, np.column_stack([nk, nn]).ravel())
+    A, b = AA[src], BB[src]
+    rlen = nk + nn
+    cut = np.cumsum(rlen)[:-1]
+    As, bs = np.split(A, cut), np.split(b, cut)
+    C, R = chebyshev_balls(list(zip(As, bs, strict=True)))
+    ok = R > tol.min_radius
+    if not ok.all():
+        rows_ok = np.repeat(ok, rlen)
+        A, b = A[rows_ok], b[rows_ok]
+    C, R = C[ok], R[ok]
+    center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), theta), C[:, 2], C[:, 3]])
+    ik = np.array([cells[i].index for i in ids_k], np.intp)[pi[ok]]
+    jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
+    return _Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), A, b, rlen[ok], None,
+                  None, (theta, theta), center, R)
 
 
-def build_graph(cspace: CSpace) -> CellGraph:
+def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
+                      ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
+    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1."""
+    return _rotational_found(cs, k, ids_k, ids_n).regions()
+
+
+def _slice_task(cs: CSpace, item: tuple) -> _Found:
+    """One task of :func:`build_graph`: ``("lateral", k, ids)`` or ``("rotational", k, ids_k,
+    ids_next)`` (module level: an executor pickles it by reference)."""
+    if item[0] == "lateral":
+        return _lateral_found(cs, item[1], item[2])
+    return _rotational_found(cs, item[1], item[2], item[3])
+
+
+def build_graph(cspace: CSpace, *, workers: int | str = 1,
+                executor: Executor | None = None) -> CellGraph:
     """All lateral and rotational edges of ``cspace``, in a stable order.
+
+    The work is one task per slice and kind (lateral edges of slice k, rotational edges from
+    slice k to k + 1), run by an executor of :mod:`corral.cspace.parallel`; every executor
+    gives the same edges with bit-identical regions in the same order.
 
     Parameters
     ----------
     cspace : CSpace
+    workers : int or "auto"
+        1 (default): serial; n > 1: a process pool of n; ``"auto"``: serial unless the first
+        tasks show that a pool pays (:class:`~corral.cspace.parallel.AutoExecutor`; a graph of
+        a few hundred cells stays serial). Ignored when ``executor`` is given.
+    executor : Executor, optional
+        Any executor of :mod:`corral.cspace.parallel` (e.g. a ``DaskExecutor``).
 
     Returns
     -------
@@ -346,16 +500,20 @@ def build_graph(cspace: CSpace) -> CellGraph:
         Edges sorted by ``(u, v)``.
     """
     t0 = time.perf_counter()
+    executor = executor if executor is not None else make_executor(workers)
     by_slice: list[list[int]] = [[] for _ in cspace.slices]
     for c in cspace.cells:
         by_slice[c.slice].append(c.index)
-    raw: list[tuple[int, int, ExitRegion]] = []
     q = len(cspace.slices)
+    items: list[tuple] = []
     for k in range(q):
-        raw.extend(_lateral_edges(cspace, k, by_slice[k]))
-        raw.extend(_rotational_edges(cspace, k, by_slice[k], by_slice[(k + 1) % q]))
+        items.append(("lateral", k, by_slice[k]))
+        items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
+    raw: list[tuple[int, int, ExitRegion]] = []
+    for found in executor.map(_slice_task, cspace, items):
+        raw.extend(found.regions())
     raw.sort(key=lambda t: (t[0], t[1]))
     edges = tuple(Edge(i, u, v, reg.kind, reg) for i, (u, v, reg) in enumerate(raw))
     dt = time.perf_counter() - t0
-    log.info("graph: %d edges in %.2f s", len(edges), dt)
+    log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)
