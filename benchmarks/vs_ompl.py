@@ -9,6 +9,10 @@ One process, one run. For every scene:
   for a median). Its plan is then re-checked, outside the timing: the route's exit-region
   states with the exact checker below, and the simulated trajectory (``build_feedback`` +
   ``simulate``) with ``check_trajectory`` (dense, exact, certified between samples).
+* corral lazy: ``plan_scenario(lazy=True)``, which builds only the (slice, district) tasks a
+  first route needs (``corral.planning.lazy``), timed and re-checked the same way. Both start
+  with an empty memo of C-obstacle rows. ``10x`` tests the lazy time: it is corral's time to a
+  first valid plan; the full build is what a feedback plan over every cell costs.
 * OMPL: RRTConnect on the compound space SE(2) x R^2 (x, y, θ; w, h), one fresh ``SimpleSetup``
   per seed, ``ompl.util.RNG.setSeed(seed)`` before it (seeds 1..N: OMPL ignores 0),
   ``solve(time_limit)``; a timeout or an approximate solution is a failure. Its validity
@@ -42,6 +46,7 @@ import shapely
 
 from corral import load_scenario, scenario_from_dict
 from corral.control import build_feedback, control_config
+from corral.cspace.rows import clear_row_cache
 from corral.geometry.rect import clearance
 from corral.pipeline import plan_scenario
 from corral.planning import plan_route
@@ -130,6 +135,7 @@ class CorralResult:
     cpu: float
     query: float   # Dijkstra alone on the built graph (a second query), s
     ok: bool
+    cost: float
     cells: int
     route: int
     exit_states_invalid: int
@@ -137,19 +143,23 @@ class CorralResult:
     reached_goal: bool
     certified_min_clearance: float
     check_seconds: float
+    tasks: str     # lazy: (slice, district) tasks built / all
 
 
-def run_corral(sc: Scenario, checker: ExactChecker, repeat: int) -> CorralResult:
+def run_corral(sc: Scenario, checker: ExactChecker, repeat: int, *,
+               lazy: bool = False) -> CorralResult:
     times, cpus = [], []
     for _ in range(repeat):
+        clear_row_cache()  # no run profits from the rows memoised by an earlier one
         c0, t0 = cpu_seconds(), time.perf_counter()
-        planned = plan_scenario(sc)
+        planned = plan_scenario(sc, lazy=lazy)
         times.append(time.perf_counter() - t0)
         cpus.append(cpu_seconds() - c0)
     t1 = time.perf_counter()
     if planned.plan is None:
         return CorralResult(statistics.median(times), statistics.median(cpus), math.nan, False,
-                            len(planned.cspace.cells), 0, 0, 0, False, math.nan, 0.0)
+                            math.nan, len(planned.cspace.cells), 0, 0, 0, False, math.nan, 0.0,
+                            "")
     queries = []
     for _ in range(5):
         tq = time.perf_counter()
@@ -162,10 +172,12 @@ def run_corral(sc: Scenario, checker: ExactChecker, repeat: int) -> CorralResult
     fp = build_feedback(plan, control_config(sc))
     run = simulate(fp, sc.start.as_array(), cell=plan.start_cell)
     rep = check_trajectory(sc, run.t, run.states)
+    st = planned.lazy
+    tasks = f"{st.tasks_built}/{st.tasks_total}" if st is not None else ""
     return CorralResult(statistics.median(times), statistics.median(cpus),
-                        statistics.median(queries), True, len(planned.cspace.cells),
+                        statistics.median(queries), True, plan.cost, len(planned.cspace.cells),
                         len(plan.route), bad_exit, len(rep.violations), run.reached_goal,
-                        rep.certified_min_clearance, time.perf_counter() - t1)
+                        rep.certified_min_clearance, time.perf_counter() - t1, tasks)
 
 
 @dataclass
@@ -274,6 +286,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="corral runs per scene (median; runs after the first may hit corral's "
                          "in-process memo of C-obstacle rows)")
+    ap.add_argument("--lazy-repeat", type=int, default=5,
+                    help="lazy corral runs per scene (median; default 5: a run takes ms, so one "
+                         "sample is at the mercy of the machine's noise)")
     ap.add_argument("--range", dest="range_", type=float, default=None,
                     help="RRTConnect range (default: OMPL's, 0.2 x the space's extent)")
     ap.add_argument("--resolution", type=float, default=None,
@@ -296,6 +311,7 @@ def main(argv=None) -> int:
         checker = ExactChecker(sc)
         checker.self_test()
         c = run_corral(sc, checker, args.repeat)
+        lz = run_corral(sc, checker, args.lazy_repeat, lazy=True)
         om = Ompl(sc, checker, range_=args.range_, resolution=args.resolution)
         seeds = [om.solve(s, args.time_limit) for s in range(1, args.seeds + 1)]
         settings[name] = om.settings
@@ -316,9 +332,18 @@ def main(argv=None) -> int:
             "query_s": c.query,
             "cells": c.cells,
             "route": c.route,
+            "cost": c.cost,
             "exit_bad": c.exit_states_invalid,
             "sim_viol": c.sim_violations if c.ok else "-",
             "goal": "yes" if c.reached_goal else "no",
+            "lazy_s": lz.seconds if lz.ok else math.nan,
+            "lazy_tasks": lz.tasks,
+            "lazy_cells": lz.cells,
+            "lazy_route": lz.route,
+            "lazy_cost": lz.cost,
+            "lazy_exit_bad": lz.exit_states_invalid,
+            "lazy_sim_viol": lz.sim_violations if lz.ok else "-",
+            "lazy_goal": "yes" if lz.reached_goal else "no",
             "ompl_med_s": med,
             "ompl_min_s": min(censored),
             "ompl_max_s": max(censored),
@@ -329,9 +354,11 @@ def main(argv=None) -> int:
             "us_check": call_us,
             "ompl_nochk_s": core,
             "speedup": med / c.seconds if c.ok else math.nan,
+            "speedup_lazy": med / lz.seconds if lz.ok else math.nan,
         })
-        rows[-1]["10x"] = "yes" if rows[-1]["speedup"] >= 10 else "no"
-        print(f"[{name}] corral {c.seconds:.3f} s, OMPL median {med:.3f} s "
+        rows[-1]["10x"] = "yes" if rows[-1]["speedup_lazy"] >= 10 else "no"
+        print(f"[{name}] corral {c.seconds:.3f} s (lazy {lz.seconds:.4f} s), "
+              f"OMPL median {med:.3f} s "
               f"({len(solved)}/{len(seeds)} solved); re-checks took {c.check_seconds:.1f} s",
               file=sys.stderr)
 
@@ -356,9 +383,13 @@ def main(argv=None) -> int:
     print(f"OMPL: {args.seeds} seeds (RNG.setSeed(seed)), time limit {args.time_limit:g} s per "
           "seed (failures count as the limit in the median), first solution, no simplification")
     print(f"corral: corral_s = wall time of plan_scenario (C-space build + graph + Dijkstra; "
-          f"default workers='auto'), median of {args.repeat} run(s); corral_cpu_s its CPU time "
+          f"default workers='auto'), median of {args.repeat} run(s) (lazy: "
+          f"{args.lazy_repeat}); corral_cpu_s its CPU time "
           "including worker processes; query_s = Dijkstra alone on the built graph (not used in "
-          "the speedup); speedup = ompl_med_s / corral_s")
+          "the speedup); speedup = ompl_med_s / corral_s; lazy_* = plan_scenario(lazy=True), "
+          "the tasks a first route needs (lazy_tasks built of all), re-checked the same way; "
+          "speedup_lazy = ompl_med_s / lazy_s, and 10x tests it; both start with an empty row "
+          "memo")
     print("columns: collide = solved OMPL paths closer than the clearance somewhere under the "
           "dense exact re-check, touch = of those, overlapping an obstacle or leaving the "
           "boundary; checks = median validity checks per seed; us_check = µs per check inside "

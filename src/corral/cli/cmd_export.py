@@ -49,5 +49,7 @@ def run(args: argparse.Namespace) -> int:
     n = int((pol.field_kind != 0).sum())
     print(f"corral export: wrote {path} (schema {SCHEMA_VERSION}, {pol.num_cells} cells, "
           f"{n} with a field, {path.stat().st_size / 1024:.0f} KiB, scenario hash "
-          f"{pol.scenario_hash[:12]})", file=sys.stderr)
+          f"{pol.scenario_hash[:12]})"
+          + ("; --lazy: only the cells of the slices and districts its route needed"
+             if not planned.cspace.complete else ""), file=sys.stderr)
     return 0

@@ -14,8 +14,8 @@ from ..scenario import Abstraction
 from ..tolerance import DEFAULT_TOL, Tolerance
 from .slices import Slice
 
-__all__ = ["cobstacle_rows", "cobstacle_rows_cached", "workspace_rows", "shape_rows4",
-           "district_rows", "dedupe_rows"]
+__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "workspace_rows",
+           "shape_rows4", "district_rows", "dedupe_rows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -69,6 +69,12 @@ def cobstacle_rows(
 
 _CO_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
 _CO_CACHE_MAX = 4096
+
+
+def clear_row_cache() -> None:
+    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached` (benchmarks call
+    it so that a timed build does not profit from an earlier one in the same process)."""
+    _CO_CACHE.clear()
 
 
 def cobstacle_rows_cached(
