@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
@@ -190,6 +191,13 @@ def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatAr
     return _padded_from(_stack(cs, ids))
 
 
+def _pieces(x: NDArray, lengths: NDArray[np.intp]) -> list[NDArray]:
+    """Consecutive views of ``x`` (along axis 0) of the given lengths (``np.split`` costs a
+    ``swapaxes`` per piece, several times this)."""
+    end = np.cumsum(lengths).tolist()
+    return [x[a:e] for a, e in zip([0, *end[:-1]], end, strict=True)]
+
+
 def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.intp]:
     """``concatenate([arange(s, s + n) for s, n in zip(starts, lengths)])``, without a loop."""
     total = int(lengths.sum())
@@ -197,32 +205,63 @@ def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.i
     return np.repeat(starts - first, lengths) + np.arange(total)
 
 
+def _size_chunks(nv: NDArray[np.intp], nr: NDArray[np.intp], budget: int,
+                 width: int = 4) -> Iterator[tuple[NDArray[np.intp], int, int]]:
+    """Chunks ``(t, v, r)`` of the pairs for a vectorised (pairs, v, r) test: pairs grouped by
+    their vertex count ``nv`` (rounded up to a multiple of ``width``), cropped to the group's
+    largest ``nv`` and ``nr``, at most ``budget`` elements per chunk.
+
+    The padded arrays of a slice are as wide as its largest cell (36 vertices, 13 rows on the
+    cluttered benchmark, against 15 and 8 on average); cropping per group skips most padding.
+    Each element of the products is the same number whatever the crop.
+    """
+    if len(nv) == 0:
+        return
+    key = (nv + width - 1) // width
+    order = np.argsort(key, kind="stable")
+    cut = (np.flatnonzero(np.diff(key[order])) + 1).tolist()
+    for g0, g1 in zip([0, *cut], [*cut, len(order)], strict=True):
+        g = order[g0:g1]
+        v, r = int(nv[g].max()), int(nr[g].max())
+        per = max(1, budget // (v * r))
+        for lo in range(0, len(g), per):
+            yield g[lo:lo + per], v, r
+
+
 def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: FloatArray,
                      pi: NDArray[np.intp], pj: NDArray[np.intp], eps: float,
-                     budget: int = 500_000) -> NDArray[np.bool_]:
+                     budget: int = 500_000, *, nrows: NDArray[np.intp] | None = None,
+                     nverts: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
     """For pairs ``(pi[t], pj[t])``: some row of cell pi (``rows``, from :func:`_padded`) has
     every vertex of cell pj (``verts``) on or beyond it within ``eps``, i.e. the two cells'
     intersection has no interior. Vectorised over the pairs (in chunks), no loop per pair.
+
+    ``nrows`` (of the row cells) and ``nverts`` (of the vertex cells), when given, let the
+    chunks skip the padding (:func:`_size_chunks`); the answers are the same.
     """
     A, b, _ = rows
+    nr = np.full(len(pi), A.shape[1]) if nrows is None else nrows[pi]
+    nv = np.full(len(pi), verts.shape[1]) if nverts is None else nverts[pj]
     out = np.zeros(len(pi), bool)
-    per = max(1, budget // max(1, A.shape[1] * verts.shape[1]))
-    for lo in range(0, len(pi), per):
-        i, j = pi[lo:lo + per], pj[lo:lo + per]
+    for t, v, r in _size_chunks(nv, nr, budget):
+        i, j = pi[t], pj[t]
         # min over vertices of a.v, then - b: subtracting b is monotone in floating point, so
         # this is the same number as the minimum of a.v - b (one pass less over the products)
-        S = np.einsum("pvd,prd->pvr", verts[j], A[i]).min(axis=1) - b[i]
-        out[lo:lo + per] = np.any(S >= -eps, axis=1)
+        S = np.einsum("pvd,prd->pvr", verts[j, :v], A[i, :r]).min(axis=1) - b[i, :r]
+        out[t] = np.any(S >= -eps, axis=1)
     return out
 
 
-def _separated_both(rows_i, rows_j, pi: NDArray[np.intp], pj: NDArray[np.intp],
+def _separated_both(si: _Stack, sj: _Stack, pi: NDArray[np.intp], pj: NDArray[np.intp],
                     eps: float) -> NDArray[np.bool_]:
-    """``_pairs_separated`` both ways (rows of i against vertices of j, and vice versa); the
-    second test only for the pairs the first leaves open."""
-    sep = _pairs_separated(rows_i, rows_j[2], pi, pj, eps)
+    """``_pairs_separated`` both ways for pairs of cells of two stacks (rows of ``si[pi]``
+    against the vertices of ``sj[pj]``, and vice versa); the second test only for the pairs
+    the first leaves open."""
+    Pi, Pj = _padded_from(si), _padded_from(sj)
+    sep = _pairs_separated(Pi, Pj[2], pi, pj, eps, nrows=si.nrows, nverts=sj.nverts)
     open_ = ~sep
-    sep[open_] = _pairs_separated(rows_j, rows_i[2], pj[open_], pi[open_], eps)
+    sep[open_] = _pairs_separated(Pj, Pi[2], pj[open_], pi[open_], eps, nrows=sj.nrows,
+                                  nverts=si.nverts)
     return sep
 
 
@@ -263,7 +302,8 @@ def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int,
 def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
                       tight: FloatArray, ia: NDArray[np.intp], ib: NDArray[np.intp],
                       ra: NDArray[np.intp], rb: NDArray[np.intp], eps: float,
-                      budget: int = 500_000) -> NDArray[np.bool_]:
+                      budget: int = 500_000, *,
+                      nverts: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
     """For lateral candidates ``t`` (cell ``ia[t]``'s row ``ra[t]`` opposite cell ``ib[t]``'s
     row ``rb[t]``): some row of ib other than rb has all the vertices of ia on the shared
     hyperplane on or beyond it, distances measured inside the hyperplane (within ``eps``).
@@ -271,33 +311,34 @@ def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArr
     the hyperplane. Vectorised over the candidates (in chunks).
 
     ``P`` is :func:`_padded` of the slice's cells, ``nrows`` their row counts, ``tight`` the
-    per-cell distance within which a vertex is on a facet.
+    per-cell distance within which a vertex is on a facet; ``nverts`` (their vertex counts),
+    when given, lets the chunks skip the padding (:func:`_size_chunks`), same answers.
     """
     A, b, V = P
-    R = A.shape[1]
+    nv = np.full(len(ia), V.shape[1]) if nverts is None else nverts[ia]
     out = np.zeros(len(ia), bool)
-    per = max(1, budget // max(1, R * V.shape[1]))
-    r_idx = np.arange(R)
-    for lo in range(0, len(ia), per):
-        i, j = ia[lo:lo + per], ib[lo:lo + per]
-        n = A[i, ra[lo:lo + per]]  # (m, 4) unit normals of the shared hyperplanes
-        off = b[i, ra[lo:lo + per]]
-        on = np.abs(np.einsum("mvd,md->mv", V[i], n) - off[:, None]) <= tight[i][:, None]
-        pn = np.sqrt(np.clip(1.0 - np.einsum("mrd,md->mr", A[j], n) ** 2, 0.0, None))
-        r_b = rb[lo:lo + per][:, None]
-        # rows that cannot separate inside the hyperplane: the shared row itself (and the
-        # padding copies of row 0), rows (nearly) parallel to the hyperplane
-        skip = ((r_idx[None, :] == r_b) | ((r_idx[None, :] >= nrows[j][:, None]) & (r_b == 0))
-                | (pn <= 1e-6))
+    for t, v, R in _size_chunks(nv, nrows[ib], budget):
+        i, j = ia[t], ib[t]
+        Vi, Aj = V[i, :v], A[j, :R]
+        n = A[i, ra[t]]  # (m, 4) unit normals of the shared hyperplanes
+        off = b[i, ra[t]]
+        on = np.abs(np.einsum("mvd,md->mv", Vi, n) - off[:, None]) <= tight[i][:, None]
+        pn = np.sqrt(np.clip(1.0 - np.einsum("mrd,md->mr", Aj, n) ** 2, 0.0, None))
+        r_b = rb[t][:, None]
+        r_idx = np.arange(R)[None, :]
+        # rows that cannot separate inside the hyperplane: the shared row itself, rows
+        # (nearly) parallel to the hyperplane (the shared row is one), and padding copies
+        # when the shared row is row 0 (they copy the last row, tested at its own index)
+        skip = (r_idx == r_b) | ((r_idx >= nrows[j][:, None]) & (r_b == 0)) | (pn <= 1e-6)
         # the minimum over the on-hyperplane vertices of a.v first, then (. - b) / pn: both
         # maps are monotone in floating point (pn > 0), so this is the same number as the
         # minimum of (a.v - b) / pn, with two passes less over the (m, v, r) products
-        E = np.einsum("mvd,mrd->mvr", V[i], A[j])
+        E = np.einsum("mvd,mrd->mvr", Vi, Aj)
         E[~on] = np.inf
-        S = (E.min(axis=1) - b[j]) / np.maximum(pn, 1e-6)
+        S = (E.min(axis=1) - b[j, :R]) / np.maximum(pn, 1e-6)
         S[skip] = -np.inf
         # no vertex on the hyperplane: True (every row's minimum is +inf)
-        out[lo:lo + per] = np.any(S >= -eps, axis=1) | ~on.any(axis=1)
+        out[t] = np.any(S >= -eps, axis=1) | ~on.any(axis=1)
     return out
 
 
@@ -327,8 +368,7 @@ class _Found:
         if len(self.u) == 0:
             return []
         A, b, center = readonly(self.A), readonly(self.b), readonly(self.center)
-        cut = np.cumsum(self.rlen)[:-1]
-        As, bs = np.split(A, cut), np.split(b, cut)
+        As, bs = _pieces(A, self.rlen), _pieces(b, self.rlen)
         u, v, rad = self.u.tolist(), self.v.tolist(), self.radius.tolist()
         if self.kind == "lateral":
             normal = readonly(self.normal)
@@ -377,10 +417,11 @@ def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
     P = _padded_from(st)
     tight = np.array([_tight_tol(cs, cells[i]) for i in ids])
     t = np.flatnonzero(keep)
-    sep = _facets_separated(P, st.nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas)
+    sep = _facets_separated(P, st.nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas,
+                            nverts=st.nverts)
     open_ = ~sep
     sep[open_] = _facets_separated(P, st.nrows, tight, ib[t[open_]], ia[t[open_]],
-                                   rb[t[open_]], ra[t[open_]], tol.feas)
+                                   rb[t[open_]], ra[t[open_]], tol.feas, nverts=st.nverts)
     t = t[~sep]
     if not len(t):
         return _empty_found("lateral", theta)
@@ -397,8 +438,7 @@ def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
     rlen = na + nb - 2
     N = st.A[st.off[ia] + ra]
     off = st.b[st.off[ia] + ra]
-    cut = np.cumsum(rlen)[:-1]
-    As, bs = np.split(A, cut), np.split(bb, cut)
+    As, bs = _pieces(A, rlen), _pieces(bb, rlen)
     C, R = chebyshev_balls([(As[s], bs[s], N[s][None, :], [float(off[s])]) for s in range(m)])
     ok = R > tol.min_radius
     if not ok.all():
@@ -436,7 +476,7 @@ def _rotational_found(cs: CSpace, k: int, ids_k: list[int], ids_n: list[int]) ->
     if not len(pi):
         return _empty_found("rotational", (theta, theta))
     sk, sn = _stack(cs, ids_k), _stack(cs, ids_n)
-    sep = _separated_both(_padded_from(sk), _padded_from(sn), pi, pj, tol.feas)
+    sep = _separated_both(sk, sn, pi, pj, tol.feas)
     pi, pj = pi[~sep], pj[~sep]
     if not len(pi):
         return _empty_found("rotational", (theta, theta))
@@ -447,8 +487,7 @@ def _rotational_found(cs: CSpace, k: int, ids_k: list[int], ids_n: list[int]) ->
     src = _ragged(src, np.column_stack([nk, nn]).ravel())
     A, b = AA[src], BB[src]
     rlen = nk + nn
-    cut = np.cumsum(rlen)[:-1]
-    As, bs = np.split(A, cut), np.split(b, cut)
+    As, bs = _pieces(A, rlen), _pieces(b, rlen)
     C, R = chebyshev_balls(list(zip(As, bs, strict=True)))
     ok = R > tol.min_radius
     if not ok.all():
