@@ -101,8 +101,12 @@ def check_exit_regions(planned, samples=5, seed=0):
             assert np.min(np.abs(P.A @ c4 - P.b)) <= tol.feas
             assert np.min(np.abs(Q.A @ c4 - Q.b)) <= tol.feas
             assert abs(reg.normal @ c4 - reg.offset) <= tol.feas
-            # points of P just inside the exit facet, pushed across, land in Q
-            step = 1e-4 * reg.radius
+            # points of P just inside the exit facet, pushed across, land in Q. The step is
+            # 1e-4 r_E, or half the distance to the next facet of P (backwards) or of Q
+            # (forwards) when a sliver cell is thinner than that along the normal
+            step = min(1e-4 * reg.radius, 0.5 * _reach_along(P, c4, -reg.normal, tol),
+                       0.5 * _reach_along(Q, c4, reg.normal, tol))
+            assert step > tol.feas, "an exit centre with no room on one side"
             assert Q.contains(c4 + step * reg.normal, tol=tol)[0]
             assert P.contains(c4 - step * reg.normal, tol=tol)[0]
             assert not P.contains(c4 + step * reg.normal, tol=tol)[0]
@@ -118,6 +122,15 @@ def check_exit_regions(planned, samples=5, seed=0):
         else:
             pts = _points_in_region(reg.A, reg.b, None, 0.0, rng, samples)
         assert np.all(P.contains(pts, tol=tol)) and np.all(Q.contains(pts, tol=tol))
+
+
+def _reach_along(C, z, u, tol):
+    """How far from z (on C's boundary) the ray z + t u stays in cell C: the least t at which
+    a row of C that the ray approaches (a . u > 0) and that z does not lie on is reached."""
+    rate = C.A @ u
+    slack = C.b - C.A @ z
+    hit = (rate > 1e-12) & (slack > tol.feas)
+    return float(np.min(slack[hit] / rate[hit])) if np.any(hit) else np.inf
 
 
 def _points_in_region(A, b, normal, offset, rng, n):

@@ -250,11 +250,10 @@ def test_sliver_triangle_obstacle():
 def test_sliver_cell_from_a_shallow_dent():
     # the top edge dips by 1 µm: the convex split gives a sliver piece, and the decomposition
     # may give sliver free cells above it (Chebyshev radius ~1e-6 m); the test_cspace exit
-    # check steps 1e-4 r_E across the exit facet, more than such a sliver is thick, so only the
-    # exit centres are checked here
+    # check bounds its step across the exit facet by the cells' thickness, so it holds here too
     dent = [[4, 1], [6, 1], [6, 4], [5, 4 - 1e-6], [4, 4]]
     d = scene([dent], start={"x": 5.0, "y": 6.0})
-    p = planned_and_checked(d, exits=False)
+    p = planned_and_checked(d, exits=True)
     check_exit_centres(p)
     assert len(p.scenario.workspace.convex_obstacles) == 2
     cs = p.cspace
