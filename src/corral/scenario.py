@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
-from shapely.geometry import Polygon
+from shapely.geometry import MultiPolygon, Polygon
 from shapely.validation import explain_validity
 
 from .errors import ScenarioError
@@ -112,6 +112,16 @@ class Workspace:
     def obstacle_polygons(self) -> tuple[Polygon, ...]:
         holes = self.obstacle_holes or tuple(() for _ in self.obstacles)
         return tuple(Polygon(o, holes=list(h)) for o, h in zip(self.obstacles, holes, strict=True))
+
+    @cached_property
+    def obstacle_union(self) -> Polygon | MultiPolygon:
+        """The union of the obstacles (an empty Polygon when there are none)."""
+        return shapely.union_all(list(self.obstacle_polygons)) if self.obstacles else Polygon()
+
+    @cached_property
+    def free(self) -> Polygon | MultiPolygon:
+        """The boundary's inside minus the obstacles: where a point may be."""
+        return self.boundary_polygon.difference(self.obstacle_union)
 
     @cached_property
     def blocked(self):

@@ -415,8 +415,7 @@ class _Erosion:
     def __init__(self, scenario: Scenario):
         ws = scenario.workspace
         self.tol = scenario.tol
-        obs = shapely.union_all(list(ws.obstacle_polygons)) if ws.obstacles else Polygon()
-        self.free = ws.boundary_polygon.difference(obs)
+        self.free = ws.free
         self._cache: dict[float, list[BaseGeometry]] = {}
 
     def parts(self, rho: float) -> list[BaseGeometry]:
@@ -656,7 +655,7 @@ def explain_no_path(
     separated = not er.connected(0.0, a, b)
     geometry_blocks = separated or not er.connected(rho, a, b)
 
-    obstacles = shapely.union_all(list(ws.obstacle_polygons)) if ws.obstacles else Polygon()
+    obstacles = ws.obstacle_union
     fit = shapely.union_all(er.parts(rho)) if er.parts(rho) else Polygon()
     doors = _doorways(cs.districts, obstacles, fit, tol)
     reached = set(start_d)
