@@ -166,3 +166,33 @@ def test_cli_plan_lazy(tmp_path, capsys):
     assert d["status"] == "ok" and d["complete"] is False
     assert d["lazy"]["joined"] and d["lazy"]["tasks_built"] < d["lazy"]["tasks_total"]
     assert "lazy" in capsys.readouterr().out
+
+
+def test_a_closed_start_component_stops_the_search_early():
+    # the start sits in a walled 5 x 5 m pen in a 60 x 10 m hall with pillars (which split the
+    # hall into many districts): its component closes after the pen's tasks and their
+    # neighbours, long before the goal's side would
+    pen = [[[3, 2.5], [8.5, 2.5], [8.5, 3], [3, 3]], [[3, 7.5], [8.5, 7.5], [8.5, 8], [3, 8]],
+           [[3, 3], [3.5, 3], [3.5, 7.5], [3, 7.5]], [[8, 3], [8.5, 3], [8.5, 7.5], [8, 7.5]]]
+    pillars = [[[x, 4.8], [x + 0.4, 4.8], [x + 0.4, 5.2], [x, 5.2]] for x in range(14, 58, 4)]
+    d = small_dict(
+        workspace={"boundary": [[0, 0], [60, 0], [60, 10], [0, 10]], "obstacles": pen + pillars,
+                   "max_obstacles_per_district": 2},
+        abstraction={"slice_deg": 30, "slice_offset_deg": -15, "width": [1.0, 3.0],
+                     "height": [1.0, 3.0], "w_plus_h": [2.0, 4.0]},
+        start={"x": 5.75, "y": 5.25, "theta_deg": 0, "width": 1.5, "height": 1.5},
+        goal={"x": 57.0, "y": 2.0, "theta_deg": 0, "width": 1.5, "height": 1.5})
+    sc = scenario_from_dict(d)
+    graph, stats = lazy_graph(sc)
+    assert graph is None and not stats.joined
+    assert stats.tasks_built < stats.tasks_total / 2
+    p = plan_scenario(sc, lazy=True, workers=1)  # falls back to the full build
+    assert p.plan is None and p.cspace.complete
+    # the closure was real: every cell of the full graph's start component lies in a task the
+    # lazy search had built, and so do the cells next to it
+    built = set(stats.order)
+    comp = p.error.certificate.start_component
+    assert comp and all((p.cspace.cells[c].slice, p.cspace.cells[c].district - 1) in built
+                        for c in comp)
+    nb = {n for c in comp for n in p.graph.neighbors[c]}
+    assert nb <= set(comp)

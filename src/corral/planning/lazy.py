@@ -20,9 +20,9 @@ corner of the largest box moves over one slice (``reach × Δ``, m). Each task g
 ``f = d(start tasks, task) + d(task, goal tasks)`` on that graph (two Dijkstra runs over
 q × districts nodes, cheap). The start and goal tasks are built first; then the unbuilt
 neighbour with the least ``f`` of any built task holding a cell of the start's or the goal's
-component (ties: lower slice, then district). When nothing is left to build the two
-components are closed in the full graph too: no route exists (the caller then builds all, for
-the certificate and the explanation).
+component (ties: lower slice, then district). As soon as either component has no unbuilt
+neighbouring task left it is closed in the full graph too, and holds no cell of the other: no
+route exists (the caller then builds all, for the certificate and the explanation).
 """
 
 from __future__ import annotations
@@ -244,23 +244,34 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
             break  # the start lies in no cell
         if not goal_cells and all(t in built for t in goal_tasks):
             break
+        # a side is open while some task holding a cell of its component has an unbuilt
+        # neighbour (or one of its own start/goal tasks is unbuilt); a closed side's component
+        # is the full graph's, and it misses the other side's cells: no route
+        open_s = any(t not in built for t in start_tasks)
+        open_g = any(t not in built for t in goal_tasks)
         for t, ids in built.items():
-            h = np.inf
+            hs = hg = np.inf
             for i in ids:
                 r = uf.find(i)
                 if r in roots_s:
-                    h = min(h, float(np.hypot(*(xy[i] - z_goal[:2])))
-                            + turn * _slice_steps(t[0], ks_goal, q))
+                    hs = min(hs, float(np.hypot(*(xy[i] - z_goal[:2]))))
                 if r in roots_g:
-                    h = min(h, float(np.hypot(*(xy[i] - z_start[:2])))
-                            + turn * _slice_steps(t[0], ks_start, q))
-            if not np.isfinite(h):
+                    hg = min(hg, float(np.hypot(*(xy[i] - z_start[:2]))))
+            if not (np.isfinite(hs) or np.isfinite(hg)):
                 continue
+            h = min(hs + turn * _slice_steps(t[0], ks_goal, q),
+                    hg + turn * _slice_steps(t[0], ks_start, q))
             tk, td = t
             for nb in [(tk, dj) for dj in adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]:
-                if nb not in built and h < queued.get(nb, np.inf):
+                if nb in built:
+                    continue
+                open_s |= bool(np.isfinite(hs))
+                open_g |= bool(np.isfinite(hg))
+                if h < queued.get(nb, np.inf):
                     queued[nb] = h
                     heapq.heappush(heap, (1, h, float(f[nb[0] * nd + nb[1]]), *nb))
+        if not (open_s and open_g):
+            break  # one side's component is closed
     seconds = time.perf_counter() - t0
     stats = LazyStats(len(built), q * nd, tuple(order), seconds, joined)
     log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(built), q * nd,
