@@ -1,10 +1,13 @@
 """Build time, LP count and cell counts of the C-space, graph and plan, printed as a table.
 
     python benchmarks/build.py [--repeat 3] [--scenes paper,cluttered] [--baseline REV]
-                               [--workers 1]
+                               [--workers 1] [--graph-workers N] [--rounds 1]
 
 Scenes: examples/paper.toml and a harder generated one (a 30 x 20 m room with 24 obstacles,
-automatic districts). Each (code version, scene) runs in its own Python process, so the peak
+automatic districts); any other name is examples/NAME.toml (e.g. room_32_32_4).
+``--workers`` goes to ``build_cspace``, ``--graph-workers`` (default: the same) to
+``build_graph`` (a version without that argument builds the graph serially).
+Each (code version, scene) runs in its own Python process, so the peak
 memory (maximum resident set size) is that scene's. Times are medians over --repeat builds in
 that process, wall-clock and CPU; the memoised C-obstacle rows are cleared before each build,
 so every repeat is a cold build.
@@ -12,7 +15,8 @@ so every repeat is a cold build.
 ``--baseline REV`` also runs the code of git revision REV (e.g. ``3105f10``, the last commit
 before the fast build: scipy ``linprog`` for every LP, no batching, no vertex tests in the
 graph), extracted with ``git archive`` under ``out/bench_baseline/REV``, side by side, and
-prints the ratios.
+prints the ratios. ``--rounds R`` runs R processes per (version, scene), the versions
+alternating, and reports the median over them (a shared machine's load changes within a run).
 """
 
 from __future__ import annotations
@@ -84,14 +88,14 @@ def _clear_caches() -> None:
         cache.clear()
 
 
-def measure(scene: str, repeat: int, workers: int) -> dict:
+def measure(scene: str, repeat: int, workers: int, graph_workers: int | None = None) -> dict:
     """Build, graph and plan ``scene`` ``repeat`` times in this process; medians."""
     from corral import load_scenario, scenario_from_dict
     from corral.cspace import build_cspace
     from corral.planning import build_graph, plan_route
 
-    sc = (load_scenario(ROOT / "examples" / "paper.toml") if scene == "paper"
-          else scenario_from_dict(cluttered()))
+    sc = (scenario_from_dict(cluttered()) if scene == "cluttered"
+          else load_scenario(ROOT / "examples" / f"{scene}.toml"))
     count = _lp_counter()
     kw = {"workers": workers}
     try:
@@ -99,6 +103,11 @@ def measure(scene: str, repeat: int, workers: int) -> dict:
     except TypeError:  # a version without the workers argument: serial anyway
         kw = {}
         build_cspace(sc)
+    gkw = {"workers": workers if graph_workers is None else graph_workers}
+    try:
+        build_graph(build_cspace(sc, **kw), **gkw)  # warm-up of the graph build
+    except TypeError:  # a version without build_graph(workers=...): serial
+        gkw = {}
     wall: dict[str, list[float]] = {"cspace": [], "graph": [], "plan": []}
     cpu: dict[str, list[float]] = {"cspace": [], "graph": [], "plan": []}
     lps = []
@@ -109,7 +118,7 @@ def measure(scene: str, repeat: int, workers: int) -> dict:
         w0, c0 = time.perf_counter(), time.process_time()
         cs = build_cspace(sc, **kw)
         w1, c1 = time.perf_counter(), time.process_time()
-        g = build_graph(cs)
+        g = build_graph(cs, **gkw)
         w2, c2 = time.perf_counter(), time.process_time()
         try:
             plan_route(g, sc.start, sc.goal, sc.costs)
@@ -137,7 +146,7 @@ def measure(scene: str, repeat: int, workers: int) -> dict:
         "cspace_cpu_s": statistics.median(cpu["cspace"]),
         "graph_cpu_s": statistics.median(cpu["graph"]),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "status": status, "repeat": repeat,
+        "status": status, "repeat": repeat, "graph_workers": gkw.get("workers", 1),
     }
 
 
@@ -167,13 +176,16 @@ def _baseline_src(rev: str) -> Path:
     return dest / "src"
 
 
-def run_worker(scene: str, repeat: int, workers: int, src: Path | None) -> dict:
+def run_worker(scene: str, repeat: int, workers: int, src: Path | None,
+               graph_workers: int | None = None) -> dict:
     """:func:`measure` in a fresh Python process (with ``src`` first on the path)."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, __file__, "--worker", scene, "--repeat", str(repeat),
            "--workers", str(workers)]
+    if graph_workers is not None:
+        cmd += ["--graph-workers", str(graph_workers)]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if out.returncode != 0:
         raise RuntimeError(f"{scene}: worker failed:\n{out.stderr[-2000:]}")
@@ -181,38 +193,59 @@ def run_worker(scene: str, repeat: int, workers: int, src: Path | None) -> dict:
 
 
 COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task",
-        "cells_if_merged", "edges", "LPs", "cspace_s", "graph_s", "plan_s", "total_s",
+        "cells_if_merged", "edges", "LPs", "cspace_s", "graph_s", "graph_w", "plan_s", "total_s",
         "total_cpu_s", "peak_MiB", "status")
 
 
 def _row(r: dict, version: str) -> tuple:
     return (r["scene"], version, r["slices"], r["districts"], r["obstacles"], r["cells"],
             r["max_cells_per_task"], r["cells_merged"], r["edges"], r["lps"], r["cspace_s"],
-            r["graph_s"],
+            r["graph_s"], r.get("graph_workers", 1),
             r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
+
+
+def _median_of(results: list[dict]) -> dict:
+    """Per key, the median over worker processes of the (float) medians; others: the first."""
+    out = dict(results[0])
+    for k, v in out.items():
+        if isinstance(v, float):
+            out[k] = statistics.median(r[k] for r in results)
+    return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="worker processes per (version, scene), versions alternating; "
+                         "times are the median over them")
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--workers", type=int, default=1,
                     help="build_cspace(workers=...); 1 = serial (the default)")
+    ap.add_argument("--graph-workers", type=int, default=None,
+                    help="build_graph(workers=...); default: --workers")
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also run git revision REV's code and print the ratios")
     ap.add_argument("--worker", metavar="SCENE", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        print(json.dumps(measure(args.worker, args.repeat, args.workers)))
+        print(json.dumps(measure(args.worker, args.repeat, args.workers, args.graph_workers)))
         return 0
     scenes = [s for s in args.scenes.split(",") if s]
     rows, ratios = [], []
     base_src = _baseline_src(args.baseline) if args.baseline else None
     for scene in scenes:
-        new = run_worker(scene, args.repeat, args.workers, ROOT / "src")
+        runs: dict[str, list[dict]] = {"now": [], "base": []}
+        for _ in range(args.rounds):  # versions alternate, so a load change hits both
+            runs["now"].append(run_worker(scene, args.repeat, args.workers, ROOT / "src",
+                                          args.graph_workers))
+            if base_src is not None:
+                runs["base"].append(run_worker(scene, args.repeat, args.workers, base_src,
+                                               args.graph_workers))
+        new = _median_of(runs["now"])
         rows.append(_row(new, "now"))
         if base_src is not None:
-            old = run_worker(scene, args.repeat, args.workers, base_src)
+            old = _median_of(runs["base"])
             rows.append(_row(old, args.baseline))
             ratios.append((scene, old["cspace_s"] / new["cspace_s"],
                            old["graph_s"] / new["graph_s"], old["total_s"] / new["total_s"],
@@ -228,8 +261,11 @@ def main(argv=None) -> int:
         print(" | ".join("---" for _ in hdr))
         for r in ratios:
             print(" | ".join(f"{v:.1f}x" if isinstance(v, float) else str(v) for v in r))
-    print(f"\nmedian of {args.repeat} builds per scene after one warm-up, wall-clock seconds "
-          f"except total_cpu_s; build_cspace(workers={args.workers}); peak_MiB = the scene's "
+    print(f"\nmedian of {args.repeat} builds per scene after one warm-up (median over "
+          f"{args.rounds} processes per version, alternating), wall-clock seconds "
+          f"except total_cpu_s; build_cspace(workers={args.workers}); graph_w = the "
+          f"build_graph workers (1 for a version without the argument); with a pool (workers "
+          f"> 1) the LPs and CPU seconds of its processes are not counted; peak_MiB = the scene's "
           f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph); "
           f"cells_if_merged = cells left if pieces with a convex union were merged "
           f"(decompose.merge_convex, not applied by the build)")
