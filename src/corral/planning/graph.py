@@ -548,11 +548,13 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
     for k in range(q):
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
-    raw: list[tuple[int, int, ExitRegion]] = []
-    for found in executor.map(_slice_task, cspace, items):
-        raw.extend(found.regions())
-    raw.sort(key=lambda t: (t[0], t[1]))
-    edges = tuple(Edge(i, u, v, reg.kind, reg) for i, (u, v, reg) in enumerate(raw))
+    found = executor.map(_slice_task, cspace, items)
+    raw = [r for f in found for r in f.regions()]
+    # by (u, v), stable (the order of a sort of raw by (u, v))
+    order = np.lexsort((np.concatenate([f.v for f in found]),
+                        np.concatenate([f.u for f in found]))).tolist() if raw else []
+    edges = tuple(Edge(i, raw[t][0], raw[t][1], raw[t][2].kind, raw[t][2])
+                  for i, t in enumerate(order))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)
