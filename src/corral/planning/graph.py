@@ -11,6 +11,12 @@ Edges:
   ``E = (P ∩ P') × {θ_shared}``.
 
 Facets of neighbours need not match: every edge carries its own exit region.
+
+The build is one task per slice and kind (lateral edges of slice k, rotational edges k → k+1),
+run by any executor of :mod:`corral.cspace.parallel`. In a task, candidate pairs are found
+and tested vectorised (vertex tests reject most pairs without an LP), and the remaining ones'
+Chebyshev LPs are solved in batches (:func:`~corral.geometry.hpoly.chebyshev_balls`); the
+batches depend only on the task, so every executor gives bit-identical regions.
 """
 
 from __future__ import annotations
@@ -150,10 +156,10 @@ def _tight_tol(cs: CSpace, P) -> float:
 class _Stack:
     """Rows and vertices of some cells stacked into flat arrays (one slice's worth).
 
-    ``A[off[t]:off[t] + nrows[t]]`` are the rows of cell ``ids[t]``, likewise ``b``, and
-    ``V[voff[t]:voff[t] + nverts[t]]`` its vertices. Gathering from these flat arrays with
-    integer indices replaces per-cell and per-pair Python loops (the values are copied, never
-    recomputed, so every result is bit-identical to a loop over the cells).
+    ``A[off[t]:off[t] + nrows[t]]`` are the rows of the t-th cell of the ids it was made of,
+    likewise ``b``, and ``V[voff[t]:voff[t] + nverts[t]]`` its vertices. Gathering from these
+    flat arrays with integer indices replaces per-cell and per-pair Python loops (the values
+    are copied, never recomputed, so every result is bit-identical to a loop over the cells).
     """
 
     A: FloatArray
@@ -166,6 +172,7 @@ class _Stack:
 
 
 def _stack(cs: CSpace, ids: list[int]) -> _Stack:
+    """The :class:`_Stack` of cells ``ids`` (not empty)."""
     cells = [cs.cells[i] for i in ids]
     nrows = np.array([len(c.b) for c in cells], np.intp)
     nverts = np.array([len(c.vertices) for c in cells], np.intp)
@@ -185,15 +192,15 @@ def _padded_from(st: _Stack) -> tuple[FloatArray, FloatArray, FloatArray]:
 def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Rows and vertices of cells ``ids`` as padded arrays, (n, r, 4), (n, r), (n, v, 4).
 
-    Padding repeats a cell's first row and first vertex, which changes no minimum over
+    Padding repeats a cell's last row and last vertex, which changes no minimum over
     vertices and no "some row" test.
     """
     return _padded_from(_stack(cs, ids))
 
 
 def _pieces(x: NDArray, lengths: NDArray[np.intp]) -> list[NDArray]:
-    """Consecutive views of ``x`` (along axis 0) of the given lengths (``np.split`` costs a
-    ``swapaxes`` per piece, several times this)."""
+    """Consecutive views of ``x`` along axis 0 with the given lengths (as ``np.split``, which
+    costs a ``swapaxes`` per piece: several times slower for thousands of pieces)."""
     end = np.cumsum(lengths).tolist()
     return [x[a:e] for a, e in zip([0, *end[:-1]], end, strict=True)]
 
@@ -347,7 +354,8 @@ class _Found:
     """The edges one task found, as flat arrays (cheap to send between processes).
 
     Edge t joins ``u[t] < v[t]`` (lateral: ``u`` is the cell ``normal[t]`` points out of);
-    its region's rows are ``A[roff[t]:roff[t] + rlen[t]]`` (and ``b``).
+    its region's rows are the ``rlen[t]`` rows of ``A`` (and ``b``) after those of the edges
+    before it; ``normal`` and ``offset`` are None for rotational edges.
     """
 
     kind: Literal["lateral", "rotational"]
@@ -381,7 +389,8 @@ class _Found:
                 for t in range(len(u))]
 
 
-def _empty_found(kind, theta) -> _Found:
+def _empty_found(kind: Literal["lateral", "rotational"],
+                 theta: tuple[float, float]) -> _Found:
     z = np.zeros(0, np.intp)
     return _Found(kind, z, z, np.zeros((0, 4)), np.zeros(0), z, None, None, theta,
                   np.zeros((0, 5)), np.zeros(0))
