@@ -1,7 +1,7 @@
 """Build time, LP count and cell counts of the C-space, graph and plan, printed as a table.
 
     python benchmarks/build.py [--repeat 3] [--scenes paper,cluttered] [--baseline REV]
-                               [--workers 1] [--graph-workers N] [--rounds 1]
+                               [--workers 1] [--graph-workers N|auto] [--rounds 1]
 
 Scenes: examples/paper.toml and a harder generated one (a 30 x 20 m room with 24 obstacles,
 automatic districts); any other name is examples/NAME.toml (e.g. room_32_32_4).
@@ -88,7 +88,8 @@ def _clear_caches() -> None:
         cache.clear()
 
 
-def measure(scene: str, repeat: int, workers: int, graph_workers: int | None = None) -> dict:
+def measure(scene: str, repeat: int, workers: int,
+            graph_workers: int | str | None = None) -> dict:
     """Build, graph and plan ``scene`` ``repeat`` times in this process; medians."""
     from corral import load_scenario, scenario_from_dict
     from corral.cspace import build_cspace
@@ -177,7 +178,7 @@ def _baseline_src(rev: str) -> Path:
 
 
 def run_worker(scene: str, repeat: int, workers: int, src: Path | None,
-               graph_workers: int | None = None) -> dict:
+               graph_workers: int | str | None = None) -> dict:
     """:func:`measure` in a fresh Python process (with ``src`` first on the path)."""
     env = dict(os.environ)
     if src is not None:
@@ -204,6 +205,10 @@ def _row(r: dict, version: str) -> tuple:
             r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
 
 
+def _workers_arg(x: str) -> int | str:
+    return x if x == "auto" else int(x)
+
+
 def _median_of(results: list[dict]) -> dict:
     """Per key, the median over worker processes of the (float) medians; others: the first."""
     out = dict(results[0])
@@ -222,7 +227,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--workers", type=int, default=1,
                     help="build_cspace(workers=...); 1 = serial (the default)")
-    ap.add_argument("--graph-workers", type=int, default=None,
+    ap.add_argument("--graph-workers", type=_workers_arg, default=None,
                     help="build_graph(workers=...); default: --workers")
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also run git revision REV's code and print the ratios")
