@@ -272,9 +272,11 @@ def _separated_both(si: _Stack, sj: _Stack, pi: NDArray[np.intp], pj: NDArray[np
     return sep
 
 
-def _lateral_candidate_array(cs: CSpace, ids: list[int],
-                             st: _Stack | None = None) -> NDArray[np.intp]:
-    """:func:`_lateral_candidates` as an (n, 4) array ``(a, b, ra, rb)`` sorted by (a, b)."""
+def _lateral_candidates(cs: CSpace, ids: list[int],
+                        st: _Stack | None = None) -> NDArray[np.intp]:
+    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
+    (same hyperplane, opposite normals), and the first matching rows ``(ra, rb)`` of each pair:
+    an (n, 4) array of ``(a, b, ra, rb)`` sorted by ``(a, b)``. ``st``: ``_stack(cs, ids)``."""
     if not ids:
         return np.zeros((0, 4), np.intp)
     st = _stack(cs, ids) if st is None else st
@@ -297,13 +299,6 @@ def _lateral_candidate_array(cs: CSpace, ids: list[int],
     # rows in (p, q) order, the pairs sorted by (a, b)
     _, first = np.unique(pairs, axis=0, return_index=True)
     return np.column_stack([own[p[first]], own[q[first]], row[p[first]], row[q[first]]])
-
-
-def _lateral_candidates(cs: CSpace, ids: list[int]) -> list[tuple[int, int, int, int]]:
-    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
-    (same hyperplane, opposite normals), first matching rows ``(ra, rb)`` of each pair,
-    sorted by ``(a, b)``."""
-    return [tuple(int(x) for x in r) for r in _lateral_candidate_array(cs, ids)]
 
 
 def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
@@ -406,7 +401,7 @@ def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
     if not ids:
         return _empty_found("lateral", theta)
     st = _stack(cs, ids)
-    C4 = _lateral_candidate_array(cs, ids, st)
+    C4 = _lateral_candidates(cs, ids, st)
     if only_with is not None and len(C4):
         w = np.fromiter(only_with, np.intp, len(only_with))
         C4 = C4[np.isin(C4[:, 0], w) | np.isin(C4[:, 1], w)]
