@@ -152,7 +152,7 @@ def _tight_tol(cs: CSpace, P) -> float:
     return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Stack:
     """Rows and vertices of some cells stacked into flat arrays (one slice's worth).
 
@@ -344,7 +344,7 @@ def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArr
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Found:
     """The edges one task found, as flat arrays (cheap to send between processes).
 
