@@ -94,7 +94,7 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     if graph is None:
         cs = cspace if cspace is not None else build_cspace(
             scenario, progress=progress, workers=workers, executor=executor)
-        graph = build_graph(cs)
+        graph = build_graph(cs, workers=workers, executor=executor)
     try:
         plan = plan_route(graph, scenario.start, scenario.goal, scenario.costs)
         err = None

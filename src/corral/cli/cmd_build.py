@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         cs = build_cspace(scenario, progress=update, executor=executor)
     finally:
         close()
-    graph = build_graph(cs)
+    graph = build_graph(cs, executor=executor)
     path = save_graph(args.out, graph)
     print(f"build: {len(cs.cells)} cells, {len(graph.edges)} edges "
           f"(C-space {cs.build_seconds:.2f} s on {executor.description}, graph "
