@@ -10,9 +10,10 @@ One process, one run. For every scene:
   states with the exact checker below, and the simulated trajectory (``build_feedback`` +
   ``simulate``) with ``check_trajectory`` (dense, exact, certified between samples).
 * corral lazy: ``plan_scenario(lazy=True)``, which builds only the (slice, district) tasks a
-  first route needs (``corral.planning.lazy``), timed and re-checked the same way. Both start
-  with an empty memo of C-obstacle rows. ``10x`` tests the lazy time: it is corral's time to a
-  first valid plan; the full build is what a feedback plan over every cell costs.
+  first route needs (``corral.planning.lazy``), timed once after every OMPL seed (so both
+  medians see the machine in the same states) and re-checked the same way. Every corral run
+  starts with an empty memo of C-obstacle rows. ``10x`` tests the lazy time: it is corral's
+  time to a first valid plan; the full build is what a feedback plan over every cell costs.
 * OMPL: RRTConnect on the compound space SE(2) x R^2 (x, y, θ; w, h), one fresh ``SimpleSetup``
   per seed, ``ompl.util.RNG.setSeed(seed)`` before it (seeds 1..N: OMPL ignores 0),
   ``solve(time_limit)``; a timeout or an approximate solution is a failure. Its validity
@@ -38,6 +39,7 @@ import resource
 import statistics
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,7 +50,7 @@ from corral import load_scenario, scenario_from_dict
 from corral.control import build_feedback, control_config
 from corral.cspace.rows import clear_row_cache
 from corral.geometry.rect import clearance
-from corral.pipeline import plan_scenario
+from corral.pipeline import Planned, plan_scenario
 from corral.planning import plan_route
 from corral.scenario import Scenario
 from corral.sim import simulate
@@ -146,15 +148,22 @@ class CorralResult:
     tasks: str     # lazy: (slice, district) tasks built / all
 
 
-def run_corral(sc: Scenario, checker: ExactChecker, repeat: int, *,
-               lazy: bool = False) -> CorralResult:
-    times, cpus = [], []
-    for _ in range(repeat):
-        clear_row_cache()  # no run profits from the rows memoised by an earlier one
-        c0, t0 = cpu_seconds(), time.perf_counter()
-        planned = plan_scenario(sc, lazy=lazy)
-        times.append(time.perf_counter() - t0)
-        cpus.append(cpu_seconds() - c0)
+def time_plan(sc: Scenario, lazy: bool) -> tuple[float, float, Planned]:
+    """One timed ``plan_scenario``: wall s, CPU s, the result. The memo of C-obstacle rows is
+    emptied first, so no run profits from an earlier one."""
+    clear_row_cache()
+    c0, t0 = cpu_seconds(), time.perf_counter()
+    planned = plan_scenario(sc, lazy=lazy)
+    return time.perf_counter() - t0, cpu_seconds() - c0, planned
+
+
+def run_corral(sc: Scenario, checker: ExactChecker, repeat: int, *, lazy: bool = False,
+               timed: Sequence[tuple[float, float, Planned]] = ()) -> CorralResult:
+    """Medians over ``timed`` (runs made elsewhere, e.g. between OMPL seeds) and ``repeat``
+    more :func:`time_plan` runs; the last run's plan is re-checked."""
+    runs = list(timed) + [time_plan(sc, lazy) for _ in range(repeat)]
+    times, cpus = [r[0] for r in runs], [r[1] for r in runs]
+    planned = runs[-1][2]
     t1 = time.perf_counter()
     if planned.plan is None:
         return CorralResult(statistics.median(times), statistics.median(cpus), math.nan, False,
@@ -286,9 +295,6 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="corral runs per scene (median; runs after the first may hit corral's "
                          "in-process memo of C-obstacle rows)")
-    ap.add_argument("--lazy-repeat", type=int, default=5,
-                    help="lazy corral runs per scene (median; default 5: a run takes ms, so one "
-                         "sample is at the mercy of the machine's noise)")
     ap.add_argument("--range", dest="range_", type=float, default=None,
                     help="RRTConnect range (default: OMPL's, 0.2 x the space's extent)")
     ap.add_argument("--resolution", type=float, default=None,
@@ -311,9 +317,14 @@ def main(argv=None) -> int:
         checker = ExactChecker(sc)
         checker.self_test()
         c = run_corral(sc, checker, args.repeat)
-        lz = run_corral(sc, checker, args.lazy_repeat, lazy=True)
         om = Ompl(sc, checker, range_=args.range_, resolution=args.resolution)
-        seeds = [om.solve(s, args.time_limit) for s in range(1, args.seeds + 1)]
+        # the lazy plan takes milliseconds: it is timed once after every OMPL seed, so that
+        # both medians see the machine in the same states
+        seeds, lazy_runs = [], []
+        for s in range(1, args.seeds + 1):
+            seeds.append(om.solve(s, args.time_limit))
+            lazy_runs.append(time_plan(sc, lazy=True))
+        lz = run_corral(sc, checker, 0, lazy=True, timed=lazy_runs)
         settings[name] = om.settings
         per_seed += [(name, r) for r in seeds]
         solved = [r for r in seeds if r.solved]
@@ -383,8 +394,8 @@ def main(argv=None) -> int:
     print(f"OMPL: {args.seeds} seeds (RNG.setSeed(seed)), time limit {args.time_limit:g} s per "
           "seed (failures count as the limit in the median), first solution, no simplification")
     print(f"corral: corral_s = wall time of plan_scenario (C-space build + graph + Dijkstra; "
-          f"default workers='auto'), median of {args.repeat} run(s) (lazy: "
-          f"{args.lazy_repeat}); corral_cpu_s its CPU time "
+          f"default workers='auto'), median of {args.repeat} run(s) (lazy: one run after "
+          f"each OMPL seed, median of {args.seeds}); corral_cpu_s its CPU time "
           "including worker processes; query_s = Dijkstra alone on the built graph (not used in "
           "the speedup); speedup = ompl_med_s / corral_s; lazy_* = plan_scenario(lazy=True), "
           "the tasks a first route needs (lazy_tasks built of all), re-checked the same way; "

@@ -89,14 +89,15 @@ def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     return [sorted(x) for x in out]
 
 
-def task_graph(inputs: BuildInputs) -> tuple[list[list[int]], coo_matrix]:
-    """District adjacency and the weighted task graph (nodes ``k * n_districts + di``).
+def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_matrix:
+    """The weighted task graph (nodes ``k * n_districts + di``) over the district adjacency
+    ``adj`` (:func:`_district_adjacency` when not given).
 
     Weights (m): centroid distance between touching districts of one slice; ``reach × Δ``
     between the same district in neighbouring slices.
     """
     nd, q = len(inputs.districts), len(inputs.slices)
-    adj = _district_adjacency(inputs)
+    adj = adj if adj is not None else _district_adjacency(inputs)
     cen = shapely.centroid(np.array([Polygon(d) for d in inputs.districts], dtype=object))
     C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
     rows, cols, w = [], [], []
@@ -114,7 +115,7 @@ def task_graph(inputs: BuildInputs) -> tuple[list[list[int]], coo_matrix]:
                 w.append(max(inputs.reach * (sl.hi - sl.lo), inputs.tol.feas))
     M = coo_matrix((np.asarray(w, float), (np.asarray(rows, np.intp), np.asarray(cols, np.intp))),
                    shape=(q * nd, q * nd))
-    return adj, M
+    return M
 
 
 def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
@@ -194,10 +195,18 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     goal_tasks = _state_tasks(inputs, scenario.goal)
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(0, q * nd, (), time.perf_counter() - t0, False)
-    adj, M = task_graph(inputs)
-    d_start = dijkstra(M, indices=[k * nd + d for k, d in start_tasks], min_only=True)
-    d_goal = dijkstra(M, indices=[k * nd + d for k, d in goal_tasks], min_only=True)
-    f = d_start + d_goal
+    adj = _district_adjacency(inputs)
+    f_cache: list[FloatArray] = []
+
+    def f_of(t: Task) -> float:
+        """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a
+        search that ends with the start and goal tasks never needs it)."""
+        if not f_cache:
+            M = task_graph(inputs, adj)
+            d_s = dijkstra(M, indices=[k * nd + d for k, d in start_tasks], min_only=True)
+            d_g = dijkstra(M, indices=[k * nd + d for k, d in goal_tasks], min_only=True)
+            f_cache.append(d_s + d_g)
+        return float(f_cache[0][t[0] * nd + t[1]])
 
     part = _Partial(inputs.slices, tol)
     uf = _UnionFind()
@@ -269,7 +278,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
                 open_g |= bool(np.isfinite(hg))
                 if h < queued.get(nb, np.inf):
                     queued[nb] = h
-                    heapq.heappush(heap, (1, h, float(f[nb[0] * nd + nb[1]]), *nb))
+                    heapq.heappush(heap, (1, h, f_of(nb), *nb))
         if not (open_s and open_g):
             break  # one side's component is closed
     seconds = time.perf_counter() - t0
