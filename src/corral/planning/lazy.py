@@ -15,14 +15,15 @@ not kept: optimality (a cheaper route may cross tasks never built) and a cost-to
 outside the built tasks (the C-space is marked ``complete=False`` and cannot be stored).
 
 Search. Tasks form a graph: (k, m)-(k, m') for districts that share a border, (k, m)-(k±1, m)
-(θ wraps). Its weights are the distance between district centroids (m) and the distance a
-corner of the largest box moves over one slice (``reach × Δ``, m). Each task gets
-``f = d(start tasks, task) + d(task, goal tasks)`` on that graph (two Dijkstra runs over
-q × districts nodes, cheap). The start and goal tasks are built first; then the unbuilt
-neighbour with the least ``f`` of any built task holding a cell of the start's or the goal's
-component (ties: lower slice, then district). As soon as either component has no unbuilt
-neighbouring task left it is closed in the full graph too, and holds no cell of the other: no
-route exists (the caller then builds all, for the certificate and the explanation).
+(θ wraps). The start and goal tasks are built first. Then, each step, the unbuilt neighbour of a
+built task holding a cell of the start's (goal's) component is built whose such cell comes
+closest to the goal (start): distance from the cell's vertex mean, plus ``reach × Δ`` (m, how far
+a corner of the largest box moves over one slice) per slice still to turn. Ties go to the
+smaller ``d(start tasks, task) + d(task, goal tasks)`` on the task graph (weights: centroid
+distance between districts, ``reach × Δ`` between slices), then to (slice, district). As soon
+as either component has no unbuilt neighbouring task left it is closed in the full graph too,
+and holds no cell of the other: no route exists (the caller then builds all, for the
+certificate and the explanation).
 """
 
 from __future__ import annotations
