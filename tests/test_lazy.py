@@ -196,3 +196,14 @@ def test_a_closed_start_component_stops_the_search_early():
                         for c in comp)
     nb = {n for c in comp for n in p.graph.neighbors[c]}
     assert nb <= set(comp)
+
+
+def test_cli_run_lazy_then_check(tmp_path):
+    out = tmp_path / "r"
+    doorway = str(EXAMPLES / "doorway.toml")
+    assert main(["-q", "run", doorway, "--lazy", "--out", str(out), "--no-figures",
+                 "--animation", "none"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reached_goal"] and summary["violations"] == []
+    assert json.loads((out / "plan.json").read_text())["complete"] is False
+    assert main(["-q", "check", doorway, str(out)]) == 0
