@@ -40,24 +40,9 @@ from corral.cspace import build_cspace  # noqa: E402
 from corral.cspace.rows import clear_row_cache  # noqa: E402
 from corral.errors import NoPathError  # noqa: E402
 from corral.planning import build_graph, plan_route  # noqa: E402
-from corral.planning.lazy import lazy_graph  # noqa: E402
+from corral.planning.lazy import cell_correspondence, lazy_graph  # noqa: E402
 from corral.sim import simulate  # noqa: E402
 from corral.verify import check_trajectory  # noqa: E402
-
-
-def cell_map(lazy, full) -> dict[int, int]:
-    """Lazy cell index -> full cell index (same slice, district and rank inside them)."""
-    def keyed(cs):
-        seen: dict[tuple[int, int], int] = {}
-        out = {}
-        for c in cs.cells:
-            t = (c.slice, c.district)
-            out[(*t, seen.get(t, 0))] = c.index
-            seen[t] = seen.get(t, 0) + 1
-        return out
-
-    lk, fk = keyed(lazy.cspace), keyed(full.cspace)
-    return {i: fk[key] for key, i in lk.items()}
 
 
 def main(argv=None) -> int:
@@ -111,7 +96,7 @@ def main(argv=None) -> int:
             frac.append(stats.tasks_built / stats.tasks_total)
             plan = plan_route(lazy, sc.start, sc.goal, sc.costs)
             cost_ratio.append(plan.cost / ref.cost if ref.cost > 0 else 1.0)
-            m = cell_map(lazy, full)
+            m = cell_correspondence(lazy.cspace, full.cspace)
             if not all(full.has_edge(m[a], m[b])
                        for a, b in zip(plan.route[:-1], plan.route[1:], strict=True)):
                 bad["not_full_route"] += 1

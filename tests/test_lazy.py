@@ -14,7 +14,7 @@ from corral.control import build_feedback, control_config
 from corral.cspace import build_cspace
 from corral.pipeline import plan_scenario
 from corral.planning import build_graph, plan_route
-from corral.planning.lazy import lazy_graph
+from corral.planning.lazy import cell_correspondence, lazy_graph
 from corral.planning.store import save_graph
 from corral.sim import simulate
 from corral.verify import check_trajectory
@@ -56,18 +56,8 @@ def both(request):
 
 
 def _cell_map(lazy, full) -> dict[int, int]:
-    """Lazy cell index -> full cell index: same (slice, district) and rank inside it."""
-    def keyed(cs):
-        seen: dict[tuple[int, int], int] = {}
-        out = {}
-        for c in cs.cells:
-            t = (c.slice, c.district)
-            out[(*t, seen.get(t, 0))] = c.index
-            seen[t] = seen.get(t, 0) + 1
-        return out
-
-    lk, fk = keyed(lazy.cspace), keyed(full.cspace)
-    return {i: fk[key] for key, i in lk.items()}
+    """Lazy cell index -> full cell index."""
+    return cell_correspondence(lazy.cspace, full.cspace)
 
 
 def test_cells_are_the_full_builds_cells_of_the_built_tasks(both):

@@ -41,7 +41,14 @@ from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Point, Polygon
 from shapely.strtree import STRtree
 
-from ..cspace.build import BuildInputs, Cell, build_inputs, cspace_from_tasks, task_pieces
+from ..cspace.build import (
+    BuildInputs,
+    Cell,
+    CSpace,
+    build_inputs,
+    cspace_from_tasks,
+    task_pieces,
+)
 from ..cspace.decompose import Piece
 from ..cspace.slices import Slice
 from ..geometry.hpoly import readonly
@@ -49,7 +56,7 @@ from ..scenario import Scenario, State
 from ..tolerance import Tolerance
 from .graph import CellGraph, Edge, ExitRegion, _lateral_edges, _rotational_edges
 
-__all__ = ["LazyStats", "lazy_graph", "task_graph"]
+__all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -290,6 +297,23 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     if not joined and not complete:
         return None, stats
     return _assemble(scenario, inputs, part, built, raw, stats, complete), stats
+
+
+def cell_correspondence(partial: CSpace, full: CSpace) -> dict[int, int]:
+    """For each cell of a lazy C-space, the index of the same cell in a full build of the
+    same scenario: the one of the same slice and district with the same rank inside them
+    (both number a task's cells in piece order). For re-checking a lazy result."""
+    def keyed(cs: CSpace) -> dict[tuple[int, int, int], int]:
+        seen: dict[tuple[int, int], int] = {}
+        out = {}
+        for c in cs.cells:
+            t = (c.slice, c.district)
+            out[(*t, seen.get(t, 0))] = c.index
+            seen[t] = seen.get(t, 0) + 1
+        return out
+
+    fk = keyed(full)
+    return {i: fk[key] for key, i in keyed(partial).items()}
 
 
 def _slice_steps(k: int, targets: list[int], q: int) -> int:
