@@ -3,11 +3,14 @@
 Usage::
 
     python benchmarks/lazy_soak.py [--scenes S] [--queries Q] [--seed N]
+                                   [--kind rooms|cluttered]
 
-Scenes are benchmarks/soak.py's (a box room with 0-3 random rectangles and triangles, 30°
-slices). Per scene the full C-space and graph are built once; then ``Q`` random queries
-(start and goal: free states lying in a cell) are answered by
-:func:`corral.planning.lazy.lazy_graph` on the scene with that start and goal, and checked:
+Scenes: ``rooms`` (default), benchmarks/soak.py's (a box room with 0-3 random rectangles and
+triangles, 30° slices); ``cluttered``, benchmarks/build.py's 30 x 20 m room with 24 random
+obstacles (seeds 1, 2, ...; ~3 s per full build). Per scene the full C-space and graph are
+built once; then ``Q`` random queries (start and goal: free states lying in a cell) are
+answered by :func:`corral.planning.lazy.lazy_graph` on the scene with that start and goal,
+and checked:
 
 * agreement: the lazy search joins start and goal exactly when the full graph has a route
   (the lazy search may only give up on a closed component, so a miss is a bug);
@@ -32,6 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from build import cluttered  # noqa: E402
 from soak import _state, random_free_state, random_scene  # noqa: E402
 
 from corral import ScenarioError, scenario_from_dict  # noqa: E402
@@ -50,6 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", type=int, default=20)
     ap.add_argument("--queries", type=int, default=10, help="start/goal pairs per scene")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kind", choices=("rooms", "cluttered"), default="rooms")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     bad = {"disagree": 0, "not_full_route": 0, "unsafe": 0, "missed_goal": 0}
@@ -58,7 +63,8 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     while scenes < args.scenes:
         try:
-            base = scenario_from_dict(random_scene(rng))
+            base = scenario_from_dict(random_scene(rng) if args.kind == "rooms"
+                                      else cluttered(args.seed * 1000 + scenes + 1))
         except ScenarioError:
             continue
         scenes += 1
