@@ -197,3 +197,12 @@ def test_cli_run_lazy_then_check(tmp_path):
     assert summary["reached_goal"] and summary["violations"] == []
     assert json.loads((out / "plan.json").read_text())["complete"] is False
     assert main(["-q", "check", doorway, str(out)]) == 0
+
+
+def test_lazy_build_is_deterministic():
+    sc = SCENES["random2"]()
+    (g1, s1), (g2, s2) = lazy_graph(sc), lazy_graph(sc)
+    assert s1.order == s2.order
+    assert [(e.u, e.v, e.kind) for e in g1.edges] == [(e.u, e.v, e.kind) for e in g2.edges]
+    for e1, e2 in zip(g1.edges, g2.edges, strict=True):
+        assert np.array_equal(e1.region.center, e2.region.center)
