@@ -10,13 +10,16 @@ the start-up cost of an idle process pool (fork, forkserver cold and warm, spawn
 reuse path (``corral build`` file loaded and planned with another goal: Dijkstra only).
 Medians; wall-clock on a shared machine is noisy. Writes out/parallel_speedup.png.
 
-Columns: build_s (wall, median), cpu_s (CPU of this process plus its pool workers: the
-parallel overhead shows as cpu_s above the serial one), speed-up (serial build_s / build_s)
+Columns: build_s (wall, median; the C-space), cpu_s (CPU of the C-space build, this process
+plus its pool workers: the parallel overhead shows as cpu_s above the serial one), speed-up
+(serial build_s / build_s)
 and idle-CPU bound (the speed-up the measured serial task times allow on idle CPUs with the
 executor's chunking and a forked pool's start-up: what the hardware would give if nothing
 else ran). The pure-CPU toy line before the table shows the speed-up the machine allows at
 that moment: when other processes use the CPUs it is well below the worker count, and so is
-every measured speed-up.
+every measured speed-up. graph_s is ``build_graph`` on the same executor (its per-slice
+tasks; median), graph speed-up its serial / parallel ratio, and build+graph speed-up the
+ratio of the sums.
 """
 
 from __future__ import annotations
@@ -198,24 +201,29 @@ def main(argv=None) -> int:
             return DaskExecutor(client=client), (client, cluster)
 
         phases.append(("dask-2", dask_phase))
-    base = {}
+    base, gbase = {}, {}
     for label, make in phases:
         ex, owned = make()
         for name, sc in scenes:
             ref, times = info[name]
-            ts, cpu = [], []
+            ts, cpu, gs = [], [], []
             for _ in range(args.repeat):
                 t, c = time.perf_counter(), cpu_seconds()
                 cs = build_cspace(sc, executor=ex)
                 ts.append(time.perf_counter() - t)
                 cpu.append(cpu_seconds() - c)
-            med = statistics.median(ts)
+                t = time.perf_counter()
+                build_graph(cs, executor=ex)  # its per-slice tasks on the same executor
+                gs.append(time.perf_counter() - t)
+            med, gmed = statistics.median(ts), statistics.median(gs)
             base.setdefault(name, med)
+            gbase.setdefault(name, gmed)
             w = int(label) if label.isdigit() else 2
             pred = sum(times) / (predicted_makespan(times, w) + (fork_start if w > 1 else 0.0))
             rows.append((name, label, len(cs.slices) * len(cs.districts), len(cs.cells), med,
                          statistics.median(cpu), base[name] / med, pred,
-                         same_cells(ref, cs)))
+                         same_cells(ref, cs), gmed, gbase[name] / gmed,
+                         (base[name] + gbase[name]) / (med + gmed)))
             if label.isdigit():
                 curves.setdefault(name, []).append((int(label), base[name] / med, pred))
             print(" | ".join(str(x) if not isinstance(x, float) else f"{x:.2f}"
@@ -225,7 +233,7 @@ def main(argv=None) -> int:
                 o.close()
     rows.sort(key=lambda r: [s for s, _ in scenes].index(r[0]))
     hdr = ("scene", "workers", "tasks", "cells", "build_s", "cpu_s", "speed-up",
-           "idle-CPU bound", "identical")
+           "idle-CPU bound", "identical", "graph_s", "graph speed-up", "build+graph speed-up")
     print("\n" + " | ".join(hdr))
     print(" | ".join("---" for _ in hdr))
     for r in rows:
