@@ -144,13 +144,23 @@ def _holds(cell: Cell, sl: Slice, z5: FloatArray, tol: Tolerance) -> bool:
 
 class _UnionFind:
     """Connected components of the built cells, grown edge by edge (a hand-written union-find:
-    SciPy's connected_components would redo the whole graph after every task)."""
+    SciPy's connected_components would redo the whole graph after every task).
+
+    Each component carries ``side`` bits (1: holds a start cell, 2: a goal cell) and its
+    members, so that a merge reports the cells that just joined the start's or the goal's
+    component (the search then updates only the tasks holding them)."""
 
     def __init__(self) -> None:
         self.parent: list[int] = []
+        self.members: list[list[int]] = []  # valid at roots
+        self.side: list[int] = []  # valid at roots
+        self.joined: tuple[list[int], list[int]] = ([], [])  # cells that gained bit 1 / 2
 
     def add(self, n: int) -> None:
-        self.parent.extend(range(len(self.parent), len(self.parent) + n))
+        first = len(self.parent)
+        self.parent.extend(range(first, first + n))
+        self.members.extend([i] for i in range(first, first + n))
+        self.side.extend([0] * n)
 
     def find(self, a: int) -> int:
         p = self.parent
@@ -159,10 +169,34 @@ class _UnionFind:
             a = p[a]
         return a
 
+    def mark(self, a: int, bit: int) -> None:
+        """Cell ``a``'s component holds a start (bit 1) or goal (bit 2) cell."""
+        r = self.find(a)
+        if not self.side[r] & bit:
+            self.side[r] |= bit
+            self.joined[bit - 1].extend(self.members[r])
+
     def union(self, a: int, b: int) -> None:
         ra, rb = self.find(a), self.find(b)
-        if ra != rb:
-            self.parent[max(ra, rb)] = min(ra, rb)
+        if ra == rb:
+            return
+        keep, gone = min(ra, rb), max(ra, rb)
+        sk, sg = self.side[keep], self.side[gone]
+        for bit in (1, 2):
+            if sk & bit and not sg & bit:
+                self.joined[bit - 1].extend(self.members[gone])
+            elif sg & bit and not sk & bit:
+                self.joined[bit - 1].extend(self.members[keep])
+        self.parent[gone] = keep
+        self.side[keep] = sk | sg
+        big, small = (self.members[keep], self.members[gone])
+        big.extend(small)
+        self.members[gone] = []
+
+    def take_joined(self) -> tuple[list[int], list[int]]:
+        """The cells that joined the start's / goal's component since the last call."""
+        out, self.joined = self.joined, ([], [])
+        return out
 
 
 def _flip(region: ExitRegion) -> ExitRegion:
@@ -232,61 +266,73 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     for t in dict.fromkeys(start_tasks + goal_tasks):
         heapq.heappush(heap, (0, 0.0, 0.0, *t))
         queued[t] = -np.inf
-    xy: list[FloatArray] = []  # vertex mean (x, y) of every built cell
+    cell_task: list[Task] = []
     turn = inputs.reach * (inputs.slices[0].hi - inputs.slices[0].lo)  # m per slice step
     ks_start = [k for k, _ in start_tasks]
     ks_goal = [k for k, _ in goal_tasks]
+    # per built task: the least distance (m) from a cell of the start's component to the goal
+    # (hs) and from a cell of the goal's component to the start (hg); they only decrease
+    hs: dict[Task, float] = {}
+    hg: dict[Task, float] = {}
+    # unbuilt tasks next to a task holding a cell of the start's / goal's component: a side
+    # with none left (and its own tasks built) is closed
+    frontier: tuple[set[Task], set[Task]] = (set(), set())
     joined = False
+
+    def neighbours(t: Task) -> list[Task]:
+        tk, td = t
+        return [(tk, dj) for dj in adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]
+
     while heap:
         _, _, _, k, di = heapq.heappop(heap)
         if (k, di) in built:
             continue
         new = _build_task(part, inputs, k, di)
         uf.add(len(new))
-        xy += [part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
         built[(k, di)] = new
+        cell_task += [(k, di)] * len(new)
         order.append((k, di))
+        frontier[0].discard((k, di))
+        frontier[1].discard((k, di))
         sl = inputs.slices[k]
-        start_cells += [i for i in new if _holds(part.cells[i], sl, z_start, tol)]
-        goal_cells += [i for i in new if _holds(part.cells[i], sl, z_goal, tol)]
+        for i in new:
+            if _holds(part.cells[i], sl, z_start, tol):
+                start_cells.append(i)
+                uf.mark(i, 1)
+            if _holds(part.cells[i], sl, z_goal, tol):
+                goal_cells.append(i)
+                uf.mark(i, 2)
         for a, b, reg in _new_edges(part, built, adj, q, k, di, new):
             raw.append((a, b, reg))
             uf.union(a, b)
-        roots_s = {uf.find(c) for c in start_cells}
-        roots_g = {uf.find(c) for c in goal_cells}
-        if roots_s & roots_g:
-            joined = True
+        if any(uf.side[uf.find(c)] & 2 for c in start_cells):
+            joined = True  # a start cell's component holds a goal cell
             break
         if not start_cells and all(t in built for t in start_tasks):
             break  # the start lies in no cell
         if not goal_cells and all(t in built for t in goal_tasks):
             break
-        # a side is open while some task holding a cell of its component has an unbuilt
-        # neighbour (or one of its own start/goal tasks is unbuilt); a closed side's component
-        # is the full graph's, and it misses the other side's cells: no route
-        open_s = any(t not in built for t in start_tasks)
-        open_g = any(t not in built for t in goal_tasks)
-        for t, ids in built.items():
-            hs = hg = np.inf
-            for i in ids:
-                r = uf.find(i)
-                if r in roots_s:
-                    hs = min(hs, float(np.hypot(*(xy[i] - z_goal[:2]))))
-                if r in roots_g:
-                    hg = min(hg, float(np.hypot(*(xy[i] - z_start[:2]))))
-            if not (np.isfinite(hs) or np.isfinite(hg)):
-                continue
-            h = min(hs + turn * _slice_steps(t[0], ks_goal, q),
-                    hg + turn * _slice_steps(t[0], ks_start, q))
-            tk, td = t
-            for nb in [(tk, dj) for dj in adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]:
-                if nb in built:
-                    continue
-                open_s |= bool(np.isfinite(hs))
-                open_g |= bool(np.isfinite(hg))
-                if h < queued.get(nb, np.inf):
+        # the tasks holding cells that just joined a side: their distances, frontier, pushes
+        js, jg = uf.take_joined()
+        changed: set[Task] = set()
+        for cells, dist, target, side in ((js, hs, z_goal, 0), (jg, hg, z_start, 1)):
+            for i in cells:
+                t = cell_task[i]
+                d = float(np.hypot(*(part.cells[i].vertices[:, :2].mean(axis=0) - target[:2])))
+                if t not in dist:
+                    frontier[side].update(nb for nb in neighbours(t) if nb not in built)
+                if d < dist.get(t, np.inf):
+                    dist[t] = d
+                    changed.add(t)
+        for t in sorted(changed):
+            h = min(hs.get(t, np.inf) + turn * _slice_steps(t[0], ks_goal, q),
+                    hg.get(t, np.inf) + turn * _slice_steps(t[0], ks_start, q))
+            for nb in neighbours(t):
+                if nb not in built and h < queued.get(nb, np.inf):
                     queued[nb] = h
                     heapq.heappush(heap, (1, h, f_of(nb), *nb))
+        open_s = bool(frontier[0]) or any(t not in built for t in start_tasks)
+        open_g = bool(frontier[1]) or any(t not in built for t in goal_tasks)
         if not (open_s and open_g):
             break  # one side's component is closed
     seconds = time.perf_counter() - t0
