@@ -189,9 +189,11 @@ class _UnionFind:
                 self.joined[bit - 1].extend(self.members[keep])
         self.parent[gone] = keep
         self.side[keep] = sk | sg
-        big, small = (self.members[keep], self.members[gone])
-        big.extend(small)
-        self.members[gone] = []
+        a_list, b_list = self.members[keep], self.members[gone]
+        if len(a_list) < len(b_list):  # the smaller list moves: O(n log n) over all merges
+            a_list, b_list = b_list, a_list
+        a_list.extend(b_list)
+        self.members[keep], self.members[gone] = a_list, []
 
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
