@@ -61,6 +61,13 @@ class Cell:
     center: FloatArray
     radius: float
 
+    @classmethod
+    def from_piece(cls, piece: Piece, *, index: int, slice: int, district: int) -> Cell:
+        """The cell of a decomposition piece (arrays copied read-only)."""
+        return cls(index=index, slice=slice, district=district, A=readonly(piece.A),
+                   b=readonly(piece.b), vertices=readonly(piece.V),
+                   center=readonly(piece.center), radius=piece.radius)
+
     @cached_property
     def bbox(self) -> FloatArray:
         """(2, 4): lower and upper corners of the bounding box."""
@@ -238,6 +245,11 @@ class BuildInputs:
     reach: float
     tol: Tolerance
 
+    @cached_property
+    def district_polygons(self) -> tuple[Polygon, ...]:
+        """The districts as shapely polygons."""
+        return tuple(Polygon(d) for d in self.districts)
+
     @property
     def shared(self) -> tuple:
         """The argument every :func:`_cell_task` call shares (sent once to each worker)."""
@@ -290,9 +302,7 @@ def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
     cells: list[Cell] = []
     for (k, di), pieces in results:
         for p in pieces:
-            cells.append(Cell(index=len(cells), slice=k, district=di + 1,
-                              A=readonly(p.A), b=readonly(p.b), vertices=readonly(p.V),
-                              center=readonly(p.center), radius=p.radius))
+            cells.append(Cell.from_piece(p, index=len(cells), slice=k, district=di + 1))
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
     return CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
                   cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,

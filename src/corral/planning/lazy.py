@@ -38,7 +38,7 @@ import shapely
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Point
 from shapely.strtree import STRtree
 
 from ..cspace.build import (
@@ -66,11 +66,12 @@ Task = tuple[int, int]  # (slice k, district index di)
 @dataclass
 class _Partial:
     """The cells built so far, as the graph functions read a C-space (``cells``, ``tol``,
-    ``slices``); cells are numbered in build order."""
+    ``slices``); cells are numbered in build order, ``pieces[i]`` is the piece of cell i."""
 
     slices: tuple[Slice, ...]
     tol: Tolerance
     cells: list[Cell] = field(default_factory=list)
+    pieces: list[Piece] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,7 @@ class LazyStats:
 def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     """For each district, the districts whose polygons touch it (within ``tol.feas``): a
     superset of the pairs that can hold laterally adjacent cells (those share a segment)."""
-    polys = [Polygon(d) for d in inputs.districts]
+    polys = inputs.district_polygons
     tree = STRtree(polys)
     out: list[list[int]] = [[] for _ in polys]
     for i, p in enumerate(polys):
@@ -106,7 +107,7 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     """
     nd, q = len(inputs.districts), len(inputs.slices)
     adj = adj if adj is not None else _district_adjacency(inputs)
-    cen = shapely.centroid(np.array([Polygon(d) for d in inputs.districts], dtype=object))
+    cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
     C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
     rows, cols, w = [], [], []
     for k in range(q):
@@ -132,8 +133,8 @@ def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     z = state.as_array()
     ks = [sl.index for sl in inputs.slices if bool(sl.contains_angle(float(z[2]), tol=inputs.tol))]
     p = Point(float(z[0]), float(z[1]))
-    ds = [di for di, d in enumerate(inputs.districts)
-          if Polygon(d).distance(p) <= 10 * inputs.tol.feas]
+    ds = [di for di, d in enumerate(inputs.district_polygons)
+          if d.distance(p) <= 10 * inputs.tol.feas]
     return [(k, di) for k in ks for di in ds]
 
 
@@ -374,9 +375,8 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     ids = []
     for p in task_pieces(inputs, k, di):
         i = len(part.cells)
-        part.cells.append(Cell(index=i, slice=k, district=di + 1, A=readonly(p.A),
-                               b=readonly(p.b), vertices=readonly(p.V),
-                               center=readonly(p.center), radius=p.radius))
+        part.cells.append(Cell.from_piece(p, index=i, slice=k, district=di + 1))
+        part.pieces.append(p)
         ids.append(i)
     return ids
 
@@ -406,14 +406,9 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, part: _Partial,
     """Renumber the built cells in (slice, district, piece) order and make the graph."""
     tasks = sorted(built)
     remap = np.empty(len(part.cells), np.intp)
-    n = 0
-    for t in tasks:
-        for i in built[t]:
-            remap[i] = n
-            n += 1
-    results = [(t, [part.cells[i] for i in built[t]]) for t in tasks]
+    remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
     cs = cspace_from_tasks(
-        scenario, inputs, [(t, [_as_piece(c) for c in cells]) for t, cells in results],
+        scenario, inputs, [(t, [part.pieces[i] for i in built[t]]) for t in tasks],
         seconds=stats.seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": stats.tasks_built,
                "tasks_total": stats.tasks_total})
@@ -430,7 +425,3 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, part: _Partial,
                                              for i, (u, v, reg) in enumerate(edges)),
                       build_seconds=0.0)
     return graph
-
-
-def _as_piece(cell: Cell) -> Piece:
-    return Piece(A=cell.A, b=cell.b, V=cell.vertices, center=cell.center, radius=cell.radius)
