@@ -78,11 +78,14 @@ class _Partial:
 class LazyStats:
     """What a lazy build did: tasks built of all, in order, and the wall time (s)."""
 
-    tasks_built: int
     tasks_total: int
     order: tuple[Task, ...]
     seconds: float
     joined: bool
+
+    @property
+    def tasks_built(self) -> int:
+        return len(self.order)
 
 
 def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
@@ -239,7 +242,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     start_tasks = _state_tasks(inputs, scenario.start)
     goal_tasks = _state_tasks(inputs, scenario.goal)
     if q < 3 or not start_tasks or not goal_tasks:
-        return None, LazyStats(0, q * nd, (), time.perf_counter() - t0, False)
+        return None, LazyStats(q * nd, (), time.perf_counter() - t0, False)
     adj = _district_adjacency(inputs)
     f_cache: list[FloatArray] = []
 
@@ -255,8 +258,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
 
     part = _Partial(inputs.slices, tol)
     uf = _UnionFind()
-    built: dict[Task, list[int]] = {}
-    order: list[Task] = []
+    built: dict[Task, list[int]] = {}  # in build order
     raw: list[tuple[int, int, ExitRegion]] = []
     z_start, z_goal = scenario.start.as_array(), scenario.goal.as_array()
     start_cells: list[int] = []
@@ -269,7 +271,6 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     for t in dict.fromkeys(start_tasks + goal_tasks):
         heapq.heappush(heap, (0, 0.0, 0.0, *t))
         queued[t] = -np.inf
-    cell_task: list[Task] = []
     turn = inputs.reach * (inputs.slices[0].hi - inputs.slices[0].lo)  # m per slice step
     ks_start = [k for k, _ in start_tasks]
     ks_goal = [k for k, _ in goal_tasks]
@@ -293,8 +294,6 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
         new = _build_task(part, inputs, k, di)
         uf.add(len(new))
         built[(k, di)] = new
-        cell_task += [(k, di)] * len(new)
-        order.append((k, di))
         frontier[0].discard((k, di))
         frontier[1].discard((k, di))
         sl = inputs.slices[k]
@@ -320,8 +319,9 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
         changed: set[Task] = set()
         for cells, dist, target, side in ((js, hs, z_goal, 0), (jg, hg, z_start, 1)):
             for i in cells:
-                t = cell_task[i]
-                d = float(np.hypot(*(part.cells[i].vertices[:, :2].mean(axis=0) - target[:2])))
+                c = part.cells[i]
+                t = (c.slice, c.district - 1)
+                d = float(np.hypot(*(c.vertices[:, :2].mean(axis=0) - target[:2])))
                 if t not in dist:
                     frontier[side].update(nb for nb in neighbours(t) if nb not in built)
                 if d < dist.get(t, np.inf):
@@ -339,7 +339,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
         if not (open_s and open_g):
             break  # one side's component is closed
     seconds = time.perf_counter() - t0
-    stats = LazyStats(len(built), q * nd, tuple(order), seconds, joined)
+    stats = LazyStats(q * nd, tuple(built), seconds, joined)
     log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(built), q * nd,
              len(part.cells), "joined" if joined else "not joined", seconds)
     complete = len(built) == q * nd
