@@ -15,6 +15,7 @@ __all__ = [
     "ScenarioError",
     "MapError",
     "GeometryError",
+    "EmptyCSpaceError",
     "NoPathError",
     "NoPathCertificate",
     "ControlError",
@@ -25,9 +26,14 @@ __all__ = [
 
 
 class CorralError(Exception):
-    """Base class of every error corral raises on purpose."""
+    """Base class of every error corral raises on purpose.
 
-    exit_code: int = 1
+    Its own exit code, 6, is the CLI's "internal error": a computation failed in a way the
+    input does not explain (:class:`GeometryError`, :class:`ControlError`). Input problems
+    are exit 2, no path 3, a failed verification 4 (see :mod:`corral.cli` for the table).
+    """
+
+    exit_code: int = 6
 
 
 class ScenarioError(CorralError, ValueError):
@@ -70,6 +76,11 @@ class MapError(ScenarioError):
 
 class GeometryError(CorralError):
     """A geometric computation failed in a way the input does not explain (report it)."""
+
+
+class EmptyCSpaceError(ScenarioError, GeometryError):
+    """No rectangle the shape rows allow fits anywhere in the workspace: the C-space has no
+    cells. An input problem (exit code 2), raised where the build finds it."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 from shapely.strtree import STRtree
 
-from ..errors import GeometryError
+from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
 from ..scenario import Abstraction, Scenario
 from ..tolerance import Tolerance
@@ -348,7 +348,7 @@ def build_cspace(
     items = inputs.tasks
     results = executor.map(_cell_task, inputs.shared, items, progress)
     if not any(results):
-        raise GeometryError("the C-space has no cells: no rectangle allowed by the shape rows "
+        raise EmptyCSpaceError("the C-space has no cells: no rectangle allowed by the shape rows "
                             "fits anywhere in the workspace")
     dt = time.perf_counter() - t0
     cs = cspace_from_tasks(scenario, inputs, list(zip(items, results, strict=True)), seconds=dt,

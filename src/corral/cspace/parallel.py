@@ -21,6 +21,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import logging
+import math
 import multiprocessing
 import os
 import sys
@@ -33,6 +34,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..errors import ScenarioError
+from ..limits import DEFAULT_LIMITS
 
 __all__ = [
     "Executor",
@@ -41,6 +43,7 @@ __all__ = [
     "DaskExecutor",
     "AutoExecutor",
     "available_cpus",
+    "check_dask_address",
     "make_executor",
 ]
 
@@ -218,6 +221,33 @@ def _fingerprint_here() -> str:
     return code_fingerprint()
 
 
+#: Address schemes of a Dask scheduler (distributed's comm backends).
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_dask_address(address: str) -> str:
+    """Refuse a ``--dask`` value that is not ``SCHEME://HOST:PORT`` before connecting.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the value and the expected form.
+    """
+    from urllib.parse import urlsplit
+
+    form = f"expected {'|'.join(DASK_SCHEMES)}://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if not isinstance(address, str) or len(address) > 1000:
+        raise ScenarioError(f"--dask: not a scheduler address ({form})")
+    try:
+        u = urlsplit(address)
+        port = u.port
+    except ValueError as exc:
+        raise ScenarioError(f"--dask {address!r}: {exc} ({form})") from None
+    if u.scheme not in DASK_SCHEMES or not u.hostname or port is None or u.path not in ("", "/"):
+        raise ScenarioError(f"--dask {address!r} is not a scheduler address ({form})")
+    return address
+
+
 def _dask_chunk(items: list[Any], fn: TaskFn, shared: Any) -> list[Any]:
     return [fn(shared, it) for it in items]
 
@@ -234,13 +264,21 @@ class DaskExecutor:
         An open client (used as is, not closed). One of ``address``/``client`` is required.
     chunks_per_worker : int
     timeout : float
-        Seconds to wait for the scheduler when connecting to ``address``.
+        Seconds to wait for the scheduler to accept the connection and answer
+        (default: :attr:`corral.limits.Limits.connect_timeout`).
     """
 
     address: str | None = None
     client: Any = None
     chunks_per_worker: int = 4
-    timeout: float = 30.0
+    timeout: float = DEFAULT_LIMITS.connect_timeout
+
+    def __post_init__(self) -> None:
+        if self.address is not None:
+            check_dask_address(self.address)
+        if not (self.timeout > 0 and math.isfinite(self.timeout)):
+            raise ScenarioError(f"the Dask connect timeout must be a finite number of seconds "
+                                f"> 0, got {self.timeout!r}")
 
     @property
     def description(self) -> str:
@@ -254,11 +292,30 @@ class DaskExecutor:
         except ImportError:
             raise ScenarioError("--dask needs the 'dask' extra: pip install 'corral[dask]'") \
                 from None
-        try:
-            return Client(self.address, timeout=self.timeout), True
-        except (OSError, TimeoutError) as exc:
+        # Connect and wait for the scheduler's first answer in a daemon thread with a hard
+        # deadline: distributed's own ``timeout`` covers the TCP connect, not a peer that
+        # accepts the connection and never answers (Client.__init__ then waits forever).
+        box: dict[str, Any] = {}
+
+        def connect() -> None:
+            try:
+                box["client"] = Client(self.address, timeout=self.timeout)
+            except BaseException as exc:  # reported in the caller's thread
+                box["error"] = exc
+
+        th = threading.Thread(target=connect, name="corral-dask-connect", daemon=True)
+        th.start()
+        th.join(self.timeout + 1.0)
+        if th.is_alive():
+            raise ScenarioError(f"the Dask scheduler {self.address} did not answer within "
+                                f"{self.timeout:g} s (is it a Dask scheduler?)")
+        exc = box.get("error")
+        if isinstance(exc, OSError | TimeoutError | ValueError):
             raise ScenarioError(f"cannot reach the Dask scheduler {self.address}: {exc}") \
                 from None
+        if exc is not None:
+            raise exc
+        return box["client"], True
 
     def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
             progress: Progress | None = None) -> list[Any]:
@@ -352,7 +409,8 @@ class AutoExecutor:
         return out
 
 
-def make_executor(workers: int | str = "auto", dask: str | Any | None = None) -> Executor:
+def make_executor(workers: int | str = "auto", dask: str | Any | None = None, *,
+                  timeout: float = DEFAULT_LIMITS.connect_timeout) -> Executor:
     """The executor for ``--workers`` / ``--dask``.
 
     Parameters
@@ -361,9 +419,13 @@ def make_executor(workers: int | str = "auto", dask: str | Any | None = None) ->
         1: serial; n > 1: a process pool of n; ``"auto"``: :class:`AutoExecutor`.
     dask : str or distributed.Client, optional
         Scheduler address (``tcp://HOST:PORT``) or client; overrides ``workers``.
+    timeout : float
+        Seconds a Dask scheduler has to accept the connection and answer.
     """
     if dask is not None:
-        return DaskExecutor(address=dask) if isinstance(dask, str) else DaskExecutor(client=dask)
+        if isinstance(dask, str):
+            return DaskExecutor(address=dask, timeout=timeout)
+        return DaskExecutor(client=dask)
     if workers == "auto":
         return AutoExecutor()
     try:

@@ -1,0 +1,134 @@
+"""The CLI's exit codes: every code documented, every failure one line on stderr and no
+traceback (I/O failures, memory, internal errors, SIGTERM), and ``--dask`` values that are not
+a scheduler, or a peer that accepts and never answers, refused within bounded time."""
+
+from __future__ import annotations
+
+import errno
+import re
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+import corral.cli as cli
+from corral.cspace.parallel import check_dask_address, make_executor
+from corral.errors import EmptyCSpaceError, GeometryError, ScenarioError
+
+from .conftest import EXAMPLES
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _codes_in_doc() -> set[int]:
+    table = cli.__doc__.split("====  ====", 1)[1]
+    return {int(m) for m in re.findall(r"^(\d+)\s{2,}", table, flags=re.M)}
+
+
+def test_every_exit_code_is_documented_in_the_cli_and_the_readme():
+    codes = _codes_in_doc()
+    assert {0, 1, 2, 3, 4, 5, 6, 130, 143} <= codes
+    assert {cli.EXIT_IO, cli.EXIT_INTERNAL, cli.EXIT_INTERRUPTED, cli.EXIT_TERMINATED} <= codes
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("Exit codes ("):].split("\n\n", 1)[0]
+    for c in codes:
+        assert re.search(rf"\b{c}\b", section), f"exit code {c} is not in the README"
+
+
+def _failing(monkeypatch, exc: BaseException) -> None:
+    def boom(path):
+        raise exc
+    monkeypatch.setattr("corral.cli.cmd_show.load", boom)
+
+
+@pytest.mark.parametrize("exc, code, words", [
+    (OSError(errno.ENOSPC, "No space left on device", "out/x"), 5, "No space left"),
+    (PermissionError(errno.EACCES, "Permission denied", "/root/x"), 5, "Permission denied"),
+    (MemoryError(), 5, "out of memory"),
+    (RuntimeError("kaboom"), 6, "internal error"),
+    (GeometryError("LP failed"), 6, "LP failed"),
+    (EmptyCSpaceError("the C-space has no cells"), 2, "no cells"),
+])
+def test_failures_are_one_line_with_their_exit_code(monkeypatch, capsys, tmp_path, exc, code,
+                                                    words):
+    _failing(monkeypatch, exc)
+    rc = cli.main(["show", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == code
+    assert words in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_internal_error_traceback_only_with_verbose(monkeypatch, capsys, tmp_path):
+    _failing(monkeypatch, RuntimeError("kaboom"))
+    rc = cli.main(["-v", "show", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "o")])
+    assert rc == 6 and "Traceback" in capsys.readouterr().err
+
+
+def test_sigterm_handler_raises_terminated_and_is_restored(monkeypatch, capsys, tmp_path):
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+
+    def killed(path):
+        signal.raise_signal(signal.SIGTERM)
+        raise AssertionError("SIGTERM did not interrupt")  # pragma: no cover
+
+    monkeypatch.setattr("corral.cli.cmd_show.load", killed)
+    rc = cli.main(["show", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "o")])
+    assert rc == 143 and "terminated" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+@pytest.mark.parametrize("address", ["not a url", "tcp://host", "http://h:1", "tcp://h:99999",
+                                     "tcp://h:1/path", "x" * 5000])
+def test_dask_address_is_checked_before_connecting(address):
+    with pytest.raises(ScenarioError, match="--dask"):
+        check_dask_address(address)
+    with pytest.raises(ScenarioError, match="--dask"):
+        make_executor(dask=address)
+
+
+def test_cli_refuses_a_dask_value_that_is_no_address(capsys, tmp_path):
+    rc = cli.main(["plan", str(EXAMPLES / "doorway.toml"), "--out", str(tmp_path / "o"),
+                   "--dask", "not a url", "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not a scheduler address" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_dask_peer_that_accepts_and_never_answers_times_out():
+    """A TCP peer that accepts and never speaks: distributed's own timeout only covers the
+    connect, and Client() then waits forever (observed > 120 s)."""
+    pytest.importorskip("distributed")
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def accept() -> None:
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                pass
+
+    th = threading.Thread(target=accept, daemon=True)
+    th.start()
+    try:
+        ex = make_executor(dask=f"tcp://127.0.0.1:{srv.getsockname()[1]}", timeout=1.5)
+        t0 = time.perf_counter()
+        with pytest.raises(ScenarioError, match="did not answer|cannot reach"):
+            ex.map(lambda shared, item: item, None, [1, 2])
+        assert time.perf_counter() - t0 < 15
+    finally:
+        stop.set()
+        th.join(2)
+        for c in held:
+            c.close()
+        srv.close()
