@@ -37,14 +37,25 @@ class Limits:
     max_districts : int
         Districts given explicitly.
     max_grid_cells : int
-        Cells (width × height) of an occupancy grid, checked from the header before any pixel
-        is read.
+        Cells (width × height) of the occupancy grid a workspace is built from; a bigger map
+        (up to ``max_map_pixels``) is coarsened conservatively to fit (``docs/maps.md``).
+    max_map_pixels : int
+        Pixels (cells) of a map image or Moving AI map, or cells of an OccupancyGrid message,
+        checked from the header before any pixel is read (8000 × 8000: ~0.5 GiB peak for an
+        RGBA PNG, measured in ``docs/maps.md``).
     max_robots : int
         Robots in ``[group]``.
     max_nesting : int
         Depth of nested lists and tables in TOML, JSON, GeoJSON and YAML documents.
     max_input_bytes : int
         Size of a text input file (scenario, map YAML, polygon file, run CSV or JSON), bytes.
+    max_yaml_bytes : int
+        Size of a YAML file (a ROS map's), bytes: PyYAML composes in pure Python at about
+        70 kB/s and 300 bytes of memory per byte of flow-style input.
+    max_document_items : int
+        Values (numbers, strings, arrays, objects) of a JSON document, counted before parsing
+        from its commas, brackets and braces (an upper bound); a parsed value costs up to
+        ~64 bytes (an empty list), so a 16 MiB file of ``[],`` would take ~0.4 GiB.
     max_archive_bytes : int
         Total uncompressed size of the members of a ``.npz`` archive (policy, C-space),
         checked from the archive's directory before anything is decompressed, bytes.
@@ -59,6 +70,12 @@ class Limits:
         boundary (a length 10⁶ times the scene is a typo, not a plan).
     max_samples : int
         Samples (rows) of a run file, and dense samples a check may create.
+    max_sim_steps : int
+        Integration steps a simulation may need, estimated before it starts from its time
+        limit (the proved bound, or ``--max-time``) and ``[control] max_step``/``sample_dt``
+        (about 30,000 steps/s on the development machine).
+    max_run_samples : int
+        Output samples a simulation may write (time limit / ``sample_dt``), estimated likewise.
     connect_timeout : float
         Seconds to wait for a Dask scheduler to connect and answer.
     """
@@ -69,14 +86,19 @@ class Limits:
     max_obstacles: int = 50_000
     max_districts: int = 10_000
     max_grid_cells: int = 4_000_000
+    max_map_pixels: int = 64_000_000
     max_robots: int = 10_000
     max_nesting: int = 64
     max_input_bytes: int = 256 * 2**20
+    max_yaml_bytes: int = 64 * 2**10
+    max_document_items: int = 4_000_000
     max_archive_bytes: int = 512 * 2**20
     max_compression_ratio: float = 200.0
     max_coordinate: float = 1e9
     max_scene_ratio: float = 1e3
     max_samples: int = 20_000_000
+    max_sim_steps: int = 10_000_000
+    max_run_samples: int = 1_000_000
     connect_timeout: float = 30.0
 
     def with_(self, **changes: Any) -> Limits:

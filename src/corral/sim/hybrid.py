@@ -28,7 +28,8 @@ from scipy.optimize import brentq
 
 from ..control.blend import Blend, blend_window, entry_row
 from ..control.feedback import THETA, TWO_PI, CellField, FeedbackPlan
-from ..errors import ControlError
+from ..errors import ControlError, ScenarioError
+from ..limits import DEFAULT_LIMITS, Limits
 from ..policy import KIND_EXIT, KIND_GOAL, field_at
 
 __all__ = ["Transition", "Run", "simulate"]
@@ -155,6 +156,26 @@ def _gap(tau: float, F, t: float, z: FloatArray, a: FloatArray, beta: float) -> 
     return float(a @ _rk4(F, t, z, tau)) - beta
 
 
+def _check_work(max_time: float, cfg, limits: Limits) -> None:
+    """Refuse, before any work, a run whose time limit and step sizes ask for unbounded work
+    (``[control] max_step = 1e-9`` or ``--max-time 1e12``)."""
+    if not (max_time >= 0 and math.isfinite(max_time)):
+        raise ScenarioError(f"the time limit must be a finite number of seconds >= 0, got "
+                            f"{max_time!r}", key="--max-time")
+    samples = max_time / cfg.sample_dt
+    steps = max_time / min(cfg.max_step, cfg.sample_dt)
+    if samples > limits.max_run_samples:
+        raise ScenarioError(
+            f"a run of up to {max_time:.4g} s sampled every {cfg.sample_dt:g} s would write "
+            f"{samples:.3g} samples (limit {limits.max_run_samples:,}): raise sample_dt or "
+            "lower --max-time", key="control.sample_dt")
+    if steps > limits.max_sim_steps:
+        raise ScenarioError(
+            f"a run of up to {max_time:.4g} s with steps of {min(cfg.max_step, cfg.sample_dt):g}"
+            f" s needs {steps:.3g} integration steps (limit {limits.max_sim_steps:,}): raise "
+            "max_step or lower --max-time", key="control.max_step")
+
+
 def simulate(
     fp: FeedbackPlan,
     state: ArrayLike,
@@ -163,6 +184,7 @@ def simulate(
     blend: bool | None = None,
     max_time: float | None = None,
     max_transitions: int | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> Run:
     """Simulate ``ẋ_A = u_A`` from ``state`` until the goal (within ``goal_tolerance``).
 
@@ -179,6 +201,9 @@ def simulate(
         s; default: ``fp.route_time_bound(cell)``, a proved bound (plus one sample period).
     max_transitions : int, optional
         Stop right after this many transitions.
+    limits : Limits
+        The run is refused before it starts when its time limit needs more than
+        ``limits.max_sim_steps`` steps or ``limits.max_run_samples`` samples.
 
     Returns
     -------
@@ -206,6 +231,7 @@ def simulate(
     turns = round((s0[THETA] - z[THETA] / L) / TWO_PI)
     if max_time is None:
         max_time = fp.route_time_bound(c) + cfg.sample_dt
+    _check_work(max_time, cfg, limits)
     ev = _Fields(fp)
     xtol = tol.feas / cfg.speed_bound  # s: the time to move by tol.feas
     ts: list[float] = []
