@@ -44,7 +44,9 @@ class Limits:
         checked from the header before any pixel is read (8000 × 8000: ~0.5 GiB peak for an
         RGBA PNG, measured in ``docs/maps.md``).
     max_robots : int
-        Robots in ``[group]``.
+        Robots in ``[group]``. Planning does not depend on N, but ``corral run`` simulates
+        every robot at every sample: on the paper example 1,000 robots take 0.5 s (formation,
+        navigation) to 16 s (Voronoi) and ~260 MiB; 10,000 would take minutes and over 1 GiB.
     max_nesting : int
         Depth of nested lists and tables in TOML, JSON, GeoJSON and YAML documents.
     max_input_bytes : int
@@ -87,7 +89,7 @@ class Limits:
     max_districts: int = 10_000
     max_grid_cells: int = 4_000_000
     max_map_pixels: int = 64_000_000
-    max_robots: int = 10_000
+    max_robots: int = 1_000
     max_nesting: int = 64
     max_input_bytes: int = 256 * 2**20
     max_yaml_bytes: int = 64 * 2**10
