@@ -51,6 +51,12 @@ class Limits:
         Depth of nested lists and tables in TOML, JSON, GeoJSON and YAML documents.
     max_input_bytes : int
         Size of a text input file (scenario, map YAML, polygon file, run CSV or JSON), bytes.
+    max_scenario_bytes : int
+        Size of a scenario TOML file, bytes, checked before reading: Python's TOML parser
+        reads ~2 MB/s and makes up to ~27 bytes per byte of worst-case input (``[[],[],...]``:
+        8 MiB parse in ~4 s to ~215 MB; measured at 16 MiB: 7.8 s, 427 MB), while 200 000
+        vertices (``max_total_vertices``) at 6 significant digits take ~4 MB of TOML. Bigger
+        geometry belongs in a polygon file or a map (``max_input_bytes``).
     max_yaml_bytes : int
         Size of a YAML file (a ROS map's), bytes: PyYAML composes in pure Python at about
         70 kB/s and 300 bytes of memory per byte of flow-style input.
@@ -92,6 +98,7 @@ class Limits:
     max_robots: int = 1_000
     max_nesting: int = 64
     max_input_bytes: int = 256 * 2**20
+    max_scenario_bytes: int = 8 * 2**20
     max_yaml_bytes: int = 64 * 2**10
     max_document_items: int = 4_000_000
     max_archive_bytes: int = 512 * 2**20
