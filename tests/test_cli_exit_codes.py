@@ -132,3 +132,22 @@ def test_dask_peer_that_accepts_and_never_answers_times_out():
         for c in held:
             c.close()
         srv.close()
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["plan", "--seed", "-5"], "--seed"),
+    (["plan", "--coverage-samples", "1000000000000"], "--coverage-samples"),
+    (["plan", "--coverage-samples", "-1"], "--coverage-samples"),
+    (["run", "--frames", "0"], "--frames"),
+    (["run", "--speed", "nan"], "--speed"),
+    (["run", "--max-time", "inf"], "--max-time"),
+    (["export", "--speed", "-1"], "--speed"),
+])
+def test_numeric_options_are_checked_where_they_are_read(tmp_path, capsys, argv, option):
+    cmd, *rest = argv
+    out = tmp_path / ("p.npz" if cmd == "export" else "o")
+    with pytest.raises(SystemExit) as ei:
+        cli.main([cmd, str(EXAMPLES / "doorway.toml"), "--out", str(out), *rest])
+    err = capsys.readouterr().err
+    assert ei.value.code == 2 and option in err and "Traceback" not in err
+    assert not out.exists()

@@ -84,6 +84,9 @@ class Limits:
         (about 30,000 steps/s on the development machine).
     max_run_samples : int
         Output samples a simulation may write (time limit / ``sample_dt``), estimated likewise.
+    max_coverage_samples : int
+        States ``corral plan --coverage-samples`` may sample (10⁵ take ~5 s and ~190 MiB on the
+        paper example).
     connect_timeout : float
         Seconds to wait for a Dask scheduler to connect and answer.
     """
@@ -108,6 +111,7 @@ class Limits:
     max_samples: int = 20_000_000
     max_sim_steps: int = 10_000_000
     max_run_samples: int = 1_000_000
+    max_coverage_samples: int = 200_000
     connect_timeout: float = 30.0
 
     def with_(self, **changes: Any) -> Limits:

@@ -16,6 +16,7 @@ import sys
 
 from ..control import build_feedback, control_config
 from ..policy import SCHEMA_VERSION, export_policy, policy_format, policy_from_feedback
+from .args import positive_number
 from .cmd_plan import add_build_options, plan_from_args
 from .common import load
 
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="policy file: *.json or *.npz")
     p.add_argument("--format", choices=("json", "npz"), default=None,
                    help="file format (default: from the --out suffix)")
-    p.add_argument("--speed", type=float, default=None,
+    p.add_argument("--speed", type=positive_number, default=None,
                    help="speed limit, m/s (default: [control] speed)")
     add_build_options(p)
     p.set_defaults(func=run)

@@ -10,8 +10,10 @@ import numpy as np
 
 from ..cspace.coverage import coverage
 from ..cspace.parallel import make_executor
+from ..limits import DEFAULT_LIMITS
 from ..pipeline import Planned, plan_scenario, plan_summary
 from ..scenario import Scenario
+from .args import count, seed
 from .common import atomic_outdir, load, progress_bar, write_json
 
 log = logging.getLogger(__name__)
@@ -58,9 +60,10 @@ def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that plans."""
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the coverage sampling (numpy Generator; default 0)")
-    p.add_argument("--coverage-samples", type=int, default=2000, metavar="N",
+    p.add_argument("--coverage-samples", type=count(0, DEFAULT_LIMITS.max_coverage_samples),
+                   default=2000, metavar="N",
                    help="truly-free states sampled to measure coverage (0: skip; default 2000)")
     p.add_argument("--no-figures", action="store_true", help="write plan.json only")
     add_build_options(p)

@@ -24,6 +24,7 @@ from ..pipeline import Planned, plan_summary
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
 from ..verify import CheckReport, check_trajectory
+from .args import count, positive_number, seed
 from .cmd_plan import add_build_options, explain_no_path_outputs, plan_from_args
 from .common import atomic_outdir, load, progress_bar, write_json
 
@@ -39,12 +40,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--blend", dest="blend", action="store_true", default=None,
                    help="continuous u_A at cell transitions (default: [control] blend)")
     g.add_argument("--no-blend", dest="blend", action="store_false")
-    p.add_argument("--speed", type=float, default=None, help="speed limit, m/s")
-    p.add_argument("--max-time", type=float, default=None,
+    p.add_argument("--speed", type=positive_number, default=None,
+                   help="speed limit, m/s")
+    p.add_argument("--max-time", type=positive_number, default=None,
                    help="stop after this many seconds (default: the proved bound)")
     p.add_argument("--controller", choices=("formation", "voronoi", "navigation"),
                    default=None, help="robot controller (default: [group] controller)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the robots' initial positions (numpy Generator; default 0)")
     p.add_argument("--no-robots", action="store_true",
                    help="simulate the abstraction only (no robots.csv, no figures)")
@@ -53,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--animation", choices=("gif", "mp4", "none"), default="gif",
                    help="animation format (default gif; mp4 needs ffmpeg, else a GIF is "
                         "written with a warning)")
-    p.add_argument("--frames", type=int, default=200, metavar="N",
+    p.add_argument("--frames", type=count(1, 100_000), default=200, metavar="N",
                    help="at most N animation frames (default 200)")
     add_build_options(p)
     p.set_defaults(func=run)
