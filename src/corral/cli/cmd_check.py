@@ -25,12 +25,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run_dir", metavar="DIR", help="folder written by `corral run`")
     p.add_argument("--max-dt", type=float, default=0.01,
                    help="longest interpolation sub-step, s (default 0.01)")
+    p.add_argument("--figure", default=None, metavar="FILE",
+                   help="also write a figure (.png, .pdf, .svg) of where and when each "
+                        "violation happened, or of the minimum-clearance moment")
     p.set_defaults(func=check)
 
 
 def check(args: argparse.Namespace) -> int:
     scen = load(args.scenario)
     rep = verify_run(scen, args.run_dir, max_dt=args.max_dt)
+    if getattr(args, "figure", None):
+        from ..viz.check import write_check_figure
+
+        write_check_figure(scen, args.run_dir, rep, args.figure, max_dt=args.max_dt)
+        print(f"corral check: wrote {args.figure}", file=sys.stderr)
     if not rep.ok:
         for v in rep.violations:
             print(f"violation: {v}", file=sys.stderr)
