@@ -145,9 +145,8 @@ def test_config_defaults_and_overrides():
                                      ({"rho_fraction": 1.0}, "control.rho_fraction"),
                                      ({"sped": 1.0}, "control.sped")])
 def test_config_errors_name_the_key(bad, key):
-    scen = scenario_from_dict(control_dict(**bad))
-    with pytest.raises(ScenarioError) as ei:
-        control_config(scen)
+    with pytest.raises(ScenarioError) as ei:  # refused at load (every command), not only here
+        control_config(scenario_from_dict(control_dict(**bad)))
     assert ei.value.key == key
 
 

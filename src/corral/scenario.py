@@ -1,16 +1,27 @@
 """Scenario files: TOML in, validated frozen dataclasses out.
 
-The schema is a public interface (see ``docs/scenario.md``). :func:`load_scenario` reads a file;
-:func:`scenario_from_dict` validates an already-parsed mapping. Every problem is reported as a
-:class:`~corral.errors.ScenarioError` that names the file and the key.
+The format is a public interface (``docs/scenario.md``; its JSON Schema ships as
+``corral/scenario.schema.json``). :func:`load_scenario` reads a file; :func:`scenario_from_dict`
+validates an already-parsed mapping, which may also hold data as robotics code holds it (shapely
+polygons, NumPy arrays, ``[x, y, θ, w, h]`` states). Every problem is reported as a
+:class:`~corral.errors.ScenarioError` that names the file and the key: unknown keys and tables
+(with the nearest valid key), wrong types, values out of range, and inputs beyond the bounds of
+:class:`~corral.limits.Limits` (file size, nesting, vertices, obstacles, districts, robots,
+slices, coordinates, the scene's scale), so that any input is refused within seconds.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import hashlib
 import json
 import logging
 import math
+import numbers
+import os
+import reprlib
+import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -22,12 +33,14 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.base import BaseGeometry
 from shapely.validation import explain_validity
 
 from .errors import ScenarioError
 from .geometry.hpoly import readonly
 from .geometry.polygon import clean_ring, convex_pieces, halfplanes, is_convex
-from .geometry.rect import blocked_region, clearance
+from .geometry.rect import blocked_region, clearance, penetrates
+from .limits import DEFAULT_LIMITS, Limits
 from .tolerance import DEFAULT_TOL, Tolerance
 
 log = logging.getLogger(__name__)
@@ -42,6 +55,9 @@ __all__ = [
     "load_scenario",
     "scenario_from_dict",
     "scene_tolerance",
+    "SCENARIO_KEYS",
+    "CONTROL_KEYS",
+    "control_values",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -288,7 +304,12 @@ class Group:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """Everything corral needs to plan: workspace, abstraction, start, goal, costs, group."""
+    """Everything corral needs to plan: workspace, abstraction, start, goal, costs, group.
+
+    ``raw`` is the mapping as given (the ``[control]`` table is read from it by
+    :func:`corral.control.control_config`); ``tolerance`` the ``tol=`` given to
+    :func:`scenario_from_dict`, if any (:attr:`tol` then returns it).
+    """
 
     name: str
     workspace: Workspace
@@ -299,10 +320,14 @@ class Scenario:
     group: Group = field(default_factory=Group)
     source: str | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    tolerance: Tolerance | None = field(default=None, repr=False)
 
     @cached_property
     def tol(self) -> Tolerance:
-        """Tolerances scaled to this scene (:func:`scene_tolerance` of the boundary)."""
+        """Tolerances of this scene: the ``tolerance`` given to :func:`scenario_from_dict`
+        (``tol=``), else :func:`scene_tolerance` of the boundary."""
+        if self.tolerance is not None:
+            return self.tolerance
         return scene_tolerance(self.workspace.boundary)
 
     @cached_property
@@ -321,6 +346,8 @@ class Scenario:
             "holes": [len(x) for x in ws.obstacle_holes],
             "abstraction": [ab.slice_deg, ab.slice_offset_deg, list(ab.width), list(ab.height),
                             [ab.w_plus_h[0], str(ab.w_plus_h[1])]],
+            # only when given, so that the hashes of scenes with the default rule stay as they were
+            **({} if self.tolerance is None else {"tol": dataclasses.asdict(self.tolerance)}),
         }, sort_keys=True).encode())
         return h.hexdigest()
 
@@ -330,7 +357,130 @@ class Scenario:
 
 
 # --------------------------------------------------------------------------------------------
+# the format: every key of every table
+
+#: ``[control]`` (read by :func:`corral.control.control_config`): the kind of every value.
+#: ``"positive"``: a finite number > 0; ``"fraction"``: a number in (0, 1); ``"bool"``;
+#: ``"limit"``: one of :data:`CONTROL_LIMITS`.
+CONTROL_KEYS: dict[str, str] = {
+    "speed": "positive",
+    "theta_scale": "positive",
+    "gain": "positive",
+    "limit": "limit",
+    "blend": "bool",
+    "blend_time": "positive",
+    "goal_tolerance": "positive",
+    "sample_dt": "positive",
+    "max_step": "positive",
+    "rho_fraction": "fraction",
+    "eps_fraction": "fraction",
+}
+
+#: The values of ``control.limit``.
+CONTROL_LIMITS = ("norm", "axis")
+
+_STATE_KEYS = ("x", "y", "theta_deg", "width", "height")
+
+#: Every key of every table of the scenario format (``""``: the top level). The loader refuses
+#: any other key, naming it and the nearest valid one; ``scenario.schema.json`` has exactly
+#: these keys (tests/test_strict_scenario.py checks both, and the docs).
+SCENARIO_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("name", "workspace", "abstraction", "start", "goal", "costs", "group", "control"),
+    "workspace": ("boundary", "obstacles", "districts", "clearance",
+                  "max_obstacles_per_district", "map", "resolution", "origin", "obstacles_file"),
+    "abstraction": ("slice_deg", "slice_offset_deg", "width", "height", "w_plus_h"),
+    "start": _STATE_KEYS,
+    "goal": _STATE_KEYS,
+    "costs": ("lateral", "rotation", "kind", "theta_scale"),
+    "group": ("robots", "radius", "controller"),
+    "control": tuple(CONTROL_KEYS),
+}
+
+#: Keys of ``[workspace]`` that only an occupancy grid (``map``) reads.
+_MAP_ONLY = ("resolution", "origin")
+
+_HINTS = {"theta_deg": " (degrees; an [x, y, θ, w, h] array takes θ in rad)"}
+
+
+# --------------------------------------------------------------------------------------------
 # parsing
+
+
+class _ShortRepr(reprlib.Repr):
+    """Reprs for messages: never the whole of a large value, and no ``ValueError`` for integers
+    beyond Python's digit limit."""
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() > 128:
+            return f"<an integer of about {int(x.bit_length() * math.log10(2)) + 1} digits>"
+        return super().repr_int(x, level)
+
+    def repr_ndarray(self, x: np.ndarray, level: int) -> str:
+        return f"<array of shape {x.shape}>"
+
+    def repr_instance(self, x: Any, level: int) -> str:
+        if isinstance(x, BaseGeometry):
+            return f"<{x.geom_type} of {int(shapely.get_num_coordinates(x))} vertices>"
+        return super().repr_instance(x, level)
+
+
+_SHORT = _ShortRepr()
+_SHORT.maxstring = 40
+_SHORT.maxother = 40
+
+
+def _show(v: Any) -> str:
+    """A short repr of ``v`` for an error message."""
+    return _SHORT.repr(v)
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool | np.bool_)
+
+
+def _number(v: Any, key: str, *, positive: bool = False, nonneg: bool = False,
+            max_abs: float | None = None, max_what: str = "") -> float:
+    """``v`` as a finite float, or a ScenarioError naming ``key``."""
+    if not _is_real(v):
+        raise ScenarioError(f"expected a number, got {_show(v)}", key=key)
+    try:
+        x = float(v)
+    except OverflowError:
+        raise ScenarioError(f"number too large: {_show(v)}", key=key) from None
+    if not math.isfinite(x):
+        raise ScenarioError(f"expected a finite number, got {x!r}", key=key)
+    if positive and not x > 0:
+        raise ScenarioError(f"must be > 0, got {x!r}", key=key)
+    if nonneg and x < 0:
+        raise ScenarioError(f"must be >= 0, got {x!r}", key=key)
+    if max_abs is not None and abs(x) > max_abs:
+        raise ScenarioError(f"{x:g} is out of range: at most {max_abs:g} in magnitude{max_what}",
+                            key=key)
+    return x
+
+
+def _unknown(k: Any, known: tuple[str, ...], prefix: str, *, is_table: bool) -> ScenarioError:
+    """The error for a key outside the format: names it and the nearest valid key."""
+    name = str(k)
+    if len(name) > 60:
+        name = name[:57] + "..."
+    near = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    hint = (f"; did you mean `{near[0]}`{_HINTS.get(near[0], '')}?" if near
+            else f"; expected one of: {', '.join(known)}")
+    if not prefix:
+        return ScenarioError(f"`{name}`: unknown {'table' if is_table else 'key'}{hint}", key=name)
+    return ScenarioError(f"`{name}`: unknown key in [{prefix[:-1]}]{hint}", key=prefix + name)
+
+
+def _strict(data: Mapping[str, Any], known: tuple[str, ...], prefix: str) -> None:
+    """Refuse the first key of ``data`` that is not in ``known``."""
+    for k, v in data.items():
+        if k not in known:
+            raise _unknown(k, known, prefix, is_table=isinstance(v, Mapping))
 
 
 class _Reader:
@@ -347,11 +497,14 @@ class _Reader:
         if k not in self.data:
             if required:
                 raise ScenarioError("missing table", key=self.key(k))
-            return _Reader({}, self.key(k) + ".")
-        v = self.data[k]
-        if not isinstance(v, Mapping):
-            raise ScenarioError(f"expected a table, got {type(v).__name__}", key=self.key(k))
-        return _Reader(v, self.key(k) + ".")
+            r = _Reader({}, self.key(k) + ".")
+        else:
+            v = self.data[k]
+            if not isinstance(v, Mapping):
+                raise ScenarioError(f"expected a table, got {_show(v)}", key=self.key(k))
+            r = _Reader(v, self.key(k) + ".")
+        _strict(r.data, SCENARIO_KEYS[k], r.prefix)
+        return r
 
     def get(self, k: str, default: Any = ...) -> Any:
         if k not in self.data:
@@ -361,44 +514,45 @@ class _Reader:
         return self.data[k]
 
     def number(self, k: str, default: Any = ..., *, positive: bool = False,
-               nonneg: bool = False) -> float:
-        v = self.get(k, default)
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ScenarioError(f"expected a number, got {v!r}", key=self.key(k))
-        v = float(v)
-        if not math.isfinite(v):
-            raise ScenarioError(f"expected a finite number, got {v!r}", key=self.key(k))
-        if positive and not v > 0:
-            raise ScenarioError(f"must be > 0, got {v!r}", key=self.key(k))
-        if nonneg and v < 0:
-            raise ScenarioError(f"must be >= 0, got {v!r}", key=self.key(k))
-        return v
+               nonneg: bool = False, max_abs: float | None = None, max_what: str = "") -> float:
+        return _number(self.get(k, default), self.key(k), positive=positive, nonneg=nonneg,
+                       max_abs=max_abs, max_what=max_what)
 
-    def integer(self, k: str, default: Any = ..., *, positive: bool = False) -> int:
+    def integer(self, k: str, default: Any = ..., *, positive: bool = False,
+                maximum: int | None = None, max_what: str = "") -> int:
         v = self.get(k, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ScenarioError(f"expected an integer, got {v!r}", key=self.key(k))
+        if not _is_int(v):
+            raise ScenarioError(f"expected an integer, got {_show(v)}", key=self.key(k))
+        v = int(v)
         if positive and v <= 0:
             raise ScenarioError(f"must be > 0, got {v!r}", key=self.key(k))
-        return int(v)
+        if maximum is not None and v > maximum:
+            raise ScenarioError(f"{_show(v)} is more than {maximum}{max_what}", key=self.key(k))
+        return v
 
     def string(self, k: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> str:
         v = self.get(k, default)
         if not isinstance(v, str):
-            raise ScenarioError(f"expected a string, got {v!r}", key=self.key(k))
+            raise ScenarioError(f"expected a string, got {_show(v)}", key=self.key(k))
         if choices is not None and v not in choices:
-            raise ScenarioError(f"must be one of {', '.join(choices)}; got {v!r}", key=self.key(k))
+            raise ScenarioError(f"must be one of {', '.join(choices)}; got {_show(v)}",
+                                key=self.key(k))
         return v
 
     def interval(self, k: str, default: Any = ..., *, positive: bool = True,
-                 finite: bool = False) -> tuple[float, float]:
+                 finite: bool = False, max_hi: float | None = None,
+                 max_what: str = "") -> tuple[float, float]:
         v = self.get(k, default)
-        if (not isinstance(v, list | tuple) or len(v) != 2
-                or any(isinstance(x, bool) or not isinstance(x, int | float) for x in v)):
-            raise ScenarioError(f"expected [min, max], got {v!r}", key=self.key(k))
-        lo, hi = float(v[0]), float(v[1])
+        if isinstance(v, np.ndarray):
+            v = v.tolist() if v.ndim == 1 else v
+        if (not isinstance(v, list | tuple) or len(v) != 2 or not all(_is_real(x) for x in v)):
+            raise ScenarioError(f"expected [min, max], got {_show(v)}", key=self.key(k))
+        try:
+            lo, hi = float(v[0]), float(v[1])
+        except OverflowError:
+            raise ScenarioError(f"number too large in {_show(v)}", key=self.key(k)) from None
         if math.isnan(lo) or math.isnan(hi) or not math.isfinite(lo):
-            raise ScenarioError(f"bounds must be numbers with a finite minimum, got {v!r}",
+            raise ScenarioError(f"bounds must be numbers with a finite minimum, got {_show(v)}",
                                 key=self.key(k))
         if finite and not math.isfinite(hi):
             raise ScenarioError(f"maximum must be finite, got {hi!r}", key=self.key(k))
@@ -406,30 +560,159 @@ class _Reader:
             raise ScenarioError(f"minimum must be > 0, got {lo!r}", key=self.key(k))
         if hi < lo:
             raise ScenarioError(f"max {hi!r} is below min {lo!r}", key=self.key(k))
+        if max_hi is not None and math.isfinite(hi) and hi > max_hi:
+            raise ScenarioError(f"maximum {hi:g} is out of range: at most {max_hi:g}{max_what}",
+                                key=self.key(k))
         return lo, hi
 
 
-def _coords(v: Any, key: str) -> FloatArray:
+def control_values(table: Any, *, prefix: str = "control.") -> dict[str, Any]:
+    """The validated values of a ``[control]`` table (the keys given, nothing filled in).
+
+    The scenario loader calls it, so ``corral plan`` refuses what ``corral run`` would;
+    :class:`corral.control.ControlConfig` checks its own values with it.
+
+    Parameters
+    ----------
+    table : mapping
+        ``{key: value}`` with the keys of :data:`CONTROL_KEYS`.
+    prefix : str
+        Prefix of the keys named in errors.
+
+    Returns
+    -------
+    dict
+        Numbers as float, ``blend`` as bool, ``limit`` as str.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``control.<key>``: unknown keys (with the nearest valid key), wrong types,
+        values out of range.
+    """
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"expected a table, got {_show(table)}", key=prefix.rstrip("."))
+    known = tuple(CONTROL_KEYS)
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        kind = CONTROL_KEYS.get(k) if isinstance(k, str) else None
+        if kind is None:
+            raise _unknown(k, known, prefix, is_table=False)
+        key = prefix + k
+        if kind == "bool":
+            if not isinstance(v, bool | np.bool_):
+                raise ScenarioError(f"expected true or false, got {_show(v)}", key=key)
+            out[k] = bool(v)
+        elif kind == "limit":
+            if not isinstance(v, str):
+                raise ScenarioError(f"expected a string, got {_show(v)}", key=key)
+            if v not in CONTROL_LIMITS:
+                raise ScenarioError(f"must be one of {', '.join(CONTROL_LIMITS)}; got {_show(v)}",
+                                    key=key)
+            out[k] = v
+        else:
+            x = _number(v, key)
+            if kind == "positive" and not x > 0:
+                raise ScenarioError(f"must be a finite number > 0, got {x!r}", key=key)
+            if kind == "fraction" and not 0 < x < 1:
+                raise ScenarioError(f"must be in (0, 1), got {x!r}", key=key)
+            out[k] = x
+    return out
+
+
+def _nested_key(key: str, part: str, depth: int) -> str:
+    """The key named for a nested value: the table and key, not every index below them."""
+    if depth > 2:
+        return key
+    if part.startswith("["):
+        return key + part
+    return f"{key}.{part}" if key else part
+
+
+def _check_nesting(data: Mapping[str, Any], limit: int) -> None:
+    """Refuse lists and tables nested deeper than ``limit`` (an occupancy-grid ``map`` object
+    is left to :mod:`corral.maps`)."""
+    stack: list[tuple[Any, int, str]] = [(data, 1, "")]
+    while stack:
+        v, depth, key = stack.pop()
+        if depth > limit:
+            raise ScenarioError(f"lists and tables nested more than {limit} levels deep "
+                                "(Limits.max_nesting)", key=key or None)
+        if isinstance(v, Mapping):
+            for k, x in v.items():
+                if isinstance(x, Mapping | list | tuple) and not (key == "workspace"
+                                                                  and k == "map"):
+                    stack.append((x, depth + 1, _nested_key(key, str(k), depth)))
+        else:
+            for i, x in enumerate(v):
+                if isinstance(x, Mapping | list | tuple):
+                    stack.append((x, depth + 1, _nested_key(key, f"[{i}]", depth)))
+
+
+class _Budget:
+    """Counts vertices and obstacles against the limits as polygons are read."""
+
+    def __init__(self, limits: Limits):
+        self.limits = limits
+        self.vertices = 0
+
+    def vertices_of(self, n: int, key: str) -> None:
+        if n > self.limits.max_polygon_vertices:
+            raise ScenarioError(f"{n} vertices, more than the {self.limits.max_polygon_vertices} "
+                                "a polygon may have (Limits.max_polygon_vertices)", key=key)
+        self.vertices += n
+        if self.vertices > self.limits.max_total_vertices:
+            raise ScenarioError(f"the polygons have more than {self.limits.max_total_vertices} "
+                                "vertices together (Limits.max_total_vertices)", key=key)
+
+    def obstacles(self, n: int, key: str) -> None:
+        if n > self.limits.max_obstacles:
+            raise ScenarioError(f"{n} obstacles, more than the {self.limits.max_obstacles} a "
+                                "scenario may have (Limits.max_obstacles)", key=key)
+
+
+def _coords(v: Any, key: str, limits: Limits = DEFAULT_LIMITS) -> FloatArray:
+    """``v`` (a list of ``[x, y]`` pairs or a (k, 2) array) as a float array, bounded first."""
+    if isinstance(v, np.ndarray):
+        n = v.shape[0] if v.ndim else -1
+    elif isinstance(v, list | tuple):
+        n = len(v)
+    else:
+        raise ScenarioError(f"expected a list of [x, y] pairs, got {_show(v)}", key=key)
+    if n > limits.max_polygon_vertices:
+        raise ScenarioError(f"{n} vertices, more than the {limits.max_polygon_vertices} a "
+                            "polygon may have (Limits.max_polygon_vertices)", key=key)
     try:
         P = np.asarray(v, dtype=float)
+    except OverflowError:
+        raise ScenarioError("a coordinate is too large for a float", key=key) from None
     except (TypeError, ValueError):
         raise ScenarioError("expected a list of [x, y] pairs", key=key) from None
     if P.ndim != 2 or P.shape[1] != 2:
         raise ScenarioError("expected a list of [x, y] pairs", key=key)
     if not np.all(np.isfinite(P)):
         raise ScenarioError("coordinates must be finite", key=key)
+    big = float(np.max(np.abs(P))) if P.size else 0.0
+    if big > limits.max_coordinate:
+        raise ScenarioError(f"coordinate {big:g} is beyond ±{limits.max_coordinate:g} "
+                            "(Limits.max_coordinate)", key=key)
     return P
 
 
-def _polygon(v: Any, key: str, tol: Tolerance) -> FloatArray:
+def _polygon(v: Any, key: str, tol: Tolerance, limits: Limits = DEFAULT_LIMITS,
+             budget: _Budget | None = None) -> FloatArray:
     """A validated polygon: closing, repeated and collinear vertices removed (within
     ``tol.feas``), counter-clockwise whatever the given orientation.
 
-    Rejected (ScenarioError naming ``key``): fewer than 3 distinct vertices; all vertices on
-    one line (zero area); self-intersecting or self-touching rings (shapely's reason); a ring
-    whose mean thickness (area / half the perimeter) is at most ``tol.feas``.
+    Rejected (ScenarioError naming ``key``): more vertices than the limits allow; fewer than 3
+    distinct vertices; all vertices on one line (zero area); self-intersecting or self-touching
+    rings (shapely's reason); a ring whose mean thickness (area / half the perimeter) is at
+    most ``tol.feas``.
     """
-    P = clean_ring(_coords(v, key), tol=tol)
+    raw = _coords(v, key, limits)
+    if budget is not None:
+        budget.vertices_of(len(raw), key)
+    P = clean_ring(raw, tol=tol)
     if len(P) < 3:
         raise ScenarioError("a polygon needs at least 3 distinct, non-collinear vertices "
                             f"(got {len(P)} distinct)", key=key)
@@ -443,6 +726,79 @@ def _polygon(v: Any, key: str, tol: Tolerance) -> FloatArray:
         raise ScenarioError(f"polygon has zero area (area {poly.area:.3g}, thinner than "
                             f"{tol.feas:.3g})", key=key)
     return P
+
+
+#: A polygon as read: its outer ring, its holes (rings), and the key that names it.
+_Part = tuple[Any, list[Any], str]
+
+
+def _geometry_parts(g: BaseGeometry, key: str, budget: _Budget) -> list[_Part]:
+    """The polygons of a shapely Polygon or MultiPolygon (z dropped), bounded first."""
+    if not isinstance(g, Polygon | MultiPolygon):
+        raise ScenarioError(f"expected a shapely Polygon or MultiPolygon, got a {g.geom_type}",
+                            key=key)
+    n = int(shapely.get_num_coordinates(g))
+    if n > budget.limits.max_total_vertices:
+        raise ScenarioError(f"{n} vertices, more than the {budget.limits.max_total_vertices} a "
+                            "scenario may have (Limits.max_total_vertices)", key=key)
+    if g.is_empty:
+        raise ScenarioError(f"empty {g.geom_type}", key=key)
+    if not g.is_valid:
+        raise ScenarioError(f"invalid {g.geom_type}: {explain_validity(g)}", key=key)
+    polys = [(g, key)] if isinstance(g, Polygon) else [
+        (p, f"{key}.geoms[{j}]") for j, p in enumerate(g.geoms)]
+    return [(np.asarray(p.exterior.coords)[:, :2],
+             [np.asarray(r.coords)[:, :2] for r in p.interiors], k) for p, k in polys]
+
+
+def _polygon_list(v: Any, key: str, noun: str, budget: _Budget, most: int,
+                  limit_name: str) -> list[_Part]:
+    """The polygons of a list (of ``[x, y]`` lists, (k, 2) arrays, shapely Polygons or
+    MultiPolygons), an (n, k, 2) array, or a shapely Polygon or MultiPolygon; at most
+    ``most`` of them (counted before any is read)."""
+
+    def count(n: int) -> None:
+        if n > most:
+            raise ScenarioError(f"{n} {noun}, more than the {most} a scenario may have "
+                                f"(Limits.{limit_name})", key=key)
+
+    if isinstance(v, MultiPolygon):
+        count(len(v.geoms))
+    if isinstance(v, BaseGeometry):
+        return _geometry_parts(v, key, budget)
+    if isinstance(v, np.ndarray):
+        if v.ndim != 3 or v.shape[2] != 2:
+            raise ScenarioError("expected a list of polygons (a list of (k, 2) arrays, or an "
+                                f"(n, k, 2) array); got an array of shape {v.shape}", key=key)
+        count(v.shape[0])
+        return [(v[i], [], f"{key}[{i}]") for i in range(v.shape[0])]
+    if not isinstance(v, list | tuple):
+        raise ScenarioError(f"expected a list of polygons, got {_show(v)}", key=key)
+    count(len(v))
+    out: list[_Part] = []
+    for i, p in enumerate(v):
+        k = f"{key}[{i}]"
+        if isinstance(p, BaseGeometry):
+            if isinstance(p, MultiPolygon):
+                count(len(out) + len(p.geoms))
+            out.extend(_geometry_parts(p, k, budget))
+        else:
+            out.append((p, [], k))
+    count(len(out))
+    return out
+
+
+def _with_holes(part: _Part, tol: Tolerance, budget: _Budget
+                ) -> tuple[FloatArray, tuple[FloatArray, ...]]:
+    ext, rings, key = part
+    P = _polygon(ext, key, tol, budget.limits, budget)
+    H = tuple(_polygon(h, f"{key}.interiors[{j}]", tol, budget.limits, budget)
+              for j, h in enumerate(rings))
+    if H:
+        poly = Polygon(P, holes=list(H))
+        if not poly.is_valid:
+            raise ScenarioError(f"invalid polygon with holes: {explain_validity(poly)}", key=key)
+    return P, H
 
 
 #: Rounding floor: ``feas`` is kept at least this many units in the last place of the largest
@@ -484,22 +840,95 @@ def _scene_tol(boundary: FloatArray, tol: Tolerance) -> Tolerance:
     return scene_tolerance(boundary) if tol is DEFAULT_TOL else tol
 
 
-def _state(r: _Reader) -> State:
-    return State(
-        x=r.number("x"),
-        y=r.number("y"),
-        theta=math.radians(r.number("theta_deg", 0.0)),
-        w=r.number("width", positive=True),
-        h=r.number("height", positive=True),
+#: Keys naming the parts of a state in errors: the table form, and the array form.
+_TABLE_KEYS = {"x": "x", "y": "y", "w": "width", "h": "height"}
+_ARRAY_KEYS = {"x": "[0]", "y": "[1]", "w": "[3]", "h": "[4]"}
+
+
+def _state(top: _Reader, which: str, limits: Limits) -> tuple[State, dict[str, str]]:
+    """``[start]``/``[goal]``: a table (θ as ``theta_deg``), or ``[x, y, θ, w, h]`` in memory
+    (a list, tuple, array or :class:`State`; θ in rad). Also the keys that name its parts."""
+    if which not in top.data:
+        raise ScenarioError("missing table", key=which)
+    v = top.data[which]
+    turns = limits.max_scene_ratio
+    xy = {"max_abs": limits.max_coordinate, "max_what": " (Limits.max_coordinate)"}
+    if isinstance(v, Mapping):
+        r = top.table(which)
+        state = State(
+            x=r.number("x", **xy),
+            y=r.number("y", **xy),
+            theta=math.radians(r.number("theta_deg", 0.0, max_abs=360.0 * turns,
+                                        max_what=f" degrees ({turns:g} turns)")),
+            w=r.number("width", positive=True),
+            h=r.number("height", positive=True),
+        )
+        return state, {part: f"{which}.{name}" for part, name in _TABLE_KEYS.items()}
+    if isinstance(v, State):
+        v = v.as_array()
+    if isinstance(v, np.ndarray) and v.ndim != 1 and v.size == 5:
+        v = v.reshape(-1)
+    if (not isinstance(v, list | tuple | np.ndarray) or (isinstance(v, np.ndarray) and v.ndim != 1)
+            or len(v) != 5):
+        raise ScenarioError("expected a table (x, y, theta_deg, width, height) or "
+                            f"[x, y, theta_rad, w, h]; got {_show(v)}", key=which)
+    k = [f"{which}[{i}]" for i in range(5)]
+    state = State(
+        x=_number(v[0], k[0], **xy),
+        y=_number(v[1], k[1], **xy),
+        theta=_number(v[2], k[2], max_abs=2.0 * math.pi * turns,
+                      max_what=f" rad ({turns:g} turns)"),
+        w=_number(v[3], k[3], positive=True),
+        h=_number(v[4], k[4], positive=True),
     )
+    return state, {part: f"{which}{index}" for part, index in _ARRAY_KEYS.items()}
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def _read_toml(path: Path, limits: Limits) -> dict[str, Any]:
+    """Parse a TOML file: size checked before reading, strict UTF-8, bounded nesting."""
+    src = str(path)
+    cap = limits.max_scenario_bytes
+    too_big = f"a scenario file may have at most {cap} bytes (Limits.max_scenario_bytes)"
+    try:
+        with path.open("rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size > cap:
+                raise ScenarioError(f"file is {size} bytes; {too_big}", source=src)
+            blob = f.read(cap + 1)
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=src) from None
+    except IsADirectoryError:
+        raise ScenarioError("is a directory, not a scenario file", source=src) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read the file: {exc.strerror or exc}", source=src) from None
+    if len(blob) > cap:
+        raise ScenarioError(f"file is longer than {cap} bytes; {too_big}", source=src)
+    try:
+        text = blob.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"not UTF-8 text: byte 0x{blob[exc.start]:02x} at offset "
+                            f"{exc.start} (TOML files are UTF-8)", source=src) from None
+    try:
+        return tomllib.loads(text.removeprefix("\ufeff"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"not valid TOML: {exc}", source=src) from None
+    except RecursionError:
+        raise ScenarioError("not valid TOML: lists or tables nested too deeply (more than "
+                            f"{limits.max_nesting} levels are refused)", source=src) from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        what = (f"an integer of more than {sys.get_int_max_str_digits()} digits"
+                if "digits" in str(exc) else str(exc))
+        raise ScenarioError(f"not valid TOML: {what}", source=src) from None
+
+
+def load_scenario(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Scenario:
     """Read and validate a TOML scenario file.
 
     Parameters
     ----------
     path : str or Path
+    limits : Limits, optional
+        Bounds on the input (file size, nesting, vertices, obstacles, ...).
 
     Returns
     -------
@@ -511,17 +940,9 @@ def load_scenario(path: str | Path) -> Scenario:
         Naming the file and the key for every problem found.
     """
     path = Path(path)
+    data = _read_toml(path, limits)
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ScenarioError("file not found", source=str(path)) from None
-    except IsADirectoryError:
-        raise ScenarioError("is a directory, not a scenario file", source=str(path)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"not valid TOML: {exc}", source=str(path)) from None
-    try:
-        return scenario_from_dict(data, source=str(path), base_dir=path.parent)
+        return scenario_from_dict(data, source=str(path), base_dir=path.parent, limits=limits)
     except ScenarioError as exc:
         if exc.source is None:
             raise exc.with_source(str(path)) from None
@@ -534,8 +955,18 @@ def scenario_from_dict(
     source: str | None = None,
     base_dir: str | Path | None = None,
     tol: Tolerance = DEFAULT_TOL,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> Scenario:
-    """Validate a parsed scenario mapping (the TOML schema) into a :class:`Scenario`.
+    """Validate a parsed scenario mapping (the TOML format) into a :class:`Scenario`.
+
+    Besides what TOML gives, values may be data as robotics code holds it
+    (``docs/scenario.md``, "Data in memory"): ``workspace.boundary`` a shapely Polygon (its holes
+    become obstacles) or a (k, 2) array; ``workspace.obstacles`` a shapely Polygon or
+    MultiPolygon, an (n, k, 2) array, or a list of (k, 2) arrays and shapely polygons (holes
+    kept); ``workspace.districts`` likewise (no holes); ``start`` and ``goal`` a sequence,
+    array or :class:`State` ``[x, y, θ, w, h]`` with θ in **rad**; ``workspace.map`` an
+    occupancy-grid object, handed to :func:`corral.maps.load_map_workspace` unchanged. Numbers
+    may be NumPy scalars.
 
     Parameters
     ----------
@@ -546,10 +977,27 @@ def scenario_from_dict(
     base_dir : path, optional
         Relative map and polygon file names are resolved against it.
     tol : Tolerance, optional
-        Tolerances for cleaning and validating polygons. Default: :data:`DEFAULT_TOL` scaled
-        to the boundary's extent (the rule of :attr:`Scenario.tol`), so that a scene in
-        millimetres or in map coordinates is cleaned with the same relative tolerances.
+        Tolerances for cleaning and validating polygons, kept as :attr:`Scenario.tol`. Default:
+        :data:`DEFAULT_TOL` scaled to the boundary's extent (:func:`scene_tolerance`), so that
+        a scene in millimetres or in map coordinates is cleaned with the same relative
+        tolerances.
+    limits : Limits, optional
+        Bounds on the input: nesting, vertices per polygon and in total, obstacles, districts,
+        robots, the smallest slice, coordinates and lengths against the scene's extent.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the key: unknown keys and tables (with the nearest valid key), missing or
+        mistyped values, invalid geometry, values beyond ``limits``, a start or goal outside
+        the boundary, in collision or outside the shape constraints.
     """
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"expected a table of tables, got {_show(data)}")
+    _check_nesting(data, limits.max_nesting)
+    _strict(data, SCENARIO_KEYS[""], "")
+    given_tol = None if tol is DEFAULT_TOL else tol
+    budget = _Budget(limits)
     top = _Reader(data)
     name = top.string("name", "scenario")
     ws = top.table("workspace")
@@ -559,10 +1007,28 @@ def scenario_from_dict(
     obstacles: list[FloatArray] = []
     holes: list[tuple[FloatArray, ...]] = []
     boundary: FloatArray | None = None
+    if "map" not in ws.data:
+        for k in _MAP_ONLY:
+            if k in ws.data:
+                raise ScenarioError(f"`{k}` is only read with `map` (an occupancy grid); "
+                                    "remove it or add `map`", key=ws.key(k))
     if "boundary" in ws.data:
-        raw_boundary = _coords(ws.get("boundary"), ws.key("boundary"))
+        bkey = ws.key("boundary")
+        bv, bholes = ws.get("boundary"), []
+        if isinstance(bv, BaseGeometry):
+            parts = _geometry_parts(bv, bkey, budget)
+            if len(parts) != 1:
+                raise ScenarioError(f"a MultiPolygon of {len(parts)} parts: the workspace is one "
+                                    "polygon (pass one part, e.g. the largest; its holes become "
+                                    "obstacles)", key=bkey)
+            bv, bholes, _ = parts[0]
+        raw_boundary = _coords(bv, bkey, limits)
         tol = _scene_tol(raw_boundary, tol)
-        boundary = _polygon(raw_boundary, ws.key("boundary"), tol)
+        boundary = _polygon(raw_boundary, bkey, tol, limits, budget)
+        # a hole of the boundary is space the rectangle must avoid: an obstacle
+        for j, h in enumerate(bholes):
+            obstacles.append(_polygon(h, f"{bkey}.interiors[{j}]", tol, limits, budget))
+            holes.append(())
     if "map" in ws.data:
         from .maps import load_map_workspace  # maps layer: optional, imported when asked
 
@@ -571,35 +1037,54 @@ def scenario_from_dict(
         if boundary is None:
             boundary = map_boundary
             tol = _scene_tol(boundary, tol)
+        budget.obstacles(len(obstacles) + len(map_obs), ws.key("map"))
+        budget.vertices += sum(len(o) for o in map_obs)
+        if budget.vertices > limits.max_total_vertices:
+            raise ScenarioError(f"the map gives {budget.vertices} vertices, more than "
+                                f"{limits.max_total_vertices} (Limits.max_total_vertices)",
+                                key=ws.key("map"))
         obstacles.extend(map_obs)
         holes.extend(map_holes)
     if boundary is None:
         raise ScenarioError("missing key (give `boundary` or `map`)", key=ws.key("boundary"))
-    raw_obs = ws.get("obstacles", [])
-    if not isinstance(raw_obs, list):
-        raise ScenarioError("expected a list of polygons", key=ws.key("obstacles"))
-    for i, o in enumerate(raw_obs):
-        obstacles.append(_polygon(o, f"{ws.key('obstacles')}[{i}]", tol))
-        holes.append(())
+    scale = limits.max_scene_ratio * float(np.max(np.ptp(boundary, axis=0)))
+    length = {"max_abs": scale, "max_what": f" ({limits.max_scene_ratio:g} times the "
+                                            "boundary's extent, Limits.max_scene_ratio)"}
+    okey = ws.key("obstacles")
+    parts = _polygon_list(ws.get("obstacles", []), okey, "obstacles", budget,
+                          limits.max_obstacles - len(obstacles), "max_obstacles")
+    for part in parts:
+        P, H = _with_holes(part, tol, budget)
+        obstacles.append(P)
+        holes.append(H)
     if "obstacles_file" in ws.data:
         from .maps import load_obstacles_file
 
-        f_obs, f_holes = load_obstacles_file(base / ws.string("obstacles_file"),
-                                             key=ws.key("obstacles_file"), tol=tol)
+        fkey = ws.key("obstacles_file")
+        f_obs, f_holes = load_obstacles_file(base / ws.string("obstacles_file"), key=fkey, tol=tol)
+        budget.obstacles(len(obstacles) + len(f_obs), fkey)
+        for P, H in zip(f_obs, f_holes, strict=True):
+            budget.vertices_of(len(P) + sum(len(h) for h in H), fkey)
         obstacles.extend(f_obs)
         holes.extend(f_holes)
-    clearance_m = ws.number("clearance", 0.0, nonneg=True)
-    max_obs = ws.integer("max_obstacles_per_district", 8, positive=True)
+    clearance_m = ws.number("clearance", 0.0, nonneg=True, **length)
+    max_obs = ws.integer("max_obstacles_per_district", 8, positive=True,
+                         maximum=limits.max_obstacles, max_what=" (Limits.max_obstacles)")
 
     d = ws.get("districts", "auto")
+    dkey = ws.key("districts")
     districts: tuple[FloatArray, ...] | None
-    if d == "auto":
+    if isinstance(d, str) and d == "auto":
         districts = None
-    elif isinstance(d, list) and d:
-        districts = tuple(_polygon(p, f"{ws.key('districts')}[{i}]", tol) for i, p in enumerate(d))
+    elif isinstance(d, str) or (isinstance(d, list | tuple | np.ndarray) and len(d) == 0):
+        raise ScenarioError('expected "auto" or a non-empty list of convex polygons', key=dkey)
     else:
-        raise ScenarioError('expected "auto" or a non-empty list of convex polygons',
-                            key=ws.key("districts"))
+        dparts = _polygon_list(d, dkey, "districts", budget,
+                               limits.max_districts, "max_districts")
+        for _, rings, k in dparts:
+            if rings:
+                raise ScenarioError("a district has holes; districts are convex polygons", key=k)
+        districts = tuple(_polygon(p, k, tol, limits, budget) for p, _, k in dparts)
 
     workspace = Workspace(
         boundary=readonly(boundary),
@@ -610,20 +1095,26 @@ def scenario_from_dict(
         max_obstacles_per_district=max_obs,
     )
     if districts is not None:
-        _check_districts(workspace, ws.key("districts"), tol)
+        _check_districts(workspace, dkey, tol)
 
     # ---- abstraction
     ab = top.table("abstraction")
     slice_deg = ab.number("slice_deg", positive=True)
+    if slice_deg < limits.min_slice_deg:
+        raise ScenarioError(f"slice_deg {slice_deg:g} is below {limits.min_slice_deg:g}, the "
+                            f"finest slicing allowed (Limits.min_slice_deg: at most "
+                            f"{360.0 / limits.min_slice_deg:g} slices)", key=ab.key("slice_deg"))
     n = 360.0 / slice_deg
     if abs(n - round(n)) > 1e-9 * n or slice_deg > 120.0:
         raise ScenarioError("360 must be a multiple of slice_deg, and slice_deg <= 120 (at least 3 "
                             f"slices); got {slice_deg!r}", key=ab.key("slice_deg"))
+    turns = limits.max_scene_ratio
     abstraction = Abstraction(
         slice_deg=slice_deg,
-        slice_offset_deg=ab.number("slice_offset_deg", 0.0),
-        width=ab.interval("width", finite=True),
-        height=ab.interval("height", finite=True),
+        slice_offset_deg=ab.number("slice_offset_deg", 0.0, max_abs=360.0 * turns,
+                                   max_what=f" degrees ({turns:g} turns)"),
+        width=ab.interval("width", finite=True, max_hi=scale, max_what=length["max_what"]),
+        height=ab.interval("height", finite=True, max_hi=scale, max_what=length["max_what"]),
         w_plus_h=ab.interval("w_plus_h", [0.0, math.inf], positive=False),
     )
     if len(abstraction.shape_vertices) < 3:
@@ -637,51 +1128,76 @@ def scenario_from_dict(
                             "positive area", key=ab.key("w_plus_h"))
 
     # ---- start and goal
-    start = _state(top.table("start"))
-    goal = _state(top.table("goal"))
+    start, start_keys = _state(top, "start", limits)
+    goal, goal_keys = _state(top, "goal", limits)
 
     co = top.table("costs", required=False)
     costs = Costs(
         lateral=co.number("lateral", 1.0, nonneg=True),
         rotation=co.number("rotation", 1.0, nonneg=True),
         kind=co.string("kind", "unit", COST_KINDS),  # type: ignore[arg-type]
-        theta_scale=co.number("theta_scale", 1.0, positive=True),
+        theta_scale=co.number("theta_scale", 1.0, positive=True, **length),
     )
     gr = top.table("group", required=False)
     group = Group(
-        robots=gr.integer("robots", 9, positive=True),
-        radius=gr.number("radius", 0.15, positive=True),
+        robots=gr.integer("robots", 9, positive=True, maximum=limits.max_robots,
+                          max_what=" (Limits.max_robots)"),
+        radius=gr.number("radius", 0.15, positive=True, **length),
         controller=gr.string("controller", "formation", CONTROLLERS),
     )
+    # ---- [control]: read by corral.control, validated here so that every command refuses it
+    control = control_values(data.get("control", {}))
+    for k in ("theta_scale", "goal_tolerance"):
+        if k in control:
+            _number(control[k], f"control.{k}", **length)
+
     scen = Scenario(name=name, workspace=workspace, abstraction=abstraction, start=start,
-                    goal=goal, costs=costs, group=group, source=source, raw=_plain(data))
-    for which in ("start", "goal"):
-        _check_state(scen, which)
+                    goal=goal, costs=costs, group=group, source=source, raw=_plain(data),
+                    tolerance=given_tol)
+    _check_state(scen, "start", start_keys)
+    _check_state(scen, "goal", goal_keys)
     return scen
 
 
-def _plain(data: Any) -> Any:
+def _plain(data: Any, key: str = "") -> Any:
+    """Tables as dicts, lists as lists; other values (arrays, geometries, a map object) as
+    given."""
+    if key == "workspace.map":
+        return data
     if isinstance(data, Mapping):
-        return {k: _plain(v) for k, v in data.items()}
+        return {k: _plain(v, f"{key}.{k}" if key else str(k)) for k, v in data.items()}
     if isinstance(data, list | tuple):
-        return [_plain(v) for v in data]
+        return [_plain(v, "-") for v in data]
     return data
 
 
-def _check_state(scen: Scenario, which: str) -> None:
+def _check_state(scen: Scenario, which: str, keys: dict[str, str]) -> None:
+    """The state's centre inside the boundary, its shape inside the shape constraints, its true
+    rectangle at least the clearance from every obstacle and from the boundary."""
     s: State = getattr(scen, which)
-    ab = scen.abstraction
+    ws, ab = scen.workspace, scen.abstraction
+    minx, miny, maxx, maxy = ws.boundary_polygon.bounds
+    outside = (f"the {which} rectangle's centre ({s.x:g}, {s.y:g}) is outside the workspace "
+               f"boundary (x in [{minx:g}, {maxx:g}], y in [{miny:g}, {maxy:g}])")
+    if not minx <= s.x <= maxx:
+        raise ScenarioError(outside, key=keys["x"])
+    if not miny <= s.y <= maxy:
+        raise ScenarioError(outside, key=keys["y"])
+    if not shapely.intersects_xy(ws.boundary_polygon, s.x, s.y):
+        raise ScenarioError(outside, key=keys["x"])
     if not ab.shape_ok(s.w, s.h, tol=scen.tol):
         raise ScenarioError(
             f"shape (width={s.w:g}, height={s.h:g}) violates the shape constraints "
             f"width {list(ab.width)}, height {list(ab.height)}, w_plus_h {list(ab.w_plus_h)}",
-            key=f"{which}.width")
-    gap = float(clearance(s.as_array()[None, :], scen.workspace.blocked)[0])
-    if gap < scen.workspace.clearance - scen.tol.feas:
+            key=keys["w"])
+    gap = float(clearance(s.as_array()[None, :], ws.blocked)[0])
+    # a gap of 0 is also an overlap: with clearance 0 touching is allowed, overlapping is not
+    if gap < ws.clearance - scen.tol.feas or (
+            gap <= 0 and bool(penetrates(s.as_array()[None, :], ws.blocked, scen.tol.feas)[0])):
         what = "collides with an obstacle or leaves the boundary" if gap <= 0 else (
             f"is only {gap:.4g} from an obstacle or the boundary; clearance is "
-            f"{scen.workspace.clearance:g}")
-        raise ScenarioError(f"the {which} rectangle {what}", key=f"{which}.x")
+            f"{ws.clearance:g}")
+        raise ScenarioError(f"the {which} rectangle {what}", key=keys["x"])
 
 
 def _check_districts(ws: Workspace, key: str, tol: Tolerance) -> None:
@@ -690,12 +1206,13 @@ def _check_districts(ws: Workspace, key: str, tol: Tolerance) -> None:
         if not is_convex(P, tol=tol):
             raise ScenarioError("district is not convex", key=f"{key}[{i}]")
     area_tol = tol.feas * max(1.0, ws.boundary_polygon.length)
-    for i in range(len(polys)):
-        for j in range(i + 1, len(polys)):
-            ov = polys[i].intersection(polys[j]).area
-            if ov > area_tol:
-                raise ScenarioError(f"districts {i + 1} and {j + 1} overlap (area {ov:.4g})",
-                                    key=key)
+    # only pairs whose bounding boxes meet (a tree query): thousands of districts stay fast
+    pairs = shapely.STRtree(polys).query(polys, predicate="intersects")
+    for i, j in sorted({(int(a), int(b)) for a, b in pairs.T if a < b}):
+        ov = polys[i].intersection(polys[j]).area
+        if ov > area_tol:
+            raise ScenarioError(f"districts {i + 1} and {j + 1} overlap (area {ov:.4g})",
+                                key=key)
     union = shapely.union_all(polys)
     gap = ws.boundary_polygon.difference(union).area
     spill = union.difference(ws.boundary_polygon).area

@@ -1,7 +1,8 @@
 """The optional ``[control]`` table of a scenario file.
 
-Parsed here (not in :mod:`corral.scenario`) from ``scenario.raw["control"]``, so the scenario
-schema's core stays untouched. Every key is optional::
+Validated by the scenario loader (:func:`corral.scenario.control_values`, so that ``corral
+plan`` refuses what ``corral run`` would) and made into a :class:`ControlConfig` here from
+``scenario.raw["control"]``. Every key is optional::
 
     [control]
     speed = 0.5            # m/s, speed limit in the scaled metric (x, y, ℓ_θ θ, w, h)
@@ -19,15 +20,16 @@ schema's core stays untouched. Every key is optional::
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 from ..errors import ScenarioError
-from ..scenario import Scenario
+from ..scenario import CONTROL_LIMITS, Scenario, control_values
 
 __all__ = ["ControlConfig", "control_config", "LIMITS"]
 
-LIMITS = ("norm", "axis")
+LIMITS = CONTROL_LIMITS
 
 
 @dataclass(frozen=True)
@@ -72,18 +74,7 @@ class ControlConfig:
     eps_fraction: float = 0.5
 
     def __post_init__(self) -> None:
-        for k in ("speed", "theta_scale", "gain", "blend_time", "goal_tolerance", "sample_dt",
-                  "max_step"):
-            v = getattr(self, k)
-            if not (isinstance(v, int | float) and v > 0 and v < float("inf")):
-                raise ScenarioError(f"must be a finite number > 0, got {v!r}", key=f"control.{k}")
-        for k in ("rho_fraction", "eps_fraction"):
-            v = getattr(self, k)
-            if not (isinstance(v, int | float) and 0 < v < 1):
-                raise ScenarioError(f"must be in (0, 1), got {v!r}", key=f"control.{k}")
-        if self.limit not in LIMITS:
-            raise ScenarioError(f"must be one of {', '.join(LIMITS)}; got {self.limit!r}",
-                                key="control.limit")
+        control_values(asdict(self))  # the rules of the [control] table (ScenarioError)
 
     @property
     def speed_bound(self) -> float:
@@ -92,10 +83,6 @@ class ControlConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-_FLOATS = ("speed", "theta_scale", "gain", "blend_time", "goal_tolerance", "sample_dt",
-           "max_step", "rho_fraction", "eps_fraction")
 
 
 def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
@@ -112,28 +99,9 @@ def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
     ScenarioError
         Naming the ``control.<key>`` that is wrong (unknown keys included).
     """
-    raw = scenario.raw.get("control", {}) if isinstance(scenario.raw, dict) else {}
-    if not isinstance(raw, dict):
-        raise ScenarioError("expected a table", key="control", source=scenario.source)
-    vals: dict[str, Any] = {"theta_scale": scenario.costs.theta_scale}
-    known = set(_FLOATS) | {"limit", "blend"}
+    raw = scenario.raw.get("control", {}) if isinstance(scenario.raw, Mapping) else {}
     try:
-        for k, v in raw.items():
-            if k not in known:
-                raise ScenarioError(f"unknown key; known: {', '.join(sorted(known))}",
-                                    key=f"control.{k}")
-            if k in _FLOATS:
-                if isinstance(v, bool) or not isinstance(v, int | float):
-                    raise ScenarioError(f"expected a number, got {v!r}", key=f"control.{k}")
-                vals[k] = float(v)
-            elif k == "blend":
-                if not isinstance(v, bool):
-                    raise ScenarioError(f"expected true or false, got {v!r}", key="control.blend")
-                vals[k] = v
-            else:
-                if not isinstance(v, str):
-                    raise ScenarioError(f"expected a string, got {v!r}", key="control.limit")
-                vals[k] = v
+        vals: dict[str, Any] = {"theta_scale": scenario.costs.theta_scale, **control_values(raw)}
         vals.update({k: v for k, v in overrides.items() if v is not None})
         return ControlConfig(**vals)
     except ScenarioError as exc:
