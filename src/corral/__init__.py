@@ -12,13 +12,15 @@ from .errors import CorralError, GeometryError, MapError, NoPathError, PolicyErr
 from .tolerance import DEFAULT_TOL, Tolerance
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .geometry.rect import state_validity_checker
     from .policy import Policy, load_policy
     from .scenario import Scenario, State, load_scenario, scenario_from_dict
 
 # Imported on first use (PEP 562), so that ``corral.load_policy`` and ``corral.policy`` need
 # NumPy only: a robot running an exported policy needs no SciPy, shapely or HiGHS.
 _LAZY = {"Policy": "policy", "load_policy": "policy", "Scenario": "scenario",
-         "State": "scenario", "load_scenario": "scenario", "scenario_from_dict": "scenario"}
+         "State": "scenario", "load_scenario": "scenario", "scenario_from_dict": "scenario",
+         "state_validity_checker": "geometry.rect"}
 
 
 def __getattr__(name: str) -> Any:
@@ -52,4 +54,5 @@ __all__ = [
     "load_policy",
     "load_scenario",
     "scenario_from_dict",
+    "state_validity_checker",
 ]

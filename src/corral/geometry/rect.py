@@ -6,13 +6,21 @@ world x-axis), full width along the body x-axis and full height along the body y
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-__all__ = ["rectangle_corners", "rectangles", "blocked_region", "clearance"]
+if TYPE_CHECKING:  # pragma: no cover - the scenario layer sits above geometry
+    from ..scenario import Scenario
+    from ..tolerance import Tolerance
+
+__all__ = ["rectangle_corners", "rectangles", "blocked_region", "clearance", "penetrates",
+           "state_validity_checker"]
 
 FloatArray = NDArray[np.float64]
 
@@ -77,3 +85,86 @@ def clearance(states: ArrayLike, blocked: BaseGeometry) -> FloatArray:
     """
     R = rectangles(states)
     return np.asarray(shapely.distance(R, blocked), dtype=float)
+
+
+def penetrates(states: ArrayLike, blocked: BaseGeometry, depth: float) -> NDArray[np.bool_]:
+    """Whether each true rectangle reaches more than ``depth`` (m) into ``blocked``.
+
+    :func:`clearance` is 0 both for a rectangle that touches ``blocked`` and for one that
+    overlaps it; this tells them apart: the rectangle shrunk by ``depth`` on every side
+    (sides of at least ``depth``) is tested for intersection.
+
+    Parameters
+    ----------
+    states : (n, 5) array_like
+    blocked : shapely geometry
+    depth : float
+        Tolerated penetration, m (a tolerance's ``feas``).
+
+    Returns
+    -------
+    (n,) bool ndarray
+    """
+    S = np.array(np.atleast_2d(states), dtype=float)
+    S[:, 3:5] = np.maximum(S[:, 3:5] - 2.0 * depth, depth)
+    return np.asarray(shapely.intersects(rectangles(S), blocked), dtype=bool)
+
+
+def state_validity_checker(scenario: Scenario, *, tol: Tolerance | None = None
+                           ) -> Callable[..., Any]:
+    """The exact validity test of a state, as a function (e.g. for OMPL's
+    ``SpaceInformation.setStateValidityChecker``).
+
+    A state ``(x, y, theta, w, h)`` is valid when its shape satisfies the scenario's shape
+    constraints (``Abstraction.shape_rows``), its centre is inside the workspace boundary, and
+    its **true** rectangle (not a slice's over-approximation) is at least the workspace
+    clearance from every obstacle and from the boundary (exact distance, :func:`clearance`; with
+    clearance 0 it may touch but not overlap, :func:`penetrates`): the test corral applies to
+    the start and the goal, with the same tolerance ``tol.feas``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    tol : Tolerance, optional
+        Default ``scenario.tol``.
+
+    Returns
+    -------
+    callable
+        ``ok(x, y, theta, w, h) -> bool``; ``ok(state) -> bool`` for a ``(5,)`` sequence;
+        ``ok(states) -> (n,) bool ndarray`` for an ``(n, 5)`` array. θ in rad, lengths in m.
+
+    Examples
+    --------
+    >>> ok = state_validity_checker(scenario)              # doctest: +SKIP
+    >>> si.setStateValidityChecker(ob.StateValidityCheckerFn(
+    ...     lambda s: ok(s[0], s[1], s[2], s[3], s[4])))  # doctest: +SKIP
+    """
+    ws, ab = scenario.workspace, scenario.abstraction
+    tol = scenario.tol if tol is None else tol
+    blocked, boundary = ws.blocked, ws.boundary_polygon
+    shapely.prepare(boundary)
+    H, K = ab.shape_rows()
+    need = ws.clearance - tol.feas
+
+    def valid(S: NDArray[np.float64]) -> NDArray[np.bool_]:
+        ok = np.all(np.isfinite(S), axis=1)
+        ok &= np.all(S[:, 3:5] @ H.T <= K + tol.feas, axis=1)
+        ok[ok] = shapely.intersects_xy(boundary, S[ok, 0], S[ok, 1])
+        if ok.any():
+            ok[ok] = clearance(S[ok], blocked) >= need
+        if need <= 0 and ok.any():
+            ok[ok] = ~penetrates(S[ok], blocked, tol.feas)
+        return ok
+
+    def check(*state: Any) -> Any:
+        S = np.asarray(state if len(state) == 5 else state[0], dtype=float)
+        if S.ndim == 1:
+            if S.shape != (5,):
+                raise ValueError(f"expected (x, y, theta, w, h), got shape {S.shape}")
+            return bool(valid(S[None, :])[0])
+        if S.ndim != 2 or S.shape[1] != 5:
+            raise ValueError(f"expected an (n, 5) array of states, got shape {S.shape}")
+        return valid(S)
+
+    return check
