@@ -155,6 +155,27 @@ class Plan:
     def cost(self) -> float:
         return float(self.cost_to_go[self.start_cell])
 
+    def waypoints(self) -> FloatArray:
+        """The route as states: the start, the centre of each exit region along the route (the
+        ``exit_center`` of ``plan.json``'s path), the goal.
+
+        Consecutive waypoints lie in a common cell of the route (an exit region is the shared
+        part of two neighbouring cells), so the straight segment between them stays in that
+        convex cell: safe for every θ of its slice. θ is unwrapped (shifted by multiples of
+        2π) so that consecutive rows differ by less than π.
+
+        Returns
+        -------
+        (k, 5) ndarray
+            Rows ``(x, y, θ, w, h)``: m, rad, m; ``k = len(route) + 1``.
+        """
+        rows = [self.start.as_array()]
+        rows += [np.asarray(e.region.center, dtype=float) for e in self.route_edges]
+        rows.append(self.goal.as_array())
+        W = np.array(rows, dtype=float)
+        W[:, 2] = np.unwrap(W[:, 2])
+        return W
+
     def check(self) -> None:
         """Re-check the route: consecutive cells adjacent, cost equals the sum of edge costs,
         ends in a goal cell, starts in a start cell. Raises AssertionError otherwise."""
