@@ -145,9 +145,10 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
     -------
     list
         The artists: the workspace's, the centre path, and per time with violations one
-        rectangle (the violation's state, or the trajectory's state at that time; dashed) and
-        one label naming each violation and what was hit;
-        for a run without violations the minimum-clearance rectangle and its label.
+        rectangle (gid ``"violation"``: the violation's state, or the trajectory's state at
+        that time, dashed) and one label naming each violation and what was hit;
+        for a run without violations the minimum-clearance rectangle (gid
+        ``"min_clearance"``) and its label.
     """
     ax = ax if ax is not None else new_axes()
     T = np.asarray(t, float)
@@ -164,7 +165,7 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
     groups.sort(key=lambda g: -g[3][1])
     for j, (_, v, text, s) in enumerate(groups):
         p = MplPolygon(rectangle_corners(s), closed=True, fill=False, ec="tab:red", lw=2.0,
-                       ls="--" if v.state is None else "-", zorder=7)
+                       ls="--" if v.state is None else "-", zorder=7, gid="violation")
         ax.add_patch(p)
         arts.append(p)
         if len(groups) == 1:
@@ -180,7 +181,7 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
     if report.ok:
         m = min_clearance_moment(scenario, T, S, max_dt=max_dt)
         p = MplPolygon(rectangle_corners(m.state), closed=True, fill=False, ec="tab:purple",
-                       lw=2.0, zorder=7)
+                       lw=2.0, zorder=7, gid="min_clearance")
         ax.add_patch(p)
         arts.append(p)
         arts.append(ax.annotate(f"min clearance {m.clearance:.4g} m at t={m.t:.2f} s "

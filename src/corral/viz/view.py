@@ -311,11 +311,11 @@ def view_payload(planned: Planned, run_dir: str | Path | None = None, *,
 
 
 def render_view(doc: dict[str, Any]) -> str:
-    """The page: the template with ``doc`` embedded as JSON (``</`` escaped, so no string in
-    the data can close the script element)."""
+    """The page: the template with ``doc`` embedded as JSON (every ``<`` written ``\\u003c``,
+    so no string in the data can close the script element or open a comment)."""
     template = resources.files("corral.viz").joinpath(TEMPLATE).read_text(encoding="utf-8")
     data = json.dumps(doc, separators=(",", ":"), allow_nan=False)
-    data = data.replace("</", "<\\/").replace("<!--", "<\\!--")
+    data = data.replace("<", "\\u003c")
     if template.count(DATA_MARK) != 1:  # pragma: no cover - a broken package
         raise RuntimeError(f"{TEMPLATE}: expected one {DATA_MARK}")
     return template.replace(DATA_MARK, data)
