@@ -11,7 +11,7 @@ import pytest
 
 from corral import scenario_from_dict
 from corral.cli import main
-from corral.verify import CSV_HEADER, check_trajectory, verify_run
+from corral.verify import CSV_HEADER, check_trajectory, verify_run, write_manifest
 from tests.conftest import small_dict
 
 
@@ -46,9 +46,15 @@ def _rows(out: Path):
         return list(csv.reader(fh))
 
 
+def _reseal(out: Path) -> None:
+    """The forger also rewrites manifest.json: the check must catch the forged content."""
+    write_manifest(out, command="run")
+
+
 def _write_rows(out: Path, rows):
     with (out / "abstraction.csv").open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
+    _reseal(out)
 
 
 def _copy(src: Path, dst: Path) -> Path:
@@ -60,8 +66,8 @@ def _copy(src: Path, dst: Path) -> Path:
 
 def test_run_writes_its_files(run_dir):
     _, out = run_dir
-    assert sorted(p.name for p in out.iterdir()) == ["abstraction.csv", "plan.json",
-                                                     "robots.csv", "robots.gif",
+    assert sorted(p.name for p in out.iterdir()) == ["abstraction.csv", "manifest.json",
+                                                     "plan.json", "robots.csv", "robots.gif",
                                                      "snapshots.png", "summary.json"]
     from PIL import Image
 
@@ -202,6 +208,7 @@ def _robot_rows(out: Path) -> np.ndarray:
 def _write_robot_rows(out: Path, R: np.ndarray) -> None:
     np.savetxt(out / "robots.csv", R, fmt=["%.17g", "%d", "%.17g", "%.17g"], delimiter=",",
                header="t,robot,x,y", comments="")
+    _reseal(out)
 
 
 def test_check_reverifies_the_robots(run_dir, capsys):
@@ -247,6 +254,7 @@ def test_check_catches_false_robot_claims(run_dir, tmp_path, key, capsys):
     else:
         (bad / "robots.csv").unlink()
     (bad / "summary.json").write_text(json.dumps(summary))
+    _reseal(bad)
     assert main(["check", str(scen), str(bad)]) == 4
     assert "summary" in capsys.readouterr().err
 
@@ -272,6 +280,7 @@ def test_check_warns_on_overlapping_discs_without_failing(run_dir, tmp_path, cap
     assert measured["robots_inside"] is True
     summary["min_robot_distance"] = measured["min_robot_distance"]
     (bad / "summary.json").write_text(json.dumps(summary))
+    _reseal(bad)
     assert main(["check", str(scen), str(bad)]) == 0
     assert "overlap" in capsys.readouterr().err
 

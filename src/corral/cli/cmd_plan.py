@@ -14,7 +14,7 @@ from ..limits import DEFAULT_LIMITS
 from ..pipeline import Planned, plan_scenario, plan_summary
 from ..scenario import Scenario
 from .args import count, seed
-from .common import atomic_outdir, load, progress_bar, write_json
+from .common import atomic_outdir, load, options_of, progress_bar, write_json
 
 log = logging.getLogger(__name__)
 
@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="build the C-space and plan; write plan.json and figures",
                        description=__doc__)
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", required=True, help="output folder (created; files replaced)")
+    p.add_argument("--out", required=True,
+                   help="output folder (created, or an earlier corral folder replaced whole)")
     add_plan_options(p)
     p.set_defaults(func=run)
 
@@ -69,9 +70,11 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     add_build_options(p)
 
 
-def plan_with_outputs(args: argparse.Namespace, out: Path) -> tuple[Planned, dict]:
-    """Load, plan, write plan.json and figures into ``out``; return the result and summary."""
-    scenario = load(args.scenario)
+def plan_with_outputs(args: argparse.Namespace, out: Path,
+                      scenario: Scenario | None = None) -> tuple[Planned, dict]:
+    """Load (unless given), plan, write plan.json and figures into ``out``; return the result
+    and summary."""
+    scenario = load(args.scenario) if scenario is None else scenario
     planned = plan_from_args(scenario, args)
     summary = plan_summary(planned)
     if args.coverage_samples > 0:
@@ -140,8 +143,10 @@ def write_explanation_figure(explanation, planned: Planned, out: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    with atomic_outdir(args.out) as tmp:
-        planned, summary = plan_with_outputs(args, tmp)
+    scenario = load(args.scenario)
+    with atomic_outdir(args.out, command="plan", scenario=scenario,
+                       options=options_of(args)) as tmp:
+        planned, summary = plan_with_outputs(args, tmp, scenario)
     log.info("wrote %s", args.out)
     if planned.plan is None:
         assert planned.error is not None

@@ -23,10 +23,10 @@ from ..errors import ScenarioError, VerificationError
 from ..pipeline import Planned, plan_summary
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
-from ..verify import CheckReport, check_trajectory
+from ..verify import DEFAULT_MAX_DT, CheckReport, check_trajectory
 from .args import count, positive_number, seed
 from .cmd_plan import add_build_options, explain_no_path_outputs, plan_from_args
-from .common import atomic_outdir, load, progress_bar, write_json
+from .common import atomic_outdir, load, options_of, progress_bar, write_json
 
 log = logging.getLogger(__name__)
 
@@ -74,9 +74,16 @@ def plan_json(planned: Planned, fp: FeedbackPlan) -> dict[str, Any]:
     return out
 
 
-def build_summary(planned: Planned, fp: FeedbackPlan, run: Run,
-                  report: CheckReport) -> dict[str, Any]:
-    """``summary.json`` in one dict; add new entries here (e.g. the robots' numbers)."""
+def build_summary(planned: Planned, fp: FeedbackPlan, run: Run, report: CheckReport, *,
+                  max_time: float | None = None) -> dict[str, Any]:
+    """``summary.json`` in one dict; add new entries here (e.g. the robots' numbers).
+
+    Every entry is either re-derived by ``corral check`` from the run's files or listed by
+    it as not re-checkable (:data:`corral.verify.SUMMARY_UNCHECKED`, docs/outputs.md).
+    ``max_time`` is the simulation's time limit (s), ``check_max_dt`` the dense sub-step of
+    the run's own exact check (s; ``corral check`` with the same ``--max-dt`` must find the
+    same clearances).
+    """
     return {
         "name": planned.scenario.name,
         "reached_goal": run.reached_goal,
@@ -101,6 +108,8 @@ def build_summary(planned: Planned, fp: FeedbackPlan, run: Run,
         "plan_seconds": planned.seconds,
         "time_bound": fp.route_time_bound(planned.plan.start_cell)
         if planned.plan is not None else None,
+        "max_time": max_time,
+        "check_max_dt": report.extra.get("max_dt", DEFAULT_MAX_DT),
     }
 
 
@@ -157,14 +166,16 @@ def run(args: argparse.Namespace) -> int:
             print(explanation.text, file=sys.stderr)
         raise planned.error
     fp = build_feedback(planned.plan, cfg)
-    r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell,
-                 max_time=args.max_time)
-    report = check_trajectory(scen, r.t, r.states)
+    # the simulation's own default, recorded in summary.json
+    max_time = (args.max_time if args.max_time is not None
+                else fp.route_time_bound(planned.plan.start_cell) + cfg.sample_dt)
+    r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell, max_time=max_time)
+    report = check_trajectory(scen, r.t, r.states, max_dt=DEFAULT_MAX_DT)
     grun = None if args.no_robots else simulate_robots(scen, r, args)
-    with atomic_outdir(args.out) as tmp:
+    with atomic_outdir(args.out, command="run", scenario=scen, options=options_of(args)) as tmp:
         write_json(tmp / "plan.json", {**plan_json(planned, fp), "seed": args.seed})
         write_abstraction_csv(tmp / "abstraction.csv", r)
-        summary = build_summary(planned, fp, r, report)
+        summary = build_summary(planned, fp, r, report, max_time=max_time)
         summary["seed"] = args.seed
         if grun is not None:
             from ..robots import robots_summary, write_robots_csv

@@ -17,36 +17,111 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..scenario import Scenario, load_scenario
+from ..verify import MANIFEST, MANIFEST_FORMAT, write_manifest
 
-__all__ = ["atomic_outdir", "progress_bar", "write_json", "to_jsonable", "load"]
+__all__ = ["atomic_outdir", "progress_bar", "write_json", "to_jsonable", "load", "options_of"]
 
 
 def load(path: str) -> Scenario:
     return load_scenario(path)
 
 
-@contextlib.contextmanager
-def atomic_outdir(out: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder; on success move its files into ``out`` (created if needed).
+def _refuse(out: Path, why: str) -> ScenarioError:
+    return ScenarioError(f"--out {out}: {why}")
 
-    On any exception the temporary folder is removed and ``out`` is left as it was.
+
+def _replaceable(out: Path) -> bool:
+    """Whether ``out`` may be replaced: absent, an empty folder, or a corral output folder
+    (a ``manifest.json`` of corral's format) holding only the files its manifest lists.
+
+    Raises
+    ------
+    ScenarioError
+        When ``out`` is a file, a symbolic link, or a folder holding anything corral did not
+        write (nothing is deleted then).
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out {out} exists and is not a folder")
-    parent = out.parent if str(out.parent) else Path(".")
+    if out.is_symlink():
+        raise _refuse(out, "is a symbolic link; give the folder itself")
+    if not out.exists():
+        return True
+    if not out.is_dir():
+        raise _refuse(out, "exists and is not a folder")
+    try:
+        names = {p.name for p in out.iterdir()}
+    except OSError as exc:
+        raise _refuse(out, f"cannot be read: {exc.strerror}") from None
+    if not names:
+        return True
+    try:
+        man = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        man = None
+    if not isinstance(man, dict) or man.get("format") != MANIFEST_FORMAT:
+        raise _refuse(out, "is a non-empty folder that corral did not write (no corral "
+                           "manifest.json); choose a new or empty folder, nothing was written")
+    listed = man.get("files") if isinstance(man.get("files"), dict) else {}
+    foreign = sorted(names - set(listed) - {MANIFEST})
+    if foreign:
+        raise _refuse(out, f"holds files corral did not write ({', '.join(foreign[:5])}"
+                           f"{' ...' if len(foreign) > 5 else ''}); move them away or choose "
+                           "another folder, nothing was written")
+    return True
+
+
+@contextlib.contextmanager
+def atomic_outdir(out: str | Path, *, command: str | None = None,
+                  scenario: Scenario | None = None,
+                  options: dict[str, Any] | None = None) -> Iterator[Path]:
+    """Yield a fresh hidden folder next to ``out``; on success seal it with ``manifest.json``
+    (:func:`corral.verify.write_manifest`) and put it in the place of ``out`` as a whole.
+
+    An existing ``out`` (an empty folder, or a corral output folder holding only the files of
+    its manifest) is replaced, not merged: no file of an earlier run survives. A non-empty
+    folder that corral did not write, or that holds other files, is refused before anything
+    is written (:class:`ScenarioError`, exit 2). On any exception (SIGTERM included, as
+    ``corral.cli`` raises it) the temporary folder is removed and ``out`` is left as it was;
+    a folder left behind by SIGKILL is hidden (``.NAME.tmp-*``) and has no complete manifest
+    until its last file is written.
+
+    Parameters
+    ----------
+    out : path
+    command, scenario, options
+        Recorded in the manifest (the sub-command, its scenario, its options).
+    """
+    out = Path(os.path.abspath(out))
+    _replaceable(out)
+    parent = out.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
     except OSError as exc:
         raise ScenarioError(f"cannot write to {out}: {exc.strerror}") from None
+    aside: Path | None = None
     try:
         yield tmp
-        out.mkdir(parents=True, exist_ok=True)
-        for f in sorted(tmp.iterdir()):
-            os.replace(f, out / f.name)
+        write_manifest(tmp, command=command, options=options, scenario=scenario)
+        _replaceable(out)  # again: it may have changed while the command ran
+        if out.exists():
+            aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
+            os.replace(out, aside / "out")
+        try:
+            os.replace(tmp, out)
+        except BaseException:
+            if aside is not None and not out.exists():
+                os.replace(aside / "out", out)
+            raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if aside is not None:
+            if not out.exists() and (aside / "out").exists():
+                os.replace(aside / "out", out)  # interrupted between the two renames
+            shutil.rmtree(aside, ignore_errors=True)
+
+
+def options_of(args: Any) -> dict[str, Any]:
+    """The options of a parsed command line (``argparse.Namespace``), for the manifest."""
+    return {k: v for k, v in vars(args).items() if k not in ("func", "command")}
 
 
 def progress_bar(desc: str, enabled: bool = True) -> tuple[Callable[[int, int], None],
