@@ -251,3 +251,17 @@ def test_waypoints_follow_the_route_and_stay_valid(small_planned):
     t = np.linspace(0.0, 1.0, 41)[:, None]
     for a, b in zip(W[:-1], W[1:], strict=True):
         assert ok(a + t * (b - a)).all()
+
+
+def test_the_data_in_memory_example_of_docs_scenario_md_runs():
+    import re
+
+    from .conftest import ROOT
+
+    text = (ROOT / "docs" / "scenario.md").read_text()
+    section = text.split("## Data in memory", 1)[1]
+    code = re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
+    scope: dict = {}
+    exec(compile(code, "docs/scenario.md", "exec"), scope)  # the documented example, as written
+    assert scope["W"].shape[1] == 5 and scope["ok"](scope["W"]).all()
+    assert len(scope["scen"].workspace.obstacles) == 3  # two given, one from the boundary's hole
