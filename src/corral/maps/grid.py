@@ -41,6 +41,9 @@ __all__ = [
     "grid_rectangles",
     "rectangle_polygons",
     "cell_rectangles",
+    "min_rectangles",
+    "coarsen_factor",
+    "coarsen_grid",
 ]
 
 log = logging.getLogger(__name__)
@@ -113,9 +116,65 @@ class OccupancyGrid:
         return float(self.blocked.sum()) * self.resolution**2
 
 
+def coarsen_factor(shape: tuple[int, int], max_cells: int) -> int:
+    """The smallest integer ``k >= 1`` such that a ``(rows, cols)`` grid coarsened by ``k``
+    (``ceil(rows / k) × ceil(cols / k)`` cells) has at most ``max_cells`` cells."""
+    rows, cols = int(shape[0]), int(shape[1])
+    if max_cells < 1:
+        raise ValueError(f"max_cells must be >= 1, got {max_cells!r}")
+    k = max(1, math.isqrt(max(rows * cols // max_cells, 1)))
+    while k > 1 and (-(-rows // (k - 1))) * (-(-cols // (k - 1))) <= max_cells:
+        k -= 1
+    while (-(-rows // k)) * (-(-cols // k)) > max_cells:
+        k += 1
+    return k
+
+
+def coarsen_grid(grid: OccupancyGrid, factor: int) -> OccupancyGrid:
+    """Conservative coarsening: ``factor × factor`` blocks of cells become one cell.
+
+    A coarse cell is blocked when *any* of its fine cells is blocked (occupied or unknown).
+    When the map's size is not a multiple of ``factor`` the last coarse row (top) and column
+    (right) reach beyond the map; their cells outside the map count as blocked. So the coarse
+    free space is a subset of the fine free space: obstacles only grow, and a plan on the
+    coarse grid is collision-free on the fine one. The origin (lower-left corner) stays; the
+    resolution becomes ``factor × resolution``.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    factor : int
+        Cells per coarse cell side, ``>= 1`` (1 returns ``grid``).
+
+    Returns
+    -------
+    OccupancyGrid
+    """
+    k = int(factor)
+    if k < 1:
+        raise ValueError(f"factor must be >= 1, got {factor!r}")
+    if k == 1:
+        return grid
+    rows, cols = grid.shape
+    R, C = -(-rows // k), -(-cols // k)
+    P = np.ones((R * k, C * k), bool)
+    P[:rows, :cols] = grid.blocked
+    coarse = P.reshape(R, k, C * k).any(axis=1).reshape(R, C, k).any(axis=2)
+    del P
+    coarse.setflags(write=False)
+    return OccupancyGrid(blocked=coarse, resolution=grid.resolution * k, origin=grid.origin,
+                         source=grid.source)
+
+
 def _row_first(B: NDArray[np.bool_]) -> IntArray:
-    """Rectangles ``(c0, r0, c1, r1)`` (half-open cell ranges) of ``B``: row runs merged
-    vertically, then side-by-side merges of equal row spans."""
+    """Rectangles ``(c0, r0, c1, r1)`` (half-open cell ranges) of ``B``: maximal runs of each
+    row, merged vertically with identical runs of the rows above; sorted by ``(r0, r1, c0)``.
+
+    Vectorised: a run continues the rectangle of the row below when the row below has the
+    same run ``(c0, c1)`` (found by sorting all runs by ``(c0, c1, row)``). Two rectangles of
+    this partition never have equal row spans and touch side by side (in their first row
+    both would be runs, but runs are maximal), so no side-by-side merging is left to do.
+    """
     rows, cols = B.shape
     if rows == 0 or cols == 0 or not B.any():
         return np.zeros((0, 4), np.intp)
@@ -124,61 +183,86 @@ def _row_first(B: NDArray[np.bool_]) -> IntArray:
     d = np.diff(pad, axis=1)  # +1 at run start, -1 one past run end
     ri, rs = np.nonzero(d == 1)
     _, re = np.nonzero(d == -1)  # same row-major order: starts and ends pair up
-    out: list[tuple[int, int, int, int]] = []
-    open_: dict[tuple[int, int], int] = {}  # (c0, c1) -> first row
-    bounds = np.searchsorted(ri, np.arange(rows + 1))
-    for i in range(rows + 1):
-        if i < rows:
-            a, b = bounds[i], bounds[i + 1]
-            runs = set(zip(rs[a:b].tolist(), re[a:b].tolist(), strict=True))
-        else:
-            runs = set()
-        for key in sorted(k for k in open_ if k not in runs):
-            out.append((key[0], open_.pop(key), key[1], i))
-        for key in sorted(runs):
-            open_.setdefault(key, i)
-    R = np.array(out, np.intp).reshape(-1, 4)
-    # side-by-side merge: equal (r0, r1), touching columns
-    order = np.lexsort((R[:, 0], R[:, 3], R[:, 1]))
-    R = R[order]
-    merged: list[list[int]] = []
-    for c0, r0, c1, r1 in R.tolist():
-        if merged and merged[-1][1] == r0 and merged[-1][3] == r1 and merged[-1][2] == c0:
-            merged[-1][2] = c1
-        else:
-            merged.append([c0, r0, c1, r1])
-    return np.array(merged, np.intp).reshape(-1, 4)
+    del pad, d
+    order = np.lexsort((ri, re, rs))
+    s_r, s_c0, s_c1 = ri[order], rs[order], re[order]
+    cont = np.zeros(len(order), bool)
+    cont[1:] = (s_c0[1:] == s_c0[:-1]) & (s_c1[1:] == s_c1[:-1]) & (s_r[1:] == s_r[:-1] + 1)
+    first = np.flatnonzero(~cont)
+    last = np.append(first[1:], len(order)) - 1
+    R = np.column_stack([s_c0[first], s_r[first], s_c1[first], s_r[last] + 1]).astype(np.intp)
+    return R[np.lexsort((R[:, 0], R[:, 3], R[:, 1]))]
+
+
+def _paint(R: IntArray, shape: tuple[int, int], weights: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Sum over the rectangles ``R`` of ``weights[k]`` on each cell of rectangle ``k``
+    (2-D difference array and prefix sums: linear in cells plus rectangles)."""
+    D = np.zeros((shape[0] + 1, shape[1] + 1), np.int64)
+    np.add.at(D, (R[:, 1], R[:, 0]), weights)
+    np.add.at(D, (R[:, 1], R[:, 2]), -weights)
+    np.add.at(D, (R[:, 3], R[:, 0]), -weights)
+    np.add.at(D, (R[:, 3], R[:, 2]), weights)
+    np.cumsum(D, axis=0, out=D)
+    np.cumsum(D, axis=1, out=D)
+    return D[: shape[0], : shape[1]]
 
 
 def _label(R: IntArray, shape: tuple[int, int]) -> tuple[IntArray, IntArray]:
     """Per cell: index of the rectangle of the partition ``R`` holding it (-1: free) and that
     rectangle's area in cells."""
-    idx = np.full(shape, -1, np.intp)
-    for k, (c0, r0, c1, r1) in enumerate(R.tolist()):
-        idx[r0:r1, c0:c1] = k
-    area = (R[:, 2] - R[:, 0]) * (R[:, 3] - R[:, 1])
-    return idx, np.where(idx >= 0, area[idx], 0)
+    idx = _paint(R, shape, np.arange(1, len(R) + 1, dtype=np.int64))
+    idx -= 1
+    area = ((R[:, 2] - R[:, 0]) * (R[:, 3] - R[:, 1])).astype(np.int64)
+    return idx, _paint(R, shape, area)
 
 
 def _cover(B: NDArray[np.bool_], A: IntArray, T: IntArray) -> IntArray:
     """An exact cover of ``B`` (rectangles may overlap) from two partitions: every cell takes
     the larger of its two rectangles, then rectangles covered by the others are dropped
-    (smallest first)."""
+    (smallest first).
+
+    A rectangle with a cell covered once can never be dropped (counts only decrease), so only
+    the rectangles covered at least twice everywhere (found with a prefix sum) are visited in
+    the greedy order; the result is that of visiting them all."""
     ia, aa = _label(A, B.shape)
     it, at = _label(T, B.shape)
     take_t = B & (at > aa)
+    del aa, at
     chosen = np.vstack([A[np.unique(ia[B & ~take_t])], T[np.unique(it[take_t])]])
+    del ia, it, take_t
     area = (chosen[:, 2] - chosen[:, 0]) * (chosen[:, 3] - chosen[:, 1])
     chosen = chosen[np.lexsort((chosen[:, 0], chosen[:, 1], area))]
-    count = np.zeros(B.shape, np.intp)
-    for c0, r0, c1, r1 in chosen.tolist():
-        count[r0:r1, c0:c1] += 1
+    count = _paint(chosen, B.shape, np.ones(len(chosen), np.int64))
+    S = np.zeros((B.shape[0] + 1, B.shape[1] + 1), np.int64)
+    S[1:, 1:] = np.cumsum(np.cumsum(count == 1, axis=0), axis=1)
+    c0, r0, c1, r1 = chosen.T
+    ones = S[r1, c1] - S[r0, c1] - S[r1, c0] + S[r0, c0]
+    del S
     keep = np.ones(len(chosen), bool)
-    for k, (c0, r0, c1, r1) in enumerate(chosen.tolist()):
-        if count[r0:r1, c0:c1].min() >= 2:
+    for k in np.flatnonzero(ones == 0).tolist():
+        a0, b0, a1, b1 = chosen[k].tolist()
+        if count[b0:b1, a0:a1].min() >= 2:
             keep[k] = False
-            count[r0:r1, c0:c1] -= 1
+            count[b0:b1, a0:a1] -= 1
     return chosen[keep]
+
+
+def min_rectangles(blocked: ArrayLike) -> int:
+    """A lower bound on the number of rectangles of *any* exact cover of the blocked cells.
+
+    Every convex corner of the blocked region (a grid vertex with exactly one blocked cell of
+    its four, or two diagonally opposite ones, which count twice) is a corner of a covering
+    rectangle, and a rectangle has four corners: at least ``ceil(convex corners / 4)``.
+    Linear in the cells, so a map whose cover would explode (random noise) is refused before
+    the cover is made.
+    """
+    B = np.asarray(blocked, dtype=bool)
+    P = np.zeros((B.shape[0] + 2, B.shape[1] + 2), np.uint8)
+    P[1:-1, 1:-1] = B
+    a, b, c, d = P[:-1, :-1], P[:-1, 1:], P[1:, :-1], P[1:, 1:]
+    s = a + b + c + d
+    convex = int(np.count_nonzero(s == 1)) + 2 * int(np.count_nonzero((s == 2) & (a == d)))
+    return -(-convex // 4)
 
 
 def grid_rectangles(blocked: ArrayLike, *, overlap: bool = True) -> IntArray:
