@@ -7,6 +7,7 @@ message and an exit code (``ScenarioError``, ``MapError`` and ``RunFileError``: 
 
 from __future__ import annotations
 
+import errno
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +23,9 @@ __all__ = [
     "RunFileError",
     "PolicyError",
     "VerificationError",
+    "CertificationError",
+    "WriteError",
+    "write_error",
 ]
 
 
@@ -156,3 +160,43 @@ class VerificationError(CorralError):
     def __init__(self, message: str, violations: list[Any] | None = None):
         self.violations = list(violations or [])
         super().__init__(message)
+
+
+class CertificationError(VerificationError):
+    """A policy or C-space file failed its re-certification against a scenario
+    (``corral certify``, ``load_policy(path, scenario=...)``, ``load_graph(...,
+    certify=True)``, ``--cspace FILE``): some cell or exit region is not proved safe
+    (docs/certify.md). Exit code 4.
+
+    Attributes
+    ----------
+    report : corral.certify.CertifyReport or None
+        The whole report; ``violations`` holds its violations.
+    """
+
+    def __init__(self, message: str, report: Any = None):
+        super().__init__(message, list(getattr(report, "violations", ()) or ()))
+        self.report = report
+
+
+class WriteError(CorralError):
+    """The system could not write an output file (disk full, permission denied, read-only
+    file system, I/O error). Nothing half-written is left, and a file that was at the path
+    before is intact. Exit code 5 (the CLI's I/O failure)."""
+
+    exit_code = 5
+
+
+#: errno values that mean "the system refused the write", not "a bad output path".
+_SYSTEM_ERRNOS = frozenset(getattr(errno, n) for n in (
+    "ENOSPC", "EDQUOT", "EACCES", "EPERM", "EROFS", "EIO", "EFBIG", "ENOMEM", "ETXTBSY")
+    if hasattr(errno, n))
+
+
+def write_error(path: Any, exc: OSError, input_error: type[CorralError]) -> CorralError:
+    """The typed error for an ``OSError`` met while writing ``path``: a :class:`WriteError`
+    (exit 5) when the system refused (disk full, permissions, ...), else ``input_error``
+    (a bad output path: a folder in the way, a parent that is a file; exit 2)."""
+    why = exc.strerror or str(exc)
+    cls = WriteError if exc.errno in _SYSTEM_ERRNOS else input_error
+    return cls(f"cannot write {path}: {why}")
