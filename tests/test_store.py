@@ -161,7 +161,7 @@ def test_refuses_garbled_files(stored, tmp_path, damage):
         with np.load(f) as z:
             data = {k: z[k] for k in z.files if k != "meta"}
         data["cell_rows_off"] = data["cell_rows_off"][:-1]
-        _rewrite(f, g, arrays=data, meta={"digest": _digest(data)})
+        _rewrite(f, g, arrays=data, meta={"digest": _digest(data, read_meta(f))})
     elif damage == "missing":
         _rewrite(f, g, drop="meta")
     elif damage == "format":

@@ -8,8 +8,9 @@ holding
 
 - ``meta``: a JSON string: ``format`` (``"corral-cspace"``), ``version`` (:data:`FORMAT_VERSION`),
   ``cspace_hash`` (the scenario's :attr:`~corral.scenario.Scenario.cspace_hash`, the hash of
-  the inputs), ``digest`` (SHA-256 of every array below), the tolerances, clearance, build
-  times, counts and the corral version;
+  the inputs), ``digest`` (SHA-256 of every other ``meta`` entry and of every array below:
+  version 1 left ``meta`` outside it), the tolerances, clearance, build times, counts and the
+  corral version;
 - ragged arrays, as concatenated rows plus offsets: districts and obstacle pieces (x, y),
   cells (rows ``A z <= b``, vertices, Chebyshev centre and radius, slice, district), edges
   (u, v, kind, exit-region rows, normal, offset, θ range, centre, radius), and the slices'
@@ -17,7 +18,14 @@ holding
 
 :func:`load_graph` refuses, with a :class:`~corral.errors.ScenarioError`, a file that is not
 such an archive or is damaged, has another format version, or was built for another
-workspace/abstraction (hash) or other tolerances.
+workspace/abstraction (hash) or other tolerances. The archive is read in bounded memory
+(:func:`corral.archive.read_npz`: sizes, compression ratio and every member's declared shape
+are checked before anything is decompressed, and the members' shapes against each other).
+
+The digest is unkeyed: it catches damage, not forgery (anyone can recompute it). What makes a
+file from elsewhere trustworthy is re-certification against the scenario,
+``load_graph(..., certify=True)`` (:mod:`corral.certify`, docs/certify.md), which
+``corral plan/run/export --cspace FILE`` do by default.
 """
 
 from __future__ import annotations
@@ -27,8 +35,6 @@ import hashlib
 import json
 import os
 import secrets
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -36,19 +42,38 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
+from ..archive import Member, nesting_depth, read_npz
 from ..cspace.build import Cell, CSpace
 from ..cspace.slices import make_slices
-from ..errors import ScenarioError
+from ..errors import ScenarioError, write_error
+from ..limits import DEFAULT_LIMITS, Limits
 from ..scenario import Scenario
 from ..tolerance import Tolerance
 from .graph import CellGraph, Edge, ExitRegion
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_graph", "load_graph", "read_meta"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_graph", "load_graph", "read_graph", "read_meta"]
 
 FORMAT = "corral-cspace"
-#: Bump when the layout or the meaning of any stored array changes.
-FORMAT_VERSION = 1
+#: Bump when the layout or the meaning of any stored array (or of the digest) changes.
+#: Version 2: the digest covers ``meta`` too.
+FORMAT_VERSION = 2
 _KINDS = ("lateral", "rotational")
+# The arrays of a file and their shapes, with symbolic sizes: n cells, m edges, q slices,
+# R cell rows, V cell vertices, X exit-region rows, D district and O obstacle vertices,
+# d districts, o obstacles. Checked from the members' headers before anything is read.
+_LAYOUT: dict[str, tuple[str | int, ...]] = {
+    "districts_xy": ("D", 2), "districts_off": ("d+1",),
+    "obstacles_xy": ("O", 2), "obstacles_off": ("o+1",),
+    "slice_lohi": ("q", 2),
+    "cell_slice": ("n",), "cell_district": ("n",),
+    "cell_A": ("R", 4), "cell_rows_off": ("n+1",), "cell_b": ("R",),
+    "cell_V": ("V", 4), "cell_vert_off": ("n+1",),
+    "cell_center": ("n", 4), "cell_radius": ("n",),
+    "edge_u": ("m",), "edge_v": ("m",), "edge_kind": ("m",),
+    "edge_A": ("X", 4), "edge_rows_off": ("m+1",), "edge_b": ("X",),
+    "edge_normal": ("m", 4), "edge_offset": ("m",), "edge_theta": ("m", 2),
+    "edge_center": ("m", 5), "edge_radius": ("m",),
+}
 
 
 def _ragged(parts: list[NDArray], width: int) -> tuple[NDArray, NDArray]:
@@ -60,8 +85,11 @@ def _ragged(parts: list[NDArray], width: int) -> tuple[NDArray, NDArray]:
     return np.concatenate([np.asarray(p, float) for p in parts]), off
 
 
-def _digest(arrays: dict[str, NDArray]) -> str:
-    h = hashlib.sha256()
+def _digest(arrays: dict[str, NDArray], meta: dict[str, Any]) -> str:
+    """SHA-256 of ``meta`` (but its ``digest``, canonical JSON) and of every array."""
+    h = hashlib.sha256(b"corral-cspace-digest-v2|")
+    doc = {k: v for k, v in meta.items() if k != "digest"}
+    h.update(json.dumps(doc, sort_keys=True).encode())
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
         h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
@@ -111,21 +139,29 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     ValueError
         For the graph of a lazy build (``cspace.complete`` false): a stored C-space is reused
         for any start and goal, so it must hold every cell.
+    ScenarioError
+        ``path`` is a folder, or its parent cannot be made (exit 2).
+    WriteError
+        The system refused the write (disk full, permission denied: exit 5). In every error
+        case the temporary file is removed and a file already at ``path`` is left intact.
     """
     path = Path(path)
     cs = graph.cspace
     if not cs.complete:
         raise ValueError("this C-space is a lazy build's (only the tasks of one route were "
                          "built); store a complete build (`corral build`, lazy=False)")
+    check_output_path(path)
     arrays = _arrays(graph)
     meta = {
         "format": FORMAT, "version": FORMAT_VERSION, "corral_version": __version__,
-        "cspace_hash": cs.cspace_hash, "digest": _digest(arrays),
+        "cspace_hash": cs.cspace_hash,
         "tol": dataclasses.asdict(cs.tol), "clearance": cs.clearance,
         "cspace_seconds": cs.build_seconds, "graph_seconds": graph.build_seconds,
         "cells": len(cs.cells), "edges": len(graph.edges), "slices": len(cs.slices),
         "stats": cs.stats,
     }
+    meta = json.loads(json.dumps(meta))  # the digest sees what a reader will parse
+    meta["digest"] = _digest(arrays, meta)
     parent = path.parent if str(path.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -133,15 +169,24 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
         tmp = parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     except OSError as exc:
-        raise ScenarioError(f"cannot write {path}: {exc.strerror}") from None
+        raise write_error(path, exc, ScenarioError) from None
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
         os.replace(tmp, path)
-    except BaseException:
+    except OSError as exc:
+        raise write_error(path, exc, ScenarioError) from None
+    finally:
         Path(tmp).unlink(missing_ok=True)
-        raise
     return path
+
+
+def check_output_path(path: str | Path) -> None:
+    """Refuse, before any work, an output path that is a folder (exit 2)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"--out {path} is a folder; give a file name, e.g. "
+                            f"{path / 'cspace.npz'}")
 
 
 def _garbled(path: Path, why: str) -> ScenarioError:
@@ -149,34 +194,76 @@ def _garbled(path: Path, why: str) -> ScenarioError:
                          f"rebuild it with `corral build`")
 
 
-def _read(path: Path) -> tuple[dict[str, Any], dict[str, NDArray]]:
+class _Unreadable(ScenarioError):
+    """Raised by the archive reader; re-raised as :func:`_garbled`."""
+
+
+def _check_layout(members: dict[str, Member]) -> None:
+    """Every array's shape from its header: the sizes of :data:`_LAYOUT` agree across
+    members (so the arrays are as large as the file's data, no larger), meta is a string."""
+    meta = members.get("meta")
+    if meta is None or meta.shape != () or meta.dtype.kind != "U":
+        raise _Unreadable("'meta' is not a string")
+    missing = [k for k in _LAYOUT if k not in members]
+    if missing:
+        raise _Unreadable(f"missing arrays {', '.join(missing)}")
+    sizes: dict[str, int] = {}
+    for name, want in _LAYOUT.items():
+        m = members[name]
+        if len(m.shape) != len(want):
+            raise _Unreadable(f"array {name!r} has shape {m.shape}, expected {want}")
+        if m.dtype.kind not in "iuf":
+            raise _Unreadable(f"array {name!r} has dtype {m.dtype}, expected numbers")
+        for got, sym in zip(m.shape, want, strict=True):
+            if isinstance(sym, int):
+                if got != sym:
+                    raise _Unreadable(f"array {name!r} has shape {m.shape}, expected {want}")
+                continue
+            key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
+            n = got - extra
+            if n < 0 or sizes.setdefault(key, n) != n:
+                raise _Unreadable(f"array {name!r} has shape {m.shape}: its {key!r} size "
+                                  f"disagrees with the other arrays' ({sizes.get(key)})")
+
+
+def _read(path: Path, limits: Limits = DEFAULT_LIMITS
+          ) -> tuple[dict[str, Any], dict[str, NDArray]]:
+    if not path.exists():
+        raise ScenarioError(f"{path}: no such C-space file")
+    if path.is_dir():
+        raise ScenarioError(f"{path} is a folder, not a C-space file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such C-space file") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{path} is a folder, not a C-space file") from None
-    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-        raise _garbled(path, f"{type(exc).__name__}: {exc}") from None
-    if "meta" not in data:
-        raise _garbled(path, "no 'meta' entry")
+        data = read_npz(path, names={"meta", *_LAYOUT}, required=("meta",),
+                        error=_Unreadable, limits=limits, check=_check_layout)
+    except _Unreadable as exc:
+        raise _garbled(path, str(exc).removeprefix(f"{path}: ")) from None
     try:
         meta = json.loads(str(data.pop("meta")))
-    except (json.JSONDecodeError, TypeError) as exc:
+    except (json.JSONDecodeError, TypeError, RecursionError) as exc:
         raise _garbled(path, f"bad meta: {exc}") from None
+    if nesting_depth(meta, limits.max_nesting) > limits.max_nesting:
+        raise _garbled(path, f"meta is nested deeper than max_nesting = {limits.max_nesting}")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise _garbled(path, f"format is {meta.get('format') if isinstance(meta, dict) else meta!r}"
                              f", expected {FORMAT!r}")
     return meta, data
 
 
-def read_meta(path: str | Path) -> dict[str, Any]:
+def read_meta(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
     """The ``meta`` entry of a stored C-space (format, version, hash, counts, times)."""
-    return _read(Path(path))[0]
+    return _read(Path(path), limits)[0]
 
 
-def load_graph(path: str | Path, scenario: Scenario) -> CellGraph:
+def _check_version(path: Path, meta: dict[str, Any]) -> None:
+    if meta.get("version") != FORMAT_VERSION:
+        raise ScenarioError(
+            f"{path} has C-space format version {meta.get('version')!r} (written by corral "
+            f"{meta.get('corral_version', '?')}); this corral reads version {FORMAT_VERSION}: "
+            f"rebuild it with `corral build`")
+
+
+def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
+               limits: Limits = DEFAULT_LIMITS) -> CellGraph:
     """Load a graph saved by :func:`save_graph`, checked against ``scenario``.
 
     Parameters
@@ -185,6 +272,15 @@ def load_graph(path: str | Path, scenario: Scenario) -> CellGraph:
     scenario : Scenario
         Its workspace and abstraction must be those the file was built from (same
         ``cspace_hash``); start, goal and costs may differ.
+    certify : bool
+        Also re-certify every cell and exit region against the scenario's geometry
+        (:func:`corral.certify.certify_graph`, docs/certify.md: ~0.5 s on the paper example's
+        422 cells). The digest only catches damage; certification also refuses a forged file
+        (one whose arrays were changed and whose digest was recomputed). Give it for any file
+        that did not come from a ``save_graph`` you trust. ``corral plan/run/export --cspace``
+        certify by default.
+    limits : Limits
+        Bounds on the archive (size, compression ratio), checked before decompressing.
 
     Returns
     -------
@@ -195,14 +291,13 @@ def load_graph(path: str | Path, scenario: Scenario) -> CellGraph:
     ------
     ScenarioError
         Unreadable or damaged file, other format version, other hash or tolerances.
+    CertificationError
+        With ``certify``: a cell or exit region is not proved safe (exit 4); the message
+        names the first such cell.
     """
     path = Path(path)
-    meta, a = _read(path)
-    if meta.get("version") != FORMAT_VERSION:
-        raise ScenarioError(
-            f"{path} has C-space format version {meta.get('version')!r} (written by corral "
-            f"{meta.get('corral_version', '?')}); this corral reads version {FORMAT_VERSION}: "
-            f"rebuild it with `corral build`")
+    meta, a = _read(path, limits)
+    _check_version(path, meta)
     if meta.get("cspace_hash") != scenario.cspace_hash:
         raise ScenarioError(
             f"{path} was built for another workspace or abstraction (cspace_hash "
@@ -216,12 +311,50 @@ def load_graph(path: str | Path, scenario: Scenario) -> CellGraph:
     if tol != scenario.tol:
         raise ScenarioError(f"{path} was built with other tolerances ({tol}) than this "
                             f"scenario's ({scenario.tol}): rebuild it with `corral build`")
-    if meta.get("digest") != _digest(a):
+    if meta.get("digest") != _digest(a, meta):
         raise _garbled(path, "content digest does not match")
     try:
-        return _rebuild(meta, a, scenario, tol)
-    except (KeyError, IndexError, ValueError) as exc:
+        graph, _ = _rebuild(meta, a, scenario, tol)
+    except (KeyError, IndexError, ValueError, TypeError) as exc:
         raise _garbled(path, f"inconsistent arrays: {type(exc).__name__}: {exc}") from None
+    if certify:
+        # corral.certify is the verify layer: imported here, only when asked, so that this
+        # module does not depend on it (docs/certify.md)
+        from ..certify import certify_graph, raise_if_unsafe
+
+        raise_if_unsafe(certify_graph(scenario, graph, source=str(path)))
+    return graph
+
+
+def read_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT_LIMITS
+               ) -> tuple[CellGraph, dict[str, Any], NDArray]:
+    """Read a stored graph for :mod:`corral.certify`, trusting none of its claims.
+
+    Nothing is compared (neither the digest, nor the hash, nor the tolerances, nor the stored
+    slices): the file only has to be readable and self-consistent. The cells take the
+    scenario's slices and tolerances.
+
+    Returns
+    -------
+    graph : CellGraph
+    meta : dict
+        The file's ``meta`` entry, as stored.
+    slice_lohi : (q, 2) ndarray
+        The slices ``(lo, hi)`` (rad) the file says its cells were built for.
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable, damaged or self-inconsistent file, or another format version (exit 2).
+    """
+    path = Path(path)
+    meta, a = _read(path, limits)
+    _check_version(path, meta)
+    try:
+        graph, lohi = _rebuild(meta, a, scenario, scenario.tol, check_slices=False)
+    except (KeyError, IndexError, ValueError, TypeError) as exc:
+        raise _garbled(path, f"inconsistent arrays: {type(exc).__name__}: {exc}") from None
+    return graph, meta, lohi
 
 
 def _ro(x: NDArray, dtype=np.float64) -> NDArray:
@@ -237,12 +370,24 @@ def _split(flat: NDArray, off: NDArray) -> list[NDArray]:
     return [flat[off[i]:off[i + 1]] for i in range(len(off) - 1)]
 
 
-def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Tolerance) -> CellGraph:
+_INT_ARRAYS = ("districts_off", "obstacles_off", "cell_slice", "cell_district",
+               "cell_rows_off", "cell_vert_off", "edge_u", "edge_v", "edge_kind",
+               "edge_rows_off")
+
+
+def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Tolerance, *,
+             check_slices: bool = True) -> tuple[CellGraph, NDArray]:
     # read-only base arrays: the per-cell / per-edge slices below are read-only views
-    f = {k: _ro(v, np.int64 if v.dtype.kind in "iu" else np.float64) for k, v in a.items()}
+    f = {k: _ro(v, np.int64 if k in _INT_ARRAYS else np.float64) for k, v in a.items()}
+    for k in _INT_ARRAYS:
+        if a[k].dtype.kind not in "iu":
+            raise ValueError(f"array {k!r} is not integer")
+    for k, v in f.items():
+        if k not in _INT_ARRAYS and k != "edge_normal" and not np.all(np.isfinite(v)):
+            raise ValueError(f"array {k!r} has non-finite entries")
     slices = make_slices(scenario.abstraction, tol=tol)
-    if f["slice_lohi"].shape != (len(slices), 2) or not np.array_equal(
-            f["slice_lohi"], np.array([[s.lo, s.hi] for s in slices], float).reshape(-1, 2)):
+    if check_slices and (f["slice_lohi"].shape != (len(slices), 2) or not np.array_equal(
+            f["slice_lohi"], np.array([[s.lo, s.hi] for s in slices], float).reshape(-1, 2))):
         raise ValueError("the stored slices differ from the abstraction's")
     districts = tuple(_split(f["districts_xy"], f["districts_off"]))
     obstacles = tuple(_split(f["obstacles_xy"], f["obstacles_off"]))
@@ -269,6 +414,9 @@ def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Toleran
             m and (min(u) < 0 or max(v) >= n or any(x >= y for x, y in zip(u, v, strict=True))
                    or not set(kind) <= {0, 1})):
         raise ValueError("edge arrays of different lengths or cells out of range")
+    lateral = f["edge_kind"] == 0
+    if not np.all(np.isfinite(f["edge_normal"][lateral])):
+        raise ValueError("a lateral edge has a non-finite normal")
     normal, off = f["edge_normal"], f["edge_offset"].tolist()
     theta, erad = f["edge_theta"].tolist(), f["edge_radius"].tolist()
     edges = []
@@ -278,4 +426,4 @@ def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Toleran
                             (theta[i][0], theta[i][1]), f["edge_center"][i], erad[i])
         edges.append(Edge(i, u[i], v[i], k, region))
     return CellGraph(cspace=cs, edges=tuple(edges),
-                     build_seconds=float(meta.get("graph_seconds", 0.0)))
+                     build_seconds=float(meta.get("graph_seconds", 0.0))), f["slice_lohi"]
