@@ -322,8 +322,8 @@ def test_loading_and_querying_needs_only_numpy(files):
         "print(sorted({m.split('.')[0] for m in sys.modules} & bad),"
         " sorted(m for m in sys.modules if m.startswith('corral')))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert r.stdout.split() == ["[]", "['corral',", "'corral.errors',", "'corral.policy',",
-                                "'corral.tolerance']"]
+    assert r.stdout.split() == ["[]", "['corral',", "'corral.archive',", "'corral.errors',",
+                                "'corral.limits',", "'corral.policy',", "'corral.tolerance']"]
 
 
 def test_cli_export_round_trip(tmp_path, small_fp, capsys):

@@ -5,8 +5,14 @@
 :class:`Policy` whose :meth:`~Policy.velocity` gives the same answer as the in-memory plan,
 without rebuilding anything (no C-space, no LPs, no Qhull).
 
-This module is a leaf: it needs NumPy, the standard library and :mod:`corral.errors` only, so a
-robot can run it. :class:`~corral.control.FeedbackPlan` itself answers its queries through a
+This module is a leaf: it needs NumPy, the standard library and corral's leaf modules
+(:mod:`corral.errors`, :mod:`corral.limits`, :mod:`corral.archive`) only, so a robot can run
+it. Files are read in bounded memory (:mod:`corral.archive`: sizes, compression ratio and
+declared shapes are checked before anything is decompressed). The checksum is unkeyed: it
+catches damage, not forgery; ``load_policy(path, scenario=...)`` re-certifies the cells and
+exit regions against the scenario's geometry (:mod:`corral.certify`, imported only then).
+
+:class:`~corral.control.FeedbackPlan` itself answers its queries through a
 :class:`Policy` built in memory (:func:`policy_from_feedback`), so the two share one
 implementation of the point location and of the fields, and agree bit for bit.
 
@@ -26,7 +32,6 @@ import json
 import math
 import os
 import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
@@ -36,12 +41,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ControlError, PolicyError
+from .archive import Member, nesting_depth, read_npz
+from .errors import ControlError, PolicyError, write_error
+from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:  # pragma: no cover
     from .control.feedback import FeedbackPlan
+    from .scenario import Scenario
 
-__all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "export_policy", "load_policy",
+__all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "export_policy", "load_policy", "read_policy",
            "policy_format", "policy_from_feedback", "scenario_hash", "speed_limited",
            "field_at"]
 
@@ -105,6 +113,32 @@ def _ro(x: ArrayLike, dtype: str) -> NDArray:
     import SciPy, and this module must stay NumPy-only)."""
     a = np.array(x, dtype=np.dtype(dtype).newbyteorder("="), copy=True, order="C")
     a.setflags(write=False)
+    return a
+
+
+def _states(states: ArrayLike, *, one: bool = False) -> FloatArray:
+    """Query states as float rows: (n, 5), or (5,) with ``one``. A bad shape, a ragged list or
+    a dtype that is not real numbers is a :class:`ControlError` naming what was given (NaN
+    and inf are accepted here: the queries treat them as outside every cell)."""
+    try:
+        a = np.asarray(states)
+    except (ValueError, TypeError) as exc:  # ragged nested lists
+        raise ControlError(f"states must be numbers of shape (5,) or (n, 5): {exc}") from None
+    if a.dtype.kind not in "biuf":
+        raise ControlError(f"states must be real numbers (x, y, theta, w, h); got dtype "
+                           f"{a.dtype}")
+    a = a.astype(np.float64, copy=False)
+    if one:
+        if a.shape != (5,):
+            raise ControlError(f"a state is (x, y, theta, w, h); got shape {a.shape}")
+        return a
+    if a.ndim == 1 and a.size == 0:
+        return np.zeros((0, 5))
+    if a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != 5:
+        raise ControlError(f"states are rows (x, y, theta, w, h) of shape (n, 5) or (5,); "
+                           f"got shape {np.shape(states)}")
     return a
 
 
@@ -426,8 +460,15 @@ class Policy:
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
         """The controlling cell of each state ``(x, y, θ, w, h)`` (n, 5); -1 outside the goal's
         component. Among the cells holding the state (closed, within ``tol_feas`` and
-        ``tol_angle``) the least cost-to-go wins, then the least index."""
-        S = np.atleast_2d(np.asarray(states, float))
+        ``tol_angle``) the least cost-to-go wins, then the least index; a state with NaN or
+        inf entries is in no cell.
+
+        Raises
+        ------
+        ControlError
+            States that are not real numbers of shape (n, 5) or (5,).
+        """
+        S = _states(states)
         n = len(S)
         best = np.full(n, -1, np.intp)
         best_cost = np.full(n, np.inf)
@@ -517,10 +558,7 @@ class Policy:
     def cell_of(self, state: ArrayLike) -> int:
         """The controlling cell of one state (see :meth:`locate`); -1 outside the goal's
         component. A fast path for one query (no batch machinery)."""
-        s = np.asarray(state, float)
-        if s.shape != (5,):
-            raise ControlError(f"a state is (x, y, theta, w, h); got shape {s.shape}")
-        return self._cell_of(s)
+        return self._cell_of(_states(state, one=True))
 
     def _cell_of(self, s: FloatArray) -> int:
         if not all(map(math.isfinite, s.tolist())):
@@ -547,8 +585,15 @@ class Policy:
     def cell_velocity(self, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of the field of ``cell`` (one int, or one per state)
         at physical states, whether or not the states lie in it."""
-        S = np.atleast_2d(np.asarray(states, float))
-        ci = np.broadcast_to(np.asarray(cell, np.intp), (len(S),))
+        S = _states(states)
+        c = np.asarray(cell)
+        if c.dtype.kind not in "iu":
+            raise ControlError(f"cells are integers; got dtype {c.dtype}")
+        try:
+            ci = np.broadcast_to(c.astype(np.intp), (len(S),))
+        except ValueError:
+            raise ControlError(f"one cell, or one per state: got {c.shape} cells for "
+                               f"{len(S)} states") from None
         if len(ci) and (np.any(ci < 0) or np.any(ci >= self.num_cells)
                         or np.any(self.field_kind[ci] == KIND_NONE)):
             raise ControlError("a cell is not in the goal's component")
@@ -573,8 +618,15 @@ class Policy:
 
     def velocity_batch(self, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) at physical states (m/s, rad/s); NaN rows outside the
-        goal's component. Vectorised over all states at once."""
-        S = np.atleast_2d(np.asarray(states, float))
+        goal's component (and for states with NaN or inf entries). Vectorised over all
+        states at once.
+
+        Raises
+        ------
+        ControlError
+            States that are not real numbers of shape (n, 5) or (5,).
+        """
+        S = _states(states)
         cells = self.locate(S)
         out = np.full(S.shape, np.nan)
         ok = np.flatnonzero(cells >= 0)
@@ -591,11 +643,12 @@ class Policy:
         Raises
         ------
         ControlError
-            When the state is in no cell of the goal's component.
+            When the state is in no cell of the goal's component, has NaN or inf entries,
+            or is not five real numbers.
         """
-        s = np.asarray(state, float)
-        if s.shape != (5,):
-            raise ControlError(f"a state is (x, y, theta, w, h); got shape {s.shape}")
+        s = _states(state, one=True)
+        if not all(map(math.isfinite, s.tolist())):
+            raise ControlError(f"state {s.tolist()} has non-finite entries")
         c = self._cell_of(s)
         if c < 0:
             raise ControlError(f"state {s.tolist()} is in no cell of the goal's component")
@@ -808,9 +861,18 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
     -------
     Path
         The file written. On any error nothing is left at ``path`` (or the old file stays).
+
+    Raises
+    ------
+    PolicyError
+        A bad suffix or format, ``path`` is a folder, or its parent cannot be made (exit 2).
+    WriteError
+        The system refused the write (disk full, permission denied: exit 5); the temporary
+        file is removed and a file already at ``path`` is intact.
     """
     path = Path(path)
     fmt = policy_format(path, format)
+    check_output_path(path)
     pol = source if isinstance(source, Policy) else policy_from_feedback(source, name=name)
     header = pol.header()
     arrays = pol.arrays()
@@ -819,7 +881,7 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
         parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
     except OSError as exc:
-        raise PolicyError(f"cannot write {path}: {exc.strerror}") from None
+        raise write_error(path, exc, PolicyError) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             if fmt == "json":
@@ -835,40 +897,95 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
         os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, path)
     except OSError as exc:
-        raise PolicyError(f"cannot write {path}: {exc.strerror}") from None
+        raise write_error(path, exc, PolicyError) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
 
 
-def _read(path: Path, fmt: str) -> tuple[dict[str, Any], dict[str, Any]]:
+def check_output_path(path: str | os.PathLike) -> None:
+    """Refuse, before any work, a policy output path that is a folder (exit 2)."""
+    path = Path(path)
+    if path.is_dir():
+        raise PolicyError(f"--out {path} is a folder; give a file name, e.g. "
+                          f"{path / 'policy.npz'}")
+
+
+def _check_layout(members: Mapping[str, Member]) -> None:
+    """Shapes from the members' headers, before anything is decompressed: the symbolic sizes
+    of :data:`_ARRAYS` agree across arrays (so no array is larger than the file's data
+    says), the header is a byte string."""
+    h = members.get("header")
+    if h is None or h.dtype != np.uint8 or len(h.shape) != 1:
+        raise PolicyError("not a policy file (no header)")
+    sizes: dict[str, int] = {}
+    for name, _, shape in _ARRAYS:
+        m = members.get(name)
+        if m is None:
+            continue  # reported, with every missing name, by load_policy
+        if len(m.shape) != len(shape):
+            raise PolicyError(f"array {name!r} has shape {m.shape}, expected {shape}")
+        for got, sym in zip(m.shape, shape, strict=True):
+            if isinstance(sym, int):
+                if got != sym:
+                    raise PolicyError(f"array {name!r} has shape {m.shape}, expected {shape}")
+                continue
+            key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
+            n = got - extra
+            if n < 0 or sizes.setdefault(key, n) != n:
+                raise PolicyError(f"array {name!r} has shape {m.shape}: its {key!r} size "
+                                  f"disagrees with the other arrays' ({sizes.get(key)})")
+
+
+def _read(path: Path, fmt: str, limits: Limits) -> tuple[dict[str, Any], dict[str, Any]]:
     if fmt == "json":
+        size = path.stat().st_size
+        if size > limits.max_input_bytes:
+            raise PolicyError(f"{path}: the file has {size} bytes, more than the limit "
+                              f"max_input_bytes = {limits.max_input_bytes}")
         try:
             doc = json.loads(path.read_bytes().decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise PolicyError(f"{path}: not a JSON policy file ({exc})") from None
+        except RecursionError:
+            raise PolicyError(f"{path}: nested deeper than max_nesting = "
+                              f"{limits.max_nesting}") from None
+        if nesting_depth(doc, limits.max_nesting) > limits.max_nesting:
+            raise PolicyError(f"{path}: nested deeper than max_nesting = "
+                              f"{limits.max_nesting}")
         if not isinstance(doc, dict) or not isinstance(doc.get("arrays"), dict):
             raise PolicyError(f"{path}: not a policy file (no 'arrays' object)")
         raw = doc.pop("arrays")
+        extra = sorted(set(raw) - set(_ARRAY_NAMES))
+        if extra:
+            raise PolicyError(f"{path}: unknown arrays {', '.join(map(repr, extra[:5]))}")
         return doc, raw
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, EOFError, KeyError, OSError) as exc:
-        raise PolicyError(f"{path}: not an npz policy file ({exc})") from None
-    if "header" not in data or data["header"].dtype != np.uint8:
-        raise PolicyError(f"{path}: not a policy file (no header)")
+
+    def check(members: Mapping[str, Member]) -> None:
+        try:
+            _check_layout(members)
+        except PolicyError as exc:
+            raise PolicyError(f"{path}: {exc}") from None
+
+    data = read_npz(path, names={"header", *_ARRAY_NAMES}, error=PolicyError, limits=limits,
+                    check=check)
     try:
         header = json.loads(data.pop("header").tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PolicyError(f"{path}: garbled header ({exc})") from None
-    if not isinstance(header, dict):
+    except RecursionError:
+        raise PolicyError(f"{path}: header nested deeper than max_nesting = "
+                          f"{limits.max_nesting}") from None
+    if not isinstance(header, dict) or nesting_depth(header, limits.max_nesting) > \
+            limits.max_nesting:
         raise PolicyError(f"{path}: garbled header")
     return header, data
 
 
 def _as_array(name: str, value: Any, dtype: str, path: Path) -> NDArray:
+    """A read-only array of ``dtype`` (native byte order) from a file's value, copied only
+    when its dtype or layout differs."""
     try:
         if name == "cost_to_go" and isinstance(value, list):
             # JSON null stands for +inf (outside the goal's component), here only
@@ -878,34 +995,22 @@ def _as_array(name: str, value: Any, dtype: str, path: Path) -> NDArray:
             raise TypeError("not integers")
         if dtype == "f8" and a.dtype.kind not in "fiu" and a.size:
             raise TypeError("not numbers")
-        a = a.astype(dtype)
-    except (TypeError, ValueError) as exc:
+        a = np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("="))
+    except (TypeError, ValueError, OverflowError) as exc:
         raise PolicyError(f"{path}: array {name!r} is garbled ({exc})") from None
+    a.setflags(write=False)
     return a
 
 
-def load_policy(path: str | os.PathLike, *, format: str | None = None,
-                expect_scenario_hash: str | None = None) -> Policy:
-    """Read a policy file written by :func:`export_policy`; nothing is rebuilt.
-
-    Parameters
-    ----------
-    path : path-like
-        ``*.json`` or ``*.npz`` (or choose with ``format``).
-    expect_scenario_hash : str, optional
-        Reject the file unless its ``scenario_hash`` is this one.
-
-    Raises
-    ------
-    PolicyError
-        Missing, garbled or truncated file, wrong format or schema version, failed checksum,
-        inconsistent arrays, or a different scenario hash.
-    """
-    path = Path(path)
-    fmt = policy_format(path, format)
-    if not path.is_file():
+def _load(path: Path, fmt: str, limits: Limits, *, require_checksum: bool
+          ) -> tuple[Policy, bool]:
+    """The policy of a file, and whether its checksum holds (with ``require_checksum`` a
+    mismatch is refused before the arrays are validated)."""
+    if not path.exists():
         raise PolicyError(f"{path}: no such file")
-    header, raw = _read(path, fmt)
+    if not path.is_file():
+        raise PolicyError(f"{path}: not a file")
+    header, raw = _read(path, fmt, limits)
     if header.get("format") != FORMAT:
         raise PolicyError(f"{path}: not a corral policy file (format {header.get('format')!r})")
     ver = header.get("schema_version")
@@ -920,20 +1025,94 @@ def load_policy(path: str | os.PathLike, *, format: str | None = None,
     if missing:
         raise PolicyError(f"{path}: missing arrays {', '.join(missing)}")
     arrays = {name: _as_array(name, raw[name], dtype, path) for name, dtype, _ in _ARRAYS}
+    del raw
     try:
-        want = _checksum(header, arrays)
-    except ValueError as exc:
+        checksum_ok = _checksum(header, arrays) == header["checksum"]
+    except (ValueError, TypeError, RecursionError) as exc:
         raise PolicyError(f"{path}: garbled arrays ({exc})") from None
-    if want != header["checksum"]:
+    if require_checksum and not checksum_ok:
         raise PolicyError(f"{path}: checksum mismatch (the file was modified or damaged)")
-    if expect_scenario_hash is not None and header["scenario_hash"] != expect_scenario_hash:
-        raise PolicyError(f"{path}: made for scenario hash {header['scenario_hash'][:12]}..., "
-                          f"expected {expect_scenario_hash[:12]}...")
     kw = {f.name: header[f.name] for f in fields(Policy) if f.name in header}
     for k in ("theta_scale", "gain", "speed", "goal_tolerance", "blend_time", "tol_feas",
               "tol_angle"):
         kw[k] = float(kw[k])
-    pol = Policy(**kw, **arrays)
+    try:
+        pol = Policy(**kw, **arrays)
+    except PolicyError as exc:
+        raise PolicyError(f"{path}: {exc}") from None
     if pol.num_cells != header["num_cells"] or pol.num_slices != header["num_slices"]:
         raise PolicyError(f"{path}: num_cells/num_slices do not match the arrays")
+    return pol, checksum_ok
+
+
+def read_policy(path: str | os.PathLike, *, format: str | None = None,
+                limits: Limits = DEFAULT_LIMITS) -> tuple[Policy, bool]:
+    """Read a policy file without trusting its checksum (for :mod:`corral.certify`).
+
+    The file must still be readable and self-consistent (format, schema, header types,
+    array shapes and index ranges).
+
+    Returns
+    -------
+    policy : Policy
+    checksum_ok : bool
+        Whether the file's checksum matches its content.
+
+    Raises
+    ------
+    PolicyError
+        An unreadable or inconsistent file (exit 2).
+    """
+    path = Path(path)
+    return _load(path, policy_format(path, format), limits, require_checksum=False)
+
+
+def load_policy(path: str | os.PathLike, *, format: str | None = None,
+                expect_scenario_hash: str | None = None, scenario: Scenario | None = None,
+                limits: Limits = DEFAULT_LIMITS) -> Policy:
+    """Read a policy file written by :func:`export_policy`; nothing is rebuilt.
+
+    Parameters
+    ----------
+    path : path-like
+        ``*.json`` or ``*.npz`` (or choose with ``format``).
+    expect_scenario_hash : str, optional
+        Reject the file unless its ``scenario_hash`` is this one.
+    scenario : Scenario, optional
+        Re-certify the policy against this scenario's geometry (:func:`corral.certify.
+        certify_policy`, docs/certify.md): every cell and exit region is checked with exact
+        geometry, independently of the file's checksum, so a forged file (changed arrays, a
+        recomputed checksum) is refused. The file must be made for the scenario's workspace
+        and abstraction (its ``cspace_hash``). This imports the geometry code (SciPy,
+        shapely, HiGHS); without it, loading needs NumPy only. ~0.5 s on the paper
+        example's 422 cells.
+    limits : Limits
+        Bounds on the file (size, compression ratio, nesting), checked before decompressing
+        or parsing.
+
+    Raises
+    ------
+    PolicyError
+        Missing, garbled or truncated file, wrong format or schema version, failed checksum,
+        inconsistent arrays, a different scenario hash, or (with ``scenario``) another
+        workspace or abstraction (exit 2).
+    CertificationError
+        With ``scenario``: a cell or exit region is not proved safe (exit 4); the message
+        names the first such cell.
+    """
+    path = Path(path)
+    pol, _ = _load(path, policy_format(path, format), limits, require_checksum=True)
+    if expect_scenario_hash is not None and pol.scenario_hash != expect_scenario_hash:
+        raise PolicyError(f"{path}: made for scenario hash {pol.scenario_hash[:12]}..., "
+                          f"expected {expect_scenario_hash[:12]}...")
+    if scenario is not None:
+        if pol.cspace_hash != scenario.cspace_hash:
+            raise PolicyError(f"{path}: made for another workspace or abstraction (cspace_hash "
+                              f"{pol.cspace_hash[:12]}..., the scenario's is "
+                              f"{scenario.cspace_hash[:12]}...)")
+        # the verify layer, imported only when asked: without a scenario this module needs
+        # NumPy only
+        from .certify import certify_policy, raise_if_unsafe
+
+        raise_if_unsafe(certify_policy(scenario, pol, source=str(path)))
     return pol
