@@ -74,9 +74,9 @@ from .scenario import Scenario
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
            "check_robots", "check_claims", "nearest_blocker", "read_run", "verify_run",
-           "reduce_angles", "write_manifest", "check_manifest", "file_digest", "CSV_HEADER",
-           "DEFAULT_MAX_DT", "DENSE_CHUNK", "BAD_SEGMENT_STEPS", "MANIFEST", "MANIFEST_FORMAT",
-           "MANIFEST_VERSION",
+           "reduce_angles", "write_manifest", "add_to_manifest", "check_manifest",
+           "file_digest", "CSV_HEADER", "DEFAULT_MAX_DT", "DENSE_CHUNK", "BAD_SEGMENT_STEPS",
+           "MANIFEST", "MANIFEST_FORMAT", "MANIFEST_VERSION",
            "SUMMARY_UNCHECKED", "PLAN_UNCHECKED"]
 
 log = logging.getLogger(__name__)
@@ -95,6 +95,7 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "corral-outputs"
 MANIFEST_VERSION = 1
 _HASH_BLOCK = 1 << 20
+_DATA_SUFFIXES = (".csv", ".json")
 _TWO_PI = 2.0 * math.pi
 
 #: summary.json claims no file can re-derive: key → what of it is not re-derived. Reported by
@@ -614,6 +615,36 @@ def write_manifest(folder: str | Path, *, command: str | None = None,
     return d / MANIFEST
 
 
+def add_to_manifest(folder: str | Path, name: str) -> Path:
+    """Record the file ``folder/name``, written after the folder was sealed (e.g. ``corral
+    view``'s page), in the folder's complete manifest, so that ``corral check`` and a later
+    ``corral run --out folder`` know it as corral's.
+
+    Raises
+    ------
+    RunFileError
+        When the folder has no complete corral manifest (nothing is then changed).
+    """
+    d = Path(folder)
+    man = _read_json(d / MANIFEST)
+    if man.get("format") != MANIFEST_FORMAT or man.get("complete") is not True \
+            or not isinstance(man.get("files"), dict):
+        raise RunFileError("no complete corral manifest to add to", source=str(d / MANIFEST))
+    size, digest = file_digest(d / name)
+    files = dict(man["files"])
+    files[name] = {"bytes": size, "sha256": digest}
+    man = {k: v for k, v in man.items() if k != "complete"}
+    man["files"] = files
+    man["complete"] = True
+    part = d / f".{MANIFEST}.part"
+    with open(part, "w") as fh:
+        fh.write(json.dumps(man, indent=2) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(part, d / MANIFEST)
+    return d / MANIFEST
+
+
 def _plain_options(options: dict[str, Any] | None) -> dict[str, Any] | None:
     if options is None:
         return None
@@ -733,6 +764,9 @@ def check_manifest(folder: str | Path, *, command: str | None = None,
             raise RunFileError(f"{name} is not a regular file", source=str(path),
                                key=f"files.{name}")
         size = p.stat().st_size
+        if name.endswith(_DATA_SUFFIXES) and size > limits.max_input_bytes:
+            raise RunFileError(f"{size} bytes, more than Limits.max_input_bytes = "
+                               f"{limits.max_input_bytes}", source=str(p))
         if size != rec["bytes"]:
             raise RunFileError(f"{name} has {size} bytes, the manifest says {rec['bytes']}: "
                                "changed after it was written", source=str(path),
