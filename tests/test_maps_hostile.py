@@ -448,3 +448,25 @@ def test_non_utf8_files_are_map_errors_naming_the_byte(tmp_path, name):
             load_map_workspace({"map": name}, tmp_path)
         else:
             load_obstacles_file(tmp_path / name, key="workspace.obstacles_file")
+
+
+def test_scenario_limits_reach_the_map_readers(tmp_path, caplog):
+    from corral.scenario import load_scenario, scenario_from_dict
+
+    sc = load_scenario(DATA / "golden.toml")
+    (tmp_path / "o.geojson").write_text(json.dumps(feature_collection([square(0.5, 1.5, 0.2)])))
+    data = {"workspace": {"boundary": [[-2, 1], [3, 1], [3, 4.5], [-2, 4.5]],
+                          "obstacles_file": "o.geojson"},
+            "abstraction": {"slice_deg": 90, "width": [0.3, 0.8], "height": [0.3, 0.8],
+                            "w_plus_h": [0.6, 1.4]},
+            "start": {"x": -1.2, "y": 1.65, "theta_deg": 0, "width": 0.4, "height": 0.4},
+            "goal": {"x": 1.5, "y": 2.2, "theta_deg": 0, "width": 0.4, "height": 0.4}}
+    assert len(scenario_from_dict(data, base_dir=tmp_path).workspace.obstacle_polygons) == 1
+    with pytest.raises(MapError, match=r"\[workspace.obstacles_file\].*max_document_items = 5"):
+        scenario_from_dict(data, base_dir=tmp_path, limits=Limits(max_document_items=5))
+    data["workspace"] = {"map": "golden.yaml"}
+    with caplog.at_level(logging.WARNING, logger="corral.maps"):
+        coarse = scenario_from_dict(data, base_dir=DATA, limits=Limits(max_grid_cells=20))
+    assert "coarsened conservatively by 2" in caplog.text
+    fine = shapely.union_all(sc.workspace.obstacle_polygons)
+    assert fine.difference(shapely.union_all(coarse.workspace.obstacle_polygons)).area < 1e-12

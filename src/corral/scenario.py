@@ -1033,7 +1033,8 @@ def scenario_from_dict(
         from .maps import load_map_workspace  # maps layer: optional, imported when asked
 
         map_boundary, map_obs, map_holes = load_map_workspace(ws.data, base,
-                                                              key_prefix=ws.prefix, tol=tol)
+                                                              key_prefix=ws.prefix, tol=tol,
+                                                              limits=limits)
         if boundary is None:
             boundary = map_boundary
             tol = _scene_tol(boundary, tol)
@@ -1061,7 +1062,8 @@ def scenario_from_dict(
         from .maps import load_obstacles_file
 
         fkey = ws.key("obstacles_file")
-        f_obs, f_holes = load_obstacles_file(base / ws.string("obstacles_file"), key=fkey, tol=tol)
+        f_obs, f_holes = load_obstacles_file(base / ws.string("obstacles_file"), key=fkey, tol=tol,
+                                             limits=limits)
         budget.obstacles(len(obstacles) + len(f_obs), fkey)
         for P, H in zip(f_obs, f_holes, strict=True):
             budget.vertices_of(len(P) + sum(len(h) for h in H), fkey)
