@@ -1220,7 +1220,11 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
     ch = np.flatnonzero(cells[1:] != cells[:-1])
     derived = [(float(T[i + 1]), int(cells[i]), int(cells[i + 1])) for i in ch]
     for i in ch:
-        if T[i] != T[i + 1] or np.any(S0[i] != S0[i + 1]):
+        # the same state, up to the rounding of θ = z_θ / ℓ_θ + 2π n re-expressed in the new
+        # cell's range
+        same = (np.all(np.abs(S0[i, [0, 1, 3, 4]] - S0[i + 1, [0, 1, 3, 4]]) <= tol.feas)
+                and abs(_angle_diff(float(S0[i, 2]), float(S0[i + 1, 2]))) <= tol.angle)
+        if T[i] != T[i + 1] or not same:
             out.append(Violation("cells", float(T[i]), tuple(S0[i]), "", None,
                                  f"cell {int(cells[i])} -> {int(cells[i + 1])} without the "
                                  "doubled sample (same time and state) of a transition"))

@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     sc = load(args.scenario)
     ws = sc.workspace
     districts = scenario_districts(sc)
-    with atomic_outdir(args.out) as tmp:
+    with atomic_outdir(args.out, command="show", scenario=sc) as tmp:
         ax = new_axes()
         plot_workspace(sc, districts, ax, convex_pieces=True,
                        title=f"{sc.name}: {len(ws.obstacles)} obstacles → "
