@@ -470,3 +470,19 @@ def test_scenario_limits_reach_the_map_readers(tmp_path, caplog):
     assert "coarsened conservatively by 2" in caplog.text
     fine = shapely.union_all(sc.workspace.obstacle_polygons)
     assert fine.difference(shapely.union_all(coarse.workspace.obstacle_polygons)).area < 1e-12
+
+
+def test_fifos_and_devices_are_refused_without_reading(tmp_path):
+    # a FIFO blocks a read until someone writes; /dev/zero fills any size limit with zeros
+    import os
+    os.mkfifo(tmp_path / "fifo.geojson")
+    os.mkfifo(tmp_path / "fifo.pgm")
+    (tmp_path / "m.yaml").write_text(ROS_YAML.replace("m.pgm", "fifo.pgm"))
+    (tmp_path / "z.yaml").write_text(ROS_YAML.replace("m.pgm", "/dev/zero"))
+    r = run_bounded(f"load_obstacles_file(Path({str(tmp_path / 'fifo.geojson')!r}), key='k')",
+                    timeout=20)
+    assert_map_error(r, "fifo.geojson", "not a regular file")
+    r = run_bounded(f"read_grid(Path({str(tmp_path / 'm.yaml')!r}))", timeout=20)
+    assert_map_error(r, "m.yaml", "fifo.pgm", "not a regular file")
+    with pytest.raises(MapError, match="'/dev/zero' named by `image` is not a regular file"):
+        read_grid(tmp_path / "z.yaml")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import reprlib
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -66,12 +67,16 @@ def check_file_size(path: Path, what: str, *, key: str | None = None,
     """
     src = str(path) if source is None else source
     try:
-        size = os.stat(path).st_size
+        st = os.stat(path)
+        size = st.st_size
     except FileNotFoundError:
         raise MapError(f"{what} not found", key=key, source=src) from None
     except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name
         raise MapError(f"cannot read the {what}: {getattr(exc, 'strerror', None) or exc}",
                        key=key, source=src) from None
+    if not stat.S_ISREG(st.st_mode):
+        # a FIFO would block the read, /dev/zero would fill the limit with zeros
+        raise MapError(f"the {what} is not a regular file", key=key, source=src)
     if size > limit:
         raise MapError(f"the {what} is {_size_text(size)}, more than Limits.{limit_name} = "
                        f"{_size_text(limit)}", key=key, source=src)

@@ -31,7 +31,8 @@ __all__ = ["FREE_TERRAIN", "read_movingai"]
 #: Characters of passable terrain; anything else is an obstacle.
 FREE_TERRAIN = frozenset(".G")
 
-#: Header lines read before ``map`` (``type``, ``height``, ``width`` and blank lines).
+#: Header lines read before ``map`` (``type``, ``height``, ``width`` and blank lines): a format
+#: property, which also keeps a file of millions of blank lines from being scanned line by line.
 _MAX_HEADER_LINES = 16
 
 
@@ -69,7 +70,8 @@ def read_movingai(path: Path, *, resolution: float = 1.0, origin: ArrayLike = (0
     n = 0
     while True:
         if pos >= len(data) or n >= _MAX_HEADER_LINES:
-            raise MapError("no `map` line: not a Moving AI map (header `type octile`, "
+            within = f" in the first {n} lines" if n >= _MAX_HEADER_LINES else ""
+            raise MapError(f"no `map` line{within}: not a Moving AI map (header `type octile`, "
                            "`height H`, `width W`, `map`)", key=key, source=src)
         nl = data.find(b"\n", pos, pos + 256)
         raw = data[pos: (nl if nl >= 0 else min(len(data), pos + 256))]
