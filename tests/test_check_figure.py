@@ -4,6 +4,7 @@ its requirements, or its minimum-clearance moment."""
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from matplotlib.text import Annotation
 from corral import load_scenario
 from corral.cli import main
 from corral.geometry.rect import rectangle_corners
-from corral.verify import read_run, verify_run
+from corral.verify import MANIFEST, read_run, verify_run, write_manifest
 from corral.viz.check import min_clearance_moment, plot_violations, write_check_figure
 from tests.conftest import EXAMPLES
 
@@ -36,6 +37,7 @@ def runs(tmp_path_factory) -> tuple[Path, Path]:
         rows[i][2] = repr(float(rows[i][2]) - 0.6)
     with (bad / "abstraction.csv").open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
+    write_manifest(bad, command="run")  # the forger reseals: the check must catch the content
     return ok, bad
 
 
@@ -98,6 +100,15 @@ def test_cli_check_figure(runs, tmp_path, capsys):
     assert main(["-q", "check", str(PAPER), str(ok), "--figure",
                  str(tmp_path / "missing" / "f.png")]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.svg", "ok.png"]
+
+
+def test_figure_in_the_run_folder_keeps_it_checkable(runs, tmp_path):
+    ok, _ = runs
+    d = tmp_path / "run"
+    shutil.copytree(ok, d)
+    assert main(["-q", "check", str(PAPER), str(d), "--figure", str(d / "check.png")]) == 0
+    assert "check.png" in json.loads((d / MANIFEST).read_text())["files"]
+    assert main(["-q", "check", str(PAPER), str(d)]) == 0
 
 
 def test_figure_write_is_atomic(runs, tmp_path, monkeypatch):

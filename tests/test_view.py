@@ -30,6 +30,8 @@ from corral.geometry.hpoly import chebyshev_ball
 from corral.geometry.polygon import polygon_from_halfplanes
 from corral.geometry.rect import clearance, rectangle_corners
 from corral.pipeline import plan_scenario
+from corral.verify import MANIFEST, write_manifest
+from corral.viz.check import exact_clearance
 from corral.viz.view import DATA_MARK, encode_array, render_view, view_payload, write_view
 from tests.conftest import EXAMPLES
 
@@ -88,10 +90,18 @@ def _view(scenario: Path, d: Path, *extra: str) -> int:
 # ------------------------------------------------------------------ fixtures
 
 @pytest.fixture(scope="module")
-def paper_run(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("view") / "paper-run"
+def pristine(tmp_path_factory) -> Path:
+    """The paper run, never viewed (tests copy it)."""
+    d = tmp_path_factory.mktemp("view") / "pristine"
     assert main(["-q", "run", str(EXAMPLES / "paper.toml"), "--out", str(d),
                  "--no-figures"]) == 0
+    return d
+
+
+@pytest.fixture(scope="module")
+def paper_run(pristine, tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("view") / "paper-run"
+    shutil.copytree(pristine, d)
     assert _view(EXAMPLES / "paper.toml", d) == 0
     return d
 
@@ -106,17 +116,17 @@ def room_plan(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def bad_run(paper_run, tmp_path_factory) -> Path:
-    """The paper run with samples 400-420 pushed 0.6 m in -y: onto the bottom wall."""
+def bad_run(pristine, tmp_path_factory) -> Path:
+    """The paper run with samples 400-420 pushed 0.6 m in -y: onto the bottom wall (the
+    forger rewrites the manifest too: the check must catch the content)."""
     d = tmp_path_factory.mktemp("view") / "bad-run"
-    d.mkdir()
-    for f in ("plan.json", "summary.json", "abstraction.csv", "robots.csv"):
-        shutil.copy(paper_run / f, d / f)
+    shutil.copytree(pristine, d)
     rows = _rows(d / "abstraction.csv")
     for i in range(400, 421):
         rows[i][2] = repr(float(rows[i][2]) - 0.6)
     with (d / "abstraction.csv").open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
+    write_manifest(d, command="run")
     assert _view(EXAMPLES / "paper.toml", d) == 0  # the page is written, violations marked
     return d
 
@@ -164,7 +174,8 @@ def test_page_data_is_the_plan_and_the_run(paper_run):
     np.testing.assert_array_equal(_decode(R["cell"]), cells)
     scen = load_scenario(EXAMPLES / "paper.toml")
     np.testing.assert_allclose(_decode(R["clearance"]), clearance(S, scen.workspace.blocked),
-                               rtol=0, atol=0)
+                               rtol=0, atol=0)  # every centre inside: plain shapely distance
+    np.testing.assert_array_equal(exact_clearance(S, scen), clearance(S, scen.workspace.blocked))
     assert R["check"]["ok"] and R["violations"] == []
     assert R["robot_count"] == 9 and _decode(R["robots"]).shape == (len(t), 9, 2)
 
@@ -196,10 +207,26 @@ def test_encode_array_round_trip():
 
 # ------------------------------------------------------------------ errors
 
-def test_view_refuses_a_folder_of_another_plan(paper_run, tmp_path, capsys):
+def test_view_keeps_the_folder_checkable(paper_run, capsys):
+    man = json.loads((paper_run / MANIFEST).read_text())
+    assert "view.html" in man["files"] and man["complete"] is True
+    assert main(["-q", "check", str(EXAMPLES / "paper.toml"), str(paper_run)]) == 0
+    assert _view(EXAMPLES / "paper.toml", paper_run) == 0  # again: the page is replaced
+    assert main(["-q", "check", str(EXAMPLES / "paper.toml"), str(paper_run)]) == 0
+
+
+def test_view_refuses_a_folder_without_manifest(pristine, tmp_path, capsys):
     d = tmp_path / "copy"
-    shutil.copytree(paper_run, d)
-    (d / "view.html").unlink()
+    shutil.copytree(pristine, d)
+    (d / MANIFEST).unlink()
+    assert _view(EXAMPLES / "paper.toml", d) == 2
+    assert "manifest" in capsys.readouterr().err
+    assert not (d / "view.html").exists()
+
+
+def test_view_refuses_a_folder_of_another_plan(pristine, tmp_path, capsys):
+    d = tmp_path / "copy"
+    shutil.copytree(pristine, d)
     # same C-space, other costs: another route
     code = _view(EXAMPLES / "paper_rotation_cost2.toml", d)
     err = capsys.readouterr().err
@@ -210,10 +237,9 @@ def test_view_refuses_a_folder_of_another_plan(paper_run, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("damage", ["missing", "garbled", "csv"])
-def test_view_bad_folder(paper_run, tmp_path, capsys, damage):
+def test_view_bad_folder(pristine, tmp_path, capsys, damage):
     d = tmp_path / "copy"
-    shutil.copytree(paper_run, d)
-    (d / "view.html").unlink()
+    shutil.copytree(pristine, d)
     if damage == "missing":
         (d / "plan.json").unlink()
     elif damage == "garbled":

@@ -6,7 +6,9 @@ rebuilt from SCENARIO (``--lazy`` is used by itself when DIR's plan.json says it
 lazy; ``--cspace FILE`` reuses a ``corral build`` file) and must be the plan in DIR
 (same C-space hash, cells and route). A run (``abstraction.csv``) is re-verified as by
 ``corral check`` and its violations are marked in the page; the page is written either way.
-It needs no network: open it by double-click (docs/view.md).
+It needs no network: open it by double-click (docs/view.md). DIR must be a complete corral
+folder (its manifest.json matches its files); the page is added to that manifest, so that
+``corral check DIR`` still accepts the folder.
 
 Exit codes: 0 written, 2 missing or garbled files, a scenario or plan.json that does not match,
 a bad --out; 5 the page could not be written (nothing half-written is left).
@@ -20,6 +22,7 @@ import sys
 from pathlib import Path
 
 from ..errors import RunFileError
+from ..verify import DEFAULT_MAX_DT
 from .cmd_plan import add_build_options, plan_from_args
 from .common import load
 
@@ -34,14 +37,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                   "`corral run`")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="the page to write (default DIR/view.html)")
-    p.add_argument("--max-dt", type=float, default=0.01,
-                   help="longest interpolation sub-step of the re-verification, s (default 0.01)")
+    p.add_argument("--max-dt", type=float, default=DEFAULT_MAX_DT,
+                   help="longest interpolation sub-step of the re-verification, s "
+                        f"(default {DEFAULT_MAX_DT})")
     add_build_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..viz.view import read_plan_json, view_payload, write_view
+    from ..viz.view import read_plan_json, view_payload, write_view_in_folder
 
     d = Path(args.run_dir)
     if not d.is_dir():
@@ -59,7 +63,9 @@ def run(args: argparse.Namespace) -> int:
         args.lazy = True
     planned = plan_from_args(scen, args)
     doc = view_payload(planned, d, max_dt=args.max_dt)
-    write_view(doc, out)  # an OSError (disk full ...) is the CLI's exit 5; nothing is left
+    # in DIR the page is added to DIR's manifest; an OSError (disk full ...) is the CLI's
+    # exit 5, and nothing is left
+    write_view_in_folder(doc, d, out)
     size = out.stat().st_size
     run_doc = doc["run"]
     what = "plan only" if run_doc is None else (

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import shapely
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as MplPolygon
@@ -25,11 +26,19 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import RunFileError
 from ..geometry.rect import clearance, rectangle_corners
 from ..scenario import Scenario
-from ..verify import CheckReport, Violation, dense_trajectory, nearest_blocker, read_run
+from ..verify import (
+    DEFAULT_MAX_DT,
+    CheckReport,
+    Violation,
+    add_to_manifest,
+    dense_trajectory,
+    nearest_blocker,
+    read_run,
+)
 from .scene import new_axes, plot_workspace
 
 __all__ = ["plot_violations", "plot_clearance_time", "write_check_figure", "min_clearance_moment",
-           "Moment", "FIGURE_FORMATS"]
+           "exact_clearance", "Moment", "FIGURE_FORMATS"]
 
 FloatArray = NDArray[np.float64]
 #: File name endings ``write_check_figure`` accepts (matplotlib's vector and raster formats).
@@ -61,6 +70,17 @@ class Moment:
     where: str
 
 
+def exact_clearance(states: ArrayLike, scenario: Scenario) -> FloatArray:
+    """Exact distance (m) of each true rectangle ``(x, y, θ, w, h)`` (n, 5) to the obstacles and
+    the outside of the boundary, as ``corral check`` measures it: a rectangle whose centre is
+    outside the boundary is at 0, at any distance from it."""
+    S = np.atleast_2d(np.asarray(states, float))
+    ws = scenario.workspace
+    f = clearance(S, ws.blocked)
+    f[~shapely.contains_xy(ws.boundary_polygon, S[:, 0], S[:, 1])] = 0.0
+    return np.where(np.isnan(f), 0.0, f)
+
+
 def _resolution(scenario: Scenario) -> float:
     """The dense step in the displacement bound that :func:`corral.verify.check_trajectory`
     uses by default (m): a quarter of the required clearance, else 1e-3 of the scene."""
@@ -69,13 +89,13 @@ def _resolution(scenario: Scenario) -> float:
 
 
 def min_clearance_moment(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
-                         max_dt: float = 0.01) -> Moment:
+                         max_dt: float = DEFAULT_MAX_DT) -> Moment:
     """The minimum-clearance moment over the same dense samples as ``corral check``
     (:func:`corral.verify.dense_trajectory` with its default resolution), so that its
     ``clearance`` is the check's ``min_clearance``."""
     td, Sd, _ = dense_trajectory(np.asarray(t, float), np.asarray(states, float),
                                  max_dt=max_dt, resolution=_resolution(scenario))
-    f = clearance(Sd, scenario.workspace.blocked)
+    f = exact_clearance(Sd, scenario)
     i = int(np.argmin(f))
     where, _ = nearest_blocker(scenario, Sd[i])
     return Moment(float(td[i]), Sd[i].copy(), float(f[i]), where)
@@ -120,7 +140,7 @@ def _groups(violations: tuple[Violation, ...]) -> list[tuple[float, Violation, s
 
 
 def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report: CheckReport,
-                    ax: Axes | None = None, *, max_dt: float = 0.01, districts=None,
+                    ax: Axes | None = None, *, max_dt: float = DEFAULT_MAX_DT, districts=None,
                     **kw) -> list:
     """Where and when a run violated its requirements, on the workspace.
 
@@ -207,7 +227,7 @@ def plot_clearance_time(scenario: Scenario, t: ArrayLike, states: ArrayLike,
     the violations' times (red crosses at their values)."""
     ax = ax if ax is not None else new_axes((8.0, 2.4))
     T = np.asarray(t, float)
-    f = clearance(np.asarray(states, float), scenario.workspace.blocked)
+    f = exact_clearance(states, scenario)
     m = scenario.workspace.clearance
     arts = ax.plot(T, f, color="tab:blue", lw=1.0, label="clearance")
     arts.append(ax.axhline(m, color="tab:red", ls="--", lw=1.0, label=f"required {m:g} m"))
@@ -226,10 +246,12 @@ def plot_clearance_time(scenario: Scenario, t: ArrayLike, states: ArrayLike,
 
 
 def write_check_figure(scenario: Scenario, run_dir: str | Path, report: CheckReport,
-                       path: str | Path, *, max_dt: float = 0.01, dpi: int = 120) -> Path:
+                       path: str | Path, *, max_dt: float = DEFAULT_MAX_DT, dpi: int = 120) -> Path:
     """Write both figures of a checked run folder into one file, atomically.
 
-    The format follows the file name's ending (:data:`FIGURE_FORMATS`).
+    The format follows the file name's ending (:data:`FIGURE_FORMATS`). A file written into
+    ``run_dir`` itself is added to the folder's manifest
+    (:func:`corral.verify.add_to_manifest`), so that a later ``corral check`` accepts it.
 
     Raises
     ------
@@ -260,4 +282,10 @@ def write_check_figure(scenario: Scenario, run_dir: str | Path, report: CheckRep
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if path.resolve().parent == Path(run_dir).resolve():  # known to the folder's manifest
+        try:
+            add_to_manifest(run_dir, path.name)
+        except BaseException:
+            path.unlink(missing_ok=True)
+            raise
     return path

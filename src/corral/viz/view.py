@@ -38,13 +38,22 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import RunFileError
-from ..geometry.rect import clearance
 from ..pipeline import Planned
 from ..scenario import Scenario
-from ..verify import CheckReport, RunFiles, read_run, verify_run
+from ..verify import (
+    DEFAULT_MAX_DT,
+    CheckReport,
+    RunFiles,
+    add_to_manifest,
+    check_manifest,
+    read_run,
+    verify_run,
+)
+from .check import exact_clearance
 
 __all__ = ["encode_array", "plan_payload", "run_payload", "view_payload", "check_plan_matches",
-           "read_plan_json", "render_view", "write_view", "TEMPLATE", "DATA_MARK"]
+           "read_plan_json", "render_view", "write_view", "write_view_in_folder", "TEMPLATE",
+           "DATA_MARK"]
 
 log = logging.getLogger(__name__)
 
@@ -189,7 +198,7 @@ def run_payload(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
     source : str
         Names ``robots.csv`` in warnings.
     """
-    f = clearance(rf.states, scenario.workspace.blocked)
+    f = exact_clearance(rf.states, scenario)
     frames, N = _robot_frames(rf, source)
     out: dict[str, Any] = {
         "samples": len(rf.t),
@@ -274,7 +283,7 @@ def read_plan_json(run_dir: str | Path) -> dict[str, Any]:
 
 
 def view_payload(planned: Planned, run_dir: str | Path | None = None, *,
-                 max_dt: float = 0.01) -> dict[str, Any]:
+                 max_dt: float = DEFAULT_MAX_DT) -> dict[str, Any]:
     """The page's whole document for ``planned`` and, when ``run_dir`` holds
     ``abstraction.csv``, its run (re-verified with :func:`corral.verify.verify_run`).
 
@@ -290,7 +299,9 @@ def view_payload(planned: Planned, run_dir: str | Path | None = None, *,
     Raises
     ------
     RunFileError
-        A missing or garbled file, or a ``plan.json`` that is not ``planned``'s plan.
+        A missing or garbled file, a folder whose ``manifest.json`` is missing or does not
+        match its files (:func:`corral.verify.check_manifest`), or a ``plan.json`` that is
+        not ``planned``'s plan.
     """
     doc: dict[str, Any] = {"format": "corral-view", "version": 1, "plan": plan_payload(planned),
                            "run": None}
@@ -299,13 +310,16 @@ def view_payload(planned: Planned, run_dir: str | Path | None = None, *,
     d = Path(run_dir)
     if not d.is_dir():
         raise RunFileError("folder not found", source=str(d))
+    is_run = (d / "abstraction.csv").exists()
+    if not is_run:  # a run folder's manifest is checked by verify_run, with its command
+        check_manifest(d)
     pj = d / "plan.json"
     plan_json = read_plan_json(d)
     check_plan_matches(planned, plan_json, str(pj))
     doc["folder"] = str(d)
-    if (d / "abstraction.csv").exists():
-        rf = read_run(d)
+    if is_run:
         report = verify_run(planned.scenario, d, max_dt=max_dt)
+        rf = read_run(d)
         doc["run"] = run_payload(planned.scenario, rf, report, source=str(d / "robots.csv"))
     return doc
 
@@ -319,6 +333,20 @@ def render_view(doc: dict[str, Any]) -> str:
     if template.count(DATA_MARK) != 1:  # pragma: no cover - a broken package
         raise RuntimeError(f"{TEMPLATE}: expected one {DATA_MARK}")
     return template.replace(DATA_MARK, data)
+
+
+def write_view_in_folder(doc: dict[str, Any], folder: str | Path, path: str | Path) -> Path:
+    """:func:`write_view`, and when the page lands in ``folder`` (a corral output folder),
+    record it in the folder's manifest (:func:`corral.verify.add_to_manifest`), so that
+    ``corral check`` still accepts the folder. If that fails, the page is removed again."""
+    path = write_view(doc, path)
+    if path.resolve().parent == Path(folder).resolve():
+        try:
+            add_to_manifest(folder, path.name)
+        except BaseException:
+            path.unlink(missing_ok=True)
+            raise
+    return path
 
 
 def write_view(doc: dict[str, Any], path: str | Path) -> Path:
