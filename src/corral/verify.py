@@ -192,6 +192,8 @@ class CheckReport:
         Proved lower bound (m) over the whole interpolated trajectory.
     extra : dict
         :func:`check_trajectory`: ``max_dt``, ``resolution`` (m), ``max_gap`` (s),
+        ``min_clearance_at`` (``t``, s, and ``state`` of the dense sample at
+        ``min_clearance``; θ reduced and unwrapped),
         ``coarse_segments`` (an end violates: at most :data:`BAD_SEGMENT_STEPS` sub-steps).
         :func:`verify_run` adds
         ``cells``, ``robots`` (see :func:`check_robots`), ``checked`` / ``unchecked`` /
@@ -459,7 +461,7 @@ def check_trajectory(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
     stretches: list[_Stretch] = []
     n_stretches = 0
     cur: _Stretch | None = None
-    fmin = math.inf
+    fmin, f_at = math.inf, (float(T[0]), tuple(float(x) for x in S[0]))
     cmin, c_at = math.inf, (float(T[0]), tuple(float(x) for x in S[0]))
     prev: tuple[float, float, float, tuple[float, ...]] | None = None  # f, δ, t, state
     for j0 in range(0, plan.total, DENSE_CHUNK):
@@ -471,7 +473,9 @@ def check_trajectory(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
         if np.any(~at):
             f[~at] = _clearance(Sd[~at], scenario)
         delta = plan.seg[s] / plan.n[s]
-        fmin = min(fmin, float(f.min()))
+        i = int(np.argmin(f))
+        if f[i] < fmin:
+            fmin, f_at = float(f[i]), (float(td[i]), tuple(float(x) for x in Sd[i]))
         # certified bound between consecutive dense samples (across the chunk border too)
         if prev is not None:
             c = (prev[0] + f[0] - prev[1]) / 2
@@ -525,7 +529,8 @@ def check_trajectory(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
                              f"shape (w={S0[i, 3]:.6g}, h={S0[i, 4]:.6g}) violates the shape "
                              "constraints"))
     extra = {"max_dt": max_dt, "resolution": resolution, "max_gap": max_gap,
-             "coarse_segments": int(skip.sum())}
+             "coarse_segments": int(skip.sum()),
+             "min_clearance_at": {"t": f_at[0], "state": list(f_at[1])}}
     return CheckReport(violations=tuple(out), samples=len(T), dense_samples=plan.total,
                        min_clearance=fmin, certified_min_clearance=float(cmin), extra=extra)
 
