@@ -46,7 +46,8 @@ class Planned:
 def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                   cspace: CSpace | None = None, graph: CellGraph | None = None,
                   cspace_file: str | Path | None = None, workers: int | str = "auto",
-                  executor: Executor | None = None, lazy: bool = False) -> Planned:
+                  executor: Executor | None = None, lazy: bool = False,
+                  certify: bool = True) -> Planned:
     """Build (or reuse) the C-space and the graph, and plan; never raises NoPathError.
 
     Parameters
@@ -61,6 +62,11 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     cspace_file : path, optional
         A file written by ``corral build`` / :func:`corral.planning.store.save_graph`; checked
         against the scenario (hash, format version) and used as ``graph``.
+    certify : bool
+        Re-certify ``cspace_file`` against the scenario's geometry (default; docs/certify.md:
+        ~0.5-1 s on the paper example, ~3 s on examples/room_32_32_4.toml): a forged file is
+        refused with a :class:`~corral.errors.CertificationError` (exit 4). False trusts the
+        file's digest, which only catches damage.
     workers, executor
         How the C-space is built when it is: see :func:`corral.cspace.build_cspace`.
     lazy : bool
@@ -79,7 +85,7 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     t0 = time.perf_counter()
     source = None
     if cspace_file is not None:
-        graph = load_graph(cspace_file, scenario)
+        graph = load_graph(cspace_file, scenario, certify=certify)
         source = str(cspace_file)
     given = graph.cspace if graph is not None else cspace
     if given is not None and given.cspace_hash and given.cspace_hash != scenario.cspace_hash:

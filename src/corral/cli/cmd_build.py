@@ -16,7 +16,7 @@ import time
 from ..cspace import build_cspace
 from ..cspace.parallel import make_executor
 from ..planning import build_graph
-from ..planning.store import save_graph
+from ..planning.store import check_output_path, save_graph
 from .cmd_plan import add_build_options
 from .common import load, progress_bar
 
@@ -34,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_path(args.out)  # before the build: a folder in the way is exit 2 at once
     scenario = load(args.scenario)
     executor = make_executor(args.workers, args.dask)
     t0 = time.perf_counter()

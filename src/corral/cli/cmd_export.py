@@ -15,7 +15,13 @@ import logging
 import sys
 
 from ..control import build_feedback, control_config
-from ..policy import SCHEMA_VERSION, export_policy, policy_format, policy_from_feedback
+from ..policy import (
+    SCHEMA_VERSION,
+    check_output_path,
+    export_policy,
+    policy_format,
+    policy_from_feedback,
+)
 from .args import positive_number
 from .cmd_plan import add_build_options, plan_from_args
 from .common import load
@@ -38,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     policy_format(args.out, args.format)  # a wrong suffix fails before planning
+    check_output_path(args.out)  # and so does a folder in the way
     scen = load(args.scenario)
     cfg = control_config(scen, speed=args.speed)
     planned = plan_from_args(scen, args)

@@ -40,7 +40,12 @@ def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None
     if reuse:
         p.add_argument("--cspace", default=None, metavar="FILE",
                        help="use the C-space and graph stored by `corral build` (same workspace "
-                            "and abstraction; start, goal and costs may differ): Dijkstra only")
+                            "and abstraction; start, goal and costs may differ): Dijkstra only, "
+                            "after the file is re-certified against the scenario")
+        p.add_argument("--no-certify", action="store_true",
+                       help="with --cspace: trust the file's digest instead of re-certifying "
+                            "its cells and exit regions (saves ~0.5-1 s on the paper example; "
+                            "only for files you built yourself; docs/certify.md)")
         p.add_argument("--lazy", action="store_true",
                        help="build only the slices and districts a first route needs (fast; "
                             "exact, but the route need not be the cheapest and the feedback "
@@ -54,7 +59,8 @@ def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
     update, close = progress_bar("C-space", enabled=not args.quiet and cspace_file is None)
     try:
         return plan_scenario(scenario, progress=update, cspace_file=cspace_file,
-                             executor=executor, lazy=getattr(args, "lazy", False))
+                             executor=executor, lazy=getattr(args, "lazy", False),
+                             certify=not getattr(args, "no_certify", False))
     finally:
         close()
 

@@ -1,0 +1,1169 @@
+"""Re-certify a policy or C-space file against its scenario with exact geometry.
+
+A file's hash, checksum and counts say only that it is the file someone wrote; anyone can
+recompute them. This module trusts none of them: it re-derives the C-obstacles from the
+scenario and proves, cell by cell and exit region by exit region, what the controller's
+safety argument needs (METHOD.md sections 2-6; docs/certify.md):
+
+(a) no cell P (a 4-D polytope in z = (x, y, w, h), of θ-slice k) meets the interior of the
+    C-obstacle ``CO_k(B)`` of any convex obstacle piece B (clearance included): one LP per
+    (cell, piece) pair that survives a proved distance prune, maximising the slack t by which
+    a point of P lies inside every row of ``CO_k(B)``;
+(b) the workspace rows and the shape rows hold on all of P (one LP per row);
+(c) the file's slices are the scenario's, and the over-approximation κ used for the rows is
+    the one valid for the scenario's shapes (derived here, not read from anywhere);
+(d) every exit region lies in its cell and in its successor's cell (rows matched exactly, else
+    one LP per row), on the cell's exit facet, in the θ range; its centre and ball lie inside
+    it; for a policy also the field's ε and ρ satisfy the invariance conditions of
+    METHOD.md 6;
+(e) for a policy: cost-to-go strictly decreases along successors (so no cycles) and the goal
+    cells hold the goal;
+(f) K states per cell (seeded), sampled on the boundary and inside, are checked with the exact
+    true-rectangle clearance (:func:`corral.geometry.rect.clearance`, shapely; no C-space code),
+    which would catch a wrong C-obstacle row.
+
+The C-obstacle and workspace rows are derived here by a separating-axis argument of this
+module's own (:func:`cobstacle_rows`), not by :mod:`corral.cspace.rows` (the tests check that
+the two agree). Every LP answer is proved, not trusted: "safe" needs the LP's dual solution to
+give an upper bound on the LP's maximum (weak duality, evaluated in NumPy with the variables'
+box) below the tolerance; "unsafe" needs the LP's point to pass the constraints in NumPy, and
+it is reported as the witness state. An LP the solver cannot settle either way is reported as
+an ``uncertified`` violation: the certificate never rests on the solver's own status.
+
+Layer: verify. It imports geometry, scenario, planning and policy; nothing below imports it at
+module level (``load_policy(..., scenario=)`` and ``load_graph(..., certify=True)`` import it
+inside the function, only when asked).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import highspy
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import CertificationError, ScenarioError
+from .geometry.rect import clearance as true_clearance
+from .limits import DEFAULT_LIMITS, Limits
+from .planning.graph import CellGraph
+from .policy import KIND_EXIT, KIND_GOAL, KIND_NONE, Policy, read_policy
+from .scenario import Scenario
+from .tolerance import Tolerance
+
+__all__ = ["Violation", "CertifyReport", "certify_file", "certify_policy", "certify_graph",
+           "raise_if_unsafe", "cobstacle_rows", "workspace_rows", "slice_geometry",
+           "file_kind", "DEFAULT_SAMPLES"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+#: States sampled per cell for the true-rectangle check (f), ``corral certify --samples``.
+DEFAULT_SAMPLES = 8
+_THETAS = 9  # angles tried per witness state (the true rectangle's worst angle in the slice)
+_CHUNK = 64  # LP blocks per HiGHS solve
+
+KINDS = ("cobstacle", "workspace", "shape", "slice", "tolerance", "exit", "field",
+         "successor", "goal", "sample", "uncertified")
+
+
+# ------------------------------------------------------------------------------ the report
+@dataclass(frozen=True)
+class Violation:
+    """One thing a file claims that does not hold.
+
+    Attributes
+    ----------
+    kind : str
+        ``"cobstacle"`` (the cell meets a C-obstacle's interior), ``"workspace"``,
+        ``"shape"`` (a workspace or shape row fails somewhere in the cell), ``"slice"``,
+        ``"tolerance"`` (the file's slices or tolerances are not the scenario's), ``"exit"``
+        (an exit region not in its cell or successor, off the exit facet, out of θ range, or
+        its ball outside it), ``"field"`` (ε or ρ break the invariance conditions),
+        ``"successor"`` (cost-to-go does not decrease), ``"goal"`` (a goal cell without the
+        goal), ``"sample"`` (a sampled state's true rectangle is too close), ``"uncertified"``
+        (an LP the solver could not settle: not proved safe).
+    cell : int or None
+        The cell (``None`` for the whole file).
+    slice : int or None
+    message : str
+    witness : tuple of float or None
+        A state ``(x, y, θ, w, h)`` of the cell (m, rad) where it fails, when there is one.
+    value : float or None
+        The offending number (a depth or a distance, m).
+    edge : int or None
+        The C-space file's edge, for exit regions.
+    """
+
+    kind: str
+    cell: int | None
+    slice: int | None
+    message: str
+    witness: tuple[float, ...] | None = None
+    value: float | None = None
+    edge: int | None = None
+
+    def __str__(self) -> str:
+        where = "file" if self.cell is None else f"cell {self.cell}"
+        if self.slice is not None:
+            where += f" (slice {self.slice})"
+        if self.edge is not None:
+            where += f", edge {self.edge}"
+        w = ("; witness (x, y, θ, w, h) = (" + ", ".join(f"{v:.6g}" for v in self.witness)
+             + ")") if self.witness is not None else ""
+        return f"{where}: {self.kind}: {self.message}{w}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "cell": self.cell, "slice": self.slice,
+                "message": self.message, "edge": self.edge, "value": self.value,
+                "witness": list(self.witness) if self.witness is not None else None}
+
+
+@dataclass(frozen=True)
+class CertifyReport:
+    """The result of a certification.
+
+    Attributes
+    ----------
+    source : str
+        The file (or "" for an object in memory).
+    file_kind : {"policy", "cspace"}
+    cells, exits, slices, obstacles : int
+        What was checked: cells, exit regions (a policy's exits; a C-space's edges), slices,
+        convex obstacle pieces of the scenario.
+    empty_cells : int
+        Cells whose rows are infeasible (no state: nothing to prove).
+    lps : int
+        LP blocks solved; ``pairs``: (cell, obstacle piece) pairs that needed an LP.
+    samples : int
+        States checked with the true rectangle.
+    seconds : float
+    checksum_ok : bool or None
+        A policy file's checksum (not used for the verdict); ``None`` for a C-space.
+    violations : tuple of Violation
+    """
+
+    source: str
+    file_kind: str
+    cells: int
+    exits: int
+    slices: int
+    obstacles: int
+    empty_cells: int
+    lps: int
+    pairs: int
+    samples: int
+    seconds: float
+    checksum_ok: bool | None
+    violations: tuple[Violation, ...]
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    @property
+    def unsafe_cells(self) -> tuple[int, ...]:
+        """The cells with a violation, ascending."""
+        return tuple(sorted({v.cell for v in self.violations if v.cell is not None}))
+
+    def first(self) -> Violation | None:
+        """The violation to name: a whole-file one first, then the least cell whose own
+        states are unsafe (C-obstacle, workspace, shape, sample), then the least cell with
+        any other violation (its exit, field, successor, goal; an unsettled LP)."""
+        if not self.violations:
+            return None
+        own = ("cobstacle", "workspace", "shape", "sample")
+        return min(self.violations, key=lambda v: (v.cell is not None, v.kind not in own,
+                                                   v.cell or 0, KINDS.index(v.kind)))
+
+    def summary(self) -> str:
+        """One line: what was proved, or the first unsafe cell and how many."""
+        name = self.source or f"the {self.file_kind}"
+        if self.ok:
+            return (f"{name}: certified: {self.cells} cells"
+                    + (f" ({self.empty_cells} empty)" if self.empty_cells else "")
+                    + f", {self.exits} exit regions, {self.slices} slices against "
+                    f"{self.obstacles} obstacle pieces: every cell and exit region is safe "
+                    f"({self.lps} LPs, {self.samples} sampled states, {self.seconds:.2f} s)")
+        v = self.first()
+        n = len(self.unsafe_cells)
+        m = len(self.violations)
+        cells = f"{n} unsafe cell{'s' if n != 1 else ''} of {self.cells}, " if n else ""
+        return (f"{name}: not certified: {v}; {cells}{m} violation{'s' if m != 1 else ''}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "file_kind": self.file_kind, "ok": self.ok,
+                "cells": self.cells, "exits": self.exits, "slices": self.slices,
+                "obstacles": self.obstacles, "empty_cells": self.empty_cells, "lps": self.lps,
+                "pairs": self.pairs, "samples": self.samples, "seconds": self.seconds,
+                "checksum_ok": self.checksum_ok, "unsafe_cells": list(self.unsafe_cells),
+                "violations": [v.to_dict() for v in self.violations]}
+
+
+def raise_if_unsafe(report: CertifyReport) -> CertifyReport:
+    """``report`` when it is ok; else a :class:`~corral.errors.CertificationError` (exit 4)
+    whose message names the first unsafe cell and how many there are."""
+    if not report.ok:
+        raise CertificationError(report.summary(), report)
+    return report
+
+
+# ------------------------------------------------------------------------------ geometry
+@dataclass(frozen=True, eq=False)
+class SliceGeometry:
+    """One θ-slice ``[lo, hi]`` (rad) and its over-approximating box, derived here.
+
+    ``[W, H] = M @ [w, h]`` are the half-extents along the axes ``r1, r2`` at the middle angle,
+    ``M = [[κ/2, σ/2], [σ/2, κ/2]]``, ``σ = sin(min(δ, π/2))``, ``δ = (hi − lo)/2``.
+    """
+
+    lo: float
+    hi: float
+    kappa: float
+    M: FloatArray
+    axes: FloatArray
+
+    def box_coefficients(self, U: FloatArray) -> FloatArray:
+        """(m, 2): ``h_box(u) = q(u)·(w, h)`` for the rows u of U (m, 2)."""
+        P = np.abs(U @ self.axes.T)
+        return P @ self.M
+
+
+def slice_geometry(scenario: Scenario) -> tuple[SliceGeometry, ...]:
+    """The scenario's slices and boxes, derived from the abstraction alone.
+
+    Why κ is valid: a rectangle (w, h) at angle mid + φ, |φ| <= δ, projects on r1 to half-width
+    ``f(φ) = (w/2)|cos φ| + (h/2)|sin φ|``. With κ = 1 and σ = sin(min(δ, π/2)) the box bounds
+    it for every shape. κ = cos δ is used only when δ < π/4 and every shape allowed by the rows
+    (their polygon's vertices suffice: the conditions are linear) has h >= w tan δ and
+    w >= h tan δ: then f'(φ) = (h/2) cos φ − (w/2) sin φ >= 0 on [0, δ], so f peaks at δ.
+    """
+    ab = scenario.abstraction
+    tol = scenario.tol
+    q = ab.num_slices
+    d = ab.slice_width
+    off = ab.slice_offset
+    off = -math.pi + ((off + math.pi) % TWO_PI)  # in [-π, π)
+    delta = d / 2.0
+    kappa = 1.0
+    if delta < math.pi / 4:
+        t = math.tan(delta)
+        V = np.asarray(ab.shape_vertices, float)
+        if np.all(V[:, 1] - t * V[:, 0] >= -tol.feas) and np.all(V[:, 0] - t * V[:, 1]
+                                                                 >= -tol.feas):
+            kappa = math.cos(delta)
+    sig = math.sin(min(delta, math.pi / 2))
+    M = np.array([[kappa / 2, sig / 2], [sig / 2, kappa / 2]])
+    out = []
+    for k in range(q):
+        lo = off + k * d
+        mid = lo + delta
+        axes = np.array([[math.cos(mid), math.sin(mid)], [-math.sin(mid), math.cos(mid)]])
+        out.append(SliceGeometry(lo, lo + d, kappa, M, axes))
+    return tuple(out)
+
+
+def _unit(A: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    n = np.linalg.norm(A, axis=1)
+    keep = n > 0
+    return A[keep] / n[keep, None], b[keep] / n[keep]
+
+
+def cobstacle_rows(piece: FloatArray, sl: SliceGeometry, margin: float
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Rows ``G z <= f`` (unit normals) over z = (x, y, w, h) of the C-obstacle of the convex
+    polygon ``piece`` for slice ``sl``, with clearance ``margin`` (m).
+
+    Separating axes: two convex polygons are disjoint iff some edge normal of one separates
+    them. The box's edge normals are ±r1, ±r2; the piece's are its outward edge normals n_i.
+    Along u the box centred at c covers ``[u·c − h_box(u), u·c + h_box(u)]`` with
+    ``h_box(u) = W|u·r1| + H|u·r2|`` and the piece grown by the margin reaches
+    ``h_B(u) + margin``, so the box meets the grown piece (on every axis) iff
+    ``u·c − h_box(u) <= h_B(u) + margin`` for all those u (with −u on the other side). The
+    grown piece contains every point within ``margin`` of B, so a state outside the interior
+    of these rows has its box, and its true rectangle, at least ``margin`` from B. The normals'
+    orientation is taken from the piece's centroid, so the vertex order does not matter.
+    """
+    V = np.asarray(piece, float)
+    E = np.roll(V, -1, axis=0) - V
+    N = np.column_stack([E[:, 1], -E[:, 0]])
+    ln = np.linalg.norm(N, axis=1)
+    N, mids = N[ln > 0] / ln[ln > 0, None], (V + 0.5 * E)[ln > 0]
+    flip = np.einsum("ij,ij->i", N, mids - V.mean(axis=0)) < 0
+    N[flip] = -N[flip]
+    U = np.vstack([sl.axes, -sl.axes, N])
+    hB = np.max(U @ V.T, axis=1)
+    G = np.column_stack([U, -sl.box_coefficients(U)])
+    return _unit(G, hB + margin)
+
+
+def workspace_rows(G: FloatArray, e: FloatArray, sl: SliceGeometry, margin: float
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Rows keeping the box at least ``margin`` inside the convex ``{p : G p <= e}``:
+    the box's farthest point along g is ``g·c + h_box(g)``."""
+    G = np.asarray(G, float)
+    return _unit(np.column_stack([G, sl.box_coefficients(G)]), np.asarray(e, float) - margin)
+
+
+@dataclass(frozen=True, eq=False)
+class _Scene:
+    """Everything derived from the scenario once: slices, obstacle pieces, rows, boxes."""
+
+    scenario: Scenario
+    tol: Tolerance
+    margin: float
+    slices: tuple[SliceGeometry, ...]
+    pieces: tuple[FloatArray, ...]
+    piece_center: FloatArray  # (o, 2)
+    piece_radius: FloatArray  # (o,)
+    shape_A: FloatArray
+    shape_b: FloatArray
+    lo: FloatArray  # (4,) the variables' box for every LP (the domain, enlarged)
+    up: FloatArray
+    co: dict = field(default_factory=dict)
+    ws: dict = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> _Scene:
+        ws = scenario.workspace
+        pieces = tuple(np.asarray(p, float) for p in ws.convex_obstacles)
+        if pieces:
+            cen = np.array([0.5 * (p.min(axis=0) + p.max(axis=0)) for p in pieces])
+            rad = np.array([float(np.max(np.linalg.norm(p - c, axis=1)))
+                            for p, c in zip(pieces, cen, strict=True)])
+        else:
+            cen, rad = np.zeros((0, 2)), np.zeros(0)
+        H, K = scenario.abstraction.shape_rows()
+        sA, sb = _unit(np.column_stack([np.zeros((len(H), 2)), H]), np.asarray(K, float))
+        B = np.asarray(ws.boundary, float)
+        SV = np.asarray(scenario.abstraction.shape_vertices, float)
+        dlo = np.concatenate([B.min(axis=0), SV.min(axis=0)])
+        dup = np.concatenate([B.max(axis=0), SV.max(axis=0)])
+        span = float(np.max(dup - dlo)) + 1.0
+        return cls(scenario, scenario.tol, float(ws.clearance), slice_geometry(scenario),
+                   pieces, cen, rad, sA, sb, dlo - span, dup + span)
+
+    def co_rows(self, k: int, j: int) -> tuple[FloatArray, FloatArray]:
+        key = (k, j)
+        if key not in self.co:
+            self.co[key] = cobstacle_rows(self.pieces[j], self.slices[k], self.margin)
+        return self.co[key]
+
+    def ws_rows(self, k: int) -> tuple[FloatArray, FloatArray]:
+        if k not in self.ws:
+            G, e = self.scenario.workspace.hull_rows
+            self.ws[k] = workspace_rows(G, e, self.slices[k], self.margin)
+        return self.ws[k]
+
+    @property
+    def T(self) -> float:
+        """A bound on |slack| for every LP point in the box (m)."""
+        return 4.0 * (float(np.max(np.abs(np.concatenate([self.lo, self.up]))))
+                      + float(np.max(np.abs(self.up - self.lo))) + 1.0)
+
+
+# ------------------------------------------------------------------------------ LPs
+@dataclass(frozen=True, eq=False)
+class _LP:
+    """maximise ``c·x`` subject to ``M x <= u``, ``E x = e``, ``lo <= x <= up``."""
+
+    M: FloatArray
+    u: FloatArray
+    c: FloatArray
+    lo: FloatArray
+    up: FloatArray
+    E: FloatArray | None = None
+    e: FloatArray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class _Sol:
+    """``bound``: a proved upper bound on the maximum (weak duality; +inf when none);
+    ``x``/``value``: the solver's point and its objective (None when there is none);
+    ``feasible``: the point passes the constraints in NumPy within ``feas``."""
+
+    bound: float
+    value: float | None
+    x: FloatArray | None
+    feasible: bool
+    infeasible: bool = False
+
+
+class _Solver:
+    """Block-diagonal batches of small LPs in one HiGHS instance of its own."""
+
+    def __init__(self, feas: float):
+        self.feas = feas
+        self.count = 0
+        h = highspy._Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)
+        h.setOptionValue("presolve", "off")
+        h.setOptionValue("solver", "simplex")
+        self.h = h
+
+    def solve(self, lps: Sequence[_LP]) -> list[_Sol]:
+        out: list[_Sol] = []
+        for i in range(0, len(lps), _CHUNK):
+            part = lps[i:i + _CHUNK]
+            res = self._batch(part)
+            if res is None:
+                res = []
+                for lp in part:
+                    r = self._batch([lp])
+                    res.extend(r if r is not None else [self._alone_failed(lp)])
+            out.extend(res)
+        return out
+
+    def tighten(self, lp: _LP, sol: _Sol) -> _Sol:
+        """A better dual bound for a solution whose bound is loose: the multipliers of the
+        rows active at the solver's point, re-fitted by non-negative least squares
+        (``Mᵀy = c``), then the same weak-duality bound. Any ``y >= 0`` gives a valid
+        bound, so this can only help."""
+        if sol.x is None:
+            return sol
+        from scipy.optimize import nnls
+
+        x = sol.x
+        slack = lp.u - lp.M @ x
+        act = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(lp.u)))
+        parts = [lp.M[act]]
+        offs = [lp.u[act]]
+        if lp.E is not None and len(lp.E):
+            parts += [lp.E, -lp.E]
+            offs += [lp.e, -lp.e]
+        Mt = np.vstack(parts) if parts else np.zeros((0, len(lp.c)))
+        if not len(Mt):
+            return sol
+        try:
+            y, _ = nnls(Mt.T, lp.c)
+        except (ValueError, RuntimeError):  # pragma: no cover - nnls gives up
+            return sol
+        r = lp.c - Mt.T @ y
+        bound = float(np.concatenate(offs) @ y + np.sum(np.maximum(r * lp.lo, r * lp.up)))
+        if math.isfinite(bound) and bound < sol.bound:
+            return _Sol(bound, sol.value, sol.x, sol.feasible)
+        return sol
+
+    def _alone_failed(self, lp: _LP) -> _Sol:
+        st = self.h.getModelStatus()
+        return _Sol(math.inf, None, None, False,
+                    infeasible=st == highspy.HighsModelStatus.kInfeasible)
+
+    def _batch(self, part: Sequence[_LP]) -> list[_Sol] | None:
+        """One solve of the block-diagonal LP of ``part`` (all of one dimension d); None
+        when it does not end optimal. The bounds and feasibility are evaluated for all
+        blocks at once (rows stacked, sums per block by ``reduceat``)."""
+        inf = highspy.kHighsInf
+        d = len(part[0].c)
+        k = len(part)
+        Ms, lo_r, up_r, eq = [], [], [], []
+        for lp in part:
+            ne = 0 if lp.E is None else len(lp.E)
+            Ms.append(lp.M if not ne else np.vstack([lp.M, lp.E]))
+            lo_r.append(np.full(len(lp.M), -inf) if not ne
+                        else np.concatenate([np.full(len(lp.M), -inf), lp.e]))
+            up_r.append(lp.u if not ne else np.concatenate([lp.u, lp.e]))
+            eq.append(np.zeros(len(lp.M), bool) if not ne
+                      else np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
+        M = np.vstack(Ms)
+        nrows = np.array([len(x) for x in Ms])
+        owner = np.repeat(np.arange(k), nrows)
+        nr = len(M)
+        index = (owner[:, None] * d + np.arange(d)[None, :]).astype(np.int32).ravel()
+        start = np.arange(0, nr * d + 1, d, dtype=np.int32)
+        C = np.vstack([lp.c for lp in part])
+        LO = np.vstack([lp.lo for lp in part])
+        UP = np.vstack([lp.up for lp in part])
+        rup = np.concatenate(up_r)
+        h = self.h
+        h.passModel(k * d, nr, nr * d, int(highspy.MatrixFormat.kRowwise), 1, 0.0,
+                    -C.ravel(), LO.ravel(), UP.ravel(), np.concatenate(lo_r), rup, start,
+                    index, np.ascontiguousarray(M).ravel(), np.zeros(k * d, np.int32))
+        h.run()
+        self.count += k
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return None
+        sol = h.getSolution()
+        X = np.array(sol.col_value, float).reshape(k, d)
+        y = -np.array(sol.row_dual, float)
+        iseq = np.concatenate(eq)
+        y = np.where(iseq, y, np.maximum(y, 0.0))
+        first = np.concatenate([[0], np.cumsum(nrows)[:-1]])
+        R = C - np.add.reduceat(y[:, None] * M, first, axis=0)
+        bound = (np.add.reduceat(y * rup, first)
+                 + np.sum(np.maximum(R * LO, R * UP), axis=1))
+        act = np.einsum("ij,ij->i", M, X[owner])
+        viol = np.where(iseq, np.abs(act - rup), act - rup)
+        feasible = (np.maximum.reduceat(viol, first) <= self.feas) & np.all(
+            (X >= LO - self.feas) & (X <= UP + self.feas), axis=1)
+        value = np.einsum("ij,ij->i", C, X)
+        return [_Sol(float(bound[t]) if math.isfinite(bound[t]) else math.inf,
+                     float(value[t]), X[t], bool(feasible[t])) for t in range(k)]
+
+
+# ------------------------------------------------------------------------------ cells
+@dataclass
+class _Work:
+    """What a certification accumulates."""
+
+    scene: _Scene
+    solver: _Solver
+    violations: list[Violation] = field(default_factory=list)
+    pairs: int = 0
+    pruned: int = 0
+    samples: int = 0
+    empty: int = 0
+
+    def add(self, *args: Any, **kw: Any) -> None:
+        self.violations.append(Violation(*args, **kw))
+
+
+def _witness(scene: _Scene, z: FloatArray, k: int) -> tuple[tuple[float, ...], float]:
+    """The state of the slice at z = (x, y, w, h) whose true rectangle is closest to the
+    blocked region (over ``_THETAS`` angles), and that distance (m)."""
+    sl = scene.slices[k]
+    th = np.linspace(sl.lo, sl.hi, _THETAS)
+    S = np.column_stack([np.full(_THETAS, z[0]), np.full(_THETAS, z[1]), th,
+                         np.full(_THETAS, max(z[2], 0.0)), np.full(_THETAS, max(z[3], 0.0))])
+    d = true_clearance(S, scene.scenario.workspace.blocked)
+    i = int(np.argmin(d))
+    return tuple(float(v) for v in S[i]), float(d[i])
+
+
+def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
+           bs: Sequence[FloatArray], samples: int, rng: np.random.Generator) -> None:
+    """Checks (a), (b) and (f) for every cell ``P_i = {As[i] z <= bs[i]}`` of slice
+    ``cell_slice[i]`` (slices already checked to be the scenario's)."""
+    sc, tol, solver = work.scene, work.scene.tol, work.solver
+    n = len(As)
+    lo, up = sc.lo, sc.up
+    cap = float(np.max(up - lo))
+    # Chebyshev balls of P ∩ box: an interior point for sampling, and emptiness
+    cheb = solver.solve([_LP(np.column_stack([A, np.linalg.norm(A, axis=1)]), b,
+                             np.array([0, 0, 0, 0, 1.0]), np.append(lo, -cap),
+                             np.append(up, cap)) for A, b in zip(As, bs, strict=True)])
+    live = np.zeros(n, bool)
+    centers = np.zeros((n, 4))
+    radii = np.zeros(n)
+    for i, s in enumerate(cheb):
+        if s.x is None or not s.feasible:
+            work.add("uncertified", i, int(cell_slice[i]), "the LP for an interior point of "
+                     "the cell did not settle")
+            continue
+        if s.value < 0:  # P ∩ box is empty: P is empty, or lies outside the workspace
+            far = solver.solve([_LP(np.column_stack([As[i], np.linalg.norm(As[i], axis=1)]),
+                                    bs[i], np.array([0, 0, 0, 0, 1.0]),
+                                    np.append(lo - 1e6 * cap, -cap),
+                                    np.append(up + 1e6 * cap, cap))])[0]
+            if far.x is not None and far.feasible and far.value < 0:
+                work.empty += 1
+            else:
+                work.add("workspace", i, int(cell_slice[i]), "the cell lies outside the "
+                         "workspace (and the shapes' range)")
+            continue
+        live[i] = True
+        centers[i], radii[i] = s.x[:4], s.value
+    ids = np.flatnonzero(live)
+    # (b) workspace and shape rows, and the cell's box (8 LPs: ± each coordinate)
+    lps: list[_LP] = []
+    tags: list[tuple[int, str, float]] = []
+    axis: list[tuple[int, str, float, FloatArray]] = []
+    for i in ids:
+        A, b, k = As[i], bs[i], int(cell_slice[i])
+        Aw, bw = sc.ws_rows(k)
+        for what, (R, f) in (("workspace", (Aw, bw)), ("shape", (sc.shape_A, sc.shape_b))):
+            for g, e in zip(R, f, strict=True):
+                if np.count_nonzero(g) == 1 and abs(np.sum(g)) == 1.0:
+                    axis.append((int(i), what, float(e), g))  # answered by the box's LPs
+                    continue
+                lps.append(_LP(A, b, g, lo, up))
+                tags.append((int(i), what, float(e)))
+        for j in range(4):
+            for sgn in (1.0, -1.0):
+                c = np.zeros(4)
+                c[j] = sgn
+                lps.append(_LP(A, b, c, lo, up))
+                tags.append((int(i), "box", 0.0))
+    sols = solver.solve(lps)
+    box = {int(i): np.vstack([lo, up]).copy() for i in ids}
+    bad_rows: set[int] = set()
+    for (i, what, e), s, lp in zip(tags, sols, lps, strict=True):
+        k = int(cell_slice[i])
+        if what == "box":
+            j = int(np.flatnonzero(lp.c)[0])
+            if lp.c[j] > 0:
+                box[i][1, j] = min(box[i][1, j], s.bound)
+            else:
+                box[i][0, j] = max(box[i][0, j], -s.bound)
+            continue
+        _row_verdict(work, i, k, what, e, s, lp, bad_rows)
+    for i, what, e, g in axis:  # ±e_j rows: max g·z over P is the box's proved bound
+        j = int(np.flatnonzero(g)[0])
+        got = box[i][1, j] if g[j] > 0 else -box[i][0, j]
+        if got > e + tol.feas and i not in bad_rows:
+            c = np.zeros(4)
+            c[j] = g[j]
+            lp = _LP(As[i], bs[i], c, lo, up)
+            _row_verdict(work, i, int(cell_slice[i]), what, e, solver.solve([lp])[0], lp,
+                         bad_rows)
+    _cobstacles(work, cell_slice, As, bs, ids, box)
+    _samples(work, cell_slice, As, bs, ids, centers, samples, rng)
+
+
+def _row_verdict(work: _Work, i: int, k: int, what: str, e: float, s: _Sol, lp: _LP,
+                 bad_rows: set[int]) -> None:
+    """(b) for one row ``g·z <= e`` on cell i from the LP ``max g·z``."""
+    sc, tol = work.scene, work.scene.tol
+    if s.bound <= e + tol.feas or i in bad_rows:
+        return
+    s = work.solver.tighten(lp, s)
+    if s.bound <= e + tol.feas:
+        return
+    bad_rows.add(i)
+    if s.x is not None and s.feasible and s.value > e + tol.feas:
+        wit, _ = _witness(sc, s.x, k)
+        work.add(what, i, k, f"a {what} row fails by {s.value - e:.3g} m in the cell",
+                 witness=wit, value=s.value - e)
+    else:
+        work.add("uncertified", i, k, f"a {what} row could not be proved on the cell")
+
+
+def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
+                bs: Sequence[FloatArray], ids: NDArray, box: dict) -> None:
+    """(a): prune the (cell, piece) pairs by a proved distance bound, then one LP per pair
+    left: ``max t`` with ``z`` in the cell and ``t`` of slack inside every C-obstacle row.
+
+    The prune: a state of C-obstacle ``CO_k(B)`` has ``|r_i·(c − o)| <= ρ + m + W`` (or H)
+    along both box axes (o, ρ: a centre and radius of B), so
+    ``|c − o| <= √2 (ρ + m) + hypot(W, H)``; W, H grow with (w, h), so the cell's largest
+    (w, h) (its proved box) bounds them."""
+    sc, tol, solver = work.scene, work.scene.tol, work.solver
+    T = sc.T
+    lps, tags2 = [], []
+    for i in ids:
+        k = int(cell_slice[i])
+        bx = box[int(i)]
+        wh = np.maximum(bx[1, 2:], 0.0)
+        reach = float(np.hypot(*(sc.slices[k].M @ wh)))
+        if len(sc.pieces):
+            gap = np.maximum(np.maximum(bx[0, :2] - sc.piece_center,
+                                        sc.piece_center - bx[1, :2]), 0.0)
+            dist = np.hypot(gap[:, 0], gap[:, 1])
+            near = np.flatnonzero(dist <= math.sqrt(2.0) * (sc.piece_radius + sc.margin)
+                                  + reach + tol.feas)
+        else:
+            near = np.zeros(0, np.intp)
+        A, b = As[i], bs[i]
+        A0 = np.column_stack([A, np.zeros(len(A))])
+        for j in near:
+            G, f = sc.co_rows(k, int(j))
+            # a row of the C-obstacle with the cell's whole box on its outer side separates
+            # them (the box's least value of g·z is a sum of per-coordinate minima)
+            low = np.sum(np.minimum(G * bx[0], G * bx[1]), axis=1)
+            if np.any(low >= f):
+                work.pruned += 1
+                continue
+            M = np.vstack([A0, np.column_stack([G, np.ones(len(G))])])
+            # the variables' box: the cell's proved box (it holds the whole cell), which
+            # keeps the duality bound's box term small
+            lps.append(_LP(M, np.concatenate([b, f]), np.array([0, 0, 0, 0, 1.0]),
+                           np.append(bx[0], -T), np.append(bx[1], T)))
+            tags2.append((int(i), int(j)))
+    work.pairs += len(lps)
+    sols = solver.solve(lps)
+    hit: set[int] = set()
+    for (i, j), s, lp in zip(tags2, sols, lps, strict=True):
+        if s.bound <= tol.feas:
+            continue
+        s = solver.tighten(lp, s)
+        if s.bound <= tol.feas:
+            continue
+        k = int(cell_slice[i])
+        if i in hit:
+            continue
+        hit.add(i)
+        if s.x is not None and s.feasible:
+            G, f = sc.co_rows(k, j)
+            z = s.x[:4]
+            depth = float(np.min(f - G @ z))
+            if depth > tol.feas:
+                wit, d = _witness(sc, z, k)
+                real = ((f"its true rectangle at the witness is {d:.4g} m from the blocked "
+                         f"region (clearance {sc.margin:g} m)" if d > 0 else
+                         "its true rectangle at the witness overlaps the blocked region")
+                        if d < sc.margin - tol.feas
+                        else "the true rectangle at the witness clears it, but the slice's "
+                        "over-approximating box does not: the cell is not proved safe")
+                work.add("cobstacle", i, k, f"meets the C-obstacle of convex obstacle piece "
+                         f"{j} (workspace.convex_obstacles[{j}]) "
+                         f"({depth:.3g} m deep); {real}", witness=wit, value=depth)
+                continue
+        work.add("uncertified", i, k, f"the C-obstacle of obstacle piece {j} could not be "
+                 "proved disjoint from the cell")
+
+
+def _samples(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
+             bs: Sequence[FloatArray], ids: NDArray, centers: FloatArray, samples: int,
+             rng: np.random.Generator) -> None:
+    """(f): ``samples`` states per cell on hit-and-run chords from its centre (chord ends, on
+    the boundary, and uniform points), θ uniform in the slice (its ends included), each
+    checked with the exact true-rectangle clearance."""
+    sc, tol = work.scene, work.scene.tol
+    lo, up = sc.lo, sc.up
+    if samples <= 0 or not len(ids):
+        return
+    S, owner = [], []
+    for i in ids:
+        A, b, c, k = As[i], bs[i], centers[i], int(cell_slice[i])
+        sl = sc.slices[k]
+        D = rng.normal(size=(samples, 4))
+        D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+        Ab = np.vstack([A, np.eye(4), -np.eye(4)])
+        bb = np.concatenate([b, up, -lo])
+        AD = D @ Ab.T  # (K, r)
+        slack = np.maximum(bb - Ab @ c, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(AD > 0, slack / AD, np.inf)
+        smax = np.min(ratio, axis=1)
+        smax = np.where(np.isfinite(smax), smax, 0.0)
+        frac = np.where(np.arange(samples) % 2 == 0, 1.0 - 1e-9, rng.uniform(size=samples))
+        Z = c + (smax * frac)[:, None] * D
+        th = rng.uniform(sl.lo, sl.hi, samples)
+        th[0] = sl.lo
+        if samples > 1:
+            th[1] = sl.hi
+        S.append(np.column_stack([Z[:, :2], th, np.maximum(Z[:, 2:], 0.0)]))
+        owner.append(np.full(samples, i))
+    S = np.vstack(S)
+    own = np.concatenate(owner)
+    d = true_clearance(S, sc.scenario.workspace.blocked)
+    work.samples += len(S)
+    seen: set[int] = set()
+    for t in np.flatnonzero(d < sc.margin - tol.feas):
+        i = int(own[t])
+        if i in seen:
+            continue
+        seen.add(i)
+        work.add("sample", i, int(cell_slice[i]), f"a sampled state's true rectangle is "
+                 f"{d[t]:.4g} m from the blocked region (clearance {sc.margin:g} m)",
+                 witness=tuple(float(v) for v in S[t]), value=float(d[t]))
+
+
+def _slices(work: _Work, lohi: FloatArray) -> bool:
+    """(c): the file's slices are the scenario's (within ``tol.angle``)."""
+    sc = work.scene
+    mine = np.array([[s.lo, s.hi] for s in sc.slices]).reshape(-1, 2)
+    lohi = np.asarray(lohi, float).reshape(-1, 2)
+    if lohi.shape != mine.shape:
+        work.add("slice", None, None, f"the file has {len(lohi)} slices, the scenario "
+                 f"{len(mine)}")
+        return False
+    diff = np.abs(np.mod(lohi - mine + math.pi, TWO_PI) - math.pi)
+    bad = np.flatnonzero(np.any(~(diff <= sc.tol.angle), axis=1)
+                         | ~(np.abs((lohi[:, 1] - lohi[:, 0]) - (mine[:, 1] - mine[:, 0]))
+                             <= sc.tol.angle))
+    for k in bad:
+        work.add("slice", None, int(k), f"slice {k} is [{lohi[k, 0]:.9g}, {lohi[k, 1]:.9g}] "
+                 f"rad in the file, [{mine[k, 0]:.9g}, {mine[k, 1]:.9g}] in the scenario")
+    return not len(bad)
+
+
+# ------------------------------------------------------------------------------ exits
+def _contained(work: _Work, region: tuple[FloatArray, FloatArray, FloatArray | None,
+                                          FloatArray | None],
+               rows: tuple[FloatArray, FloatArray], lo: FloatArray, up: FloatArray
+               ) -> list[tuple[int, _Sol | None]]:
+    """Rows of ``rows`` not proved to hold on the region ``{RA z <= Rb, RE z = Re}``: first
+    an exact match (the region has the same row, or a tighter parallel one), else an LP per
+    row. Returns (row, LP solution or None) for each row not proved."""
+    RA, Rb, RE, Re = region
+    A, b = rows
+    tol = work.scene.tol
+    # an exact match: |a - a'| <= match and b' <= b + feas; the gap |a - a'|·|z| is bounded
+    # by the variables' box, so the row holds within feas + match·|z|max
+    zmax = float(np.max(np.abs(np.concatenate([lo, up]))))
+    cand = [(RA, Rb)]
+    if RE is not None and len(RE):
+        cand += [(RE, Re), (-RE, -Re)]
+    CA = np.vstack([c[0] for c in cand])
+    Cb = np.concatenate([c[1] for c in cand])
+    out: list[tuple[int, _Sol | None]] = []
+    todo = []
+    for j in range(len(b)):
+        dev = np.max(np.abs(CA - A[j]), axis=1) if len(CA) else np.zeros(0)
+        ok = (dev <= tol.match) & (Cb + dev * A.shape[1] * zmax <= b[j] + tol.feas)
+        if not np.any(ok):
+            todo.append(j)
+    if not todo:
+        return out
+    E = RE if RE is not None and len(RE) else None
+    sols = work.solver.solve([_LP(RA, Rb, A[j], lo, up, E, Re if E is not None else None)
+                              for j in todo])
+    for j, s in zip(todo, sols, strict=True):
+        if s.infeasible:  # the region is empty: nothing leaves through it (checked apart)
+            continue
+        if s.bound > b[j] + tol.feas:
+            s = work.solver.tighten(_LP(RA, Rb, A[j], lo, up, E, Re if E is not None
+                                        else None), s)
+        if s.bound > b[j] + tol.feas:
+            out.append((j, s))
+    return out
+
+
+def _lift(A4: FloatArray) -> FloatArray:
+    A4 = np.atleast_2d(A4)
+    return np.column_stack([A4[:, :2], np.zeros(len(A4)), A4[:, 2:]])
+
+
+def _rows5(A4: FloatArray, b4: FloatArray, L: float, lo: float, hi: float
+           ) -> tuple[FloatArray, FloatArray]:
+    """The 5-D cell ``P × [lo, hi]`` in scaled local coordinates (θ scaled by L)."""
+    A5 = np.vstack([_lift(A4), [[0, 0, -1, 0, 0], [0, 0, 1, 0, 0]]]).astype(float)
+    return A5, np.concatenate([b4, [-L * lo, L * hi]])
+
+
+def _policy_exits(work: _Work, pol: Policy) -> int:
+    """(d) and (e) for a policy: exit facet, exit region in the cell and in the successor,
+    the region's centre and ρ/2 ball, the ε condition, decreasing cost, the goal cells."""
+    sc, tol = work.scene, work.scene.tol
+    L = float(pol.theta_scale)
+    lo4, up4 = sc.lo, sc.up
+    n_exit = 0
+    goal = np.asarray(pol.goal, float)
+    for i in range(pol.num_cells):
+        kind = int(pol.field_kind[i])
+        if kind == KIND_NONE:
+            continue
+        k = int(pol.cell_slice[i])
+        slo, shi = float(pol.slice_lo[k]), float(pol.slice_hi[k])
+        mid = 0.5 * (slo + shi)
+        A4, b4 = pol.cell_rows(i)
+        A5, b5 = _rows5(A4, b4, L, slo, shi)
+        e = np.asarray(pol.exit_center[i], float)
+        lo5 = np.array([lo4[0], lo4[1], L * (mid - TWO_PI), lo4[2], lo4[3]])
+        up5 = np.array([up4[0], up4[1], L * (mid + TWO_PI), up4[2], up4[3]])
+        if kind == KIND_GOAL:
+            th = mid + math.remainder(goal[2] - mid, TWO_PI)
+            g = np.array([goal[0], goal[1], L * th, goal[3], goal[4]])
+            if not (np.all(A5 @ g <= b5 + tol.feas) and np.all(np.abs(e - g) <= tol.feas
+                                                               * max(1.0, L))):
+                work.add("goal", i, k, "a goal cell that does not hold the goal (or its field "
+                         "aims elsewhere)", witness=tuple(goal.tolist()))
+            continue
+        n_exit += 1
+        s = int(pol.successor[i])
+        if not pol.cost_to_go[s] < pol.cost_to_go[i]:
+            work.add("successor", i, k, f"cost-to-go does not decrease to successor {s} "
+                     f"({pol.cost_to_go[i]:g} -> {pol.cost_to_go[s]:g})")
+        a = np.asarray(pol.exit_normal[i], float)
+        beta = float(pol.exit_offset[i])
+        r = int(pol.exit_row[i])
+        if not (0 <= r < len(b5) and np.max(np.abs(A5[r] - a)) <= 10 * tol.match
+                and abs(b5[r] - beta) <= 10 * tol.feas * max(1.0, abs(beta))
+                and abs(float(np.linalg.norm(a)) - 1.0) <= 10 * tol.match):
+            work.add("exit", i, k, "the exit hyperplane is not a facet of the cell")
+            continue
+        EA, Eb = pol.exit_region_rows(i)
+        EA, Eb = np.asarray(EA, float), np.asarray(Eb, float)
+        ae = a[None, :]
+        # the centre: in the region, on the hyperplane, in the cell; its ρ/2 ball in the region
+        proj = np.linalg.norm(EA - np.outer(EA @ a, a), axis=1)
+        rho, eps = float(pol.rho[i]), float(pol.eps[i])
+        if not (np.all(EA @ e <= Eb + tol.feas) and abs(float(a @ e) - beta) <= tol.feas
+                and np.all(A5 @ e <= b5 + tol.feas)):
+            work.add("exit", i, k, "the field's exit centre is not in its exit region",
+                     witness=_phys(e, L))
+            continue
+        if np.any(Eb - EA @ e < 0.5 * rho * proj - tol.feas):
+            work.add("field", i, k, f"the ball of radius ρ/2 = {rho / 2:.3g} m about the exit "
+                     "centre leaves the exit region (the state could cross the exit facet "
+                     "outside it)", witness=_phys(e, L), value=rho)
+        others = np.ones(len(b5), bool)
+        others[r] = False
+        lhs = eps * np.abs(A5[others] @ a)
+        rhs = b5[others] - A5[others] @ e
+        if np.any(lhs > rhs + tol.feas):
+            work.add("field", i, k, f"ε = {eps:.3g} m is too large: on another facet the "
+                     "field could point out of the cell (METHOD.md 6)", value=eps)
+        region = (EA, Eb, ae, np.array([beta]))
+        bad = _contained(work, region, (A5, b5), lo5, up5)
+        if bad:
+            j, sol = bad[0]
+            work.add("exit", i, k, f"the exit region leaves the cell (row {j})",
+                     witness=_phys(sol.x, L) if sol is not None and sol.x is not None
+                     and sol.feasible else None)
+            continue
+        # the successor, in this cell's coordinates: its θ range shifted by whole turns
+        ks = int(pol.cell_slice[s])
+        lo_s, hi_s = float(pol.slice_lo[ks]), float(pol.slice_hi[ks])
+        rng_theta = _theta_range(work, EA, Eb, a, beta, lo5, up5)
+        if rng_theta is None:
+            work.add("uncertified", i, k, "the exit region's θ range could not be bounded")
+            continue
+        t_lo, t_hi = rng_theta[0] / L, rng_theta[1] / L
+        shift = TWO_PI * round((0.5 * (lo_s + hi_s) - 0.5 * (t_lo + t_hi)) / TWO_PI)
+        if not (lo_s - tol.angle <= t_lo + shift and t_hi + shift <= hi_s + tol.angle):
+            work.add("exit", i, k, f"the exit region's θ range [{t_lo:.6g}, {t_hi:.6g}] rad "
+                     f"is not in successor {s}'s slice [{lo_s:.6g}, {hi_s:.6g}]")
+            continue
+        As4, bs4 = pol.cell_rows(s)
+        S5, s5 = _rows5(As4, bs4, L, lo_s - shift, hi_s - shift)
+        s5 = s5 + np.array([0.0] * len(bs4) + [L * tol.angle, L * tol.angle])
+        bad = _contained(work, region, (S5, s5), lo5, up5)
+        if bad:
+            j, sol = bad[0]
+            work.add("exit", i, k, f"the exit region leaves successor {s} (its row {j})",
+                     witness=_phys(sol.x, L) if sol is not None and sol.x is not None
+                     and sol.feasible else None)
+    return n_exit
+
+
+def _theta_range(work: _Work, EA: FloatArray, Eb: FloatArray, a: FloatArray, beta: float,
+                 lo5: FloatArray, up5: FloatArray) -> tuple[float, float] | None:
+    """An interval (scaled, m) holding the θ coordinate of every point of the region
+    ``{EA z <= Eb, a·z = β}``: exact when the hyperplane is θ = const, else from the region's
+    rows on θ alone (an outer bound, which is what a containment needs), else by two LPs."""
+    tol = work.scene.tol
+    if np.max(np.abs(a - np.array([0, 0, np.sign(a[2]), 0, 0]))) <= tol.match and a[2] != 0:
+        t = beta / a[2]
+        return t, t
+    pure = np.max(np.abs(EA[:, [0, 1, 3, 4]]), axis=1) == 0
+    up = EA[:, 2] > 0
+    dn = EA[:, 2] < 0
+    if np.any(pure & up) and np.any(pure & dn):
+        hi = float(np.min(Eb[pure & up] / EA[pure & up, 2]))
+        lo = float(np.max(Eb[pure & dn] / EA[pure & dn, 2]))
+        return lo, hi
+    ts = work.solver.solve([_LP(EA, Eb, np.array([0, 0, c, 0, 0.0]), lo5, up5, a[None, :],
+                                np.array([beta])) for c in (1.0, -1.0)])
+    if any(t.x is None for t in ts) or not all(math.isfinite(t.bound) for t in ts):
+        return None
+    return -ts[1].bound, ts[0].bound
+
+
+def _phys(z: FloatArray, L: float) -> tuple[float, ...]:
+    """A scaled local point as a physical state."""
+    z = np.asarray(z, float)
+    return (float(z[0]), float(z[1]), float(z[2] / L), float(z[3]), float(z[4]))
+
+
+def _graph_edges(work: _Work, graph: CellGraph) -> None:
+    """(d) for a C-space file: each edge's region lies in both cells, a lateral edge's
+    hyperplane is a facet of both, the θ range is the slice (lateral) or the shared border
+    (rotational), and the region's centre and ball (used by the field built on load) lie in
+    it."""
+    sc, tol = work.scene, work.scene.tol
+    cells = graph.cspace.cells
+    q = len(sc.slices)
+    lo, up = sc.lo, sc.up
+    for ed in graph.edges:
+        u, v = cells[ed.u], cells[ed.v]
+        reg = ed.region
+        ku, kv = u.slice, v.slice
+        A, b = np.asarray(reg.A, float), np.asarray(reg.b, float)
+        c4 = np.asarray(reg.center, float)[[0, 1, 3, 4]]
+        if ed.kind == "lateral":
+            sl = sc.slices[ku]
+            nrm = np.asarray(reg.normal, float)
+            off = float(reg.offset)
+            if kv != ku or abs(reg.theta[0] - sl.lo) > tol.angle or \
+                    abs(reg.theta[1] - sl.hi) > tol.angle:
+                work.add("exit", ed.u, ku, f"lateral edge to cell {ed.v} (slice {kv}) with θ "
+                         f"range {reg.theta} is not within one slice", edge=ed.index)
+                continue
+            facet = True
+            for C, sg in ((u, 1.0), (v, -1.0)):
+                dev = np.max(np.abs(C.A - sg * nrm), axis=1)
+                hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
+                                                 <= 10 * tol.feas * max(1.0, abs(off)))
+                facet &= bool(np.any(hit))
+            if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
+                work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
+                         "a facet of both cells", edge=ed.index)
+                continue
+            region = (A, b, nrm[None, :], np.array([off]))
+            proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
+            on = abs(float(nrm @ c4) - off) <= tol.feas
+        else:
+            tb = float(reg.theta[0])
+            inside = [(tb - sc.slices[kk].lo) % TWO_PI for kk in (ku, kv)]
+            width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
+            border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
+                         for t, w in zip(inside, width, strict=True))
+            if (kv - ku) % q not in (1, q - 1) or reg.theta[0] != reg.theta[1] or not border:
+                work.add("exit", ed.u, ku, f"rotational edge to cell {ed.v} (slice {kv}) is "
+                         "not at a border the two slices share", edge=ed.index)
+                continue
+            region = (A, b, None, None)
+            proj = np.linalg.norm(A, axis=1)
+            on = True
+        if not (on and np.all(A @ c4 <= b + tol.feas)
+                and np.all(b - A @ c4 >= float(reg.radius) * proj - tol.feas)
+                and float(reg.radius) > 0):
+            work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v}: its centre "
+                     f"and radius {float(reg.radius):.3g} m are not inside it", edge=ed.index)
+            continue
+        for C in (u, v):
+            bad = _contained(work, region, (np.asarray(C.A, float), np.asarray(C.b, float)),
+                             lo, up)
+            if bad:
+                j, sol = bad[0]
+                wit = None
+                if sol is not None and sol.x is not None and sol.feasible:
+                    wit, _ = _witness(sc, sol.x, C.slice)
+                work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v} leaves "
+                         f"cell {C.index} (its row {j})", witness=wit, edge=ed.index)
+                break
+
+
+# ------------------------------------------------------------------------------ entry points
+def _report(work: _Work, *, source: str, kind: str, cells: int, exits: int, t0: float,
+            checksum_ok: bool | None) -> CertifyReport:
+    v = tuple(work.violations)
+    rep = CertifyReport(source=source, file_kind=kind, cells=cells, exits=exits,
+                        slices=len(work.scene.slices), obstacles=len(work.scene.pieces),
+                        empty_cells=work.empty, lps=work.solver.count, pairs=work.pairs,
+                        samples=work.samples, seconds=time.perf_counter() - t0,
+                        checksum_ok=checksum_ok, violations=v)
+    log.info("%s", rep.summary())
+    for x in v:
+        log.info("violation: %s", x)
+    return rep
+
+
+def certify_policy(scenario: Scenario, policy: Policy, *, samples: int = DEFAULT_SAMPLES,
+                   seed: int = 0, source: str = "", checksum_ok: bool | None = None
+                   ) -> CertifyReport:
+    """Certify a :class:`~corral.policy.Policy` against ``scenario`` (checks (a)-(f)).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its workspace, clearance and abstraction define "safe".
+    policy : Policy
+    samples : int
+        States per cell for the true-rectangle check (f); 0 skips it.
+    seed : int
+        Seed of the sampling (``numpy.random.default_rng``).
+    source : str
+        The file, for messages.
+    checksum_ok : bool, optional
+        Recorded in the report; not used for the verdict.
+
+    Returns
+    -------
+    CertifyReport
+    """
+    t0 = time.perf_counter()
+    sc = _Scene.of(scenario)
+    work = _Work(sc, _Solver(scenario.tol.feas))
+    if policy.tol_feas > scenario.tol.feas * (1 + 1e-12) or \
+            policy.tol_angle > scenario.tol.angle * (1 + 1e-12):
+        work.add("tolerance", None, None, f"the file's tolerances (feas {policy.tol_feas:g}, "
+                 f"angle {policy.tol_angle:g}) are looser than the scenario's "
+                 f"({scenario.tol.feas:g}, {scenario.tol.angle:g}): its cells would hold "
+                 "states the rows do not")
+    lohi = np.column_stack([policy.slice_lo, policy.slice_hi])
+    exits = int(np.sum(policy.field_kind == KIND_EXIT))
+    if _slices(work, lohi):
+        n = policy.num_cells
+        As = [np.asarray(policy.cell_rows(i)[0], float) for i in range(n)]
+        bs = [np.asarray(policy.cell_rows(i)[1], float) for i in range(n)]
+        _cells(work, policy.cell_slice, As, bs, samples, np.random.default_rng(seed))
+        exits = _policy_exits(work, policy)
+    return _report(work, source=source, kind="policy", cells=policy.num_cells, exits=exits,
+                   t0=t0, checksum_ok=checksum_ok)
+
+
+def certify_graph(scenario: Scenario, graph: CellGraph, *, samples: int = DEFAULT_SAMPLES,
+                  seed: int = 0, source: str = "", slice_lohi: FloatArray | None = None
+                  ) -> CertifyReport:
+    """Certify a stored C-space's cells and edges (checks (a)-(d), (f)) against
+    ``scenario``.
+
+    Parameters
+    ----------
+    scenario, samples, seed, source
+        As for :func:`certify_policy`.
+    graph : CellGraph
+    slice_lohi : (q, 2) array, optional
+        The slices the file claims (default: the graph's own).
+    """
+    t0 = time.perf_counter()
+    sc = _Scene.of(scenario)
+    work = _Work(sc, _Solver(scenario.tol.feas))
+    cs = graph.cspace
+    if slice_lohi is None:
+        slice_lohi = np.array([[s.lo, s.hi] for s in cs.slices]).reshape(-1, 2)
+    if _slices(work, slice_lohi):
+        cells = cs.cells
+        _cells(work, np.array([c.slice for c in cells], np.int64),
+               [np.asarray(c.A, float) for c in cells], [np.asarray(c.b, float) for c in cells],
+               samples, np.random.default_rng(seed))
+        _graph_edges(work, graph)
+    return _report(work, source=source, kind="cspace", cells=len(cs.cells),
+                   exits=len(graph.edges), t0=t0, checksum_ok=None)
+
+
+def file_kind(path: str | Path) -> str:
+    """``"policy"`` (``.json``, or an ``.npz`` with a ``header`` member) or ``"cspace"``
+    (an ``.npz`` with a ``meta`` member).
+
+    Raises
+    ------
+    ScenarioError
+        Neither (exit 2).
+    """
+    import zipfile
+
+    path = Path(path)
+    if path.suffix.lower() == ".json":
+        return "policy"
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such file" if not path.exists()
+                            else f"{path}: not a file")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ScenarioError(f"{path}: neither a policy (.json, .npz) nor a C-space (.npz) "
+                            f"file ({exc})") from None
+    if "header.npy" in names:
+        return "policy"
+    if "meta.npy" in names:
+        return "cspace"
+    raise ScenarioError(f"{path}: neither a policy nor a C-space file (no 'header' or 'meta' "
+                        "member)")
+
+
+def certify_file(scenario: Scenario, path: str | Path, *, samples: int = DEFAULT_SAMPLES,
+                 seed: int = 0, limits: Limits = DEFAULT_LIMITS) -> CertifyReport:
+    """Certify a policy file (``corral export``) or a C-space file (``corral build``).
+
+    The file is read in bounded memory and must be self-consistent; its checksum or digest,
+    hashes and counts are not trusted (a policy's checksum is reported, not required).
+
+    Raises
+    ------
+    ScenarioError, PolicyError
+        An unreadable file (exit 2).
+    """
+    path = Path(path)
+    if file_kind(path) == "policy":
+        pol, ok = read_policy(path, limits=limits)
+        return certify_policy(scenario, pol, samples=samples, seed=seed, source=str(path),
+                              checksum_ok=ok)
+    from .planning.store import read_graph
+
+    graph, _, lohi = read_graph(path, scenario, limits=limits)
+    return certify_graph(scenario, graph, samples=samples, seed=seed, source=str(path),
+                         slice_lohi=lohi)
+
