@@ -376,6 +376,28 @@ def test_browser_cells_cut_at_a_shape(room_plan):
     assert st["cells_drawn_area"] == pytest.approx(area, rel=1e-9)
 
 
+@pytest.mark.parametrize("name, options", [("blocked", []), ("blocked_diagonal", []),
+                                           ("paper_voronoi", ["--lazy"])])
+def test_browser_other_examples(name, options, tmp_path):
+    """The examples not loaded above, as plan folders (two of them without a path; the
+    Voronoi example's 1768-cell build takes 10 s here, so lazily)."""
+    d = tmp_path / name
+    code = main(["-q", "plan", str(EXAMPLES / f"{name}.toml"), "--out", str(d), "--no-figures",
+                 "--coverage-samples", "0", *options])
+    assert code == (3 if name.startswith("blocked") else 0)
+    assert _view(EXAMPLES / f"{name}.toml", d) == 0
+    st = page_state(d / "view.html")
+    assert st["errors"] == [] and st["cells_drawn"] > 0
+    scen = load_scenario(EXAMPLES / f"{name}.toml")
+    doc = _doc(d / "view.html")
+    assert scen.abstraction.num_slices == len(doc["plan"]["slices"])
+    sl = doc["plan"]["slices"][st["slice"]]  # the page opens on a slice holding the start
+    assert (scen.start.theta - sl["lo"]) % (2 * math.pi) <= sl["hi"] - sl["lo"] + scen.tol.angle
+    if name.startswith("blocked"):
+        assert st["status"] == "no_path" and "no path" in st["plan_text"]
+        assert doc["plan"]["route"] == [] and doc["plan"]["message"]
+
+
 def test_browser_violations_marked(bad_run):
     doc = _doc(bad_run / "view.html")
     with_state = [v for v in doc["run"]["violations"] if v["state"] is not None]

@@ -146,6 +146,8 @@ def plan_payload(planned: Planned) -> dict[str, Any]:
         "start": [float(v) for v in sc.start.as_array()],
         "goal": [float(v) for v in sc.goal.as_array()],
         "start_cell": None if plan is None else int(plan.start_cell),
+        "start_slice": int(cs.cells[plan.start_cell].slice) if plan is not None
+        else (cs.slices_of(sc.start.theta) or [0])[0],
         "goal_cells": [] if plan is None else [int(c) for c in plan.goal_cells],
         "cost": None if plan is None else float(plan.cost),
         "route": route,
