@@ -218,6 +218,11 @@ def test_archive_members_are_checked(files, tmp_path):
 def test_json_policy_size_and_nesting(files, tmp_path):
     with pytest.raises(PolicyError, match="max_input_bytes"):
         load_policy(files["json"], limits=DEFAULT_LIMITS.with_(max_input_bytes=1000))
+    many = tmp_path / "many.json"
+    many.write_text(json.dumps({**json.loads(files["json"].read_text()),
+                                "note": [[]] * 5_000_000}))
+    with pytest.raises(PolicyError, match="max_document_items"):
+        load_policy(many)
     doc = json.loads(files["json"].read_text())
     deep = tmp_path / "deep.json"
     deep.write_text(json.dumps({**doc, "note": "[" * 100_000 + "]" * 100_000})

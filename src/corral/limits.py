@@ -68,8 +68,10 @@ class Limits:
         Total uncompressed size of the members of a ``.npz`` archive (policy, C-space),
         checked from the archive's directory before anything is decompressed, bytes.
     max_compression_ratio : float
-        Largest uncompressed / compressed size of an archive member (NumPy's own compression
-        of float tables stays far below it; a decompression bomb does not).
+        Largest uncompressed / compressed size of an archive as a whole (NumPy's own
+        compression of a policy or C-space stays at 3-40x; a decompression bomb is near
+        zlib's 1000x). Not per member: a sorted index column alone compresses 90x on a
+        1,400-cell map (corral.archive).
     max_coordinate : float
         Largest ``|coordinate|`` of any input point, m (beyond it a double cannot resolve the
         scene's tolerances).

@@ -944,8 +944,17 @@ def _read(path: Path, fmt: str, limits: Limits) -> tuple[dict[str, Any], dict[st
         if size > limits.max_input_bytes:
             raise PolicyError(f"{path}: the file has {size} bytes, more than the limit "
                               f"max_input_bytes = {limits.max_input_bytes}")
+        text = path.read_bytes()
+        # an upper bound on the document's values, before parsing (a parsed value costs up
+        # to ~64 bytes: a file of "[]," would take ~20x its size); a JSON policy takes ~5x its
+        # size to read (measured: 12 MB for the 2.3 MB policy of examples/room_32_32_4.toml)
+        items = text.count(b",") + text.count(b"[") + text.count(b"{") + 1
+        if items > limits.max_document_items:
+            raise PolicyError(f"{path}: about {items} JSON values, more than the limit "
+                              f"max_document_items = {limits.max_document_items} (use the "
+                              ".npz format for large policies)")
         try:
-            doc = json.loads(path.read_bytes().decode("utf-8"))
+            doc = json.loads(text.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise PolicyError(f"{path}: not a JSON policy file ({exc})") from None
         except RecursionError:
