@@ -152,14 +152,14 @@ def test_page_is_self_contained(paper_run):
     assert not re.search(r"\b(fetch|XMLHttpRequest|importScripts|WebSocket)\s*\(", text)
 
 
-def test_page_data_is_the_plan_and_the_run(paper_run):
+def test_page_data_is_the_plan_and_the_run(paper_run, paper_planned):
     doc = _doc(paper_run / "view.html")
     plan = json.loads((paper_run / "plan.json").read_text())
     P = doc["plan"]
     assert P["cells"]["count"] == plan["cells"]
     assert [r["cell"] for r in P["route"]] == [p["cell"] for p in plan["path"]]
     assert sum(r["edge"] == "rotational" for r in P["route"]) == plan["rotations"]
-    planned = plan_scenario(load_scenario(EXAMPLES / "paper.toml"))
+    planned = paper_planned
     rs = _decode(P["cells"]["row_start"])
     A, b = _decode(P["cells"]["A"]), _decode(P["cells"]["b"])
     for c in (0, plan["start_cell"], len(planned.cspace.cells) - 1):
@@ -197,6 +197,16 @@ def test_data_cannot_close_the_script(tmp_path, paper_planned):
     body = text.split('id="corral-data">', 1)[1]
     assert body.index("</script>") > body.index("window.PWNED")  # escaped: no early close
     assert json.loads(body.split("</script>", 1)[0])["plan"]["name"] == doc["plan"]["name"]
+
+
+def test_robots_beyond_the_page_bound_are_left_out(pristine, paper_planned, monkeypatch,
+                                                    caplog):
+    import corral.viz.view as view
+
+    monkeypatch.setattr(view, "MAX_ROBOT_POSITIONS", 9 * 1000)  # the run has 1195 x 9
+    doc = view.view_payload(paper_planned, pristine)
+    assert doc["run"]["robots"] is None and doc["run"]["robot_count"] == 0
+    assert "MAX_ROBOT_POSITIONS" in caplog.text
 
 
 def test_encode_array_round_trip():

@@ -53,7 +53,7 @@ from .check import exact_clearance
 
 __all__ = ["encode_array", "plan_payload", "run_payload", "view_payload", "check_plan_matches",
            "read_plan_json", "render_view", "write_view", "write_view_in_folder", "TEMPLATE",
-           "DATA_MARK"]
+           "DATA_MARK", "MAX_ROBOT_POSITIONS"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,9 @@ log = logging.getLogger(__name__)
 TEMPLATE = "view_template.html"
 DATA_MARK = "/*__CORRAL_DATA__*/"
 _DTYPES = {"f8": "<f8", "f4": "<f4", "i4": "<i4"}
+#: Most robot positions (samples × robots) embedded in a page: 32 MB of float64, ~43 MB of
+#: base64; a longer run or a larger group is shown without its robots (a warning says so).
+MAX_ROBOT_POSITIONS = 2_000_000
 
 
 def encode_array(a: ArrayLike, dtype: str) -> dict[str, Any]:
@@ -181,6 +184,11 @@ def _robot_frames(rf: RunFiles, source: str) -> tuple[np.ndarray | None, int]:
     R = R[np.lexsort((R[:, 1], R[:, 0]))]  # time-major, robot order within a time
     if not np.array_equal(R[::N, 0], times):
         log.warning("%s: robot times differ from abstraction.csv; robots not shown", source)
+        return None, 0
+    if len(rf.t) * N > MAX_ROBOT_POSITIONS:
+        log.warning("%s: %d samples x %d robots is more than the page's %d robot positions "
+                    "(MAX_ROBOT_POSITIONS); robots not shown", source, len(rf.t), N,
+                    MAX_ROBOT_POSITIONS)
         return None, 0
     frames = R[:, 2:4].reshape(len(times), N, 2)
     return frames[np.searchsorted(times, rf.t)], N
