@@ -796,12 +796,13 @@ def _contained(work: _Work, region: tuple[FloatArray, FloatArray, FloatArray | N
     CA = np.vstack([c[0] for c in cand])
     Cb = np.concatenate([c[1] for c in cand])
     out: list[tuple[int, _Sol | None]] = []
-    todo = []
-    for j in range(len(b)):
-        dev = np.max(np.abs(CA - A[j]), axis=1) if len(CA) else np.zeros(0)
-        ok = (dev <= tol.match) & (Cb + dev * A.shape[1] * zmax <= b[j] + tol.feas)
-        if not np.any(ok):
-            todo.append(j)
+    if len(CA):
+        dev = np.max(np.abs(CA[None, :, :] - A[:, None, :]), axis=2)  # (rows, region rows)
+        ok = (dev <= tol.match) & (Cb[None, :] + dev * A.shape[1] * zmax
+                                   <= b[:, None] + tol.feas)
+        todo = np.flatnonzero(~np.any(ok, axis=1)).tolist()
+    else:
+        todo = list(range(len(b)))
     if not todo:
         return out
     E = RE if RE is not None and len(RE) else None
