@@ -85,10 +85,11 @@ def _ragged(parts: list[NDArray], width: int) -> tuple[NDArray, NDArray]:
     return np.concatenate([np.asarray(p, float) for p in parts]), off
 
 
-def _digest(arrays: dict[str, NDArray], meta: dict[str, Any]) -> str:
-    """SHA-256 of ``meta`` (but its ``digest``, canonical JSON) and of every array."""
+def _digest(arrays: dict[str, NDArray], meta: dict[str, Any] | None = None) -> str:
+    """SHA-256 of ``meta`` (but its ``digest``, canonical JSON) and of every array (``meta``
+    None: of the arrays alone, to compare two graphs' content)."""
     h = hashlib.sha256(b"corral-cspace-digest-v2|")
-    doc = {k: v for k, v in meta.items() if k != "digest"}
+    doc = {k: v for k, v in (meta or {}).items() if k != "digest"}
     h.update(json.dumps(doc, sort_keys=True).encode())
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
