@@ -76,6 +76,9 @@ def test_pass_shows_the_minimum_clearance_moment(runs):
     m = min_clearance_moment(scen, rf.t, rf.states)
     assert m.clearance == rep.min_clearance  # the same dense samples as the check
     assert rf.t[0] <= m.t <= rf.t[-1] and m.where
+    at = rep.extra["min_clearance_at"]  # and the same sample as the check reports
+    assert at["t"] == m.t
+    np.testing.assert_allclose(at["state"], m.state, rtol=0, atol=1e-12)
     arts = plot_violations(scen, rf.t, rf.states, rep)
     assert _rects(arts, "violation") == []
     (rect,) = _rects(arts, "min_clearance")

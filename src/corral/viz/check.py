@@ -156,7 +156,8 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
     ax : Axes, optional
     max_dt : float
         Dense sub-step for the minimum-clearance moment of a run without violations, s
-        (as ``corral check --max-dt``).
+        (as ``corral check --max-dt``), when ``report.extra`` does not say where it is
+        (``min_clearance_at``).
     districts : sequence of (k, 2) arrays, optional
         Drawn dashed (default: the scenario's explicit districts).
     title : str, optional
@@ -199,7 +200,12 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
                                       "alpha": 0.85}, **place))
     untimed = len(report.violations) - len(timed)
     if report.ok:
-        m = min_clearance_moment(scenario, T, S, max_dt=max_dt)
+        at = report.extra.get("min_clearance_at")  # where the check found it, if it says
+        if at is not None:
+            st = np.asarray(at["state"], float)
+            m = Moment(float(at["t"]), st, report.min_clearance, nearest_blocker(scenario, st)[0])
+        else:
+            m = min_clearance_moment(scenario, T, S, max_dt=max_dt)
         p = MplPolygon(rectangle_corners(m.state), closed=True, fill=False, ec="tab:purple",
                        lw=2.0, zorder=7, gid="min_clearance")
         ax.add_patch(p)
