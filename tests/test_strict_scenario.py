@@ -13,6 +13,7 @@ import copy
 import importlib.resources
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -340,6 +341,9 @@ def _hostile_files(tmp: Path) -> dict[str, tuple[Path, str]]:
     add("width_1e12", mutated(lambda d: d["abstraction"].update(width=[2.1, 1e12])),
         "[abstraction.width]")
     add("too_big_file", base + ("#" * 1023 + "\n") * (9 * 1024), "Limits.max_scenario_bytes")
+    fifo = tmp / "fifo.toml"  # opening it for reading would wait for a writer forever
+    os.mkfifo(fifo)
+    files["fifo"] = (fifo, "not a regular file")
     return files
 
 

@@ -21,6 +21,7 @@ import math
 import numbers
 import os
 import reprlib
+import stat
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -889,18 +890,27 @@ def _read_toml(path: Path, limits: Limits) -> dict[str, Any]:
     src = str(path)
     cap = limits.max_scenario_bytes
     too_big = f"a scenario file may have at most {cap} bytes (Limits.max_scenario_bytes)"
+    def unreadable(exc: Exception) -> ScenarioError:
+        if isinstance(exc, FileNotFoundError):
+            return ScenarioError("file not found", source=src)
+        return ScenarioError(f"cannot read the file: {getattr(exc, 'strerror', None) or exc}",
+                             source=src)
+
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the name
+        raise unreadable(exc) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ScenarioError("is a directory, not a scenario file", source=src)
+    if not stat.S_ISREG(st.st_mode):  # a FIFO blocks the read, /dev/zero never ends
+        raise ScenarioError("not a regular file", source=src)
+    if st.st_size > cap:
+        raise ScenarioError(f"file is {st.st_size} bytes; {too_big}", source=src)
     try:
         with path.open("rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if size > cap:
-                raise ScenarioError(f"file is {size} bytes; {too_big}", source=src)
             blob = f.read(cap + 1)
-    except FileNotFoundError:
-        raise ScenarioError("file not found", source=src) from None
-    except IsADirectoryError:
-        raise ScenarioError("is a directory, not a scenario file", source=src) from None
     except OSError as exc:
-        raise ScenarioError(f"cannot read the file: {exc.strerror or exc}", source=src) from None
+        raise unreadable(exc) from None
     if len(blob) > cap:
         raise ScenarioError(f"file is longer than {cap} bytes; {too_big}", source=src)
     try:
