@@ -124,7 +124,7 @@ def test_figure_write_is_atomic(runs, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("corral.viz.check.os.replace", boom)
+    monkeypatch.setattr("corral.fileio.os.replace", boom)
     with pytest.raises(OSError):
         write_check_figure(scen, ok, rep, target)
     assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["f.pdf"]

@@ -151,3 +151,23 @@ def test_numeric_options_are_checked_where_they_are_read(tmp_path, capsys, argv,
     err = capsys.readouterr().err
     assert ei.value.code == 2 and option in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_outputs_get_the_umask_mode_not_the_temporary_files(tmp_path):
+    """mkdtemp/mkstemp make 0700 folders and 0600 files; what corral writes must have the mode
+    a plain mkdir/open gives (the user's umask), like any other tool's output."""
+    import os
+    import stat
+
+    from corral.fileio import umask
+
+    out = tmp_path / "show"
+    assert cli.main(["show", str(EXAMPLES / "doorway.toml"), "--out", str(out)]) == 0
+    pol = tmp_path / "p.npz"
+    assert cli.main(["-q", "export", str(EXAMPLES / "doorway.toml"), "--out", str(pol),
+                     "--workers", "1"]) == 0
+    want_dir, want_file = 0o777 & ~umask(), 0o666 & ~umask()
+    assert stat.S_IMODE(os.stat(out).st_mode) == want_dir
+    for f in [*out.iterdir(), pol]:
+        assert stat.S_IMODE(os.stat(f).st_mode) == want_file, f
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

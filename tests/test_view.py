@@ -288,7 +288,7 @@ def test_write_view_leaves_nothing_on_failure(tmp_path, paper_planned, monkeypat
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("corral.viz.view.os.replace", boom)
+    monkeypatch.setattr("corral.fileio.os.replace", boom)
     with pytest.raises(OSError):
         write_view(doc, target)
     assert list(tmp_path.iterdir()) == []

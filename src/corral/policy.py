@@ -31,7 +31,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
@@ -43,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .archive import Member, nesting_depth, read_npz
 from .errors import ControlError, PolicyError, write_error
+from .fileio import atomic_file
 from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -876,14 +876,9 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
     pol = source if isinstance(source, Policy) else policy_from_feedback(source, name=name)
     header = pol.header()
     arrays = pol.arrays()
-    parent = path.parent if str(path.parent) else Path(".")
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
-    except OSError as exc:
-        raise write_error(path, exc, PolicyError) from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
+        (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+        with atomic_file(path) as fh:
             if fmt == "json":
                 doc = dict(header)
                 doc["arrays"] = {k: _json_array(v) for k, v in arrays.items()}
@@ -892,15 +887,8 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
             else:
                 hb = np.frombuffer(json.dumps(header, sort_keys=True).encode(), np.uint8)
                 np.savez_compressed(fh, header=hb, **arrays)
-        mask = os.umask(0)  # mkstemp makes 0600 files; give the usual umask-based mode
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
     except OSError as exc:
         raise write_error(path, exc, PolicyError) from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
+from ..fileio import open_to_umask
 from ..scenario import Scenario, load_scenario
 from ..verify import MANIFEST, MANIFEST_FORMAT, write_manifest
 
@@ -95,6 +96,7 @@ def atomic_outdir(out: str | Path, *, command: str | None = None,
     try:
         parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+        open_to_umask(tmp, directory=True)  # it becomes the user's folder as it is
     except OSError as exc:
         raise ScenarioError(f"cannot write to {out}: {exc.strerror}") from None
     aside: Path | None = None

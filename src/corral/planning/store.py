@@ -33,8 +33,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import secrets
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +44,7 @@ from ..archive import Member, nesting_depth, read_npz
 from ..cspace.build import Cell, CSpace
 from ..cspace.slices import make_slices
 from ..errors import ScenarioError, write_error
+from ..fileio import atomic_file
 from ..limits import DEFAULT_LIMITS, Limits
 from ..scenario import Scenario
 from ..tolerance import Tolerance
@@ -163,22 +162,12 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     }
     meta = json.loads(json.dumps(meta))  # the digest sees what a reader will parse
     meta["digest"] = _digest(arrays, meta)
-    parent = path.parent if str(path.parent) else Path(".")
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        # a fresh name opened O_EXCL with mode 0o666, so the umask applies (mkstemp: 0o600)
-        tmp = parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as exc:
-        raise write_error(path, exc, ScenarioError) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
+        (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
+        with atomic_file(path) as f:
             np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-        os.replace(tmp, path)
     except OSError as exc:
         raise write_error(path, exc, ScenarioError) from None
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 

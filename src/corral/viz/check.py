@@ -10,8 +10,6 @@ clearance against time with the required clearance and the violations' times.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,7 @@ from matplotlib.patches import Polygon as MplPolygon
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import RunFileError
+from ..fileio import atomic_file
 from ..geometry.rect import clearance, rectangle_corners
 from ..scenario import Scenario
 from ..verify import (
@@ -280,14 +279,8 @@ def write_check_figure(scenario: Scenario, run_dir: str | Path, report: CheckRep
     bottom = fig.add_subplot(gs[1, :])
     plot_violations(scenario, rf.t, rf.states, report, top, max_dt=max_dt)
     plot_clearance_time(scenario, rf.t, rf.states, report, bottom)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi, format=ext)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as fh:
+        fig.savefig(fh, dpi=dpi, format=ext)
     if path.resolve().parent == Path(run_dir).resolve():  # known to the folder's manifest
         try:
             add_to_manifest(run_dir, path.name)

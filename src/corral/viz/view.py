@@ -28,8 +28,6 @@ import base64
 import json
 import logging
 import math
-import os
-import tempfile
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -38,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import RunFileError
+from ..fileio import atomic_file
 from ..pipeline import Planned
 from ..scenario import Scenario
 from ..verify import (
@@ -363,12 +362,6 @@ def write_view(doc: dict[str, Any], path: str | Path) -> Path:
     """Write the page atomically (a temporary file in the same folder, then renamed)."""
     path = Path(path)
     html = render_view(doc)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or Path("."))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(html)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as fh:
+        fh.write(html.encode("utf-8"))
     return path
