@@ -187,3 +187,24 @@ def test_random_scenes_start_to_goal_without_violations(d):
 @given(scenes())
 def test_random_scenes_start_to_goal_many(d):
     _run_random_scene(d)
+
+
+def test_a_run_stopped_between_samples_records_its_final_state(small_feedback, tmp_path):
+    """--max-time off the sampling grid: the last sample is the state at max_time (it was the
+    last grid sample before it), so the summary's final_distance is re-derivable."""
+
+    from corral.cli import main
+    from corral.verify import verify_run
+
+    from .conftest import small_dict
+    from .test_scenario_cli import write
+
+    scen, planned, fp = small_feedback
+    run = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell, max_time=3.333)
+    assert run.stop_reason == "max_time" and run.t[-1] == pytest.approx(3.333, abs=1e-12)
+    assert np.all(np.diff(run.t) <= fp.config.sample_dt + 1e-12)
+    out = tmp_path / "o"
+    rc = main(["run", str(write(tmp_path, small_dict())), "--out", str(out), "--no-robots",
+               "--max-time", "3.333", "--workers", "1"])
+    assert rc == 1  # ended before the goal
+    assert verify_run(scen, out).ok

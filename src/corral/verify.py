@@ -1173,13 +1173,10 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
             sm.bad("stop_reason", f"{reason!r} with reached_goal = {claimed_reached!r}")
         if reason == "max_time" and sm.has("max_time"):
             mt = rf.summary["max_time"]
-            if not _is_number(mt) or not (mt - cfg.sample_dt - tslack <= T[-1] <= mt + tslack):
-                sm.bad("max_time", f"{mt!r}, but the run stopped at t = {T[-1]:.6g} s "
-                       f"(sample_dt {cfg.sample_dt:g} s)")
-    if rf.summary.get("stop_reason") == "goal" or not in_goal_cell:
-        sm.number("final_distance", err if in_goal_cell else None,
-                  "the last sample's scaled distance to the goal", 16 * tol.feas)
-    # (max_time in the goal cell: the final state may lie after the last sample; unchecked)
+            if not _is_number(mt) or not abs(T[-1] - mt) <= tslack:
+                sm.bad("max_time", f"{mt!r}, but the run stopped at t = {T[-1]:.6g} s")
+    sm.number("final_distance", err if in_goal_cell else None,
+              "the last sample's scaled distance to the goal", 16 * tol.feas)
 
     # ---- numbers of summary.json
     sm.equal("name", scenario.name, "the scenario")

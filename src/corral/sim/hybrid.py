@@ -348,6 +348,8 @@ def simulate(
         if max_transitions is not None and len(trans) >= max_transitions:
             reason = "max_transitions"
             break
+    if ts[-1] != t:  # stopped between samples (max_time): the final state is part of the run
+        record(t, z, c, F(t, z))
     final = float(np.linalg.norm(z - f.e)) if f.kind == "goal" else math.inf
     return Run(t=np.asarray(ts), states=np.asarray(zs), cells=np.asarray(cl, np.intp),
                velocities=np.asarray(us), transitions=tuple(trans), reached_goal=reached,
