@@ -33,7 +33,7 @@ import math
 import os
 import zipfile
 import zlib
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from .errors import CorralError
 from .limits import DEFAULT_LIMITS, Limits
 
-__all__ = ["Member", "inspect_npz", "read_npz", "nesting_depth"]
+__all__ = ["Member", "inspect_npz", "read_npz", "check_shapes", "nesting_depth"]
 
 
 @dataclass(frozen=True)
@@ -195,6 +195,49 @@ def read_npz(path: str | os.PathLike, *, names: Collection[str], error: type[Cor
     except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError) as exc:
         raise _fail(error, path, f"damaged archive ({exc})") from None
     return out
+
+
+def check_shapes(members: Mapping[str, Member], layout: Mapping[str, tuple[str | int, ...]],
+                 fail: Callable[[str], Exception], *, numeric: bool = False) -> dict[str, int]:
+    """Check the members' declared shapes against a symbolic layout, before decompressing.
+
+    ``layout`` maps a member's name to its shape, each entry an ``int`` (that size) or a symbol
+    (``"n"``, or ``"n+1"`` for one more than ``n``): every symbol must have one size across all
+    members, so no array is larger than the file's other arrays say. Members absent from
+    ``members`` are skipped (the caller reports missing names).
+
+    Parameters
+    ----------
+    fail : callable
+        Makes the exception to raise from a message (the caller's error type).
+    numeric : bool
+        Also require integer or float dtypes.
+
+    Returns
+    -------
+    dict
+        The size of every symbol.
+    """
+    sizes: dict[str, int] = {}
+    for name, want in layout.items():
+        m = members.get(name)
+        if m is None:
+            continue
+        if len(m.shape) != len(want):
+            raise fail(f"array {name!r} has shape {m.shape}, expected {want}")
+        if numeric and m.dtype.kind not in "iuf":
+            raise fail(f"array {name!r} has dtype {m.dtype}, expected numbers")
+        for got, sym in zip(m.shape, want, strict=True):
+            if isinstance(sym, int):
+                if got != sym:
+                    raise fail(f"array {name!r} has shape {m.shape}, expected {want}")
+                continue
+            key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
+            n = got - extra
+            if n < 0 or sizes.setdefault(key, n) != n:
+                raise fail(f"array {name!r} has shape {m.shape}: its {key!r} size disagrees "
+                           f"with the other arrays' ({sizes.get(key)})")
+    return sizes
 
 
 def nesting_depth(doc: object, limit: int) -> int:

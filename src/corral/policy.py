@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .archive import Member, nesting_depth, read_npz
+from .archive import Member, check_shapes, nesting_depth, read_npz
 from .errors import ControlError, PolicyError, write_error
 from .fileio import atomic_file
 from .limits import DEFAULT_LIMITS, Limits
@@ -907,23 +907,8 @@ def _check_layout(members: Mapping[str, Member]) -> None:
     h = members.get("header")
     if h is None or h.dtype != np.uint8 or len(h.shape) != 1:
         raise PolicyError("not a policy file (no header)")
-    sizes: dict[str, int] = {}
-    for name, _, shape in _ARRAYS:
-        m = members.get(name)
-        if m is None:
-            continue  # reported, with every missing name, by load_policy
-        if len(m.shape) != len(shape):
-            raise PolicyError(f"array {name!r} has shape {m.shape}, expected {shape}")
-        for got, sym in zip(m.shape, shape, strict=True):
-            if isinstance(sym, int):
-                if got != sym:
-                    raise PolicyError(f"array {name!r} has shape {m.shape}, expected {shape}")
-                continue
-            key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
-            n = got - extra
-            if n < 0 or sizes.setdefault(key, n) != n:
-                raise PolicyError(f"array {name!r} has shape {m.shape}: its {key!r} size "
-                                  f"disagrees with the other arrays' ({sizes.get(key)})")
+    # a missing name is reported, with every other missing name, by load_policy
+    check_shapes(members, {name: shape for name, _, shape in _ARRAYS}, PolicyError)
 
 
 def _read(path: Path, fmt: str, limits: Limits) -> tuple[dict[str, Any], dict[str, Any]]:

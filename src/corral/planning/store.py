@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
-from ..archive import Member, nesting_depth, read_npz
+from ..archive import Member, check_shapes, nesting_depth, read_npz
 from ..cspace.build import Cell, CSpace
 from ..cspace.slices import make_slices
 from ..errors import ScenarioError, write_error
@@ -197,23 +197,7 @@ def _check_layout(members: dict[str, Member]) -> None:
     missing = [k for k in _LAYOUT if k not in members]
     if missing:
         raise _Unreadable(f"missing arrays {', '.join(missing)}")
-    sizes: dict[str, int] = {}
-    for name, want in _LAYOUT.items():
-        m = members[name]
-        if len(m.shape) != len(want):
-            raise _Unreadable(f"array {name!r} has shape {m.shape}, expected {want}")
-        if m.dtype.kind not in "iuf":
-            raise _Unreadable(f"array {name!r} has dtype {m.dtype}, expected numbers")
-        for got, sym in zip(m.shape, want, strict=True):
-            if isinstance(sym, int):
-                if got != sym:
-                    raise _Unreadable(f"array {name!r} has shape {m.shape}, expected {want}")
-                continue
-            key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
-            n = got - extra
-            if n < 0 or sizes.setdefault(key, n) != n:
-                raise _Unreadable(f"array {name!r} has shape {m.shape}: its {key!r} size "
-                                  f"disagrees with the other arrays' ({sizes.get(key)})")
+    check_shapes(members, _LAYOUT, _Unreadable, numeric=True)
 
 
 def _read(path: Path, limits: Limits = DEFAULT_LIMITS
