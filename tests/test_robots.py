@@ -32,12 +32,11 @@ from corral.robots import (
     write_robots_csv,
 )
 from corral.robots.controllers import navigation_field
-from corral.scenario import Abstraction, Group
+from corral.scenario import CONTROLLERS, Abstraction, Group
 from corral.tolerance import DEFAULT_TOL
 
 TOL = DEFAULT_TOL
 R = 0.15
-CONTROLLERS = ("formation", "voronoi", "navigation")
 
 
 def moving_box(duration: float = 8.0, dt: float = 0.05, *, w0: float = 3.0, h0: float = 2.6,

@@ -71,6 +71,7 @@ from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .robots import read_robots_csv, verify_robots
 from .scenario import Scenario
+from .sim.output import CSV_HEADER
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
            "check_robots", "check_claims", "nearest_blocker", "read_run", "verify_run",
@@ -82,7 +83,6 @@ __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_tr
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-CSV_HEADER = ("t", "x", "y", "theta", "w", "h", "cell")
 #: Longest dense sub-step of ``corral run``'s own check and of ``corral check``, s.
 DEFAULT_MAX_DT = 0.01
 #: Dense samples made and measured at once (bounded memory: a few tens of MB).

@@ -21,6 +21,7 @@ from typing import Any
 from ..control import FeedbackPlan, build_feedback, control_config
 from ..errors import ScenarioError, VerificationError
 from ..pipeline import Planned, plan_summary
+from ..scenario import CONTROLLERS
 from ..sim import Run, simulate
 from ..sim.output import write_abstraction_csv
 from ..verify import DEFAULT_MAX_DT, CheckReport, check_trajectory
@@ -44,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="speed limit, m/s")
     p.add_argument("--max-time", type=positive_number, default=None,
                    help="stop after this many seconds (default: the proved bound)")
-    p.add_argument("--controller", choices=("formation", "voronoi", "navigation"),
+    p.add_argument("--controller", choices=CONTROLLERS,
                    default=None, help="robot controller (default: [group] controller)")
     p.add_argument("--seed", type=seed, default=0,
                    help="seed of the robots' initial positions (numpy Generator; default 0)")

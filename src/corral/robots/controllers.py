@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, QhullError
 
+from ..scenario import CONTROLLERS
 from ..tolerance import DEFAULT_TOL, Tolerance
 from .frame import RobotError
 
@@ -35,7 +36,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-CONTROLLERS = ("formation", "voronoi", "navigation")
 
 
 # --------------------------------------------------------------------------------------------
