@@ -36,9 +36,10 @@ def atomic_file(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
 
     The data goes to a fresh hidden file next to ``path`` (opened with ``O_EXCL`` and mode
     ``0o666``, so the umask applies as for a plain ``open``), which replaces ``path`` by one
-    ``os.replace`` when the block ends without an exception. On any exception (an ``OSError``
-    such as a full disk, an interruption) the temporary file is removed and ``path`` is left as
-    it was; the exception propagates for the caller to type.
+    ``os.replace`` when the block ends without an exception, after the data reached the disk
+    (``fsync``: a manifest written after its files must not survive them in a crash). On any
+    exception (an ``OSError`` such as a full disk, an interruption) the temporary file is
+    removed and ``path`` is left as it was; the exception propagates for the caller to type.
     """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
@@ -47,6 +48,8 @@ def atomic_file(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
     try:
         with os.fdopen(fd, "wb") as fh:
             yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):

@@ -67,6 +67,7 @@ from scipy.spatial import cKDTree
 
 from .control.config import ControlConfig, control_config
 from .errors import RunFileError, ScenarioError
+from .fileio import atomic_file
 from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .robots import read_robots_csv, verify_robots
@@ -75,7 +76,7 @@ from .sim.output import CSV_HEADER
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
            "check_robots", "check_claims", "nearest_blocker", "read_run", "verify_run",
-           "reduce_angles", "write_manifest", "add_to_manifest", "check_manifest",
+           "reduce_angles", "write_manifest", "add_to_manifest", "adopt_file", "check_manifest",
            "file_digest", "CSV_HEADER", "DEFAULT_MAX_DT", "DENSE_CHUNK", "BAD_SEGMENT_STEPS",
            "MANIFEST", "MANIFEST_FORMAT", "MANIFEST_VERSION",
            "SUMMARY_UNCHECKED", "PLAN_UNCHECKED"]
@@ -597,7 +598,7 @@ def write_manifest(folder: str | Path, *, command: str | None = None,
     d = Path(folder)
     files: dict[str, dict[str, Any]] = {}
     for p in sorted(d.iterdir()):
-        if p.name in (MANIFEST, f".{MANIFEST}.part"):
+        if p.name == MANIFEST:
             continue
         if not p.is_file() or p.is_symlink():
             raise IsADirectoryError(f"{p}: corral output folders hold plain files only")
@@ -611,13 +612,7 @@ def write_manifest(folder: str | Path, *, command: str | None = None,
             "scenario": _scenario_record(scenario),
             "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             "files": files, "complete": True}
-    part = d / f".{MANIFEST}.part"
-    with open(part, "w") as fh:
-        fh.write(json.dumps(data, indent=2) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(part, d / MANIFEST)
-    return d / MANIFEST
+    return _write_manifest_file(d, data)
 
 
 def add_to_manifest(folder: str | Path, name: str) -> Path:
@@ -641,13 +636,27 @@ def add_to_manifest(folder: str | Path, name: str) -> Path:
     man = {k: v for k, v in man.items() if k != "complete"}
     man["files"] = files
     man["complete"] = True
-    part = d / f".{MANIFEST}.part"
-    with open(part, "w") as fh:
-        fh.write(json.dumps(man, indent=2) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(part, d / MANIFEST)
+    return _write_manifest_file(d, man)
+
+
+def _write_manifest_file(d: Path, data: dict[str, Any]) -> Path:
+    with atomic_file(d / MANIFEST) as fh:
+        fh.write((json.dumps(data, indent=2) + "\n").encode())
     return d / MANIFEST
+
+
+def adopt_file(folder: str | Path, path: str | Path) -> Path:
+    """A file just written by corral (``view.html``, a check figure): when it lies in
+    ``folder``, a sealed corral folder, record it in the manifest (:func:`add_to_manifest`);
+    if that fails, remove the file again, so the folder stays as its manifest says."""
+    path = Path(path)
+    if path.resolve().parent == Path(folder).resolve():
+        try:
+            add_to_manifest(folder, path.name)
+        except BaseException:
+            path.unlink(missing_ok=True)
+            raise
+    return path
 
 
 def _plain_options(options: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -101,6 +101,7 @@ def plan_with_outputs(args: argparse.Namespace, out: Path,
 def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
     """Figs. 2a, 3a, 3b and the route, as PNG files in ``out``."""
     from ..viz.scene import (
+        figure_of,
         new_axes,
         plot_cobstacles,
         plot_route,
@@ -120,7 +121,7 @@ def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
     ]:
         ax = new_axes()
         draw(ax)
-        ax.figure.savefig(out / name, dpi=120)
+        figure_of(ax).savefig(out / name, dpi=120)
         files.append(out / name)
     return files
 
@@ -140,11 +141,11 @@ def explain_no_path_outputs(planned: Planned, summary: dict):
 def write_explanation_figure(explanation, planned: Planned, out: Path) -> Path:
     """``no_path.png``: why there is no path."""
     from ..viz.explain import plot_explanation
-    from ..viz.scene import new_axes
+    from ..viz.scene import figure_of, new_axes
 
     ax = new_axes()
     plot_explanation(explanation, planned, ax)
-    ax.figure.savefig(out / "no_path.png", dpi=120)
+    figure_of(ax).savefig(out / "no_path.png", dpi=120)
     return out / "no_path.png"
 
 

@@ -69,6 +69,7 @@ def plan_json(planned: Planned, fp: FeedbackPlan) -> dict[str, Any]:
     out["fields"] = []
     for c in planned.plan.route if planned.plan is not None else ():
         f = fp.fields[c]
+        assert f is not None  # every route cell is in the goal's component, so has a field
         out["fields"].append({"cell": c, "kind": f.kind, "edge_kind": f.edge_kind,
                               "eps": f.eps, "rho": f.rho, "r_exit": f.r_exit,
                               "exit_time_bound": fp.exit_time_bound(c)})

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..cspace.build import scenario_districts
-    from ..viz.scene import new_axes, plot_workspace
+    from ..viz.scene import figure_of, new_axes, plot_workspace
 
     sc = load(args.scenario)
     ws = sc.workspace
@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
                        title=f"{sc.name}: {len(ws.obstacles)} obstacles → "
                              f"{len(ws.convex_obstacles)} convex pieces, "
                              f"{len(districts)} districts")
-        ax.figure.savefig(tmp / "scene.png", dpi=120)
+        figure_of(ax).savefig(tmp / "scene.png", dpi=120)
     print(f"show: wrote {args.out}/scene.png")
     for line in group_rows_report(sc):
         print(line)

@@ -60,7 +60,8 @@ def _replaceable(out: Path) -> bool:
     if not isinstance(man, dict) or man.get("format") != MANIFEST_FORMAT:
         raise _refuse(out, "is a non-empty folder that corral did not write (no corral "
                            "manifest.json); choose a new or empty folder, nothing was written")
-    listed = man.get("files") if isinstance(man.get("files"), dict) else {}
+    files = man.get("files")
+    listed = files if isinstance(files, dict) else {}
     foreign = sorted(names - set(listed) - {MANIFEST})
     if foreign:
         raise _refuse(out, f"holds files corral did not write ({', '.join(foreign[:5])}"

@@ -131,8 +131,9 @@ class _Fields:
 
     def __init__(self, fp: FeedbackPlan):
         cfg = fp.config
-        self.opts = {"gain": cfg.gain, "speed": cfg.speed, "limit": cfg.limit}
-        self._params: dict[int, tuple] = {}
+        self.gain, self.speed, self.limit = cfg.gain, cfg.speed, cfg.limit
+        self._params: dict[int, tuple[int, tuple[float, ...], tuple[float, ...], float,
+                                      float]] = {}
 
     def u(self, f: CellField, z: FloatArray) -> FloatArray:
         p = self._params.get(f.cell)
@@ -140,7 +141,9 @@ class _Fields:
             kind = KIND_GOAL if f.kind == "goal" else KIND_EXIT
             p = self._params[f.cell] = (kind, tuple(f.e.tolist()), tuple(f.a.tolist()),
                                         f.rho, f.eps)
-        return np.array(field_at(*p, z.tolist(), **self.opts))
+        kind, e, a, rho, eps = p
+        return np.array(field_at(kind, e, a, rho, eps, z.tolist(), gain=self.gain,
+                                 speed=self.speed, limit=self.limit), dtype=np.float64)
 
 
 def _rk4(F, t: float, z: FloatArray, h: float) -> FloatArray:
@@ -222,9 +225,9 @@ def simulate(
     L = cfg.theta_scale
     s0 = np.asarray(state, float)
     c = fp.cell_of(s0) if cell is None else int(cell)
-    if c < 0 or fp.fields[c] is None:
+    f = fp.fields[c] if c >= 0 else None
+    if f is None:
         raise ControlError(f"start {s0.tolist()} is in no cell of the goal's component")
-    f = fp.fields[c]
     z = fp.to_z(c, s0)[0]
     if np.any(f.A @ z > f.b + tol.feas):
         raise ControlError(f"start {s0.tolist()} is not in cell {c}")

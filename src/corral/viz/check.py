@@ -13,6 +13,7 @@ from __future__ import annotations
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -29,7 +30,7 @@ from ..verify import (
     DEFAULT_MAX_DT,
     CheckReport,
     Violation,
-    add_to_manifest,
+    adopt_file,
     dense_trajectory,
     nearest_blocker,
     read_run,
@@ -188,6 +189,7 @@ def plot_violations(scenario: Scenario, t: ArrayLike, states: ArrayLike, report:
                        ls="--" if v.state is None else "-", zorder=7, gid="violation")
         ax.add_patch(p)
         arts.append(p)
+        place: dict[str, Any]
         if len(groups) == 1:
             place = {"xytext": _LABEL_OFFSET, "textcoords": "offset points"}
         else:
@@ -281,10 +283,4 @@ def write_check_figure(scenario: Scenario, run_dir: str | Path, report: CheckRep
     plot_clearance_time(scenario, rf.t, rf.states, report, bottom)
     with atomic_file(path) as fh:
         fig.savefig(fh, dpi=dpi, format=ext)
-    if path.resolve().parent == Path(run_dir).resolve():  # known to the folder's manifest
-        try:
-            add_to_manifest(run_dir, path.name)
-        except BaseException:
-            path.unlink(missing_ok=True)
-            raise
-    return path
+    return adopt_file(run_dir, path)  # known to the folder's manifest

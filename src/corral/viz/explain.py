@@ -91,9 +91,9 @@ def plot_explanation(explanation: Explanation, planned: Planned, ax: Axes | None
                                 zorder=4, solid_capstyle="butt")
         mid = S.mean(axis=0) if open_part.is_empty else np.asarray(
             open_part.interpolate(0.5, normalized=True).coords[0])
-        arts.append(ax.annotate(f"doorway {d.name}", mid, xytext=(4, 4),
-                                textcoords="offset points", fontsize=8, color="tab:orange",
-                                zorder=6))
+        arts.append(ax.annotate(f"doorway {d.name}", (float(mid[0]), float(mid[1])),
+                                xytext=(4, 4), textcoords="offset points", fontsize=8,
+                                color="tab:orange", zorder=6))
     p = ex.passage
     if p is not None:
         S = p.segment

@@ -24,6 +24,7 @@ from ..scenario import Scenario, State
 
 __all__ = [
     "new_axes",
+    "figure_of",
     "plot_rectangle",
     "plot_workspace",
     "plot_cobstacles",
@@ -38,11 +39,21 @@ def new_axes(figsize: tuple[float, float] = (8.0, 4.8)) -> Axes:
     return fig.add_subplot()
 
 
+def figure_of(ax: Axes) -> Figure:
+    """The Figure holding ``ax`` (one from :func:`new_axes`), typed as such: ``ax.figure`` is
+    typed ``Figure | SubFigure``, and a SubFigure cannot be saved."""
+    fig = ax.figure
+    if not isinstance(fig, Figure):
+        raise TypeError(f"the axes are on a {type(fig).__name__}, not on a Figure")
+    return fig
+
+
 def _ax(ax: Axes | None) -> Axes:
     return ax if ax is not None else new_axes()
 
 
-def plot_rectangle(state: State | Sequence[float], ax: Axes | None = None, **kw) -> list:
+def plot_rectangle(state: State | Sequence[float] | np.ndarray, ax: Axes | None = None,
+                   **kw) -> list:
     """The true rectangle of ``state`` ``(x, y, θ, w, h)`` (θ rad)."""
     ax = _ax(ax)
     s = state.as_array() if isinstance(state, State) else np.asarray(state, float)

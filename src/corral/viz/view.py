@@ -43,7 +43,7 @@ from ..verify import (
     DEFAULT_MAX_DT,
     CheckReport,
     RunFiles,
-    add_to_manifest,
+    adopt_file,
     check_manifest,
     read_run,
     verify_run,
@@ -348,14 +348,7 @@ def write_view_in_folder(doc: dict[str, Any], folder: str | Path, path: str | Pa
     """:func:`write_view`, and when the page lands in ``folder`` (a corral output folder),
     record it in the folder's manifest (:func:`corral.verify.add_to_manifest`), so that
     ``corral check`` still accepts the folder. If that fails, the page is removed again."""
-    path = write_view(doc, path)
-    if path.resolve().parent == Path(folder).resolve():
-        try:
-            add_to_manifest(folder, path.name)
-        except BaseException:
-            path.unlink(missing_ok=True)
-            raise
-    return path
+    return adopt_file(folder, write_view(doc, path))
 
 
 def write_view(doc: dict[str, Any], path: str | Path) -> Path:
