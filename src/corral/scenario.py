@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict, cast
 
 import numpy as np
 import shapely
@@ -133,12 +133,17 @@ class Workspace:
     @cached_property
     def obstacle_union(self) -> Polygon | MultiPolygon:
         """The union of the obstacles (an empty Polygon when there are none)."""
-        return shapely.union_all(list(self.obstacle_polygons)) if self.obstacles else Polygon()
+        if not self.obstacles:
+            return Polygon()
+        # the stubs type every set operation as BaseGeometry; a union of polygons is polygonal
+        return cast(Polygon | MultiPolygon, shapely.union_all(list(self.obstacle_polygons)))
 
     @cached_property
     def free(self) -> Polygon | MultiPolygon:
         """The boundary's inside minus the obstacles: where a point may be."""
-        return self.boundary_polygon.difference(self.obstacle_union)
+        # the stubs type difference as BaseGeometry; polygon minus polygons is polygonal
+        return cast(Polygon | MultiPolygon,
+                    self.boundary_polygon.difference(self.obstacle_union))
 
     @cached_property
     def blocked(self):
@@ -149,6 +154,7 @@ class Workspace:
     def hull_rows(self) -> tuple[FloatArray, FloatArray]:
         """Half-planes ``G p <= e`` of the boundary's convex hull."""
         hull = self.boundary_polygon.convex_hull
+        assert isinstance(hull, Polygon)  # the boundary has positive area (checked on load)
         G, e = halfplanes(clean_ring(np.asarray(hull.exterior.coords),
                                      tol=scene_tolerance(self.boundary)))
         return readonly(G), readonly(e)
@@ -250,7 +256,7 @@ class Abstraction:
         W0, W1 = self.width
         H0, H1 = self.height
         lo, hi = self.w_plus_h
-        S = shapely.box(W0, H0, W1, H1)
+        S: BaseGeometry = shapely.box(W0, H0, W1, H1)
         # the band lo <= w + h <= hi, clipped to a square that holds the box
         big = 2.0 * (W1 + H1 + 1.0)
         top = min(hi, 2.0 * big)
@@ -258,6 +264,7 @@ class Abstraction:
         S = S.intersection(band)
         if S.is_empty or S.area <= 0:
             return readonly(np.zeros((0, 2)))
+        assert isinstance(S, Polygon)  # convex ∩ convex of positive area: one convex polygon
         return readonly(clean_ring(np.asarray(S.exterior.coords)))
 
 
@@ -441,6 +448,13 @@ def _is_real(v: Any) -> bool:
 
 def _is_int(v: Any) -> bool:
     return isinstance(v, numbers.Integral) and not isinstance(v, bool | np.bool_)
+
+
+class _Bound(TypedDict):
+    """The ``max_abs``/``max_what`` keywords of :func:`_number` for one kind of number."""
+
+    max_abs: float
+    max_what: str
 
 
 def _number(v: Any, key: str, *, positive: bool = False, nonneg: bool = False,
@@ -853,7 +867,7 @@ def _state(top: _Reader, which: str, limits: Limits) -> tuple[State, dict[str, s
         raise ScenarioError("missing table", key=which)
     v = top.data[which]
     turns = limits.max_scene_ratio
-    xy = {"max_abs": limits.max_coordinate, "max_what": " (Limits.max_coordinate)"}
+    xy: _Bound = {"max_abs": limits.max_coordinate, "max_what": " (Limits.max_coordinate)"}
     if isinstance(v, Mapping):
         r = top.table(which)
         state = State(
@@ -1024,7 +1038,8 @@ def scenario_from_dict(
                                     "remove it or add `map`", key=ws.key(k))
     if "boundary" in ws.data:
         bkey = ws.key("boundary")
-        bv, bholes = ws.get("boundary"), []
+        bholes: list[Any] = []
+        bv = ws.get("boundary")
         if isinstance(bv, BaseGeometry):
             parts = _geometry_parts(bv, bkey, budget)
             if len(parts) != 1:
@@ -1059,8 +1074,8 @@ def scenario_from_dict(
     if boundary is None:
         raise ScenarioError("missing key (give `boundary` or `map`)", key=ws.key("boundary"))
     scale = limits.max_scene_ratio * float(np.max(np.ptp(boundary, axis=0)))
-    length = {"max_abs": scale, "max_what": f" ({limits.max_scene_ratio:g} times the "
-                                            "boundary's extent, Limits.max_scene_ratio)"}
+    length: _Bound = {"max_abs": scale, "max_what": f" ({limits.max_scene_ratio:g} times the "
+                                                    "boundary's extent, Limits.max_scene_ratio)"}
     okey = ws.key("obstacles")
     parts = _polygon_list(ws.get("obstacles", []), okey, "obstacles", budget,
                           limits.max_obstacles - len(obstacles), "max_obstacles")
