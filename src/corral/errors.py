@@ -24,6 +24,7 @@ __all__ = [
     "PolicyError",
     "VerificationError",
     "CertificationError",
+    "PlanError",
     "WriteError",
     "write_error",
 ]
@@ -133,6 +134,12 @@ class NoPathError(CorralError):
 class ControlError(CorralError):
     """A state lies outside the feedback plan's domain, or a simulation broke an invariant the
     controller guarantees (the latter is a bug: report it)."""
+
+
+class PlanError(CorralError):
+    """A feedback plan failed its own re-check (:meth:`corral.planning.Plan.check`: a route
+    that is not a chain of adjacent cells from a start cell to a goal cell at its cost-to-go).
+    A bug, not an input problem: exit code 6 (internal)."""
 
 
 class RunFileError(ScenarioError):

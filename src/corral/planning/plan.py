@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import NoPathCertificate, NoPathError
+from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
 from .graph import CellGraph, Edge
@@ -56,10 +56,67 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     return out
 
 
+def _edge_arrays(graph: CellGraph, weights: FloatArray) -> tuple[
+        NDArray[np.intp], NDArray[np.intp], FloatArray, NDArray[np.intp]]:
+    """The graph's edges as arrays ``(a, b, w, index)`` with ``a < b``, one per pair of cells:
+    of parallel edges the cheapest is kept (the first in ``graph.edges`` among equally cheap
+    ones), self-loops are dropped (neither changes a shortest path)."""
+    m = len(graph.edges)
+    u = np.fromiter((e.u for e in graph.edges), np.intp, m)
+    v = np.fromiter((e.v for e in graph.edges), np.intp, m)
+    idx = np.fromiter((e.index for e in graph.edges), np.intp, m)
+    w = np.asarray(weights, dtype=float)[idx]
+    a, b = np.minimum(u, v), np.maximum(u, v)
+    pos = np.arange(m)
+    keep = a != b
+    a, b, w, idx, pos = a[keep], b[keep], w[keep], idx[keep], pos[keep]
+    order = np.lexsort((pos, w, b, a))
+    a, b, w, idx = a[order], b[order], w[order], idx[order]
+    first = np.ones(len(a), bool)
+    first[1:] = (a[1:] != a[:-1]) | (b[1:] != b[:-1])
+    return a[first], b[first], w[first], idx[first]
+
+
+def _settle_rank(n: int, cells: NDArray[np.intp], src: NDArray[np.intp], dst: NDArray[np.intp],
+                 ready: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """The order in which a heap keyed ``(cost, cell)`` settles ``cells`` among those of the
+    same cost, which the zero-cost ties ``src -> dst`` join (each tie within one cost).
+
+    A cell is ready from the start when ``ready[cell]`` (a goal, or reached by a tight edge
+    from a lower cost), else once the ``src`` of a tie to it is settled; the lowest-index ready
+    cell is settled next. Cells of different costs share one heap here: they never make each
+    other ready, so the order within each cost is the heap's. Returns ``rank`` (n,), -1 off
+    ``cells``; compare ranks of cells of equal cost only."""
+    rank = np.full(n, -1, np.intp)
+    out: dict[int, list[int]] = {}
+    for s, d in zip(src.tolist(), dst.tolist(), strict=True):
+        out.setdefault(s, []).append(d)
+    heap = [int(c) for c in cells if ready[c]]
+    heapq.heapify(heap)
+    k = 0
+    while heap:
+        c = heapq.heappop(heap)
+        if rank[c] >= 0:
+            continue
+        rank[c] = k
+        k += 1
+        for d in out.get(c, ()):
+            if rank[d] < 0:
+                heapq.heappush(heap, d)
+    return rank
+
+
 def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
                      weights: FloatArray) -> tuple[FloatArray, NDArray[np.intp],
                                                    NDArray[np.intp]]:
     """Multi-source Dijkstra from ``goal_cells`` over the undirected cell graph.
+
+    Parameters
+    ----------
+    graph : CellGraph
+    goal_cells : list of int
+    weights : (n_edges,) ndarray
+        Edge costs (``>= 0``; zero-cost edges are edges), indexed by ``Edge.index``.
 
     Returns
     -------
@@ -72,36 +129,64 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
 
     Notes
     -----
-    Ties are broken by the lower cell index, so the result is deterministic. A binary heap on
-    plain lists: graphs here have at most ~10^5 edges, and this keeps zero-cost edges exact
-    (SciPy's sparse Dijkstra drops explicit zeros).
+    The costs are :func:`scipy.sparse.csgraph.dijkstra`'s (``min_only=True`` from all goal
+    cells at once, on a CSR matrix holding both directions of every edge: SciPy keeps the
+    explicit zeros of sparse input as edges, tests/test_dijkstra.py checks it). They are
+    exactly those of a hand-written heap Dijkstra (tests/dijkstra_oracle.py): both compute, in
+    floating point, the least ``cost_to_go[u] + w(u, v)`` over the neighbours ``u``.
+
+    The successor is derived from the costs, not from SciPy's predecessors (whose choice
+    among equal-cost neighbours is SciPy's): call an edge *tight* towards ``v`` when
+    ``cost_to_go[u] + w(u, v) == cost_to_go[v]`` exactly. The successor of a non-goal cell
+    ``v`` is the **lowest-index** ``u`` over the tight edges towards ``v`` from cells settled
+    before ``v``, the order of a heap keyed ``(cost, cell)``: every ``u`` of lower cost, and,
+    along zero-cost ties (``cost_to_go[u] == cost_to_go[v]``, a zero edge or one too small
+    to change the sum), the ``u`` that this heap order settles first among the cells of that
+    cost (:func:`_settle_rank`). This is the choice of the hand-written heap on ``(cost,
+    cell, from)`` entries that this function replaced, so routes did not change
+    (tests/test_dijkstra.py checks it on random graphs and on every example). Successors
+    follow strictly earlier-settled cells, so they never form a cycle. Of parallel edges
+    the cheapest (first in ``graph.edges`` among equals) is the successor edge.
     """
+    from scipy.sparse import csr_array
+    from scipy.sparse.csgraph import dijkstra
+
     n = graph.num_cells
-    adj: list[list[tuple[int, int]]] = [[] for _ in range(n)]
-    for e in graph.edges:
-        adj[e.u].append((e.v, e.index))
-        adj[e.v].append((e.u, e.index))
     dist = np.full(n, np.inf)
     succ = np.full(n, -1, np.intp)
     sedge = np.full(n, -1, np.intp)
-    heap: list[tuple[float, int, int]] = []
-    for g in sorted(set(goal_cells)):
-        dist[g] = 0.0
-        heap.append((0.0, g, -1))
-    heapq.heapify(heap)
-    done = np.zeros(n, bool)
-    while heap:
-        d, u, _ = heapq.heappop(heap)
-        if done[u]:
-            continue
-        done[u] = True
-        for v, ei in adj[u]:
-            nd = d + weights[ei]
-            if nd < dist[v] or (nd == dist[v] and not done[v] and u < succ[v]):
-                dist[v] = nd
-                succ[v] = u
-                sedge[v] = ei
-                heapq.heappush(heap, (nd, v, u))
+    goals = np.unique(np.asarray(list(goal_cells), dtype=np.intp))
+    if n == 0 or goals.size == 0:
+        return dist, succ, sedge
+    a, b, w, idx = _edge_arrays(graph, weights)
+    # both directions of every edge: arc i runs src[i] -> dst[i] (from the goal side)
+    src = np.concatenate([a, b])
+    dst = np.concatenate([b, a])
+    ww = np.concatenate([w, w])
+    ei = np.concatenate([idx, idx])
+    if len(src):
+        M = csr_array((ww, (src, dst)), shape=(n, n))
+        dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
+    dist[goals] = 0.0
+    is_goal = np.zeros(n, bool)
+    is_goal[goals] = True
+    tight = np.isfinite(dist[src]) & ~is_goal[dst] & (dist[src] + ww == dist[dst])
+    src, dst, ei = src[tight], dst[tight], ei[tight]
+    lower = dist[src] < dist[dst]
+    if not lower.all():  # zero-cost ties: which of two equal-cost cells is settled first
+        tie = ~lower
+        cells = np.unique(np.concatenate([src[tie], dst[tie]]))
+        ready = is_goal.copy()
+        ready[dst[lower]] = True
+        rank = _settle_rank(n, cells, src[tie], dst[tie], ready)
+        keep = lower | (rank[src] < rank[dst])
+        src, dst, ei = src[keep], dst[keep], ei[keep]
+    order = np.lexsort((src, dst))
+    src, dst, ei = src[order], dst[order], ei[order]
+    first = np.ones(len(dst), bool)
+    first[1:] = dst[1:] != dst[:-1]
+    succ[dst[first]] = src[first]
+    sedge[dst[first]] = ei[first]
     return dist, succ, sedge
 
 
@@ -178,16 +263,28 @@ class Plan:
 
     def check(self) -> None:
         """Re-check the route: consecutive cells adjacent, cost equals the sum of edge costs,
-        ends in a goal cell, starts in a start cell. Raises AssertionError otherwise."""
+        ends in a goal cell, starts in a start cell.
+
+        Raises
+        ------
+        PlanError
+            When one of these fails (a bug: exit code 6). Plain ``if`` tests, not
+            ``assert``: the check runs under ``python -O`` too.
+        """
         r = self.route
-        assert r[0] in self.start_cells, "route does not start in a start cell"
-        assert r[-1] in self.goal_cells, "route does not end in a goal cell"
+        if r[0] not in self.start_cells:
+            raise PlanError(f"route does not start in a start cell: it starts in cell {r[0]}, "
+                            f"the start is in {list(self.start_cells)}")
+        if r[-1] not in self.goal_cells:
+            raise PlanError(f"route does not end in a goal cell: it ends in cell {r[-1]}, "
+                            f"the goal is in {list(self.goal_cells)}")
         total = 0.0
         for a, b in zip(r[:-1], r[1:], strict=True):
-            assert self.graph.has_edge(a, b), f"cells {a} and {b} are not adjacent"
+            if not self.graph.has_edge(a, b):
+                raise PlanError(f"route cells {a} and {b} are not adjacent")
             total += self.weights[self.graph.edge(a, b).index]
-        assert math.isclose(total, self.cost, rel_tol=1e-12, abs_tol=1e-12), (
-            f"route cost {total} != cost-to-go {self.cost}")
+        if not math.isclose(total, self.cost, rel_tol=1e-12, abs_tol=1e-12):
+            raise PlanError(f"route cost {total} != cost-to-go {self.cost}")
 
 
 def _certificate(graph: CellGraph, start_cells: list[int], goal_cells: list[int],
