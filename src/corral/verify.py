@@ -55,7 +55,6 @@ import logging
 import math
 import os
 import stat
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,7 +71,7 @@ from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .robots import read_robots_csv, verify_robots
 from .scenario import Scenario
-from .sim.output import CSV_HEADER
+from .sim.output import CSV_HEADER, read_csv_table
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
            "check_robots", "check_claims", "nearest_blocker", "read_run", "verify_run",
@@ -808,45 +807,10 @@ class RunFiles:
     manifest: dict[str, Any] | None = None
 
 
-def _loadtxt_error(exc: ValueError, path: Path, skip: int) -> RunFileError:
-    """A RunFileError naming the line of a NumPy ``loadtxt`` error (rows count from 0 after
-    the ``skip`` header lines)."""
-    import re
-
-    msg = str(exc)
-    mt = re.search(r"at row (\d+)", msg)
-    key = f"line {int(mt.group(1)) + skip + 1}" if mt else None
-    msg = msg.split("; use `usecols`")[0]
-    return RunFileError(f"not a table of numbers: {msg}", source=str(path), key=key)
-
-
 def _read_abstraction(path: Path, limits: Limits) -> tuple[FloatArray, NDArray[np.intp]]:
-    _check_file(path, limits)
-    try:
-        with path.open(newline="") as fh:
-            head = fh.readline(4096)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RunFileError(f"cannot read: {exc}", source=str(path)) from None
-    if tuple(c.strip() for c in head.strip().split(",")) != CSV_HEADER:
-        raise RunFileError(f"expected the header {','.join(CSV_HEADER)}", source=str(path),
-                           key="line 1")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "input contained no data"
-            vals = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, comments=None,
-                              max_rows=limits.max_samples + 1, dtype=float, encoding="utf-8")
-    except ValueError as exc:
-        raise _loadtxt_error(exc, path, 1) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RunFileError(f"cannot read: {exc}", source=str(path)) from None
+    vals = read_csv_table(path, CSV_HEADER, limits=limits)
     if vals.size == 0:
         raise RunFileError("no samples", source=str(path))
-    if vals.shape[1] != len(CSV_HEADER):
-        raise RunFileError(f"expected {len(CSV_HEADER)} fields, got {vals.shape[1]}",
-                           source=str(path), key="line 2")
-    if len(vals) > limits.max_samples:
-        raise RunFileError(f"more than Limits.max_samples = {limits.max_samples} samples",
-                           source=str(path))
     finite = np.all(np.isfinite(vals), axis=1)
     if not np.all(finite):
         raise RunFileError("non-finite value", source=str(path),

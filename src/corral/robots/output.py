@@ -7,9 +7,6 @@ that they read back exactly.
 
 from __future__ import annotations
 
-import re
-import stat
-import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,9 +16,9 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import RunFileError
 from ..geometry.rect import rectangles
 from ..limits import DEFAULT_LIMITS, Limits
+from ..sim.output import read_csv_table
 from ..tolerance import DEFAULT_TOL, Tolerance
 from .simulate import GroupRun
 
@@ -71,38 +68,7 @@ def read_robots_csv(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Flo
         header than ``t,robot,x,y``, a row of another length, a field that is not a number,
         or more than ``limits.max_samples`` rows; the message names the line.
     """
-    path = Path(path)
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise RunFileError("file not found", source=str(path)) from None
-    if not stat.S_ISREG(st.st_mode):
-        raise RunFileError("not a regular file", source=str(path))
-    if st.st_size > limits.max_input_bytes:
-        raise RunFileError(f"{st.st_size} bytes, more than Limits.max_input_bytes = "
-                           f"{limits.max_input_bytes}", source=str(path))
-    with path.open(encoding="utf-8", errors="replace") as f:
-        head = f.readline(4096).strip()
-    if head != CSV_HEADER:
-        raise RunFileError(f"expected the header {CSV_HEADER!r}, got {head[:80]!r}",
-                           source=str(path), key="line 1")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "input contained no data"
-            R = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, comments=None,
-                           max_rows=limits.max_samples + 1, dtype=float, encoding="utf-8")
-    except ValueError as exc:
-        msg = str(exc).split("; use `usecols`")[0]
-        row = re.search(r"at row (\d+)", msg)
-        raise RunFileError(f"not a table of numbers: {msg}", source=str(path),
-                           key=f"line {int(row.group(1)) + 2}" if row else None) from None
-    if R.size and R.shape[1] != 4:
-        raise RunFileError(f"expected 4 fields, got {R.shape[1]}", source=str(path),
-                           key="line 2")
-    if len(R) > limits.max_samples:
-        raise RunFileError(f"more than Limits.max_samples = {limits.max_samples} rows",
-                           source=str(path))
-    return R.reshape(-1, 4)
+    return read_csv_table(path, tuple(CSV_HEADER.split(",")), limits=limits)
 
 
 def robots_summary(run: GroupRun) -> dict[str, Any]:
