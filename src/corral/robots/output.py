@@ -107,11 +107,12 @@ class RobotViolation:
 def _as_rows(rows: ArrayLike | Iterable[Mapping[str, Any]]) -> FloatArray:
     if isinstance(rows, np.ndarray):
         return np.asarray(rows, dtype=float).reshape(-1, 4)
-    rows = list(rows)  # type: ignore[arg-type]
-    if rows and isinstance(rows[0], Mapping):
+    # ArrayLike admits scalars, which list() refuses (a TypeError, as before the annotation)
+    items: list[Any] = list(rows)  # type: ignore[arg-type]
+    if items and isinstance(items[0], Mapping):
         return np.array([[float(r["t"]), float(r["robot"]), float(r["x"]), float(r["y"])]
-                         for r in rows], dtype=float).reshape(-1, 4)
-    return np.asarray(rows, dtype=float).reshape(-1, 4)
+                         for r in items], dtype=np.float64).reshape(-1, 4)
+    return np.asarray(items, dtype=np.float64).reshape(-1, 4)
 
 
 def verify_robots(states_t: ArrayLike, states: ArrayLike,

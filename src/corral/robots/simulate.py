@@ -348,7 +348,8 @@ def simulate_group(
     grid_cells(n, grid)  # validates
     lam = default_spread(ctrl, grid) if spread is None else spread
     targets = formation_targets(n, grid, lam) if ctrl in ("formation", "navigation") else None
-    kappa = navigation_kappa(targets, kappa_factor) if ctrl == "navigation" else None
+    kappa = (navigation_kappa(targets, kappa_factor)
+             if ctrl == "navigation" and targets is not None else None)
     dmin = 2.0 * r if d_min is None else float(d_min)
     zeta = initial_positions(n, A_all[0], init, rng=rng, grid=grid, targets=targets, d_min=dmin,
                              spread=lam)
@@ -358,11 +359,13 @@ def simulate_group(
     def field_and_target(z: FloatArray, A: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """ζ̇_ctrl per unit gain, and the target τ of the exponential laws."""
         if ctrl == "formation":
+            assert targets is not None  # set above for formation and navigation
             tau = targets
         elif ctrl == "voronoi":
             c, _ = voronoi_centroids(z * A, A, tol=tol)
             tau = c / A
         else:
+            assert targets is not None and kappa is not None  # navigation: both set above
             return navigation_field(z, targets, kappa), None
         return tau - z, tau
 
