@@ -402,7 +402,8 @@ class _Solver:
     def __init__(self, feas: float):
         self.feas = feas
         self.count = 0
-        h = highspy._Highs()
+        # the plain binding: exported in highspy.__all__ but missing from its __init__.pyi
+        h = highspy._Highs()  # type: ignore[attr-defined]
         h.setOptionValue("output_flag", False)
         h.setOptionValue("threads", 1)
         h.setOptionValue("presolve", "off")
@@ -436,7 +437,7 @@ class _Solver:
         act = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(lp.u)))
         parts = [lp.M[act]]
         offs = [lp.u[act]]
-        if lp.E is not None and len(lp.E):
+        if lp.E is not None and lp.e is not None and len(lp.E):
             parts += [lp.E, -lp.E]
             offs += [lp.e, -lp.e]
         Mt = np.vstack(parts) if parts else np.zeros((0, len(lp.c)))
@@ -466,13 +467,17 @@ class _Solver:
         k = len(part)
         Ms, lo_r, up_r, eq = [], [], [], []
         for lp in part:
-            ne = 0 if lp.E is None else len(lp.E)
-            Ms.append(lp.M if not ne else np.vstack([lp.M, lp.E]))
-            lo_r.append(np.full(len(lp.M), -inf) if not ne
-                        else np.concatenate([np.full(len(lp.M), -inf), lp.e]))
-            up_r.append(lp.u if not ne else np.concatenate([lp.u, lp.e]))
-            eq.append(np.zeros(len(lp.M), bool) if not ne
-                      else np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
+            if lp.E is None or lp.e is None or not len(lp.E):
+                Ms.append(lp.M)
+                lo_r.append(np.full(len(lp.M), -inf))
+                up_r.append(lp.u)
+                eq.append(np.zeros(len(lp.M), bool))
+                continue
+            ne = len(lp.E)
+            Ms.append(np.vstack([lp.M, lp.E]))
+            lo_r.append(np.concatenate([np.full(len(lp.M), -inf), lp.e]))
+            up_r.append(np.concatenate([lp.u, lp.e]))
+            eq.append(np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
         M = np.vstack(Ms)
         nrows = np.array([len(x) for x in Ms])
         owner = np.repeat(np.arange(k), nrows)
@@ -554,7 +559,7 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     centers = np.zeros((n, 4))
     radii = np.zeros(n)
     for i, s in enumerate(cheb):
-        if s.x is None or not s.feasible:
+        if s.x is None or s.value is None or not s.feasible:
             work.add("uncertified", i, int(cell_slice[i]), "the LP for an interior point of "
                      "the cell did not settle")
             continue
@@ -563,7 +568,7 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
                                     bs[i], np.array([0, 0, 0, 0, 1.0]),
                                     np.append(lo - 1e6 * cap, -cap),
                                     np.append(up + 1e6 * cap, cap))])[0]
-            if far.x is not None and far.feasible and far.value < 0:
+            if far.x is not None and far.value is not None and far.feasible and far.value < 0:
                 work.empty += 1
             else:
                 work.add("workspace", i, int(cell_slice[i]), "the cell lies outside the "
@@ -576,7 +581,7 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lps: list[_LP] = []
     tags: list[tuple[int, str, float]] = []
     axis: list[tuple[int, str, float, FloatArray]] = []
-    for i in ids:
+    for i in ids.tolist():
         A, b, k = As[i], bs[i], int(cell_slice[i])
         Aw, bw = sc.ws_rows(k)
         for what, (R, f) in (("workspace", (Aw, bw)), ("shape", (sc.shape_A, sc.shape_b))):
@@ -628,7 +633,7 @@ def _row_verdict(work: _Work, i: int, k: int, what: str, e: float, s: _Sol, lp: 
     if s.bound <= e + tol.feas:
         return
     bad_rows.add(i)
-    if s.x is not None and s.feasible and s.value > e + tol.feas:
+    if s.x is not None and s.value is not None and s.feasible and s.value > e + tol.feas:
         wit, _ = _witness(sc, s.x, k)
         work.add(what, i, k, f"a {what} row fails by {s.value - e:.3g} m in the cell",
                  witness=wit, value=s.value - e)
@@ -647,8 +652,9 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     (w, h) (its proved box) bounds them."""
     sc, tol, solver = work.scene, work.scene.tol, work.solver
     T = sc.T
-    lps, tags2 = [], []
-    for i in ids:
+    lps: list[_LP] = []
+    tags2: list[tuple[int, int]] = []
+    for i in ids.tolist():
         k = int(cell_slice[i])
         bx = box[int(i)]
         wh = np.maximum(bx[1, 2:], 0.0)
@@ -663,7 +669,7 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
             near = np.zeros(0, np.intp)
         A, b = As[i], bs[i]
         A0 = np.column_stack([A, np.zeros(len(A))])
-        for j in near:
+        for j in near.tolist():
             G, f = sc.co_rows(k, int(j))
             # a row of the C-obstacle with the cell's whole box on its outer side separates
             # them (the box's least value of g·z is a sum of per-coordinate minima)
@@ -720,7 +726,8 @@ def _samples(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lo, up = sc.lo, sc.up
     if samples <= 0 or not len(ids):
         return
-    S, owner = [], []
+    chunks: list[FloatArray] = []
+    owner: list[NDArray[np.intp]] = []
     for i in ids:
         A, b, c, k = As[i], bs[i], centers[i], int(cell_slice[i])
         sl = sc.slices[k]
@@ -740,9 +747,9 @@ def _samples(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
         th[0] = sl.lo
         if samples > 1:
             th[1] = sl.hi
-        S.append(np.column_stack([Z[:, :2], th, np.maximum(Z[:, 2:], 0.0)]))
+        chunks.append(np.column_stack([Z[:, :2], th, np.maximum(Z[:, 2:], 0.0)]))
         owner.append(np.full(samples, i))
-    S = np.vstack(S)
+    S = np.vstack(chunks)
     own = np.concatenate(owner)
     d = true_clearance(S, sc.scenario.workspace.blocked)
     work.samples += len(S)
@@ -791,7 +798,7 @@ def _contained(work: _Work, region: tuple[FloatArray, FloatArray, FloatArray | N
     # by the variables' box, so the row holds within feas + match·|z|max
     zmax = float(np.max(np.abs(np.concatenate([lo, up]))))
     cand = [(RA, Rb)]
-    if RE is not None and len(RE):
+    if RE is not None and Re is not None and len(RE):
         cand += [(RE, Re), (-RE, -Re)]
     CA = np.vstack([c[0] for c in cand])
     Cb = np.concatenate([c[1] for c in cand])
@@ -990,7 +997,8 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
                 work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
                          "a facet of both cells", edge=ed.index)
                 continue
-            region = (A, b, nrm[None, :], np.array([off]))
+            region: tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None] = (
+                A, b, nrm[None, :], np.array([off]))
             proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
             on = abs(float(nrm @ c4) - off) <= tol.feas
         else:
