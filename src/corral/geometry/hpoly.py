@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 
 def readonly(x: ArrayLike, dtype: type = np.float64) -> NDArray:
     """Return a C-contiguous copy of ``x`` that cannot be written to."""
-    a = np.array(x, dtype=dtype, copy=True, order="C")
+    a: NDArray = np.array(x, dtype=dtype, copy=True, order="C")
     a.setflags(write=False)
     return a
 
@@ -127,6 +127,7 @@ def chebyshev_ball(
         return None, -np.inf
     if status == "unbounded":  # only possible without a cap
         raise GeometryError("unbounded polytope: give radius_cap or add bounding rows")
+    assert x is not None  # "optimal": both solvers return their point with that status
     return x[:d].copy(), float(x[d])
 
 
@@ -235,8 +236,8 @@ def _linprog_ball(Aub: FloatArray, b: FloatArray, Aeq: FloatArray | None,
 
 
 def chebyshev_balls(
-    blocks: Sequence[tuple[ArrayLike, ArrayLike]]
-    | Sequence[tuple[ArrayLike, ArrayLike, ArrayLike | None, ArrayLike | None]],
+    blocks: Sequence[tuple[ArrayLike, ArrayLike]
+                     | tuple[ArrayLike, ArrayLike, ArrayLike | None, ArrayLike | None]],
     *,
     radius_cap: float | None = None,
     chunk: int = 48,
@@ -363,7 +364,7 @@ def chebyshev_ball_in_hyperplane(
 
 def contains(
     A: ArrayLike, b: ArrayLike, Z: ArrayLike, *, tol: Tolerance = DEFAULT_TOL
-) -> NDArray[np.bool_]:
+) -> NDArray[np.bool_] | bool:
     """Which points of ``Z`` satisfy ``A z <= b + tol.feas`` (rows assumed unit-normal).
 
     Parameters
@@ -491,7 +492,8 @@ class Polytope:
         """d-dimensional volume (Qhull)."""
         return float(ConvexHull(self.vertices).volume)
 
-    def contains(self, Z: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> NDArray[np.bool_]:
+    def contains(self, Z: ArrayLike, *, tol: Tolerance = DEFAULT_TOL
+                 ) -> NDArray[np.bool_] | bool:
         """Membership of points ``Z`` (n, d) or one point (d,); see :func:`contains`."""
         return contains(self.A, self.b, Z, tol=tol)
 

@@ -131,6 +131,7 @@ def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
     if poly.is_empty or _thin(poly, tol):
         return []
     hull = poly.convex_hull
+    assert isinstance(hull, Polygon)  # the hull of a polygon that is not thin has an area
     if hull.area - poly.area <= tol.feas * max(1.0, hull.length):
         # convex up to a dent thinner than about tol.feas: its hull, which contains it, so an
         # obstacle piece never shrinks (the ring itself would give half-planes of a

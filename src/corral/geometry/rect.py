@@ -7,7 +7,7 @@ world x-axis), full width along the body x-axis and full height along the body y
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import shapely
@@ -53,7 +53,8 @@ def rectangle_corners(states: ArrayLike) -> FloatArray:
 def rectangles(states: ArrayLike) -> NDArray[np.object_]:
     """Shapely polygons of the true rectangles (vectorised)."""
     C = np.atleast_3d(rectangle_corners(np.atleast_2d(states)))
-    return shapely.polygons(C)
+    # an (n, 4, 2) array of rings gives an array of n polygons; the stubs cannot see the rank
+    return cast("NDArray[np.object_]", shapely.polygons(C))
 
 
 def blocked_region(boundary: Polygon, obstacles: list[Polygon]) -> BaseGeometry:
