@@ -159,7 +159,8 @@ def coarsen_grid(grid: OccupancyGrid, factor: int) -> OccupancyGrid:
     R, C = -(-rows // k), -(-cols // k)
     P = np.ones((R * k, C * k), bool)
     P[:rows, :cols] = grid.blocked
-    coarse = P.reshape(R, k, C * k).any(axis=1).reshape(R, C, k).any(axis=2)
+    # np.asarray: ndarray.any(axis=...) is typed as "np.bool_ or array"; here it is the array
+    coarse = np.asarray(P.reshape(R, k, C * k).any(axis=1).reshape(R, C, k).any(axis=2))
     del P
     coarse.setflags(write=False)
     return OccupancyGrid(blocked=coarse, resolution=grid.resolution * k, origin=grid.origin,

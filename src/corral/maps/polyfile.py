@@ -159,10 +159,10 @@ def _wkt_geometries(text: str, src: str, key: str | None,
         geom = None
     if geom is not None:
         if isinstance(geom, shapely.GeometryCollection) and not isinstance(geom, MultiPolygon):
-            _check_count(shapely.get_num_geometries(geom), "geometries", src, key, limits)
+            _check_count(int(shapely.get_num_geometries(geom)), "geometries", src, key, limits)
             return [(f"geometry {i}", g) for i, g in enumerate(geom.geoms)]
         return [("geometry 0", geom)]
-    out = []
+    out: list[tuple[str, Any]] = []
     lines = text.splitlines()
     for n, ln in enumerate(lines, start=1):
         s = ln.strip()
@@ -232,7 +232,7 @@ def read_polygon_file(path: Path, *, key: str | None = None,
         if geom.is_empty:
             raise MapError(f"{label}: empty geometry", key=key, source=src)
         # sizes before validity (is_valid and the convex split cost more per vertex)
-        n_polygons += shapely.get_num_geometries(geom) if isinstance(geom, MultiPolygon) else 1
+        n_polygons += int(shapely.get_num_geometries(geom)) if isinstance(geom, MultiPolygon) else 1
         _check_count(n_polygons, "polygons", src, key, limits)
         rings = shapely.get_rings(geom)
         ring_sizes = shapely.get_num_coordinates(rings) - 1  # GEOS rings repeat vertex 0
