@@ -407,7 +407,8 @@ class Policy:
         index), so the first cell holding a state is the one that controls it; ``None`` when
         the slice has no such cell.
         """
-        out = []
+        out: list[tuple[FloatArray, FloatArray, NDArray[np.intp], NDArray[np.intp],
+                        FloatArray] | None] = []
         for k in range(self.num_slices):
             ids = np.flatnonzero((self.cell_slice == k) & (self.field_kind != KIND_NONE))
             if len(ids) == 0:
@@ -805,8 +806,10 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
         blend=bool(cfg.blend), blend_time=float(cfg.blend_time),
         tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
-        slice_lo=[s.lo for s in cs.slices], slice_hi=[s.hi for s in cs.slices], goal=goal,
-        cell_slice=[c.slice for c in cells], cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
+        slice_lo=np.array([s.lo for s in cs.slices], np.float64),
+        slice_hi=np.array([s.hi for s in cs.slices], np.float64), goal=goal,
+        cell_slice=np.array([c.slice for c in cells], np.int64),
+        cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
         cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
         cell_b=np.concatenate(rows_b) if n else np.zeros(0),
         cell_box=boxes.reshape(n, 2, 4),
@@ -886,7 +889,8 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
                          .encode())
             else:
                 hb = np.frombuffer(json.dumps(header, sort_keys=True).encode(), np.uint8)
-                np.savez_compressed(fh, header=hb, **arrays)
+                # numpy's stubs match **arrays against allow_pickle: bool; the keys are names
+                np.savez_compressed(fh, header=hb, **arrays)  # type: ignore[arg-type]
     except OSError as exc:
         raise write_error(path, exc, PolicyError) from None
     return path
@@ -1006,7 +1010,9 @@ def _load(path: Path, fmt: str, limits: Limits, *, require_checksum: bool
     missing = [n for n in _ARRAY_NAMES if n not in raw]
     if missing:
         raise PolicyError(f"{path}: missing arrays {', '.join(missing)}")
-    arrays = {name: _as_array(name, raw[name], dtype, path) for name, dtype, _ in _ARRAYS}
+    # Any: the arrays are passed by name to Policy, whose fields mypy checks one by one
+    arrays: dict[str, Any] = {name: _as_array(name, raw[name], dtype, path)
+                              for name, dtype, _ in _ARRAYS}
     del raw
     try:
         checksum_ok = _checksum(header, arrays) == header["checksum"]

@@ -34,7 +34,7 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,7 +56,7 @@ FORMAT = "corral-cspace"
 #: Bump when the layout or the meaning of any stored array (or of the digest) changes.
 #: Version 2: the digest covers ``meta`` too.
 FORMAT_VERSION = 2
-_KINDS = ("lateral", "rotational")
+_KINDS: tuple[Literal["lateral"], Literal["rotational"]] = ("lateral", "rotational")
 # The arrays of a file and their shapes, with symbolic sizes: n cells, m edges, q slices,
 # R cell rows, V cell vertices, X exit-region rows, D district and O obstacle vertices,
 # d districts, o obstacles. Checked from the members' headers before anything is read.
@@ -165,7 +165,9 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     try:
         (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
         with atomic_file(path) as f:
-            np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+            # numpy's stubs match **arrays against allow_pickle: bool; the keys are names
+            np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)),
+                                **arrays)  # type: ignore[arg-type]
     except OSError as exc:
         raise write_error(path, exc, ScenarioError) from None
     return path
