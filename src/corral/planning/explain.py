@@ -399,7 +399,9 @@ def _blocked_pieces(scenario: Scenario, obstacles: Sequence[FloatArray]) -> list
     pieces (which include the boundary's hull minus the boundary) and, for every hull edge, a
     slab outside it."""
     ws = scenario.workspace
-    hull = clean_ring(np.asarray(ws.boundary_polygon.convex_hull.exterior.coords))
+    hull_polygon = ws.boundary_polygon.convex_hull
+    assert isinstance(hull_polygon, Polygon)  # the boundary has positive area
+    hull = clean_ring(np.asarray(hull_polygon.exterior.coords))
     G, _ = halfplanes(hull)
     big = 10.0 * ws.length_scale
     out = [Polygon(o) for o in obstacles]
@@ -685,8 +687,8 @@ def explain_no_path(
 
     refinement = None
     if not geometry_blocks:
-        i = er.part_of(rho, a)
-        region = er.parts(rho)[i] if i is not None else ws.boundary_polygon
+        part = er.part_of(rho, a)
+        region = er.parts(rho)[part] if part is not None else ws.boundary_polygon
         involved = [k + 1 for k, D in enumerate(cs.districts)
                     if Polygon(D).distance(region) <= tol.feas]
         if not refine:

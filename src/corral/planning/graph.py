@@ -23,18 +23,20 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from ..cspace.build import CSpace
+from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
+from ..cspace.slices import Slice
 from ..geometry.hpoly import chebyshev_balls, readonly
+from ..tolerance import Tolerance
 
 __all__ = ["ExitRegion", "Edge", "CellGraph", "build_graph"]
 
@@ -147,7 +149,22 @@ class CellGraph:
         return readonly(remap[lab], dtype=np.intp)
 
 
-def _tight_tol(cs: CSpace, P) -> float:
+
+class _CellSource(Protocol):
+    """What the edge finders read of a C-space: a :class:`CSpace`, or the cells built so far
+    of :mod:`corral.planning.lazy`."""
+
+    @property
+    def cells(self) -> Sequence[Cell]: ...
+
+    @property
+    def slices(self) -> Sequence[Slice]: ...
+
+    @property
+    def tol(self) -> Tolerance: ...
+
+
+def _tight_tol(cs: _CellSource, P) -> float:
     """Distance (m) within which a vertex of cell P counts as on one of its facets."""
     return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
 
@@ -171,7 +188,7 @@ class _Stack:
     nverts: NDArray[np.intp]
 
 
-def _stack(cs: CSpace, ids: list[int]) -> _Stack:
+def _stack(cs: _CellSource, ids: list[int]) -> _Stack:
     """The :class:`_Stack` of cells ``ids`` (not empty)."""
     cells = [cs.cells[i] for i in ids]
     nrows = np.array([len(c.b) for c in cells], np.intp)
@@ -272,7 +289,7 @@ def _separated_both(si: _Stack, sj: _Stack, pi: NDArray[np.intp], pj: NDArray[np
     return sep
 
 
-def _lateral_candidates(cs: CSpace, ids: list[int],
+def _lateral_candidates(cs: _CellSource, ids: list[int],
                         st: _Stack | None = None) -> NDArray[np.intp]:
     """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
     (same hyperplane, opposite normals), and the first matching rows ``(ra, rb)`` of each pair:
@@ -374,6 +391,7 @@ class _Found:
         As, bs = _pieces(A, self.rlen), _pieces(b, self.rlen)
         u, v, rad = self.u.tolist(), self.v.tolist(), self.radius.tolist()
         if self.kind == "lateral":
+            assert self.normal is not None and self.offset is not None  # set for lateral
             normal = readonly(self.normal)
             off = self.offset.tolist()
             return [(u[t], v[t], ExitRegion("lateral", As[t], bs[t], normal[t], off[t],
@@ -391,7 +409,7 @@ def _empty_found(kind: Literal["lateral", "rotational"],
                   np.zeros((0, 5)), np.zeros(0))
 
 
-def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
+def _lateral_found(cs: _CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None) -> _Found:
     """:func:`_lateral_edges` as a :class:`_Found`."""
     tol = cs.tol
@@ -454,14 +472,14 @@ def _lateral_found(cs: CSpace, k: int, ids: list[int], *,
                   off[ok], theta, center, R)
 
 
-def _lateral_edges(cs: CSpace, k: int, ids: list[int], *,
+def _lateral_edges(cs: _CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
     """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
     least one cell in that set (the pairs among the others are known already: a lazy build)."""
     return _lateral_found(cs, k, ids, only_with=only_with).regions()
 
 
-def _rotational_found(cs: CSpace, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
+def _rotational_found(cs: _CellSource, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
     """:func:`_rotational_edges` as a :class:`_Found`."""
     tol = cs.tol
     cells = cs.cells
@@ -505,7 +523,7 @@ def _rotational_found(cs: CSpace, k: int, ids_k: list[int], ids_n: list[int]) ->
                   None, (theta, theta), center, R)
 
 
-def _rotational_edges(cs: CSpace, k: int, ids_k: list[int],
+def _rotational_edges(cs: _CellSource, k: int, ids_k: list[int],
                       ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
     """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1."""
     return _rotational_found(cs, k, ids_k, ids_n).regions()

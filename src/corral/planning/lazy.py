@@ -207,6 +207,7 @@ class _UnionFind:
 
 def _flip(region: ExitRegion) -> ExitRegion:
     """The same lateral region seen from the other cell (normal and offset negated)."""
+    assert region.normal is not None  # a lateral region has a normal
     return ExitRegion(region.kind, region.A, region.b, readonly(-region.normal), -region.offset,
                       region.theta, region.center, region.radius)
 
