@@ -67,7 +67,7 @@ class Blend:
 
     t0: float
     duration: float
-    u0: tuple[float, float, float, float, float]
+    u0: tuple[float, ...]  # the 5 components of u(t_c⁻)
 
     def weight(self, t: float) -> float:
         return bump(t - self.t0, self.duration)

@@ -304,6 +304,7 @@ def _exit_geometry(plan: Plan, cell: int, cfg: ControlConfig, tol: Tolerance):
     reg = edge.region
     if edge.kind == "lateral":
         sign = 1.0 if cell == edge.u else -1.0
+        assert reg.normal is not None  # a lateral region has a normal
         a = _lift(sign * reg.normal)[0]
         beta = sign * reg.offset
         dev = np.abs(A5 @ a - 1.0) + np.abs(b5 - beta) / max(1.0, abs(beta))
