@@ -119,6 +119,16 @@ def test_zero_cost_ties_follow_the_heap_order():
     assert succ.tolist() == [3, 4, 0, 1, -1]
 
 
+def test_parallel_edges_first_tight_one():
+    """Of parallel edges whose sums are equal (1e-17 vanishes next to 0.2), the successor edge
+    is the first in ``graph.edges``, not the cheapest (found by the property test)."""
+    g = _Graph(3, (_Edge(0, 0, 1), _Edge(1, 1, 2), _Edge(2, 1, 2), _Edge(3, 2, 2)))
+    w = np.array([0.2, 1e-17, 0.0, 0.0])
+    dist, succ, sedge = dijkstra_to_goal(g, [0], w)
+    _same((dist, succ, sedge), oracle_dijkstra_to_goal(g, [0], w))
+    assert dist.tolist() == [0.0, 0.2, 0.2] and sedge.tolist() == [-1, 0, 1]
+
+
 def test_scipy_keeps_explicit_zeros_of_sparse_input():
     """The old docstring's reason for a hand-written Dijkstra (SciPy drops explicit zeros)
     does not hold for the installed SciPy: a zero-weight CSR entry is an edge."""

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import heapq
 import math
+import weakref
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,25 +58,52 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     return out
 
 
-def _edge_arrays(graph: CellGraph, weights: FloatArray) -> tuple[
-        NDArray[np.intp], NDArray[np.intp], FloatArray, NDArray[np.intp]]:
-    """The graph's edges as arrays ``(a, b, w, index)`` with ``a < b``, one per pair of cells:
-    of parallel edges the cheapest is kept (the first in ``graph.edges`` among equally cheap
-    ones), self-loops are dropped (neither changes a shortest path)."""
+#: :func:`_topology` of a graph, kept while the graph lives: reading the edges' arrays off
+#: the Edge objects is most of a Dijkstra's time (~1.5 ms of ~2.5 ms on
+#: examples/room_32_32_4.toml), and a graph's edges never change (frozen dataclasses).
+_TOPOLOGY: weakref.WeakKeyDictionary[CellGraph, tuple[NDArray[np.intp], NDArray[np.intp],
+                                                       NDArray[np.intp], bool]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
+                                         NDArray[np.intp], bool]:
+    """``(a, b, index, simple)``: the edges' cells ``a < b`` and indices in ``graph.edges``
+    order, self-loops left out (they change no path); ``simple`` when no two edges join the
+    same pair."""
+    try:
+        return _TOPOLOGY[graph]
+    except (KeyError, TypeError):  # TypeError: a graph-like object that is not weak-referable
+        pass
     m = len(graph.edges)
-    u = np.fromiter((e.u for e in graph.edges), np.intp, m)
-    v = np.fromiter((e.v for e in graph.edges), np.intp, m)
-    idx = np.fromiter((e.index for e in graph.edges), np.intp, m)
-    w = np.asarray(weights, dtype=float)[idx]
-    a, b = np.minimum(u, v), np.maximum(u, v)
-    pos = np.arange(m)
-    keep = a != b
-    a, b, w, idx, pos = a[keep], b[keep], w[keep], idx[keep], pos[keep]
-    order = np.lexsort((pos, w, b, a))
-    a, b, w, idx = a[order], b[order], w[order], idx[order]
-    first = np.ones(len(a), bool)
-    first[1:] = (a[1:] != a[:-1]) | (b[1:] != b[:-1])
-    return a[first], b[first], w[first], idx[first]
+    u, v, idx = (np.fromiter((getattr(e, k) for e in graph.edges), np.intp, m)
+                 for k in ("u", "v", "index"))
+    keep = u != v
+    a, b, idx = np.minimum(u, v)[keep], np.maximum(u, v)[keep], idx[keep]
+    simple = len(np.unique(a * max(graph.num_cells, 1) + b)) == len(a)
+    out = (readonly(a, dtype=np.intp), readonly(b, dtype=np.intp),
+           readonly(idx, dtype=np.intp), simple)
+    try:
+        _TOPOLOGY[graph] = out
+    except TypeError:
+        pass
+    return out
+
+
+def _cost_matrix(n: int, a: NDArray[np.intp], b: NDArray[np.intp], w: FloatArray,
+                 simple: bool) -> Any:
+    """The CSR matrix of both directions of the edges ``a - b`` (``a < b``), of parallel
+    edges the cheapest (a CSR matrix would add them up). Explicit zeros stay entries."""
+    from scipy.sparse import csr_array
+
+    if not simple:
+        order = np.lexsort((w, b, a))
+        a, b, w = a[order], b[order], w[order]
+        first = np.ones(len(a), bool)
+        first[1:] = (a[1:] != a[:-1]) | (b[1:] != b[:-1])
+        a, b, w = a[first], b[first], w[first]
+    return csr_array((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))),
+                     shape=(n, n))
 
 
 def _settle_rank(n: int, cells: NDArray[np.intp], src: NDArray[np.intp], dst: NDArray[np.intp],
@@ -146,9 +175,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     cell, from)`` entries that this function replaced, so routes did not change
     (tests/test_dijkstra.py checks it on random graphs and on every example). Successors
     follow strictly earlier-settled cells, so they never form a cycle. Of parallel edges
-    the cheapest (first in ``graph.edges`` among equals) is the successor edge.
+    to the successor, the successor edge is the first tight one in ``graph.edges``.
     """
-    from scipy.sparse import csr_array
     from scipy.sparse.csgraph import dijkstra
 
     n = graph.num_cells
@@ -158,20 +186,23 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     goals = np.unique(np.asarray(list(goal_cells), dtype=np.intp))
     if n == 0 or goals.size == 0:
         return dist, succ, sedge
-    a, b, w, idx = _edge_arrays(graph, weights)
-    # both directions of every edge: arc i runs src[i] -> dst[i] (from the goal side)
+    a, b, idx, simple = _topology(graph)
+    w = np.asarray(weights, dtype=float)[idx]
+    if len(a):
+        M = _cost_matrix(n, a, b, w, simple)
+        dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
+    # both directions of every edge, parallel ones too: arc i runs src[i] -> dst[i], from the
+    # goal side; pos is the edge's place in graph.edges
     src = np.concatenate([a, b])
     dst = np.concatenate([b, a])
     ww = np.concatenate([w, w])
     ei = np.concatenate([idx, idx])
-    if len(src):
-        M = csr_array((ww, (src, dst)), shape=(n, n))
-        dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
+    pos = np.tile(np.arange(len(a)), 2)
     dist[goals] = 0.0
     is_goal = np.zeros(n, bool)
     is_goal[goals] = True
     tight = np.isfinite(dist[src]) & ~is_goal[dst] & (dist[src] + ww == dist[dst])
-    src, dst, ei = src[tight], dst[tight], ei[tight]
+    src, dst, ei, pos = src[tight], dst[tight], ei[tight], pos[tight]
     lower = dist[src] < dist[dst]
     if not lower.all():  # zero-cost ties: which of two equal-cost cells is settled first
         tie = ~lower
@@ -180,8 +211,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
         ready[dst[lower]] = True
         rank = _settle_rank(n, cells, src[tie], dst[tie], ready)
         keep = lower | (rank[src] < rank[dst])
-        src, dst, ei = src[keep], dst[keep], ei[keep]
-    order = np.lexsort((src, dst))
+        src, dst, ei, pos = src[keep], dst[keep], ei[keep], pos[keep]
+    order = np.lexsort((pos, src, dst))
     src, dst, ei = src[order], dst[order], ei[order]
     first = np.ones(len(dst), bool)
     first[1:] = dst[1:] != dst[:-1]
