@@ -57,7 +57,7 @@ import os
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import shapely
@@ -957,10 +957,11 @@ def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: Arra
             out.append(Violation("summary", None, None, "", None,
                                  f"summary controller = {summary['controller']!r} is not one "
                                  f"of {', '.join(CONTROLLERS)}"))
-    for key in ("robots_inside", "min_robot_distance", "max_robot_escape") if summary else ():
-        if key not in summary:
+    claims: dict[str, Any] = summary or {}
+    for key in ("robots_inside", "min_robot_distance", "max_robot_escape"):
+        if key not in claims:
             continue
-        claimed, got = summary[key], measured[key]
+        claimed, got = claims[key], measured[key]
         if key == "robots_inside":
             bad = not isinstance(claimed, bool) or claimed != got
         elif claimed is None or got is None:
@@ -982,7 +983,7 @@ def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: Arra
 # claims of summary.json and plan.json
 
 
-def _is_number(x: Any) -> bool:
+def _is_number(x: Any) -> TypeGuard[float]:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
@@ -1194,7 +1195,7 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
     # ---- transitions: the CSV's cell changes
     ch = np.flatnonzero(cells[1:] != cells[:-1])
     derived = [(float(T[i + 1]), int(cells[i]), int(cells[i + 1])) for i in ch]
-    for i in ch:
+    for i in ch.tolist():
         # the same state, up to the rounding of θ = z_θ / ℓ_θ + 2π n re-expressed in the new
         # cell's range
         same = (np.all(np.abs(S0[i, [0, 1, 3, 4]] - S0[i + 1, [0, 1, 3, 4]]) <= tol.feas)
@@ -1241,11 +1242,11 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
         if not isinstance(control, dict):
             pl.bad("control", "expected a table")
         else:
-            for k, v in cfg.to_dict().items():
-                if k in _CONTROL_OVERRIDABLE:
+            for ck, v in cfg.to_dict().items():
+                if ck in _CONTROL_OVERRIDABLE:
                     continue
-                if control.get(k) != v:
-                    pl.bad(f"control.{k}", f"claims {control.get(k)!r} but the scenario's "
+                if control.get(ck) != v:
+                    pl.bad(f"control.{ck}", f"claims {control.get(ck)!r} but the scenario's "
                            f"[control] gives {v!r}")
             try:
                 pcfg = ControlConfig(**{k: control[k] for k in cfg.to_dict() if k in control})
