@@ -284,7 +284,8 @@ class DaskExecutor:
     def description(self) -> str:
         return f"dask {self.address or getattr(self.client, 'scheduler', None) or ''}".strip()
 
-    def _open(self):
+    def _open(self) -> tuple[Any, bool]:
+        """The client and whether this call opened it (so must close it)."""
         if self.client is not None:
             return self.client, False
         try:
