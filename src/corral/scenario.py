@@ -1162,6 +1162,7 @@ def scenario_from_dict(
     costs = Costs(
         lateral=co.number("lateral", 1.0, nonneg=True),
         rotation=co.number("rotation", 1.0, nonneg=True),
+        # string() returns str; with choices=COST_KINDS it is one of Costs.kind's literals
         kind=co.string("kind", "unit", COST_KINDS),  # type: ignore[arg-type]
         theta_scale=co.number("theta_scale", 1.0, positive=True, **length),
     )

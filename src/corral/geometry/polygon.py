@@ -151,6 +151,7 @@ def _pieces_of(poly: Polygon, tol: Tolerance) -> list[FloatArray]:
         live = [i for i, p in enumerate(pieces) if p is not None]
         edges: dict[tuple, list[int]] = {}
         for i in live:
+            # pieces[i] is not None: i is live
             ring = np.asarray(pieces[i].exterior.coords)[:-1]  # type: ignore[union-attr]
             for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True):
                 key = tuple(sorted([tuple(np.round(a, 12)), tuple(np.round(b, 12))]))

@@ -90,6 +90,7 @@ def default_spread(controller: str, grid: tuple[int, int]) -> tuple[float, float
     inner box, strictly inside it (a navigation function needs an interior goal).
     """
     if controller == "navigation":
+        # a tuple of a 2-item generator: mypy types it tuple[float, ...]
         return tuple((k - 1) / k if k > 1 else 1.0 for k in grid)  # type: ignore[return-value]
     return 1.0, 1.0
 
