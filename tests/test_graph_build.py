@@ -198,7 +198,7 @@ def test_bad_workers_are_refused(small_cs):
 # -- the per-slice helpers (also called by the lazy builder) ----------------------------------
 
 def test_helpers_work_on_any_object_with_cells_tol_slices(small_cs, small_graph):
-    """``_lateral_edges``/``_rotational_edges`` on a stand-in (as a lazy build passes): the
+    """``lateral_edges``/``rotational_edges`` on a stand-in (as a lazy build passes): the
     same edges as the full graph; ``only_with`` keeps exactly the pairs touching the set."""
     part = SimpleNamespace(cells=list(small_cs.cells), tol=small_cs.tol,
                            slices=small_cs.slices)
@@ -206,19 +206,19 @@ def test_helpers_work_on_any_object_with_cells_tol_slices(small_cs, small_graph)
     ids = [c.index for c in small_cs.cells if c.slice == k]
     nxt = [c.index for c in small_cs.cells if c.slice == (k + 1) % q]
     full = {(e.u, e.v): e for e in small_graph.edges}
-    lat = G._lateral_edges(part, k, ids)
-    rot = G._rotational_edges(part, k, ids, nxt)
+    lat = G.lateral_edges(part, k, ids)
+    rot = G.rotational_edges(part, k, ids, nxt)
     assert lat and rot
     assert _state(lat) == _state([(u, v, full[(u, v)].region) for u, v, _ in lat])
     assert _state(rot) == _state([(u, v, full[(u, v)].region) for u, v, _ in rot])
     assert {(u, v) for u, v, _ in lat} == {(e.u, e.v) for e in small_graph.edges
                                            if e.kind == "lateral" and e.u in ids}
     some = set(ids[::3])
-    sub = G._lateral_edges(part, k, ids, only_with=some)
+    sub = G.lateral_edges(part, k, ids, only_with=some)
     assert {(u, v) for u, v, _ in sub} == {(u, v) for u, v, _ in lat
                                            if u in some or v in some}
-    assert G._lateral_edges(part, k, ids, only_with=set()) == []
-    assert G._lateral_edges(part, k, []) == [] and G._rotational_edges(part, k, ids, []) == []
+    assert G.lateral_edges(part, k, ids, only_with=set()) == []
+    assert G.lateral_edges(part, k, []) == [] and G.rotational_edges(part, k, ids, []) == []
 
 
 def test_padded_repeats_each_cells_last_row_and_vertex(small_cs):

@@ -38,7 +38,8 @@ from ..cspace.slices import Slice
 from ..geometry.hpoly import chebyshev_balls, readonly
 from ..tolerance import Tolerance
 
-__all__ = ["ExitRegion", "Edge", "CellGraph", "build_graph"]
+__all__ = ["ExitRegion", "Edge", "CellGraph", "CellSource", "build_graph", "lateral_edges",
+           "rotational_edges"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -150,7 +151,7 @@ class CellGraph:
 
 
 
-class _CellSource(Protocol):
+class CellSource(Protocol):
     """What the edge finders read of a C-space: a :class:`CSpace`, or the cells built so far
     of :mod:`corral.planning.lazy`."""
 
@@ -164,7 +165,7 @@ class _CellSource(Protocol):
     def tol(self) -> Tolerance: ...
 
 
-def _tight_tol(cs: _CellSource, P) -> float:
+def _tight_tol(cs: CellSource, P) -> float:
     """Distance (m) within which a vertex of cell P counts as on one of its facets."""
     return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
 
@@ -188,7 +189,7 @@ class _Stack:
     nverts: NDArray[np.intp]
 
 
-def _stack(cs: _CellSource, ids: list[int]) -> _Stack:
+def _stack(cs: CellSource, ids: list[int]) -> _Stack:
     """The :class:`_Stack` of cells ``ids`` (not empty)."""
     cells = [cs.cells[i] for i in ids]
     nrows = np.array([len(c.b) for c in cells], np.intp)
@@ -289,7 +290,7 @@ def _separated_both(si: _Stack, sj: _Stack, pi: NDArray[np.intp], pj: NDArray[np
     return sep
 
 
-def _lateral_candidates(cs: _CellSource, ids: list[int],
+def _lateral_candidates(cs: CellSource, ids: list[int],
                         st: _Stack | None = None) -> NDArray[np.intp]:
     """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
     (same hyperplane, opposite normals), and the first matching rows ``(ra, rb)`` of each pair:
@@ -409,9 +410,9 @@ def _empty_found(kind: Literal["lateral", "rotational"],
                   np.zeros((0, 5)), np.zeros(0))
 
 
-def _lateral_found(cs: _CellSource, k: int, ids: list[int], *,
+def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None) -> _Found:
-    """:func:`_lateral_edges` as a :class:`_Found`."""
+    """:func:`lateral_edges` as a :class:`_Found`."""
     tol = cs.tol
     cells = cs.cells
     sl = cs.slices[k]
@@ -472,15 +473,15 @@ def _lateral_found(cs: _CellSource, k: int, ids: list[int], *,
                   off[ok], theta, center, R)
 
 
-def _lateral_edges(cs: _CellSource, k: int, ids: list[int], *,
+def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
     """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
     least one cell in that set (the pairs among the others are known already: a lazy build)."""
     return _lateral_found(cs, k, ids, only_with=only_with).regions()
 
 
-def _rotational_found(cs: _CellSource, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
-    """:func:`_rotational_edges` as a :class:`_Found`."""
+def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
+    """:func:`rotational_edges` as a :class:`_Found`."""
     tol = cs.tol
     cells = cs.cells
     theta = cs.slices[k].hi
@@ -523,7 +524,7 @@ def _rotational_found(cs: _CellSource, k: int, ids_k: list[int], ids_n: list[int
                   None, (theta, theta), center, R)
 
 
-def _rotational_edges(cs: _CellSource, k: int, ids_k: list[int],
+def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
                       ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
     """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1."""
     return _rotational_found(cs, k, ids_k, ids_n).regions()

@@ -54,7 +54,7 @@ from ..cspace.slices import Slice
 from ..geometry.hpoly import readonly
 from ..scenario import Scenario, State
 from ..tolerance import Tolerance
-from .graph import CellGraph, Edge, ExitRegion, _lateral_edges, _rotational_edges
+from .graph import CellGraph, Edge, ExitRegion, lateral_edges, rotational_edges
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
 
@@ -392,12 +392,12 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     ids = list(new)
     for dj in adj[di]:
         ids += built.get((k, dj), [])
-    out += _lateral_edges(part, k, sorted(ids), only_with=set(new))
+    out += lateral_edges(part, k, sorted(ids), only_with=set(new))
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
-        out += _rotational_edges(part, k, new, built[(up, di)])
+        out += rotational_edges(part, k, new, built[(up, di)])
     if built.get((down, di)):
-        out += _rotational_edges(part, down, built[(down, di)], new)
+        out += rotational_edges(part, down, built[(down, di)], new)
     return out
 
 

@@ -15,7 +15,7 @@ from shapely.geometry import LineString
 
 from ..pipeline import Planned
 from ..planning.explain import Explanation
-from .scene import _ax, plot_workspace
+from .scene import axes_or_new, plot_workspace
 
 __all__ = ["plot_explanation"]
 
@@ -57,7 +57,7 @@ def plot_explanation(explanation: Explanation, planned: Planned, ax: Axes | None
     -------
     list of artists
     """
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     ex = explanation
     sc = planned.scenario
     districts = planned.cspace.districts

@@ -24,6 +24,7 @@ from ..scenario import Scenario, State
 
 __all__ = [
     "new_axes",
+    "axes_or_new",
     "figure_of",
     "plot_rectangle",
     "plot_workspace",
@@ -48,14 +49,15 @@ def figure_of(ax: Axes) -> Figure:
     return fig
 
 
-def _ax(ax: Axes | None) -> Axes:
+def axes_or_new(ax: Axes | None) -> Axes:
+    """``ax``, or a fresh Axes from :func:`new_axes` when it is None (the plotters' default)."""
     return ax if ax is not None else new_axes()
 
 
 def plot_rectangle(state: State | Sequence[float] | np.ndarray, ax: Axes | None = None,
                    **kw) -> list:
     """The true rectangle of ``state`` ``(x, y, θ, w, h)`` (θ rad)."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     s = state.as_array() if isinstance(state, State) else np.asarray(state, float)
     kw.setdefault("fill", False)
     kw.setdefault("lw", 1.5)
@@ -76,7 +78,7 @@ def plot_workspace(scenario: Scenario, districts: Sequence[np.ndarray] | None = 
     convex_pieces : bool
         Outline the convex pieces the obstacles were split into.
     """
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     ws = scenario.workspace
     arts: list = []
     B = np.asarray(ws.boundary)
@@ -139,7 +141,7 @@ def plot_cobstacles(cspace: CSpace, scenario: Scenario, k: int, w: float, h: flo
     The dashed outline is where the centre may be for the box to stay inside the boundary's
     hull by the clearance.
     """
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     arts: list = []
     if obstacles:
         for B in cspace.obstacles:
@@ -166,7 +168,7 @@ def plot_cobstacles(cspace: CSpace, scenario: Scenario, k: int, w: float, h: flo
 def plot_slice_overlay(cspace: CSpace, scenario: Scenario, k: int, w: float, h: float,
                        ax: Axes | None = None, **kw) -> list:
     """C-obstacles of slices ``k`` and ``k+1`` overlaid at fixed ``(w, h)`` (Fig. 3b)."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     k2 = (k + 1) % len(cspace.slices)
     arts = plot_cobstacles(cspace, scenario, k, w, h, ax, color="tab:red", title="")
     arts += plot_cobstacles(cspace, scenario, k2, w, h, ax, color="tab:blue", obstacles=False,
@@ -181,7 +183,7 @@ def plot_slice_overlay(cspace: CSpace, scenario: Scenario, k: int, w: float, h: 
 def plot_route(planned: Planned, ax: Axes | None = None, **kw) -> list:
     """The route's cells projected onto the centre plane, over the workspace, with the
     rectangle drawn at every exit centre."""
-    ax = _ax(ax)
+    ax = axes_or_new(ax)
     sc = planned.scenario
     arts = plot_workspace(sc, planned.cspace.districts, ax, title="")
     if planned.plan is None:
