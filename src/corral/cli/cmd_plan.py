@@ -6,12 +6,11 @@ import argparse
 import logging
 from pathlib import Path
 
-import numpy as np
-
-from ..cspace.coverage import coverage
+from .. import jobs
 from ..cspace.parallel import make_executor
+from ..jobs import PlanResult
 from ..limits import DEFAULT_LIMITS
-from ..pipeline import Planned, plan_scenario, plan_summary
+from ..pipeline import Planned
 from ..scenario import Scenario
 from .args import count, seed
 from .common import atomic_outdir, load, options_of, progress_bar, write_json
@@ -52,17 +51,27 @@ def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None
                             "plan covers the built cells only); ignored with --cspace")
 
 
-def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
-    """:func:`plan_scenario` with the options of :func:`add_build_options` and a progress bar."""
+def plan_result_from_args(scenario: Scenario, args: argparse.Namespace, *,
+                          coverage_samples: int = 0, seed: int = 0,
+                          explain: bool = True) -> PlanResult:
+    """:func:`corral.jobs.plan` with the options of :func:`add_build_options` and a progress
+    bar."""
     cspace_file = getattr(args, "cspace", None)
     executor = make_executor(args.workers, args.dask)
     update, close = progress_bar("C-space", enabled=not args.quiet and cspace_file is None)
     try:
-        return plan_scenario(scenario, progress=update, cspace_file=cspace_file,
-                             executor=executor, lazy=getattr(args, "lazy", False),
-                             certify=not getattr(args, "no_certify", False))
+        return jobs.plan(scenario, progress=update, cspace_file=cspace_file, executor=executor,
+                         lazy=getattr(args, "lazy", False),
+                         certify=not getattr(args, "no_certify", False),
+                         coverage_samples=coverage_samples, seed=seed, explain=explain)
     finally:
         close()
+
+
+def plan_from_args(scenario: Scenario, args: argparse.Namespace) -> Planned:
+    """:func:`corral.pipeline.plan_scenario` with the options of :func:`add_build_options` and
+    a progress bar."""
+    return plan_result_from_args(scenario, args, explain=False).planned
 
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:
@@ -81,21 +90,14 @@ def plan_with_outputs(args: argparse.Namespace, out: Path,
     """Load (unless given), plan, write plan.json and figures into ``out``; return the result
     and summary."""
     scenario = load(args.scenario) if scenario is None else scenario
-    planned = plan_from_args(scenario, args)
-    summary = plan_summary(planned)
-    if args.coverage_samples > 0:
-        cov = coverage(planned.cspace, scenario, samples=args.coverage_samples,
-                       rng=np.random.default_rng(args.seed), seed=args.seed)
-        summary["coverage"] = cov.fraction
-        summary["coverage_detail"] = cov.to_dict()
-    summary["seed"] = args.seed
-    explanation = explain_no_path_outputs(planned, summary)
-    write_json(out / "plan.json", summary)
+    result = plan_result_from_args(scenario, args, coverage_samples=args.coverage_samples,
+                                   seed=args.seed)
+    write_json(out / "plan.json", result.plan_json)
     if not args.no_figures:
-        write_plan_figures(planned, out)
-        if explanation is not None:
-            write_explanation_figure(explanation, planned, out)
-    return planned, summary
+        write_plan_figures(result.planned, out)
+        if result.explanation is not None:
+            write_explanation_figure(result.explanation, result.planned, out)
+    return result.planned, result.plan_json
 
 
 def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
@@ -124,18 +126,6 @@ def write_plan_figures(planned: Planned, out: Path) -> list[Path]:
         figure_of(ax).savefig(out / name, dpi=120)
         files.append(out / name)
     return files
-
-
-def explain_no_path_outputs(planned: Planned, summary: dict):
-    """No path: add ``explanation`` (docs/explain.md) to ``summary``; return the Explanation,
-    or None when there is a path."""
-    if planned.plan is not None or planned.error is None:
-        return None
-    from ..planning.explain import explain_no_path
-
-    explanation = explain_no_path(planned.scenario, planned.graph, planned.error.certificate)
-    summary["explanation"] = explanation.to_dict()
-    return explanation
 
 
 def write_explanation_figure(explanation, planned: Planned, out: Path) -> Path:

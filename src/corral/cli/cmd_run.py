@@ -16,17 +16,16 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any
 
-from ..control import FeedbackPlan, build_feedback, control_config
+from .. import jobs
+from ..control import control_config
 from ..errors import ScenarioError, VerificationError
-from ..pipeline import Planned, plan_summary
+from ..jobs import RunResult
 from ..scenario import CONTROLLERS
-from ..sim import Run, simulate
+from ..sim import Run
 from ..sim.output import write_abstraction_csv
-from ..verify import DEFAULT_MAX_DT, CheckReport, check_trajectory
 from .args import count, positive_number, seed
-from .cmd_plan import add_build_options, explain_no_path_outputs, plan_from_args
+from .cmd_plan import add_build_options, plan_result_from_args
 from .common import atomic_outdir, load, options_of, progress_bar, write_json
 
 log = logging.getLogger(__name__)
@@ -62,75 +61,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def plan_json(planned: Planned, fp: FeedbackPlan) -> dict[str, Any]:
-    """``plan.json``: the planner's summary plus the controller's parameters."""
-    out = plan_summary(planned)
-    out["control"] = fp.config.to_dict()
-    out["fields"] = []
-    for c in planned.plan.route if planned.plan is not None else ():
-        f = fp.fields[c]
-        assert f is not None  # every route cell is in the goal's component, so has a field
-        out["fields"].append({"cell": c, "kind": f.kind, "edge_kind": f.edge_kind,
-                              "eps": f.eps, "rho": f.rho, "r_exit": f.r_exit,
-                              "exit_time_bound": fp.exit_time_bound(c)})
-    return out
+def write_run_files(result: RunResult, folder: Path) -> list[Path]:
+    """``plan.json``, ``abstraction.csv``, ``summary.json`` and (with robots) ``robots.csv`` of
+    a :func:`corral.jobs.run` result, into ``folder`` (the command's atomic output folder)."""
+    files = [folder / "plan.json", folder / "abstraction.csv"]
+    write_json(files[0], result.plan_json)
+    write_abstraction_csv(files[1], result.run)
+    if result.robots is not None:
+        from ..robots import write_robots_csv
 
-
-def build_summary(planned: Planned, fp: FeedbackPlan, run: Run, report: CheckReport, *,
-                  max_time: float | None = None) -> dict[str, Any]:
-    """``summary.json`` in one dict; add new entries here (e.g. the robots' numbers).
-
-    Every entry is either re-derived by ``corral check`` from the run's files or listed by
-    it as not re-checkable (:data:`corral.verify.SUMMARY_UNCHECKED`, docs/outputs.md).
-    ``max_time`` is the simulation's time limit (s), ``check_max_dt`` the dense sub-step of
-    the run's own exact check (s; ``corral check`` with the same ``--max-dt`` must find the
-    same clearances).
-    """
-    return {
-        "name": planned.scenario.name,
-        "reached_goal": run.reached_goal,
-        "stop_reason": run.stop_reason,
-        "duration": run.duration,
-        "min_clearance": report.min_clearance,
-        "certified_min_clearance": report.certified_min_clearance,
-        "required_clearance": planned.scenario.workspace.clearance,
-        "violations": [v.to_dict() for v in report.violations],
-        "cells_visited": list(run.cells_visited),
-        "planned_route": list(planned.plan.route) if planned.plan is not None else [],
-        "max_velocity_jump": run.max_velocity_jump,
-        "max_velocity_jump_unblended": run.max_unblended_jump,
-        "blend": run.blend,
-        "transitions": [{"t": tr.t, "from": tr.from_cell, "to": tr.to_cell, "jump": tr.jump}
-                        for tr in run.transitions],
-        "final_distance": run.final_distance,
-        "samples": len(run.t),
-        "dense_samples": report.dense_samples,
-        "steps": run.steps,
-        "sim_seconds": run.wall_seconds,
-        "plan_seconds": planned.seconds,
-        "time_bound": fp.route_time_bound(planned.plan.start_cell)
-        if planned.plan is not None else None,
-        "max_time": max_time,
-        "check_max_dt": report.extra.get("max_dt", DEFAULT_MAX_DT),
-    }
-
-
-def simulate_robots(scen, r: Run, args: argparse.Namespace):
-    """The robots inside the simulated abstraction (METHOD.md 7)."""
-    import dataclasses
-
-    import numpy as np
-
-    from ..robots import check_group_fits, group_requirement, simulate_group
-
-    group = scen.group
-    if args.controller is not None:
-        group = dataclasses.replace(group, controller=args.controller)
-    for problem in check_group_fits(scen.abstraction, group):
-        log.warning("group: %s", problem)
-    grid = group_requirement(group, abstraction=scen.abstraction).grid
-    return simulate_group(r.t, r.states, group, rng=np.random.default_rng(args.seed), grid=grid,
-                          rates=r.velocities)
+        files.append(write_robots_csv(folder / "robots.csv", result.robots))
+    write_json(folder / "summary.json", result.summary)
+    files.append(folder / "summary.json")
+    return files
 
 
 def write_run_figures(scen, r: Run, grun, out: Path, args: argparse.Namespace) -> list[Path]:
@@ -159,32 +102,19 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ScenarioError(f"--frames must be at least 1, got {args.frames}")
     scen = load(args.scenario)
-    cfg = control_config(scen, blend=args.blend, speed=args.speed)
-    planned = plan_from_args(scen, args)
-    if planned.plan is None:
+    control_config(scen, blend=args.blend, speed=args.speed)  # a bad [control]: before planning
+    planned = plan_result_from_args(scen, args)
+    if not planned.ok:
         assert planned.error is not None
-        explanation = explain_no_path_outputs(planned, {})
-        if explanation is not None:  # nothing is written: say why here (docs/explain.md)
-            print(explanation.text, file=sys.stderr)
+        if planned.explanation is not None:  # nothing is written: say why here (docs/explain.md)
+            print(planned.explanation.text, file=sys.stderr)
         raise planned.error
-    fp = build_feedback(planned.plan, cfg)
-    # the simulation's own default, recorded in summary.json
-    max_time = (args.max_time if args.max_time is not None
-                else fp.route_time_bound(planned.plan.start_cell) + cfg.sample_dt)
-    r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell, max_time=max_time)
-    report = check_trajectory(scen, r.t, r.states, max_dt=DEFAULT_MAX_DT)
-    grun = None if args.no_robots else simulate_robots(scen, r, args)
+    result = jobs.run(planned, controller=args.controller, seed=args.seed,
+                      robots=not args.no_robots, blend=args.blend, speed=args.speed,
+                      max_time=args.max_time)
+    r, grun, report = result.run, result.robots, result.report
     with atomic_outdir(args.out, command="run", scenario=scen, options=options_of(args)) as tmp:
-        write_json(tmp / "plan.json", {**plan_json(planned, fp), "seed": args.seed})
-        write_abstraction_csv(tmp / "abstraction.csv", r)
-        summary = build_summary(planned, fp, r, report, max_time=max_time)
-        summary["seed"] = args.seed
-        if grun is not None:
-            from ..robots import robots_summary, write_robots_csv
-
-            write_robots_csv(tmp / "robots.csv", grun)
-            summary.update(robots_summary(grun))  # with the controller's name
-        write_json(tmp / "summary.json", summary)
+        write_run_files(result, tmp)
         if grun is not None and not args.no_figures:
             write_run_figures(scen, r, grun, tmp, args)
     out = Path(args.out)
