@@ -13,6 +13,7 @@ from .tolerance import DEFAULT_TOL, Tolerance
 
 if TYPE_CHECKING:  # pragma: no cover
     from .geometry.rect import state_validity_checker
+    from .jobs import PlanResult, RunResult, plan, run
     from .policy import Policy, load_policy
     from .scenario import Scenario, State, load_scenario, scenario_from_dict
 
@@ -20,7 +21,8 @@ if TYPE_CHECKING:  # pragma: no cover
 # NumPy only: a robot running an exported policy needs no SciPy, shapely or HiGHS.
 _LAZY = {"Policy": "policy", "load_policy": "policy", "Scenario": "scenario",
          "State": "scenario", "load_scenario": "scenario", "scenario_from_dict": "scenario",
-         "state_validity_checker": "geometry.rect"}
+         "state_validity_checker": "geometry.rect", "plan": "jobs", "run": "jobs",
+         "PlanResult": "jobs", "RunResult": "jobs"}
 
 
 def __getattr__(name: str) -> Any:
@@ -45,14 +47,18 @@ __all__ = [
     "GeometryError",
     "MapError",
     "NoPathError",
+    "PlanResult",
     "Policy",
     "PolicyError",
+    "RunResult",
     "Scenario",
     "ScenarioError",
     "State",
     "Tolerance",
     "load_policy",
     "load_scenario",
+    "plan",
+    "run",
     "scenario_from_dict",
     "state_validity_checker",
 ]
