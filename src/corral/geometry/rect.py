@@ -7,7 +7,7 @@ world x-axis), full width along the body x-axis and full height along the body y
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import shapely
@@ -15,8 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-if TYPE_CHECKING:  # pragma: no cover - the scenario layer sits above geometry
-    from ..scenario import Scenario
+if TYPE_CHECKING:  # pragma: no cover
     from ..tolerance import Tolerance
 
 __all__ = ["rectangle_corners", "rectangles", "blocked_region", "clearance", "penetrates",
@@ -111,7 +110,22 @@ def penetrates(states: ArrayLike, blocked: BaseGeometry, depth: float) -> NDArra
     return np.asarray(shapely.intersects(rectangles(S), blocked), dtype=bool)
 
 
-def state_validity_checker(scenario: Scenario, *, tol: Tolerance | None = None
+class SceneLike(Protocol):
+    """What :func:`state_validity_checker` reads of a :class:`corral.scenario.Scenario`
+    (``workspace.blocked``, ``.boundary_polygon``, ``.clearance``; ``abstraction.shape_rows()``;
+    ``tol``): named structurally, since the scenario layer sits above geometry."""
+
+    @property
+    def workspace(self) -> Any: ...
+
+    @property
+    def abstraction(self) -> Any: ...
+
+    @property
+    def tol(self) -> Tolerance: ...
+
+
+def state_validity_checker(scenario: SceneLike, *, tol: Tolerance | None = None
                            ) -> Callable[..., Any]:
     """The exact validity test of a state, as a function (e.g. for OMPL's
     ``SpaceInformation.setStateValidityChecker``).
