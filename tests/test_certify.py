@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+import corral
 from corral import scenario_from_dict
 from corral.certify import (
     _Solver,
@@ -20,6 +21,8 @@ from corral.certify import (
     certify_graph,
     certify_policy,
     cobstacle_rows,
+    load_graph,
+    load_policy,
     slice_geometry,
 )
 from corral.cli import main
@@ -28,8 +31,8 @@ from corral.cspace.rows import cobstacle_rows as library_rows
 from corral.cspace.slices import make_slices
 from corral.errors import CertificationError, PolicyError
 from corral.geometry.rect import clearance
-from corral.planning.store import _digest, load_graph, read_meta, save_graph
-from corral.policy import _checksum, export_policy, load_policy
+from corral.planning.store import _digest, read_meta, save_graph
+from corral.policy import _checksum, export_policy
 
 from .conftest import small_dict
 from .test_scenario_cli import write
@@ -195,6 +198,8 @@ def test_forged_policy_is_refused_naming_the_cell(scen_file, small_planned, poli
     with pytest.raises(CertificationError, match=f"cell {FORGED} ") as ei:
         load_policy(bad[ext], scenario=small_planned.scenario)
     assert ei.value.exit_code == 4
+    with pytest.raises(CertificationError, match=f"cell {FORGED} "):  # the package's name
+        corral.load_policy(bad[ext], scenario=small_planned.scenario)
     assert main(["-q", "certify", str(scen_file), str(bad[ext])]) == 4
     err = capsys.readouterr().err
     assert f"cell {FORGED} (slice 0): cobstacle" in err and "Traceback" not in err

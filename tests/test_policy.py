@@ -16,9 +16,9 @@ import pytest
 
 from corral import CorralError, PolicyError, load_policy, scenario_from_dict
 from corral.cli import main
-from corral.control import build_feedback, control_config
+from corral.control import build_feedback, control_config, policy_from_feedback
 from corral.errors import ControlError
-from corral.policy import SCHEMA_VERSION, Policy, export_policy, policy_from_feedback
+from corral.policy import SCHEMA_VERSION, Policy, export_policy
 
 from .conftest import small_dict
 from .test_scenario_cli import write

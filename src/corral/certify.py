@@ -30,15 +30,19 @@ box) below the tolerance; "unsafe" needs the LP's point to pass the constraints 
 it is reported as the witness state. An LP the solver cannot settle either way is reported as
 an ``uncertified`` violation: the certificate never rests on the solver's own status.
 
-Layer: verify. It imports geometry, scenario, planning and policy; nothing below imports it at
-module level (``load_policy(..., scenario=)`` and ``load_graph(..., certify=True)`` import it
-inside the function, only when asked).
+Layer: verify. It imports geometry, scenario, planning and policy; nothing below imports it,
+not even inside a function (tests/test_layers.py). Loading with certification therefore lives
+here: :func:`load_policy` (``scenario=``; ``corral.load_policy`` calls it, and imports this
+module only when a scenario is given, so that reading a policy needs NumPy only) and
+:func:`load_graph` (``certify=True``), which read with :func:`corral.policy.load_policy` and
+:func:`corral.planning.store.load_graph`, then certify.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -49,17 +53,19 @@ import highspy
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import CertificationError, ScenarioError
+from .errors import CertificationError, PolicyError, ScenarioError
 from .geometry.rect import clearance as true_clearance
 from .limits import DEFAULT_LIMITS, Limits
+from .planning import store
 from .planning.graph import CellGraph
 from .policy import KIND_EXIT, KIND_GOAL, KIND_NONE, Policy, read_policy
+from .policy import load_policy as read_checked_policy
 from .scenario import Scenario
 from .tolerance import Tolerance
 
 __all__ = ["Violation", "CertifyReport", "certify_file", "certify_policy", "certify_graph",
            "raise_if_unsafe", "cobstacle_rows", "workspace_rows", "slice_geometry",
-           "file_kind", "DEFAULT_SAMPLES"]
+           "file_kind", "load_policy", "load_graph", "DEFAULT_SAMPLES"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -1170,9 +1176,91 @@ def certify_file(scenario: Scenario, path: str | Path, *, samples: int = DEFAULT
         pol, ok = read_policy(path, limits=limits)
         return certify_policy(scenario, pol, samples=samples, seed=seed, source=str(path),
                               checksum_ok=ok)
-    from .planning.store import read_graph
-
-    graph, _, lohi = read_graph(path, scenario, limits=limits)
+    graph, _, lohi = store.read_graph(path, scenario, limits=limits)
     return certify_graph(scenario, graph, samples=samples, seed=seed, source=str(path),
                          slice_lohi=lohi)
 
+
+# -------------------------------------------------------------------- loading, certified
+def load_policy(path: str | os.PathLike[str], *, format: str | None = None,
+                expect_scenario_hash: str | None = None, scenario: Scenario | None = None,
+                limits: Limits = DEFAULT_LIMITS) -> Policy:
+    """Read a policy file (:func:`corral.policy.load_policy`) and, given ``scenario``,
+    re-certify it; ``corral.load_policy`` is this function.
+
+    Parameters
+    ----------
+    path : path-like
+        ``*.json`` or ``*.npz`` (or choose with ``format``).
+    expect_scenario_hash : str, optional
+        Reject the file unless its ``scenario_hash`` is this one.
+    scenario : Scenario, optional
+        Re-certify the policy against this scenario's geometry (:func:`certify_policy`,
+        docs/certify.md): every cell and exit region is checked with exact geometry,
+        independently of the file's checksum, so a forged file (changed arrays, a recomputed
+        checksum) is refused. The file must be made for the scenario's workspace and
+        abstraction (its ``cspace_hash``). ~0.5 s on the paper example's 422 cells. Without
+        it the file is only read.
+    limits : Limits
+        Bounds on the file (size, compression ratio, nesting), checked before decompressing
+        or parsing.
+
+    Raises
+    ------
+    PolicyError
+        Missing, garbled or truncated file, wrong format or schema version, failed checksum,
+        inconsistent arrays, a different scenario hash, or (with ``scenario``) another
+        workspace or abstraction (exit 2).
+    CertificationError
+        With ``scenario``: a cell or exit region is not proved safe (exit 4); the message
+        names the first such cell.
+    """
+    pol = read_checked_policy(path, format=format, expect_scenario_hash=expect_scenario_hash,
+                              limits=limits)
+    if scenario is not None:
+        if pol.cspace_hash != scenario.cspace_hash:
+            raise PolicyError(f"{path}: made for another workspace or abstraction (cspace_hash "
+                              f"{pol.cspace_hash[:12]}..., the scenario's is "
+                              f"{scenario.cspace_hash[:12]}...)")
+        raise_if_unsafe(certify_policy(scenario, pol, source=str(path)))
+    return pol
+
+
+def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
+               limits: Limits = DEFAULT_LIMITS) -> CellGraph:
+    """Load a graph saved by :func:`corral.planning.store.save_graph`, checked against
+    ``scenario`` (:func:`corral.planning.store.load_graph`) and, with ``certify``,
+    re-certified.
+
+    Parameters
+    ----------
+    path : str or Path
+    scenario : Scenario
+        Its workspace and abstraction must be those the file was built from (same
+        ``cspace_hash``); start, goal and costs may differ.
+    certify : bool
+        Also re-certify every cell and exit region against the scenario's geometry
+        (:func:`certify_graph`, docs/certify.md: ~0.5 s on the paper example's 422 cells).
+        The digest only catches damage; certification also refuses a forged file (one whose
+        arrays were changed and whose digest was recomputed). Give it for any file that did
+        not come from a ``save_graph`` you trust. ``corral plan/run/export --cspace`` certify
+        by default.
+    limits : Limits
+        Bounds on the archive (size, compression ratio), checked before decompressing.
+
+    Returns
+    -------
+    CellGraph
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable or damaged file, other format version, other hash or tolerances.
+    CertificationError
+        With ``certify``: a cell or exit region is not proved safe (exit 4); the message
+        names the first such cell.
+    """
+    graph = store.load_graph(path, scenario, limits=limits)
+    if certify:
+        raise_if_unsafe(certify_graph(scenario, graph, source=str(path)))
+    return graph

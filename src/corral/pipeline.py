@@ -11,12 +11,12 @@ from typing import Any
 
 import numpy as np
 
+from .certify import load_graph
 from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.lazy import LazyStats, lazy_graph
-from .planning.store import load_graph
 from .scenario import Scenario
 
 __all__ = ["Planned", "plan_scenario", "plan_summary"]

@@ -5,16 +5,19 @@
 :class:`Policy` whose :meth:`~Policy.velocity` gives the same answer as the in-memory plan,
 without rebuilding anything (no C-space, no LPs, no Qhull).
 
-This module is a leaf: it needs NumPy, the standard library and corral's leaf modules
-(:mod:`corral.errors`, :mod:`corral.limits`, :mod:`corral.archive`) only, so a robot can run
-it. Files are read in bounded memory (:mod:`corral.archive`: sizes, compression ratio and
+This module needs NumPy, the standard library and corral's leaf modules (:mod:`corral.errors`,
+:mod:`corral.limits`, :mod:`corral.archive`, :mod:`corral.fileio`) only, so a robot can run
+it; it sits below :mod:`corral.control` and names none of its types (README, "Layers").
+Files are read in bounded memory (:mod:`corral.archive`: sizes, compression ratio and
 declared shapes are checked before anything is decompressed). The checksum is unkeyed: it
-catches damage, not forgery; ``load_policy(path, scenario=...)`` re-certifies the cells and
-exit regions against the scenario's geometry (:mod:`corral.certify`, imported only then).
+catches damage, not forgery. Re-certification of the cells and exit regions against a
+scenario's geometry lives above, in :mod:`corral.certify`:
+``corral.load_policy(path, scenario=...)`` (or :func:`corral.certify.load_policy`) reads the
+file with :func:`load_policy` here, then certifies it.
 
 :class:`~corral.control.FeedbackPlan` itself answers its queries through a
-:class:`Policy` built in memory (:func:`policy_from_feedback`), so the two share one
-implementation of the point location and of the fields, and agree bit for bit.
+:class:`Policy` built in memory (:func:`corral.control.policy_from_feedback`), so the two
+share one implementation of the point location and of the fields, and agree bit for bit.
 
 Coordinates
 -----------
@@ -35,7 +38,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,13 +48,9 @@ from .errors import ControlError, PolicyError, write_error
 from .fileio import atomic_file
 from .limits import DEFAULT_LIMITS, Limits
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .control.feedback import FeedbackPlan
-    from .scenario import Scenario
-
-__all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "export_policy", "load_policy", "read_policy",
-           "policy_format", "policy_from_feedback", "scenario_hash", "speed_limited",
-           "field_at"]
+__all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "PolicySource", "export_policy", "load_policy",
+           "read_policy", "policy_format", "scenario_hash", "speed_limited", "field_at",
+           "outer_box", "EDGE_KINDS"]
 
 FORMAT = "corral-policy"
 #: Version of the file schema written by :func:`export_policy` (docs/policy.md). Bump it on
@@ -67,7 +66,7 @@ _CHUNK = 1 << 18  # rows x states per block of the batch point location (cache-s
 _GRID_MIN_ROWS = 600  # slices with more rows than this use the (x, y) grid prefilter
 _GRID_CHUNK = 1 << 14  # states per block of the grid point location
 _HUGE = 1e300  # the outer box of a cell without a usable interior point (never expected)
-_EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
+EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
 
 # (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
 # n = cells, q = slices, R = 4-D cell rows, X = exit-region rows.
@@ -311,9 +310,10 @@ class _Grid:
 class Policy:
     """The feedback controller of the abstraction as plain read-only arrays.
 
-    Build it with :func:`load_policy` (from a file) or :func:`policy_from_feedback` (from a
-    :class:`~corral.control.FeedbackPlan`). The field meanings, units and frames are those of
-    docs/policy.md (schema :data:`SCHEMA_VERSION`); in short, per cell i: its 4-D rows
+    Build it with :func:`load_policy` (from a file) or
+    :func:`corral.control.policy_from_feedback` (from a :class:`~corral.control.FeedbackPlan`).
+    The field meanings, units and frames are those of docs/policy.md (schema
+    :data:`SCHEMA_VERSION`); in short, per cell i: its 4-D rows
     ``cell_A[r] · (x, y, w, h) <= cell_b[r]`` for ``r`` in
     ``cell_row_start[i]:cell_row_start[i+1]`` (m), its slice ``[slice_lo, slice_hi]`` (rad),
     and, for ``field_kind[i] != 0``, the field ``V = (e − z) + ε σ(|t|/ρ) a`` of METHOD.md 6
@@ -755,72 +755,6 @@ def _checksum(header: Mapping[str, Any], arrays: Mapping[str, ArrayLike]) -> str
     return h.hexdigest()
 
 
-# -------------------------------------------------------------------- building
-def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
-    """The :class:`Policy` of a feedback plan (arrays copied from its fields and C-space)."""
-    from . import __version__
-
-    plan = fp.plan
-    cs = plan.graph.cspace
-    cfg = fp.config
-    cells = cs.cells
-    n = len(cells)
-    rows_A = [np.asarray(c.A, float) for c in cells]
-    rows_b = [np.asarray(c.b, float) for c in cells]
-    lens = [len(b) for b in rows_b]
-    kind = np.zeros(n, np.int64)
-    ekind = np.zeros(n, np.int64)
-    erow = np.full(n, -1, np.int64)
-    a = np.zeros((n, 5))
-    beta = np.zeros(n)
-    e = np.zeros((n, 5))
-    r_e = np.zeros(n)
-    rho = np.zeros(n)
-    eps = np.zeros(n)
-    succ = np.full(n, -1, np.int64)
-    sedge = np.full(n, -1, np.int64)
-    EA: list[FloatArray] = []
-    Eb: list[FloatArray] = []
-    elens = []
-    for i, f in enumerate(fp.fields):
-        if f is None:
-            elens.append(0)
-            continue
-        kind[i] = KIND_EXIT if f.kind == "exit" else KIND_GOAL
-        ekind[i] = _EDGE_KINDS[f.edge_kind]
-        erow[i] = f.exit_row
-        a[i], beta[i], e[i] = f.a, f.beta, f.e
-        r_e[i], rho[i], eps[i] = f.r_exit, f.rho, f.eps
-        succ[i], sedge[i] = f.successor, f.edge
-        EA.append(np.asarray(f.EA, float).reshape(-1, 5))
-        Eb.append(np.asarray(f.Eb, float).reshape(-1))
-        elens.append(len(f.Eb))
-    cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
-    boxes = np.array([outer_box(c.A, c.b, c.vertices, c.center, fp.tol.feas) for c in cells])
-    costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
-    goal = plan.goal.as_array()
-    return Policy(
-        name=name, cspace_hash=cs.cspace_hash,
-        scenario_hash=scenario_hash(cs.cspace_hash, goal, costs, cfg.to_dict()),
-        corral_version=__version__, theta_scale=float(cfg.theta_scale), gain=float(cfg.gain),
-        speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
-        blend=bool(cfg.blend), blend_time=float(cfg.blend_time),
-        tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
-        slice_lo=np.array([s.lo for s in cs.slices], np.float64),
-        slice_hi=np.array([s.hi for s in cs.slices], np.float64), goal=goal,
-        cell_slice=np.array([c.slice for c in cells], np.int64),
-        cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
-        cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
-        cell_b=np.concatenate(rows_b) if n else np.zeros(0),
-        cell_box=boxes.reshape(n, 2, 4),
-        cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
-        exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
-        exit_radius=r_e, rho=rho, eps=eps,
-        exit_region_row_start=np.concatenate([[0], np.cumsum(elens)]),
-        exit_region_A=np.vstack(EA) if EA else np.zeros((0, 5)),
-        exit_region_b=np.concatenate(Eb) if Eb else np.zeros(0))
-
-
 # -------------------------------------------------------------------- files
 def policy_format(path: str | os.PathLike, fmt: str | None = None) -> str:
     """``"json"`` or ``"npz"``: ``fmt`` if given, else from the suffix of ``path``.
@@ -846,19 +780,30 @@ def _json_array(a: NDArray) -> Any:
     return a.tolist()
 
 
-def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
+class PolicySource(Protocol):
+    """What makes a :class:`Policy`: a :class:`corral.control.FeedbackPlan` (this module, below
+    the control layer, names none of its types)."""
+
+    def to_policy(self, *, name: str = "") -> Policy:
+        """The policy, stored with ``name``."""
+        ...
+
+
+def export_policy(source: PolicySource | Policy, path: str | os.PathLike, *,
                   format: str | None = None, name: str = "") -> Path:
     """Write a policy file (schema :data:`SCHEMA_VERSION`, docs/policy.md), atomically.
 
     Parameters
     ----------
     source : FeedbackPlan or Policy
+        A :class:`Policy`, or anything with ``to_policy(name=)`` (:class:`PolicySource`, e.g.
+        a :class:`corral.control.FeedbackPlan`).
     path : path-like
         ``*.json`` (text, exact: floats are written with ``repr``) or ``*.npz`` (compressed
         NumPy arrays plus a JSON header); or choose with ``format``.
     format : {"json", "npz"}, optional
     name : str
-        Stored as ``name`` (e.g. the scenario's), when ``source`` is a FeedbackPlan.
+        Stored as ``name`` (e.g. the scenario's), when ``source`` is not a Policy.
 
     Returns
     -------
@@ -876,7 +821,7 @@ def export_policy(source: FeedbackPlan | Policy, path: str | os.PathLike, *,
     path = Path(path)
     fmt = policy_format(path, format)
     check_output_path(path)
-    pol = source if isinstance(source, Policy) else policy_from_feedback(source, name=name)
+    pol = source if isinstance(source, Policy) else source.to_policy(name=name)
     header = pol.header()
     arrays = pol.arrays()
     try:
@@ -1056,9 +1001,13 @@ def read_policy(path: str | os.PathLike, *, format: str | None = None,
 
 
 def load_policy(path: str | os.PathLike, *, format: str | None = None,
-                expect_scenario_hash: str | None = None, scenario: Scenario | None = None,
+                expect_scenario_hash: str | None = None,
                 limits: Limits = DEFAULT_LIMITS) -> Policy:
     """Read a policy file written by :func:`export_policy`; nothing is rebuilt.
+
+    This reads only (NumPy only). To also re-certify the file against a scenario's geometry,
+    use ``corral.load_policy(path, scenario=...)`` (:func:`corral.certify.load_policy`,
+    docs/certify.md): certification needs the geometry layers, which sit above this module.
 
     Parameters
     ----------
@@ -1066,14 +1015,6 @@ def load_policy(path: str | os.PathLike, *, format: str | None = None,
         ``*.json`` or ``*.npz`` (or choose with ``format``).
     expect_scenario_hash : str, optional
         Reject the file unless its ``scenario_hash`` is this one.
-    scenario : Scenario, optional
-        Re-certify the policy against this scenario's geometry (:func:`corral.certify.
-        certify_policy`, docs/certify.md): every cell and exit region is checked with exact
-        geometry, independently of the file's checksum, so a forged file (changed arrays, a
-        recomputed checksum) is refused. The file must be made for the scenario's workspace
-        and abstraction (its ``cspace_hash``). This imports the geometry code (SciPy,
-        shapely, HiGHS); without it, loading needs NumPy only. ~0.5 s on the paper
-        example's 422 cells.
     limits : Limits
         Bounds on the file (size, compression ratio, nesting), checked before decompressing
         or parsing.
@@ -1082,25 +1023,11 @@ def load_policy(path: str | os.PathLike, *, format: str | None = None,
     ------
     PolicyError
         Missing, garbled or truncated file, wrong format or schema version, failed checksum,
-        inconsistent arrays, a different scenario hash, or (with ``scenario``) another
-        workspace or abstraction (exit 2).
-    CertificationError
-        With ``scenario``: a cell or exit region is not proved safe (exit 4); the message
-        names the first such cell.
+        inconsistent arrays, or a different scenario hash (exit 2).
     """
     path = Path(path)
     pol, _ = _load(path, policy_format(path, format), limits, require_checksum=True)
     if expect_scenario_hash is not None and pol.scenario_hash != expect_scenario_hash:
         raise PolicyError(f"{path}: made for scenario hash {pol.scenario_hash[:12]}..., "
                           f"expected {expect_scenario_hash[:12]}...")
-    if scenario is not None:
-        if pol.cspace_hash != scenario.cspace_hash:
-            raise PolicyError(f"{path}: made for another workspace or abstraction (cspace_hash "
-                              f"{pol.cspace_hash[:12]}..., the scenario's is "
-                              f"{scenario.cspace_hash[:12]}...)")
-        # the verify layer, imported only when asked: without a scenario this module needs
-        # NumPy only
-        from .certify import certify_policy, raise_if_unsafe
-
-        raise_if_unsafe(certify_policy(scenario, pol, source=str(path)))
     return pol

@@ -14,14 +14,8 @@ import argparse
 import logging
 import sys
 
-from ..control import build_feedback, control_config
-from ..policy import (
-    SCHEMA_VERSION,
-    check_output_path,
-    export_policy,
-    policy_format,
-    policy_from_feedback,
-)
+from ..control import build_feedback, control_config, policy_from_feedback
+from ..policy import SCHEMA_VERSION, check_output_path, export_policy, policy_format
 from .args import positive_number
 from .cmd_plan import add_build_options, plan_from_args
 from .common import load

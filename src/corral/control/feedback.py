@@ -47,14 +47,25 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import __version__
 from ..errors import ControlError, GeometryError
 from ..geometry.hpoly import readonly
 from ..planning.plan import Plan
-from ..policy import Policy, policy_from_feedback, speed_limited
+from ..policy import (
+    EDGE_KINDS,
+    KIND_EXIT,
+    KIND_GOAL,
+    KIND_NONE,
+    Policy,
+    outer_box,
+    scenario_hash,
+    speed_limited,
+)
 from ..tolerance import Tolerance
 from .config import ControlConfig
 
-__all__ = ["CellField", "FeedbackPlan", "build_feedback", "sigma", "TWO_PI"]
+__all__ = ["CellField", "FeedbackPlan", "build_feedback", "policy_from_feedback", "sigma",
+           "TWO_PI"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -213,6 +224,11 @@ class FeedbackPlan:
         (``locate``, ``cell_of``, ``velocity``, ``velocity_batch``) are answered by it, so an
         exported and reloaded policy gives exactly the same answers."""
         return policy_from_feedback(self)
+
+    def to_policy(self, *, name: str = "") -> Policy:
+        """This plan as a :class:`corral.policy.Policy` named ``name`` (what
+        :func:`corral.policy.export_policy` writes: a :class:`corral.policy.PolicySource`)."""
+        return policy_from_feedback(self, name=name) if name else self.policy
 
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
         """The controlling cell of each physical state (n, 5); -1 outside the goal's component.
@@ -394,3 +410,72 @@ def build_feedback(plan: Plan, config: ControlConfig, *, tol: Tolerance | None =
     n = sum(f is not None for f in fields)
     log.info("feedback plan: fields for %d of %d cells", n, len(fields))
     return FeedbackPlan(plan=plan, config=config, fields=tuple(fields), tol=tol)
+
+
+def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
+    """The :class:`corral.policy.Policy` of a feedback plan (arrays copied from its fields and
+    C-space); ``name`` is stored as the policy's name (e.g. the scenario's).
+
+    It lives here, above :mod:`corral.policy`, so that the policy (NumPy only) names nothing
+    of the control layer: the control layer builds a policy and answers its queries through it.
+    """
+
+    plan = fp.plan
+    cs = plan.graph.cspace
+    cfg = fp.config
+    cells = cs.cells
+    n = len(cells)
+    rows_A = [np.asarray(c.A, float) for c in cells]
+    rows_b = [np.asarray(c.b, float) for c in cells]
+    lens = [len(b) for b in rows_b]
+    kind = np.zeros(n, np.int64)
+    ekind = np.zeros(n, np.int64)
+    erow = np.full(n, -1, np.int64)
+    a = np.zeros((n, 5))
+    beta = np.zeros(n)
+    e = np.zeros((n, 5))
+    r_e = np.zeros(n)
+    rho = np.zeros(n)
+    eps = np.zeros(n)
+    succ = np.full(n, -1, np.int64)
+    sedge = np.full(n, -1, np.int64)
+    EA: list[FloatArray] = []
+    Eb: list[FloatArray] = []
+    elens = []
+    for i, f in enumerate(fp.fields):
+        if f is None:
+            elens.append(0)
+            continue
+        kind[i] = KIND_EXIT if f.kind == "exit" else KIND_GOAL
+        ekind[i] = EDGE_KINDS[f.edge_kind]
+        erow[i] = f.exit_row
+        a[i], beta[i], e[i] = f.a, f.beta, f.e
+        r_e[i], rho[i], eps[i] = f.r_exit, f.rho, f.eps
+        succ[i], sedge[i] = f.successor, f.edge
+        EA.append(np.asarray(f.EA, float).reshape(-1, 5))
+        Eb.append(np.asarray(f.Eb, float).reshape(-1))
+        elens.append(len(f.Eb))
+    cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
+    boxes = np.array([outer_box(c.A, c.b, c.vertices, c.center, fp.tol.feas) for c in cells])
+    costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
+    goal = plan.goal.as_array()
+    return Policy(
+        name=name, cspace_hash=cs.cspace_hash,
+        scenario_hash=scenario_hash(cs.cspace_hash, goal, costs, cfg.to_dict()),
+        corral_version=__version__, theta_scale=float(cfg.theta_scale), gain=float(cfg.gain),
+        speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
+        blend=bool(cfg.blend), blend_time=float(cfg.blend_time),
+        tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
+        slice_lo=np.array([s.lo for s in cs.slices], np.float64),
+        slice_hi=np.array([s.hi for s in cs.slices], np.float64), goal=goal,
+        cell_slice=np.array([c.slice for c in cells], np.int64),
+        cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
+        cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
+        cell_b=np.concatenate(rows_b) if n else np.zeros(0),
+        cell_box=boxes.reshape(n, 2, 4),
+        cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
+        exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
+        exit_radius=r_e, rho=rho, eps=eps,
+        exit_region_row_start=np.concatenate([[0], np.cumsum(elens)]),
+        exit_region_A=np.vstack(EA) if EA else np.zeros((0, 5)),
+        exit_region_b=np.concatenate(Eb) if Eb else np.zeros(0))

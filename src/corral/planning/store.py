@@ -24,8 +24,9 @@ are checked before anything is decompressed, and the members' shapes against eac
 
 The digest is unkeyed: it catches damage, not forgery (anyone can recompute it). What makes a
 file from elsewhere trustworthy is re-certification against the scenario,
-``load_graph(..., certify=True)`` (:mod:`corral.certify`, docs/certify.md), which
-``corral plan/run/export --cspace FILE`` do by default.
+:func:`corral.certify.load_graph` with ``certify=True`` (docs/certify.md), which
+``corral plan/run/export --cspace FILE`` do by default. It lives above, in the verify layer:
+this module reads and checks, it does not import :mod:`corral.certify`.
 """
 
 from __future__ import annotations
@@ -238,8 +239,8 @@ def _check_version(path: Path, meta: dict[str, Any]) -> None:
             f"rebuild it with `corral build`")
 
 
-def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
-               limits: Limits = DEFAULT_LIMITS) -> CellGraph:
+def load_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT_LIMITS
+               ) -> CellGraph:
     """Load a graph saved by :func:`save_graph`, checked against ``scenario``.
 
     Parameters
@@ -248,13 +249,6 @@ def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
     scenario : Scenario
         Its workspace and abstraction must be those the file was built from (same
         ``cspace_hash``); start, goal and costs may differ.
-    certify : bool
-        Also re-certify every cell and exit region against the scenario's geometry
-        (:func:`corral.certify.certify_graph`, docs/certify.md: ~0.5 s on the paper example's
-        422 cells). The digest only catches damage; certification also refuses a forged file
-        (one whose arrays were changed and whose digest was recomputed). Give it for any file
-        that did not come from a ``save_graph`` you trust. ``corral plan/run/export --cspace``
-        certify by default.
     limits : Limits
         Bounds on the archive (size, compression ratio), checked before decompressing.
 
@@ -267,9 +261,13 @@ def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
     ------
     ScenarioError
         Unreadable or damaged file, other format version, other hash or tolerances.
-    CertificationError
-        With ``certify``: a cell or exit region is not proved safe (exit 4); the message
-        names the first such cell.
+
+    Notes
+    -----
+    This checks the digest, which only catches damage. To also re-certify every cell and exit
+    region against the scenario's geometry (which refuses a forged file, one whose arrays were
+    changed and whose digest was recomputed), load with
+    ``corral.certify.load_graph(path, scenario, certify=True)``.
     """
     path = Path(path)
     meta, a = _read(path, limits)
@@ -293,12 +291,6 @@ def load_graph(path: str | Path, scenario: Scenario, *, certify: bool = False,
         graph, _ = _rebuild(meta, a, scenario, tol)
     except (KeyError, IndexError, ValueError, TypeError) as exc:
         raise _garbled(path, f"inconsistent arrays: {type(exc).__name__}: {exc}") from None
-    if certify:
-        # corral.certify is the verify layer: imported here, only when asked, so that this
-        # module does not depend on it (docs/certify.md)
-        from ..certify import certify_graph, raise_if_unsafe
-
-        raise_if_unsafe(certify_graph(scenario, graph, source=str(path)))
     return graph
 
 
