@@ -171,8 +171,8 @@ class VerificationError(CorralError):
 
 class CertificationError(VerificationError):
     """A policy or C-space file failed its re-certification against a scenario
-    (``corral certify``, ``load_policy(path, scenario=...)``, ``load_graph(...,
-    certify=True)``, ``--cspace FILE``): some cell or exit region is not proved safe
+    (``corral certify``, ``corral.load_policy(path, scenario=...)``,
+    ``corral.certify.load_graph(..., certify=True)``, ``--cspace FILE``): some cell or exit region is not proved safe
     (docs/certify.md). Exit code 4.
 
     Attributes
