@@ -172,8 +172,8 @@ class VerificationError(CorralError):
 class CertificationError(VerificationError):
     """A policy or C-space file failed its re-certification against a scenario
     (``corral certify``, ``corral.load_policy(path, scenario=...)``,
-    ``corral.certify.load_graph(..., certify=True)``, ``--cspace FILE``): some cell or exit region is not proved safe
-    (docs/certify.md). Exit code 4.
+    ``corral.certify.load_graph(..., certify=True)``, ``--cspace FILE``): some cell or exit
+    region is not proved safe (docs/certify.md). Exit code 4.
 
     Attributes
     ----------
