@@ -35,6 +35,7 @@ from corral import load_scenario
 from corral.pipeline import plan_scenario
 from corral.robots import grid_shape, simulate_group
 from corral.scenario import Group
+from corral.tolerance import DEFAULT_TOL
 
 
 def trajectory(samples: int, dt: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +57,7 @@ def measure(n: int, controller: str, t: np.ndarray, S: np.ndarray, repeat: int) 
     for _ in range(repeat):
         t0 = time.perf_counter()
         run = simulate_group(t, S, group, rng=np.random.default_rng(0), init="jittered",
-                             gain=10.0)
+                             gain=10.0, tol=DEFAULT_TOL)
         best = min(best, time.perf_counter() - t0)
     assert run is not None
     per_step = best / run.substeps

@@ -33,6 +33,7 @@ from corral.errors import CertificationError, PolicyError
 from corral.geometry.rect import clearance
 from corral.planning.store import _digest, read_meta, save_graph
 from corral.policy import _checksum, export_policy
+from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
 from .test_scenario_cli import write
@@ -281,7 +282,8 @@ def test_kappa_is_one_when_the_shapes_allow_thin_rectangles():
     thin = scenario_from_dict(small_dict(abstraction={
         "slice_deg": 20, "slice_offset_deg": -10, "width": [0.3, 5.9], "height": [2.1, 5.9],
         "w_plus_h": [2.4, 8.0]}))
-    assert slice_geometry(thin)[0].kappa == 1.0 == make_slices(thin.abstraction)[0].kappa
+    assert slice_geometry(thin)[0].kappa == 1.0 == make_slices(thin.abstraction,
+                                                               tol=DEFAULT_TOL)[0].kappa
     small = scenario_from_dict(small_dict())
     assert slice_geometry(small)[0].kappa == pytest.approx(math.cos(math.radians(10)))
 

@@ -15,6 +15,7 @@ from corral.cspace.coverage import coverage, sample_states, truly_free
 from corral.cspace.rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
 from corral.geometry.rect import clearance
 from corral.pipeline import plan_scenario
+from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
 
@@ -308,7 +309,8 @@ def _box(lo, hi):
     from corral.cspace.decompose import make_piece
 
     I = np.eye(4)
-    return make_piece(np.vstack([I, -I]), np.concatenate([hi, -np.asarray(lo, float)]))
+    return make_piece(np.vstack([I, -I]), np.concatenate([hi, -np.asarray(lo, float)]),
+                      tol=DEFAULT_TOL)
 
 
 def _prism(poly2d):
@@ -319,7 +321,7 @@ def _prism(poly2d):
     G, e = halfplanes(np.asarray(poly2d, float))
     A = np.vstack([np.column_stack([G, np.zeros((len(G), 2))]),
                    np.hstack([np.zeros((4, 2)), np.vstack([np.eye(2), -np.eye(2)])])])
-    return make_piece(A, np.concatenate([e, [1, 1, 0, 0]]))
+    return make_piece(A, np.concatenate([e, [1, 1, 0, 0]]), tol=DEFAULT_TOL)
 
 
 def test_convex_union_merges_exactly_the_convex_pairs():
@@ -327,21 +329,22 @@ def test_convex_union_merges_exactly_the_convex_pairs():
 
     P = _box([0, 0, 0, 0], [1, 1, 1, 1])
     Q = _box([1, 0, 0, 0], [2, 1, 1, 1])
-    M = convex_union(P, Q)
+    M = convex_union(P, Q, tol=DEFAULT_TOL)
     assert M is not None and len(M.V) == 16
     np.testing.assert_allclose(M.V.min(axis=0), [0, 0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(M.V.max(axis=0), [2, 1, 1, 1], atol=1e-12)
-    assert convex_union(Q, P) is not None
+    assert convex_union(Q, P, tol=DEFAULT_TOL) is not None
     # a T-junction (the union is an L-shape) and a dart (every vertex of the envelope is a
     # vertex of P or Q, yet the union is not convex): both refused
-    assert convex_union(P, _box([1, 0, 0, 0], [2, 2, 1, 1])) is None
+    assert convex_union(P, _box([1, 0, 0, 0], [2, 2, 1, 1]), tol=DEFAULT_TOL) is None
     T1 = _prism([[0, 0], [2, 0], [1, 0.5]])
     T2 = _prism([[0, 0], [1, 0.5], [1, 2]])
-    assert convex_union(T1, T2) is None
+    assert convex_union(T1, T2, tol=DEFAULT_TOL) is None
     # two triangles making a convex quadrilateral: merged
-    assert convex_union(_prism([[0, 0], [2, 0], [1, 1]]), _prism([[0, 0], [1, 1], [0, 2]]))
+    assert convex_union(_prism([[0, 0], [2, 0], [1, 1]]), _prism([[0, 0], [1, 1], [0, 2]]),
+                        tol=DEFAULT_TOL)
     # not touching: refused
-    assert convex_union(P, _box([3, 0, 0, 0], [4, 1, 1, 1])) is None
+    assert convex_union(P, _box([3, 0, 0, 0], [4, 1, 1, 1]), tol=DEFAULT_TOL) is None
 
 
 def test_merge_convex_keeps_the_union_and_disjoint_interiors(small_planned):
@@ -351,7 +354,7 @@ def test_merge_convex_keeps_the_union_and_disjoint_interiors(small_planned):
     rng = np.random.default_rng(4)
     # slabs of a box, out of order: one piece again
     slabs = [_box([x, 0, 0, 0], [x + 1, 1, 1, 1]) for x in (2, 0, 3, 1)]
-    one = merge_convex(slabs)
+    one = merge_convex(slabs, tol=DEFAULT_TOL)
     assert len(one) == 1
     np.testing.assert_allclose(one[0].V.max(axis=0) - one[0].V.min(axis=0), [4, 1, 1, 1])
     for k in range(0, len(cs.slices), 4):

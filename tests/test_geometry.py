@@ -18,6 +18,7 @@ from corral.geometry import Polytope
 from corral.geometry.polygon import clean_ring, convex_pieces, is_convex
 from corral.geometry.rect import rectangle_corners
 from corral.scenario import Abstraction
+from corral.tolerance import DEFAULT_TOL
 
 
 def test_polytope_is_immutable_and_derives_data():
@@ -65,7 +66,7 @@ def test_box_contains_every_rectangle_of_its_slice(slice_deg, w, h, frac, k):
     """κ rule: the box of slice k contains the true rectangle for every θ in the slice, for
     every shape the rows allow (thin rectangles and large slices included)."""
     ab = _abstraction(0.05, 6, 0.05, 6, slice_deg)
-    slices = make_slices(ab)
+    slices = make_slices(ab, tol=DEFAULT_TOL)
     sl = slices[k % len(slices)]
     theta = sl.lo + frac * (sl.hi - sl.lo)
     C = rectangle_corners([0, 0, theta, w, h])
@@ -77,12 +78,13 @@ def test_box_contains_every_rectangle_of_its_slice(slice_deg, w, h, frac, k):
 
 def test_kappa_rule_uses_cos_only_when_ratios_allow():
     d = math.radians(10)
-    assert tight_kappa_ok(_abstraction(2.1, 5.9, 2.1, 5.9, 20), d)
-    assert not tight_kappa_ok(_abstraction(0.1, 5.9, 2.1, 5.9, 20), d)  # w/h can be tiny
+    assert tight_kappa_ok(_abstraction(2.1, 5.9, 2.1, 5.9, 20), d, tol=DEFAULT_TOL)
+    assert not tight_kappa_ok(_abstraction(0.1, 5.9, 2.1, 5.9, 20), d,
+                              tol=DEFAULT_TOL)  # w/h can be tiny
     # cos δ would be wrong for a thin rectangle: at φ = atan(h/w) inside the slice its
     # projection on r1 is the half-diagonal, more than the "tight" half-extent
     w, h = 4.0, 0.1
-    sl = make_slices(_abstraction(0.1, 5.9, 0.1, 5.9, 20))[3]
+    sl = make_slices(_abstraction(0.1, 5.9, 0.1, 5.9, 20), tol=DEFAULT_TOL)[3]
     phi = math.atan2(h, w)
     C = rectangle_corners([0, 0, sl.mid + phi, w, h])
     along_r1 = np.max(np.abs(C @ sl.axes[0]))
@@ -110,14 +112,14 @@ def test_cobstacle_rows_are_sound_against_exact_geometry(seed):
     rng = np.random.default_rng(seed)
     slice_deg = [10, 20, 45, 90, 120, 30][seed]
     ab = _abstraction(0.1, 4.0, 0.1, 4.0, slice_deg)
-    slices = make_slices(ab)
+    slices = make_slices(ab, tol=DEFAULT_TOL)
     m = 0.05
     n_free = n_hit = 0
     for _ in range(15):
         B = _random_convex(rng)
         PB = Polygon(B)
         sl = slices[int(rng.integers(len(slices)))]
-        A, b = cobstacle_rows(B, sl, m)
+        A, b = cobstacle_rows(B, sl, m, tol=DEFAULT_TOL)
         Z = np.column_stack([rng.uniform(-6, 6, (300, 2)), rng.uniform(0.1, 4.0, (300, 2))])
         slack = Z @ A.T - b
         free = np.any(slack > 1e-9, axis=1)
@@ -134,10 +136,10 @@ def test_cobstacle_rows_are_sound_against_exact_geometry(seed):
 
 def test_workspace_rows_keep_box_inside():
     ab = _abstraction(0.5, 3.0, 0.5, 3.0, 30)
-    sl = make_slices(ab)[1]
+    sl = make_slices(ab, tol=DEFAULT_TOL)[1]
     G = np.array([[1.0, 0], [-1, 0], [0, 1], [0, -1]])
     e = np.array([10.0, 0, 5, 0])
-    A, b = workspace_rows(G, e, sl, 0.1)
+    A, b = workspace_rows(G, e, sl, 0.1, tol=DEFAULT_TOL)
     rng = np.random.default_rng(3)
     Z = np.column_stack([rng.uniform(0, 10, 2000), rng.uniform(0, 5, 2000),
                          rng.uniform(0.5, 3, (2000, 2))])
@@ -255,24 +257,24 @@ def test_cobstacle_rows_cached_is_the_uncached_value_read_only():
     from corral.cspace.rows import cobstacle_rows_cached, dedupe_rows
 
     ab = _abstraction(0.5, 3.0, 0.5, 3.0, 30)
-    sl = make_slices(ab)
+    sl = make_slices(ab, tol=DEFAULT_TOL)
     B = np.array([[1.0, 1], [2, 1], [2, 2.5], [1, 2.5]])
     for s in sl[:3]:
-        A0, b0 = cobstacle_rows(B, s, 0.1)
-        A1, b1 = cobstacle_rows_cached(B.copy(), s, 0.1)
-        A2, b2 = cobstacle_rows_cached(B.copy(), s, 0.1)
+        A0, b0 = cobstacle_rows(B, s, 0.1, tol=DEFAULT_TOL)
+        A1, b1 = cobstacle_rows_cached(B.copy(), s, 0.1, tol=DEFAULT_TOL)
+        A2, b2 = cobstacle_rows_cached(B.copy(), s, 0.1, tol=DEFAULT_TOL)
         np.testing.assert_array_equal(A0, A1)
         np.testing.assert_array_equal(b0, b1)
         assert A1 is A2 and not A1.flags.writeable
     # another obstacle or clearance: another value
-    assert not np.array_equal(cobstacle_rows_cached(B + 1, sl[0], 0.1)[1],
-                              cobstacle_rows_cached(B, sl[0], 0.1)[1])
-    assert not np.array_equal(cobstacle_rows_cached(B, sl[0], 0.2)[1],
-                              cobstacle_rows_cached(B, sl[0], 0.1)[1])
+    assert not np.array_equal(cobstacle_rows_cached(B + 1, sl[0], 0.1, tol=DEFAULT_TOL)[1],
+                              cobstacle_rows_cached(B, sl[0], 0.1, tol=DEFAULT_TOL)[1])
+    assert not np.array_equal(cobstacle_rows_cached(B, sl[0], 0.2, tol=DEFAULT_TOL)[1],
+                              cobstacle_rows_cached(B, sl[0], 0.1, tol=DEFAULT_TOL)[1])
     # dedupe: duplicates merged to the tightest offset, first-occurrence order kept
     A = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0]])
     b = np.array([3.0, 2, 1, 5, 4])
-    Ad, bd = dedupe_rows(A, b)
+    Ad, bd = dedupe_rows(A, b, tol=DEFAULT_TOL)
     np.testing.assert_array_equal(Ad, A[[0, 1, 3]])
     np.testing.assert_array_equal(bd, [1.0, 2, 5])
 

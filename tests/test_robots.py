@@ -63,14 +63,14 @@ def test_containment_on_a_translating_turning_shrinking_box(controller, init):
     if controller == "voronoi" and init == "targets":
         init = "jittered"
     t, S = moving_box()
-    run = simulate_group(t, S, Group(9, R, controller), rng=rng(1), init=init)
+    run = simulate_group(t, S, Group(9, R, controller), rng=rng(1), init=init, tol=TOL)
     assert run.positions.shape == (t.size, 9, 2)
     assert run.robots_inside
     assert run.max_robot_escape <= TOL.feas
     # the world positions are the composition c + R ℓ of the local ones
     assert np.allclose(to_local(run.states, run.positions), run.local, atol=TOL.feas)
     # and an independent check (GEOS) on the CSV rows agrees
-    assert verify_robots(t, S, robots_rows(run), R, TOL) == []
+    assert verify_robots(t, S, robots_rows(run), R, tol=TOL) == []
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -90,17 +90,17 @@ def test_containment_on_random_trajectories(seed, controller, n, omega, shrink):
         omega * t + np.interp(t, knots, g.uniform(-1, 1, 5)),
         np.interp(t, knots, wk), np.interp(t, knots, hk)])
     run = simulate_group(t, S, Group(n, R, controller), rng=g, init="random",
-                         gain=float(g.uniform(0.5, 30.0)))
+                         gain=float(g.uniform(0.5, 30.0)), tol=TOL)
     assert run.robots_inside, run.max_robot_escape
-    assert verify_robots(t, S, robots_rows(run), R, TOL) == []
+    assert verify_robots(t, S, robots_rows(run), R, tol=TOL) == []
 
 
 def test_theta_is_unwrapped():
     t, S = moving_box(duration=4.0, omega=2.0)
     Sw = S.copy()
     Sw[:, 2] = np.mod(Sw[:, 2] + np.pi, 2 * np.pi) - np.pi  # wrapped to [-pi, pi)
-    a = simulate_group(t, S, Group(9, R, "formation"), rng=rng(3))
-    b = simulate_group(t, Sw, Group(9, R, "formation"), rng=rng(3))
+    a = simulate_group(t, S, Group(9, R, "formation"), rng=rng(3), tol=TOL)
+    b = simulate_group(t, Sw, Group(9, R, "formation"), rng=rng(3), tol=TOL)
     assert np.allclose(a.positions, b.positions, atol=1e-9)
     assert a.time_scale_margin == pytest.approx(b.time_scale_margin)
 
@@ -111,7 +111,7 @@ def test_theta_is_unwrapped():
 
 def test_formation_spacing_is_the_grid_pitch():
     t, S = moving_box()
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets")
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", tol=TOL)
     pitch = np.minimum((S[:, 3] - 2 * R) / 2, (S[:, 4] - 2 * R) / 2)  # 3 x 3, spread 1
     assert np.all(run.min_distance_per_sample >= pitch - TOL.feas)
     assert np.allclose(run.min_distance_per_sample, pitch, atol=1e-9)
@@ -123,7 +123,8 @@ def test_formation_at_the_minimum_shape_has_spacing_d_min():
     t = np.array([0.0, 1.0, 2.0])
     S = np.array([[0, 0, 0, 3.0, 3.0], [1, 0, 0.3, req.width_min, req.height_min],
                   [2, 0, 0.6, req.width_min, req.height_min]])
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=50.0)
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=50.0,
+                         tol=TOL)
     assert run.robots_inside
     assert run.min_distance_per_sample[-1] == pytest.approx(d_min, abs=1e-9)
     assert run.min_robot_distance >= d_min - TOL.feas
@@ -132,7 +133,7 @@ def test_formation_at_the_minimum_shape_has_spacing_d_min():
 def test_jittered_start_keeps_spacing_for_formation_and_voronoi():
     t, S = moving_box(dw=0.0, dh=0.0)  # no shrinking: the jittered spacing is kept
     for ctrl in ("formation", "voronoi"):
-        run = simulate_group(t, S, Group(16, R, ctrl), rng=rng(5), init="jittered")
+        run = simulate_group(t, S, Group(16, R, ctrl), rng=rng(5), init="jittered", tol=TOL)
         assert run.min_distance_per_sample[0] >= 2 * R - TOL.feas
         assert run.min_robot_distance >= 2 * R, ctrl
 
@@ -141,7 +142,7 @@ def test_voronoi_spreads_robots_to_at_least_two_radii():
     # Lloyd's method guarantees no spacing; measured: from a random start (even overlapping
     # discs) the coverage configuration ends well above 2 r on this trajectory.
     t, S = moving_box(duration=12.0)
-    run = simulate_group(t, S, Group(25, 0.1, "voronoi"), rng=rng(7), init="random")
+    run = simulate_group(t, S, Group(25, 0.1, "voronoi"), rng=rng(7), init="random", tol=TOL)
     assert run.robots_inside
     settled = run.min_distance_per_sample[t > 6.0]
     assert settled.min() >= 2 * 0.1
@@ -152,7 +153,7 @@ def test_navigation_spacing_is_measured_not_guaranteed():
     # the robots approach the targets along their own flow lines. We assert what we measure
     # on this trajectory: above 2 r.
     t, S = moving_box()
-    run = simulate_group(t, S, Group(9, R, "navigation"), rng=rng(2), init="jittered")
+    run = simulate_group(t, S, Group(9, R, "navigation"), rng=rng(2), init="jittered", tol=TOL)
     assert run.robots_inside
     assert run.min_robot_distance >= 2 * R
 
@@ -170,7 +171,8 @@ def turning_box(omega: float = 1.5, duration: float = 4.0, dt: float = 0.01):
 
 def test_turning_rectangle_keeps_stationary_targets_fixed_in_the_local_frame():
     t, S = turning_box()
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=5.0)
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=5.0,
+                         tol=TOL)
     g = formation_targets(9, (3, 3)) * (np.array([1.5, 1.0]) - R)
     assert np.max(np.abs(run.local - g[None])) <= TOL.feas
     assert run.robots_inside
@@ -180,7 +182,7 @@ def test_without_the_frame_motion_term_robots_drift_and_escape():
     omega, k = 1.5, 5.0
     t, S = turning_box(omega)
     run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=k,
-                         frame_motion=False, max_step=0.05)
+                         frame_motion=False, max_step=0.05, tol=TOL)
     g = formation_targets(9, (3, 3)) * (np.array([1.5, 1.0]) - R)
     drift = np.linalg.norm(run.local[-1] - g, axis=1)
     # steady state of  ė = -k e - ω J (g + e):  |e| = ω |g| / sqrt(k² + ω²)
@@ -195,7 +197,8 @@ def test_composed_world_velocity_matches_the_motion():
     # to its truncation error dt² |p'''| / 6, |p'''| = ω³ |ℓ| on this trajectory.
     omega = 1.5
     t, S = turning_box(omega)
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=5.0)
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=5.0,
+                         tol=TOL)
     dt = t[1] - t[0]
     fd = (run.positions[2:] - run.positions[:-2]) / (2 * dt)
     bound = dt**2 * omega**3 * np.max(np.linalg.norm(run.local, axis=-1)) / 6
@@ -203,7 +206,7 @@ def test_composed_world_velocity_matches_the_motion():
     assert err <= 1.01 * bound
     # dropping the middle term of the composition is visible in the velocities
     no = simulate_group(t, S, Group(9, R, "formation"), rng=None, init="targets", gain=5.0,
-                        frame_motion=False)
+                        frame_motion=False, tol=TOL)
     # at t = 0 both runs have ℓ = g; the velocities differ by exactly the term θ̇ J R ℓ
     gap = np.linalg.norm(no.velocities[0] - run.velocities[0], axis=-1)
     arm = np.linalg.norm(run.local[0], axis=-1)
@@ -214,7 +217,7 @@ def test_composed_world_velocity_matches_the_motion():
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_every_controller_needs_the_frame_motion_term(controller):
     t, S = turning_box(omega=1.5, dt=0.05)
-    kw = dict(rng=rng(8), init="jittered", gain=5.0)
+    kw = dict(rng=rng(8), init="jittered", gain=5.0, tol=TOL)
     good = simulate_group(t, S, Group(9, R, controller), **kw)
     bad = simulate_group(t, S, Group(9, R, controller), frame_motion=False, **kw)
     assert good.robots_inside
@@ -224,7 +227,7 @@ def test_every_controller_needs_the_frame_motion_term(controller):
 def test_shape_feedforward_is_needed_when_the_box_shrinks():
     t = np.arange(0.0, 2.0 + 1e-9, 0.05)
     S = np.column_stack([t * 0, t * 0, t * 0, 3.0 - 0.8 * t, 2.5 - 0.5 * t])
-    kw = dict(rng=None, init="targets", gain=2.0)
+    kw = dict(rng=None, init="targets", gain=2.0, tol=TOL)
     good = simulate_group(t, S, Group(9, R, "formation"), **kw)
     bad = simulate_group(t, S, Group(9, R, "formation"), shape_feedforward=False, **kw)
     assert good.robots_inside
@@ -234,12 +237,12 @@ def test_shape_feedforward_is_needed_when_the_box_shrinks():
 def test_time_scale_margin():
     omega = 0.8
     t, S = turning_box(omega, dt=0.05)
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), gain=4.0)
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), gain=4.0, tol=TOL)
     assert run.abstraction_rate == pytest.approx(omega)
     assert run.time_scale_margin == pytest.approx(4.0 / omega)
-    auto = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), time_scale=25.0)
+    auto = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), time_scale=25.0, tol=TOL)
     assert auto.time_scale_margin == pytest.approx(25.0)
-    tr = AbstractionTrajectory.from_arrays(*moving_box())
+    tr = AbstractionTrajectory.from_arrays(*moving_box(), tol=TOL)
     A = tr.states[:, 3:5] / 2 - R
     assert tr.max_relative_rate(R) >= np.max(np.abs(tr.sample_rates[:, 3:5]) / 2 / A)
 
@@ -252,7 +255,7 @@ def test_voronoi_centroids_match_shapely_cells():
     g = rng(11)
     a, b = 2.5, 1.5
     P = g.uniform(-1, 1, (60, 2)) * [a, b]
-    C, area = voronoi_centroids(P, [a, b])
+    C, area = voronoi_centroids(P, [a, b], tol=TOL)
     box = shapely.box(-a, -b, a, b)
     cells = shapely.get_parts(shapely.voronoi_polygons(shapely.multipoints(P), extend_to=box))
     cells = shapely.intersection(cells, box)
@@ -266,7 +269,7 @@ def test_voronoi_centroids_match_shapely_cells():
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 7])
 def test_voronoi_centroids_small_groups_tile_the_box(n):
     P = rng(n).uniform(-1, 1, (n, 2)) * [1.0, 2.0]
-    C, area = voronoi_centroids(P, [1.0, 2.0])
+    C, area = voronoi_centroids(P, [1.0, 2.0], tol=TOL)
     assert area.sum() == pytest.approx(8.0)
     assert np.all(np.abs(C) <= [1.0, 2.0])
 
@@ -274,7 +277,8 @@ def test_voronoi_centroids_small_groups_tile_the_box(n):
 def test_navigation_function_decreases_and_converges_on_a_static_box():
     t = np.arange(0.0, 6.0 + 1e-9, 0.05)
     S = np.tile([1.0, 2.0, 0.3, 3.0, 2.0], (t.size, 1))
-    run = simulate_group(t, S, Group(9, R, "navigation"), rng=rng(4), init="random", gain=3.0)
+    run = simulate_group(t, S, Group(9, R, "navigation"), rng=rng(4), init="random", gain=3.0,
+                         tol=TOL)
     A = np.array([1.5, 1.0]) - R
     Z = run.local / A
     kappa = navigation_kappa(run.targets)
@@ -311,33 +315,33 @@ def test_formation_targets_and_grid():
 
 def test_reproducible_from_the_generator_only():
     t, S = moving_box(duration=2.0)
-    a = simulate_group(t, S, Group(12, R, "voronoi"), rng=rng(9))
+    a = simulate_group(t, S, Group(12, R, "voronoi"), rng=rng(9), tol=TOL)
     np.random.seed(123)  # global state must not matter
-    b = simulate_group(t, S, Group(12, R, "voronoi"), rng=rng(9))
+    b = simulate_group(t, S, Group(12, R, "voronoi"), rng=rng(9), tol=TOL)
     assert np.array_equal(a.positions, b.positions)
     with pytest.raises(RobotError):
-        simulate_group(t, S, Group(12, R, "voronoi"), rng=None, init="random")
+        simulate_group(t, S, Group(12, R, "voronoi"), rng=None, init="random", tol=TOL)
 
 
 def test_repeated_samples_are_dropped_and_jumps_refused():
     t, S = moving_box(duration=2.0)
     t2 = np.insert(t, 10, t[10])  # a cell transition logged twice (abstraction.csv does this)
     S2 = np.insert(S, 10, S[10], axis=0)
-    a = simulate_group(t, S, Group(9, R, "voronoi"), rng=rng(1))
-    b = simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1))
+    a = simulate_group(t, S, Group(9, R, "voronoi"), rng=rng(1), tol=TOL)
+    b = simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1), tol=TOL)
     assert np.array_equal(a.t, b.t) and np.array_equal(a.positions, b.positions)
-    assert verify_robots(t2, S2, robots_rows(b), R) == []
+    assert verify_robots(t2, S2, robots_rows(b), R, tol=TOL) == []
     S2[10, 0] += 0.1
     with pytest.raises(RobotError, match="jumps"):
-        simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1))
+        simulate_group(t2, S2, Group(9, R, "voronoi"), rng=rng(1), tol=TOL)
 
 
 def test_progress_and_memory_options():
     t, S = moving_box(duration=1.0)
     calls = []
     run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), record_velocities=False,
-                         progress=lambda i, n: calls.append((i, n)))
-    ref = simulate_group(t, S, Group(9, R, "formation"), rng=rng())
+                         progress=lambda i, n: calls.append((i, n)), tol=TOL)
+    ref = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), tol=TOL)
     assert run.velocities is None and np.array_equal(run.positions, ref.positions)
     assert calls == [(i, t.size - 1) for i in range(1, t.size)]
 
@@ -345,11 +349,11 @@ def test_progress_and_memory_options():
 def test_bad_inputs_raise():
     t, S = moving_box(duration=1.0)
     with pytest.raises(RobotError):
-        simulate_group(t[::-1], S, Group(9, R), rng=rng())
+        simulate_group(t[::-1], S, Group(9, R), rng=rng(), tol=TOL)
     with pytest.raises(RobotError):
-        simulate_group(t, S, Group(9, 2.0), rng=rng())  # rectangle too small for a robot
+        simulate_group(t, S, Group(9, 2.0), rng=rng(), tol=TOL)  # rectangle too small for a robot
     with pytest.raises(RobotError):
-        simulate_group(t, S, Group(9, R, "magic"), rng=rng())
+        simulate_group(t, S, Group(9, R, "magic"), rng=rng(), tol=TOL)
 
 
 # --------------------------------------------------------------------------------------------
@@ -376,33 +380,33 @@ def test_coverage_linear_rows_are_necessary(n, d, w, h):
     assert req.inner_area_min == pytest.approx(math.sqrt(3) / 2 * n * d * d)
     fits_area = (w - 0.3) * (h - 0.3) >= req.inner_area_min and w > 0.3 and h > 0.3
     if fits_area and w <= 30 and h <= 30:
-        assert req.violations(w, h) == []
+        assert req.violations(w, h, tol=TOL) == []
 
 
 def test_check_group_fits():
     paper = Abstraction(slice_deg=20, width=(2.1, 5.9), height=(2.1, 5.9), w_plus_h=(4.2, 8.0))
     for ctrl in ("formation", "voronoi", "navigation"):
-        assert check_group_fits(paper, Group(9, 0.15, ctrl)) == []
+        assert check_group_fits(paper, Group(9, 0.15, ctrl), tol=TOL) == []
     tight = Abstraction(slice_deg=20, width=(0.8, 5.9), height=(2.1, 5.9))
-    probs = check_group_fits(tight, Group(9, 0.15, "formation"), grid=(3, 3))
+    probs = check_group_fits(tight, Group(9, 0.15, "formation"), grid=(3, 3), tol=TOL)
     assert probs and all("width" in p for p in probs)
     # choosing the grid from the abstraction: a long thin range gets a long thin grid
-    assert check_group_fits(tight, Group(9, 0.15, "formation")) == []
+    assert check_group_fits(tight, Group(9, 0.15, "formation"), tol=TOL) == []
     assert choose_grid(9, tight, 0.15, 0.3)[0] < 3
-    crowd = check_group_fits(paper, Group(400, 0.15, "voronoi"))
+    crowd = check_group_fits(paper, Group(400, 0.15, "voronoi"), tol=TOL)
     assert crowd and "inner area" in crowd[0]
-    assert check_group_fits(paper, Group(9, 0.15), d_min=0.2)[0].startswith("d_min")
+    assert check_group_fits(paper, Group(9, 0.15), d_min=0.2, tol=TOL)[0].startswith("d_min")
 
 
 def test_grid_rows_match_simulation_spacing():
     n, d = 12, 0.35
     ab = Abstraction(slice_deg=20, width=(1.2, 4.0), height=(1.6, 4.0))
     grid = choose_grid(n, ab, R, d)
-    assert check_group_fits(ab, Group(n, R), d_min=d, grid=grid) == []
+    assert check_group_fits(ab, Group(n, R), d_min=d, grid=grid, tol=TOL) == []
     t = np.array([0.0, 1.0])
     S = np.array([[0, 0, 0, 4.0, 4.0], [0, 0, 0, 1.2, 1.6]])
     run = simulate_group(t, S, Group(n, R, "formation"), rng=None, init="targets", grid=grid,
-                         gain=1.0)
+                         gain=1.0, tol=TOL)
     assert run.min_robot_distance >= d - TOL.feas
 
 
@@ -412,13 +416,13 @@ def test_grid_rows_match_simulation_spacing():
 
 def test_robots_csv_round_trip_and_verifier(tmp_path):
     t, S = moving_box(duration=2.0)
-    run = simulate_group(t, S, Group(9, R, "voronoi"), rng=rng(), init="jittered")
+    run = simulate_group(t, S, Group(9, R, "voronoi"), rng=rng(), init="jittered", tol=TOL)
     path = write_robots_csv(tmp_path / "robots.csv", run)
     assert path.read_text().splitlines()[0] == "t,robot,x,y"
     rows = read_robots_csv(path)
     assert rows.shape == (t.size * 9, 4)
     assert np.array_equal(rows, robots_rows(run))
-    assert verify_robots(t, S, rows, R) == []
+    assert verify_robots(t, S, rows, R, tol=TOL) == []
     summ = robots_summary(run)
     assert summ["robots_inside"] is True
     assert summ["min_robot_distance"] == run.min_robot_distance
@@ -430,16 +434,16 @@ def test_robots_csv_round_trip_and_verifier(tmp_path):
     L[0] = S[10, 3] / 2 - R + 0.05  # 5 cm outside the inner box along body x
     L[1] = 0.0
     bad[i, 2:4] = world_positions(S[10:11], L[None, None, :])[0, 0]
-    v = verify_robots(t, S, bad, R)
+    v = verify_robots(t, S, bad, R, tol=TOL)
     assert [x.robot for x in v] == [4]
     assert v[0].amount == pytest.approx(0.05, abs=1e-9)
     assert v[0].t == pytest.approx(t[10])
     # a missing row is reported
-    v2 = verify_robots(t, S, rows[1:], R)
+    v2 = verify_robots(t, S, rows[1:], R, tol=TOL)
     assert v2 and v2[0].kind == "rows"
     # dict rows (csv.DictReader style) are accepted
     dict_rows = [{"t": r[0], "robot": r[1], "x": r[2], "y": r[3]} for r in rows[:90]]
-    assert verify_robots(t, S, dict_rows, R) == []
+    assert verify_robots(t, S, dict_rows, R, tol=TOL) == []
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,7 +454,7 @@ def test_plot_snapshots_and_animation(tmp_path):
     from corral.viz.robots import animate_run, plot_snapshots
 
     t, S = moving_box(duration=2.0)
-    run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), init="jittered")
+    run = simulate_group(t, S, Group(9, R, "formation"), rng=rng(), init="jittered", tol=TOL)
     boundary = np.array([[-2, -3], [4, -3], [4, 3], [-2, 3]], float)
     obstacles = [np.array([[0.5, 2.0], [1.0, 2.0], [1.0, 2.5]], float)]
     arts = plot_snapshots(t, S, run, obstacles, boundary, times=[0.0, 1.0, 2.0])
@@ -468,7 +472,7 @@ def test_plot_snapshots_and_animation(tmp_path):
 @pytest.mark.parametrize("controller", ["formation", "voronoi"])
 def test_thousand_robots_stay_inside(controller):
     t, S = moving_box(w0=30.0, h0=26.0, dw=12.0, dh=9.0)
-    run = simulate_group(t, S, Group(1000, R, controller), rng=rng(), init="jittered")
+    run = simulate_group(t, S, Group(1000, R, controller), rng=rng(), init="jittered", tol=TOL)
     assert run.robots_inside
     assert run.min_robot_distance >= 2 * R - TOL.feas
 
@@ -487,7 +491,8 @@ def _robots_on_planned(planned, controller: str, seed: int = 0):
     r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell)
     group = Group(scen.group.robots, scen.group.radius, controller)
     grid = group_requirement(group, abstraction=scen.abstraction).grid
-    run = simulate_group(r.t, r.states, group, rng=rng(seed), grid=grid, rates=r.velocities)
+    run = simulate_group(r.t, r.states, group, rng=rng(seed), grid=grid, rates=r.velocities,
+                         tol=scen.tol)
     return r, run
 
 
@@ -497,7 +502,7 @@ def test_paper_example_robots_stay_inside_at_every_sample(paper_planned, control
     assert r.reached_goal
     assert run.robots_inside and run.max_robot_escape == 0.0
     # independent re-check: GEOS on the true rectangle at every written sample
-    assert verify_robots(r.t, r.states, robots_rows(run), R) == []
+    assert verify_robots(r.t, r.states, robots_rows(run), R, tol=TOL) == []
     # spacing (measured on this example, seed 0: 0.430 m for both controllers, reached at
     # t = 0 by the initial positions; the targets are farther apart; 2 r = 0.3 m)
     assert run.min_robot_distance >= 2 * R
@@ -523,4 +528,4 @@ def test_random_scenes_robots_stay_inside(seed):
     for controller in ("formation", "voronoi"):
         r, run = _robots_on_planned(planned, controller, seed)
         assert run.robots_inside, controller
-        assert verify_robots(r.t, r.states, robots_rows(run), R) == [], controller
+        assert verify_robots(r.t, r.states, robots_rows(run), R, tol=TOL) == [], controller

@@ -408,8 +408,8 @@ def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None
     group = scenario.group
     if controller is not None:
         group = dataclasses.replace(group, controller=controller)
-    for problem in check_group_fits(scenario.abstraction, group):
+    for problem in check_group_fits(scenario.abstraction, group, tol=scenario.tol):
         log.warning("group: %s", problem)
     grid = group_requirement(group, abstraction=scenario.abstraction).grid
     return simulate_group(r.t, r.states, group, rng=np.random.default_rng(seed), grid=grid,
-                          rates=r.velocities)
+                          rates=r.velocities, tol=scenario.tol)

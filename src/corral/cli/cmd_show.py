@@ -50,5 +50,5 @@ def group_rows_report(sc) -> list[str]:
              f"{req.d_min:g} m needs w >= {req.width_min:.4g}, h >= {req.height_min:.4g}, "
              f"w + h >= {req.w_plus_h_min:.4g}"
              + (f", inner area >= {req.inner_area_min:.4g} m²" if req.inner_area_min else "")]
-    lines += [f"warning: {p}" for p in check_group_fits(sc.abstraction, g)]
+    lines += [f"warning: {p}" for p in check_group_fits(sc.abstraction, g, tol=sc.tol)]
     return lines

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry.hpoly import chebyshev_ball, chebyshev_balls, vertices
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
            "merge_convex"]
@@ -38,7 +38,7 @@ class Piece:
     radius: float
 
 
-def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance = DEFAULT_TOL) -> Piece | None:
+def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
     """The piece ``{A z <= b}``, or ``None`` when it is thinner than ``tol.min_radius``.
 
     Redundant rows are dropped: a row is kept when at least d vertices lie on it.
@@ -59,13 +59,13 @@ def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance
 
 
 def subtract(piece: Piece, G: FloatArray, f: FloatArray, *,
-             tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+             tol: Tolerance) -> list[Piece]:
     """Convex pieces of ``piece \\ int({G z <= f})``; the piece itself when they do not overlap."""
     return subtract_all([piece], G, f, tol=tol)
 
 
 def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
-                 tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+                 tol: Tolerance) -> list[Piece]:
     """:func:`subtract` for each of ``pieces``, concatenated in order.
 
     The cheap tests run per piece on its vertices; the linear programmes that remain for the
@@ -119,7 +119,7 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
 
 
 def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *,
-              tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+              tol: Tolerance) -> list[Piece]:
     """Convex pieces, disjoint interiors, whose union is ``base`` minus every obstacle's interior.
 
     Parameters
@@ -158,7 +158,7 @@ def _matching_facet(P: Piece, Q: Piece, tol: Tolerance) -> bool:
     return False
 
 
-def convex_union(P: Piece, Q: Piece, *, tol: Tolerance = DEFAULT_TOL) -> Piece | None:
+def convex_union(P: Piece, Q: Piece, *, tol: Tolerance) -> Piece | None:
     """``P ∪ Q`` as one piece when it is convex (P, Q with disjoint interiors), else ``None``.
 
     The envelope ``env`` (the rows of P valid on Q and the rows of Q valid on P) contains
@@ -189,7 +189,7 @@ def convex_union(P: Piece, Q: Piece, *, tol: Tolerance = DEFAULT_TOL) -> Piece |
     return env
 
 
-def merge_convex(pieces: Sequence[Piece], *, tol: Tolerance = DEFAULT_TOL) -> list[Piece]:
+def merge_convex(pieces: Sequence[Piece], *, tol: Tolerance) -> list[Piece]:
     """Greedily merge pairs of pieces whose union is convex, until no pair is left.
 
     Deterministic: the first mergeable pair ``(i, j)`` in index order is merged into slot i

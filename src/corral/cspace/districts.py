@@ -27,7 +27,7 @@ from shapely.geometry import Polygon
 from shapely.strtree import STRtree
 
 from ..geometry.polygon import clean_ring, convex_pieces
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 
 __all__ = ["auto_districts", "relevant_obstacles", "CUT_CANDIDATES"]
 
@@ -65,7 +65,7 @@ def auto_districts(
     reach: float,
     max_obstacles: int = 8,
     *,
-    tol: Tolerance = DEFAULT_TOL,
+    tol: Tolerance,
 ) -> list[FloatArray]:
     """Convex districts tiling ``boundary``.
 

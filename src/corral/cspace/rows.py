@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..geometry.hpoly import normalize_rows, readonly
 from ..geometry.polygon import halfplanes, support
 from ..scenario import Abstraction
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 from .slices import Slice
 
 __all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "workspace_rows",
@@ -20,7 +20,7 @@ __all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "worksp
 FloatArray = NDArray[np.float64]
 
 
-def dedupe_rows(A: FloatArray, b: FloatArray, *, tol: Tolerance = DEFAULT_TOL):
+def dedupe_rows(A: FloatArray, b: FloatArray, *, tol: Tolerance):
     """Merge rows with the same unit normal, keeping the tightest offset (intersection).
 
     Rows keep the order of their first occurrence.
@@ -37,7 +37,7 @@ def dedupe_rows(A: FloatArray, b: FloatArray, *, tol: Tolerance = DEFAULT_TOL):
 
 
 def cobstacle_rows(
-    obstacle: ArrayLike, sl: Slice, clearance: float, *, tol: Tolerance = DEFAULT_TOL
+    obstacle: ArrayLike, sl: Slice, clearance: float, *, tol: Tolerance
 ) -> tuple[FloatArray, FloatArray]:
     """Rows of the C-obstacle CO_k(B) of a convex obstacle for slice ``sl``.
 
@@ -78,7 +78,7 @@ def clear_row_cache() -> None:
 
 
 def cobstacle_rows_cached(
-    obstacle: FloatArray, sl: Slice, clearance: float, *, tol: Tolerance = DEFAULT_TOL
+    obstacle: FloatArray, sl: Slice, clearance: float, *, tol: Tolerance
 ) -> tuple[FloatArray, FloatArray]:
     """:func:`cobstacle_rows`, memoised in this process on the values of its arguments.
 
@@ -100,7 +100,7 @@ def cobstacle_rows_cached(
 
 
 def workspace_rows(
-    G: ArrayLike, e: ArrayLike, sl: Slice, clearance: float, *, tol: Tolerance = DEFAULT_TOL
+    G: ArrayLike, e: ArrayLike, sl: Slice, clearance: float, *, tol: Tolerance
 ) -> tuple[FloatArray, FloatArray]:
     """Rows keeping the box inside the convex region ``{G p <= e}`` by ``clearance``:
     ``g.c + h_box(g) <= e - m``."""

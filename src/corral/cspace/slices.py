@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..geometry.hpoly import readonly
 from ..scenario import Abstraction
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 
 __all__ = ["Slice", "make_slices", "tight_kappa_ok", "wrap_angle"]
 
@@ -31,7 +31,7 @@ def wrap_angle(theta: float | FloatArray, offset: float = 0.0) -> float | FloatA
     return offset + np.mod(np.asarray(theta, float) - offset, TWO_PI)
 
 
-def tight_kappa_ok(abstraction: Abstraction, delta: float, *, tol: Tolerance = DEFAULT_TOL) -> bool:
+def tight_kappa_ok(abstraction: Abstraction, delta: float, *, tol: Tolerance) -> bool:
     """True when κ = cos δ is valid: every allowed shape has h/w ≥ tan δ and w/h ≥ tan δ.
 
     Both ratios are linear in s, so it suffices to check the vertices of the shape polygon.
@@ -76,7 +76,7 @@ class Slice:
     def half(self) -> float:
         return 0.5 * (self.hi - self.lo)
 
-    def contains_angle(self, theta: float | FloatArray, *, tol: Tolerance = DEFAULT_TOL):
+    def contains_angle(self, theta: float | FloatArray, *, tol: Tolerance):
         """Whether θ (rad, any value) lies in the closed slice."""
         t = wrap_angle(np.asarray(theta, float) - self.lo)  # in [0, 2π)
         return (t <= (self.hi - self.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
@@ -87,7 +87,7 @@ class Slice:
         return P @ self.M
 
 
-def make_slices(abstraction: Abstraction, *, tol: Tolerance = DEFAULT_TOL) -> tuple[Slice, ...]:
+def make_slices(abstraction: Abstraction, *, tol: Tolerance) -> tuple[Slice, ...]:
     """The q slices of an abstraction, with κ chosen by the rule of METHOD.md section 2."""
     q = abstraction.num_slices
     d = abstraction.slice_width

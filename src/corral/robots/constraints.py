@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..scenario import Abstraction, Group
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 from .controllers import CONTROLLERS, default_spread, grid_shape
 from .frame import RobotError
 
@@ -81,7 +81,7 @@ class ShapeRequirement:
         K = np.array([-self.width_min, -self.height_min, -self.w_plus_h_min * r2])
         return H, K
 
-    def violations(self, w: float, h: float, *, tol: Tolerance = DEFAULT_TOL) -> list[str]:
+    def violations(self, w: float, h: float, *, tol: Tolerance) -> list[str]:
         """What the shape ``(w, h)`` (m) violates, in words; empty when it fits."""
         out = []
         if w < self.width_min - tol.feas:
@@ -178,7 +178,7 @@ def choose_grid(n: int, abstraction: Abstraction | None, radius: float, d_min: f
 def check_group_fits(abstraction: Abstraction, group: Group, controller: str | None = None,
                      d_min: float | None = None, *, grid: tuple[int, int] | None = None,
                      spread: float | tuple[float, float] | None = None,
-                     tol: Tolerance = DEFAULT_TOL) -> list[str]:
+                     tol: Tolerance) -> list[str]:
     """Problems, in words, with putting ``group`` in every shape the abstraction allows.
 
     Checks every vertex of the shape polygon ``S`` against :func:`group_requirement` (linear

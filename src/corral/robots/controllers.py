@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, QhullError
 
 from ..scenario import CONTROLLERS
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 from .frame import RobotError
 
 __all__ = [
@@ -173,7 +173,7 @@ def _walls_reached(P: FloatArray, a: float, b: float) -> NDArray[np.bool_]:
 
 
 def voronoi_centroids(sites: ArrayLike, half: ArrayLike, *,
-                      tol: Tolerance = DEFAULT_TOL) -> tuple[FloatArray, FloatArray]:
+                      tol: Tolerance) -> tuple[FloatArray, FloatArray]:
     """Centroids and areas of the Voronoi cells of ``sites`` clipped to the box ``|x| ≤ a``,
     ``|y| ≤ b``.
 

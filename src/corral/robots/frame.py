@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import CorralError
 from ..geometry.hpoly import readonly
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 
 __all__ = [
     "AbstractionTrajectory",
@@ -151,7 +151,7 @@ class AbstractionTrajectory:
 
     @classmethod
     def from_arrays(cls, t: ArrayLike, states: ArrayLike, rates: ArrayLike | None = None, *,
-                    tol: Tolerance = DEFAULT_TOL) -> AbstractionTrajectory:
+                    tol: Tolerance) -> AbstractionTrajectory:
         """Validate and wrap trajectory arrays.
 
         Parameters

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..geometry.rect import rectangles
 from ..limits import DEFAULT_LIMITS, Limits
 from ..sim.output import read_csv_table
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 from .simulate import GroupRun
 
 __all__ = [
@@ -117,7 +117,7 @@ def _as_rows(rows: ArrayLike | Iterable[Mapping[str, Any]]) -> FloatArray:
 
 def verify_robots(states_t: ArrayLike, states: ArrayLike,
                   robots_csv_rows: ArrayLike | Iterable[Mapping[str, Any]], radius: float,
-                  tol: Tolerance = DEFAULT_TOL) -> list[RobotViolation]:
+                  *, tol: Tolerance) -> list[RobotViolation]:
     """Re-check from the outputs alone that every robot disc lies in the true rectangle.
 
     Independent of the simulation's local-frame arithmetic: the rectangle at each row's time

@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from ..geometry.hpoly import readonly
 from ..scenario import Group
-from ..tolerance import DEFAULT_TOL, Tolerance
+from ..tolerance import Tolerance
 from .controllers import (
     CONTROLLERS,
     default_spread,
@@ -112,7 +112,7 @@ class GroupRun:
     substeps: int
     frame_motion: bool = True
     shape_feedforward: bool = True
-    tol: Tolerance = field(default=DEFAULT_TOL, repr=False)
+    tol: Tolerance = field(kw_only=True, repr=False)
 
     @property
     def n_robots(self) -> int:
@@ -253,7 +253,7 @@ def simulate_group(
     nav_safety: float = 0.5,
     record_velocities: bool = True,
     progress: Callable[[int, int], None] | None = None,
-    tol: Tolerance = DEFAULT_TOL,
+    tol: Tolerance,
 ) -> GroupRun:
     """Move a robot group inside a sampled abstraction trajectory.
 
