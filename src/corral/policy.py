@@ -67,6 +67,13 @@ _GRID_MIN_ROWS = 600  # slices with more rows than this use the (x, y) grid pref
 _GRID_CHUNK = 1 << 14  # states per block of the grid point location
 _HUGE = 1e300  # the outer box of a cell without a usable interior point (never expected)
 EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
+_TINY = 1e-300  # floor of a grid cell's side (m): a guard against dividing by zero, not a tol
+#: Slices are "uniform" (the fast slice lookup applies) when their widths and positions agree
+#: with ``lo_0 + kΔ`` to this many radians (numerical: the angles are O(2π)), Δ is at least
+#: UNIFORM_MIN_WIDTH rad and the policy's angle tolerance is at most UNIFORM_MAX_TOL rad.
+UNIFORM_SLICE_RAD = 1e-9
+UNIFORM_MIN_WIDTH = 1e-3
+UNIFORM_MAX_TOL = 1e-6
 
 # (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
 # n = cells, q = slices, R = 4-D cell rows, X = exit-region rows.
@@ -256,8 +263,8 @@ class _Grid:
         x1, y1 = float(ext[:, 1, 0].max()), float(ext[:, 1, 1].max())
         n_side = int(np.clip(np.ceil(np.sqrt(m)), 1, 256))
         nx = ny = n_side
-        hx = max((x1 - x0) / nx, 1e-300)
-        hy = max((y1 - y0) / ny, 1e-300)
+        hx = max((x1 - x0) / nx, _TINY)
+        hy = max((y1 - y0) / ny, _TINY)
         ix = cls._index(box[:, :, 0], x0, hx, nx)  # (m, 2): first and last column
         iy = cls._index(box[:, :, 1], y0, hy, ny)
         lists: list[list[int]] = [[] for _ in range(nx * ny)]
@@ -520,9 +527,10 @@ class Policy:
         q = self.num_slices
         d = float(self._widths[0]) if q else 0.0
         k = np.arange(q)
-        if (q == 0 or d < 1e-3 or abs(q * d - TWO_PI) > 1e-9
-                or np.max(np.abs(self.slice_lo - (self.slice_lo[0] + k * d))) > 1e-9
-                or np.max(np.abs(self._widths - d)) > 1e-9 or self.tol_angle > 1e-6):
+        eps = UNIFORM_SLICE_RAD
+        if (q == 0 or d < UNIFORM_MIN_WIDTH or abs(q * d - TWO_PI) > eps
+                or np.max(np.abs(self.slice_lo - (self.slice_lo[0] + k * d))) > eps
+                or np.max(np.abs(self._widths - d)) > eps or self.tol_angle > UNIFORM_MAX_TOL):
             return None
         return float(self.slice_lo[0]), d
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-__all__ = ["Tolerance", "DEFAULT_TOL"]
+__all__ = ["Tolerance", "DEFAULT_TOL", "REL_FEAS"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,3 +62,10 @@ class Tolerance:
 
 #: Default tolerances for scenes measured in metres with extents of 1-1000 m.
 DEFAULT_TOL = Tolerance()
+
+#: Relative slack (dimensionless) of a vertex-on-facet test: a vertex computed from rows
+#: ``A z <= b`` carries a rounding error that grows with ``|b|``, so it counts as on a facet
+#: within ``max(tol.feas, REL_FEAS * max(1, max |b|))``. Numerical, not geometric: it does
+#: not scale with the scene (``tol.feas`` does). Used by the cell construction
+#: (corral.cspace.decompose) and the adjacency test (corral.planning.graph) alike.
+REL_FEAS = 1e-9

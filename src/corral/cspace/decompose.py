@@ -19,12 +19,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry.hpoly import chebyshev_ball, chebyshev_balls, vertices
-from ..tolerance import Tolerance
+from ..tolerance import REL_FEAS, Tolerance
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
            "merge_convex"]
 
 FloatArray = NDArray[np.float64]
+
+#: Relative distance (dimensionless, × ``max(1, max |vertex coordinate|)``) within which a
+#: vertex counts as on a candidate common facet in :func:`_matching_facet`'s cheap pre-test
+#: (numerical: the exact test follows).
+FACET_NEAR_REL = 1e-7
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,7 +58,7 @@ def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance
     """The piece ``{A z <= b}`` with Chebyshev ball ``(c, r)``, ``r > tol.min_radius``."""
     V = vertices(A, b, c)
     d = A.shape[1]
-    tight = np.abs(V @ A.T - b) <= max(tol.feas, 1e-9 * max(1.0, float(np.abs(b).max())))
+    tight = np.abs(V @ A.T - b) <= max(tol.feas, REL_FEAS * max(1.0, float(np.abs(b).max())))
     keep = tight.sum(axis=0) >= d
     return Piece(A=A[keep], b=b[keep], V=V, center=c, radius=float(r))
 
@@ -144,7 +149,7 @@ def _matching_facet(P: Piece, Q: Piece, tol: Tolerance) -> bool:
     dn = np.abs(P.A[:, None, :] + Q.A[None, :, :]).max(axis=2)
     db = np.abs(P.b[:, None] + Q.b[None, :])
     scale = max(1.0, float(np.abs(P.V).max()), float(np.abs(Q.V).max()))
-    near = 1e-7 * scale
+    near = FACET_NEAR_REL * scale
     for i, _ in zip(*np.nonzero((dn <= tol.match) & (db <= tol.match * tol.length)),
                     strict=True):
         n, off = P.A[i], P.b[i]

@@ -134,6 +134,10 @@ def chebyshev_ball(
 #: How many linear programmes were solved, by solver ("highs", "linprog"); read by the
 #: benchmarks (``lp_counts()``), per process.
 _LP_COUNTS: Counter = Counter()
+#: Grid (relative to ``max(1, max |coordinate|)``, dimensionless) on which the vertices
+#: Qhull reports are rounded to merge duplicates of a degenerate vertex and to order them
+#: independently of the last bits. Numerical: a fraction of the coordinates' magnitude.
+VERTEX_MERGE_REL = 1e-10
 _LOCAL = threading.local()
 _INF = highspy.kHighsInf
 _MS = highspy.HighsModelStatus
@@ -414,7 +418,7 @@ def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike) -> FloatArray:
     # lexicographic order of the rounded coordinates, so it does not depend on the last bits
     # (which depend on the interior point).
     scale = max(1.0, float(np.max(np.abs(V))))
-    key = np.round(V / (scale * 1e-10)).astype(np.int64)
+    key = np.round(V / (scale * VERTEX_MERGE_REL)).astype(np.int64)
     order = np.lexsort(key.T[::-1])
     key, V = key[order], V[order]
     first = np.ones(len(V), bool)

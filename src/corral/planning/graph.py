@@ -36,12 +36,22 @@ from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
 from ..cspace.slices import Slice
 from ..geometry.hpoly import chebyshev_balls, readonly
-from ..tolerance import Tolerance
+from ..tolerance import REL_FEAS, Tolerance
 
 __all__ = ["ExitRegion", "Edge", "CellGraph", "CellSource", "build_graph", "lateral_edges",
            "rotational_edges"]
 
 log = logging.getLogger(__name__)
+
+#: Distance (dimensionless) between a row ``(a, b / tol.length)`` of one cell and the negated
+#: row of another within which the kd-tree pairs them as one hyperplane with opposite normals
+#: (a candidate search; the facet test decides). Numerical: rows are unit normals and offsets
+#: are in units of the scene length, so it does not scale with the scene.
+OPPOSITE_ROWS = 1e-7
+
+#: Sine (dimensionless) of the angle below which a row counts as parallel to a shared
+#: hyperplane and cannot separate inside it; also the floor of the divisor in that test.
+PARALLEL_SINE = 1e-6
 FloatArray = NDArray[np.float64]
 
 
@@ -167,7 +177,7 @@ class CellSource(Protocol):
 
 def _tight_tol(cs: CellSource, P) -> float:
     """Distance (m) within which a vertex of cell P counts as on one of its facets."""
-    return max(cs.tol.feas, 1e-9 * max(1.0, float(np.abs(P.b).max())))
+    return max(cs.tol.feas, REL_FEAS * max(1.0, float(np.abs(P.b).max())))
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,9 +312,9 @@ def _lateral_candidates(cs: CellSource, ids: list[int],
     F = np.column_stack([st.A, st.b / L])
     own = np.repeat(np.asarray(ids, np.intp), st.nrows)
     row = np.arange(len(st.b)) - np.repeat(st.off, st.nrows)
-    # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than 1e-7 (a kd-tree
-    # query for all rows at once)
-    D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), 1e-7, output_type="ndarray")
+    # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than OPPOSITE_ROWS (a
+    # kd-tree query for all rows at once)
+    D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), OPPOSITE_ROWS, output_type="ndarray")
     p, q = D["i"].astype(np.intp), D["j"].astype(np.intp)
     keep = own[p] < own[q]
     p, q = p[keep], q[keep]
@@ -349,13 +359,13 @@ def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArr
         # rows that cannot separate inside the hyperplane: the shared row itself, rows
         # (nearly) parallel to the hyperplane (the shared row is one), and padding copies
         # when the shared row is row 0 (they copy the last row, tested at its own index)
-        skip = (r_idx == r_b) | ((r_idx >= nrows[j][:, None]) & (r_b == 0)) | (pn <= 1e-6)
+        skip = (r_idx == r_b) | ((r_idx >= nrows[j][:, None]) & (r_b == 0)) | (pn <= PARALLEL_SINE)
         # the minimum over the on-hyperplane vertices of a.v first, then (. - b) / pn: both
         # maps are monotone in floating point (pn > 0), so this is the same number as the
         # minimum of (a.v - b) / pn, with two passes less over the (m, v, r) products
         E = np.einsum("mvd,mrd->mvr", Vi, Aj)
         E[~on] = np.inf
-        S = (E.min(axis=1) - b[j, :R]) / np.maximum(pn, 1e-6)
+        S = (E.min(axis=1) - b[j, :R]) / np.maximum(pn, PARALLEL_SINE)
         S[skip] = -np.inf
         # no vertex on the hyperplane: True (every row's minimum is +inf)
         out[t] = np.any(S >= -eps, axis=1) | ~on.any(axis=1)
