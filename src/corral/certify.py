@@ -70,6 +70,14 @@ __all__ = ["Violation", "CertifyReport", "certify_file", "certify_policy", "cert
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
+
+#: A row of an LP counts as active at the solution when its slack is at most
+#: ``ACTIVE_REL * (1 + |u|)`` (dimensionless, relative to the row's bound u): HiGHS's own
+#: feasibility tolerance is 1e-7. Numerical, not a scene tolerance.
+ACTIVE_REL = 1e-7
+#: Relative slack (dimensionless) when comparing a file's stored tolerances with the
+#: scenario's: the same float written and read back, not a geometric tolerance.
+SAME_FLOAT_REL = 1e-12
 #: States sampled per cell for the true-rectangle check (f), ``corral certify --samples``.
 DEFAULT_SAMPLES = 8
 _THETAS = 9  # angles tried per witness state (the true rectangle's worst angle in the slice)
@@ -440,7 +448,7 @@ class _Solver:
 
         x = sol.x
         slack = lp.u - lp.M @ x
-        act = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(lp.u)))
+        act = np.flatnonzero(slack <= ACTIVE_REL * (1.0 + np.abs(lp.u)))
         parts = [lp.M[act]]
         offs = [lp.u[act]]
         if lp.E is not None and lp.e is not None and len(lp.E):
@@ -1080,8 +1088,8 @@ def certify_policy(scenario: Scenario, policy: Policy, *, samples: int = DEFAULT
     t0 = time.perf_counter()
     sc = _Scene.of(scenario)
     work = _Work(sc, _Solver(scenario.tol.feas))
-    if policy.tol_feas > scenario.tol.feas * (1 + 1e-12) or \
-            policy.tol_angle > scenario.tol.angle * (1 + 1e-12):
+    if policy.tol_feas > scenario.tol.feas * (1 + SAME_FLOAT_REL) or \
+            policy.tol_angle > scenario.tol.angle * (1 + SAME_FLOAT_REL):
         work.add("tolerance", None, None, f"the file's tolerances (feas {policy.tol_feas:g}, "
                  f"angle {policy.tol_angle:g}) are looser than the scenario's "
                  f"({scenario.tol.feas:g}, {scenario.tol.angle:g}): its cells would hold "

@@ -97,6 +97,10 @@ MANIFEST_VERSION = 1
 _HASH_BLOCK = 1 << 20
 _DATA_SUFFIXES = (".csv", ".json")
 _TWO_PI = 2.0 * math.pi
+#: Relative slack (dimensionless) of the checks that recompute a number the run wrote (a
+#: speed bound times Δt, a path cost, a sum of time bounds): the rounding of a sum of many
+#: floating-point terms. Numerical; geometric slack is ``tol.feas`` on top.
+REL_RECOMPUTE = 1e-9
 
 #: summary.json claims no file can re-derive: key → what of it is not re-derived. Reported by
 #: ``corral check`` (when present), not trusted.
@@ -1260,7 +1264,7 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
         dz = np.diff(S, axis=0)
         dz[:, 2] *= pcfg.theta_scale
         dist = np.linalg.norm(dz, axis=1)
-        allowed = pcfg.speed_bound * np.diff(T) * (1 + 1e-9) + 4 * tol.feas
+        allowed = pcfg.speed_bound * np.diff(T) * (1 + REL_RECOMPUTE) + 4 * tol.feas
         fast = np.flatnonzero(dist > allowed)
         if len(fast):
             i = int(fast[np.argmax(dist[fast] - allowed[fast])])
@@ -1315,7 +1319,7 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
         if scenario.costs.kind == "unit" and pl.has("cost"):
             c = scenario.costs
             pl.number("cost", c.lateral * (len(path) - 1 - rot) + c.rotation * rot,
-                      "the path with the scenario's unit costs", 1e-9 * (1 + len(path)))
+                      "the path with the scenario's unit costs", REL_RECOMPUTE * (1 + len(path)))
         if pl.has("fields"):
             _check_fields(pl, rf.plan["fields"], pcells, slices)
             if pcfg is not None and sm.has("time_bound"):
@@ -1326,7 +1330,7 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
                     total += (etb if _is_number(etb) else math.nan) + (
                         pcfg.blend_time if pcfg.blend else 0.0)
                 sm.number("time_bound", total, "plan.json's fields (exit time bounds and "
-                          "blending windows)", 1e-9 * max(1.0, abs(total)))
+                          "blending windows)", REL_RECOMPUTE * max(1.0, abs(total)))
                 tb = rf.summary.get("time_bound")
                 if reached and _is_number(tb) and T[-1] - T[0] > tb + tslack:
                     sm.bad("duration", f"{T[-1] - T[0]:.6g} s exceeds the proved time_bound "

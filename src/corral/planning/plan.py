@@ -28,6 +28,10 @@ __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 FloatArray = NDArray[np.float64]
 
 
+#: Relative and absolute slack (dimensionless, cost units) when a route's summed edge
+#: weights are compared with the stored cost-to-go: the same sum, up to rounding.
+COST_RTOL = 1e-12
+
 def _vertex_mean(cell) -> FloatArray:
     """The mean of a cell's vertices: unique, and it moves with the scene under translations,
     rotations and scalings (a Chebyshev centre is an LP optimum that need not be unique, so
@@ -314,7 +318,7 @@ class Plan:
             if not self.graph.has_edge(a, b):
                 raise PlanError(f"route cells {a} and {b} are not adjacent")
             total += self.weights[self.graph.edge(a, b).index]
-        if not math.isclose(total, self.cost, rel_tol=1e-12, abs_tol=1e-12):
+        if not math.isclose(total, self.cost, rel_tol=COST_RTOL, abs_tol=COST_RTOL):
             raise PlanError(f"route cost {total} != cost-to-go {self.cost}")
 
 
