@@ -323,8 +323,9 @@ def test_loading_and_querying_needs_only_numpy(files):
         " sorted(m for m in sys.modules if m.startswith('corral')))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.split() == ["[]", "['corral',", "'corral.archive',", "'corral.errors',",
-                                "'corral.fileio',", "'corral.limits',", "'corral.policy',",
-                                "'corral.tolerance']"]
+                                "'corral.fileio',", "'corral.geometry',",
+                                "'corral.geometry.angles',", "'corral.limits',",
+                                "'corral.policy',", "'corral.tolerance']"]
 
 
 def test_cli_export_round_trip(tmp_path, small_fp, capsys):

@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import CertificationError, PolicyError, ScenarioError
+from .geometry.angles import offset_from, offset_near, remainder_near
 from .geometry.rect import clearance as true_clearance
 from .limits import DEFAULT_LIMITS, Limits
 from .planning import store
@@ -264,7 +265,7 @@ def slice_geometry(scenario: Scenario) -> tuple[SliceGeometry, ...]:
     q = ab.num_slices
     d = ab.slice_width
     off = ab.slice_offset
-    off = -math.pi + ((off + math.pi) % TWO_PI)  # in [-π, π)
+    off = offset_near(off)  # in [-π, π)
     delta = d / 2.0
     kappa = 1.0
     if delta < math.pi / 4:
@@ -787,7 +788,7 @@ def _slices(work: _Work, lohi: FloatArray) -> bool:
         work.add("slice", None, None, f"the file has {len(lohi)} slices, the scenario "
                  f"{len(mine)}")
         return False
-    diff = np.abs(np.mod(lohi - mine + math.pi, TWO_PI) - math.pi)
+    diff = np.abs(offset_near(lohi, mine))
     bad = np.flatnonzero(np.any(~(diff <= sc.tol.angle), axis=1)
                          | ~(np.abs((lohi[:, 1] - lohi[:, 0]) - (mine[:, 1] - mine[:, 0]))
                              <= sc.tol.angle))
@@ -873,7 +874,7 @@ def _policy_exits(work: _Work, pol: Policy) -> int:
         lo5 = np.array([lo4[0], lo4[1], L * (mid - TWO_PI), lo4[2], lo4[3]])
         up5 = np.array([up4[0], up4[1], L * (mid + TWO_PI), up4[2], up4[3]])
         if kind == KIND_GOAL:
-            th = mid + math.remainder(goal[2] - mid, TWO_PI)
+            th = remainder_near(goal[2], mid)
             g = np.array([goal[0], goal[1], L * th, goal[3], goal[4]])
             if not (np.all(A5 @ g <= b5 + tol.feas) and np.all(np.abs(e - g) <= tol.feas
                                                                * max(1.0, L))):
@@ -1017,7 +1018,7 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
             on = abs(float(nrm @ c4) - off) <= tol.feas
         else:
             tb = float(reg.theta[0])
-            inside = [(tb - sc.slices[kk].lo) % TWO_PI for kk in (ku, kv)]
+            inside = [offset_from(tb, sc.slices[kk].lo) for kk in (ku, kv)]
             width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
             border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
                          for t, w in zip(inside, width, strict=True))

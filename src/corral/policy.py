@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from .archive import Member, check_shapes, nesting_depth, read_npz
 from .errors import ControlError, PolicyError, write_error
 from .fileio import atomic_file
+from .geometry.angles import offset_from, wrap_near
 from .limits import DEFAULT_LIMITS, Limits
 
 __all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "PolicySource", "export_policy", "load_policy",
@@ -455,11 +456,11 @@ class Policy:
         q = self.num_slices
         u = self._uniform_slices
         if u is None or q <= 3:
-            t = np.mod(theta[:, None] - self.slice_lo[None, :], TWO_PI)
+            t = offset_from(theta[:, None], self.slice_lo[None, :])
             return (t <= self._widths + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
-        k0 = np.floor_divide(np.mod(theta - u[0], TWO_PI), u[1]).astype(np.intp)
-        K = np.mod(k0[:, None] + np.array([-1, 0, 1]), q)  # (n, 3) candidate slices
-        t = np.mod(theta[:, None] - self.slice_lo[K], TWO_PI)
+        k0 = np.floor_divide(offset_from(theta, u[0]), u[1]).astype(np.intp)
+        K = (k0[:, None] + np.array([-1, 0, 1])) % q  # (n, 3) candidate slices
+        t = offset_from(theta[:, None], self.slice_lo[K])
         hold = (t <= self._widths[K] + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
         M = np.zeros((len(theta), q), bool)
         M[np.repeat(np.arange(len(theta)), 3)[hold.ravel()], K[hold]] = True
@@ -546,20 +547,20 @@ class Policy:
                  for t in self._slice_tables])
 
     def _slices_holding(self, theta: float) -> list[int]:
-        """The slices holding θ (rad): the formula of ``Slice.contains_angle`` (Python's
-        float ``%`` is NumPy's ``mod``), on the candidate slices only."""
+        """The slices holding θ (rad): the formula of ``Slice.contains_angle``
+        (:func:`corral.geometry.angles.offset_from`), on the candidate slices only."""
         lo, widths, _, _ = self._scalars
         q = len(lo)
         u = self._uniform_slices
         if u is None:
             cand: Any = range(q)
         else:
-            k0 = int(((theta - u[0]) % TWO_PI) // u[1])
+            k0 = int(offset_from(theta, u[0]) // u[1])
             cand = sorted({(k0 - 1) % q, k0 % q, (k0 + 1) % q})
         ta = self.tol_angle
         out = []
         for k in cand:
-            t = (theta - lo[k]) % TWO_PI
+            t = offset_from(theta, lo[k])
             if t <= widths[k] + ta or t >= TWO_PI - ta:
                 out.append(k)
         return out
@@ -608,8 +609,7 @@ class Policy:
             raise ControlError("a cell is not in the goal's component")
         mid = self._mid[ci]
         Z = S.copy()
-        Z[:, THETA] = self.theta_scale * (mid + np.mod(S[:, THETA] - mid + np.pi, TWO_PI)
-                                          - np.pi)
+        Z[:, THETA] = self.theta_scale * wrap_near(S[:, THETA], mid)
         D = Z - self.exit_center[ci]
         V = -D
         ex = np.flatnonzero(self.field_kind[ci] == KIND_EXIT)
@@ -664,7 +664,7 @@ class Policy:
         kind, mid, e, a, rho, eps = self._scalars[2][c]
         x, y, th, w, h = s.tolist()
         L = self.theta_scale
-        zt = L * (mid + ((th - mid + math.pi) % TWO_PI) - math.pi)
+        zt = L * wrap_near(th, mid)
         U = field_at(kind, e, a, rho, eps, (x, y, zt, w, h), gain=self.gain, speed=self.speed,
                      limit=self.limit)
         U[THETA] /= L

@@ -67,6 +67,7 @@ from scipy.spatial import cKDTree
 from .control.config import ControlConfig, control_config
 from .errors import RunFileError, ScenarioError
 from .fileio import atomic_file
+from .geometry.angles import offset_near, reduce_exact, remainder_offset, unwrap
 from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .robots import read_robots_csv, verify_robots
@@ -96,7 +97,6 @@ MANIFEST_FORMAT = "corral-outputs"
 MANIFEST_VERSION = 1
 _HASH_BLOCK = 1 << 20
 _DATA_SUFFIXES = (".csv", ".json")
-_TWO_PI = 2.0 * math.pi
 #: Relative slack (dimensionless) of the checks that recompute a number the run wrote (a
 #: speed bound times Δt, a path cost, a sum of time bounds): the rounding of a sum of many
 #: floating-point terms. Numerical; geometric slack is ``tol.feas`` on top.
@@ -220,22 +220,22 @@ class CheckReport:
 def reduce_angles(theta: ArrayLike) -> FloatArray:
     """Angles (rad) reduced to ``(−π, π]`` exactly: ``atan2(sin θ, cos θ)`` (NumPy's sine and
     cosine reduce the argument exactly, unlike ``θ mod fl(2π)``, which is off by
-    ``θ/2π · (2π − fl(2π))`` — radians for θ ≈ 10¹⁷)."""
-    th = np.asarray(theta, dtype=float)
-    return np.arctan2(np.sin(th), np.cos(th))
+    ``θ/2π · (2π − fl(2π))`` — radians for θ ≈ 10¹⁷); :func:`corral.geometry.angles.reduce_exact`.
+    """
+    return reduce_exact(theta)
 
 
 def _angle_diff(a: float, b: float) -> float:
     """``a − b`` as an angle in ``[−π, π]`` (rad), exact for any finite a, b."""
     ra, rb = reduce_angles(np.array([a, b]))
-    return math.remainder(float(ra - rb), _TWO_PI)
+    return float(remainder_offset(float(ra), float(rb)))
 
 
 def _as_states(states: ArrayLike) -> FloatArray:
     """The states with θ reduced and unwrapped (a copy)."""
     S = np.array(states, dtype=float).reshape(-1, 5)
     if len(S):
-        S[:, 2] = np.unwrap(reduce_angles(S[:, 2]))
+        S[:, 2] = unwrap(reduce_exact(S[:, 2]))
     return S
 
 
@@ -1109,7 +1109,7 @@ def check_claims(scenario: Scenario, rf: RunFiles, report: CheckReport, *,
         dth = ab.slice_width
         mid = ab.slice_offset + (k + 0.5) * dth
         th = reduce_angles(S0[:, 2])
-        off = np.abs(np.mod(th - mid + math.pi, _TWO_PI) - math.pi)
+        off = np.abs(offset_near(th, mid))
         slack = tol.angle + tol.feas / cfg.theta_scale
         outside = np.flatnonzero(known & (off > dth / 2 + slack))
         if len(outside):

@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import __version__
 from ..errors import ControlError, GeometryError
+from ..geometry.angles import remainder_near, wrap_near
 from ..geometry.hpoly import readonly
 from ..planning.plan import Plan
 from ..policy import (
@@ -188,7 +189,7 @@ class FeedbackPlan:
             raise ControlError(f"cell {cell} is not in the goal's component")
         Z = S.copy()
         mid = f.mid
-        Z[:, THETA] = self.theta_scale * (mid + np.mod(S[:, THETA] - mid + np.pi, TWO_PI) - np.pi)
+        Z[:, THETA] = self.theta_scale * wrap_near(S[:, THETA], mid)
         return Z
 
     def from_z(self, Z: ArrayLike) -> FloatArray:
@@ -382,7 +383,7 @@ def build_feedback(plan: Plan, config: ControlConfig, *, tol: Tolerance | None =
         if plan.successor[i] < 0:  # a goal cell
             A5 = np.vstack([_lift(C.A), [[0, 0, -1, 0, 0], [0, 0, 1, 0, 0]]]).astype(float)
             b5 = np.concatenate([C.b, [-L * sl.lo, L * sl.hi]])
-            th = sl.mid + math.remainder(goal[THETA] - sl.mid, TWO_PI)
+            th = remainder_near(goal[THETA], sl.mid)
             g = np.array([goal[0], goal[1], L * th, goal[3], goal[4]])
             fields.append(CellField(
                 cell=i, kind="goal", successor=-1, edge=-1, edge_kind="",

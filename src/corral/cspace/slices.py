@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry.angles import offset_from, wrap_to
 from ..geometry.hpoly import readonly
 from ..scenario import Abstraction
 from ..tolerance import Tolerance
@@ -27,8 +28,8 @@ TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(theta: float | FloatArray, offset: float = 0.0) -> float | FloatArray:
-    """Map θ (rad) into ``[offset, offset + 2π)``."""
-    return offset + np.mod(np.asarray(theta, float) - offset, TWO_PI)
+    """Map θ (rad) into ``[offset, offset + 2π)`` (:func:`corral.geometry.angles.wrap_to`)."""
+    return wrap_to(theta, offset)
 
 
 def tight_kappa_ok(abstraction: Abstraction, delta: float, *, tol: Tolerance) -> bool:
@@ -78,7 +79,7 @@ class Slice:
 
     def contains_angle(self, theta: float | FloatArray, *, tol: Tolerance):
         """Whether θ (rad, any value) lies in the closed slice."""
-        t = wrap_angle(np.asarray(theta, float) - self.lo)  # in [0, 2π)
+        t = offset_from(np.asarray(theta, float), self.lo)  # in [0, 2π)
         return (t <= (self.hi - self.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
 
     def box_support(self, U: FloatArray) -> FloatArray:

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import NoPathCertificate, NoPathError, PlanError
+from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
 from .graph import CellGraph, Edge
@@ -293,7 +294,7 @@ class Plan:
         rows += [np.asarray(e.region.center, dtype=float) for e in self.route_edges]
         rows.append(self.goal.as_array())
         W = np.array(rows, dtype=float)
-        W[:, 2] = np.unwrap(W[:, 2])
+        W[:, 2] = unwrap(W[:, 2])
         return W
 
     def check(self) -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import CorralError
+from ..geometry.angles import reduce_exact, unwrap
 from ..geometry.hpoly import readonly
 from ..tolerance import Tolerance
 
@@ -187,7 +188,7 @@ class AbstractionTrajectory:
         if dup.size:
             # repeated samples (e.g. a cell transition logged twice) must repeat the state
             d = S[dup + 1] - S[dup]
-            d[:, 2] = np.angle(np.exp(1j * d[:, 2]))
+            d[:, 2] = reduce_exact(d[:, 2])
             bad = (np.max(np.abs(d[:, [0, 1, 3, 4]]), axis=1) > tol.feas) | (
                 np.abs(d[:, 2]) > tol.angle)
             if np.any(bad):
@@ -203,7 +204,7 @@ class AbstractionTrajectory:
             raise RobotError("need at least 2 distinct sample times")
         if np.any(S[:, 3:5] <= 0):
             raise RobotError("width and height must be positive")
-        S[:, 2] = np.unwrap(S[:, 2])
+        S[:, 2] = unwrap(S[:, 2])
         if rates is None:
             V = np.gradient(S, T, axis=0)
         else:

@@ -16,6 +16,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
+from ..geometry.angles import unwrap
 from ..geometry.rect import rectangles
 from ..limits import DEFAULT_LIMITS, Limits
 from ..sim.output import read_csv_table
@@ -148,7 +149,7 @@ def verify_robots(states_t: ArrayLike, states: ArrayLike,
     """
     T = np.asarray(states_t, dtype=float)
     S = np.array(states, dtype=float)
-    S[:, 2] = np.unwrap(S[:, 2])
+    S[:, 2] = unwrap(S[:, 2])
     R = _as_rows(robots_csv_rows)
     out: list[RobotViolation] = []
     bad = ~np.all(np.isfinite(R), axis=1)

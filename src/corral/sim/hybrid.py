@@ -29,6 +29,7 @@ from scipy.optimize import brentq
 from ..control.blend import Blend, blend_window, entry_row
 from ..control.feedback import THETA, TWO_PI, CellField, FeedbackPlan
 from ..errors import ControlError, ScenarioError
+from ..geometry.angles import remainder_near
 from ..limits import DEFAULT_LIMITS, Limits
 from ..policy import KIND_EXIT, KIND_GOAL, field_at
 
@@ -327,7 +328,7 @@ def simulate(
         assert f_new is not None
         th_phys = z_c[THETA] / L + TWO_PI * turns
         z_new = z_c.copy()
-        z_new[THETA] = L * (f_new.mid + math.remainder(th_phys - f_new.mid, TWO_PI))
+        z_new[THETA] = L * remainder_near(th_phys, f_new.mid)
         turns = round((th_phys - z_new[THETA] / L) / TWO_PI)
         if np.any(f_new.A @ z_new > f_new.b + tol.feas):
             raise ControlError(f"cell {c} -> {c_new}: crossing at t = {t_c:.6g} s is not in the "

@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import RunFileError
 from ..fileio import atomic_file
+from ..geometry.angles import unwrap
 from ..geometry.rect import clearance, rectangle_corners
 from ..scenario import Scenario
 from ..verify import (
@@ -104,7 +105,7 @@ def min_clearance_moment(scenario: Scenario, t: ArrayLike, states: ArrayLike, *,
 def _state_at(t: FloatArray, states: FloatArray, when: float) -> FloatArray:
     """The linearly interpolated state at time ``when`` (θ unwrapped), as the check does."""
     S = np.array(states, float)
-    S[:, 2] = np.unwrap(S[:, 2])
+    S[:, 2] = unwrap(S[:, 2])
     return np.array([np.interp(when, t, S[:, j]) for j in range(5)])
 
 
