@@ -125,6 +125,11 @@ def test_agrees_bit_for_bit_with_the_array_formulas_it_replaced(th, ref):
 def test_agrees_bit_for_bit_with_the_scalar_formulas_it_replaced(th, ref):
     assert same_bits(offset_from(th, ref), old_policy_t_scalar(th, ref))
     assert same_bits(wrap_near(th, ref), old_field_z_scalar(th, ref))
+    # NumPy scalars take the general path (np.float64 is a float, not type float): same bits
+    f64 = np.float64
+    assert same_bits(offset_from(f64(th), ref), float(old_policy_t(f64(th), ref)))
+    assert same_bits(wrap_near(th, f64(ref)), float(old_field_z(th, f64(ref))))
+    assert same_bits(offset_near(f64(th), ref), float(old_off(f64(th), ref)))
     assert same_bits(offset_near(th), old_slice_offset(th))
     assert same_bits(remainder_near(th, ref), old_goal_theta(th, ref))
     assert same_bits(remainder_near(np.float64(th), ref), old_goal_theta(np.float64(th), ref))

@@ -79,6 +79,8 @@ def offset_from(theta: float | ArrayLike, lo: float | ArrayLike = 0.0) -> Angle:
         In ``[0, 2π)`` (rad); exactly ``fl(2π)`` when ``θ − lo`` is a tiny negative number
         (``−2⁻⁵²`` mod 2π rounds up).
     """
+    if type(theta) is float and type(lo) is float:  # the policy's scalar path: no conversion
+        return (theta - lo) % TWO_PI
     return _mod(_ref(theta) - _ref(lo))
 
 
@@ -140,6 +142,8 @@ def wrap_near(theta: float | ArrayLike, ref: float | ArrayLike) -> Angle:
     float or ndarray
         In ``[ref − π, ref + π)`` (rad), up to the rounding of the sum.
     """
+    if type(theta) is float and type(ref) is float:  # the policy's scalar path
+        return ref + ((theta - ref + math.pi) % TWO_PI) - math.pi
     ref_ = _ref(ref)
     return ref_ + _mod(_ref(theta) - ref_ + math.pi) - math.pi
 
