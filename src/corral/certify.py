@@ -70,7 +70,6 @@ __all__ = ["Violation", "CertifyReport", "certify_file", "certify_policy", "cert
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-TWO_PI = 2.0 * math.pi
 
 #: A row of an LP counts as active at the solution when its slack is at most
 #: ``ACTIVE_REL * (1 + |u|)`` (dimensionless, relative to the row's bound u): HiGHS's own
@@ -79,6 +78,7 @@ ACTIVE_REL = 1e-7
 #: Relative slack (dimensionless) when comparing a file's stored tolerances with the
 #: scenario's: the same float written and read back, not a geometric tolerance.
 SAME_FLOAT_REL = 1e-12
+TWO_PI = 2.0 * math.pi
 #: States sampled per cell for the true-rectangle check (f), ``corral certify --samples``.
 DEFAULT_SAMPLES = 8
 _THETAS = 9  # angles tried per witness state (the true rectangle's worst angle in the slice)

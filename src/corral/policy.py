@@ -67,7 +67,6 @@ _CHUNK = 1 << 18  # rows x states per block of the batch point location (cache-s
 _GRID_MIN_ROWS = 600  # slices with more rows than this use the (x, y) grid prefilter
 _GRID_CHUNK = 1 << 14  # states per block of the grid point location
 _HUGE = 1e300  # the outer box of a cell without a usable interior point (never expected)
-EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
 _TINY = 1e-300  # floor of a grid cell's side (m): a guard against dividing by zero, not a tol
 #: Slices are "uniform" (the fast slice lookup applies) when their widths and positions agree
 #: with ``lo_0 + kΔ`` to this many radians (numerical: the angles are O(2π)), Δ is at least
@@ -75,6 +74,7 @@ _TINY = 1e-300  # floor of a grid cell's side (m): a guard against dividing by z
 UNIFORM_SLICE_RAD = 1e-9
 UNIFORM_MIN_WIDTH = 1e-3
 UNIFORM_MAX_TOL = 1e-6
+EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
 
 # (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
 # n = cells, q = slices, R = 4-D cell rows, X = exit-region rows.

@@ -28,10 +28,10 @@ __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 
 FloatArray = NDArray[np.float64]
 
-
 #: Relative and absolute slack (dimensionless, cost units) when a route's summed edge
 #: weights are compared with the stored cost-to-go: the same sum, up to rounding.
 COST_RTOL = 1e-12
+
 
 def _vertex_mean(cell) -> FloatArray:
     """The mean of a cell's vertices: unique, and it moves with the scene under translations,
