@@ -54,7 +54,6 @@ import json
 import logging
 import math
 import os
-import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeGuard
@@ -72,7 +71,7 @@ from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .robots import read_robots_csv, verify_robots
 from .scenario import Scenario
-from .sim.output import CSV_HEADER, read_csv_table
+from .sim.output import CSV_HEADER, check_run_file, read_csv_table
 
 __all__ = ["Violation", "CheckReport", "RunFiles", "dense_trajectory", "check_trajectory",
            "check_robots", "check_claims", "nearest_blocker", "read_run", "verify_run",
@@ -693,24 +692,8 @@ def _depth(x: Any, limit: int) -> int:
     return best
 
 
-def _check_file(path: Path, limits: Limits) -> int:
-    """Size of a regular file; RunFileError when missing, not a file or too big."""
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise RunFileError("file not found", source=str(path)) from None
-    except OSError as exc:
-        raise RunFileError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    if not stat.S_ISREG(st.st_mode):
-        raise RunFileError("not a regular file", source=str(path))
-    if st.st_size > limits.max_input_bytes:
-        raise RunFileError(f"{st.st_size} bytes, more than Limits.max_input_bytes = "
-                           f"{limits.max_input_bytes}", source=str(path))
-    return st.st_size
-
-
 def _read_json(path: Path, limits: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
-    _check_file(path, limits)
+    check_run_file(path, limits)
     try:
         data = json.loads(path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:

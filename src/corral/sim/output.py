@@ -14,7 +14,7 @@ from ..errors import RunFileError
 from ..limits import DEFAULT_LIMITS, Limits
 from .hybrid import Run
 
-__all__ = ["write_abstraction_csv", "read_csv_table", "CSV_HEADER", "CSV_COLUMNS"]
+__all__ = ["write_abstraction_csv", "read_csv_table", "check_run_file", "CSV_HEADER", "CSV_COLUMNS"]
 
 #: The columns of ``abstraction.csv``: defined here, where it is written, and read by
 #: :mod:`corral.verify` (which re-exports it as ``corral.verify.CSV_HEADER``).
@@ -32,6 +32,23 @@ def write_abstraction_csv(path: str | Path, run: Run) -> None:
     Path(path).write_text("\n".join(lines) + "\n")
 
 
+def check_run_file(path: Path, limits: Limits = DEFAULT_LIMITS) -> int:
+    """The size of a run's file (bytes): a :class:`RunFileError` when it is missing, not a
+    regular file (a FIFO would block the read) or larger than ``limits.max_input_bytes``."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise RunFileError("file not found", source=str(path)) from None
+    except OSError as exc:
+        raise RunFileError(f"cannot read: {exc.strerror}", source=str(path)) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise RunFileError("not a regular file", source=str(path))
+    if st.st_size > limits.max_input_bytes:
+        raise RunFileError(f"{st.st_size} bytes, more than Limits.max_input_bytes = "
+                           f"{limits.max_input_bytes}", source=str(path))
+    return st.st_size
+
+
 def read_csv_table(path: str | Path, header: tuple[str, ...], *,
                    limits: Limits = DEFAULT_LIMITS) -> NDArray[np.float64]:
     """Read a run's numeric CSV file (``abstraction.csv``, ``robots.csv``) as an
@@ -47,17 +64,7 @@ def read_csv_table(path: str | Path, header: tuple[str, ...], *,
         Naming the file and, where there is one, the line.
     """
     path = Path(path)
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise RunFileError("file not found", source=str(path)) from None
-    except OSError as exc:
-        raise RunFileError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    if not stat.S_ISREG(st.st_mode):
-        raise RunFileError("not a regular file", source=str(path))
-    if st.st_size > limits.max_input_bytes:
-        raise RunFileError(f"{st.st_size} bytes, more than Limits.max_input_bytes = "
-                           f"{limits.max_input_bytes}", source=str(path))
+    check_run_file(path, limits)
     try:
         with path.open(encoding="utf-8", errors="replace", newline="") as fh:
             head = fh.readline(4096)
