@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry.hpoly import chebyshev_ball, chebyshev_balls, vertices
+from ..geometry.hpoly import chebyshev_balls, vertices
 from ..tolerance import REL_FEAS, Tolerance
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
@@ -48,10 +48,10 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
 
     Redundant rows are dropped: a row is kept when at least d vertices lie on it.
     """
-    c, r = chebyshev_ball(A, b)
-    if c is None or r <= tol.min_radius:
+    C, R = chebyshev_balls([(A, b)], decide_at=(tol.min_radius,))
+    if not R[0] > tol.min_radius:
         return None
-    return _piece(A, b, c, r, tol)
+    return _piece(A, b, C[0], float(R[0]), tol)
 
 
 def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance) -> Piece:
@@ -112,7 +112,7 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
             blocks.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
                            np.concatenate([p.b, -f[j:j + 1], f[prev]])))
             owner.append(idx)
-    C, R = chebyshev_balls(blocks)
+    C, R = chebyshev_balls(blocks, decide_at=(tol.min_radius,))
     thin = {pending[-1 - o][0] for o, r in zip(owner, R, strict=True)
             if o < 0 and not r > tol.min_radius}
     for k in thin:

@@ -245,8 +245,16 @@ def chebyshev_balls(
     *,
     radius_cap: float | None = None,
     chunk: int = 48,
+    decide_at: Sequence[float] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Chebyshev balls of many small polytopes, ``chunk`` of them per HiGHS solve.
+
+    With ``decide_at`` (the radii, m, at which the caller will decide, e.g.
+    ``(tol.min_radius,)``), the blocks are first solved by the compiled small-LP kernel
+    (:mod:`corral.geometry.smalllp`); a block goes to HiGHS as before when the kernel could
+    not certify its answer, or when its radius lies within :data:`LP_DECISION_GUARD_REL`
+    (× ``max(1, max |b|)``) of 0 or of a ``decide_at`` value, so every decision ``r > t`` and
+    every emptiness is HiGHS's own wherever the two solvers could disagree.
 
     The LPs are independent, so a block-diagonal LP that maximises the sum of the radii has
     every block at its own optimum. The radius is a free variable there (an empty block then
@@ -277,23 +285,79 @@ def chebyshev_balls(
     d = np.atleast_2d(np.asarray(blocks[0][0], float)).shape[1]
     centers = np.full((n, d), np.nan)
     radii = np.full(n, -np.inf)
-    for lo in range(0, n, chunk):
-        part = blocks[lo:lo + chunk]
-        res = _highs_batch(part, d, radius_cap)
-        if res is None:
-            for i, blk in enumerate(part):
-                A, b = blk[0], blk[1]
-                A_eq, b_eq = (blk[2], blk[3]) if len(blk) > 2 else (None, None)
-                c, r = chebyshev_ball(A, b, A_eq=A_eq, b_eq=b_eq, radius_cap=radius_cap)
-                if c is not None:
-                    centers[lo + i], radii[lo + i] = c, r
-            continue
-        X = res
-        for i in range(len(part)):
-            r = X[i, d]
-            if r >= 0.0:
-                centers[lo + i], radii[lo + i] = X[i, :d], r
+    todo: Sequence[int] = range(n)
+    if decide_at is not None and radius_cap is None:
+        todo = _kernel_balls(blocks, d, tuple(decide_at), centers, radii)
+    for lo in range(0, len(todo), chunk):
+        ids = todo[lo:lo + chunk]
+        _highs_balls([blocks[i] for i in ids], ids, d, radius_cap, centers, radii)
     return centers, radii
+
+
+#: Half-width of the band (× ``max(1, max |b|)``, dimensionless) around 0 and around each
+#: ``decide_at`` radius in which :func:`chebyshev_balls` does not take the small-LP kernel's
+#: radius but asks HiGHS, so a decision never depends on which solver ran. Far wider than the
+#: kernel's certificate (1e-10) and HiGHS' accuracy on these LPs (~1e-12-1e-9).
+LP_DECISION_GUARD_REL = 1e-7
+
+
+def _kernel_balls(blocks, d: int, decide_at: tuple[float, ...], centers: FloatArray,
+                  radii: FloatArray) -> list[int]:
+    """Solve ``blocks`` with the small-LP kernel into ``centers``/``radii``; return the
+    indices of the blocks left to HiGHS (not certified, or near a decision radius)."""
+    from .smalllp import solve_max_last
+
+    mats, rhs, sizes = [], [], []
+    for blk in blocks:
+        A = np.asarray(blk[0], float)
+        b = np.asarray(blk[1], float)
+        A_eq = blk[2] if len(blk) > 2 else None
+        if A_eq is not None:
+            E = np.atleast_2d(np.asarray(A_eq, float))
+            beq = np.atleast_1d(np.asarray(blk[3], float))
+            Z = np.zeros((len(E), 1))
+            mats.append(np.vstack([np.hstack([A, _projected_norms(A, E)[:, None]]),
+                                   np.hstack([E, Z]), np.hstack([-E, Z])]))
+            rhs.append(np.concatenate([b, beq, -beq]))
+        else:
+            mats.append(np.hstack([A, np.linalg.norm(A, axis=1)[:, None]]))
+            rhs.append(b)
+        sizes.append(len(rhs[-1]))
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    bb = np.concatenate(rhs)
+    X, ok = solve_max_last(np.vstack(mats), bb, starts)
+    _LP_COUNTS["smalllp"] += len(blocks)
+    scale = np.maximum(1.0, np.maximum.reduceat(np.abs(bb), starts[:-1]))
+    r = X[:, d]
+    near = np.zeros(len(blocks), bool)
+    for t in (0.0, *decide_at):
+        near |= np.abs(r - t) <= LP_DECISION_GUARD_REL * scale
+    good = ok & ~near
+    use = good & (r >= 0.0)
+    centers[use] = X[use, :d]
+    radii[use] = r[use]
+    left = np.flatnonzero(~good)
+    _LP_COUNTS["smalllp_to_highs"] += len(left)
+    return [int(i) for i in left]
+
+
+def _highs_balls(part, ids: Sequence[int], d: int, radius_cap: float | None,
+                 centers: FloatArray, radii: FloatArray) -> None:
+    """One batched HiGHS solve of ``part`` (blocks ``ids``) into ``centers``/``radii``;
+    block by block when the batch does not end optimal."""
+    X = _highs_batch(part, d, radius_cap)
+    if X is None:
+        for i, blk in zip(ids, part, strict=True):
+            A, b = blk[0], blk[1]
+            A_eq, b_eq = (blk[2], blk[3]) if len(blk) > 2 else (None, None)
+            c, r = chebyshev_ball(A, b, A_eq=A_eq, b_eq=b_eq, radius_cap=radius_cap)
+            if c is not None:
+                centers[i], radii[i] = c, r
+        return
+    for j, i in enumerate(ids):
+        r = X[j, d]
+        if r >= 0.0:
+            centers[i], radii[i] = X[j, :d], r
 
 
 def _projected_norms(A: FloatArray, E: FloatArray) -> FloatArray:

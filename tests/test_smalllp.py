@@ -1,0 +1,109 @@
+"""The compiled small-LP kernel (corral.geometry.smalllp) against HiGHS, and its fallback rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from corral.geometry import hpoly
+from corral.geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, chebyshev_balls
+from corral.geometry.smalllp import solve_max_last
+
+
+def _random_blocks(seed: int, n: int = 150):
+    """Random bounded 4-D polytopes (a box plus random unit rows), many of them empty."""
+    rng = np.random.default_rng(seed)
+    I = np.eye(4)
+    out = []
+    for _ in range(n):
+        m = int(rng.integers(4, 26))
+        A = rng.normal(size=(m, 4))
+        A /= np.linalg.norm(A, axis=1)[:, None]
+        b = rng.uniform(-0.5, 1.0, m)
+        out.append((np.vstack([A, I, -I]), np.concatenate([b, np.full(8, 2.0)])))
+    return out
+
+
+def _kernel(blocks):
+    M = np.vstack([np.hstack([A, np.linalg.norm(A, axis=1)[:, None]]) for A, _ in blocks])
+    b = np.concatenate([b for _, b in blocks])
+    starts = np.concatenate([[0], np.cumsum([len(b) for _, b in blocks])])
+    return solve_max_last(M, b, starts)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_agrees_with_highs(seed):
+    """Every certified optimum has HiGHS' radius (to 1e-9) and a feasible centre with that
+    radius; emptiness (negative radius) exactly where HiGHS finds the set empty."""
+    blocks = _random_blocks(seed)
+    X, ok = _kernel(blocks)
+    assert ok.mean() > 0.95
+    for (A, b), x, good in zip(blocks, X, ok, strict=True):
+        c, r = chebyshev_ball(A, b)
+        if not good:
+            continue
+        if c is None:
+            assert x[4] < 0
+            continue
+        assert x[4] == pytest.approx(r, abs=1e-9)
+        # the kernel's centre is a Chebyshev centre: every row has slack >= its radius
+        slack = (b - A @ x[:4]) / np.linalg.norm(A, axis=1)
+        assert slack.min() >= x[4] - 1e-9
+
+
+def test_kernel_degenerate_box_and_empty():
+    """A cube (every vertex degenerate for the lifted LP, the centre not unique in a slab)
+    and an empty set."""
+    I = np.eye(4)
+    A = np.vstack([I, -I, I[:1]])  # a repeated row makes the dual degenerate
+    b = np.array([1.0, 2.0, 3.0, 4.0, 1.0, 2.0, 3.0, 4.0, 1.0])
+    X, ok = _kernel([(A, b)])
+    assert ok[0] and X[0, 4] == pytest.approx(1.0, abs=1e-12)
+    assert X[0, 0] == pytest.approx(0.0, abs=1e-12)
+    A2 = np.vstack([I[:1], -I[:1], I[1:], -I[1:]])
+    b2 = np.array([-1.0, -1.0, 1, 1, 1, 1, 1, 1])  # x <= -1 and x >= 1
+    X2, ok2 = _kernel([(A2, b2)])
+    assert ok2[0] and X2[0, 4] == pytest.approx(-1.0, abs=1e-12)
+
+
+def test_uncertified_blocks_are_nan_and_fall_back():
+    """A block with fewer rows than variables (unbounded) is not certified: NaN row."""
+    X, ok = _kernel([(np.eye(4)[:3], np.ones(3))])
+    assert not ok[0] and np.all(np.isnan(X[0]))
+
+
+def test_chebyshev_balls_decide_at_same_decisions_as_highs():
+    """chebyshev_balls with decide_at gives, block for block, HiGHS' decisions r > t and
+    emptiness, with radii equal to 1e-9; blocks near a decision radius go to HiGHS."""
+    blocks = _random_blocks(5, 200)
+    t = 0.05
+    C0, R0 = chebyshev_balls(blocks)
+    hpoly.lp_counts(reset=True)
+    C1, R1 = chebyshev_balls(blocks, decide_at=(t,))
+    counts = hpoly.lp_counts()
+    assert counts["smalllp"] == len(blocks)
+    assert np.array_equal(R0 > t, R1 > t)
+    assert np.array_equal(np.isfinite(R0), np.isfinite(R1))
+    fin = np.isfinite(R0)
+    assert np.allclose(R0[fin], R1[fin], atol=1e-9, rtol=0)
+    assert np.all(np.isnan(C1[~fin]))
+    # a block whose radius is exactly the decision radius is decided by HiGHS
+    I = np.eye(4)
+    box = (np.vstack([I, -I]), np.full(8, t))
+    hpoly.lp_counts(reset=True)
+    _, R = chebyshev_balls([box], decide_at=(t,))
+    assert hpoly.lp_counts().get("smalllp_to_highs", 0) == 1
+    assert R[0] == pytest.approx(t, abs=LP_DECISION_GUARD_REL)
+
+
+def test_chebyshev_balls_decide_at_with_equality():
+    """Blocks with an equality row (the graph's exit regions) through the kernel."""
+    I = np.eye(4)
+    A, b = np.vstack([I, -I]), np.array([1.0, 2, 3, 4, 1, 2, 3, 4])
+    e = np.array([[1.0, 1.0, 0.0, 0.0]])
+    blocks = [(A, b, e, [0.5]), (A, b, e, [30.0])]  # the second misses the box
+    C0, R0 = chebyshev_balls(blocks)
+    C1, R1 = chebyshev_balls(blocks, decide_at=(1e-6,))
+    assert np.isfinite(R1[0]) and R1[0] == pytest.approx(R0[0], abs=1e-9)
+    assert C1[0] @ e[0] == pytest.approx(0.5, abs=1e-9)
+    assert not np.isfinite(R1[1]) and not np.isfinite(R0[1])
