@@ -8,7 +8,10 @@ All laws act on normalised coordinates ``ζ`` (``ℓ = A ζ``, ``A = (w/2 − r,
 - :func:`voronoi_centroids`: centroids of the Voronoi cells of the robots clipped to the inner
   box (Euclidean, in ℓ), by mirroring the sites across the four walls (one Qhull call);
 - :func:`navigation_field`: the descent direction of a Rimon-Koditschek navigation function on
-  the inner box with the box itself as the obstacle.
+  the inner box with the box itself as the obstacle;
+- :func:`safe_step`: the buffered-cell safety filter that keeps discs apart by construction
+  (any law's proposed step is projected into the robot's buffered cell in the spacing
+  coordinates ``η = σ ζ``, :func:`spacing_scale`), and :func:`jittered_grid`, a spaced start.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import Delaunay, QhullError
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from ..scenario import CONTROLLERS
 from ..tolerance import Tolerance
@@ -33,6 +36,12 @@ __all__ = [
     "navigation_kappa",
     "navigation_value",
     "navigation_field",
+    "spacing_scale",
+    "spacing_ratio",
+    "jittered_grid",
+    "safe_step",
+    "SPACING_MARGIN",
+    "STEP_CAP",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -314,3 +323,196 @@ def navigation_field(zeta: ArrayLike, xi: ArrayLike, kappa: ArrayLike) -> FloatA
     grad_b = np.stack([-2.0 * Z[..., 0] * (1.0 - Z[..., 1] ** 2),
                        -2.0 * Z[..., 1] * (1.0 - Z[..., 0] ** 2)], axis=-1)
     return -(b * 2.0 * d - (g / k) * grad_b) / (2.0 * _beta(X)[..., None])
+
+
+# --------------------------------------------------------------------------------------------
+# spacing by construction: buffered cells in the spacing coordinates (METHOD.md 7)
+
+#: Relative margin μ of the buffered-cell halfplanes (dimensionless, spacing units): a pair
+#: at spacing ``d ≥ 1 + μ`` may close in to ``1 + μ``, not to 1, so that rounding in the steps
+#: (~1e-16 relative) never takes it below 1. Numerical, not geometric (like
+#: :data:`corral.tolerance.REL_FEAS`).
+SPACING_MARGIN = 1e-9
+#: The halfplanes are shrunk by this much (relative to ``max(1, max |η|)``) and a candidate
+#: point is accepted within it: accepted points satisfy the unshrunk rows despite rounding.
+PROJECTION_SLACK = 1e-12
+#: Largest move of one robot in one :func:`safe_step`, in spacing units (``2r`` at the
+#: smallest shape): pairs farther apart than ``1 + 2 STEP_CAP`` cannot meet within a step, so
+#: only pairs closer than that get a halfplane (a k-d tree query, ``O(N log N)``).
+STEP_CAP = 0.25
+#: Halfplanes per robot in :func:`safe_step` (its nearest neighbours within
+#: ``1 + 2·STEP_CAP``). At spacing ≥ 1 at most 14 robots fit within 1.5 of one robot (discs of
+#: radius ½ in a disc of radius 2, packing density ≤ π/√12), so the cap only binds for robots
+#: that are already too close, and bounds the memory (``O(N · MAX_NEIGHBOURS³)``).
+MAX_NEIGHBOURS = 24
+
+
+def spacing_scale(half_min: ArrayLike, radius: float) -> FloatArray:
+    """The spacing coordinates' scale ``σ = A_min / (2 r)`` (1/normalised length).
+
+    With ``η = σ ζ`` (per axis), ``‖η_i − η_j‖ ≥ 1`` means ``‖A_min (ζ_i − ζ_j)‖ ≥ 2 r``: discs
+    of radius ``r`` apart in the rectangle of the smallest allowed shape, hence in every
+    allowed shape, whose inner half-extents are ``A ≥ A_min`` per axis
+    (``‖A Δζ‖ ≥ ‖A_min Δζ‖``).
+
+    Parameters
+    ----------
+    half_min : (2,) array_like
+        ``A_min = (w_min/2 − r, h_min/2 − r)``, m, both > 0: the smallest inner half-extents of
+        the shapes the robots will see.
+    radius : float
+        Robot radius r, m.
+    """
+    Am = np.asarray(half_min, dtype=float).reshape(2)
+    if not (np.all(Am > 0) and np.all(np.isfinite(Am))):
+        raise RobotError(f"the smallest inner box is empty (half-extents {Am.tolist()})")
+    if not radius > 0:
+        raise RobotError(f"radius must be positive, got {radius!r}")
+    return Am / (2.0 * float(radius))
+
+
+def spacing_ratio(zeta: ArrayLike, scale: ArrayLike) -> float:
+    """Smallest ``‖σ (ζ_i − ζ_j)‖`` over the pairs (``inf`` for one robot): ≥ 1 means the
+    discs are apart at every shape with ``A ≥ A_min`` (a k-d tree, ``O(N log N)``)."""
+    E = np.asarray(zeta, dtype=float) * np.asarray(scale, dtype=float)
+    if E.shape[0] < 2:
+        return math.inf
+    d, _ = cKDTree(E).query(E, k=2)
+    return float(d[:, 1].min())
+
+
+def jittered_grid(n: int, grid: tuple[int, int], spread: float | tuple[float, float],
+                  scale: ArrayLike, rng: np.random.Generator) -> FloatArray:
+    """Random normalised start positions ``ζ₀`` (``(n, 2)``) at spacing ≥ 1 in ``η = σ ζ``.
+
+    Robot j is uniform in the box ``ξ_j + [−j_x, j_x] × [−j_y, j_y]`` around its grid point
+    (:func:`formation_targets`), ``j = (p − 1/σ)/2`` per axis with ``p`` the grid's normalised
+    pitch (2 for a single column or row): robots of different columns are at least ``1/σ_x``
+    apart in ``ζ_x``, of different rows ``1/σ_y`` in ``ζ_y``, so ``‖σ Δζ‖ ≥ 1``. When the grid
+    rows do not hold at ``A_min`` (``p < 1/σ``) the jitter is 0 and the robots sit on the grid
+    (:func:`spacing_ratio` then says by how much they are too close).
+    """
+    lam = np.broadcast_to(np.asarray(spread, dtype=float), (2,))
+    sig = np.asarray(scale, dtype=float).reshape(2)
+    k = np.asarray(grid, dtype=float)
+    pitch = np.where(k > 1, 2.0 * lam / np.where(k > 1, k - 1, 1.0), 2.0)
+    jit = np.clip((pitch - 1.0 / sig) / 2.0, 0.0, None)
+    z = formation_targets(n, grid, spread) + rng.uniform(-1.0, 1.0, size=(n, 2)) * jit
+    return np.clip(z, -1.0, 1.0)
+
+
+def safe_step(zeta: ArrayLike, proposed: ArrayLike, scale: ArrayLike) -> FloatArray:
+    """Move robots from ``zeta`` toward ``proposed`` without any two discs meeting.
+
+    The buffered-cell safety filter (docs/robots.md, "Spacing"). In the spacing coordinates
+    ``η = σ ζ`` (:func:`spacing_scale`) every pair ``(i, j)`` closer than ``1 + 2·STEP_CAP``
+    gets the halfplanes ``(y − η_i)·u ≤ e/2`` for robot i and ``(y − η_j)·(−u) ≤ e/2`` for
+    robot j, with ``u = (η_j − η_i)/d``, ``d = ‖η_j − η_i‖`` and
+    ``e = max(d − 1 − μ, 0)`` (μ = :data:`SPACING_MARGIN`); each robot's cell is the
+    intersection of its halfplanes with the box ``|ζ| ≤ 1``. Robot i moves to the point of
+    its cell nearest to its proposal (exact Euclidean projection in η: the nearest feasible
+    point among the proposal, its projections on the cell's lines and the lines' pairwise
+    intersections), then at most ``STEP_CAP`` from where it was (a robot whose cell is empty
+    after the shrink by :data:`PROJECTION_SLACK` stays put).
+
+    Guarantee: the new positions satisfy ``‖η'_i − η'_j‖ ≥ min(d_ij, 1 + μ)`` for the pairs
+    with a halfplane (``(η'_j − η'_i)·u ≥ d − e``) and ``≥ d_ij − 2·STEP_CAP ≥ 1`` for the
+    others; every robot stays in ``[-1, 1]²``. So spacing ≥ 1 is invariant (and a pair that
+    starts closer never gets closer along its line). The rows the group needs make a spaced
+    start exist (:func:`jittered_grid`); see docs/robots.md for the proof.
+
+    Parameters
+    ----------
+    zeta : (N, 2) array_like
+        Current normalised positions, in ``[-1, 1]²``.
+    proposed : (N, 2) array_like
+        Where each robot's law wants it (any law: a Lloyd step, a navigation step, a target).
+    scale : (2,) array_like
+        ``σ`` of :func:`spacing_scale`.
+
+    Returns
+    -------
+    (N, 2) ndarray
+        New normalised positions.
+    """
+    Z = np.asarray(zeta, dtype=float)
+    Pz = np.asarray(proposed, dtype=float)
+    if Z.ndim != 2 or Z.shape[1] != 2 or Pz.shape != Z.shape:
+        raise RobotError(f"zeta and proposed must have the same shape (N, 2), got {Z.shape} "
+                         f"and {Pz.shape}")
+    if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Pz))):
+        raise RobotError("zeta and proposed must be finite")
+    sig = np.asarray(scale, dtype=float).reshape(2)
+    n = Z.shape[0]
+    E, T = Z * sig, np.clip(Pz, -1.0, 1.0) * sig
+    shrink = PROJECTION_SLACK * max(1.0, float(np.max(np.abs(E))) if n else 1.0,
+                                    float(np.max(sig)))
+    # box rows: ±η_x ≤ σ_x, ±η_y ≤ σ_y
+    box_n = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    box_g = np.array([sig[0], sig[0], sig[1], sig[1]]) - shrink
+    # each robot's neighbours closer than 1 + 2 STEP_CAP (at most MAX_NEIGHBOURS of them)
+    kq = min(n, MAX_NEIGHBOURS + 1)
+    if n >= 2:
+        d, nb = cKDTree(E).query(E, k=kq, distance_upper_bound=1.0 + 2.0 * STEP_CAP)
+        d, nb = d[:, 1:], nb[:, 1:]
+        m = int(np.max(np.sum(nb < n, axis=1)))  # drop the columns no robot uses
+        d, nb = d[:, :m], nb[:, :m]
+    else:
+        d, nb = np.zeros((n, 0)), np.zeros((n, 0), dtype=np.intp)
+    real = np.concatenate([np.ones((n, 4), dtype=bool), nb < n], axis=1)
+    safe_nb = np.where(nb < n, nb, np.arange(n)[:, None])
+    D = E[safe_nb] - E[:, None, :]
+    dd = np.where(nb < n, d, 1.0)
+    # coincident robots (already overlapping) separate along x
+    U = np.where((dd > 0)[..., None], D / np.where(dd > 0, dd, 1.0)[..., None], [1.0, 0.0])
+    U = np.where((nb < n)[..., None], U, 0.0)
+    half_e = np.maximum(dd - 1.0 - SPACING_MARGIN, 0.0) / 2.0
+    rhs = np.einsum("nkd,nd->nk", U, E) + half_e - shrink
+    rhs = np.where(nb < n, rhs, 1.0)  # padding: 0·y ≤ 1, always true
+    G = np.concatenate([np.broadcast_to(box_n, (n, 4, 2)), U], axis=1)
+    g = np.concatenate([np.broadcast_to(box_g, (n, 4)), rhs], axis=1)
+    out = _project(T, G, g, real, shrink)
+    stay = ~np.all(np.isfinite(out), axis=1)
+    out[stay] = E[stay]
+    # at most STEP_CAP from the current position (the cell is convex and holds η_i)
+    mv = out - E
+    ln = np.hypot(mv[:, 0], mv[:, 1])
+    f = np.where(ln > STEP_CAP, STEP_CAP / np.where(ln > 0, ln, 1.0), 1.0)
+    res = (E + mv * f[:, None]) / sig
+    return np.clip(res, -1.0, 1.0)
+
+
+def _project(T: FloatArray, G: FloatArray, g: FloatArray, real: NDArray[np.bool_],
+             slack: float) -> FloatArray:
+    """Per robot, the point of ``{y : G y ≤ g}`` nearest to ``T`` (``(n, 2)``; NaN where no
+    candidate is feasible within ``slack``). Candidates: ``T``, its projections on the rows'
+    lines, the pairwise intersections of the lines (the nearest point of a convex polygon is
+    one of them)."""
+    n, K = g.shape
+    out = np.array(T, dtype=float)
+    viol = np.einsum("nkd,nd->nk", G, T) - g
+    bad = np.flatnonzero(np.any(viol > slack, axis=1))  # only these need the candidates
+    if bad.size == 0:
+        return out
+    T, G, g, real, viol = T[bad], G[bad], g[bad], real[bad], viol[bad]
+    n = bad.size
+    on_line = T[:, None, :] - viol[..., None] * G  # unit normals (padding: G = 0, no move)
+    ka, kb = np.triu_indices(K, 1)
+    Ga, Gb = G[:, ka], G[:, kb]
+    det = Ga[..., 0] * Gb[..., 1] - Ga[..., 1] * Gb[..., 0]
+    ok = real[:, ka] & real[:, kb] & (np.abs(det) > slack)
+    sd = np.where(ok, det, 1.0)
+    ga, gb = g[:, ka], g[:, kb]
+    vx = (ga * Gb[..., 1] - gb * Ga[..., 1]) / sd
+    vy = (Ga[..., 0] * gb - Gb[..., 0] * ga) / sd
+    verts = np.stack([vx, vy], axis=-1)
+    cand = np.concatenate([T[:, None, :], on_line, verts], axis=1)
+    valid = np.concatenate([np.ones((n, 1), bool), real, ok], axis=1)
+    feas = np.all(np.einsum("nkd,ncd->nck", G, cand) <= g[:, None, :] + slack, axis=2) & valid
+    dist = np.sum((cand - T[:, None, :]) ** 2, axis=2)
+    dist = np.where(feas, dist, np.inf)
+    best = np.argmin(dist, axis=1)
+    sel = cand[np.arange(n), best]
+    sel[~np.isfinite(dist[np.arange(n), best])] = np.nan
+    out[bad] = sel
+    return out
