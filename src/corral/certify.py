@@ -54,7 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import CertificationError, PolicyError, ScenarioError
-from .geometry.angles import offset_from, offset_near, remainder_near
+from .geometry.angles import TWO_PI, offset_from, offset_near, remainder_near
 from .geometry.rect import clearance as true_clearance
 from .limits import DEFAULT_LIMITS, Limits
 from .planning import store
@@ -78,7 +78,6 @@ ACTIVE_REL = 1e-7
 #: Relative slack (dimensionless) when comparing a file's stored tolerances with the
 #: scenario's: the same float written and read back, not a geometric tolerance.
 SAME_FLOAT_REL = 1e-12
-TWO_PI = 2.0 * math.pi
 #: States sampled per cell for the true-rectangle check (f), ``corral certify --samples``.
 DEFAULT_SAMPLES = 8
 _THETAS = 9  # angles tried per witness state (the true rectangle's worst angle in the slice)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry.angles import offset_from, wrap_to
+from ..geometry.angles import TWO_PI, offset_from, wrap_to
 from ..geometry.hpoly import readonly
 from ..scenario import Abstraction
 from ..tolerance import Tolerance
@@ -24,7 +24,6 @@ from ..tolerance import Tolerance
 __all__ = ["Slice", "make_slices", "tight_kappa_ok", "wrap_angle"]
 
 FloatArray = NDArray[np.float64]
-TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(theta: float | FloatArray, offset: float = 0.0) -> float | FloatArray:
