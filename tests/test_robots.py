@@ -278,7 +278,7 @@ def test_navigation_function_decreases_and_converges_on_a_static_box():
     t = np.arange(0.0, 6.0 + 1e-9, 0.05)
     S = np.tile([1.0, 2.0, 0.3, 3.0, 2.0], (t.size, 1))
     run = simulate_group(t, S, Group(9, R, "navigation"), rng=rng(4), init="random", gain=3.0,
-                         tol=TOL)
+                         spacing=False, tol=TOL)
     A = np.array([1.5, 1.0]) - R
     Z = run.local / A
     kappa = navigation_kappa(run.targets)

@@ -21,15 +21,26 @@ The planner may choose any shape ``s = (w, h)`` allowed by the abstraction's row
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
+from shapely.geometry import Polygon
 
 from ..scenario import Abstraction, Group
-from ..tolerance import Tolerance
-from .controllers import CONTROLLERS, default_spread, grid_shape
+from ..tolerance import REL_FEAS, Tolerance
+from .controllers import (
+    CONTROLLERS,
+    default_spread,
+    formation_targets,
+    grid_shape,
+    jittered_grid,
+    spacing_scale,
+)
 from .frame import RobotError
 
 __all__ = [
@@ -39,6 +50,8 @@ __all__ = [
     "group_requirement",
     "choose_grid",
     "check_group_fits",
+    "GroupLayout",
+    "group_layout",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -221,3 +234,195 @@ def check_group_fits(abstraction: Abstraction, group: Group, controller: str | N
 def _check(n: int, radius: float, d_min: float) -> None:
     if n < 1 or not radius > 0 or not d_min >= 0:
         raise RobotError(f"need robots >= 1, radius > 0, d_min >= 0; got {n}, {radius}, {d_min}")
+
+
+# --------------------------------------------------------------------------------------------
+# the group's layout and the rows it adds to the scenario's (spacing as an invariant)
+
+
+@dataclass(frozen=True, eq=False)
+class GroupLayout:
+    """How a group is laid out, and the shape rows that make its spacing a guarantee.
+
+    Every controller starts from an ``n_c × n_r`` grid (:func:`jittered_grid`) and keeps its
+    discs apart at every shape of :attr:`abstraction` (formation: each robot stays in its own
+    box around its grid point; voronoi and navigation: :func:`safe_step`), provided the grid's
+    pitch at the smallest allowed shape is at least ``2r``: the rows
+    ``w ≥ 2r + (n_c − 1)·2r/λ_x`` and ``h ≥ 2r + (n_r − 1)·2r/λ_y`` (docs/robots.md,
+    "Spacing"). :func:`group_layout` picks the grid (either orientation) that fits every shape
+    the scenario's rows allow; when none does, it picks the one whose rows keep the most of the
+    shape polygon and :attr:`abstraction` is the scenario's abstraction with those rows added.
+
+    Attributes
+    ----------
+    controller : str
+    robots : int
+    radius : float
+        m.
+    grid : (int, int)
+        ``(n_c, n_r)``.
+    spread : (float, float)
+        ``λ`` of the grid (:func:`~corral.robots.controllers.default_spread`).
+    requirement : ShapeRequirement
+        The grid's rows at spacing ``2r``.
+    user : Abstraction
+        The scenario's abstraction.
+    abstraction : Abstraction
+        What the planner must use: ``user`` with the group's rows added (``user`` itself when
+        it already fits).
+    tightened : bool
+        ``abstraction`` is not ``user``: the group's rows cut the user's shape polygon.
+    """
+
+    controller: str
+    robots: int
+    radius: float
+    grid: tuple[int, int]
+    spread: tuple[float, float]
+    requirement: ShapeRequirement
+    user: Abstraction
+    abstraction: Abstraction
+    tightened: bool
+
+    @property
+    def half_min(self) -> FloatArray:
+        """``A_min = (w_min/2 − r, h_min/2 − r)`` over the shapes :attr:`abstraction` allows, m
+        (the smallest w and h of the shape polygon, at its vertices)."""
+        V = np.asarray(self.abstraction.shape_vertices)
+        return np.array([V[:, 0].min(), V[:, 1].min()]) / 2.0 - self.radius
+
+    @property
+    def scale(self) -> FloatArray:
+        """``σ = A_min / (2r)``: the spacing coordinates of
+        :func:`~corral.robots.controllers.safe_step`."""
+        return spacing_scale(self.half_min, self.radius)
+
+    def targets(self) -> FloatArray:
+        """The grid's normalised points ``ξ_j`` (``(N, 2)``)."""
+        return formation_targets(self.robots, self.grid, self.spread)
+
+    def initial_zeta(self, rng: np.random.Generator) -> FloatArray:
+        """A random spaced start (``(N, 2)``, normalised), see
+        :func:`~corral.robots.controllers.jittered_grid`."""
+        return jittered_grid(self.robots, self.grid, self.spread, self.scale, rng)
+
+    def rows_text(self) -> str:
+        """The rows the planner uses, e.g. ``0.9 ≤ w ≤ 2, 0.8 ≤ h ≤ 2, 1.7 ≤ w + h ≤ 3.2``."""
+        ab = self.abstraction
+
+        def rng_(lo: float, hi: float, v: str) -> str:
+            return f"{lo:.4g} ≤ {v}" + (f" ≤ {hi:.4g}" if math.isfinite(hi) else "")
+
+        parts = [rng_(*ab.width, "w"), rng_(*ab.height, "h")]
+        lo, hi = ab.w_plus_h
+        if lo > 0 or math.isfinite(hi):
+            parts.append(rng_(lo, hi, "w + h"))
+        return ", ".join(parts)
+
+    def added_text(self) -> str:
+        """The rows the group added (``w ≥ 0.9``), empty when not tightened."""
+        if not self.tightened:
+            return ""
+        out = []
+        if self.abstraction.width[0] != self.user.width[0]:
+            out.append(f"w ≥ {self.abstraction.width[0]:.4g}")
+        if self.abstraction.height[0] != self.user.height[0]:
+            out.append(f"h ≥ {self.abstraction.height[0]:.4g}")
+        return ", ".join(out)
+
+    def describe(self) -> str:
+        """One line: the group, its grid and whether it tightened the rows."""
+        who = (f"{self.controller} of {self.robots} robots (radius {self.radius:g}), grid "
+               f"{self.grid[0]} x {self.grid[1]}")
+        if self.tightened:
+            return (f"{who}: the group's rows {self.added_text()} tightened the scenario's; "
+                    f"planning with {self.rows_text()}")
+        return f"{who}: fits every shape the scenario's rows allow ({self.rows_text()})"
+
+    def to_dict(self) -> dict[str, Any]:
+        """For ``plan.json`` (``"group"``)."""
+        ab = self.abstraction
+        return {
+            "controller": self.controller, "robots": self.robots, "radius": self.radius,
+            "grid": list(self.grid), "spread": list(self.spread),
+            "width_min": self.requirement.width_min, "height_min": self.requirement.height_min,
+            "tightened": self.tightened,
+            "rows": {"width": list(ab.width), "height": list(ab.height),
+                     "w_plus_h": [ab.w_plus_h[0],
+                                  ab.w_plus_h[1] if math.isfinite(ab.w_plus_h[1]) else None]},
+            "rows_added": self.added_text(),
+        }
+
+
+def _grid_rows(n: int, radius: float, controller: str
+               ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+    """Candidate grids (one per row count: the fewest columns for it) and their rows."""
+    nr = np.unique(-(-n // np.arange(1, n + 1)))
+    nc = -(-n // nr)
+    nr = -(-n // nc)  # the fewest rows for those columns
+    keep = np.unique(np.column_stack([nc, nr]), axis=0)
+    nc, nr = keep[:, 0], keep[:, 1]
+    if controller == "navigation":  # λ = (k − 1)/k: (k − 1)/λ = k (a single line: 0)
+        wreq = 2 * radius + np.where(nc > 1, nc, 0) * 2 * radius
+        hreq = 2 * radius + np.where(nr > 1, nr, 0) * 2 * radius
+    else:
+        wreq = 2 * radius + (nc - 1) * 2 * radius
+        hreq = 2 * radius + (nr - 1) * 2 * radius
+    return nc, nr, wreq.astype(float), hreq.astype(float)
+
+
+def group_layout(abstraction: Abstraction, group: Group, controller: str | None = None, *,
+                 tol: Tolerance) -> GroupLayout:
+    """The grid and the rows that make ``group``'s spacing a guarantee in ``abstraction``.
+
+    Candidates: for every row count ``n_r``, the fewest columns ``n_c = ceil(N / n_r)`` (both
+    orientations appear). A candidate *fits* when its rows hold at every vertex of the
+    scenario's shape polygon ``S`` (within ``tol.feas``); among those the one with the largest
+    worst slack is chosen and the rows are the scenario's. Otherwise the candidate whose rows
+    leave the largest area of ``S`` is chosen (ties: the largest slack) and its rows are added
+    (only the ones that cut ``S``).
+
+    Raises
+    ------
+    RobotError
+        Unknown controller, or no candidate leaves a shape of positive area: the group cannot
+        keep its spacing in any shape the scenario allows (the caller names the keys).
+    """
+    ctrl = controller if controller is not None else group.controller
+    if ctrl not in CONTROLLERS:
+        raise RobotError(f"unknown controller {ctrl!r}")
+    n, r = int(group.robots), float(group.radius)
+    _check(n, r, 2 * r)
+    V = np.asarray(abstraction.shape_vertices)
+    if len(V) == 0:
+        raise RobotError("the abstraction allows no shape")
+    nc, nr, wreq, hreq = _grid_rows(n, r, ctrl)
+    wmin, hmin = float(V[:, 0].min()), float(V[:, 1].min())
+    slack = np.minimum(wmin - wreq, hmin - hreq)
+    fits = slack >= -tol.feas
+    S = Polygon(V)
+    if np.any(fits):
+        best = int(np.argmax(np.where(fits, slack, -np.inf)))
+    else:
+        big = 2.0 * float(V.max()) + 1.0
+        area = np.array([S.intersection(shapely.box(w, h, big, big)).area
+                         for w, h in zip(wreq, hreq, strict=True)])
+        if not np.max(area) > 0:
+            i = int(np.argmax(slack))
+            raise RobotError(
+                f"{n} robots of radius {r:g} ({ctrl}) keep their spacing 2r = {2 * r:g} in no "
+                f"shape the abstraction allows: the loosest grid, {nc[i]} x {nr[i]}, needs "
+                f"w ≥ {wreq[i]:.4g} and h ≥ {hreq[i]:.4g} (the rows allow w ≤ "
+                f"{V[:, 0].max():.4g}, h ≤ {V[:, 1].max():.4g})")
+        top = np.flatnonzero(area >= np.max(area) * (1.0 - REL_FEAS))
+        best = int(top[np.argmax(slack[top])])
+    grid = (int(nc[best]), int(nr[best]))
+    lam = default_spread(ctrl, grid)
+    req = grid_requirement(n, r, 2 * r, grid, lam, ctrl)
+    ab = abstraction
+    if req.width_min > wmin + tol.feas:
+        ab = dataclasses.replace(ab, width=(req.width_min, ab.width[1]))
+    if req.height_min > hmin + tol.feas:
+        ab = dataclasses.replace(ab, height=(req.height_min, ab.height[1]))
+    return GroupLayout(ctrl, n, r, grid, (float(lam[0]), float(lam[1])), req, abstraction, ab,
+                       ab is not abstraction)

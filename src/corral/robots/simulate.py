@@ -44,8 +44,12 @@ from .controllers import (
     formation_targets,
     grid_cells,
     grid_shape,
+    jittered_grid,
     navigation_field,
     navigation_kappa,
+    safe_step,
+    spacing_ratio,
+    spacing_scale,
     voronoi_centroids,
 )
 from .frame import (
@@ -181,7 +185,8 @@ def _finite_or_none(v: float):
 def initial_positions(n: int, half: ArrayLike, init: Init | ArrayLike, *,
                       rng: np.random.Generator | None, grid: tuple[int, int],
                       targets: FloatArray | None, d_min: float,
-                      spread: float | tuple[float, float] = 1.0) -> FloatArray:
+                      spread: float | tuple[float, float] = 1.0,
+                      scale: ArrayLike | None = None) -> FloatArray:
     """Normalised initial positions ζ₀ (``(n, 2)``) in the start rectangle's inner box.
 
     Parameters
@@ -203,6 +208,10 @@ def initial_positions(n: int, half: ArrayLike, init: Init | ArrayLike, *,
         Spacing for ``jittered``, m.
     spread : float or (float, float)
         Grid spread λ for ``jittered``.
+    scale : (2,) array_like, optional
+        Spacing scale ``σ`` (:func:`~corral.robots.controllers.spacing_scale`): ``jittered``
+        is then :func:`~corral.robots.controllers.jittered_grid`, spaced at every shape with
+        ``A ≥ A_min`` (``half`` and ``d_min`` are not used).
     """
     A = np.asarray(half, dtype=float)
     if isinstance(init, str):
@@ -214,6 +223,8 @@ def initial_positions(n: int, half: ArrayLike, init: Init | ArrayLike, *,
             raise RobotError(f"init={init!r} needs rng (a numpy.random.Generator)")
         if init == "random":
             return rng.uniform(-1.0, 1.0, size=(n, 2))
+        if init == "jittered" and scale is not None:
+            return jittered_grid(n, grid, spread, scale, rng)
         if init == "jittered":
             lam = np.broadcast_to(np.asarray(spread, dtype=float), (2,))
             lattice = formation_targets(n, grid, spread)
@@ -253,6 +264,8 @@ def simulate_group(
     nav_safety: float = 0.5,
     record_velocities: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    half_min: ArrayLike | None = None,
+    spacing: bool = True,
     tol: Tolerance,
 ) -> GroupRun:
     """Move a robot group inside a sampled abstraction trajectory.
@@ -306,6 +319,17 @@ def simulate_group(
         large groups on long routes).
     progress : callable, optional
         ``progress(done, total)`` after every sample interval (e.g. a tqdm bar's update).
+    half_min : (2,) array_like, optional
+        ``A_min`` (m), the smallest inner half-extents the spacing must hold at (e.g.
+        :attr:`~corral.robots.constraints.GroupLayout.half_min`); default: the smallest over
+        ``states``. ``voronoi`` and ``navigation`` steps go through
+        :func:`~corral.robots.controllers.safe_step` in ``η = σ ζ``, ``σ = A_min / d_min``,
+        and ``init="jittered"`` starts spaced in η, so no two discs come closer than ``d_min``
+        while the shapes have ``A ≥ A_min`` (docs/robots.md, "Spacing").
+    spacing : bool
+        Use the safety filter (default). False runs the bare voronoi and navigation laws (for
+        the tests that study them, e.g. the navigation function's descent from a random
+        start).
     tol : Tolerance
         For the metrics and the Voronoi clamping.
 
@@ -351,8 +375,13 @@ def simulate_group(
     kappa = (navigation_kappa(targets, kappa_factor)
              if ctrl == "navigation" and targets is not None else None)
     dmin = 2.0 * r if d_min is None else float(d_min)
+    Amin = np.min(A_all, axis=0) if half_min is None else np.asarray(half_min, dtype=float)
+    sigma = spacing_scale(Amin, dmin / 2.0)
     zeta = initial_positions(n, A_all[0], init, rng=rng, grid=grid, targets=targets, d_min=dmin,
-                             spread=lam)
+                             spread=lam, scale=sigma)
+    if spacing_ratio(zeta, sigma) < 1.0:
+        log.warning("the robots do not start %.3g m apart at the smallest shape (A_min = %s): "
+                    "spacing is not guaranteed", dmin, np.round(Amin, 6).tolist())
     if ctrl == "navigation" and np.any(np.abs(zeta) >= 1.0):
         raise RobotError("navigation needs initial positions strictly inside the inner box")
 
@@ -389,10 +418,12 @@ def simulate_group(
             if j == 0 and Zdot is not None:
                 Zdot[i] = k * F
             if tau is not None:
-                zeta = tau + (zeta - tau) * decay
+                new = tau + (zeta - tau) * decay
             else:
                 step = k * h * F
-                zeta = zeta + step * _boundary_fraction(zeta, step, nav_safety)[:, None]
+                new = zeta + step * _boundary_fraction(zeta, step, nav_safety)[:, None]
+            # formation keeps spacing by its boxes; the others through the buffered cells
+            zeta = new if ctrl == "formation" or not spacing else safe_step(zeta, new, sigma)
             if not frame_motion or not shape_feedforward:
                 L = zeta * A0
                 if not frame_motion:
