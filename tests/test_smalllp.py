@@ -107,3 +107,55 @@ def test_chebyshev_balls_decide_at_with_equality():
     assert np.isfinite(R1[0]) and R1[0] == pytest.approx(R0[0], abs=1e-9)
     assert C1[0] @ e[0] == pytest.approx(0.5, abs=1e-9)
     assert not np.isfinite(R1[1]) and not np.isfinite(R0[1])
+
+
+def _pyramid():
+    """A 4-D pyramid over a cube: its apex lies on 8 rows (a degenerate vertex)."""
+    rows = [np.array([0, 0, 0, -1.0])]
+    for i in range(3):
+        for s in (1.0, -1.0):
+            a = np.zeros(4)
+            a[i], a[3] = s, 0.5
+            rows.append(a)
+    A = np.array(rows)
+    n = np.linalg.norm(A, axis=1)
+    b = np.array([0.0] + [1.0] * 6)
+    return A / n[:, None], b / n
+
+
+def test_vertex_enumeration_matches_qhull_on_degenerate_sets():
+    """The basis search finds Qhull's vertices, each once, on a cube (simple), a pyramid with
+    a degenerate apex, and a cube with a repeated row."""
+    I = np.eye(4)
+    cube = (np.vstack([I, -I]), np.array([1.0, 2, 3, 4, 1, 2, 3, 4]))
+    cube2 = (np.vstack([I, -I, I[:1]]), np.array([1.0, 2, 3, 4, 1, 2, 3, 4, 1]))
+    for A, b in (cube, _pyramid(), cube2):
+        c, r = chebyshev_ball(A, b)
+        Vq = hpoly.vertices(A, b, c)
+        Vb = hpoly.vertices(A, b, c, method="bases")
+        assert Vb.shape == Vq.shape
+        assert np.abs(Vb - Vq).max() <= 1e-12
+
+
+def test_vertex_enumeration_depends_on_the_rows_only():
+    """Another interior point gives the same vertices bit for bit (Qhull's may differ)."""
+    A, b = _pyramid()
+    c, _ = chebyshev_ball(A, b)
+    V1 = hpoly.vertices(A, b, c, method="bases")
+    V2 = hpoly.vertices(A, b, c + np.array([0.1, -0.05, 0.02, 0.03]), method="bases")
+    assert np.array_equal(V1, V2)
+
+
+def test_vertex_enumeration_matches_qhull_on_the_paper_cells():
+    """On every cell of examples/paper.toml: the same vertices as Qhull (to 1e-9), in the
+    same order, and the rows the cell keeps are tight at >= 4 of them."""
+    from corral import load_scenario
+    from corral.cspace import build_cspace
+
+    cs = build_cspace(load_scenario("examples/paper.toml"), workers=1)
+    for cell in cs.cells:
+        Vq = hpoly.vertices(cell.A, cell.b, cell.center)
+        assert cell.vertices.shape == Vq.shape
+        assert np.abs(cell.vertices - Vq).max() <= 1e-9
+        tight = np.abs(cell.vertices @ cell.A.T - cell.b) <= 1e-9
+        assert np.all(tight.sum(axis=0) >= 4)

@@ -56,7 +56,7 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
 
 def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance) -> Piece:
     """The piece ``{A z <= b}`` with Chebyshev ball ``(c, r)``, ``r > tol.min_radius``."""
-    V = vertices(A, b, c)
+    V = vertices(A, b, c, method="bases")
     d = A.shape[1]
     tight = np.abs(V @ A.T - b) <= max(tol.feas, REL_FEAS * max(1.0, float(np.abs(b).max())))
     keep = tight.sum(axis=0) >= d

@@ -452,14 +452,23 @@ def contains(
     return bool(ok[0]) if single else ok
 
 
-def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike) -> FloatArray:
+def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike, *,
+             method: str = "qhull") -> FloatArray:
     """Vertices of the bounded, full-dimensional polytope ``{A z <= b}``.
 
     Parameters
     ----------
     A, b : array_like
+        For ``method="bases"``, unit-normal rows.
     interior : (d,) array_like
         A point strictly inside (e.g. the Chebyshev centre).
+    method : {"qhull", "bases"}
+        ``"qhull"``: Qhull's halfspace intersection (its vertices' last bits depend on
+        ``interior``). ``"bases"``: the compiled search over feasible bases
+        (:func:`corral.geometry.smalllp.enumerate_vertices`); each vertex solves its d rows
+        exactly, and of the bases of a degenerate vertex the one with the lowest row
+        indices gives it, so the vertices are a function of the rows alone (the same for
+        any interior point). Qhull when the search gives up.
 
     Returns
     -------
@@ -468,22 +477,41 @@ def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike) -> FloatArray:
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
+    if method == "bases":
+        from .smalllp import enumerate_vertices
+
+        res = enumerate_vertices(A, b, np.asarray(interior, dtype=float))
+        if res is not None:
+            return _merge_vertices(*res)
+    return _merge_vertices(_qhull_vertices(A, b, interior), None)
+
+
+def _qhull_vertices(A: FloatArray, b: FloatArray, interior: ArrayLike) -> FloatArray:
+    """Qhull's vertices of ``{A z <= b}`` (finite rows only, duplicates not merged)."""
     hs = np.hstack([A, -b[:, None]])
     try:
         hi = HalfspaceIntersection(hs, np.asarray(interior, dtype=float))
     except QhullError as exc:  # pragma: no cover - reported, not expected
         raise GeometryError(f"vertex enumeration failed: {exc}") from exc
     V = hi.intersections
-    V = V[np.all(np.isfinite(V), axis=1)]
+    return V[np.all(np.isfinite(V), axis=1)]
+
+
+def _merge_vertices(V: FloatArray, codes: NDArray[np.int64] | None) -> FloatArray:
+    """Merge the copies of each vertex and sort them (see :func:`vertices`); ``codes``
+    (one per row of V, optional) choose the copy kept: the lowest."""
     if len(V) == 0:
         return V
-    # Qhull reports one intersection per facet of the dual hull; a degenerate vertex (more
-    # than d facets through it) appears several times: merge them. The order is the
-    # lexicographic order of the rounded coordinates, so it does not depend on the last bits
-    # (which depend on the interior point).
+    # Qhull reports one intersection per facet of the dual hull, the basis search one per
+    # basis; a degenerate vertex (more than d facets through it) appears several times:
+    # merge them. The order is the lexicographic order of the rounded coordinates, so it does
+    # not depend on the last bits (which, with Qhull, depend on the interior point).
     scale = max(1.0, float(np.max(np.abs(V))))
     key = np.round(V / (scale * VERTEX_MERGE_REL)).astype(np.int64)
-    order = np.lexsort(key.T[::-1])
+    if codes is None:
+        order = np.lexsort(key.T[::-1])
+    else:
+        order = np.lexsort(np.vstack([codes[None, :], key.T[::-1]]))
     key, V = key[order], V[order]
     first = np.ones(len(V), bool)
     first[1:] = np.any(key[1:] != key[:-1], axis=1)

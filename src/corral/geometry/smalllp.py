@@ -23,6 +23,8 @@ API (stable, for the cell and the graph builds):
 * :func:`solve_max_last` -- ``(X, ok) = solve_max_last(M, b, starts)``: block i has rows
   ``starts[i]:starts[i+1]`` of ``M`` (N, n) and ``b`` (N,); ``X[i]`` maximises the last
   variable; ``ok[i]`` says whether it was certified.
+* :func:`enumerate_vertices` -- every feasible basis of a bounded polytope and its vertex
+  (used by :func:`corral.geometry.hpoly.vertices` with ``method="bases"``).
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["solve_max_last", "BLAND_AFTER", "MAX_ITER", "CERT_FEAS_REL", "CERT_GAP_REL"]
+__all__ = ["solve_max_last", "enumerate_vertices", "VERTEX_TIGHT_REL", "MAX_BASES",
+           "BLAND_AFTER", "MAX_ITER", "CERT_FEAS_REL", "CERT_GAP_REL"]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,7 +52,7 @@ CERT_FEAS_REL = 1e-10
 CERT_GAP_REL = 1e-10
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
     """Solve one block (rows lo:hi); write the point into X; return True when certified."""
     m = hi - lo
@@ -225,7 +228,7 @@ def _solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _solve_blocks(M, b, starts, X, ok):  # pragma: no cover - compiled
     for i in range(len(starts) - 1):
         ok[i] = _solve_block(M, b, X[i], starts[i], starts[i + 1])
@@ -260,3 +263,288 @@ def solve_max_last(M: FloatArray, b: FloatArray, starts: NDArray[np.intp]
         _solve_blocks(M, b, st, X, ok)
     X[~ok] = np.nan
     return X, ok
+
+
+#: Slack (× ``max(1, max |b|)``) within which a row counts as tight at a vertex when the
+#: vertex enumeration (:func:`enumerate_vertices`) looks for the rows that enter a basis.
+#: Numerical, for doubles (the merge grid of the vertices is ``VERTEX_MERGE_REL`` = 1e-10).
+VERTEX_TIGHT_REL = 1e-11
+#: Most bases the vertex enumeration visits before giving up (the caller then asks Qhull).
+MAX_BASES = 20000
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _inverse_into(A, T, out):  # pragma: no cover - compiled
+    """Gauss-Jordan inverse of A (n, n) with partial pivoting into ``out``, using the
+    workspace T (n, 2n); False when a pivot is below PIVOT_EPS."""
+    n = A.shape[0]
+    for r in range(n):
+        for c in range(n):
+            T[r, c] = A[r, c]
+            T[r, n + c] = 0.0
+        T[r, n + r] = 1.0
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(T[r, c]) > abs(T[p, c]):
+                p = r
+        if abs(T[p, c]) <= PIVOT_EPS:
+            return False
+        if p != c:
+            for k in range(2 * n):
+                tmp = T[c, k]
+                T[c, k] = T[p, k]
+                T[p, k] = tmp
+        piv = T[c, c]
+        for k in range(2 * n):
+            T[c, k] /= piv
+        for r in range(n):
+            if r != c and T[r, c] != 0.0:
+                f = T[r, c]
+                for k in range(2 * n):
+                    T[r, k] -= f * T[c, k]
+    for r in range(n):
+        for c in range(n):
+            out[r, c] = T[r, n + c]
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _basis_code(B, skip, extra, m, tmp):  # pragma: no cover - compiled
+    """The code of the basis B with position ``skip`` replaced by row ``extra`` (skip = -1:
+    B itself): its sorted row indices as digits in base m (insertion sort in ``tmp``)."""
+    d = len(B)
+    for i in range(d):
+        tmp[i] = extra if i == skip else B[i]
+    for i in range(1, d):
+        v = tmp[i]
+        k = i - 1
+        while k >= 0 and tmp[k] > v:
+            tmp[k + 1] = tmp[k]
+            k -= 1
+        tmp[k + 1] = v
+    code = 0
+    for i in range(d):
+        code = code * m + tmp[i]
+    return code
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hash_add(table, key):  # pragma: no cover - compiled
+    """Insert the non-negative ``key`` into the open-addressing set ``table`` (-1 = empty,
+    length a power of two); False when it was there already."""
+    mask = len(table) - 1
+    h = ((key ^ (key >> 13)) * 2654435761) & mask  # Knuth; no overflow for codes < 2**32
+    while True:
+        k = table[h]
+        if k == key:
+            return False
+        if k < 0:
+            table[h] = key
+            return True
+        h = (h + 1) & mask
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _enumerate(A, b, x0):  # pragma: no cover - compiled
+    """All feasible bases of the bounded polytope {A x <= b} (x0 strictly inside), by a
+    search over basis pivots; (vertices (k, d), basis codes (k,), ok)."""
+    m, d = A.shape
+    empty = np.zeros((0, d))
+    none = np.zeros(0, np.int64)
+    if m < d + 1:
+        return empty, none, False
+    scale = 1.0
+    for i in range(m):
+        if abs(b[i]) > scale:
+            scale = abs(b[i])
+    eps = VERTEX_TIGHT_REL * scale
+    # 1. from x0 to a vertex: move in the null space of the rows met so far
+    x = x0.copy()
+    B0 = np.empty(d, np.int64)
+    Q = np.zeros((d, d))  # orthonormal basis of the met rows
+    isact = np.zeros(m, np.bool_)
+    for step in range(d):
+        dv = np.zeros(d)
+        found = False
+        for trial in range(d + 1):
+            g = np.zeros(d)
+            if trial == 0:
+                for j in range(d):
+                    g[j] = 1.0 + 0.61803398875 * j  # a fixed generic direction
+            else:
+                g[trial - 1] = 1.0
+            for q in range(step):
+                dot = 0.0
+                for j in range(d):
+                    dot += Q[q, j] * g[j]
+                for j in range(d):
+                    g[j] -= dot * Q[q, j]
+            nrm = 0.0
+            for j in range(d):
+                nrm += g[j] * g[j]
+            if nrm > 1e-6:
+                dv = g
+                found = True
+                break
+        if not found:
+            return empty, none, False
+        tmin = np.inf
+        jmin = -1
+        for i in range(m):
+            if isact[i]:
+                continue
+            ad = 0.0
+            ax = 0.0
+            for j in range(d):
+                ad += A[i, j] * dv[j]
+                ax += A[i, j] * x[j]
+            if ad > PIVOT_EPS:
+                t = (b[i] - ax) / ad
+                if t < tmin:
+                    tmin = t
+                    jmin = i
+        if jmin < 0:
+            return empty, none, False  # unbounded
+        for j in range(d):
+            x[j] += tmin * dv[j]
+        isact[jmin] = True
+        B0[step] = jmin
+        # orthonormalise the new row against Q
+        g = A[jmin].copy()
+        for q in range(step):
+            dot = 0.0
+            for j in range(d):
+                dot += Q[q, j] * g[j]
+            for j in range(d):
+                g[j] -= dot * Q[q, j]
+        nrm = np.sqrt(np.sum(g * g))
+        if nrm <= PIVOT_EPS:
+            return empty, none, False
+        Q[step] = g / nrm
+    # 2. search over the feasible bases
+    cap = 64  # doubled when full, up to MAX_BASES
+    stack = np.empty((cap, d), np.int64)
+    Vout = np.empty((cap, d))
+    codes = np.empty(cap, np.int64)
+    tmp = np.empty(d, np.int64)
+    table = np.full(256, -1, np.int64)  # the bases seen (codes), grown at half full
+    nseen = 1
+    _hash_add(table, _basis_code(B0, -1, 0, m, tmp))
+    stack[0] = B0
+    top = 1
+    nout = 0
+    AB = np.empty((d, d))
+    bB = np.empty(d)
+    Binv = np.empty((d, d))
+    work = np.empty((d, 2 * d))
+    B = np.empty(d, np.int64)
+    xv = np.empty(d)
+    e = np.empty(d)
+    s = np.empty(m)
+    inb = np.zeros(m, np.bool_)
+    while top > 0:
+        top -= 1
+        for r in range(d):
+            B[r] = stack[top, r]
+            for j in range(d):
+                AB[r, j] = A[B[r], j]
+            bB[r] = b[B[r]]
+        if not _inverse_into(AB, work, Binv):
+            return empty, none, False
+        for r in range(d):
+            xv[r] = 0.0
+            for j in range(d):
+                xv[r] += Binv[r, j] * bB[j]
+        if nout >= cap:
+            if cap >= MAX_BASES:
+                return empty, none, False
+            cap *= 2
+            Vn = np.empty((cap, d))
+            Vn[:nout] = Vout[:nout]
+            Vout = Vn
+            cn = np.empty(cap, np.int64)
+            cn[:nout] = codes[:nout]
+            codes = cn
+        Vout[nout] = xv
+        codes[nout] = _basis_code(B, -1, 0, m, tmp)
+        nout += 1
+        for i in range(m):
+            inb[i] = False
+            ax = 0.0
+            for j in range(d):
+                ax += A[i, j] * xv[j]
+            s[i] = b[i] - ax
+        for r in range(d):
+            inb[B[r]] = True
+        for r in range(d):
+            for j in range(d):
+                e[j] = -Binv[j, r]  # off row B[r], along the other d - 1 rows
+            tmin = np.inf
+            for i in range(m):
+                if inb[i]:
+                    continue
+                ae = 0.0
+                for j in range(d):
+                    ae += A[i, j] * e[j]
+                if ae > PIVOT_EPS:
+                    t = max(s[i], 0.0) / ae
+                    if t < tmin:
+                        tmin = t
+            if tmin == np.inf:
+                return empty, none, False  # unbounded edge
+            for i in range(m):
+                if inb[i]:
+                    continue
+                ae = 0.0
+                for j in range(d):
+                    ae += A[i, j] * e[j]
+                if ae > PIVOT_EPS and max(s[i], 0.0) - tmin * ae <= eps:
+                    c = _basis_code(B, r, i, m, tmp)
+                    if 2 * (nseen + 1) > len(table):
+                        grown = np.full(2 * len(table), -1, np.int64)
+                        for k in table:
+                            if k >= 0:
+                                _hash_add(grown, k)
+                        table = grown
+                    if _hash_add(table, c):
+                        nseen += 1
+                        if top >= len(stack):
+                            if len(stack) >= MAX_BASES:
+                                return empty, none, False
+                            sn = np.empty((2 * len(stack), d), np.int64)
+                            sn[:top] = stack[:top]
+                            stack = sn
+                        for j in range(d):
+                            stack[top, j] = B[j]
+                        stack[top, r] = i
+                        top += 1
+    return Vout[:nout].copy(), codes[:nout].copy(), True
+
+
+def enumerate_vertices(A: FloatArray, b: FloatArray, interior: FloatArray
+                       ) -> tuple[FloatArray, NDArray[np.int64]] | None:
+    """Every feasible basis of the bounded polytope ``{A x <= b}`` and its vertex.
+
+    Parameters
+    ----------
+    A : (m, d) ndarray
+        Unit-normal rows.
+    b : (m,) ndarray
+    interior : (d,) ndarray
+        A point strictly inside (the search starts there).
+
+    Returns
+    -------
+    (V, codes) or None
+        ``V[k]`` solves the d rows of basis k exactly (so it depends on the rows only, not on
+        ``interior``); ``codes[k]`` numbers the basis (its sorted row indices in base m). A
+        degenerate vertex appears once per basis. ``None`` when the search gave up (an
+        unbounded set, a singular basis, more than :data:`MAX_BASES` bases).
+    """
+    V, codes, ok = _enumerate(np.ascontiguousarray(A, dtype=np.float64),
+                              np.ascontiguousarray(b, dtype=np.float64),
+                              np.ascontiguousarray(interior, dtype=np.float64))
+    if not ok:
+        return None
+    return V, codes
