@@ -63,6 +63,12 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 CONTROLLERS = ("formation", "voronoi", "navigation")
+KINEMATICS = ("holonomic", "unicycle")
+#: Defaults of a differential-drive group without ``max_speed`` / ``max_turn_rate`` (m/s,
+#: rad/s: a small indoor robot) and of its look-ahead distance ε as a fraction of r.
+UNICYCLE_MAX_SPEED = 0.5
+UNICYCLE_MAX_TURN_RATE = 2.0
+LOOKAHEAD_FRACTION = 0.5
 COST_KINDS = ("unit", "metric")
 
 
@@ -303,11 +309,64 @@ class Group:
     radius : float
         Robot disc radius r, m.
     controller : {"formation", "voronoi", "navigation"}
+    kinematics : {"holonomic", "unicycle"}
+        ``holonomic``: every robot is a velocity-controlled point (ṗ = u); ``unicycle``:
+        differential drive, ``ṗ = v (cos φ, sin φ)``, ``φ̇ = ω`` (docs/robots.md,
+        "Differential-drive robots").
+    max_speed : float or None
+        Largest robot speed ``|v|`` (unicycle) or ``|ṗ|`` (holonomic), m/s; ``None``:
+        holonomic robots as fast as the plan needs, unicycles :data:`UNICYCLE_MAX_SPEED`.
+    max_turn_rate : float or None
+        Largest ``|ω|``, rad/s, unicycles only; ``None``: :data:`UNICYCLE_MAX_TURN_RATE`.
+    lookahead : float or None
+        Distance ε (m) of the controlled point ahead of a unicycle's axle centre; ``None``:
+        :data:`LOOKAHEAD_FRACTION` · r. Holonomic robots: 0.
     """
 
     robots: int = 9
     radius: float = 0.15
     controller: str = "formation"
+    kinematics: str = "holonomic"
+    max_speed: float | None = None
+    max_turn_rate: float | None = None
+    lookahead: float | None = None
+
+    @property
+    def unicycle(self) -> bool:
+        return self.kinematics == "unicycle"
+
+    @property
+    def lookahead_distance(self) -> float:
+        """ε, m: ``lookahead`` (default :data:`LOOKAHEAD_FRACTION` · r) for unicycles, 0 for
+        holonomic robots."""
+        if not self.unicycle:
+            return 0.0
+        return LOOKAHEAD_FRACTION * self.radius if self.lookahead is None else self.lookahead
+
+    @property
+    def speed_limit(self) -> float | None:
+        """``max_speed`` with the unicycle default; ``None`` for unbounded holonomic robots."""
+        if self.unicycle and self.max_speed is None:
+            return UNICYCLE_MAX_SPEED
+        return self.max_speed
+
+    @property
+    def turn_rate_limit(self) -> float:
+        """``max_turn_rate`` with the unicycle default (rad/s); ``inf`` for holonomic robots."""
+        if not self.unicycle:
+            return math.inf
+        return UNICYCLE_MAX_TURN_RATE if self.max_turn_rate is None else self.max_turn_rate
+
+    @property
+    def command_radius(self) -> float | None:
+        """Radius (m/s) of the disc of admissible velocities u of the controlled point:
+        ``min(v_max, ε ω_max)`` for unicycles, ``v_max`` for holonomic robots (``None`` when
+        unbounded)."""
+        if self.unicycle:
+            v = self.speed_limit
+            assert v is not None  # unicycles always have a speed limit
+            return min(v, self.lookahead_distance * self.turn_rate_limit)
+        return self.max_speed
 
 
 @dataclass(frozen=True, eq=False)
@@ -400,7 +459,8 @@ SCENARIO_KEYS: dict[str, tuple[str, ...]] = {
     "start": _STATE_KEYS,
     "goal": _STATE_KEYS,
     "costs": ("lateral", "rotation", "kind", "theta_scale"),
-    "group": ("robots", "radius", "controller"),
+    "group": ("robots", "radius", "controller", "kinematics", "max_speed", "max_turn_rate",
+              "lookahead"),
     "control": tuple(CONTROL_KEYS),
 }
 
@@ -1166,13 +1226,7 @@ def scenario_from_dict(
         kind=co.string("kind", "unit", COST_KINDS),  # type: ignore[arg-type]
         theta_scale=co.number("theta_scale", 1.0, positive=True, **length),
     )
-    gr = top.table("group", required=False)
-    group = Group(
-        robots=gr.integer("robots", 9, positive=True, maximum=limits.max_robots,
-                          max_what=" (Limits.max_robots)"),
-        radius=gr.number("radius", 0.15, positive=True, **length),
-        controller=gr.string("controller", "formation", CONTROLLERS),
-    )
+    group = _group(top.table("group", required=False), limits, length)
     # ---- [control]: read by corral.control, validated here so that every command refuses it
     control = control_values(data.get("control", {}))
     for k in ("theta_scale", "goal_tolerance"):
@@ -1185,6 +1239,33 @@ def scenario_from_dict(
     _check_state(scen, "start", start_keys)
     _check_state(scen, "goal", goal_keys)
     return scen
+
+
+def _optional_positive(gr: _Reader, k: str, **bound: Any) -> float | None:
+    """``[group] k`` as a positive number, or ``None`` when absent."""
+    return None if k not in gr.data else gr.number(k, positive=True, **bound)
+
+
+def _group(gr: _Reader, limits: Limits, length: _Bound) -> Group:
+    """The ``[group]`` table: robots, radius, controller and the robots' kinematics and limits
+    (``max_turn_rate`` and ``lookahead`` for unicycles only; the look-ahead point must leave a
+    disc of admissible velocities, docs/robots.md "Differential-drive robots")."""
+    group = Group(
+        robots=gr.integer("robots", 9, positive=True, maximum=limits.max_robots,
+                          max_what=" (Limits.max_robots)"),
+        radius=gr.number("radius", 0.15, positive=True, **length),
+        controller=gr.string("controller", "formation", CONTROLLERS),
+        kinematics=gr.string("kinematics", "holonomic", KINEMATICS),
+        max_speed=_optional_positive(gr, "max_speed"),
+        max_turn_rate=_optional_positive(gr, "max_turn_rate"),
+        lookahead=_optional_positive(gr, "lookahead", **length),
+    )
+    if not group.unicycle:
+        for k in ("max_turn_rate", "lookahead"):
+            if k in gr.data:
+                raise ScenarioError('only for kinematics = "unicycle" (holonomic robots turn '
+                                    "freely and are driven at their centre)", key=gr.key(k))
+    return group
 
 
 def _plain(data: Any, key: str = "") -> Any:

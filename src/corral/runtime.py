@@ -1,0 +1,777 @@
+"""A closed-loop runtime for a robot group: measured poses in, commands out (docs/runtime.md).
+
+::
+
+    ctrl = GroupController.from_scenario(scenario, policy)
+    poses = ctrl.initial_poses()                 # (N, 3): x, y, heading, inside the start
+    while not ctrl.done:
+        commands = ctrl.step(measured_poses, dt)  # (N, 2): (v, ω) unicycle, (vx, vy) holonomic
+        ...                                       # apply them for (at most) dt seconds
+    ctrl.abstraction                              # (5,) the current rectangle (x, y, θ, w, h)
+
+The controller advances the abstraction itself along the policy's field (``Policy.cell_of`` /
+``Policy.cell_velocity``, the one field law of :mod:`corral.policy`), but only as far as every
+robot's *measured* disc, grown by the largest distance the robot can travel before the next
+tick (``max_speed · dt``) and the pose error bound, stays inside the next rectangle: the
+abstraction slows or holds while robots lag, so tracking error, a long tick or a slow robot
+never takes a disc out of the rectangle (the invariant and its proof: docs/runtime.md). The
+robots are steered towards the positions the group's law (formation, voronoi, navigation of
+:mod:`corral.robots.controllers`) gives them in the rectangle one step ahead; a spacing filter
+scales down every command that could bring two discs closer than ``2 r``.
+
+This module uses NumPy and the layers below it only (no SciPy on the hot path; the
+``voronoi`` law calls Qhull through :func:`corral.robots.voronoi_centroids`). It sits above
+:mod:`corral.robots` and below :mod:`corral.verify`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ControlError
+from .geometry.angles import offset_near
+from .policy import KIND_NONE, Policy
+from .robots.constraints import group_requirement
+from .robots.controllers import (
+    default_spread,
+    formation_targets,
+    grid_shape,
+    navigation_field,
+    navigation_kappa,
+    voronoi_centroids,
+)
+from .robots.unicycle import (
+    CORRECTION_SHARE,
+    command_radius,
+    control_points,
+    feedforward_factor,
+    integrate_unicycle,
+    max_half_diagonal,
+    unicycle_commands,
+)
+from .scenario import Group, Scenario
+from .tolerance import Tolerance
+
+__all__ = ["GroupController", "RuntimeConfig", "ClosedLoopRun", "run_closed_loop",
+           "BAND_TICKS", "MAX_SUBSTEP_GAIN", "NAV_SAFETY", "HOLD_HALVINGS"]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+#: The band between the robots' targets and the walls, in ticks of the frame's top speed at a
+#: robot: the targets sit ``r + ε + pose_error + BAND_TICKS · min(U, κ s) · dt`` inside (U the
+#: command radius, κ s the feed-forward bound of :func:`corral.robots.unicycle.follow_speed`),
+#: so that a robot on its target leaves room for a tick of its own motion and one of the walls'
+#: (a smaller band is as safe, the abstraction only waits more often).
+BAND_TICKS = 2.0
+#: Largest ``gain · h`` of one Euler step of the abstraction's field (the field is
+#: ``u = gain · V``; a step of ``h`` moves a fraction ``gain · h`` towards the exit point).
+MAX_SUBSTEP_GAIN = 0.1
+#: Fraction of the distance to the wall a navigation step may use (fraction-to-the-boundary).
+NAV_SAFETY = 0.5
+#: How many times a refused abstraction step is halved before the abstraction holds.
+HOLD_HALVINGS = 6
+#: Navigation needs a point strictly inside the box: robots found outside it are projected to
+#: ``(1 − NAV_INSET)`` of it first.
+NAV_INSET = 1e-3
+#: Default robot gain k as a multiple of the policy's gain (robots faster than the frame).
+GAIN_FACTOR = 5.0
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """The fixed parameters of a :class:`GroupController`.
+
+    Attributes
+    ----------
+    n : int
+        Number of robots N.
+    radius : float
+        Disc radius r, m.
+    controller : {"formation", "voronoi", "navigation"}
+    unicycle : bool
+        Commands ``(v, ω)`` (m/s, rad/s) of differential-drive robots; else ``(vx, vy)`` (m/s).
+    lookahead : float
+        ε, m (0 for holonomic robots): the controlled point ``q = p + ε (cos φ, sin φ)``.
+    max_speed : float
+        ``v_max``, m/s: no robot's disc centre moves faster (the containment margin uses it).
+    max_turn_rate : float
+        ``ω_max``, rad/s (``inf`` for holonomic robots).
+    command_radius : float
+        ``U = min(v_max, ε ω_max)`` (``v_max`` holonomic), m/s: the bound of every controlled-
+        point velocity commanded.
+    frame_speed : float
+        ``min(U, κ s)``, m/s: the largest speed the abstraction's motion gives a point of the
+        rectangle under the policy's speed limit ``s``.
+    gain : float
+        Robot gain k, 1/s.
+    pose_error : float
+        Bound on the error of a measured position, m (0: exact poses).
+    dt : float
+        Nominal control period, s (sets the target band; a ``step`` with a longer ``dt`` is
+        safe too, only more cautious).
+    command_delay : int
+        Ticks by which commands may reach the robots late: the containment margin of a robot
+        is its largest commanded speed over the last ``command_delay + 1`` ticks.
+    targets : (N, 2) ndarray or None
+        Normalised grid targets (formation, navigation).
+    kappa : (N,) ndarray or None
+        Navigation exponents.
+    tol : Tolerance
+    """
+
+    n: int
+    radius: float
+    controller: str
+    unicycle: bool
+    lookahead: float
+    max_speed: float
+    max_turn_rate: float
+    command_radius: float
+    frame_speed: float
+    gain: float
+    pose_error: float
+    dt: float
+    command_delay: int
+    targets: FloatArray | None
+    kappa: FloatArray | None
+    tol: Tolerance
+
+    @property
+    def band(self) -> float:
+        """``pose_error + BAND_TICKS · frame_speed · dt``, m: the targets' extra distance from
+        the walls."""
+        return self.pose_error + BAND_TICKS * self.frame_speed * self.dt
+
+    @property
+    def control_radius(self) -> float:
+        """``r + ε + band``, m: the wall distance of the controlled points' targets."""
+        return self.radius + self.lookahead + self.band
+
+
+def _as_float(x: Any, what: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ControlError(f"{what} must be a number, got {x!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ControlError(f"{what} must be a positive finite number, got {x!r}")
+    return v
+
+
+class GroupController:
+    """Closed-loop controller of one robot group inside a moving rectangle.
+
+    Build it with :meth:`from_scenario`. State: the current abstraction (:attr:`abstraction`),
+    its controlling cell, and the time the abstraction has advanced (:attr:`time`). Not
+    thread-safe; one controller per group.
+    """
+
+    def __init__(self, policy: Policy, config: RuntimeConfig, start: ArrayLike):
+        if not isinstance(policy, Policy):
+            raise ControlError(f"policy must be a corral.policy.Policy, got {type(policy)!r}")
+        self.policy = policy
+        self.config = config
+        s = np.asarray(start, dtype=float).reshape(5)
+        self._state = s.copy()
+        self._cell = policy.cell_of(s)
+        if self._cell < 0:
+            raise ControlError(f"the start {s.tolist()} is in no cell of the goal's component")
+        self._time = 0.0
+        self._done = self._at_goal(s)
+        self._path: tuple[list[FloatArray], tuple[list[int], list[float]]] = ([], ([], []))
+        self._speeds: list[FloatArray] = []  # commanded centre speeds, last ticks
+        self.ticks = 0
+        self.held = 0  # ticks at which the abstraction did not advance at all
+        self.scaled = 0  # ticks at which the spacing filter scaled a command down
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, policy: Policy, *, dt: float = 0.05,
+                      pose_error: float = 0.0, command_delay: int = 0,
+                      gain: float | None = None,
+                      group: Group | None = None) -> GroupController:
+        """The controller of ``scenario.group`` (or ``group``) under ``policy``.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            Start state, group, tolerance, shape bounds.
+        policy : Policy
+            The abstraction's feedback policy (:func:`corral.load_policy` or
+            ``FeedbackPlan.to_policy()``).
+        dt : float
+            Nominal control period, s.
+        pose_error : float
+            Bound on the error of the measured positions, m (≥ 0).
+        command_delay : int
+            Ticks by which commands may reach the robots late (≥ 0).
+        gain : float, optional
+            Robot gain k, 1/s (default ``GAIN_FACTOR ×`` the policy's gain).
+        group : Group, optional
+            Replaces ``scenario.group`` (e.g. another controller or kinematics).
+        """
+        if not isinstance(policy, Policy):
+            raise ControlError(f"policy must be a corral.policy.Policy, got {type(policy)!r}")
+        g = scenario.group if group is None else group
+        dt = _as_float(dt, "dt")
+        if not (math.isfinite(pose_error) and pose_error >= 0):
+            raise ControlError(f"pose_error must be >= 0, got {pose_error!r}")
+        if not (isinstance(command_delay, int) and command_delay >= 0):
+            raise ControlError(f"command_delay must be an integer >= 0, got {command_delay!r}")
+        ab = scenario.abstraction
+        rho = max_half_diagonal(ab.width, ab.height, ab.w_plus_h)
+        eps = g.lookahead_distance
+        ff = feedforward_factor(rho, policy.theta_scale, policy.limit) * policy.speed
+        vmax = g.speed_limit
+        if vmax is None:  # holonomic robots as fast as the plan needs (docs/runtime.md)
+            vmax = ff / (1.0 - CORRECTION_SHARE)
+        U = command_radius(vmax, g.turn_rate_limit, eps)
+        k = GAIN_FACTOR * policy.gain if gain is None else _as_float(gain, "gain")
+        req = group_requirement(g, abstraction=ab)
+        grid = req.grid if req.grid is not None else grid_shape(g.robots)
+        targets = kappa = None
+        if g.controller in ("formation", "navigation"):
+            targets = formation_targets(g.robots, grid, default_spread(g.controller, grid))
+            if g.controller == "navigation":
+                kappa = navigation_kappa(targets)
+        cfg = RuntimeConfig(n=g.robots, radius=g.radius, controller=g.controller,
+                            unicycle=g.unicycle, lookahead=eps, max_speed=vmax,
+                            max_turn_rate=g.turn_rate_limit, command_radius=U,
+                            frame_speed=min(U, ff), gain=k, pose_error=float(pose_error),
+                            dt=dt, command_delay=command_delay, targets=targets,
+                            kappa=kappa, tol=scenario.tol)
+        s0 = np.asarray(scenario.start.as_array(), dtype=float)
+        A0 = s0[3:5] / 2.0 - cfg.control_radius
+        if np.any(A0 <= 0):
+            raise ControlError(
+                f"the start rectangle ({s0[3]:g} × {s0[4]:g} m) has no room for the robots' "
+                f"targets: they need {2 * cfg.control_radius:g} m (2 (r + ε + band))")
+        return cls(policy, cfg, s0)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def abstraction(self) -> FloatArray:
+        """The current rectangle ``(x, y, θ, w, h)`` (m, m, rad, m, m), world frame; θ
+        continuous."""
+        out = self._state.copy()
+        out.flags.writeable = False
+        return out
+
+    @property
+    def cell(self) -> int:
+        """The policy cell controlling :attr:`abstraction`."""
+        return self._cell
+
+    @property
+    def time(self) -> float:
+        """How far (s) the abstraction has advanced along its field (≤ the wall-clock time:
+        it holds while robots lag)."""
+        return self._time
+
+    @property
+    def done(self) -> bool:
+        """The abstraction has reached the goal (scaled distance below the policy's
+        ``goal_tolerance``)."""
+        return self._done
+
+    def _at_goal(self, s: FloatArray) -> bool:
+        p = self.policy
+        d = s - p.goal
+        d[2] = p.theta_scale * offset_near(float(s[2]), float(p.goal[2]))
+        return bool(math.sqrt(float(d @ d)) < p.goal_tolerance)
+
+    # ------------------------------------------------------------------ the robots' places
+    def _half(self, s: FloatArray) -> FloatArray:
+        """Half-extents of the box of the controlled points' targets in rectangle ``s``."""
+        return np.maximum(s[3:5] / 2.0 - self.config.control_radius, 0.0)
+
+    def initial_poses(self) -> FloatArray:
+        """``(N, 3)`` poses ``(x, y, φ)`` (m, m, rad) in the start rectangle: the controlled
+        points on their targets (formation, navigation) or on the formation grid (voronoi),
+        headings along the rectangle's x axis."""
+        c = self.config
+        s = self._state
+        z = c.targets if c.targets is not None else formation_targets(c.n, grid_shape(c.n))
+        q = _world(s, self._half(s) * z)
+        phi = np.full(c.n, s[2])
+        p = q - c.lookahead * np.column_stack([np.cos(phi), np.sin(phi)])
+        return np.column_stack([p, phi])
+
+    # ------------------------------------------------------------------ one tick
+    def step(self, poses: ArrayLike, dt: float) -> FloatArray:
+        """Commands for the next ``dt`` seconds from measured poses.
+
+        Parameters
+        ----------
+        poses : (N, 3) array_like
+            Measured ``(x, y, φ)`` of every robot (world frame, m, m, rad; φ ignored for
+            holonomic robots), within ``pose_error`` of the truth.
+        dt : float
+            Seconds until the next call; the commands are to be applied for at most that
+            long (a robot that applies them for less, or not at all, stays safe).
+
+        Returns
+        -------
+        (N, 2) ndarray
+            ``(v, ω)`` (m/s, rad/s) for unicycles, ``(vx, vy)`` (m/s, world frame) for
+            holonomic robots; ``|v| <= max_speed``, ``|ω| <= max_turn_rate``.
+
+        Raises
+        ------
+        ControlError
+            Poses not of shape (N, 3), not real, or with NaN/inf; ``dt`` not positive finite.
+        """
+        P = self._check_poses(poses)
+        h = _as_float(dt, "dt")
+        c = self.config
+        s0 = self._state
+        s_full = self._ahead(h)
+        u = self._tracking(P, s0, s_full, h)
+        cmd, vel, turn = self._commands(P, u, h)
+        speed = np.sqrt(np.einsum("ij,ij->i", vel, vel)) + turn
+        recent = [speed, *self._speeds][:c.command_delay + 1]
+        reach = np.minimum(np.max(recent, axis=0), c.max_speed)
+        margin = c.pose_error + reach * h
+        s_next, cell, t_adv = self._advance(P[:, 0:2], margin, h)
+        # a robot whose grown disc is not inside s_next (the abstraction held): its command
+        # may not carry its disc past a wall of s_next (robots outside are steered back)
+        mu = _wall_scale(P[:, 0:2], vel, turn, s_next, h,
+                         radius=c.radius + c.pose_error)
+        if np.any(mu < 1.0):
+            cmd = _scaled(cmd, mu, c.unicycle)
+            speed = speed * mu
+        self._speeds = [speed, *self._speeds][:c.command_delay + 1]
+        if t_adv == 0.0 and not self._done:
+            self.held += 1
+        self._state, self._cell = s_next, cell
+        self._time += t_adv
+        if not self._done and self._at_goal(s_next):
+            self._done = True
+        self.ticks += 1
+        return cmd
+
+    def _check_poses(self, poses: ArrayLike) -> FloatArray:
+        try:
+            P = np.asarray(poses, dtype=float)
+        except (TypeError, ValueError):
+            raise ControlError("poses must be real numbers of shape "
+                               f"({self.config.n}, 3)") from None
+        if P.shape != (self.config.n, 3):
+            raise ControlError(f"poses must have shape ({self.config.n}, 3), got {P.shape}")
+        if not np.isfinite(P).all():
+            bad = int(np.flatnonzero(~np.isfinite(P).all(axis=1))[0])
+            raise ControlError(f"pose of robot {bad} is not finite: {P[bad].tolist()}")
+        return P
+
+    def _inside(self, S: FloatArray, pts: FloatArray, margin: FloatArray) -> NDArray[np.bool_]:
+        """For rectangles ``S`` (k, 5): every disc ``(pts, r + margin)`` inside (exact;
+        ``margin`` (N,), m)."""
+        r = self.config.radius + margin
+        d = pts[None, :, :] - S[:, None, 0:2]
+        c, s = np.cos(S[:, 2])[:, None], np.sin(S[:, 2])[:, None]
+        lx = c * d[..., 0] + s * d[..., 1]
+        ly = -s * d[..., 0] + c * d[..., 1]
+        ok = (np.abs(lx) + r <= S[:, None, 3] / 2.0) & (np.abs(ly) + r <= S[:, None, 4] / 2.0)
+        return np.all(ok, axis=1)
+
+    def _field_path(self, s: FloatArray, cell: int, T: float
+                    ) -> tuple[list[FloatArray], list[int], list[float]]:
+        """Euler steps of the abstraction's field from ``s`` over ``T`` seconds (each of at
+        most ``MAX_SUBSTEP_GAIN / gain``), stopping at the goal or where a step would leave the
+        goal's component: the states, their cells and the times reached."""
+        p = self.policy
+        hmax = MAX_SUBSTEP_GAIN / p.gain
+        m = max(1, math.ceil(T / hmax))
+        h = T / m
+        states, cells, times = [], [], []
+        t = 0.0
+        for _ in range(m):
+            if self._at_goal(s):
+                break
+            u = p.cell_velocity(cell, s)[0]
+            nxt = s + h * u
+            c2 = p.cell_of(nxt)
+            if c2 < 0 or p.field_kind[c2] == KIND_NONE:
+                log.debug("an abstraction step of %.3g s leaves the goal's component", h)
+                break
+            s, cell, t = nxt, c2, t + h
+            states.append(s)
+            cells.append(cell)
+            times.append(t)
+        return states, cells, times
+
+    def _ahead(self, dt: float) -> FloatArray:
+        """The abstraction ``dt`` seconds ahead along its field (no robot considered): where
+        the robots' places are taken from."""
+        if self._done:
+            return self._state
+        states, cells, times = self._field_path(self._state, self._cell, dt)
+        self._path = (states, (cells, times))
+        return states[-1] if states else self._state
+
+    def _advance(self, pts: FloatArray, margin: FloatArray, dt: float
+                 ) -> tuple[FloatArray, int, float]:
+        """``(s_next, cell, t)``: the state the abstraction may move to (every disc grown by
+        its ``margin`` inside), its cell and the time advanced."""
+        s0, c0 = self._state, self._cell
+        if self._done:
+            return s0, c0, 0.0
+        states, (cells, times) = self._path
+        if not states:
+            return s0, c0, 0.0
+        S = np.array(states)
+        ok = self._inside(S, pts, margin)
+        k = int(np.argmin(ok)) if not ok.all() else len(ok)  # the first refused state
+        if k > 0:
+            return S[k - 1], cells[k - 1], times[k - 1]
+        # even the first step is refused: try shorter ones from s0
+        frac = 1.0
+        u = self.policy.cell_velocity(c0, s0)[0]
+        for _ in range(HOLD_HALVINGS):
+            frac *= 0.5
+            s = s0 + frac * times[0] * u
+            c = self.policy.cell_of(s)
+            if c >= 0 and self._inside(s[None], pts, margin)[0]:
+                return s, c, frac * times[0]
+        return s0, c0, 0.0
+
+    def _targets_next(self, zeta: FloatArray, A: FloatArray, h: float) -> FloatArray:
+        """The controlled points' normalised places one tick ahead (the group's law)."""
+        c = self.config
+        decay = math.exp(-c.gain * h)
+        if c.controller == "formation":
+            assert c.targets is not None
+            return c.targets + (zeta - c.targets) * decay
+        if c.controller == "voronoi":
+            zc = np.clip(zeta, -1.0, 1.0)
+            cen, _ = voronoi_centroids(zc * A, A, tol=c.tol)
+            tau = cen / A
+            return tau + (zeta - tau) * decay
+        assert c.targets is not None and c.kappa is not None
+        zc = np.clip(zeta, -(1.0 - NAV_INSET), 1.0 - NAV_INSET)
+        step = (1.0 - decay) * navigation_field(zc, c.targets, c.kappa)
+        return zc + step * _boundary_fraction(zc, step, NAV_SAFETY)[:, None]
+
+    def _tracking(self, P: FloatArray, s: FloatArray, s_full: FloatArray,
+                  h: float) -> FloatArray:
+        """Controlled-point velocities (N, 2), m/s, world frame: from their normalised places
+        in the current rectangle ``s`` towards those the group's law gives them in the
+        rectangle one tick ahead ``s_full``, within the command radius."""
+        c = self.config
+        q = control_points(P, c.lookahead)
+        A = self._half(s)
+        A_safe = np.where(A > 0, A, 1.0)
+        zeta = _local(s, q) / A_safe
+        zeta[:, A <= 0] = 0.0
+        z_next = self._targets_next(zeta, np.where(A > 0, A, c.tol.min_radius), h)
+        goal = _world(s_full, self._half(s_full) * z_next)
+        u = (goal - q) / h
+        n = np.sqrt(np.einsum("ij,ij->i", u, u))
+        lam = np.where(n > c.command_radius, c.command_radius / np.where(n > 0, n, 1.0), 1.0)
+        return u * lam[:, None]
+
+    def _commands(self, P: FloatArray, u: FloatArray, h: float
+                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Robot commands from controlled-point velocities, scaled by the spacing filter; the
+        velocity (N, 2, m/s) they give the disc centres and the bound (N,) of a unicycle's
+        heading drift (``|v| |ω| h``, m/s; 0 for holonomic robots)."""
+        c = self.config
+        if c.unicycle:
+            cmd = unicycle_commands(P, u, c.lookahead)
+            heading = np.column_stack([np.cos(P[:, 2]), np.sin(P[:, 2])])
+            vel = cmd[:, 0:1] * heading  # the disc centre's velocity
+            turn = np.abs(cmd[:, 0]) * np.abs(cmd[:, 1]) * h  # heading drift over the tick
+        else:
+            cmd = u.copy()
+            vel = u
+            turn = np.zeros(c.n)
+        out = _spacing_filter(P[:, 0:2], vel, turn, h, radius=c.radius, error=c.pose_error,
+                              top=c.command_radius, slide=not c.unicycle)
+        if not np.array_equal(out, vel):
+            self.scaled += 1
+        if c.unicycle:
+            # the filter only shortened the centre velocity v h: scale v alike
+            sp0 = np.abs(cmd[:, 0])
+            sp1 = np.sqrt(np.einsum("ij,ij->i", out, out))
+            mu = np.where(sp0 > 0, np.minimum(sp1 / np.where(sp0 > 0, sp0, 1.0), 1.0), 1.0)
+            return _scaled(cmd, mu, True), vel * mu[:, None], turn * mu
+        return out, out, turn
+
+
+# ---------------------------------------------------------------------- plain functions
+def _scaled(cmd: FloatArray, mu: FloatArray, unicycle: bool) -> FloatArray:
+    """Commands with each robot's speed scaled by ``mu`` (unicycles: ``v`` only, so the
+    centre's path is the same arc, shorter)."""
+    out = cmd.copy()
+    if unicycle:
+        out[:, 0] *= mu
+    else:
+        out *= mu[:, None]
+    return out
+
+
+def _wall_scale(p: FloatArray, vel: FloatArray, turn: FloatArray, s: FloatArray, h: float, *,
+                radius: float) -> FloatArray:
+    """Per robot the factor μ ∈ [0, 1] of its speed after which its disc (centre ``p``, radius
+    ``radius``) moves no farther towards any wall of rectangle ``s`` than its room there
+    (``max(0, room)``: a robot already outside may not go farther out). The motion towards a
+    wall over ``h`` is at most ``h (vel · n + turn)`` (``n`` the wall's outward normal),
+    positively homogeneous in the speed."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    L = _local(s, p)
+    wl = np.column_stack([c * vel[:, 0] + sn * vel[:, 1], -sn * vel[:, 0] + c * vel[:, 1]])
+    half = s[3:5] / 2.0 - radius
+    mu = np.ones(len(p))
+    for k in range(2):
+        for sign in (1.0, -1.0):
+            room = np.maximum(half[k] - sign * L[:, k], 0.0)
+            go = h * (sign * wl[:, k] + turn)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.where(go > room, room / np.where(go > 0, go, 1.0), 1.0)
+            mu = np.minimum(mu, f)
+    return np.clip(mu, 0.0, 1.0)
+
+
+def _world(s: FloatArray, local: FloatArray) -> FloatArray:
+    """``c + R(θ) ℓ`` for one state ``s`` and (N, 2) local points."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    return np.column_stack([s[0] + c * local[:, 0] - sn * local[:, 1],
+                            s[1] + sn * local[:, 0] + c * local[:, 1]])
+
+
+def _local(s: FloatArray, pts: FloatArray) -> FloatArray:
+    """``R(θ)ᵀ (p − c)`` for one state ``s`` and (N, 2) world points."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    d = pts - s[0:2]
+    return np.column_stack([c * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + c * d[:, 1]])
+
+
+def _boundary_fraction(z: FloatArray, step: FloatArray, safety: float) -> FloatArray:
+    """Per robot, ``min(1, safety · τ_max)`` with ``τ_max`` the step fraction that reaches a
+    wall of ``[-1, 1]²``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(step > 0, (1.0 - z) / step, np.where(step < 0, (-1.0 - z) / step, np.inf))
+    return np.minimum(1.0, safety * np.maximum(np.min(room, axis=1), 0.0))
+
+
+def _near_pairs(p: FloatArray, reach: float
+                ) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
+    """Ordered pairs ``(i, j)``, ``i != j``, of points closer than ``reach`` (m): ``i``, ``j``,
+    their distance and the unit vector from ``j`` to ``i``. Blocks of 256 rows: memory
+    ``O(256 N)``, time ``O(N²)``."""
+    n = len(p)
+    I, J, Dd, Nn = [], [], [], []
+    for i0 in range(0, n, 256):
+        i1 = min(n, i0 + 256)
+        D = p[i0:i1, None, :] - p[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", D, D))
+        near = dist < reach
+        near[np.arange(i1 - i0), np.arange(i0, i1)] = False
+        ii, jj = np.nonzero(near)
+        d = dist[ii, jj]
+        I.append(ii + i0)
+        J.append(jj)
+        Dd.append(d)
+        Nn.append(D[ii, jj] / np.where(d > 0, d, 1.0)[:, None])
+    if not I:
+        return (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 2)))
+    return np.concatenate(I), np.concatenate(J), np.concatenate(Dd), np.concatenate(Nn)
+
+
+def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, *,
+                    radius: float, error: float, top: float, slide: bool) -> FloatArray:
+    """Robot velocities (N, 2) that keep every pair's discs apart, from wanted ones.
+
+    For a pair at measured distance ``d̂`` (unit ``n`` from j to i) each robot may approach the
+    other by at most ``b = max(0, (d̂ − 2r − 2e) / 2)`` (``e`` the pose error) over the tick.
+    Robot i's approach is at most ``h (−vel_i · n + turn_i)`` (``turn`` bounds the drift of a
+    unicycle's heading times its speed, m/s). With ``slide`` (holonomic robots) the part of
+    ``vel_i`` beyond the budget along each ``n`` is removed first (the robot slides past its
+    neighbour); then every robot's velocity is scaled by ``μ_i = min(1, b / approach)`` over its
+    neighbours and to at most ``top`` (m/s). The approach is positively homogeneous in the
+    speed, so the bound holds for any slower execution too. Only pairs closer than
+    ``2r + 2e + 2 h top'`` (``top'`` = ``top`` plus the largest ``turn``) can violate it.
+
+    Returns
+    -------
+    (N, 2) ndarray
+        The filtered velocities (m/s); for unicycles only their length matters (the caller
+        scales ``v`` by ``|filtered| / |vel|``).
+    """
+    n = len(p)
+    V = vel.copy()
+    if n < 2:
+        return V
+    reach = 2.0 * radius + 2.0 * error + 2.0 * h * (top + float(np.max(turn)))
+    gi, gj, d, nrm = _near_pairs(p, reach)
+    if len(gi) == 0:
+        return V
+    budget = np.maximum(0.0, 0.5 * (d - 2.0 * radius - 2.0 * error))
+
+    def approach(W: FloatArray) -> FloatArray:
+        return h * (-(W[gi] * nrm).sum(axis=1) + turn[gi])
+
+    if slide:
+        over = np.maximum(approach(V) - budget, 0.0) / h
+        for k in range(2):
+            V[:, k] += np.bincount(gi, weights=over * nrm[:, k], minlength=n)
+        sp = np.sqrt(np.einsum("ij,ij->i", V, V))
+        V *= np.where(sp > top, top / np.where(sp > 0, sp, 1.0), 1.0)[:, None]
+    a = approach(V)
+    mu = np.ones(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(a > budget, budget / np.where(a > 0, a, 1.0), 1.0)
+    np.minimum.at(mu, gi, f)
+    return V * np.clip(mu, 0.0, 1.0)[:, None]
+
+
+# ---------------------------------------------------------------------- a simulated loop
+@dataclass(frozen=True, eq=False)
+class ClosedLoopRun:
+    """The ticks of :func:`run_closed_loop`.
+
+    Attributes
+    ----------
+    t : (n_t,) ndarray
+        Tick times, s.
+    states : (n_t, 5) ndarray
+        The controller's abstraction at each tick (the true rectangle).
+    poses : (n_t, N, 3) ndarray
+        True robot poses ``(x, y, φ)`` at each tick.
+    commands : (n_t - 1, N, 2) ndarray
+        The commands returned at each tick but the last.
+    cells : (n_t,) ndarray of int
+    reached_goal : bool
+    radius : float
+    unicycle : bool
+    held : int
+        Ticks at which the abstraction held.
+    """
+
+    t: FloatArray
+    states: FloatArray
+    poses: FloatArray
+    commands: FloatArray
+    cells: NDArray[np.int64]
+    reached_goal: bool
+    radius: float
+    unicycle: bool
+    held: int
+
+    def escape(self) -> FloatArray:
+        """``(n_t, N)`` penetration (m) of each true disc outside the true rectangle (0 when
+        inside), exact."""
+        S = self.states
+        d = self.poses[..., 0:2] - S[:, None, 0:2]
+        c, s = np.cos(S[:, 2])[:, None], np.sin(S[:, 2])[:, None]
+        lx = np.abs(c * d[..., 0] + s * d[..., 1]) + self.radius - S[:, None, 3] / 2.0
+        ly = np.abs(-s * d[..., 0] + c * d[..., 1]) + self.radius - S[:, None, 4] / 2.0
+        return np.maximum(np.maximum(lx, ly), 0.0)
+
+    def min_distance(self) -> FloatArray:
+        """``(n_t,)`` smallest centre distance between two robots per tick, m."""
+        P = self.poses[..., 0:2]
+        n = P.shape[1]
+        if n < 2:
+            return np.full(len(self.t), np.inf)
+        out = np.empty(len(self.t))
+        iu = np.triu_indices(n, 1)
+        for k, X in enumerate(P):
+            D = X[:, None, :] - X[None, :, :]
+            out[k] = np.sqrt(np.einsum("ijk,ijk->ij", D, D)[iu].min())
+        return out
+
+
+def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float = 600.0,
+                    pose_noise: float = 0.0, command_delay: int = 0,
+                    speed_factor: ArrayLike | None = None, drop_ticks: ArrayLike = (),
+                    settle: float = 0.0, seed: int = 0) -> ClosedLoopRun:
+    """Simulate the robots of ``ctrl`` closing the loop every ``dt`` seconds.
+
+    Parameters
+    ----------
+    ctrl : GroupController
+    dt : float
+        Control period, s.
+    max_time : float
+        Stop after this long, s.
+    pose_noise : float
+        Measured positions are the true ones plus a uniform error in the disc of this radius
+        (m); headings get ``pose_noise / max(r, ε)`` rad. Give the controller
+        ``pose_error >= pose_noise``.
+    command_delay : int
+        Commands reach the robots this many ticks late (zero commands until then).
+    speed_factor : (N,) array_like, optional
+        Each robot executes this fraction (in [0, 1]) of its commands (a slow robot: 0.5).
+    drop_ticks : sequence of int
+        Ticks at which the controller is not called: the loop's next call gets ``2 dt`` and
+        the robots stop (a watchdog zeroes the stale command) during the dropped tick.
+    settle : float
+        Seconds to keep running after the goal is reached (robots settle on their targets).
+    seed : int
+        Seed of the noise.
+    """
+    c = ctrl.config
+    rng = np.random.default_rng(seed)
+    lam = np.ones(c.n) if speed_factor is None else np.broadcast_to(
+        np.asarray(speed_factor, dtype=float), (c.n,))
+    drops = {int(k) for k in np.asarray(drop_ticks, dtype=int).ravel().tolist()}
+    poses = ctrl.initial_poses()
+    T, S, X, C, cells = [0.0], [ctrl.abstraction], [poses.copy()], [], [ctrl.cell]
+    pending = [np.zeros((c.n, 2)) for _ in range(command_delay)]
+    t, k, t_done = 0.0, 0, None
+    zero = np.zeros((c.n, 2))
+    while t < max_time:
+        if k in drops:
+            cmd = zero
+        else:
+            meas = poses.copy()
+            if pose_noise > 0:
+                ang = rng.uniform(0.0, 2.0 * math.pi, c.n)
+                rad = pose_noise * np.sqrt(rng.uniform(0.0, 1.0, c.n))
+                meas[:, 0] += rad * np.cos(ang)
+                meas[:, 1] += rad * np.sin(ang)
+                meas[:, 2] += rng.uniform(-1.0, 1.0, c.n) * pose_noise / max(c.radius,
+                                                                             c.lookahead)
+            horizon = 2.0 * dt if (k + 1) in drops else dt
+            cmd = ctrl.step(meas, horizon)
+        pending.append(cmd)
+        applied = pending.pop(0) * lam[:, None]
+        poses = _move(poses, applied, dt, c.unicycle)
+        t += dt
+        k += 1
+        T.append(t)
+        S.append(ctrl.abstraction)
+        X.append(poses.copy())
+        C.append(cmd)
+        cells.append(ctrl.cell)
+        if ctrl.done and t_done is None:
+            t_done = t
+        if t_done is not None and t - t_done >= settle:
+            break
+    return ClosedLoopRun(t=np.array(T), states=np.array(S), poses=np.array(X),
+                         commands=np.array(C) if C else np.zeros((0, c.n, 2)),
+                         cells=np.array(cells, dtype=np.int64), reached_goal=ctrl.done,
+                         radius=c.radius, unicycle=c.unicycle, held=ctrl.held)
+
+
+def _move(poses: FloatArray, cmd: FloatArray, dt: float, unicycle: bool) -> FloatArray:
+    """The robot model: exact unicycle arcs, or holonomic integrators."""
+    if unicycle:
+        return integrate_unicycle(poses, cmd, dt)
+    out = poses.copy()
+    out[:, 0:2] += dt * cmd
+    return out
+
+
+def with_group(scenario: Scenario, **changes: Any) -> Scenario:
+    """``scenario`` with ``[group]`` fields replaced (e.g. ``kinematics="unicycle"``)."""
+    return dataclasses.replace(scenario, group=dataclasses.replace(scenario.group, **changes))

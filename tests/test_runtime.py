@@ -1,0 +1,180 @@
+"""corral.runtime.GroupController: the closed loop from measured poses (issue 12, item 3).
+
+Every closed-loop test checks, at every tick and with exact geometry, that every true disc is
+inside the true rectangle (the controller's abstraction) and that no two discs overlap."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from corral.control import build_feedback, control_config
+from corral.errors import ControlError, CorralError
+from corral.pipeline import plan_scenario
+from corral.policy import Policy
+from corral.runtime import ClosedLoopRun, GroupController, run_closed_loop, with_group
+from corral.scenario import Scenario, load_scenario
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@cache
+def planned(name: str) -> tuple[Scenario, Policy]:
+    scen = load_scenario(EXAMPLES / name)
+    pl = plan_scenario(scen)
+    assert pl.plan is not None
+    return scen, build_feedback(pl.plan, control_config(scen)).to_policy()
+
+
+def controller(name: str, **kw) -> GroupController:
+    group = kw.pop("group", {})
+    scen, pol = planned(name)
+    if group:
+        scen = with_group(scen, **group)
+    return GroupController.from_scenario(scen, pol, **kw)
+
+
+def assert_safe(run: ClosedLoopRun, tol: float) -> None:
+    """Every disc inside its rectangle and no overlap, at every tick."""
+    esc = run.escape()
+    assert esc.shape == run.poses.shape[:2]
+    assert float(esc.max()) <= tol, f"a disc leaves the rectangle by {esc.max():.3g} m"
+    dmin = run.min_distance()
+    assert float(dmin.min()) >= 2 * run.radius - tol, f"discs overlap: {dmin.min():.4f} m"
+
+
+@pytest.mark.parametrize("name", ["paper.toml", "doorway.toml"])
+@pytest.mark.parametrize("ctl", ["formation", "voronoi", "navigation"])
+def test_holonomic_closed_loop_reaches_the_goal_safely(name, ctl):
+    ctrl = controller(name, group={"controller": ctl})
+    run = run_closed_loop(ctrl, dt=0.05, max_time=300.0, settle=1.0)
+    assert run.reached_goal
+    assert_safe(run, ctrl.config.tol.feas)
+    # the rectangle really moved to the goal, and the robots came along inside it
+    scen, pol = planned(name)
+    assert np.linalg.norm(run.states[-1][[0, 1]] - pol.goal[[0, 1]]) < 0.1
+    assert np.linalg.norm(run.states[0][[0, 1]] - pol.goal[[0, 1]]) > 1.0
+
+
+def test_initial_poses_are_inside_the_start_rectangle():
+    ctrl = controller("paper.toml")
+    P = ctrl.initial_poses()
+    scen, _ = planned("paper.toml")
+    assert P.shape == (scen.group.robots, 3)
+    run = ClosedLoopRun(t=np.zeros(1), states=ctrl.abstraction[None], poses=P[None],
+                        commands=np.zeros((0, len(P), 2)), cells=np.zeros(1, np.int64),
+                        reached_goal=False, radius=scen.group.radius, unicycle=False, held=0)
+    assert_safe(run, 0.0)
+    np.testing.assert_array_equal(ctrl.abstraction, scen.start.as_array())
+
+
+def test_pose_noise_dropped_ticks_and_a_slow_robot():
+    scen, _ = planned("paper.toml")
+    noise = 0.02
+    ctrl = controller("paper.toml", pose_error=noise)
+    slow = np.ones(scen.group.robots)
+    slow[4] = 0.5
+    run = run_closed_loop(ctrl, dt=0.05, max_time=400.0, pose_noise=noise, speed_factor=slow,
+                          drop_ticks=[50, 300, 301, 700], seed=3)
+    assert run.reached_goal
+    assert_safe(run, ctrl.config.tol.feas)
+
+
+def test_a_stopped_robot_holds_the_abstraction():
+    """A robot that never moves: the abstraction must wait (and the disc stays inside)."""
+    scen, _ = planned("doorway.toml")
+    ctrl = controller("doorway.toml")
+    stuck = np.ones(scen.group.robots)
+    stuck[0] = 0.0
+    run = run_closed_loop(ctrl, dt=0.05, max_time=20.0, speed_factor=stuck)
+    assert not run.reached_goal
+    assert run.held > 0
+    assert_safe(run, ctrl.config.tol.feas)
+    # the robot that never moved is still where it started, inside the final rectangle
+    np.testing.assert_array_equal(run.poses[-1, 0], run.poses[0, 0])
+
+
+def test_a_long_tick_is_not_an_escape():
+    """dt ten times the nominal one: the abstraction only moves as far as every disc, grown by
+    the robots' reach over that long tick, stays inside."""
+    ctrl = controller("paper.toml")
+    P = ctrl.initial_poses()
+    for _ in range(20):
+        cmd = ctrl.step(P, 0.5)
+        P = P.copy()
+        P[:, 0:2] += 0.5 * cmd
+        run = ClosedLoopRun(t=np.zeros(1), states=ctrl.abstraction[None], poses=P[None],
+                            commands=cmd[None], cells=np.zeros(1, np.int64),
+                            reached_goal=False, radius=ctrl.config.radius, unicycle=False,
+                            held=0)
+        assert_safe(run, ctrl.config.tol.feas)
+    assert ctrl.time > 0
+
+
+@pytest.mark.parametrize("bad", [
+    np.zeros((8, 3)),                     # wrong N
+    np.zeros((9, 2)),                     # no heading column
+    np.zeros(27),                         # flat
+    [["a", "b", "c"]] * 9,                # not numbers
+])
+def test_bad_pose_shapes_are_control_errors(bad):
+    ctrl = controller("paper.toml")
+    with pytest.raises(ControlError):
+        ctrl.step(bad, 0.05)
+    assert ctrl.ticks == 0
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_poses_are_control_errors(value):
+    ctrl = controller("paper.toml")
+    P = ctrl.initial_poses()
+    P[3, 1] = value
+    with pytest.raises(ControlError, match="robot 3"):
+        ctrl.step(P, 0.05)
+    assert isinstance(ControlError("x"), CorralError)
+    s0 = ctrl.abstraction.copy()
+    with pytest.raises(ControlError):
+        ctrl.step(ctrl.initial_poses(), value)
+    np.testing.assert_array_equal(ctrl.abstraction, s0)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.05, "x"])
+def test_bad_dt_is_a_control_error(dt):
+    ctrl = controller("paper.toml")
+    with pytest.raises(ControlError):
+        ctrl.step(ctrl.initial_poses(), dt)
+
+
+def test_commands_respect_the_speed_limit():
+    ctrl = controller("paper.toml", group={"max_speed": 0.6})
+    run = run_closed_loop(ctrl, dt=0.05, max_time=30.0)
+    speed = np.linalg.norm(run.commands, axis=-1)
+    assert speed.max() <= 0.6 * (1 + 1e-12)
+    assert speed.max() > 0.1  # the robots did move
+
+
+def test_abstraction_is_read_only_and_a_copy():
+    ctrl = controller("paper.toml")
+    a = ctrl.abstraction
+    with pytest.raises(ValueError):
+        a[0] = 1.0
+    ctrl.step(ctrl.initial_poses(), 0.05)
+    assert not np.array_equal(a, ctrl.abstraction)
+
+
+def test_from_scenario_checks_its_arguments():
+    scen, pol = planned("paper.toml")
+    with pytest.raises(ControlError):
+        GroupController.from_scenario(scen, pol, pose_error=-1.0)
+    with pytest.raises(ControlError):
+        GroupController.from_scenario(scen, pol, dt=0.0)
+    with pytest.raises(ControlError):
+        GroupController.from_scenario(scen, "policy.json")  # type: ignore[arg-type]
+    big = dataclasses.replace(scen.group, radius=1.5)
+    with pytest.raises(ControlError, match="no room"):
+        GroupController.from_scenario(scen, pol, group=big)
