@@ -374,18 +374,3 @@ def test_merge_convex_keeps_the_union_and_disjoint_interiors(small_planned):
             assert np.array_equal(count(before, 1e-9) > 0, count(after, 1e-9) > 0)
             # disjoint interiors: no point strictly inside two merged pieces
             assert np.all(count(after, -1e-7) <= 1)
-
-
-def test_graph_vertex_tests_drop_no_edge(small_planned, monkeypatch):
-    """The vertex separation tests before the graph's LPs only skip LPs that find no edge."""
-    import corral.planning.graph as graph
-
-    cs, g = small_planned.cspace, small_planned.graph
-    monkeypatch.setattr(graph, "_facets_separated", lambda P, nr, tt, ia, *a, **k:
-                        np.zeros(len(ia), bool))
-    monkeypatch.setattr(graph, "_pairs_separated",
-                        lambda rows, verts, pi, pj, eps, **k: np.zeros(len(pi), bool))
-    g_all = graph.build_graph(cs)
-    assert [(e.u, e.v, e.kind) for e in g_all.edges] == [(e.u, e.v, e.kind) for e in g.edges]
-    for e, f in zip(g.edges, g_all.edges, strict=True):
-        assert e.region.radius == pytest.approx(f.region.radius, abs=1e-7)

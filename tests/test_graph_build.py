@@ -1,8 +1,8 @@
 """The cell graph build: vectorised per-slice tasks, any executor, bit-identical results.
 
-The reference is a plain loop over the slices and over the candidate pairs (no padding, no
-gathers), with the same vertex tests and the same LP blocks in the same order, so the same
-Chebyshev centres to the last bit.
+The reference is a plain loop over the slices and over the candidate pairs (no gathers, no
+R-tree), each pair's LP solved alone: the kernel solves every region as its own block, so the
+batched build gives the same Chebyshev centres to the last bit.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from corral import scenario_from_dict
 from corral.cspace import build_cspace
 from corral.cspace import parallel as par
-from corral.geometry.hpoly import chebyshev_balls
+from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls
 from corral.planning import build_graph
 from corral.planning import graph as G
 
@@ -64,21 +64,13 @@ def _ref_candidates(cs, ids):
     return sorted((a, b, ra, rb) for (a, b), (ra, rb) in found.items())
 
 
-def _ref_facet_separated(P, Q, ra, rb, tight, eps):
-    n, off = P.A[ra], P.b[ra]
-    on = np.abs(np.einsum("vd,d->v", P.vertices, n) - off) <= tight
-    if not on.any():
-        return True
-    pn = np.sqrt(np.clip(1.0 - np.einsum("rd,d->r", Q.A, n) ** 2, 0.0, None))
-    rows = [r for r in range(len(Q.b)) if r != rb and pn[r] > 1e-6]
-    S = (np.einsum("vd,rd->vr", P.vertices[on], Q.A[rows]) - Q.b[rows]) / pn[rows]
-    return bool(np.any(S.min(axis=0) >= -eps))
-
-
-def _ref_separated(P, Q, eps):
-    """A row of P with every vertex of Q on or beyond it (or the other way round)."""
-    return any(bool(np.any((np.einsum("vd,rd->vr", Y.vertices, X.A) - X.b).min(axis=0) >= -eps))
-               for X, Y in ((P, Q), (Q, P)))
+def _ref_ball(A, b, n=None, o=None):
+    """One region's ball, solved alone (a batch of one)."""
+    if n is None:
+        C, R = G._exit_balls(A, b, np.array([len(b)]))
+    else:
+        C, R = G._exit_balls(A, b, np.array([len(b)]), n[None, :], np.array([o]))
+    return C[0], float(R[0])
 
 
 def _ref_edges(cs):
@@ -87,42 +79,31 @@ def _ref_edges(cs):
     raw = []
     for k in range(q):
         sl = cs.slices[k]
-        todo = []
         for a, b, ra, rb in _ref_candidates(cs, by[k]):
             P, Q = cells[a], cells[b]
             if (np.any(P.bbox[1] < Q.bbox[0] - tol.feas)
                     or np.any(Q.bbox[1] < P.bbox[0] - tol.feas)):
                 continue
-            if (_ref_facet_separated(P, Q, ra, rb, G._tight_tol(cs, P), tol.feas)
-                    or _ref_facet_separated(Q, P, rb, ra, G._tight_tol(cs, Q), tol.feas)):
-                continue
             A = np.vstack([np.delete(P.A, ra, axis=0), np.delete(Q.A, rb, axis=0)])
             bb = np.concatenate([np.delete(P.b, ra), np.delete(Q.b, rb)])
-            todo.append((a, b, A, bb, P.A[ra], float(P.b[ra])))
-        if todo:
-            C, R = chebyshev_balls([(A, bb, n[None, :], [o]) for _, _, A, bb, n, o in todo])
-            for (a, b, A, bb, n, o), c, r in zip(todo, C, R, strict=True):
-                if r > tol.min_radius:
-                    raw.append((a, b, G.ExitRegion(
-                        "lateral", A, bb, n, o, (sl.lo, sl.hi),
-                        np.array([c[0], c[1], sl.mid, c[2], c[3]]), float(r))))
+            c, r = _ref_ball(A, bb, P.A[ra], float(P.b[ra]))
+            if r > tol.min_radius:
+                raw.append((a, b, G.ExitRegion(
+                    "lateral", A, bb, P.A[ra], float(P.b[ra]), (sl.lo, sl.hi),
+                    np.array([c[0], c[1], sl.mid, c[2], c[3]]), r)))
         th = sl.hi
-        todo = []
         for i in by[k]:
             for j in by[(k + 1) % q]:
                 P, Q = cells[i], cells[j]
                 if not np.all((P.bbox[0] < Q.bbox[1] - tol.min_radius)
                               & (Q.bbox[0] < P.bbox[1] - tol.min_radius)):
                     continue
-                if not _ref_separated(P, Q, tol.feas):
-                    todo.append((P, Q, np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b])))
-        if todo:
-            C, R = chebyshev_balls([(A, b) for _, _, A, b in todo])
-            for (P, Q, A, b), c, r in zip(todo, C, R, strict=True):
+                A, b = np.vstack([P.A, Q.A]), np.concatenate([P.b, Q.b])
+                c, r = _ref_ball(A, b)
                 if r > tol.min_radius:
                     raw.append((min(P.index, Q.index), max(P.index, Q.index), G.ExitRegion(
                         "rotational", A, b, None, 0.0, (th, th),
-                        np.array([c[0], c[1], th, c[2], c[3]]), float(r))))
+                        np.array([c[0], c[1], th, c[2], c[3]]), r)))
     raw.sort(key=lambda t: (t[0], t[1]))
     return raw
 
@@ -221,17 +202,6 @@ def test_helpers_work_on_any_object_with_cells_tol_slices(small_cs, small_graph)
     assert G.lateral_edges(part, k, []) == [] and G.rotational_edges(part, k, ids, []) == []
 
 
-def test_padded_repeats_each_cells_last_row_and_vertex(small_cs):
-    ids = [c.index for c in small_cs.cells if c.slice == 0][:7]
-    A, b, V = G._padded(small_cs, ids)
-    for t, i in enumerate(ids):
-        c = small_cs.cells[i]
-        n, m = len(c.b), len(c.vertices)
-        assert np.array_equal(A[t, :n], c.A) and np.array_equal(b[t, :n], c.b)
-        assert np.array_equal(V[t, :m], c.vertices)
-        assert (A[t, n:] == c.A[-1]).all() and (V[t, m:] == c.vertices[-1]).all()
-
-
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 50), st.integers(0, 6)), max_size=12))
 def test_ragged_is_a_concatenation_of_ranges(runs):
@@ -244,3 +214,166 @@ def test_ragged_is_a_concatenation_of_ranges(runs):
 def test_the_paper_graph_is_bit_identical_to_the_plain_loop(paper_planned):
     g = paper_planned.graph
     assert _state(g.edges) == _state(_ref_edges(g.cspace))
+
+
+# -- the LP kernel, the box pairs, the edge table ---------------------------------------------
+
+def _candidate_blocks(cs):
+    """Every LP the build solves (lateral candidates after the box test, rotational box
+    pairs), as (rows, rhs, rlen, normals, offsets) per kind, from the build's own gathers."""
+    out = []
+    q = len(cs.slices)
+    for k in range(q):
+        ids = [c.index for c in cs.cells if c.slice == k]
+        nxt = [c.index for c in cs.cells if c.slice == (k + 1) % q]
+        st = G._stack(cs, ids)
+        C4 = G._lateral_candidates(cs, ids, st)
+        pos = {i: t for t, i in enumerate(ids)}
+        ia = np.array([pos[a] for a in C4[:, 0]], np.intp)
+        ib = np.array([pos[b] for b in C4[:, 1]], np.intp)
+        A, b, rlen = G._pair_rows(st, ia, ib, C4[:, 2], C4[:, 3])
+        out.append((A, b, rlen, st.A[st.off[ia] + C4[:, 2]], st.b[st.off[ia] + C4[:, 2]]))
+        pi, pj = G._box_pairs(*G._bboxes(cs, ids), *G._bboxes(cs, nxt), cs.tol.min_radius)
+        A, b, rlen = G._pair_rows(G._stack(cs, ids + nxt), pi, pj + len(ids))
+        out.append((A, b, rlen, None, None))
+    return out
+
+
+def _highs(A, b, rlen, N, off):
+    starts = np.concatenate([[0], np.cumsum(rlen)])
+    blocks = [(A[s:e], b[s:e]) if N is None else (A[s:e], b[s:e], N[t][None, :], [off[t]])
+              for t, (s, e) in enumerate(zip(starts[:-1], starts[1:], strict=True))]
+    return chebyshev_balls(blocks)
+
+
+@pytest.mark.parametrize("which", ["small", "paper"])
+def test_the_kernel_decides_every_candidate_as_highs_does(which, small_cs, paper_planned):
+    """The kernel decides every candidate pair (no vertex tests before it): the same edges as
+    HiGHS would give, and the same radii up to HiGHS' tolerance, on all candidates."""
+    cs = small_cs if which == "small" else paper_planned.graph.cspace
+    tol = cs.tol
+    n_no = 0
+    for A, b, rlen, N, off in _candidate_blocks(cs):
+        if not len(rlen):
+            continue
+        _, R = G._exit_balls(A, b, rlen, N, off)
+        _, Rh = _highs(A, b, rlen, N, off)
+        assert np.array_equal(R > tol.min_radius, Rh > tol.min_radius)
+        yes = Rh > tol.min_radius
+        assert np.allclose(R[yes], Rh[yes], rtol=1e-7, atol=1e-7)
+        n_no += int((~yes).sum())
+    assert n_no > 0  # some candidates are not edges: the decision is exercised both ways
+
+
+def test_a_regions_ball_does_not_depend_on_the_others_solved_with_it(small_cs):
+    """Bit for bit: all regions at once, in reverse order, one by one."""
+    A, b, rlen, N, off = next(x for x in _candidate_blocks(small_cs) if len(x[2]) > 3)
+    C, R = G._exit_balls(A, b, rlen, N, off)
+    starts = np.concatenate([[0], np.cumsum(rlen)])
+    rev = np.arange(len(rlen))[::-1]
+    src = G._ragged(starts[rev], rlen[rev])
+    Cr, Rr = G._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev])
+    assert np.array_equal(Cr[::-1], C, equal_nan=True) and np.array_equal(Rr[::-1], R)
+    for t in range(len(rlen)):
+        s, e = starts[t], starts[t + 1]
+        c1, r1 = G._exit_balls(A[s:e], b[s:e], rlen[t:t + 1], N[t:t + 1], off[t:t + 1])
+        assert np.array_equal(c1[0], C[t], equal_nan=True) and r1[0] == R[t]
+
+
+def test_blocks_the_kernel_cannot_certify_go_to_highs_alone(small_cs, monkeypatch):
+    """An uncertified block is solved by HiGHS on its own: the same decision and radius."""
+    import corral.geometry.smalllp as smalllp
+
+    real = smalllp.solve_max_last
+
+    def half_certified(M, b, starts):
+        X, ok = real(M, b, starts)
+        ok = ok & (np.arange(len(ok)) % 2 == 0)
+        X[~ok] = np.nan
+        return X, ok
+
+    tol = small_cs.tol
+    for A, b, rlen, N, off in _candidate_blocks(small_cs)[:4]:
+        if not len(rlen):
+            continue
+        C, R = G._exit_balls(A, b, rlen, N, off)
+        monkeypatch.setattr(G, "solve_max_last", half_certified)
+        C2, R2 = G._exit_balls(A, b, rlen, N, off)
+        monkeypatch.undo()
+        odd = np.arange(len(R)) % 2 == 1
+        assert np.array_equal(C2[~odd], C[~odd], equal_nan=True)
+        assert np.array_equal(R2 > tol.min_radius, R > tol.min_radius)
+        ok = R > tol.min_radius
+        assert np.allclose(R2[ok], R[ok], rtol=1e-7, atol=1e-7)
+        starts = np.concatenate([[0], np.cumsum(rlen)])
+        for t in np.flatnonzero(odd & ok)[:3]:
+            s, e = starts[t], starts[t + 1]
+            args = {} if N is None else {"A_eq": N[t][None, :], "b_eq": [off[t]]}
+            c, r = chebyshev_ball(A[s:e], b[s:e], **args)
+            assert np.array_equal(C2[t], c) and R2[t] == r
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 40), st.integers(1, 40))
+def test_box_pairs_with_the_rtree_are_the_all_pairs_answer(seed, na, nb):
+    rng = np.random.default_rng(seed)
+
+    def boxes(n):
+        lo = rng.uniform(0, 5, (n, 4)).round(1)  # on a grid: touching boxes are common
+        return lo, lo + rng.uniform(0, 2, (n, 4)).round(1)
+
+    a, b = boxes(na), boxes(nb)
+    want = G._box_pairs(*a, *b, 0.05)
+    old = G.ALL_PAIRS_MAX
+    try:
+        G.ALL_PAIRS_MAX = 0
+        got = G._box_pairs(*a, *b, 0.05)
+    finally:
+        G.ALL_PAIRS_MAX = old
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    brute = [(i, j) for i in range(na) for j in range(nb)
+             if np.all((a[0][i] < b[1][j] - 0.05) & (b[0][j] < a[1][i] - 0.05))]
+    assert list(zip(want[0].tolist(), want[1].tolist(), strict=True)) == brute
+
+
+def test_the_edge_table_acts_as_a_tuple_of_edges(small_graph):
+    E = small_graph.edges
+    assert isinstance(E, G.EdgeTable)
+    m = len(E)
+    assert m == len(list(E)) > 0
+    assert E[0] is E[0] and E[-1] is E[m - 1] and E[1:4] == (E[1], E[2], E[3])
+    with pytest.raises(IndexError):
+        E[m]
+    assert [e.index for e in E] == list(range(m))
+    assert all((e.kind == "lateral") == bool(E.lateral[e.index]) for e in E)
+    back = pickle.loads(pickle.dumps(E))
+    assert _state(back) == _state(E)
+    # look-ups: the same answers as a dict of the pairs, for edges and non-edges
+    pairs = {(e.u, e.v): e.index for e in E}
+    n = small_graph.num_cells
+    rng = np.random.default_rng(0)
+    for a, b in [*pairs, *map(tuple, rng.integers(0, n, (300, 2)).tolist())]:
+        want = pairs.get((min(a, b), max(a, b)))
+        assert small_graph.has_edge(a, b) == (want is not None)
+        if want is not None:
+            assert small_graph.edge(a, b) is E[want] and small_graph.edge(b, a) is E[want]
+        else:
+            with pytest.raises(KeyError):
+                small_graph.edge(a, b)
+    nb: list[list[int]] = [[] for _ in range(n)]
+    for e in E:
+        nb[e.u].append(e.v)
+        nb[e.v].append(e.u)
+    assert small_graph.neighbors == tuple(tuple(sorted(x)) for x in nb)
+
+
+def test_a_graph_of_edge_objects_answers_as_the_table(small_cs, small_graph):
+    """A tuple of Edge objects (what a lazy build or a loaded file holds) gives the same
+    look-ups, neighbours and components as the table."""
+    g2 = G.CellGraph(cspace=small_cs, edges=tuple(small_graph.edges))
+    assert g2.neighbors == small_graph.neighbors
+    assert np.array_equal(g2.components, small_graph.components)
+    for e in list(small_graph.edges)[::7]:
+        assert g2.edge(e.v, e.u) is e and g2.has_edge(e.u, e.v)
+    for a, b in zip(*[np.array(G.edge_arrays(g)[:2]) for g in (g2, small_graph)], strict=True):
+        assert np.array_equal(a, b)

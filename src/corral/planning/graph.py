@@ -14,32 +14,38 @@ Facets of neighbours need not match: every edge carries its own exit region.
 
 The build is one task per slice and kind (lateral edges of slice k, rotational edges k → k+1),
 run by any executor of :mod:`corral.cspace.parallel`. In a task, candidate pairs are found
-and tested vectorised (vertex tests reject most pairs without an LP), and the remaining ones'
-Chebyshev LPs are solved in batches (:func:`~corral.geometry.hpoly.chebyshev_balls`); the
-batches depend only on the task, so every executor gives bit-identical regions.
+vectorised (a kd-tree over the facet rows for lateral pairs, bounding boxes for rotational
+ones), their regions' rows gathered with one index array, and every candidate's Chebyshev LP
+solved by the compiled kernel of :mod:`corral.geometry.smalllp` (a few µs each, so it decides
+every pair: the vertex tests that used to spare HiGHS LPs now cost more than the LPs). Each
+LP is its own block, so a region's centre depends on that region alone: every executor, a
+lazy build and a full build give it the same bits.
 """
 
 from __future__ import annotations
 
 import logging
+import operator
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Literal, Protocol
+from typing import Literal, Protocol, overload
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
 from ..cspace.slices import Slice
-from ..geometry.hpoly import chebyshev_balls, readonly
-from ..tolerance import REL_FEAS, Tolerance
+from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
+from ..geometry.smalllp import solve_max_last
+from ..tolerance import Tolerance
 
-__all__ = ["ExitRegion", "Edge", "CellGraph", "CellSource", "build_graph", "lateral_edges",
-           "rotational_edges"]
+__all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_graph",
+           "edge_arrays", "lateral_edges", "rotational_edges"]
 
 log = logging.getLogger(__name__)
 
@@ -49,9 +55,16 @@ log = logging.getLogger(__name__)
 #: are in units of the scene length, so it does not scale with the scene.
 OPPOSITE_ROWS = 1e-7
 
-#: Sine (dimensionless) of the angle below which a row counts as parallel to a shared
-#: hyperplane and cannot separate inside it; also the floor of the divisor in that test.
-PARALLEL_SINE = 1e-6
+#: Half-width (× ``tol.min_radius``, dimensionless) of the band around ``tol.min_radius`` in
+#: which an exit region's radius is HiGHS's and not the small-LP kernel's (capped by
+#: ``hpoly.LP_DECISION_GUARD_REL``); below 1 so that the band leaves out the touching pairs
+#: (radius 0), thousands per slice, which both solvers put far below ``min_radius``. Wider
+#: than the kernel's certificate (1e-10 relative) and HiGHS' accuracy on these LPs.
+DECISION_BAND = 0.5
+
+#: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
+#: proposes the pairs first; the same pairs either way). Work, not geometry.
+ALL_PAIRS_MAX = 1 << 16
 FloatArray = NDArray[np.float64]
 
 
@@ -110,12 +123,107 @@ class Edge:
     region: ExitRegion
 
 
+class EdgeTable(Sequence[Edge]):
+    """The edges of a graph as flat arrays; an :class:`Edge` (with its :class:`ExitRegion`,
+    read-only views of these arrays) is made on first access and then kept.
+
+    A full build's graph holds tens of thousands of edges (104 204 on a 65 × 81 city map);
+    as Python objects they cost ~0.7 kB and ~10 µs each, while Dijkstra, the components and
+    the edge look-ups need only ``u``, ``v`` and ``lateral``, and the feedback plan the
+    regions of one successor edge per cell.
+
+    Attributes (all read-only arrays)
+    ----------
+    u, v : (m,) int ndarray
+        The cells, ``u < v``.
+    lateral : (m,) bool ndarray
+        Lateral (else rotational).
+    rows : (m + 1,) int ndarray
+        Edge t's region has rows ``A[rows[t]:rows[t + 1]]`` (and ``b``).
+    A, b : ndarray
+        The regions' rows, (R, 4) and (R,).
+    normal, offset : (m, 4), (m,) ndarray
+        Lateral: the hyperplane; NaN rows (normal) and 0 (offset) for rotational edges.
+    theta : (m, 2) ndarray
+    center : (m, 5) ndarray
+    radius : (m,) ndarray
+    """
+
+    def __init__(self, u: NDArray[np.intp], v: NDArray[np.intp], lateral: NDArray[np.bool_],
+                 rows: NDArray[np.intp], A: FloatArray, b: FloatArray, normal: FloatArray,
+                 offset: FloatArray, theta: FloatArray, center: FloatArray,
+                 radius: FloatArray) -> None:
+        self.u, self.v = readonly(u, dtype=np.intp), readonly(v, dtype=np.intp)
+        self.lateral = readonly(lateral, dtype=bool)
+        self.rows = readonly(rows, dtype=np.intp)
+        self.A, self.b = readonly(A), readonly(b)
+        self.normal, self.offset = readonly(normal), readonly(offset)
+        self.theta, self.center, self.radius = readonly(theta), readonly(center), readonly(radius)
+        self._made: list[Edge | None] = [None] * len(self.u)
+
+    def __len__(self) -> int:
+        return len(self._made)
+
+    def _make(self, i: int) -> Edge:
+        lo, hi = int(self.rows[i]), int(self.rows[i + 1])
+        th = (float(self.theta[i, 0]), float(self.theta[i, 1]))
+        if self.lateral[i]:
+            reg = ExitRegion("lateral", self.A[lo:hi], self.b[lo:hi], self.normal[i],
+                             float(self.offset[i]), th, self.center[i], float(self.radius[i]))
+        else:
+            reg = ExitRegion("rotational", self.A[lo:hi], self.b[lo:hi], None, 0.0, th,
+                             self.center[i], float(self.radius[i]))
+        e = Edge(i, int(self.u[i]), int(self.v[i]), reg.kind, reg)
+        self._made[i] = e
+        return e
+
+    @overload
+    def __getitem__(self, i: int) -> Edge: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> tuple[Edge, ...]: ...
+
+    def __getitem__(self, i: int | slice) -> Edge | tuple[Edge, ...]:
+        if isinstance(i, slice):
+            return tuple(self[j] for j in range(*i.indices(len(self))))
+        i = operator.index(i)
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError("edge index out of range")
+        e = self._made[i]
+        return e if e is not None else self._make(i)
+
+    def __iter__(self) -> Iterator[Edge]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __reduce__(self):
+        return (EdgeTable, (self.u, self.v, self.lateral, self.rows, self.A, self.b,
+                            self.normal, self.offset, self.theta, self.center, self.radius))
+
+
+def edge_arrays(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
+                                           NDArray[np.bool_]]:
+    """``(u, v, lateral)`` of the graph's edges in ``graph.edges`` order: the table's arrays,
+    or read off the :class:`Edge` objects of a tuple (a lazy or a loaded graph)."""
+    E = graph.edges
+    if isinstance(E, EdgeTable):
+        return E.u, E.v, E.lateral
+    m = len(E)
+    u = np.fromiter((e.u for e in E), np.intp, m)
+    v = np.fromiter((e.v for e in E), np.intp, m)
+    lat = np.fromiter((e.kind == "lateral" for e in E), bool, m)
+    return u, v, lat
+
+
 @dataclass(frozen=True, eq=False)
 class CellGraph:
-    """Cells (from a :class:`CSpace`) and their edges."""
+    """Cells (from a :class:`CSpace`) and their edges (a tuple of :class:`Edge`, or an
+    :class:`EdgeTable` from :func:`build_graph`; edge ``i`` is ``edges[i]``, index ``i``)."""
 
     cspace: CSpace
-    edges: tuple[Edge, ...]
+    edges: Sequence[Edge]
     build_seconds: float = 0.0
 
     @property
@@ -123,23 +231,49 @@ class CellGraph:
         return len(self.cspace.cells)
 
     @cached_property
-    def _edge_index(self) -> dict[tuple[int, int], int]:
-        return {(e.u, e.v): e.index for e in self.edges}
+    def _arrays(self) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
+        return edge_arrays(self)
+
+    @cached_property
+    def _pair_keys(self) -> tuple[NDArray[np.int64], NDArray[np.intp]]:
+        """Sorted keys ``u * n + v`` of the edges and the edge of each key (the last of
+        equal keys, as a dict made in edge order keeps)."""
+        u, v, _ = self._arrays
+        key = u.astype(np.int64) * max(self.num_cells, 1) + v
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        last = np.ones(len(k), bool)
+        last[:-1] = k[1:] != k[:-1]
+        return k[last], order[last]
+
+    def _find(self, a: int, b: int) -> int:
+        """Index of the edge between ``a`` and ``b``, or -1."""
+        lo, hi = min(a, b), max(a, b)
+        keys, idx = self._pair_keys
+        key = lo * max(self.num_cells, 1) + hi
+        t = int(np.searchsorted(keys, key))
+        return int(idx[t]) if t < len(keys) and keys[t] == key and 0 <= lo else -1
 
     @cached_property
     def neighbors(self) -> tuple[tuple[int, ...], ...]:
-        nb: list[list[int]] = [[] for _ in range(self.num_cells)]
-        for e in self.edges:
-            nb[e.u].append(e.v)
-            nb[e.v].append(e.u)
-        return tuple(tuple(sorted(x)) for x in nb)
+        u, v, _ = self._arrays
+        src = np.concatenate([u, v])
+        dst = np.concatenate([v, u])
+        order = np.lexsort((dst, src))
+        src, dst = src[order], dst[order]
+        cut = np.searchsorted(src, np.arange(self.num_cells + 1))
+        d = dst.tolist()
+        return tuple(tuple(d[cut[i]:cut[i + 1]]) for i in range(self.num_cells))
 
     def edge(self, a: int, b: int) -> Edge:
         """The edge between cells ``a`` and ``b`` (either order); KeyError when none."""
-        return self.edges[self._edge_index[(min(a, b), max(a, b))]]
+        i = self._find(a, b)
+        if i < 0:
+            raise KeyError((min(a, b), max(a, b)))
+        return self.edges[i]
 
     def has_edge(self, a: int, b: int) -> bool:
-        return (min(a, b), max(a, b)) in self._edge_index
+        return self._find(a, b) >= 0
 
     @cached_property
     def components(self) -> NDArray[np.intp]:
@@ -148,8 +282,7 @@ class CellGraph:
         from scipy.sparse.csgraph import connected_components
 
         n = self.num_cells
-        u = np.array([e.u for e in self.edges], np.intp)
-        v = np.array([e.v for e in self.edges], np.intp)
+        u, v, _ = self._arrays
         M = coo_matrix((np.ones(len(u)), (u, v)), shape=(n, n))
         _, lab = connected_components(M, directed=False)
         # relabel by first occurrence for determinism
@@ -158,7 +291,6 @@ class CellGraph:
         remap = np.empty_like(order)
         remap[order] = np.arange(len(order))
         return readonly(remap[lab], dtype=np.intp)
-
 
 
 class CellSource(Protocol):
@@ -175,55 +307,28 @@ class CellSource(Protocol):
     def tol(self) -> Tolerance: ...
 
 
-def _tight_tol(cs: CellSource, P) -> float:
-    """Distance (m) within which a vertex of cell P counts as on one of its facets."""
-    return max(cs.tol.feas, REL_FEAS * max(1.0, float(np.abs(P.b).max())))
-
-
 @dataclass(frozen=True, eq=False)
 class _Stack:
-    """Rows and vertices of some cells stacked into flat arrays (one slice's worth).
+    """Rows of some cells stacked into flat arrays (one slice's worth, or two).
 
     ``A[off[t]:off[t] + nrows[t]]`` are the rows of the t-th cell of the ids it was made of,
-    likewise ``b``, and ``V[voff[t]:voff[t] + nverts[t]]`` its vertices. Gathering from these
+    likewise ``b``. Gathering from these
     flat arrays with integer indices replaces per-cell and per-pair Python loops (the values
     are copied, never recomputed, so every result is bit-identical to a loop over the cells).
     """
 
     A: FloatArray
     b: FloatArray
-    V: FloatArray
     off: NDArray[np.intp]
     nrows: NDArray[np.intp]
-    voff: NDArray[np.intp]
-    nverts: NDArray[np.intp]
 
 
 def _stack(cs: CellSource, ids: list[int]) -> _Stack:
     """The :class:`_Stack` of cells ``ids`` (not empty)."""
     cells = [cs.cells[i] for i in ids]
     nrows = np.array([len(c.b) for c in cells], np.intp)
-    nverts = np.array([len(c.vertices) for c in cells], np.intp)
     return _Stack(np.concatenate([c.A for c in cells]), np.concatenate([c.b for c in cells]),
-                  np.concatenate([c.vertices for c in cells]),
-                  np.cumsum(nrows) - nrows, nrows, np.cumsum(nverts) - nverts, nverts)
-
-
-def _padded_from(st: _Stack) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`_padded` of the stacked cells."""
-    r, v = int(st.nrows.max()), int(st.nverts.max())
-    ri = st.off[:, None] + np.minimum(np.arange(r)[None, :], st.nrows[:, None] - 1)
-    vi = st.voff[:, None] + np.minimum(np.arange(v)[None, :], st.nverts[:, None] - 1)
-    return st.A[ri], st.b[ri], st.V[vi]
-
-
-def _padded(cs: CSpace, ids: list[int]) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Rows and vertices of cells ``ids`` as padded arrays, (n, r, 4), (n, r), (n, v, 4).
-
-    Padding repeats a cell's last row and last vertex, which changes no minimum over
-    vertices and no "some row" test.
-    """
-    return _padded_from(_stack(cs, ids))
+                  np.cumsum(nrows) - nrows, nrows)
 
 
 def _pieces(x: NDArray, lengths: NDArray[np.intp]) -> list[NDArray]:
@@ -240,64 +345,73 @@ def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.i
     return np.repeat(starts - first, lengths) + np.arange(total)
 
 
-def _size_chunks(nv: NDArray[np.intp], nr: NDArray[np.intp], budget: int,
-                 width: int = 4) -> Iterator[tuple[NDArray[np.intp], int, int]]:
-    """Chunks ``(t, v, r)`` of the pairs for a vectorised (pairs, v, r) test: pairs grouped by
-    their vertex count ``nv`` (rounded up to a multiple of ``width``), cropped to the group's
-    largest ``nv`` and ``nr``, at most ``budget`` elements per chunk.
+def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
+                N: FloatArray | None = None, off: FloatArray | None = None, *,
+                decide_at: float = 0.0) -> tuple[FloatArray, FloatArray]:
+    """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
+    ``A``, ``b`` after those of the regions before it, inside the hyperplane
+    ``N[t] . z = off[t]`` when ``N`` is given (lateral), else in R^4 (rotational).
 
-    The padded arrays of a slice are as wide as its largest cell (36 vertices, 13 rows on the
-    cluttered benchmark, against 15 and 8 on average); cropping per group skips most padding.
-    Each element of the products is the same number whatever the crop.
+    One call of the compiled kernel :func:`corral.geometry.smalllp.solve_max_last` for all
+    regions, each an independent block: a region's ball depends on that region's rows only,
+    not on which or how many regions are solved with it, so a lazy build, a full build and
+    any executor give it the same bits. A block goes to HiGHS, alone
+    (:func:`~corral.geometry.hpoly.chebyshev_ball`, again a function of the region only), when
+    the kernel cannot certify it or when its radius lies within the smaller of
+    :data:`~corral.geometry.hpoly.LP_DECISION_GUARD_REL` × ``max(1, max |b|)`` and
+    :data:`DECISION_BAND` × ``decide_at`` of ``decide_at`` (m, the radius the caller compares
+    with): every decision ``r > decide_at`` is then HiGHS's wherever the two solvers could
+    disagree. (No band around 0: the graph decides nothing there, an empty region and a
+    touching one are both no edge.) Inside a hyperplane
+    the radius is measured in it: the rows' normals projected onto it, and the hyperplane as
+    the two rows ``N . z <= off``, ``-N . z <= -off``.
+
+    Returns
+    -------
+    centers : (n, 4) ndarray
+        NaN rows for empty regions.
+    radii : (n,) ndarray
+        Negative (or ``-inf``) for empty regions, about 0 for lower-dimensional ones.
     """
-    if len(nv) == 0:
-        return
-    key = (nv + width - 1) // width
-    order = np.argsort(key, kind="stable")
-    cut = (np.flatnonzero(np.diff(key[order])) + 1).tolist()
-    for g0, g1 in zip([0, *cut], [*cut, len(order)], strict=True):
-        g = order[g0:g1]
-        v, r = int(nv[g].max()), int(nr[g].max())
-        per = max(1, budget // (v * r))
-        for lo in range(0, len(g), per):
-            yield g[lo:lo + per], v, r
-
-
-def _pairs_separated(rows: tuple[FloatArray, FloatArray, FloatArray], verts: FloatArray,
-                     pi: NDArray[np.intp], pj: NDArray[np.intp], eps: float,
-                     budget: int = 500_000, *, nrows: NDArray[np.intp] | None = None,
-                     nverts: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
-    """For pairs ``(pi[t], pj[t])``: some row of cell pi (``rows``, from :func:`_padded`) has
-    every vertex of cell pj (``verts``) on or beyond it within ``eps``, i.e. the two cells'
-    intersection has no interior. Vectorised over the pairs (in chunks), no loop per pair.
-
-    ``nrows`` (of the row cells) and ``nverts`` (of the vertex cells), when given, let the
-    chunks skip the padding (:func:`_size_chunks`); the answers are the same.
-    """
-    A, b, _ = rows
-    nr = np.full(len(pi), A.shape[1]) if nrows is None else nrows[pi]
-    nv = np.full(len(pi), verts.shape[1]) if nverts is None else nverts[pj]
-    out = np.zeros(len(pi), bool)
-    for t, v, r in _size_chunks(nv, nr, budget):
-        i, j = pi[t], pj[t]
-        # min over vertices of a.v, then - b: subtracting b is monotone in floating point, so
-        # this is the same number as the minimum of a.v - b (one pass less over the products)
-        S = np.einsum("pvd,prd->pvr", verts[j, :v], A[i, :r]).min(axis=1) - b[i, :r]
-        out[t] = np.any(S >= -eps, axis=1)
-    return out
-
-
-def _separated_both(si: _Stack, sj: _Stack, pi: NDArray[np.intp], pj: NDArray[np.intp],
-                    eps: float) -> NDArray[np.bool_]:
-    """``_pairs_separated`` both ways for pairs of cells of two stacks (rows of ``si[pi]``
-    against the vertices of ``sj[pj]``, and vice versa); the second test only for the pairs
-    the first leaves open."""
-    Pi, Pj = _padded_from(si), _padded_from(sj)
-    sep = _pairs_separated(Pi, Pj[2], pi, pj, eps, nrows=si.nrows, nverts=sj.nverts)
-    open_ = ~sep
-    sep[open_] = _pairs_separated(Pj, Pi[2], pj[open_], pi[open_], eps, nrows=sj.nrows,
-                                  nverts=si.nverts)
-    return sep
+    n = len(rlen)
+    if n == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    owner = np.repeat(np.arange(n), rlen)
+    if N is None:
+        M = np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
+        rhs = b
+        size = rlen
+    else:
+        assert off is not None  # given with N
+        Nr = N[owner]
+        proj = A - (np.einsum("rd,rd->r", A, Nr) / np.einsum("rd,rd->r", Nr, Nr))[:, None] * Nr
+        # rows of region t: its rlen[t] rows, then N[t] <= off[t] and -N[t] <= -off[t]
+        size = rlen + 2
+        first = np.cumsum(size) - size
+        pos = np.arange(len(b)) - np.repeat(np.cumsum(rlen) - rlen, rlen)
+        M = np.zeros((int(size.sum()), 5))
+        rhs = np.empty(len(M))
+        dst = np.repeat(first, rlen) + pos
+        M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
+        e = first + rlen
+        M[e, :4], rhs[e] = N, off
+        M[e + 1, :4], rhs[e + 1] = -N, -off
+    starts = np.concatenate([[0], np.cumsum(size)])
+    X, ok = solve_max_last(M, rhs, starts)
+    C, R = X[:, :4], X[:, 4]
+    guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
+        np.abs(rhs), starts[:-1])), DECISION_BAND * decide_at)
+    ok &= np.abs(R - decide_at) > guard
+    rows = np.concatenate([[0], np.cumsum(rlen)])
+    for t in np.flatnonzero(~ok).tolist():
+        mine = slice(int(rows[t]), int(rows[t + 1]))
+        if N is None:
+            c, r = chebyshev_ball(A[mine], b[mine])
+        else:
+            assert off is not None  # given with N
+            c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
+        C[t], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
+    return C, R
 
 
 def _lateral_candidates(cs: CellSource, ids: list[int],
@@ -327,49 +441,6 @@ def _lateral_candidates(cs: CellSource, ids: list[int],
     # rows in (p, q) order, the pairs sorted by (a, b)
     _, first = np.unique(pairs, axis=0, return_index=True)
     return np.column_stack([own[p[first]], own[q[first]], row[p[first]], row[q[first]]])
-
-
-def _facets_separated(P: tuple[FloatArray, FloatArray, FloatArray], nrows: NDArray[np.intp],
-                      tight: FloatArray, ia: NDArray[np.intp], ib: NDArray[np.intp],
-                      ra: NDArray[np.intp], rb: NDArray[np.intp], eps: float,
-                      budget: int = 500_000, *,
-                      nverts: NDArray[np.intp] | None = None) -> NDArray[np.bool_]:
-    """For lateral candidates ``t`` (cell ``ia[t]``'s row ``ra[t]`` opposite cell ``ib[t]``'s
-    row ``rb[t]``): some row of ib other than rb has all the vertices of ia on the shared
-    hyperplane on or beyond it, distances measured inside the hyperplane (within ``eps``).
-    Then the facets' intersection is lower-dimensional. Also True when no vertex of ia lies on
-    the hyperplane. Vectorised over the candidates (in chunks).
-
-    ``P`` is :func:`_padded` of the slice's cells, ``nrows`` their row counts, ``tight`` the
-    per-cell distance within which a vertex is on a facet; ``nverts`` (their vertex counts),
-    when given, lets the chunks skip the padding (:func:`_size_chunks`), same answers.
-    """
-    A, b, V = P
-    nv = np.full(len(ia), V.shape[1]) if nverts is None else nverts[ia]
-    out = np.zeros(len(ia), bool)
-    for t, v, R in _size_chunks(nv, nrows[ib], budget):
-        i, j = ia[t], ib[t]
-        Vi, Aj = V[i, :v], A[j, :R]
-        n = A[i, ra[t]]  # (m, 4) unit normals of the shared hyperplanes
-        off = b[i, ra[t]]
-        on = np.abs(np.einsum("mvd,md->mv", Vi, n) - off[:, None]) <= tight[i][:, None]
-        pn = np.sqrt(np.clip(1.0 - np.einsum("mrd,md->mr", Aj, n) ** 2, 0.0, None))
-        r_b = rb[t][:, None]
-        r_idx = np.arange(R)[None, :]
-        # rows that cannot separate inside the hyperplane: the shared row itself, rows
-        # (nearly) parallel to the hyperplane (the shared row is one), and padding copies
-        # when the shared row is row 0 (they copy the last row, tested at its own index)
-        skip = (r_idx == r_b) | ((r_idx >= nrows[j][:, None]) & (r_b == 0)) | (pn <= PARALLEL_SINE)
-        # the minimum over the on-hyperplane vertices of a.v first, then (. - b) / pn: both
-        # maps are monotone in floating point (pn > 0), so this is the same number as the
-        # minimum of (a.v - b) / pn, with two passes less over the (m, v, r) products
-        E = np.einsum("mvd,mrd->mvr", Vi, Aj)
-        E[~on] = np.inf
-        S = (E.min(axis=1) - b[j, :R]) / np.maximum(pn, PARALLEL_SINE)
-        S[skip] = -np.inf
-        # no vertex on the hyperplane: True (every row's minimum is +inf)
-        out[t] = np.any(S >= -eps, axis=1) | ~on.any(axis=1)
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -420,11 +491,60 @@ def _empty_found(kind: Literal["lateral", "rotational"],
                   np.zeros((0, 5)), np.zeros(0))
 
 
+def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
+               ra: NDArray[np.intp] | None = None, rb: NDArray[np.intp] | None = None
+               ) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+    """The rows of cell ``ia[t]`` then those of cell ``ib[t]`` (cells of the stack ``st``),
+    for every pair t at once (one gather), without rows ``ra[t]`` / ``rb[t]`` when given;
+    ``(A, b, rlen)`` with pair t's ``rlen[t]`` rows after those of the pairs before it."""
+    na, nb = st.nrows[ia], st.nrows[ib]
+    src = np.column_stack([st.off[ia], st.off[ib]]).ravel()
+    src = _ragged(src, np.column_stack([na, nb]).ravel())
+    rlen = na + nb
+    if ra is not None and rb is not None:
+        pos = _ragged(np.zeros(len(ia), np.intp), rlen)
+        na_r = np.repeat(na, rlen)
+        src = src[(pos != np.repeat(ra, rlen)) & (pos != na_r + np.repeat(rb, rlen))]
+        rlen = rlen - 2
+    return st.A[src], st.b[src], rlen
+
+
+def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: FloatArray,
+               margin: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Pairs ``(i, j)``, sorted, of boxes ``a[i]`` and ``b[j]`` overlapping by more than
+    ``margin`` in every coordinate: ``lo_a < hi_b - margin`` and ``lo_b < hi_a - margin``.
+
+    Small sets compare all pairs; larger ones ask an R-tree of the (x, y) extents for the
+    pairs whose extents touch (a superset) first, then apply the same test to those: the
+    same pairs either way, without the all-pairs arrays (a city map's slice holds
+    thousands of cells).
+    """
+    def strict(i: NDArray[np.intp], j: NDArray[np.intp]) -> NDArray[np.bool_]:
+        return np.all((lo_a[i] < hi_b[j] - margin) & (lo_b[j] < hi_a[i] - margin), axis=1)
+
+    if len(lo_a) * len(lo_b) <= ALL_PAIRS_MAX:
+        i, j = np.nonzero(np.all((lo_a[:, None, :] < hi_b[None, :, :] - margin)
+                                 & (lo_b[None, :, :] < hi_a[:, None, :] - margin), axis=2))
+        return i.astype(np.intp), j.astype(np.intp)
+    tree = shapely.STRtree(shapely.box(lo_b[:, 0], lo_b[:, 1], hi_b[:, 0], hi_b[:, 1]))
+    i, j = tree.query(shapely.box(lo_a[:, 0], lo_a[:, 1], hi_a[:, 0], hi_a[:, 1]))
+    i, j = i.astype(np.intp), j.astype(np.intp)
+    keep = strict(i, j)
+    i, j = i[keep], j[keep]
+    order = np.lexsort((j, i))
+    return i[order], j[order]
+
+
+def _bboxes(cs: CellSource, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+    """Lower and upper corners (n, 4) of the cells' bounding boxes."""
+    boxes = np.array([cs.cells[i].bbox for i in ids], float).reshape(len(ids), 2, 4)
+    return boxes[:, 0], boxes[:, 1]
+
+
 def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None) -> _Found:
     """:func:`lateral_edges` as a :class:`_Found`."""
     tol = cs.tol
-    cells = cs.cells
     sl = cs.slices[k]
     theta = (sl.lo, sl.hi)
     if not ids:
@@ -441,38 +561,19 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     ia = order[np.searchsorted(ids_arr, C4[:, 0], sorter=order)]
     ib = order[np.searchsorted(ids_arr, C4[:, 1], sorter=order)]
     ra, rb = C4[:, 2], C4[:, 3]
-    lo = np.array([cells[i].bbox[0] for i in ids])
-    hi = np.array([cells[i].bbox[1] for i in ids])
+    lo, hi = _bboxes(cs, ids)
     keep = ~(np.any(hi[ia] < lo[ib] - tol.feas, axis=1)
              | np.any(hi[ib] < lo[ia] - tol.feas, axis=1))
-    # vertex test before any LP: the facet's vertices of P against Q's other rows and vice
-    # versa; a separating row leaves a lower-dimensional intersection
-    P = _padded_from(st)
-    tight = np.array([_tight_tol(cs, cells[i]) for i in ids])
-    t = np.flatnonzero(keep)
-    sep = _facets_separated(P, st.nrows, tight, ia[t], ib[t], ra[t], rb[t], tol.feas,
-                            nverts=st.nverts)
-    open_ = ~sep
-    sep[open_] = _facets_separated(P, st.nrows, tight, ib[t[open_]], ia[t[open_]],
-                                   rb[t[open_]], ra[t[open_]], tol.feas, nverts=st.nverts)
-    t = t[~sep]
-    if not len(t):
+    ia, ib, ra, rb = ia[keep], ib[keep], ra[keep], rb[keep]
+    if not len(ia):
         return _empty_found("lateral", theta)
-    ia, ib, ra, rb = ia[t], ib[t], ra[t], rb[t]
-    # rows of P but r_a, then rows of Q but r_b, for every pair at once (one gather)
-    na, nb = st.nrows[ia], st.nrows[ib]
-    m = len(t)
-    pos = _ragged(np.zeros(m, np.intp), na + nb)
-    na_r = np.repeat(na, na + nb)
-    src = np.where(pos < na_r, np.repeat(st.off[ia], na + nb) + pos,
-                   np.repeat(st.off[ib], na + nb) + pos - na_r)
-    src = src[(pos != np.repeat(ra, na + nb)) & (pos != na_r + np.repeat(rb, na + nb))]
-    A, bb = st.A[src], st.b[src]
-    rlen = na + nb - 2
+    # the region: rows of P but r_a, then rows of Q but r_b, inside P's row r_a as equality;
+    # an edge when its ball (the kernel's LP, which decides every pair) is thicker than
+    # min_radius
+    A, bb, rlen = _pair_rows(st, ia, ib, ra, rb)
     N = st.A[st.off[ia] + ra]
     off = st.b[st.off[ia] + ra]
-    As, bs = _pieces(A, rlen), _pieces(bb, rlen)
-    C, R = chebyshev_balls([(As[s], bs[s], N[s][None, :], [float(off[s])]) for s in range(m)])
+    C, R = _exit_balls(A, bb, rlen, N, off, decide_at=tol.min_radius)
     ok = R > tol.min_radius
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
@@ -497,31 +598,14 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     theta = cs.slices[k].hi
     if not ids_k or not ids_n:
         return _empty_found("rotational", (theta, theta))
-    lo_k = np.array([cells[i].bbox[0] for i in ids_k])
-    hi_k = np.array([cells[i].bbox[1] for i in ids_k])
-    lo_n = np.array([cells[i].bbox[0] for i in ids_n])
-    hi_n = np.array([cells[i].bbox[1] for i in ids_n])
-    overlap = np.all((lo_k[:, None, :] < hi_n[None, :, :] - tol.min_radius)
-                     & (lo_n[None, :, :] < hi_k[:, None, :] - tol.min_radius), axis=2)
-    # vertex test before any LP, for all candidate pairs at once: a row of one cell with all
-    # the other's vertices beyond it
-    pi, pj = np.nonzero(overlap)
+    pi, pj = _box_pairs(*_bboxes(cs, ids_k), *_bboxes(cs, ids_n), tol.min_radius)
     if not len(pi):
         return _empty_found("rotational", (theta, theta))
-    sk, sn = _stack(cs, ids_k), _stack(cs, ids_n)
-    sep = _separated_both(sk, sn, pi, pj, tol.feas)
-    pi, pj = pi[~sep], pj[~sep]
-    if not len(pi):
-        return _empty_found("rotational", (theta, theta))
-    # rows of P then rows of Q, every pair at once: one gather from both slices' rows
-    AA, BB = np.concatenate([sk.A, sn.A]), np.concatenate([sk.b, sn.b])
-    nk, nn = sk.nrows[pi], sn.nrows[pj]
-    src = np.concatenate([sk.off[pi, None], sn.off[pj, None] + len(sk.b)], axis=1).ravel()
-    src = _ragged(src, np.column_stack([nk, nn]).ravel())
-    A, b = AA[src], BB[src]
-    rlen = nk + nn
-    As, bs = _pieces(A, rlen), _pieces(b, rlen)
-    C, R = chebyshev_balls(list(zip(As, bs, strict=True)))
+    # the region: rows of P then rows of P', every pair at once (one gather from both
+    # slices' rows); the kernel's LP decides every pair
+    st = _stack(cs, ids_k + ids_n)
+    A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
+    C, R = _exit_balls(A, b, rlen, decide_at=tol.min_radius)
     ok = R > tol.min_radius
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
@@ -548,6 +632,27 @@ def _slice_task(cs: CSpace, item: tuple) -> _Found:
     return _rotational_found(cs, item[1], item[2], item[3])
 
 
+def _table(found: list[_Found]) -> EdgeTable:
+    """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
+    a sort of the tasks' edges, in task order, by ``(u, v)``)."""
+    cat = np.concatenate
+    u, v = cat([f.u for f in found]), cat([f.v for f in found])
+    order = np.lexsort((v, u))
+    rlen = cat([f.rlen for f in found])
+    first = np.cumsum(rlen) - rlen
+    src = _ragged(first[order], rlen[order])
+    lateral = cat([np.full(len(f.u), f.kind == "lateral") for f in found])
+    normal = cat([f.normal if f.normal is not None else np.full((len(f.u), 4), np.nan)
+                  for f in found])
+    offset = cat([f.offset if f.offset is not None else np.zeros(len(f.u)) for f in found])
+    theta = cat([np.tile(np.asarray(f.theta, float), (len(f.u), 1)) for f in found])
+    rows = np.concatenate([[0], np.cumsum(rlen[order])])
+    return EdgeTable(u[order], v[order], lateral[order], rows, cat([f.A for f in found])[src],
+                     cat([f.b for f in found])[src], normal[order], offset[order],
+                     theta[order], cat([f.center for f in found])[order],
+                     cat([f.radius for f in found])[order])
+
+
 def build_graph(cspace: CSpace, *, workers: int | str = 1,
                 executor: Executor | None = None) -> CellGraph:
     """All lateral and rotational edges of ``cspace``, in a stable order.
@@ -569,7 +674,7 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
     Returns
     -------
     CellGraph
-        Edges sorted by ``(u, v)``.
+        Edges sorted by ``(u, v)``, in an :class:`EdgeTable`.
     """
     t0 = time.perf_counter()
     executor = executor if executor is not None else make_executor(workers)
@@ -582,12 +687,7 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
     found = executor.map(_slice_task, cspace, items)
-    raw = [r for f in found for r in f.regions()]
-    # by (u, v), stable (the order of a sort of raw by (u, v))
-    order = np.lexsort((np.concatenate([f.v for f in found]),
-                        np.concatenate([f.u for f in found]))).tolist() if raw else []
-    edges = tuple(Edge(i, raw[t][0], raw[t][1], raw[t][2].kind, raw[t][2])
-                  for i, t in enumerate(order))
+    edges = _table(list(found))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)

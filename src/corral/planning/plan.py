@@ -22,7 +22,7 @@ from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
-from .graph import CellGraph, Edge
+from .graph import CellGraph, Edge, EdgeTable, edge_arrays
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 
@@ -49,17 +49,17 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     (not Chebyshev or exit centres, LP optima that need not be unique) make the metric
     costs follow a translated, rotated or scaled scene (tests/test_invariance.py).
     """
-    out = np.empty(len(graph.edges))
+    u, v, lateral = edge_arrays(graph)
+    if costs.kind == "unit":
+        return np.where(lateral, float(costs.lateral), float(costs.rotation))
+    out = np.empty(len(u))
     cells = graph.cspace.cells
     dth = graph.cspace.abstraction.slice_width
-    for e in graph.edges:
-        if costs.kind == "unit":
-            out[e.index] = costs.lateral if e.kind == "lateral" else costs.rotation
-            continue
-        d = np.linalg.norm(_vertex_mean(cells[e.u]) - _vertex_mean(cells[e.v]))
-        out[e.index] = costs.lateral * d
-        if e.kind == "rotational":
-            out[e.index] += costs.rotation * costs.theta_scale * dth
+    for i, (a, b, lat) in enumerate(zip(u.tolist(), v.tolist(), lateral.tolist(), strict=True)):
+        d = np.linalg.norm(_vertex_mean(cells[a]) - _vertex_mean(cells[b]))
+        out[i] = costs.lateral * d
+        if not lat:
+            out[i] += costs.rotation * costs.theta_scale * dth
     return out
 
 
@@ -80,9 +80,7 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
         return _TOPOLOGY[graph]
     except (KeyError, TypeError):  # TypeError: a graph-like object that is not weak-referable
         pass
-    m = len(graph.edges)
-    u, v, idx = (np.fromiter((getattr(e, k) for e in graph.edges), np.intp, m)
-                 for k in ("u", "v", "index"))
+    u, v, idx = _ends(graph)
     keep = u != v
     a, b, idx = np.minimum(u, v)[keep], np.maximum(u, v)[keep], idx[keep]
     simple = len(np.unique(a * max(graph.num_cells, 1) + b)) == len(a)
@@ -93,6 +91,17 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
     except TypeError:
         pass
     return out
+
+
+def _ends(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The edges' ``u``, ``v`` and ``index`` in ``graph.edges`` order: a table's arrays (its
+    indices are its positions), or read off the edge objects (anything with those fields)."""
+    E = graph.edges
+    if isinstance(E, EdgeTable):
+        return E.u, E.v, np.arange(len(E), dtype=np.intp)
+    m = len(E)
+    u, v, idx = (np.fromiter((getattr(e, k) for e in E), np.intp, m) for k in ("u", "v", "index"))
+    return u, v, idx
 
 
 def _cost_matrix(n: int, a: NDArray[np.intp], b: NDArray[np.intp], w: FloatArray,
