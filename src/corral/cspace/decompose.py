@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry.hpoly import chebyshev_balls, vertices
+from ..geometry.hpoly import chebyshev_balls, chebyshev_balls_stacked, vertices
 from ..tolerance import REL_FEAS, Tolerance
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
@@ -96,10 +96,21 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
     # inconclusive by vertices: a separating hyperplane may be one of C's rows. The overlap
     # test and the candidate pieces go into one batch (the candidates of a piece whose
     # overlap turns out thin are dropped unused: fewer HiGHS calls pay for them).
-    blocks: list[tuple[FloatArray, FloatArray]] = []
+    # Each block's LP rows are [A, ||a||] (the Chebyshev LP), stacked for the compiled
+    # kernel (hpoly.chebyshev_balls_stacked): the row norms are taken once per piece and once
+    # for the obstacle, not per block.
+    Gn = np.column_stack([G, np.linalg.norm(G, axis=1)])
+    Gneg = np.column_stack([-G, Gn[:, -1]])
+    mats: list[FloatArray] = []
+    rhs: list[FloatArray] = []
+    sizes: list[int] = []
     owner: list[int] = []  # -1 - k: the overlap test of pending[k]; else the slot
     for k, (idx, p, cutting, s) in enumerate(pending):
-        blocks.append((np.vstack([p.A, G]), np.concatenate([p.b, f])))
+        Pn = np.column_stack([p.A, np.linalg.norm(p.A, axis=1)])
+        mp = len(p.b)
+        mats += [Pn, Gn]
+        rhs += [p.b, f]
+        sizes.append(mp + len(f))
         owner.append(-1 - k)
         # order: the row leaving most of C outside first gives the largest first piece. The
         # distances are compared in steps of tol.feas, so rows at the same distance (common:
@@ -109,17 +120,23 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
         cutting = cutting[np.argsort(-far, kind="stable")]
         for i, j in enumerate(cutting):
             prev = cutting[:i]
-            blocks.append((np.vstack([p.A, -G[j:j + 1], G[prev]]),
-                           np.concatenate([p.b, -f[j:j + 1], f[prev]])))
+            mats += [Pn, Gneg[j:j + 1], Gn[prev]]
+            rhs += [p.b, -f[j:j + 1], f[prev]]
+            sizes.append(mp + 1 + i)
             owner.append(idx)
-    C, R = chebyshev_balls(blocks, decide_at=(tol.min_radius,))
+    M = np.concatenate(mats)
+    bb = np.concatenate(rhs)
+    starts = np.zeros(len(sizes) + 1, np.intp)
+    np.cumsum(sizes, out=starts[1:])
+    C, R = chebyshev_balls_stacked(M, bb, starts, decide_at=(tol.min_radius,))
     thin = {pending[-1 - o][0] for o, r in zip(owner, R, strict=True)
             if o < 0 and not r > tol.min_radius}
     for k in thin:
         slots[k] = [pieces[k]]
-    for (A, b), o, c, r in zip(blocks, owner, C, R, strict=True):
+    for q, (o, c, r) in enumerate(zip(owner, C, R, strict=True)):
         if o >= 0 and o not in thin and r > tol.min_radius:
-            slots[o].append(_piece(A, b, c, float(r), tol))
+            lo, hi = starts[q], starts[q + 1]
+            slots[o].append(_piece(M[lo:hi, :-1], bb[lo:hi], c, float(r), tol))
     return [q for sl in slots for q in sl]
 
 

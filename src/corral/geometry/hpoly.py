@@ -29,6 +29,7 @@ __all__ = [
     "chebyshev_ball",
     "chebyshev_ball_in_hyperplane",
     "chebyshev_balls",
+    "chebyshev_balls_stacked",
     "contains",
     "vertices",
     "readonly",
@@ -305,8 +306,6 @@ def _kernel_balls(blocks, d: int, decide_at: tuple[float, ...], centers: FloatAr
                   radii: FloatArray) -> list[int]:
     """Solve ``blocks`` with the small-LP kernel into ``centers``/``radii``; return the
     indices of the blocks left to HiGHS (not certified, or near a decision radius)."""
-    from .smalllp import solve_max_last
-
     mats, rhs, sizes = [], [], []
     for blk in blocks:
         A = np.asarray(blk[0], float)
@@ -324,12 +323,22 @@ def _kernel_balls(blocks, d: int, decide_at: tuple[float, ...], centers: FloatAr
             rhs.append(b)
         sizes.append(len(rhs[-1]))
     starts = np.concatenate([[0], np.cumsum(sizes)])
-    bb = np.concatenate(rhs)
-    X, ok = solve_max_last(np.vstack(mats), bb, starts)
-    _LP_COUNTS["smalllp"] += len(blocks)
+    return _kernel_stacked(np.vstack(mats), np.concatenate(rhs), starts, decide_at, centers,
+                           radii)
+
+
+def _kernel_stacked(M: FloatArray, bb: FloatArray, starts: NDArray[np.intp],
+                    decide_at: tuple[float, ...], centers: FloatArray,
+                    radii: FloatArray) -> list[int]:
+    """The kernel part of :func:`_kernel_balls` on stacked rows ``[A, norms]``."""
+    from .smalllp import solve_max_last
+
+    d = M.shape[1] - 1
+    X, ok = solve_max_last(M, bb, starts)
+    _LP_COUNTS["smalllp"] += len(X)
     scale = np.maximum(1.0, np.maximum.reduceat(np.abs(bb), starts[:-1]))
     r = X[:, d]
-    near = np.zeros(len(blocks), bool)
+    near = np.zeros(len(X), bool)
     for t in (0.0, *decide_at):
         near |= np.abs(r - t) <= LP_DECISION_GUARD_REL * scale
     good = ok & ~near
@@ -339,6 +348,41 @@ def _kernel_balls(blocks, d: int, decide_at: tuple[float, ...], centers: FloatAr
     left = np.flatnonzero(~good)
     _LP_COUNTS["smalllp_to_highs"] += len(left)
     return [int(i) for i in left]
+
+
+def chebyshev_balls_stacked(M: FloatArray, b: FloatArray, starts: NDArray[np.intp], *,
+                            decide_at: Sequence[float], chunk: int = 48
+                            ) -> tuple[FloatArray, FloatArray]:
+    """:func:`chebyshev_balls` with ``decide_at`` for blocks given as stacked LP rows.
+
+    Parameters
+    ----------
+    M : (N, d + 1) ndarray
+        The rows ``[A, ||a_i||]`` of all blocks (no equality rows), stacked.
+    b : (N,) ndarray
+    starts : (k + 1,) int ndarray
+        Block i is rows ``starts[i]:starts[i + 1]``.
+    decide_at, chunk
+        As for :func:`chebyshev_balls` (the same rule: the blocks the kernel cannot certify,
+        or whose radius is near 0 or a ``decide_at`` value, are solved by HiGHS).
+
+    Returns
+    -------
+    centers : (k, d) ndarray, radii : (k,) ndarray
+        As for :func:`chebyshev_balls`.
+    """
+    k = len(starts) - 1
+    d = M.shape[1] - 1
+    centers = np.full((k, d), np.nan)
+    radii = np.full(k, -np.inf)
+    if k == 0:
+        return centers, radii
+    todo = _kernel_stacked(M, b, starts, tuple(decide_at), centers, radii)
+    for lo in range(0, len(todo), chunk):
+        ids = todo[lo:lo + chunk]
+        part = [(M[starts[i]:starts[i + 1], :d], b[starts[i]:starts[i + 1]]) for i in ids]
+        _highs_balls(part, ids, d, None, centers, radii)
+    return centers, radii
 
 
 def _highs_balls(part, ids: Sequence[int], d: int, radius_cap: float | None,
@@ -478,12 +522,12 @@ def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike, *,
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     if method == "bases":
-        from .smalllp import enumerate_vertices
+        from .smalllp import merged_vertices
 
-        res = enumerate_vertices(A, b, np.asarray(interior, dtype=float))
-        if res is not None:
-            return _merge_vertices(*res)
-    return _merge_vertices(_qhull_vertices(A, b, interior), None)
+        V = merged_vertices(A, b, np.asarray(interior, dtype=float), VERTEX_MERGE_REL)
+        if V is not None:
+            return V
+    return _merge_vertices(_qhull_vertices(A, b, interior))
 
 
 def _qhull_vertices(A: FloatArray, b: FloatArray, interior: ArrayLike) -> FloatArray:
@@ -497,21 +541,18 @@ def _qhull_vertices(A: FloatArray, b: FloatArray, interior: ArrayLike) -> FloatA
     return V[np.all(np.isfinite(V), axis=1)]
 
 
-def _merge_vertices(V: FloatArray, codes: NDArray[np.int64] | None) -> FloatArray:
-    """Merge the copies of each vertex and sort them (see :func:`vertices`); ``codes``
-    (one per row of V, optional) choose the copy kept: the lowest."""
+def _merge_vertices(V: FloatArray) -> FloatArray:
+    """Merge the copies of each vertex and sort them (see :func:`vertices`)."""
     if len(V) == 0:
         return V
-    # Qhull reports one intersection per facet of the dual hull, the basis search one per
-    # basis; a degenerate vertex (more than d facets through it) appears several times:
-    # merge them. The order is the lexicographic order of the rounded coordinates, so it does
-    # not depend on the last bits (which, with Qhull, depend on the interior point).
+    # Qhull reports one intersection per facet of the dual hull; a degenerate vertex (more
+    # than d facets through it) appears several times: merge them. The order is the
+    # lexicographic order of the rounded coordinates, so it does not depend on the last bits
+    # (which depend on the interior point). The basis search does the same, compiled
+    # (corral.geometry.smalllp.merged_vertices).
     scale = max(1.0, float(np.max(np.abs(V))))
     key = np.round(V / (scale * VERTEX_MERGE_REL)).astype(np.int64)
-    if codes is None:
-        order = np.lexsort(key.T[::-1])
-    else:
-        order = np.lexsort(np.vstack([codes[None, :], key.T[::-1]]))
+    order = np.lexsort(key.T[::-1])
     key, V = key[order], V[order]
     first = np.ones(len(V), bool)
     first[1:] = np.any(key[1:] != key[:-1], axis=1)

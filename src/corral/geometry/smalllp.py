@@ -33,7 +33,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["solve_max_last", "enumerate_vertices", "VERTEX_TIGHT_REL", "MAX_BASES",
+__all__ = ["solve_max_last", "enumerate_vertices", "merged_vertices", "VERTEX_TIGHT_REL",
+           "MAX_BASES",
            "BLAND_AFTER", "MAX_ITER", "CERT_FEAS_REL", "CERT_GAP_REL"]
 
 FloatArray = NDArray[np.float64]
@@ -522,6 +523,48 @@ def _enumerate(A, b, x0):  # pragma: no cover - compiled
     return Vout[:nout].copy(), codes[:nout].copy(), True
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _merge(V, codes, merge_rel):  # pragma: no cover - compiled
+    """The vertices V (one per basis) merged on the grid ``merge_rel × max(1, max |V|)`` and
+    sorted by their grid key; of each group the copy of the lowest basis code is kept."""
+    k, d = V.shape
+    scale = 1.0
+    for i in range(k):
+        for j in range(d):
+            if abs(V[i, j]) > scale:
+                scale = abs(V[i, j])
+    unit = scale * merge_rel
+    key = np.empty((k, d), np.int64)
+    for i in range(k):
+        for j in range(d):
+            key[i, j] = np.int64(np.rint(V[i, j] / unit))
+    order = np.argsort(codes, kind="mergesort")
+    for j in range(d - 1, -1, -1):  # stable sorts, last key first: lexicographic order
+        col = np.empty(k, np.int64)
+        for i in range(k):
+            col[i] = key[order[i], j]
+        order = order[np.argsort(col, kind="mergesort")]
+    first = np.zeros(k, np.bool_)
+    n = 0
+    for i in range(k):
+        same = i > 0
+        if same:
+            for j in range(d):
+                if key[order[i], j] != key[order[i - 1], j]:
+                    same = False
+                    break
+        if not same:
+            first[i] = True
+            n += 1
+    out = np.empty((n, d))
+    q = 0
+    for i in range(k):
+        if first[i]:
+            out[q] = V[order[i]]
+            q += 1
+    return out
+
+
 def enumerate_vertices(A: FloatArray, b: FloatArray, interior: FloatArray
                        ) -> tuple[FloatArray, NDArray[np.int64]] | None:
     """Every feasible basis of the bounded polytope ``{A x <= b}`` and its vertex.
@@ -548,3 +591,18 @@ def enumerate_vertices(A: FloatArray, b: FloatArray, interior: FloatArray
     if not ok:
         return None
     return V, codes
+
+
+def merged_vertices(A: FloatArray, b: FloatArray, interior: FloatArray,
+                    merge_rel: float) -> FloatArray | None:
+    """:func:`enumerate_vertices`, each vertex once: the copies of a vertex (one per basis)
+    merged on the grid ``merge_rel × max(1, max |V|)`` (of a group, the copy of the lowest
+    basis code), sorted lexicographically by grid key. ``None`` when the search gave up."""
+    V, codes, ok = _enumerate(np.ascontiguousarray(A, dtype=np.float64),
+                              np.ascontiguousarray(b, dtype=np.float64),
+                              np.ascontiguousarray(interior, dtype=np.float64))
+    if not ok:
+        return None
+    if len(V) == 0:
+        return V
+    return _merge(V, codes, float(merge_rel))
