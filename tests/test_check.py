@@ -259,7 +259,7 @@ def test_check_catches_false_robot_claims(run_dir, tmp_path, key, capsys):
     assert "summary" in capsys.readouterr().err
 
 
-def test_check_warns_on_overlapping_discs_without_failing(run_dir, tmp_path, capsys):
+def test_check_fails_on_overlapping_discs(run_dir, tmp_path, capsys):
     scen, out = run_dir
     bad = _copy(out, tmp_path / "bad")
     R = _robot_rows(bad)
@@ -281,8 +281,12 @@ def test_check_warns_on_overlapping_discs_without_failing(run_dir, tmp_path, cap
     summary["min_robot_distance"] = measured["min_robot_distance"]
     (bad / "summary.json").write_text(json.dumps(summary))
     _reseal(bad)
-    assert main(["check", str(scen), str(bad)]) == 0
-    assert "overlap" in capsys.readouterr().err
+    # spacing is a guarantee (docs/robots.md): an overlap is a violation, exit 4, naming them
+    assert main(["check", str(scen), str(bad)]) == 4
+    err = capsys.readouterr().err
+    assert "robot_overlap" in err and "robots 0 and 1" in err and "0.1 m < 2 r = 0.3 m" in err
+    # the untouched run passes
+    assert main(["check", str(scen), str(out)]) == 0
 
 
 def test_min_robot_distance_does_not_depend_on_row_order(run_dir):

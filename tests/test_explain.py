@@ -41,6 +41,9 @@ def door_dict(lo: float = DOOR_LO, hi: float = DOOR_HI, min_side: float = 1.2) -
                         "height": [min_side, 3.0]},
         "start": {"x": 2.5, "y": 3.0, "theta_deg": 0, "width": 2.0, "height": 2.0},
         "goal": {"x": 8.0, "y": 3.0, "theta_deg": 0, "width": 2.0, "height": 2.0},
+        # a group that fits every shape here (2 x 2 grid: w, h >= 0.4), so that the geometry
+        # alone decides; tests/test_spacing.py has the door closed by the group's rows
+        "group": {"robots": 4, "radius": 0.1},
     }
 
 

@@ -171,15 +171,17 @@ def test_nonconvex_obstacle_split():
     assert len(sc.workspace.convex_obstacles) == 2
 
 
-def test_show_reports_the_groups_rows_and_warns_when_too_small(tmp_path, capsys):
+def test_show_reports_the_groups_rows_and_when_they_tighten(tmp_path, capsys):
     text = (EXAMPLES / "paper.toml").read_text()
     assert main(["show", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
     # 3 x 3 grid at spacing 2 r = 0.3 m: w >= 2 * 0.3 + 2 * 0.15 = 0.9
-    assert "grid 3 x 3" in out and "w >= 0.9," in out and "warning" not in out
+    assert "grid 3 x 3" in out and "w >= 0.9," in out and "tightened" not in out
+    assert "planning with the scenario's own rows, 2.1 ≤ w ≤ 5.9" in out
     big = tmp_path / "big.toml"
     big.write_text(text.replace("robots = 9", "robots = 100"))  # 10 x 10: w >= 3.0 > 2.1
     assert main(["show", str(big), "--out", str(tmp_path / "b")]) == 0
     out = capsys.readouterr().out
     assert "grid 10 x 10" in out and "w >= 3," in out
-    assert "warning:" in out and "does not fit the allowed shape" in out
+    # the planner will use the scenario's rows with the group's added
+    assert "tightened the scenario's (w ≥ 3, h ≥ 3); planning with 3 ≤ w ≤ 5.9" in out

@@ -193,7 +193,7 @@ def plan(scenario: ScenarioLike, *, workers: int | str = "auto", executor: Execu
          lazy: bool = False, cspace_file: str | Path | None = None, certify: bool = True,
          coverage_samples: int = 0, seed: int = 0,
          progress: Callable[[int, int], None] | None = None, explain: bool = True,
-         raise_on_no_path: bool = False) -> PlanResult:
+         raise_on_no_path: bool = False, controller: str | None = None) -> PlanResult:
     """Build (or load) the C-space and the graph, and plan: ``corral plan`` without files.
 
     Parameters
@@ -215,6 +215,9 @@ def plan(scenario: ScenarioLike, *, workers: int | str = "auto", executor: Execu
         Raise the :class:`~corral.errors.NoPathError` (exit code 3 in the CLI) instead of
         returning a result with ``ok`` False (the default: a "no path" answer is a result, with
         its certificate and explanation).
+    controller : str, optional
+        The robots' controller whose rows the planner adds to the scenario's (default
+        ``[group] controller``; :func:`corral.pipeline.planning_scenario`).
 
     Returns
     -------
@@ -233,11 +236,16 @@ def plan(scenario: ScenarioLike, *, workers: int | str = "auto", executor: Execu
     samples = _check_int("coverage_samples", coverage_samples, 0,
                          DEFAULT_LIMITS.max_coverage_samples)
     seed = _check_int("seed", seed, 0, MAX_SEED)
+    if controller is not None and controller not in CONTROLLERS:
+        raise ScenarioError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
+                            f"{str(controller)[:40]!r}")
     planned = plan_scenario(scen, progress=progress, cspace_file=cspace_file, workers=workers,
-                            executor=executor, lazy=lazy, certify=certify)
+                            executor=executor, lazy=lazy, certify=certify,
+                            controller=controller)
     summary = plan_summary(planned)
     if samples > 0:
-        cov = coverage(planned.cspace, scen, samples=samples, rng=np.random.default_rng(seed),
+        cov = coverage(planned.cspace, planned.scenario, samples=samples,
+                       rng=np.random.default_rng(seed),
                        seed=seed)
         summary["coverage"] = cov.fraction
         summary["coverage_detail"] = cov.to_dict()
@@ -246,7 +254,11 @@ def plan(scenario: ScenarioLike, *, workers: int | str = "auto", executor: Execu
     if planned.plan is None and planned.error is not None and explain:
         from .planning.explain import explain_no_path
 
-        explanation = explain_no_path(scen, planned.graph, planned.error.certificate)
+        lay = planned.layout
+        explanation = explain_no_path(
+            planned.scenario, planned.graph, planned.error.certificate,
+            user_scenario=scen if lay is not None and lay.tightened else None,
+            group_rows=lay.describe() if lay is not None else "")
         summary["explanation"] = explanation.to_dict()
     if raise_on_no_path and planned.error is not None:
         raise planned.error
@@ -311,7 +323,9 @@ def run(scenario: ScenarioLike | PlanResult | Planned, *, controller: str | None
         planned = given
     else:
         planned = plan_scenario(scen, progress=progress, cspace_file=cspace_file,
-                                workers=workers, executor=executor, lazy=lazy, certify=certify)
+                                workers=workers, executor=executor, lazy=lazy, certify=certify,
+                                controller=controller)
+    scen = planned.scenario  # with the group's rows (corral.pipeline.planning_scenario)
     if planned.plan is None:
         assert planned.error is not None
         raise planned.error
@@ -400,16 +414,20 @@ def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None
     seed : int
         Seed of the initial positions (``numpy.random.default_rng``).
 
-    Problems of the group's fit in the abstraction's shape bounds are logged as warnings
-    (:func:`corral.robots.check_group_fits`); the run shows whether they matter.
+    ``scenario`` is the scenario as planned (``Planned.scenario``: with the group's rows,
+    :func:`corral.pipeline.planning_scenario`); the grid and the smallest shape the spacing holds
+    at come from :func:`corral.robots.group_layout`. A warning is logged when its rows do not
+    already hold (a plan made for another controller): spacing is then not guaranteed.
     """
-    from .robots import check_group_fits, group_requirement, simulate_group
+    from .robots import group_layout, simulate_group
 
     group = scenario.group
     if controller is not None:
         group = dataclasses.replace(group, controller=controller)
-    for problem in check_group_fits(scenario.abstraction, group, tol=scenario.tol):
-        log.warning("group: %s", problem)
-    grid = group_requirement(group, abstraction=scenario.abstraction).grid
-    return simulate_group(r.t, r.states, group, rng=np.random.default_rng(seed), grid=grid,
-                          rates=r.velocities, tol=scenario.tol)
+    layout = group_layout(scenario.abstraction, group, tol=scenario.tol)
+    if layout.tightened:
+        log.warning("group: the plan's rows do not hold %s's rows %s: spacing is not "
+                    "guaranteed", group.controller, layout.added_text())
+    return simulate_group(r.t, r.states, group, rng=np.random.default_rng(seed),
+                          grid=layout.grid, half_min=layout.half_min, rates=r.velocities,
+                          tol=scenario.tol)

@@ -17,9 +17,11 @@ from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.lazy import LazyStats, lazy_graph
+from .robots.constraints import GroupLayout, group_layout
+from .robots.frame import RobotError
 from .scenario import Scenario
 
-__all__ = ["Planned", "plan_scenario", "plan_summary"]
+__all__ = ["Planned", "plan_scenario", "plan_summary", "planning_scenario"]
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +33,12 @@ class Planned:
 
     ``cspace_file`` is the stored C-space the graph was loaded from (``None``: built here);
     ``seconds`` is the wall time of :func:`plan_scenario` (build or load, and Dijkstra);
-    ``lazy`` what a lazy build did (``None``: not asked for)."""
+    ``lazy`` what a lazy build did (``None``: not asked for).
+
+    ``scenario`` is the scenario as planned: the given one with the group's rows added when
+    they cut its shape polygon (:func:`planning_scenario`; ``layout.tightened``), so its
+    ``abstraction`` and ``cspace_hash`` are those of the C-space; ``user`` is the scenario as
+    given; ``layout`` the group's grid and rows (:class:`~corral.robots.GroupLayout`)."""
 
     scenario: Scenario
     cspace: CSpace
@@ -41,14 +48,46 @@ class Planned:
     seconds: float
     cspace_file: str | None = None
     lazy: LazyStats | None = None
+    user: Scenario | None = None
+    layout: GroupLayout | None = None
+
+
+def planning_scenario(scenario: Scenario, controller: str | None = None
+                      ) -> tuple[Scenario, GroupLayout]:
+    """The scenario the planner must use, and the group's layout.
+
+    The scenario's shape rows intersected with the rows its group needs for ``controller``
+    (default ``[group] controller``) and layout (:func:`corral.robots.group_layout`: a grid
+    that fits every allowed shape, else the rows it needs added), so that the robots' spacing
+    holds at every shape a plan can use (docs/robots.md, "Spacing"). The scenario itself when
+    the group fits (same ``cspace_hash``); otherwise a copy with the tightened abstraction
+    (another ``cspace_hash``: a C-space file of ``corral build`` is built with the same rows).
+
+    Raises
+    ------
+    ScenarioError
+        The group keeps its spacing in no shape the rows allow (names ``group.robots``).
+    """
+    try:
+        layout = group_layout(scenario.abstraction, scenario.group, controller,
+                              tol=scenario.tol)
+    except RobotError as exc:
+        raise ScenarioError(str(exc), key="group.robots", source=scenario.source) from None
+    if not layout.tightened:
+        return scenario, layout
+    log.info("group: %s", layout.describe())
+    return scenario.with_(abstraction=layout.abstraction), layout
 
 
 def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                   cspace: CSpace | None = None, graph: CellGraph | None = None,
                   cspace_file: str | Path | None = None, workers: int | str = "auto",
                   executor: Executor | None = None, lazy: bool = False,
-                  certify: bool = True) -> Planned:
+                  certify: bool = True, controller: str | None = None) -> Planned:
     """Build (or reuse) the C-space and the graph, and plan; never raises NoPathError.
+
+    The planner uses the scenario's shape rows intersected with the group's
+    (:func:`planning_scenario`).
 
     Parameters
     ----------
@@ -76,6 +115,8 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
         (``cspace.complete`` is False). When the lazy search finds no route, everything is
         built, so a "no path" answer carries the whole graph's certificate. Ignored when a
         C-space, graph or file is given.
+    controller : str, optional
+        The robots' controller, whose rows the planner adds (default ``[group] controller``).
 
     Raises
     ------
@@ -83,6 +124,8 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
         A given C-space, graph or file that was built for another workspace or abstraction.
     """
     t0 = time.perf_counter()
+    user = scenario
+    scenario, layout = planning_scenario(user, controller)
     source = None
     if cspace_file is not None:
         graph = load_graph(cspace_file, scenario, certify=certify)
@@ -107,7 +150,7 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     except NoPathError as exc:
         plan, err = None, exc
     return Planned(scenario, graph.cspace, graph, plan, err, time.perf_counter() - t0, source,
-                   stats)
+                   stats, user, layout)
 
 
 def plan_summary(p: Planned) -> dict[str, Any]:
@@ -130,6 +173,8 @@ def plan_summary(p: Planned) -> dict[str, Any]:
         "plan_seconds": p.seconds,
         "complete": cs.complete,
     }
+    if p.layout is not None:
+        out["group"] = p.layout.to_dict()
     if p.lazy is not None:
         out["lazy"] = {"tasks_built": p.lazy.tasks_built, "tasks_total": p.lazy.tasks_total,
                        "joined": p.lazy.joined, "seconds": p.lazy.seconds}

@@ -131,7 +131,7 @@ _PLAN_KNOWN = {
     "slices", "districts", "obstacle_pieces", "build_seconds", "cspace_hash", "cspace_file",
     "plan_seconds", "complete", "lazy", "cost", "start_cell", "goal_cells", "path", "rotations",
     "districts_visited", "reachable_cells", "control", "fields", "seed", "coverage",
-    "coverage_detail"}
+    "coverage_detail", "group"}
 #: [control] keys that ``corral run`` may override on its command line (--speed, --blend).
 _CONTROL_OVERRIDABLE = ("speed", "blend")
 
@@ -848,19 +848,26 @@ def read_run(run_dir: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> RunFile
 # robots
 
 
-def _min_distance_per_time(rows: FloatArray) -> float:
-    """Smallest centre-to-centre distance between two robots at one time over all times, m
-    (``inf`` with fewer than two robots). A k-d tree per time: ``O(N log N)`` each."""
-    best = math.inf
+def _min_distance_per_time(rows: FloatArray, below: float = -math.inf
+                           ) -> tuple[float, float | None, tuple[int, int] | None, int]:
+    """The closest pair of robots over all times: ``(distance m, time s, (robot, robot),
+    number of times with a pair closer than below)``; distance ``inf`` with fewer than two
+    robots. A k-d tree per time (``O(N log N)`` each, memory ``O(N)``): never all pairs."""
+    best, when, pair, bad = math.inf, None, None, 0
     R = rows[np.argsort(rows[:, 0], kind="stable")]
     _, start = np.unique(R[:, 0], return_index=True)  # first row of each time, in R
     bounds = np.r_[start, len(R)]
     for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
         P = R[lo:hi, 2:4]
         if len(P) >= 2:
-            d, _ = cKDTree(P).query(P, k=2)
-            best = min(best, float(d[:, 1].min()))
-    return best
+            d, nb = cKDTree(P).query(P, k=2)
+            k = int(np.argmin(d[:, 1]))
+            dk = float(d[k, 1])
+            bad += dk < below
+            if dk < best:
+                best, when = dk, float(R[lo, 0])
+                pair = (int(R[lo + k, 1]), int(R[lo + int(nb[k, 1]), 1]))
+    return best, when, (None if pair is None else (min(pair), max(pair))), bad
 
 
 def _span(ids: FloatArray) -> str:
@@ -876,8 +883,9 @@ def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: Arra
     hold every robot ``0 … N−1`` exactly once at every sample time of the trajectory, with
     ``N`` the scenario's ``[group] robots``; and the summary's ``robots``, ``radius``,
     ``controller``, ``robots_inside``, ``min_robot_distance`` and ``max_robot_escape`` must be
-    what the rows and the scenario give. Overlapping discs (centre distance < 2 r) are
-    reported in ``measured["warnings"]``: the method guarantees containment, not spacing.
+    what the rows and the scenario give. Two discs that overlap at some sample (centre
+    distance ``< 2r − tol.feas``) are a ``robot_overlap`` violation: the controllers keep them
+    apart by construction (docs/robots.md, "Spacing").
 
     Returns
     -------
@@ -920,19 +928,19 @@ def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: Arra
                                  f"robots.csv has {len(R)} rows; one row per robot at each of "
                                  f"the {len(np.unique(T))} sample times needs {len(want_t)} "
                                  "(a sample time is missing, repeated or foreign)"))
-    dmin = _min_distance_per_time(R) if len(R) else math.inf
+    dmin, t_min, pair, n_bad = (_min_distance_per_time(R, 2 * radius - tol.feas) if len(R)
+                                else (math.inf, None, None, 0))
     measured: dict[str, Any] = {
         "robots_inside": not escapes,
         "robots": n_robots,
         "min_robot_distance": dmin if math.isfinite(dmin) else None,
         "max_robot_escape": max(escapes, default=0.0), "warnings": []}
-    if dmin < 2 * radius - tol.feas:
-        # Containment is the method's guarantee (METHOD.md 7); spacing is not: Lloyd coverage
-        # and the transients from random initial positions can bring discs together, and a
-        # shrinking rectangle compresses the group. Reported, not a violation.
-        measured["warnings"].append(
-            f"two robots' discs overlap: centre distance {dmin:.6g} m < 2 r = {2 * radius:g} m "
-            "(the controllers guarantee containment, not spacing; docs/robots.md)")
+    if n_bad and pair is not None:
+        out.append(Violation(
+            "robot_overlap", t_min, None, f"robots {pair[0]} and {pair[1]}", dmin,
+            f"two robots' discs overlap: robots {pair[0]} and {pair[1]} at t={t_min:.6g} s, "
+            f"centre distance {dmin:.6g} m < 2 r = {2 * radius:g} m ({n_bad} sample time"
+            f"{'s' if n_bad > 1 else ''} with an overlap)"))
     if summary:
         checks = {"robots": (n_robots, 0.0), "radius": (radius, 0.0)}
         for key, (got, _) in checks.items():
@@ -1370,6 +1378,38 @@ def _same_dense(summary: dict[str, Any], max_dt: float, kwargs: dict[str, Any]) 
             and kwargs.get("max_gap", "sample_dt") == "sample_dt")
 
 
+def _group_claim(scenario: Scenario, plan: dict[str, Any]
+                 ) -> tuple[Scenario, Violation | None]:
+    """The scenario as the run planned it, and plan.json's ``group`` checked against it.
+
+    ``corral plan/run`` plan with the scenario's rows intersected with the group's for the
+    controller plan.json's ``group`` names (:func:`corral.robots.group_layout`; the scenario's
+    ``[group] controller`` when absent or not a controller): that scenario's ``cspace_hash``
+    and rows are what the files must match. A ``group`` entry that is not what the scenario
+    gives is a ``plan`` violation.
+    """
+    from .robots.constraints import group_layout
+    from .robots.frame import RobotError
+    from .scenario import CONTROLLERS
+
+    claim = plan.get("group")
+    ctrl = claim.get("controller") if isinstance(claim, dict) else None
+    try:
+        layout = group_layout(scenario.abstraction, scenario.group,
+                              ctrl if ctrl in CONTROLLERS else None, tol=scenario.tol)
+    except RobotError as exc:
+        return scenario, Violation("plan", None, None, "", None,
+                                   f"plan.json group: the scenario's group fits no shape: {exc}")
+    planned = (scenario.with_(abstraction=layout.abstraction) if layout.tightened
+               else scenario)
+    bad = None
+    if "group" in plan and claim != layout.to_dict():
+        bad = Violation("plan", None, None, "", None,
+                        f"plan.json group: claims {claim!r} but the scenario's group gives "
+                        f"{layout.to_dict()!r}")
+    return planned, bad
+
+
 def verify_run(scenario: Scenario, run_dir: str | Path, *, max_dt: float = DEFAULT_MAX_DT,
                limits: Limits = DEFAULT_LIMITS, **kwargs: Any) -> CheckReport:
     """Re-verify a run folder written by ``corral run`` against ``scenario``.
@@ -1405,6 +1445,8 @@ def verify_run(scenario: Scenario, run_dir: str | Path, *, max_dt: float = DEFAU
         raise RunFileError("run folder not found", source=str(d))
     manifest = check_manifest(d, command="run", limits=limits)
     rf = read_run(d, limits=limits)
+    group_claim = _group_claim(scenario, rf.plan)
+    scenario = group_claim[0]
     rep = check_trajectory(scenario, rf.t, rf.states, max_dt=max_dt, limits=limits, **kwargs)
     out = list(rep.violations)
     tol = scenario.tol
@@ -1418,6 +1460,10 @@ def verify_run(scenario: Scenario, run_dir: str | Path, *, max_dt: float = DEFAU
                                 same_dense=_same_dense(rf.summary, max_dt, kwargs),
                                 source=str(d / "plan.json"))
     out += claims
+    if group_claim[1] is not None:
+        out.append(group_claim[1])
+    if "group" in rf.plan:
+        info["checked"] = sorted(set(info["checked"]) | {"plan.json:group"})
     extra: dict[str, Any] = {**rep.extra, **info, "warnings": []}
     extra["manifest"] = {k: manifest.get(k) for k in ("command", "corral_version", "created",
                                                       "scenario")}

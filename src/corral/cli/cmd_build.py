@@ -15,6 +15,7 @@ import time
 
 from ..cspace import build_cspace
 from ..cspace.parallel import make_executor
+from ..pipeline import planning_scenario
 from ..planning import build_graph
 from ..planning.store import check_output_path, save_graph
 from .cmd_plan import add_build_options
@@ -35,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_output_path(args.out)  # before the build: a folder in the way is exit 2 at once
-    scenario = load(args.scenario)
+    # with the group's rows, as corral plan/run plan (corral.pipeline.planning_scenario)
+    scenario = planning_scenario(load(args.scenario))[0]
     executor = make_executor(args.workers, args.dask)
     t0 = time.perf_counter()
     update, close = progress_bar("C-space", enabled=not args.quiet)

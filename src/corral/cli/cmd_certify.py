@@ -18,6 +18,7 @@ import argparse
 import logging
 
 from ..certify import DEFAULT_SAMPLES, certify_file, raise_if_unsafe
+from ..pipeline import planning_scenario
 from .args import count, seed
 from .common import load
 
@@ -40,7 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = load(args.scenario)
+    # with the group's rows, as corral plan/run/export plan (pipeline.planning_scenario)
+    scenario = planning_scenario(load(args.scenario))[0]
     report = certify_file(scenario, args.file, samples=args.samples, seed=args.seed)
     raise_if_unsafe(report)
     print(f"corral certify: {report.summary()}")

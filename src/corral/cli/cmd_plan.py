@@ -63,7 +63,8 @@ def plan_result_from_args(scenario: Scenario, args: argparse.Namespace, *,
         return jobs.plan(scenario, progress=update, cspace_file=cspace_file, executor=executor,
                          lazy=getattr(args, "lazy", False),
                          certify=not getattr(args, "no_certify", False),
-                         coverage_samples=coverage_samples, seed=seed, explain=explain)
+                         coverage_samples=coverage_samples, seed=seed, explain=explain,
+                         controller=getattr(args, "controller", None))
     finally:
         close()
 
@@ -145,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
                        options=options_of(args)) as tmp:
         planned, summary = plan_with_outputs(args, tmp, scenario)
     log.info("wrote %s", args.out)
+    if planned.layout is not None:
+        print(f"group: {planned.layout.describe()}")
     if planned.plan is None:
         assert planned.error is not None
         if "explanation" in summary:

@@ -1,7 +1,8 @@
 """``corral show SCENARIO --out DIR``: a quick picture of the scene before any planning.
 
-Also prints the shape rows the group needs (``corral.robots.group_requirement``: grid or
-coverage case, spacing 2 r) and warns when the scenario's rows allow a shape too small for it.
+Also prints the group's grid, the shape rows it needs (spacing 2 r at every shape,
+``corral.robots.group_layout``) and the rows the planner will use: the scenario's intersected
+with the group's, saying when they were tightened.
 """
 
 from __future__ import annotations
@@ -40,15 +41,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def group_rows_report(sc) -> list[str]:
-    """The group's minimum shape rows, and what in the scenario's rows violates them."""
-    from ..robots import check_group_fits, group_requirement
+    """The group's grid and the shape rows the planner will use (the scenario's intersected
+    with the group's, :func:`corral.pipeline.planning_scenario`), and whether they were
+    tightened."""
+    from ..pipeline import planning_scenario
 
-    g = sc.group
-    req = group_requirement(g, abstraction=sc.abstraction)
-    grid = f", grid {req.grid[0]} x {req.grid[1]}" if req.grid else ""
-    lines = [f"group: {g.robots} robots, radius {g.radius:g} m, {g.controller}{grid}, spacing "
-             f"{req.d_min:g} m needs w >= {req.width_min:.4g}, h >= {req.height_min:.4g}, "
-             f"w + h >= {req.w_plus_h_min:.4g}"
-             + (f", inner area >= {req.inner_area_min:.4g} m²" if req.inner_area_min else "")]
-    lines += [f"warning: {p}" for p in check_group_fits(sc.abstraction, g, tol=sc.tol)]
-    return lines
+    _, layout = planning_scenario(sc)
+    req = layout.requirement
+    return [f"group: {sc.group.robots} robots, radius {sc.group.radius:g} m, "
+            f"{layout.controller}, grid {layout.grid[0]} x {layout.grid[1]}: spacing "
+            f"{req.d_min:g} m at every shape needs w >= {req.width_min:.4g}, "
+            f"h >= {req.height_min:.4g}",
+            ("rows: the group's rows tightened the scenario's (" + layout.added_text()
+             + "); planning with " if layout.tightened else "rows: planning with the "
+             "scenario's own rows, ") + layout.rows_text()]

@@ -52,8 +52,8 @@ from ..tolerance import Tolerance
 from .graph import CellGraph, build_graph
 from .plan import plan_route
 
-__all__ = ["Doorway", "Passage", "Refinement", "Explanation", "explain_no_path", "bottleneck",
-           "min_side"]
+__all__ = ["Doorway", "Passage", "Refinement", "GroupCause", "Explanation", "explain_no_path",
+           "bottleneck", "min_side"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -70,7 +70,7 @@ PINCH_REL = 1e-3
 #: what stays after removing ``F_hi`` grown by this many times ``hi - lo``.
 NECK_MARGIN = 4.0
 
-Verdict = Literal["geometry", "slices", "unknown"]
+Verdict = Literal["group", "geometry", "slices", "unknown"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +184,25 @@ class Refinement:
                 "skipped": self.skipped}
 
 
+@dataclass(frozen=True)
+class GroupCause:
+    """The group's part in a "no path" answer.
+
+    Attributes
+    ----------
+    rows : str
+        The group, its grid and the rows it added, in words.
+    user_route : bool
+        With the scenario's own shape rows a route exists: the group's rows removed every one.
+    """
+
+    rows: str
+    user_route: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rows": self.rows, "user_route": self.user_route}
+
+
 @dataclass(frozen=True, eq=False)
 class Explanation:
     """Why there is no path, in numbers (``to_dict``) and words (``text``).
@@ -218,9 +237,12 @@ class Explanation:
     refinement : Refinement or None
     footprint, goal_footprint : shapely geometry
         Union of the centre projections of the start's (goal's) component's cells, m.
-    verdict : {"geometry", "slices", "unknown"}
-        ``geometry``: the geometry closes the way; ``slices``: a finer slice opens it;
-        ``unknown``: neither shown.
+    verdict : {"group", "geometry", "slices", "unknown"}
+        ``group``: the rows the robot group needs close the way (the scenario's rows alone
+        leave a route); ``geometry``: the geometry closes the way; ``slices``: a finer slice
+        opens it; ``unknown``: neither shown.
+    group : GroupCause or None
+        Set when the group's rows tightened the scenario's.
     """
 
     reason: str
@@ -241,9 +263,12 @@ class Explanation:
     refinement: Refinement | None
     footprint: BaseGeometry
     goal_footprint: BaseGeometry
+    group: GroupCause | None = None
 
     @property
     def verdict(self) -> Verdict:
+        if self.group is not None and self.group.user_route:
+            return "group"
         if self.geometry_blocks:
             return "geometry"
         if self.refinement is not None and self.refinement.opened is not None:
@@ -253,7 +278,8 @@ class Explanation:
     @property
     def finer_slice_helps(self) -> bool | None:
         """True: a finer slice opens it; False: the geometry closes it; None: not known."""
-        return {"geometry": False, "slices": True, "unknown": None}[self.verdict]
+        return {"group": False, "geometry": False, "slices": True,
+                "unknown": None}[self.verdict]
 
     def doorway(self, a: int, b: int) -> Doorway | None:
         """The frontier doorway between districts ``a`` and ``b`` (either order), if any."""
@@ -284,6 +310,7 @@ class Explanation:
             "refinement": None if self.refinement is None else self.refinement.to_dict(),
             "footprint_area": float(self.footprint.area),
             "goal_footprint_area": float(self.goal_footprint.area),
+            "group": None if self.group is None else self.group.to_dict(),
             "text": self.text,
         }
 
@@ -336,7 +363,18 @@ class Explanation:
             lines.append("No passage on the way is narrower than the start's and the goal's "
                          "spots.")
         r = self.refinement
-        if self.verdict == "geometry":
+        g = self.group
+        if g is not None and g.user_route:
+            lines.append(
+                f"The robot group closes it: {g.rows}. Those rows remove every route; with "
+                "the scenario's rows alone a route exists (the robots' spacing would not be "
+                "guaranteed on it). Fewer or smaller robots, or looser shape rows, open it.")
+        elif g is not None:
+            lines.append(f"The robot group's rows were added ({g.rows}); the scenario's rows "
+                         "alone leave no route either.")
+        if self.verdict == "group":
+            pass
+        elif self.verdict == "geometry":
             lines.append(
                 "A finer slice_deg cannot help: the geometry closes it (no path of the centre "
                 f"keeps {self.disc_radius:.3f} m, half the smallest side plus the clearance, "
@@ -620,6 +658,8 @@ def explain_no_path(
     *,
     refine: Sequence[int] = (2, 4),
     max_refine_districts: int | None = 64,
+    user_scenario: Scenario | None = None,
+    group_rows: str = "",
 ) -> Explanation:
     """Explain a :class:`~corral.errors.NoPathCertificate` (see the module docstring).
 
@@ -634,6 +674,12 @@ def explain_no_path(
     max_refine_districts : int or None
         Skip the finer-slice check when more districts than this are involved (its cost grows
         with them); None: no limit.
+    user_scenario : Scenario, optional
+        The scenario as the user gave it, when ``scenario`` is it with the group's rows added
+        (:func:`corral.pipeline.planning_scenario`). Then the user's rows alone are planned
+        too: a route there means the group's rows removed every route (verdict ``group``).
+    group_rows : str
+        The group and its rows, in words (``GroupLayout.describe()``), for the text.
 
     Returns
     -------
@@ -685,8 +731,13 @@ def explain_no_path(
                           frontier[k].districts if near else None,
                           float(dist[k]) if near else math.inf, width - 2.0 * m, s_min)
 
+    group = None
+    if user_scenario is not None:
+        group = GroupCause(group_rows, _user_route(user_scenario))
     refinement = None
-    if not geometry_blocks:
+    if group is not None and group.user_route:
+        refinement = Refinement(skipped="the group's rows close the way")
+    elif not geometry_blocks:
         part = er.part_of(rho, a)
         region = er.parts(rho)[part] if part is not None else ws.boundary_polygon
         involved = [k + 1 for k, D in enumerate(cs.districts)
@@ -708,4 +759,16 @@ def explain_no_path(
         slice_offset_deg=scenario.abstraction.slice_offset_deg, min_side=s_min, clearance=m,
         disc_radius=rho, separated=separated, geometry_blocks=geometry_blocks, passage=passage,
         refinement=refinement, footprint=_footprint(graph, start_comp),
-        goal_footprint=_footprint(graph, goal_comp))
+        goal_footprint=_footprint(graph, goal_comp), group=group)
+
+
+def _user_route(user: Scenario) -> bool:
+    """Is there a route with the user's shape rows alone (the whole C-space rebuilt)?"""
+    t0 = time.perf_counter()
+    try:
+        plan_route(build_graph(build_cspace(user)), user.start, user.goal, user.costs)
+    except (NoPathError, GeometryError):
+        return False
+    finally:
+        log.info("explain: the scenario's own rows planned in %.2f s", time.perf_counter() - t0)
+    return True

@@ -7,11 +7,13 @@ Main entry: :func:`simulate_group` ``(t, states, group, controller, *, rng, gain
 """
 
 from .constraints import (
+    GroupLayout,
     ShapeRequirement,
     check_group_fits,
     choose_grid,
     coverage_requirement,
     grid_requirement,
+    group_layout,
     group_requirement,
 )
 from .controllers import (
@@ -21,6 +23,8 @@ from .controllers import (
     navigation_field,
     navigation_kappa,
     navigation_value,
+    safe_step,
+    spacing_scale,
     voronoi_centroids,
 )
 from .frame import (
@@ -46,6 +50,7 @@ __all__ = [
     "AbstractionTrajectory",
     "CONTROLLERS",
     "CSV_HEADER",
+    "GroupLayout",
     "GroupRun",
     "RobotError",
     "RobotViolation",
@@ -56,6 +61,7 @@ __all__ = [
     "formation_targets",
     "grid_requirement",
     "grid_shape",
+    "group_layout",
     "group_requirement",
     "initial_positions",
     "inner_half_extents",
@@ -65,7 +71,9 @@ __all__ = [
     "read_robots_csv",
     "robots_rows",
     "robots_summary",
+    "safe_step",
     "simulate_group",
+    "spacing_scale",
     "to_local",
     "verify_robots",
     "voronoi_centroids",

@@ -363,12 +363,12 @@ def _grid_rows(n: int, radius: float, controller: str
     keep = np.unique(np.column_stack([nc, nr]), axis=0)
     nc, nr = keep[:, 0], keep[:, 1]
     if controller == "navigation":  # λ = (k − 1)/k: (k − 1)/λ = k (a single line: 0)
-        wreq = 2 * radius + np.where(nc > 1, nc, 0) * 2 * radius
-        hreq = 2 * radius + np.where(nr > 1, nr, 0) * 2 * radius
+        kx, ky = np.where(nc > 1, nc, 0), np.where(nr > 1, nr, 0)
     else:
-        wreq = 2 * radius + (nc - 1) * 2 * radius
-        hreq = 2 * radius + (nr - 1) * 2 * radius
-    return nc, nr, wreq.astype(float), hreq.astype(float)
+        kx, ky = nc - 1, nr - 1
+    wreq = np.asarray(2 * radius + kx * (2 * radius), dtype=np.float64)
+    hreq = np.asarray(2 * radius + ky * (2 * radius), dtype=np.float64)
+    return nc, nr, wreq, hreq
 
 
 def group_layout(abstraction: Abstraction, group: Group, controller: str | None = None, *,

@@ -40,6 +40,7 @@ from ..scenario import Group
 from ..tolerance import Tolerance
 from .controllers import (
     CONTROLLERS,
+    SPACING_MARGIN,
     default_spread,
     formation_targets,
     grid_cells,
@@ -379,7 +380,7 @@ def simulate_group(
     sigma = spacing_scale(Amin, dmin / 2.0)
     zeta = initial_positions(n, A_all[0], init, rng=rng, grid=grid, targets=targets, d_min=dmin,
                              spread=lam, scale=sigma)
-    if spacing_ratio(zeta, sigma) < 1.0:
+    if spacing_ratio(zeta, sigma) < 1.0 - SPACING_MARGIN:
         log.warning("the robots do not start %.3g m apart at the smallest shape (A_min = %s): "
                     "spacing is not guaranteed", dmin, np.round(Amin, 6).tolist())
     if ctrl == "navigation" and np.any(np.abs(zeta) >= 1.0):
