@@ -66,8 +66,9 @@ def _lp_counter():
     if hasattr(hpoly, "lp_counts"):
         def count() -> int:
             c = hpoly.lp_counts()
-            return int(c.get("highs", 0) + c.get("highs_batch_blocks", 0)
-                       + c.get("linprog", 0))
+            # a kernel block left to HiGHS counts once (as HiGHS' block)
+            return int(c.get("smalllp", 0) - c.get("smalllp_to_highs", 0) + c.get("highs", 0)
+                       + c.get("highs_batch_blocks", 0) + c.get("linprog", 0))
         return count
     calls = [0]
     orig = hpoly.linprog
@@ -99,11 +100,13 @@ def measure(scene: str, repeat: int, workers: int,
           else load_scenario(ROOT / "examples" / f"{scene}.toml"))
     count = _lp_counter()
     kw = {"workers": workers}
+    t_first = time.perf_counter()
     try:
-        build_cspace(sc, **kw)  # warm-up: imports, Qhull and HiGHS set-up
+        build_cspace(sc, **kw)  # warm-up: imports, Qhull and HiGHS set-up, compiled kernels
     except TypeError:  # a version without the workers argument: serial anyway
         kw = {}
         build_cspace(sc)
+    first_s = time.perf_counter() - t_first
     gkw = {"workers": workers if graph_workers is None else graph_workers}
     try:
         build_graph(build_cspace(sc, **kw), **gkw)  # warm-up of the graph build
@@ -136,12 +139,11 @@ def measure(scene: str, repeat: int, workers: int,
     per: dict[tuple[int, int], list] = {}
     for c in cs.cells:
         per.setdefault((c.slice, c.district), []).append(c)
-    merged, merge_s = _merged_cells(cs, per)
     return {
         "scene": scene, "slices": len(cs.slices), "districts": len(cs.districts),
         "obstacles": len(cs.obstacles), "cells": len(cs.cells), "edges": len(g.edges),
         "max_cells_per_task": max(len(v) for v in per.values()),
-        "lps": int(statistics.median(lps)), "cells_merged": merged, "merge_s": merge_s,
+        "lps": int(statistics.median(lps)), "first_cspace_s": first_s,
         **{f"{k}_s": statistics.median(v) for k, v in wall.items()},
         "total_s": statistics.median(tot_w), "total_cpu_s": statistics.median(tot_c),
         "cspace_cpu_s": statistics.median(cpu["cspace"]),
@@ -149,21 +151,6 @@ def measure(scene: str, repeat: int, workers: int,
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "status": status, "repeat": repeat, "graph_workers": gkw.get("workers", 1),
     }
-
-
-def _merged_cells(cs, per) -> tuple[int | str, float | str]:
-    """Cells left if pieces with a convex union were merged (``decompose.merge_convex``, not
-    applied by the build), and the CPU seconds it takes; "-" for versions without it."""
-    from corral.cspace import decompose
-
-    if not hasattr(decompose, "merge_convex"):
-        return "-", "-"
-    t0 = time.process_time()
-    n = 0
-    for cells in per.values():
-        pieces = [decompose.Piece(c.A, c.b, c.vertices, c.center, c.radius) for c in cells]
-        n += len(decompose.merge_convex(pieces, tol=cs.tol))
-    return n, time.process_time() - t0
 
 
 def _baseline_src(rev: str) -> Path:
@@ -193,14 +180,15 @@ def run_worker(scene: str, repeat: int, workers: int, src: Path | None,
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task",
-        "cells_if_merged", "edges", "LPs", "cspace_s", "graph_s", "graph_w", "plan_s", "total_s",
+COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task", "edges",
+        "LPs", "first_cspace_s", "cspace_s", "graph_s", "graph_w", "plan_s", "total_s",
         "total_cpu_s", "peak_MiB", "status")
 
 
 def _row(r: dict, version: str) -> tuple:
     return (r["scene"], version, r["slices"], r["districts"], r["obstacles"], r["cells"],
-            r["max_cells_per_task"], r["cells_merged"], r["edges"], r["lps"], r["cspace_s"],
+            r["max_cells_per_task"], r["edges"], r["lps"], r.get("first_cspace_s", "-"),
+            r["cspace_s"],
             r["graph_s"], r.get("graph_workers", 1),
             r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
 
@@ -254,14 +242,15 @@ def main(argv=None) -> int:
             rows.append(_row(old, args.baseline))
             ratios.append((scene, old["cspace_s"] / new["cspace_s"],
                            old["graph_s"] / new["graph_s"], old["total_s"] / new["total_s"],
-                           old["total_cpu_s"] / new["total_cpu_s"], old["lps"] / new["lps"]))
+                           old["total_cpu_s"] / new["total_cpu_s"],
+                           old["cspace_cpu_s"] / new["cspace_cpu_s"], old["lps"] / new["lps"]))
     print(" | ".join(COLS))
     print(" | ".join("---" for _ in COLS))
     for r in rows:
         print(" | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r))
     if ratios:
         print(f"\nspeed-up of now over {args.baseline} (old / new):\n")
-        hdr = ("scene", "cspace", "graph", "total", "total_cpu", "LPs")
+        hdr = ("scene", "cspace", "graph", "total", "total_cpu", "cspace_cpu", "LPs")
         print(" | ".join(hdr))
         print(" | ".join("---" for _ in hdr))
         for r in ratios:
@@ -272,8 +261,8 @@ def main(argv=None) -> int:
           f"build_graph workers (1 for a version without the argument); with a pool (workers "
           f"> 1) the LPs and CPU seconds of its processes are not counted; peak_MiB = the scene's "
           f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph); "
-          f"cells_if_merged = cells left if pieces with a convex union were merged "
-          f"(decompose.merge_convex, not applied by the build)")
+          f"first_cspace_s = the process's first build_cspace (imports done; it loads the "
+          f"compiled kernels from numba's cache, or compiles them when the cache is empty)")
     return 0
 
 

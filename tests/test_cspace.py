@@ -15,7 +15,6 @@ from corral.cspace.coverage import coverage, sample_states, truly_free
 from corral.cspace.rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
 from corral.geometry.rect import clearance
 from corral.pipeline import plan_scenario
-from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
 
@@ -304,73 +303,3 @@ def test_subtract_all_is_subtract_piece_by_piece(small_planned):
             np.testing.assert_array_equal(x.A, y.A)
             np.testing.assert_allclose(x.V, y.V, atol=1e-9)
 
-
-def _box(lo, hi):
-    from corral.cspace.decompose import make_piece
-
-    I = np.eye(4)
-    return make_piece(np.vstack([I, -I]), np.concatenate([hi, -np.asarray(lo, float)]),
-                      tol=DEFAULT_TOL)
-
-
-def _prism(poly2d):
-    """The 2-D convex polygon (ccw) times [0, 1]^2, as a piece."""
-    from corral.cspace.decompose import make_piece
-    from corral.geometry.polygon import halfplanes
-
-    G, e = halfplanes(np.asarray(poly2d, float))
-    A = np.vstack([np.column_stack([G, np.zeros((len(G), 2))]),
-                   np.hstack([np.zeros((4, 2)), np.vstack([np.eye(2), -np.eye(2)])])])
-    return make_piece(A, np.concatenate([e, [1, 1, 0, 0]]), tol=DEFAULT_TOL)
-
-
-def test_convex_union_merges_exactly_the_convex_pairs():
-    from corral.cspace.decompose import convex_union
-
-    P = _box([0, 0, 0, 0], [1, 1, 1, 1])
-    Q = _box([1, 0, 0, 0], [2, 1, 1, 1])
-    M = convex_union(P, Q, tol=DEFAULT_TOL)
-    assert M is not None and len(M.V) == 16
-    np.testing.assert_allclose(M.V.min(axis=0), [0, 0, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(M.V.max(axis=0), [2, 1, 1, 1], atol=1e-12)
-    assert convex_union(Q, P, tol=DEFAULT_TOL) is not None
-    # a T-junction (the union is an L-shape) and a dart (every vertex of the envelope is a
-    # vertex of P or Q, yet the union is not convex): both refused
-    assert convex_union(P, _box([1, 0, 0, 0], [2, 2, 1, 1]), tol=DEFAULT_TOL) is None
-    T1 = _prism([[0, 0], [2, 0], [1, 0.5]])
-    T2 = _prism([[0, 0], [1, 0.5], [1, 2]])
-    assert convex_union(T1, T2, tol=DEFAULT_TOL) is None
-    # two triangles making a convex quadrilateral: merged
-    assert convex_union(_prism([[0, 0], [2, 0], [1, 1]]), _prism([[0, 0], [1, 1], [0, 2]]),
-                        tol=DEFAULT_TOL)
-    # not touching: refused
-    assert convex_union(P, _box([3, 0, 0, 0], [4, 1, 1, 1]), tol=DEFAULT_TOL) is None
-
-
-def test_merge_convex_keeps_the_union_and_disjoint_interiors(small_planned):
-    from corral.cspace.decompose import merge_convex
-
-    cs = small_planned.cspace
-    rng = np.random.default_rng(4)
-    # slabs of a box, out of order: one piece again
-    slabs = [_box([x, 0, 0, 0], [x + 1, 1, 1, 1]) for x in (2, 0, 3, 1)]
-    one = merge_convex(slabs, tol=DEFAULT_TOL)
-    assert len(one) == 1
-    np.testing.assert_allclose(one[0].V.max(axis=0) - one[0].V.min(axis=0), [4, 1, 1, 1])
-    for k in range(0, len(cs.slices), 4):
-        for d in range(1, len(cs.districts) + 1):
-            before = _pieces_of(cs, k, d)
-            if not before:
-                continue
-            after = merge_convex(before, tol=cs.tol)
-            assert len(after) <= len(before)
-            V = np.vstack([p.V for p in before])
-            Z = rng.uniform(V.min(axis=0), V.max(axis=0), size=(3000, 4))
-
-            def count(ps, margin, Z=Z):
-                return sum(np.all(Z @ p.A.T <= p.b + margin, axis=1).astype(int) for p in ps)
-
-            # same union: inside some piece before <=> inside some piece after
-            assert np.array_equal(count(before, 1e-9) > 0, count(after, 1e-9) > 0)
-            # disjoint interiors: no point strictly inside two merged pieces
-            assert np.all(count(after, -1e-7) <= 1)

@@ -21,16 +21,9 @@ from numpy.typing import NDArray
 from ..geometry.hpoly import chebyshev_balls, chebyshev_balls_stacked, vertices
 from ..tolerance import REL_FEAS, Tolerance
 
-__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose", "convex_union",
-           "merge_convex"]
+__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
 
 FloatArray = NDArray[np.float64]
-
-#: Relative distance (dimensionless, × ``max(1, max |vertex coordinate|)``) within which a
-#: vertex counts as on a candidate common facet in :func:`_matching_facet`'s cheap pre-test
-#: (numerical: the exact test follows).
-FACET_NEAR_REL = 1e-7
-
 
 @dataclass(frozen=True, eq=False)
 class Piece:
@@ -156,90 +149,3 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
         if not pieces:
             break
     return pieces
-
-
-def _matching_facet(P: Piece, Q: Piece, tol: Tolerance) -> bool:
-    """Whether P and Q have a common facet hyperplane (opposite rows) on which their facets
-    have the same vertices. Necessary for a convex union of interior-disjoint P, Q: then
-    ``P ∩ H = Q ∩ H`` (a point of Q ∩ H outside P would make the segment to P's interior leave
-    P ∪ Q). A cheap test before the exact one."""
-    dn = np.abs(P.A[:, None, :] + Q.A[None, :, :]).max(axis=2)
-    db = np.abs(P.b[:, None] + Q.b[None, :])
-    scale = max(1.0, float(np.abs(P.V).max()), float(np.abs(Q.V).max()))
-    near = FACET_NEAR_REL * scale
-    for i, _ in zip(*np.nonzero((dn <= tol.match) & (db <= tol.match * tol.length)),
-                    strict=True):
-        n, off = P.A[i], P.b[i]
-        FP = P.V[np.abs(P.V @ n - off) <= near]
-        FQ = Q.V[np.abs(Q.V @ n - off) <= near]
-        if len(FP) != len(FQ) or len(FP) == 0:
-            continue
-        D = np.abs(FP[:, None, :] - FQ[None, :, :]).max(axis=2)
-        if np.all(D.min(axis=1) <= near) and np.all(D.min(axis=0) <= near):
-            return True
-    return False
-
-
-def convex_union(P: Piece, Q: Piece, *, tol: Tolerance) -> Piece | None:
-    """``P ∪ Q`` as one piece when it is convex (P, Q with disjoint interiors), else ``None``.
-
-    The envelope ``env`` (the rows of P valid on Q and the rows of Q valid on P) contains
-    ``P ∪ Q``; the union is convex exactly when ``env = P ∪ Q`` (Bemporad, Fukuda and Torrisi,
-    2001). That is checked exactly, up to ``tol.feas``: ``env \\ int(P)`` is decomposed into
-    convex pieces (:func:`subtract`) and each must have every vertex in Q. The merged piece's
-    rows are rows of P and Q (no new numbers).
-    """
-    if not _matching_facet(P, Q, tol):
-        return None  # a convex union of interior-disjoint pieces needs a common facet
-    eps = tol.feas
-    okP = np.all(Q.V @ P.A.T - P.b <= eps, axis=0)
-    okQ = np.all(P.V @ Q.A.T - Q.b <= eps, axis=0)
-    # env may be unbounded (then the union is not convex): cut it with a box strictly around
-    # P ∪ Q, which leaves the test exact (a point of env outside P ∪ Q implies one inside
-    # the box, on a segment from P's interior)
-    V = np.vstack([P.V, Q.V])
-    lo, hi = V.min(axis=0) - 1.0 * tol.length, V.max(axis=0) + 1.0 * tol.length
-    I = np.eye(V.shape[1])
-    A = np.vstack([P.A[okP], Q.A[okQ], I, -I])
-    b = np.concatenate([P.b[okP], Q.b[okQ], hi, -lo])
-    env = make_piece(A, b, tol=tol)
-    if env is None:
-        return None
-    for R in subtract(env, P.A, P.b, tol=tol):
-        if not np.all(R.V @ Q.A.T - Q.b <= eps):
-            return None
-    return env
-
-
-def merge_convex(pieces: Sequence[Piece], *, tol: Tolerance) -> list[Piece]:
-    """Greedily merge pairs of pieces whose union is convex, until no pair is left.
-
-    Deterministic: the first mergeable pair ``(i, j)`` in index order is merged into slot i
-    (j removed) and the scan restarts (pairs already refused are not tested again). The union
-    of the pieces and the disjointness of their interiors are unchanged, so an exact
-    decomposition stays exact, with fewer cells.
-    """
-    out = list(pieces)
-    tag = list(range(len(out)))  # a new number for every merged piece
-    fresh = len(out)
-    failed: set[tuple[int, int]] = set()  # pairs already refused (pieces unchanged since)
-    while True:
-        hit = None
-        for i in range(len(out)):
-            for j in range(i + 1, len(out)):
-                if (tag[i], tag[j]) in failed:
-                    continue
-                m = convex_union(out[i], out[j], tol=tol)
-                if m is None:
-                    failed.add((tag[i], tag[j]))
-                    continue
-                hit = (i, j, m)
-                break
-            if hit is not None:
-                break
-        if hit is None:
-            return out
-        i, j, m = hit
-        out[i], tag[i] = m, fresh
-        fresh += 1
-        del out[j], tag[j]
