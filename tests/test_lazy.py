@@ -88,14 +88,18 @@ def test_edges_are_the_full_graphs_edges_among_built_cells(both):
     for e in lazy.edges:
         f = full.edge(m[e.u], m[e.v])
         r, s = e.region, f.region
-        assert r.radius == pytest.approx(s.radius, rel=1e-7, abs=tol.feas)
-        assert r.theta == s.theta
-        # the same region: each centre lies in the other's region
-        assert s.contains(r.center, tol=tol) and r.contains(s.center, tol=tol)
+        # the same region, bit for bit: rows, hyperplane, θ range, Chebyshev centre and radius
+        # (each region's LP is solved on its own, its pair oriented as in the full build)
+        assert (r.kind, r.theta, r.offset, r.radius) == (s.kind, s.theta, s.offset, s.radius)
+        for x, y in ((r.A, s.A), (r.b, s.b), (r.center, s.center)):
+            assert x.tobytes() == y.tobytes()
+        assert (r.normal is None) == (s.normal is None)
         if e.kind == "lateral":
+            assert r.normal.tobytes() == s.normal.tobytes()
             # the normal points out of the edge's u cell, as in a full build
             u = lazy.cspace.cells[e.u]
             assert np.min(np.abs(u.A - r.normal).max(axis=1)) <= 1e-7
+        assert s.contains(r.center, tol=tol)
 
 
 def test_route_is_valid_and_its_run_is_safe(both):
@@ -206,3 +210,25 @@ def test_lazy_build_is_deterministic():
     assert [(e.u, e.v, e.kind) for e in g1.edges] == [(e.u, e.v, e.kind) for e in g2.edges]
     for e1, e2 in zip(g1.edges, g2.edges, strict=True):
         assert np.array_equal(e1.region.center, e2.region.center)
+
+
+@pytest.mark.parametrize("name", ["random1", "paper"])
+def test_a_ring_after_the_first_route_keeps_the_guarantees_and_never_costs_more(name):
+    """``ring=1``: more tasks, still the full graph among the built cells (bit for bit), a
+    route no dearer than the first one and no cheaper than the full build's."""
+    sc = SCENES[name]()
+    g0, s0 = lazy_graph(sc)
+    g1, s1 = lazy_graph(sc, ring=1)
+    assert g0 is not None and g1 is not None and s1.joined
+    assert s1.order[:len(s0.order)] == s0.order and s1.tasks_built > s0.tasks_built
+    full = build_graph(build_cspace(sc, workers=1))
+    m = cell_correspondence(g1.cspace, full.cspace)
+    built = set(m.values())
+    assert ({(min(m[e.u], m[e.v]), max(m[e.u], m[e.v])) for e in g1.edges}
+            == {(e.u, e.v) for e in full.edges if e.u in built and e.v in built})
+    for e in g1.edges:
+        f = full.edge(m[e.u], m[e.v]).region
+        assert e.region.center.tobytes() == f.center.tobytes() and e.region.radius == f.radius
+    c0, c1 = (plan_route(g, sc.start, sc.goal, sc.costs).cost for g in (g0, g1))
+    best = plan_route(full, sc.start, sc.goal, sc.costs).cost
+    assert best - 1e-9 <= c1 <= c0 + 1e-9

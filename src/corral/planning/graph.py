@@ -414,23 +414,27 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     return C, R
 
 
-def _lateral_candidates(cs: CellSource, ids: list[int],
-                        st: _Stack | None = None) -> NDArray[np.intp]:
+def _lateral_candidates(cs: CellSource, ids: list[int], st: _Stack | None = None,
+                        rank: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
     """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
     (same hyperplane, opposite normals), and the first matching rows ``(ra, rb)`` of each pair:
-    an (n, 4) array of ``(a, b, ra, rb)`` sorted by ``(a, b)``. ``st``: ``_stack(cs, ids)``."""
+    an (n, 4) array of ``(a, b, ra, rb)`` sorted by ``(a, b)``. ``st``: ``_stack(cs, ids)``.
+
+    ``rank`` (one per id, distinct), when given, orders the two cells of a pair instead of
+    their ids: ``a`` is the one of lower rank (the pairs are still sorted by ids)."""
     if not ids:
         return np.zeros((0, 4), np.intp)
     st = _stack(cs, ids) if st is None else st
     L = cs.tol.length
     F = np.column_stack([st.A, st.b / L])
     own = np.repeat(np.asarray(ids, np.intp), st.nrows)
+    order_of = own if rank is None else np.repeat(np.asarray(rank, np.intp), st.nrows)
     row = np.arange(len(st.b)) - np.repeat(st.off, st.nrows)
     # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than OPPOSITE_ROWS (a
     # kd-tree query for all rows at once)
     D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), OPPOSITE_ROWS, output_type="ndarray")
     p, q = D["i"].astype(np.intp), D["j"].astype(np.intp)
-    keep = own[p] < own[q]
+    keep = order_of[p] < order_of[q]
     p, q = p[keep], q[keep]
     if len(p) == 0:
         return np.zeros((0, 4), np.intp)
@@ -447,7 +451,9 @@ def _lateral_candidates(cs: CellSource, ids: list[int],
 class _Found:
     """The edges one task found, as flat arrays (cheap to send between processes).
 
-    Edge t joins ``u[t] < v[t]`` (lateral: ``u`` is the cell ``normal[t]`` points out of);
+    Edge t joins ``u[t]`` and ``v[t]``, ``u < v`` (lateral: ``u`` is the cell ``normal[t]``
+    points out of; with a ``rank`` given to :func:`lateral_edges`, the one of lower rank,
+    which may be the larger id);
     its region's rows are the ``rlen[t]`` rows of ``A`` (and ``b``) after those of the edges
     before it; ``normal`` and ``offset`` are None for rotational edges.
     """
@@ -542,7 +548,8 @@ def _bboxes(cs: CellSource, ids: list[int]) -> tuple[FloatArray, FloatArray]:
 
 
 def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
-                   only_with: set[int] | None = None) -> _Found:
+                   only_with: set[int] | None = None,
+                   rank: NDArray[np.intp] | None = None) -> _Found:
     """:func:`lateral_edges` as a :class:`_Found`."""
     tol = cs.tol
     sl = cs.slices[k]
@@ -550,7 +557,7 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     if not ids:
         return _empty_found("lateral", theta)
     st = _stack(cs, ids)
-    C4 = _lateral_candidates(cs, ids, st)
+    C4 = _lateral_candidates(cs, ids, st, rank)
     if only_with is not None and len(C4):
         w = np.fromiter(only_with, np.intp, len(only_with))
         C4 = C4[np.isin(C4[:, 0], w) | np.isin(C4[:, 1], w)]
@@ -585,10 +592,17 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
 
 
 def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
-                   only_with: set[int] | None = None) -> list[tuple[int, int, ExitRegion]]:
-    """Lateral edges among cells ``ids`` of slice k; with ``only_with``, only the pairs with at
-    least one cell in that set (the pairs among the others are known already: a lazy build)."""
-    return _lateral_found(cs, k, ids, only_with=only_with).regions()
+                  only_with: set[int] | None = None,
+                  rank: NDArray[np.intp] | None = None) -> list[tuple[int, int, ExitRegion]]:
+    """Lateral edges ``(u, v, region)`` among cells ``ids`` of slice k, ``u`` the cell the
+    region's normal points out of: the one of the lower id, or of the lower ``rank`` (one per
+    id) when given. With ``only_with``, only the pairs with at least one cell in that set (the
+    pairs among the others are known already: a lazy build).
+
+    The region of a pair is a function of the two cells in that order, so a lazy build that
+    passes as ``rank`` the full build's order of its cells gets the full build's regions, bit
+    for bit."""
+    return _lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
 
 
 def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:

@@ -55,6 +55,7 @@ from ..geometry.hpoly import readonly
 from ..scenario import Scenario, State
 from ..tolerance import Tolerance
 from .graph import CellGraph, Edge, ExitRegion, lateral_edges, rotational_edges
+from .plan import plan_route
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
 
@@ -141,9 +142,19 @@ def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     return [(k, di) for k in ks for di in ds]
 
 
-def _holds(cell: Cell, sl: Slice, z5: FloatArray, tol: Tolerance) -> bool:
-    return bool(sl.contains_angle(float(z5[2]), tol=tol)) and bool(
-        cell.contains(z5[[0, 1, 3, 4]], tol=tol)[0])
+def _holding(part: _Partial, ids: list[int], sl: Slice, z5: FloatArray,
+             tol: Tolerance) -> list[int]:
+    """The cells ``ids`` (all of slice ``sl``) that hold the state ``z5``: θ in the slice,
+    (x, y, w, h) in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once."""
+    if not ids or not bool(sl.contains_angle(float(z5[2]), tol=tol)):
+        return []
+    cells = [part.cells[i] for i in ids]
+    A = np.concatenate([c.A for c in cells])
+    b = np.concatenate([c.b for c in cells])
+    n = np.array([len(c.b) for c in cells])
+    inside = A @ z5[[0, 1, 3, 4]] <= b + tol.feas
+    ok = np.logical_and.reduceat(inside, np.cumsum(n) - n)
+    return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
 
 
 class _UnionFind:
@@ -212,8 +223,154 @@ def _flip(region: ExitRegion) -> ExitRegion:
                       region.theta, region.center, region.radius)
 
 
+class _Search:
+    """The state of one lazy search: the cells and edges built so far, their components, and
+    the queue of tasks to build next (the module docstring's "Search").
+
+    ``step`` builds one task and updates everything; ``joined`` and ``closed`` say when to
+    stop; ``ring`` builds the unbuilt neighbours of given tasks (no queue update)."""
+
+    def __init__(self, scenario: Scenario, inputs: BuildInputs, start_tasks: list[Task],
+                 goal_tasks: list[Task]) -> None:
+        self.inputs, self.tol = inputs, inputs.tol
+        self.q, self.nd = len(inputs.slices), len(inputs.districts)
+        self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
+        self.adj = _district_adjacency(inputs)
+        self.part = _Partial(inputs.slices, inputs.tol)
+        self.uf = _UnionFind()
+        self.built: dict[Task, list[int]] = {}  # in build order
+        self.raw: list[tuple[int, int, ExitRegion]] = []
+        self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
+        self.start_cells: list[int] = []
+        self.goal_cells: list[int] = []
+        # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
+        # the nearest cell of the start's (goal's) component in a built neighbour comes to
+        # the goal (start), then by f, then (k, di)
+        self.heap: list[tuple[int, float, float, int, int]] = []
+        self.queued: dict[Task, float] = {}
+        for t in dict.fromkeys(start_tasks + goal_tasks):
+            heapq.heappush(self.heap, (0, 0.0, 0.0, *t))
+            self.queued[t] = -np.inf
+        sl0 = inputs.slices[0]
+        self.turn = inputs.reach * (sl0.hi - sl0.lo)  # m per slice step
+        # per built task: the least distance (m) from a cell of the start's component to the
+        # goal (hs) and from a cell of the goal's component to the start (hg); only decrease
+        self.hs: dict[Task, float] = {}
+        self.hg: dict[Task, float] = {}
+        # unbuilt tasks next to a task holding a cell of the start's / goal's component: a
+        # side with none left (and its own tasks built) is closed
+        self.frontier: tuple[set[Task], set[Task]] = (set(), set())
+        self._f: FloatArray | None = None
+
+    def f_of(self, t: Task) -> float:
+        """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
+        that ends with the start and goal tasks never needs it)."""
+        if self._f is None:
+            M = task_graph(self.inputs, self.adj)
+            nd = self.nd
+            d_s = dijkstra(M, indices=[k * nd + d for k, d in self.start_tasks], min_only=True)
+            d_g = dijkstra(M, indices=[k * nd + d for k, d in self.goal_tasks], min_only=True)
+            self._f = d_s + d_g
+        return float(self._f[t[0] * self.nd + t[1]])
+
+    def neighbours(self, t: Task) -> list[Task]:
+        tk, td = t
+        q = self.q
+        return [(tk, dj) for dj in self.adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]
+
+    def build(self, t: Task) -> list[int]:
+        """Build task t: its cells, which of them hold the start or the goal, and their edges
+        to every built cell (joined in the union-find)."""
+        k, di = t
+        new = _build_task(self.part, self.inputs, k, di)
+        self.uf.add(len(new))
+        self.built[t] = new
+        self.frontier[0].discard(t)
+        self.frontier[1].discard(t)
+        sl = self.inputs.slices[k]
+        for z, cells, bit in ((self.z_start, self.start_cells, 1),
+                              (self.z_goal, self.goal_cells, 2)):
+            for i in _holding(self.part, new, sl, z, self.tol):
+                cells.append(i)
+                self.uf.mark(i, bit)
+        for a, b, reg in _new_edges(self.part, self.built, self.adj, self.q, k, di, new):
+            self.raw.append((a, b, reg))
+            self.uf.union(a, b)
+        return new
+
+    def joined(self) -> bool:
+        """A start cell's component holds a goal cell."""
+        uf = self.uf
+        return any(uf.side[uf.find(c)] & 2 for c in self.start_cells)
+
+    def end_missing(self) -> bool:
+        """All the start's (goal's) tasks are built and none of their cells holds it."""
+        return any(not cells and all(t in self.built for t in tasks)
+                   for cells, tasks in ((self.start_cells, self.start_tasks),
+                                        (self.goal_cells, self.goal_tasks)))
+
+    def update(self) -> None:
+        """The tasks holding cells that just joined a side: their distances, the frontier,
+        and their unbuilt neighbours' places in the queue."""
+        js, jg = self.uf.take_joined()
+        changed: set[Task] = set()
+        for cells, dist, target, side in ((js, self.hs, self.z_goal, 0),
+                                          (jg, self.hg, self.z_start, 1)):
+            for i in cells:
+                c = self.part.cells[i]
+                t = (c.slice, c.district - 1)
+                d = float(np.hypot(*(c.vertices[:, :2].mean(axis=0) - target[:2])))
+                if t not in dist:
+                    self.frontier[side].update(nb for nb in self.neighbours(t)
+                                               if nb not in self.built)
+                if d < dist.get(t, np.inf):
+                    dist[t] = d
+                    changed.add(t)
+        ks_start = [k for k, _ in self.start_tasks]
+        ks_goal = [k for k, _ in self.goal_tasks]
+        for t in sorted(changed):
+            h = min(self.hs.get(t, np.inf) + self.turn * _slice_steps(t[0], ks_goal, self.q),
+                    self.hg.get(t, np.inf) + self.turn * _slice_steps(t[0], ks_start, self.q))
+            for nb in self.neighbours(t):
+                if nb not in self.built and h < self.queued.get(nb, np.inf):
+                    self.queued[nb] = h
+                    heapq.heappush(self.heap, (1, h, self.f_of(nb), *nb))
+
+    def closed(self) -> bool:
+        """One side's component has no unbuilt neighbouring task left (nor unbuilt own
+        tasks): it is closed in the full graph too."""
+        open_s = bool(self.frontier[0]) or any(t not in self.built for t in self.start_tasks)
+        open_g = bool(self.frontier[1]) or any(t not in self.built for t in self.goal_tasks)
+        return not (open_s and open_g)
+
+    def run(self) -> bool:
+        """Build tasks until a start cell and a goal cell are joined (True) or the search
+        closes (False)."""
+        while self.heap:
+            _, _, _, k, di = heapq.heappop(self.heap)
+            if (k, di) in self.built:
+                continue
+            self.build((k, di))
+            if self.joined():
+                return True
+            if self.end_missing():
+                return False
+            self.update()
+            if self.closed():
+                return False
+        return False
+
+    def ring(self, tasks: list[Task]) -> int:
+        """Build the unbuilt neighbours of ``tasks`` (in (slice, district) order); how many."""
+        todo = sorted({nb for t in tasks for nb in self.neighbours(t) if nb not in self.built})
+        for t in todo:
+            self.build(t)
+        return len(todo)
+
+
 def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
-               inputs: BuildInputs | None = None) -> tuple[CellGraph | None, LazyStats]:
+               inputs: BuildInputs | None = None, ring: int = 0,
+               ) -> tuple[CellGraph | None, LazyStats]:
     """Build only the tasks a first route from the scenario's start to its goal needs.
 
     Parameters
@@ -223,6 +380,12 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
         Defaults to ``scenario.tol``.
     inputs : BuildInputs, optional
         :func:`corral.cspace.build.build_inputs` of the scenario, when already made.
+    ring : int
+        After the first route is found: ``ring`` times, build the unbuilt tasks next to the
+        tasks the cheapest route over the built cells crosses (Dijkstra with
+        ``scenario.costs``), so that the route can improve where it is too costly; 0 (the
+        default) stops at the first route. The route over the larger graph costs at most the
+        first one (it is still there).
 
     Returns
     -------
@@ -238,115 +401,30 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     """
     t0 = time.perf_counter()
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
-    tol = inputs.tol
     q, nd = len(inputs.slices), len(inputs.districts)
     start_tasks = _state_tasks(inputs, scenario.start)
     goal_tasks = _state_tasks(inputs, scenario.goal)
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(q * nd, (), time.perf_counter() - t0, False)
-    adj = _district_adjacency(inputs)
-    f_cache: list[FloatArray] = []
-
-    def f_of(t: Task) -> float:
-        """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a
-        search that ends with the start and goal tasks never needs it)."""
-        if not f_cache:
-            M = task_graph(inputs, adj)
-            d_s = dijkstra(M, indices=[k * nd + d for k, d in start_tasks], min_only=True)
-            d_g = dijkstra(M, indices=[k * nd + d for k, d in goal_tasks], min_only=True)
-            f_cache.append(d_s + d_g)
-        return float(f_cache[0][t[0] * nd + t[1]])
-
-    part = _Partial(inputs.slices, tol)
-    uf = _UnionFind()
-    built: dict[Task, list[int]] = {}  # in build order
-    raw: list[tuple[int, int, ExitRegion]] = []
-    z_start, z_goal = scenario.start.as_array(), scenario.goal.as_array()
-    start_cells: list[int] = []
-    goal_cells: list[int] = []
-    # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close the
-    # nearest cell of the start's (goal's) component in a built neighbour comes to the goal
-    # (start), then by f, then (k, di)
-    heap: list[tuple[int, float, float, int, int]] = []
-    queued: dict[Task, float] = {}
-    for t in dict.fromkeys(start_tasks + goal_tasks):
-        heapq.heappush(heap, (0, 0.0, 0.0, *t))
-        queued[t] = -np.inf
-    turn = inputs.reach * (inputs.slices[0].hi - inputs.slices[0].lo)  # m per slice step
-    ks_start = [k for k, _ in start_tasks]
-    ks_goal = [k for k, _ in goal_tasks]
-    # per built task: the least distance (m) from a cell of the start's component to the goal
-    # (hs) and from a cell of the goal's component to the start (hg); they only decrease
-    hs: dict[Task, float] = {}
-    hg: dict[Task, float] = {}
-    # unbuilt tasks next to a task holding a cell of the start's / goal's component: a side
-    # with none left (and its own tasks built) is closed
-    frontier: tuple[set[Task], set[Task]] = (set(), set())
-    joined = False
-
-    def neighbours(t: Task) -> list[Task]:
-        tk, td = t
-        return [(tk, dj) for dj in adj[td]] + [((tk + 1) % q, td), ((tk - 1) % q, td)]
-
-    while heap:
-        _, _, _, k, di = heapq.heappop(heap)
-        if (k, di) in built:
-            continue
-        new = _build_task(part, inputs, k, di)
-        uf.add(len(new))
-        built[(k, di)] = new
-        frontier[0].discard((k, di))
-        frontier[1].discard((k, di))
-        sl = inputs.slices[k]
-        for i in new:
-            if _holds(part.cells[i], sl, z_start, tol):
-                start_cells.append(i)
-                uf.mark(i, 1)
-            if _holds(part.cells[i], sl, z_goal, tol):
-                goal_cells.append(i)
-                uf.mark(i, 2)
-        for a, b, reg in _new_edges(part, built, adj, q, k, di, new):
-            raw.append((a, b, reg))
-            uf.union(a, b)
-        if any(uf.side[uf.find(c)] & 2 for c in start_cells):
-            joined = True  # a start cell's component holds a goal cell
+    search = _Search(scenario, inputs, start_tasks, goal_tasks)
+    joined = search.run()
+    complete = len(search.built) == q * nd
+    graph = None
+    if joined or complete:
+        graph = _assemble(scenario, inputs, search, complete, time.perf_counter() - t0)
+    for _ in range(ring if joined else 0):
+        assert graph is not None  # joined
+        route = plan_route(graph, scenario.start, scenario.goal, scenario.costs).route
+        cells = graph.cspace.cells
+        if not search.ring(sorted({(cells[i].slice, cells[i].district - 1) for i in route})):
             break
-        if not start_cells and all(t in built for t in start_tasks):
-            break  # the start lies in no cell
-        if not goal_cells and all(t in built for t in goal_tasks):
-            break
-        # the tasks holding cells that just joined a side: their distances, frontier, pushes
-        js, jg = uf.take_joined()
-        changed: set[Task] = set()
-        for cells, dist, target, side in ((js, hs, z_goal, 0), (jg, hg, z_start, 1)):
-            for i in cells:
-                c = part.cells[i]
-                t = (c.slice, c.district - 1)
-                d = float(np.hypot(*(c.vertices[:, :2].mean(axis=0) - target[:2])))
-                if t not in dist:
-                    frontier[side].update(nb for nb in neighbours(t) if nb not in built)
-                if d < dist.get(t, np.inf):
-                    dist[t] = d
-                    changed.add(t)
-        for t in sorted(changed):
-            h = min(hs.get(t, np.inf) + turn * _slice_steps(t[0], ks_goal, q),
-                    hg.get(t, np.inf) + turn * _slice_steps(t[0], ks_start, q))
-            for nb in neighbours(t):
-                if nb not in built and h < queued.get(nb, np.inf):
-                    queued[nb] = h
-                    heapq.heappush(heap, (1, h, f_of(nb), *nb))
-        open_s = bool(frontier[0]) or any(t not in built for t in start_tasks)
-        open_g = bool(frontier[1]) or any(t not in built for t in goal_tasks)
-        if not (open_s and open_g):
-            break  # one side's component is closed
+        complete = len(search.built) == q * nd
+        graph = _assemble(scenario, inputs, search, complete, time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
-    stats = LazyStats(q * nd, tuple(built), seconds, joined)
-    log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(built), q * nd,
-             len(part.cells), "joined" if joined else "not joined", seconds)
-    complete = len(built) == q * nd
-    if not joined and not complete:
-        return None, stats
-    return _assemble(scenario, inputs, part, built, raw, stats, complete), stats
+    stats = LazyStats(q * nd, tuple(search.built), seconds, joined)
+    log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(search.built), q * nd,
+             len(search.part.cells), "joined" if joined else "not joined", seconds)
+    return graph, stats
 
 
 def cell_correspondence(partial: CSpace, full: CSpace) -> dict[int, int]:
@@ -392,7 +470,11 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     ids = list(new)
     for dj in adj[di]:
         ids += built.get((k, dj), [])
-    out += lateral_edges(part, k, sorted(ids), only_with=set(new))
+    ids.sort()
+    # pairs oriented as the full build orients them (by (district, piece), the full build's
+    # numbering; a task's cells are numbered in piece order here too): the same regions
+    rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
+    out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
         out += rotational_edges(part, k, new, built[(up, di)])
@@ -401,20 +483,20 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     return out
 
 
-def _assemble(scenario: Scenario, inputs: BuildInputs, part: _Partial,
-              built: dict[Task, list[int]], raw: list[tuple[int, int, ExitRegion]],
-              stats: LazyStats, complete: bool) -> CellGraph:
+def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
+              seconds: float) -> CellGraph:
     """Renumber the built cells in (slice, district, piece) order and make the graph."""
+    part, built = search.part, search.built
     tasks = sorted(built)
     remap = np.empty(len(part.cells), np.intp)
     remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
     cs = cspace_from_tasks(
         scenario, inputs, [(t, [part.pieces[i] for i in built[t]]) for t in tasks],
-        seconds=stats.seconds, complete=complete,
-        stats={"executor": "lazy", "tasks_built": stats.tasks_built,
-               "tasks_total": stats.tasks_total})
+        seconds=seconds, complete=complete,
+        stats={"executor": "lazy", "tasks_built": len(built),
+               "tasks_total": len(inputs.slices) * len(inputs.districts)})
     edges = []
-    for a, b, reg in raw:
+    for a, b, reg in search.raw:
         u, v = int(remap[a]), int(remap[b])
         if u > v:
             u, v = v, u
@@ -422,7 +504,6 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, part: _Partial,
                 reg = _flip(reg)
         edges.append((u, v, reg))
     edges.sort(key=lambda e: (e[0], e[1]))
-    graph = CellGraph(cspace=cs, edges=tuple(Edge(i, u, v, reg.kind, reg)
-                                             for i, (u, v, reg) in enumerate(edges)),
-                      build_seconds=0.0)
-    return graph
+    return CellGraph(cspace=cs, edges=tuple(Edge(i, u, v, reg.kind, reg)
+                                            for i, (u, v, reg) in enumerate(edges)),
+                     build_seconds=0.0)
