@@ -6,11 +6,13 @@ Usage::
 
 Plans the scenario (default examples/paper.toml), builds the feedback plan, exports it to
 ``DIR/policy.json`` and ``DIR/policy.npz`` (default ``out/bench_query``), reloads both and times
-``cell_of`` and ``velocity`` for one state (µs, median over states and repeats) and
-``velocity_batch`` (states/s, median of repeats), and the 99th percentile of single
+``cell_of`` and ``velocity`` for one state (µs, median over states and repeats),
+``locate`` and ``velocity_batch`` (states/s, median of repeats), and the 99th percentile of single
 ``velocity`` calls on N states sampled uniformly inside the cells
 of the goal's component (so every query hits the controller). Targets: ≤ 50 µs per single
-query, ≥ 10⁵ states/s in batch. Prints a table; timings are noisy on a shared machine.
+query, ≥ 10⁵ states/s in batch. A last row times the C-space's own point location
+(``CSpace.locate``, the same routine with all costs 0). Prints a table; timings are noisy on a
+shared machine: compare two versions side by side in one run (``PYTHONPATH=OLD/src``).
 """
 
 from __future__ import annotations
@@ -110,14 +112,19 @@ def main() -> None:
     print(f"scenario {scen.name}: {len(fp.fields)} cells, plan+fields {t_plan:.1f} s, "
           f"export both {t_export * 1e3:.0f} ms; {len(S)} batch states, {len(S1)} single")
     print(f"{'controller':<26} {'cell_of µs':>11} {'velocity µs':>12} {'p99 µs':>7} "
-          f"{'batch states/s':>15}  file")
+          f"{'locate states/s':>16} {'batch states/s':>15}  file")
     for label, ctl, extra in rows:
         assert np.array_equal(ctl.velocity_batch(S), ref), label  # same answers, bit for bit
         c1 = time_single(ctl.cell_of, S1, args.repeats)
         v1 = time_single(ctl.velocity, S1, args.repeats)
         p99 = p99_single(ctl.velocity, S1)
+        lb = time_batch(ctl.locate, S, args.repeats)
         vb = time_batch(ctl.velocity_batch, S, args.repeats)
-        print(f"{label:<26} {c1:>11.1f} {v1:>12.1f} {p99:>7.1f} {vb:>15,.0f}  {extra}")
+        print(f"{label:<26} {c1:>11.1f} {v1:>12.1f} {p99:>7.1f} {lb:>16,.0f} {vb:>15,.0f}  "
+              f"{extra}")
+    cs = fp.plan.graph.cspace
+    lc = time_batch(cs.locate, S, args.repeats)
+    print(f"{'CSpace.locate':<26} {'':>11} {'':>12} {'':>7} {lc:>16,.0f}")
 
 
 if __name__ == "__main__":

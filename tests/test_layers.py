@@ -28,6 +28,7 @@ SRC = ROOT / "src" / "corral"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "tolerance", "limits", "archive", "fileio"),
     ("geometry",),
+    ("table",),
     ("maps",),
     ("scenario",),
     ("cspace",),
@@ -36,6 +37,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("control",),
     ("sim",),
     ("robots",),
+    ("runtime",),
     ("verify", "certify"),
     ("pipeline", "jobs"),
     ("viz",),

@@ -138,7 +138,7 @@ def test_non_finite_states_are_outside(small_fp, small_planned):
 def test_grid_prefilter_changes_no_answer(small_fp, files, monkeypatch):
     """The (x, y) grid of outer boxes (used for slices with many rows) finds exactly the
     cells the exhaustive test finds; the outer boxes hold every state a cell holds."""
-    import corral.policy as mod
+    import corral.table as mod
 
     rng = np.random.default_rng(13)
     S = sample_states(small_fp, rng)
@@ -146,7 +146,7 @@ def test_grid_prefilter_changes_no_answer(small_fp, files, monkeypatch):
     assert all(g is None for g in exhaustive._grids)  # the small scene: few rows per slice
     monkeypatch.setattr(mod, "_GRID_MIN_ROWS", 0)
     gridded = load_policy(files["npz"])
-    assert all(g is not None for g, t in zip(gridded._grids, gridded._slice_tables,
+    assert all(g is not None for g, t in zip(gridded._grids, gridded._slice_rows,
                                               strict=True) if t is not None)
     cells = gridded.locate(S)
     assert np.array_equal(cells, exhaustive.locate(S))
@@ -325,7 +325,7 @@ def test_loading_and_querying_needs_only_numpy(files):
     assert r.stdout.split() == ["[]", "['corral',", "'corral.archive',", "'corral.errors',",
                                 "'corral.fileio',", "'corral.geometry',",
                                 "'corral.geometry.angles',", "'corral.limits',",
-                                "'corral.policy',", "'corral.tolerance']"]
+                                "'corral.policy',", "'corral.table',", "'corral.tolerance']"]
 
 
 def test_cli_export_round_trip(tmp_path, small_fp, capsys):

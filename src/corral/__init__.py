@@ -5,11 +5,13 @@ Layers, bottom up (a module imports only its own layer and those below, without 
 README states the same order and tests/test_layers.py enforces it): the leaves
 :mod:`corral.errors`, :mod:`corral.tolerance`, :mod:`corral.limits`, :mod:`corral.archive`,
 :mod:`corral.fileio` → :mod:`corral.geometry` (polytopes, polygons, exact rectangle clearance)
-→ :mod:`corral.maps` (map files to polygons) → :mod:`corral.scenario` (input values) →
+→ :mod:`corral.table` (the runtime core: the cell table, point location, field law; NumPy
+only) → :mod:`corral.maps` (map files to polygons) → :mod:`corral.scenario` (input values) →
 :mod:`corral.cspace` (slices, C-obstacles, cells) → :mod:`corral.planning` (cell graph,
 Dijkstra, the saved C-space) → :mod:`corral.policy` (the portable policy, NumPy only) →
 :mod:`corral.control` (per-cell fields, answered through a policy) → :mod:`corral.sim` →
-:mod:`corral.robots` → :mod:`corral.verify`, :mod:`corral.certify` (re-certification, and the
+:mod:`corral.robots` → :mod:`corral.runtime` (the closed loop: poses in, commands out) →
+:mod:`corral.verify`, :mod:`corral.certify` (re-certification, and the
 certified loading) → :mod:`corral.pipeline`, :mod:`corral.jobs` (the run as a library call) →
 :mod:`corral.viz` (matplotlib, only here) → :mod:`corral.cli`. This module is the facade above
 them all: it imports the leaves only, and the rest on first use.

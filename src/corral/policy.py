@@ -5,8 +5,11 @@
 :class:`Policy` whose :meth:`~Policy.velocity` gives the same answer as the in-memory plan,
 without rebuilding anything (no C-space, no LPs, no Qhull).
 
-This module needs NumPy, the standard library and corral's leaf modules (:mod:`corral.errors`,
-:mod:`corral.limits`, :mod:`corral.archive`, :mod:`corral.fileio`) only, so a robot can run
+A :class:`Policy` *is* the runtime core's :class:`corral.table.PlanTable` (cells, plan,
+fields: struct of arrays) plus the file's header, and the file is exactly this table on disk;
+its queries are :mod:`corral.table`'s point location and field law. This module needs NumPy,
+the standard library, corral's leaf modules (:mod:`corral.errors`, :mod:`corral.limits`,
+:mod:`corral.archive`, :mod:`corral.fileio`) and :mod:`corral.table` only, so a robot can run
 it; it sits below :mod:`corral.control` and names none of its types (README, "Layers").
 Files are read in bounded memory (:mod:`corral.archive`: sizes, compression ratio and
 declared shapes are checked before anything is decompressed). The checksum is unkeyed: it
@@ -36,7 +39,6 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from functools import cached_property
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -46,12 +48,25 @@ from numpy.typing import ArrayLike, NDArray
 from .archive import Member, check_shapes, nesting_depth, read_npz
 from .errors import ControlError, PolicyError, write_error
 from .fileio import atomic_file
-from .geometry.angles import offset_from, wrap_near
 from .limits import DEFAULT_LIMITS, Limits
+from .table import (
+    KIND_EXIT,
+    KIND_GOAL,
+    KIND_NONE,
+    THETA,
+    PlanTable,
+    cell_velocity,
+    field,
+    locate,
+    locate_one,
+    outer_box,
+    speed_limited,
+    velocity_one,
+)
 
 __all__ = ["FORMAT", "SCHEMA_VERSION", "Policy", "PolicySource", "export_policy", "load_policy",
            "read_policy", "policy_format", "scenario_hash", "speed_limited", "field_at",
-           "outer_box", "EDGE_KINDS"]
+           "outer_box", "EDGE_KINDS", "KIND_NONE", "KIND_EXIT", "KIND_GOAL", "THETA"]
 
 FORMAT = "corral-policy"
 #: Version of the file schema written by :func:`export_policy` (docs/policy.md). Bump it on
@@ -59,21 +74,7 @@ FORMAT = "corral-policy"
 SCHEMA_VERSION = 1
 
 FloatArray = NDArray[np.float64]
-TWO_PI = 2.0 * math.pi
-THETA = 2
-KIND_NONE, KIND_EXIT, KIND_GOAL = 0, 1, 2
 EXIT_NONE, EXIT_LATERAL, EXIT_ROTATIONAL = 0, 1, 2
-_CHUNK = 1 << 18  # rows x states per block of the batch point location (cache-sized)
-_GRID_MIN_ROWS = 600  # slices with more rows than this use the (x, y) grid prefilter
-_GRID_CHUNK = 1 << 14  # states per block of the grid point location
-_HUGE = 1e300  # the outer box of a cell without a usable interior point (never expected)
-_TINY = 1e-300  # floor of a grid cell's side (m): a guard against dividing by zero, not a tol
-#: Slices are "uniform" (the fast slice lookup applies) when their widths and positions agree
-#: with ``lo_0 + kΔ`` to this many radians (numerical: the angles are O(2π)), Δ is at least
-#: UNIFORM_MIN_WIDTH rad and the policy's angle tolerance is at most UNIFORM_MAX_TOL rad.
-UNIFORM_SLICE_RAD = 1e-9
-UNIFORM_MIN_WIDTH = 1e-3
-UNIFORM_MAX_TOL = 1e-6
 EDGE_KINDS = {"": EXIT_NONE, "lateral": EXIT_LATERAL, "rotational": EXIT_ROTATIONAL}
 
 # (name, dtype, shape with symbolic sizes): the arrays of a policy file, in checksum order.
@@ -161,162 +162,22 @@ def scenario_hash(cspace_hash: str, goal: ArrayLike, costs: Mapping[str, Any],
     return h.hexdigest()
 
 
-def outer_box(A: ArrayLike, b: ArrayLike, vertices: ArrayLike, center: ArrayLike,
-              feas: float) -> FloatArray:
-    """(2, 4): a box holding ``{z : A z <= b + feas}`` (the cell as membership tests see it).
-
-    With ``r = min_j (b_j − a_j·c) / |a_j|`` > 0 for the interior point c and
-    ``t = feas / (r · min_j |a_j|)``, every z with ``A z <= b + feas`` satisfies
-    ``c + (z − c) / (1 + t) ∈ P`` (row j: ``(t a_j·c + a_j·z) / (1 + t) <= b_j``), so
-    ``z ∈ c + (1 + t)(P − c)``: the vertices' box scaled by ``1 + t`` about c holds it. A
-    further margin ``feas`` covers the rounding of the vertices. If c is not interior
-    (``r <= 0``, not expected: cells have a Chebyshev radius >= ``tol.min_radius``), the box
-    is ``±_HUGE`` in every coordinate: the cell is then tested for every state.
-    """
-    A = np.asarray(A, float)
-    b = np.asarray(b, float)
-    c = np.asarray(center, float)
-    V = np.asarray(vertices, float)
-    na = np.linalg.norm(A, axis=1)
-    r = float(np.min((b - A @ c) / na))
-    if not r > 0:
-        return np.vstack([np.full(4, -_HUGE), np.full(4, _HUGE)])
-    t = feas / (r * float(np.min(na)))
-    lo = c + (1.0 + t) * (V.min(axis=0) - c) - feas
-    hi = c + (1.0 + t) * (V.max(axis=0) - c) + feas
-    return np.vstack([lo, hi])
-
-
-
 # -------------------------------------------------------------------- the field law
-# One formula (METHOD.md 6) for every caller: the in-memory plan, a loaded policy, the
-# simulation's integrator. ``speed_limited`` for arrays of states, ``field_at`` for one state
-# in plain floats (NumPy calls on 5-vectors cost more than the arithmetic).
-
-def speed_limited(U: FloatArray, speed: float, limit: str) -> FloatArray:
-    """Rows of ``U`` (n, 5), scaled m/s, scaled down to ``speed`` where they exceed it
-    (``limit``: ``"norm"``, the Euclidean norm, or ``"axis"``, the largest component)."""
-    if limit == "norm":
-        n = np.sqrt(np.einsum("ij,ij->i", U, U))
-    else:
-        n = np.max(np.abs(U), axis=1)
-    lam = np.where(n > speed, speed / np.where(n > 0, n, 1.0), 1.0)
-    return U * lam[:, None]
+# One formula (METHOD.md 6) for every caller, in corral.table: ``field`` (rows of cells and
+# points; one point in plain floats is a batch of one) and ``speed_limited``. Re-exported here.
 
 
 def field_at(kind: int, e: Sequence[float], a: Sequence[float], rho: float, eps: float,
              z: Sequence[float], *, gain: float, speed: float, limit: str) -> list[float]:
-    """The applied field ``u`` (scaled m/s) of one cell at one scaled local point ``z``.
-
-    ``kind`` is ``KIND_EXIT`` (``V = (e − z) + ε σ(|t|/ρ) a``, ``t`` the part of ``z − e``
-    across the exit normal ``a``) or ``KIND_GOAL`` (``V = e − z``); ``u = λ gain V`` with the
-    speed limit λ of :func:`speed_limited`.
-    """
-    D = [z[i] - e[i] for i in range(5)]
-    if kind == KIND_EXIT:
-        da = D[0] * a[0] + D[1] * a[1] + D[2] * a[2] + D[3] * a[3] + D[4] * a[4]
-        t = [D[i] - da * a[i] for i in range(5)]
-        r = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3]
-                      + t[4] * t[4]) / rho
-        es = eps * (math.cos(math.pi * r) if r < 1.0 else -1.0)
-        U = [gain * (-D[i] + es * a[i]) for i in range(5)]
-    else:
-        U = [gain * -D[i] for i in range(5)]
-    if limit == "norm":
-        n = math.sqrt(U[0] * U[0] + U[1] * U[1] + U[2] * U[2] + U[3] * U[3] + U[4] * U[4])
-    else:
-        n = max(abs(u) for u in U)
-    if n > speed:
-        lam = speed / n
-        U = [u * lam for u in U]
-    return U
-
-@dataclass(frozen=True, eq=False)
-class _Grid:
-    """A uniform (x, y) grid over one slice's cells: the cells whose outer box meets each grid
-    cell, so a state is tested against a few cells only (exactly the same answer: a cell that
-    holds a state has it in its box, and its box meets the state's grid cell).
-
-    Cells are numbered by rank (their position in the slice's (cost-to-go, index) order), and
-    every list is in rank order, so the first cell holding a state controls it.
-    """
-
-    x0: float
-    y0: float
-    hx: float
-    hy: float
-    nx: int
-    ny: int
-    start: NDArray[np.intp]  # (nx·ny + 1,): candidates of grid cell g: cand[start[g]:start[g+1]]
-    cand: NDArray[np.intp]
-    box_lo: FloatArray  # (m, 4) per rank
-    box_hi: FloatArray
-    A: FloatArray  # (m, r_max, 4) rows per rank, padded with 0 · z <= inf
-    bf: FloatArray  # (m, r_max): b + tol_feas
-
-    @classmethod
-    def build(cls, pol: Policy, ids: NDArray[np.intp]) -> _Grid:
-        m = len(ids)
-        box = pol.cell_box[ids]
-        reg = np.all(np.abs(box) < _HUGE, axis=(1, 2))  # extents from the regular boxes
-        ext = box[reg] if np.any(reg) else np.zeros((1, 2, 4))
-        x0, y0 = float(ext[:, 0, 0].min()), float(ext[:, 0, 1].min())
-        x1, y1 = float(ext[:, 1, 0].max()), float(ext[:, 1, 1].max())
-        n_side = int(np.clip(np.ceil(np.sqrt(m)), 1, 256))
-        nx = ny = n_side
-        hx = max((x1 - x0) / nx, _TINY)
-        hy = max((y1 - y0) / ny, _TINY)
-        ix = cls._index(box[:, :, 0], x0, hx, nx)  # (m, 2): first and last column
-        iy = cls._index(box[:, :, 1], y0, hy, ny)
-        lists: list[list[int]] = [[] for _ in range(nx * ny)]
-        for rank in range(m):  # ascending rank: every list comes out in rank order
-            for gx in range(ix[rank, 0], ix[rank, 1] + 1):
-                for gy in range(iy[rank, 0], iy[rank, 1] + 1):
-                    lists[gx * ny + gy].append(rank)
-        start = np.concatenate([[0], np.cumsum([len(li) for li in lists])]).astype(np.intp)
-        cand = np.array([r for li in lists for r in li], np.intp)
-        lens = pol.cell_row_start[ids + 1] - pol.cell_row_start[ids]
-        rmax = int(lens.max())
-        A = np.zeros((m, rmax, 4))
-        bf = np.full((m, rmax), np.inf)
-        for rank, i in enumerate(ids):
-            Ai, bi = pol.cell_rows(int(i))
-            A[rank, :len(bi)] = Ai
-            bf[rank, :len(bi)] = bi + pol.tol_feas
-        return cls(x0, y0, hx, hy, nx, ny, start, cand, np.ascontiguousarray(box[:, 0]),
-                   np.ascontiguousarray(box[:, 1]), A, bf)
-
-    @staticmethod
-    def _index(x: FloatArray, x0: float, h: float, n: int) -> NDArray[np.intp]:
-        """Grid column of coordinates x (clipped: monotone in x, so an interval's columns
-        run from its lower end's to its upper end's)."""
-        return np.clip(np.floor((x - x0) / h), 0, n - 1).astype(np.intp)
-
-    def first_holding(self, Z4: FloatArray, idx: NDArray[np.intp]
-                      ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """For states ``Z4`` (n, 4) labelled ``idx``: the labels of those in some cell and the
-        rank of the first such cell."""
-        g = (self._index(Z4[:, 0], self.x0, self.hx, self.nx) * self.ny
-             + self._index(Z4[:, 1], self.y0, self.hy, self.ny))
-        counts = self.start[g + 1] - self.start[g]
-        tot = int(counts.sum())
-        ps = np.repeat(np.arange(len(Z4)), counts)
-        pos = np.repeat(self.start[g] - (np.cumsum(counts) - counts), counts) + np.arange(tot)
-        pc = self.cand[pos]
-        Zp = Z4[ps]
-        ok = np.all((Zp >= self.box_lo[pc]) & (Zp <= self.box_hi[pc]), axis=1)
-        ps, pc, Zp = ps[ok], pc[ok], Zp[ok]
-        P = np.einsum("pk,prk->pr", Zp, self.A[pc])
-        inside = ~np.any(P > self.bf[pc], axis=1)
-        ps, pc = ps[inside], pc[inside]
-        first = np.ones(len(ps), bool)  # pairs run by state, then by rank
-        first[1:] = ps[1:] != ps[:-1]
-        return idx[ps[first]], pc[first]
+    """The applied field ``u`` (scaled m/s) of one cell at one scaled local point ``z``: the
+    batch of one of :func:`corral.table.field` (kept for callers of the old name)."""
+    return field(int(kind), e, a, rho, eps, z, gain=gain, speed=speed, limit=limit)
 
 
 @dataclass(frozen=True, eq=False)
-class Policy:
-    """The feedback controller of the abstraction as plain read-only arrays.
+class Policy(PlanTable):
+    """The feedback controller of the abstraction as plain read-only arrays: a
+    :class:`corral.table.PlanTable` (the cells, the plan and the fields) plus its file header.
 
     Build it with :func:`load_policy` (from a file) or
     :func:`corral.control.policy_from_feedback` (from a :class:`~corral.control.FeedbackPlan`).
@@ -325,45 +186,18 @@ class Policy:
     ``cell_A[r] · (x, y, w, h) <= cell_b[r]`` for ``r`` in
     ``cell_row_start[i]:cell_row_start[i+1]`` (m), its slice ``[slice_lo, slice_hi]`` (rad),
     and, for ``field_kind[i] != 0``, the field ``V = (e − z) + ε σ(|t|/ρ) a`` of METHOD.md 6
-    (``e = exit_center``, ``a = exit_normal``, scaled local coordinates, m).
+    (``e = exit_center``, ``a = exit_normal``, scaled local coordinates, m). The queries are
+    those of :mod:`corral.table` (:func:`~corral.table.locate`,
+    :func:`~corral.table.cell_velocity`, :func:`~corral.table.field`) on this table.
     """
 
     name: str
     cspace_hash: str
     scenario_hash: str
     corral_version: str
-    theta_scale: float
-    gain: float
-    speed: float
-    limit: str
     goal_tolerance: float
     blend: bool
     blend_time: float
-    tol_feas: float
-    tol_angle: float
-    slice_lo: FloatArray
-    slice_hi: FloatArray
-    goal: FloatArray
-    cell_slice: NDArray[np.int64]
-    cell_row_start: NDArray[np.int64]
-    cell_A: FloatArray
-    cell_b: FloatArray
-    cell_box: FloatArray
-    cost_to_go: FloatArray
-    successor: NDArray[np.int64]
-    successor_edge: NDArray[np.int64]
-    field_kind: NDArray[np.int64]
-    exit_kind: NDArray[np.int64]
-    exit_row: NDArray[np.int64]
-    exit_normal: FloatArray
-    exit_offset: FloatArray
-    exit_center: FloatArray
-    exit_radius: FloatArray
-    rho: FloatArray
-    eps: FloatArray
-    exit_region_row_start: NDArray[np.int64]
-    exit_region_A: FloatArray
-    exit_region_b: FloatArray
 
     def __post_init__(self) -> None:
         for name, dtype, _ in _ARRAYS:
@@ -377,253 +211,35 @@ class Policy:
         return (f"Policy(name={self.name!r}, cells={self.num_cells}, slices={self.num_slices}, "
                 f"schema_version={SCHEMA_VERSION}, scenario_hash={self.scenario_hash[:12]!r})")
 
-    # ---------------------------------------------------------------- sizes
-    @property
-    def num_cells(self) -> int:
-        return len(self.cell_slice)
-
-    @property
-    def num_slices(self) -> int:
-        return len(self.slice_lo)
-
     @property
     def schema_version(self) -> int:
         return SCHEMA_VERSION
 
-    def cell_rows(self, cell: int) -> tuple[FloatArray, FloatArray]:
-        """``(A, b)``: the 4-D rows of ``cell`` over ``(x, y, w, h)`` (m)."""
-        r0, r1 = self.cell_row_start[cell], self.cell_row_start[cell + 1]
-        return self.cell_A[r0:r1], self.cell_b[r0:r1]
-
-    def exit_region_rows(self, cell: int) -> tuple[FloatArray, FloatArray]:
-        """``(A, b)``: the exit region's rows (5-D, scaled local, m) inside the exit
-        hyperplane ``exit_normal · z = exit_offset``; empty for goal cells."""
-        r0, r1 = self.exit_region_row_start[cell], self.exit_region_row_start[cell + 1]
-        return self.exit_region_A[r0:r1], self.exit_region_b[r0:r1]
-
-    # ---------------------------------------------------------------- derived tables
-    @cached_property
-    def _mid(self) -> FloatArray:
-        """Middle angle of every cell's slice (rad)."""
-        return _ro(0.5 * (self.slice_lo + self.slice_hi), "f8")[self.cell_slice]
-
-    @cached_property
-    def _slice_tables(self) -> tuple[tuple[FloatArray, FloatArray, NDArray[np.intp],
-                                           NDArray[np.intp], FloatArray] | None, ...]:
-        """Per slice, over its cells with a field: stacked rows ``Aᵀ`` (4, m), ``b + tol_feas``,
-        segment starts, cell ids and their cost-to-go, the cells ordered by (cost-to-go,
-        index), so the first cell holding a state is the one that controls it; ``None`` when
-        the slice has no such cell.
-        """
-        out: list[tuple[FloatArray, FloatArray, NDArray[np.intp], NDArray[np.intp],
-                        FloatArray] | None] = []
-        for k in range(self.num_slices):
-            ids = np.flatnonzero((self.cell_slice == k) & (self.field_kind != KIND_NONE))
-            if len(ids) == 0:
-                out.append(None)
-                continue
-            ids = ids[np.lexsort((ids, self.cost_to_go[ids]))]
-            rows = np.concatenate([np.arange(self.cell_row_start[i], self.cell_row_start[i + 1])
-                                   for i in ids])
-            lens = self.cell_row_start[ids + 1] - self.cell_row_start[ids]
-            starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.intp)
-            AT = np.ascontiguousarray(self.cell_A[rows].T)
-            out.append((AT, self.cell_b[rows] + self.tol_feas,
-                        starts, ids.astype(np.intp), self.cost_to_go[ids].copy()))
-        return tuple(out)
-
-    @cached_property
-    def _grids(self) -> tuple[_Grid | None, ...]:
-        """Per slice with more than ``_GRID_MIN_ROWS`` rows: the (x, y) grid prefilter
-        (``None``: the slice's rows are few, test them all)."""
-        out: list[_Grid | None] = []
-        for tab in self._slice_tables:
-            if tab is None or len(tab[1]) <= _GRID_MIN_ROWS:
-                out.append(None)
-                continue
-            out.append(_Grid.build(self, tab[3]))
-        return tuple(out)
-
-    @cached_property
-    def _widths(self) -> FloatArray:
-        return self.slice_hi - self.slice_lo
-
     # ---------------------------------------------------------------- point location
-    def _slice_mask(self, theta: FloatArray) -> NDArray[np.bool_]:
-        """(n, q): θ (rad) lies in the closed slice (within ``tol_angle``); the formula of
-        ``corral.cspace.slices.Slice.contains_angle``, evaluated on the candidate slices
-        only when the slices are uniform (see ``_uniform_slices``)."""
-        q = self.num_slices
-        u = self._uniform_slices
-        if u is None or q <= 3:
-            t = offset_from(theta[:, None], self.slice_lo[None, :])
-            return (t <= self._widths + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
-        k0 = np.floor_divide(offset_from(theta, u[0]), u[1]).astype(np.intp)
-        K = (k0[:, None] + np.array([-1, 0, 1])) % q  # (n, 3) candidate slices
-        t = offset_from(theta[:, None], self.slice_lo[K])
-        hold = (t <= self._widths[K] + self.tol_angle) | (t >= TWO_PI - self.tol_angle)
-        M = np.zeros((len(theta), q), bool)
-        M[np.repeat(np.arange(len(theta)), 3)[hold.ravel()], K[hold]] = True
-        return M
-
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
         """The controlling cell of each state ``(x, y, θ, w, h)`` (n, 5); -1 outside the goal's
-        component. Among the cells holding the state (closed, within ``tol_feas`` and
-        ``tol_angle``) the least cost-to-go wins, then the least index; a state with NaN or
-        inf entries is in no cell.
+        component: :func:`corral.table.locate` (among the cells holding the state, closed,
+        within ``tol_feas`` and ``tol_angle``, the least cost-to-go wins, then the least
+        index; a state with NaN or inf entries is in no cell).
 
         Raises
         ------
         ControlError
             States that are not real numbers of shape (n, 5) or (5,).
         """
-        S = _states(states)
-        n = len(S)
-        best = np.full(n, -1, np.intp)
-        best_cost = np.full(n, np.inf)
-        if n == 0:
-            return best
-        finite = np.isfinite(S).all(axis=1)  # NaN compares False: it would pass every row
-        M = self._slice_mask(np.where(finite, S[:, THETA], 0.0))
-        M[~finite] = False
-        Z4 = S[:, [0, 1, 3, 4]]
-        for k, tab in enumerate(self._slice_tables):
-            if tab is None:
-                continue
-            sub = np.flatnonzero(M[:, k])
-            if len(sub) == 0:
-                continue
-            AT, bf, starts, ids, cost = tab
-            grid = self._grids[k]
-            if grid is not None:
-                for i in range(0, len(sub), _GRID_CHUNK):
-                    s = sub[i:i + _GRID_CHUNK]
-                    s, j = grid.first_holding(Z4[s], s)
-                    c, cand = cost[j], ids[j]
-                    better = (c < best_cost[s]) | ((c == best_cost[s]) & (cand < best[s]))
-                    best[s[better]] = cand[better]
-                    best_cost[s[better]] = c[better]
-                continue
-            chunk = max(1, _CHUNK // len(bf))
-            for i in range(0, len(sub), chunk):
-                s = sub[i:i + chunk]
-                # einsum, not @: BLAS threads for this thin product (k = 4) only contend
-                # with other work on a loaded machine; einsum's loop is as fast single-threaded
-                P = np.einsum("ij,jk->ik", Z4[s], AT)
-                inside = ~np.logical_or.reduceat(P > bf, starts, axis=1)
-                j = np.argmax(inside, axis=1)  # the first cell holding it: least (cost, index)
-                hit = inside[np.arange(len(s)), j]
-                s, j = s[hit], j[hit]
-                c, cand = cost[j], ids[j]
-                better = (c < best_cost[s]) | ((c == best_cost[s]) & (cand < best[s]))
-                best[s[better]] = cand[better]
-                best_cost[s[better]] = c[better]
-        return best
-
-    @cached_property
-    def _uniform_slices(self) -> tuple[float, float] | None:
-        """``(lo_0, Δ)`` when slice k is ``[lo_0 + kΔ, lo_0 + (k+1)Δ]`` and the q slices
-        cover 2π (as ``corral.cspace.make_slices`` makes them), else ``None``. Then only the
-        slices k₀ − 1, k₀, k₀ + 1 around ``k₀ = ⌊(θ − lo_0) mod 2π / Δ⌋`` can hold θ."""
-        q = self.num_slices
-        d = float(self._widths[0]) if q else 0.0
-        k = np.arange(q)
-        eps = UNIFORM_SLICE_RAD
-        if (q == 0 or d < UNIFORM_MIN_WIDTH or abs(q * d - TWO_PI) > eps
-                or np.max(np.abs(self.slice_lo - (self.slice_lo[0] + k * d))) > eps
-                or np.max(np.abs(self._widths - d)) > eps or self.tol_angle > UNIFORM_MAX_TOL):
-            return None
-        return float(self.slice_lo[0]), d
-
-    @cached_property
-    def _scalars(self) -> tuple[list, list, list, list]:
-        """Plain-Python copies for the one-state queries (NumPy calls on 5-vectors cost more
-        than the arithmetic): slice bounds, widths; per cell (kind, mid, e, a, ρ, ε)."""
-        cells = [(int(k), float(m), tuple(e.tolist()), tuple(a.tolist()), float(r), float(p))
-                 for k, m, e, a, r, p in zip(self.field_kind, self._mid, self.exit_center,
-                                             self.exit_normal, self.rho, self.eps, strict=True)]
-        return (self.slice_lo.tolist(), self._widths.tolist(), cells,
-                [None if t is None else (t[0], t[1], t[2], t[3].tolist(), t[4].tolist())
-                 for t in self._slice_tables])
-
-    def _slices_holding(self, theta: float) -> list[int]:
-        """The slices holding θ (rad): the formula of ``Slice.contains_angle``
-        (:func:`corral.geometry.angles.offset_from`), on the candidate slices only."""
-        lo, widths, _, _ = self._scalars
-        q = len(lo)
-        u = self._uniform_slices
-        if u is None:
-            cand: Any = range(q)
-        else:
-            k0 = int(offset_from(theta, u[0]) // u[1])
-            cand = sorted({(k0 - 1) % q, k0 % q, (k0 + 1) % q})
-        ta = self.tol_angle
-        out = []
-        for k in cand:
-            t = offset_from(theta, lo[k])
-            if t <= widths[k] + ta or t >= TWO_PI - ta:
-                out.append(k)
-        return out
+        return locate(self, states)
 
     def cell_of(self, state: ArrayLike) -> int:
         """The controlling cell of one state (see :meth:`locate`); -1 outside the goal's
-        component. A fast path for one query (no batch machinery)."""
-        return self._cell_of(_states(state, one=True))
-
-    def _cell_of(self, s: FloatArray) -> int:
-        if not all(map(math.isfinite, s.tolist())):
-            return -1  # NaN compares False: it would pass every row
-        tabs = self._scalars[3]
-        z4 = s[[0, 1, 3, 4]]
-        best, best_cost = -1, math.inf
-        for k in self._slices_holding(float(s[THETA])):
-            tab = tabs[k]
-            if tab is None:
-                continue
-            # every row of the slice: one product beats the grid's dozen NumPy calls here
-            AT, bf, starts, ids, cost = tab
-            inside = np.logical_or.reduceat(z4 @ AT > bf, starts)  # True: outside the cell
-            j = int(np.argmin(inside))  # the first cell holding it: least (cost, index)
-            if inside[j]:
-                continue
-            c, cand = cost[j], ids[j]
-            if c < best_cost or (c == best_cost and cand < best):
-                best, best_cost = cand, c
-        return best
+        component (the batch of one of :func:`corral.table.locate`)."""
+        return locate_one(self, _states(state, one=True).tolist())
 
     # ---------------------------------------------------------------- fields
     def cell_velocity(self, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of the field of ``cell`` (one int, or one per state)
-        at physical states, whether or not the states lie in it."""
-        S = _states(states)
-        c = np.asarray(cell)
-        if c.dtype.kind not in "iu":
-            raise ControlError(f"cells are integers; got dtype {c.dtype}")
-        try:
-            ci = np.broadcast_to(c.astype(np.intp), (len(S),))
-        except ValueError:
-            raise ControlError(f"one cell, or one per state: got {c.shape} cells for "
-                               f"{len(S)} states") from None
-        if len(ci) and (np.any(ci < 0) or np.any(ci >= self.num_cells)
-                        or np.any(self.field_kind[ci] == KIND_NONE)):
-            raise ControlError("a cell is not in the goal's component")
-        mid = self._mid[ci]
-        Z = S.copy()
-        Z[:, THETA] = self.theta_scale * wrap_near(S[:, THETA], mid)
-        D = Z - self.exit_center[ci]
-        V = -D
-        ex = np.flatnonzero(self.field_kind[ci] == KIND_EXIT)
-        if len(ex):
-            cx = ci[ex]
-            a = self.exit_normal[cx]
-            De = D[ex]
-            t = De - np.einsum("ij,ij->i", De, a)[:, None] * a
-            s = np.sqrt(np.einsum("ij,ij->i", t, t)) / self.rho[cx]
-            sig = np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
-            V[ex] = -De + (self.eps[cx] * sig)[:, None] * a
-        U = speed_limited(self.gain * V, self.speed, self.limit)
-        U[:, THETA] /= self.theta_scale
-        return U
+        at physical states, whether or not the states lie in it
+        (:func:`corral.table.cell_velocity`)."""
+        return cell_velocity(self, cell, states)
 
     def velocity_batch(self, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) at physical states (m/s, rad/s); NaN rows outside the
@@ -640,14 +256,12 @@ class Policy:
         out = np.full(S.shape, np.nan)
         ok = np.flatnonzero(cells >= 0)
         if len(ok):
-            out[ok] = self.cell_velocity(cells[ok], S[ok])
+            out[ok] = cell_velocity(self, cells[ok], S[ok])
         return out
 
     def velocity(self, state: ArrayLike) -> FloatArray:
-        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at one physical state (m/s, rad/s).
-
-        The arithmetic of :meth:`cell_velocity`, in plain Python floats for one state (equal
-        to it up to rounding in the last bits: sums in another order, libm's cos).
+        """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` at one physical state (m/s, rad/s): the batch of one of
+        :meth:`velocity_batch` (plain floats, the same bits).
 
         Raises
         ------
@@ -655,20 +269,13 @@ class Policy:
             When the state is in no cell of the goal's component, has NaN or inf entries,
             or is not five real numbers.
         """
-        s = _states(state, one=True)
-        if not all(map(math.isfinite, s.tolist())):
-            raise ControlError(f"state {s.tolist()} has non-finite entries")
-        c = self._cell_of(s)
+        s = _states(state, one=True).tolist()
+        if not all(map(math.isfinite, s)):
+            raise ControlError(f"state {s} has non-finite entries")
+        c = locate_one(self, s)
         if c < 0:
-            raise ControlError(f"state {s.tolist()} is in no cell of the goal's component")
-        kind, mid, e, a, rho, eps = self._scalars[2][c]
-        x, y, th, w, h = s.tolist()
-        L = self.theta_scale
-        zt = L * wrap_near(th, mid)
-        U = field_at(kind, e, a, rho, eps, (x, y, zt, w, h), gain=self.gain, speed=self.speed,
-                     limit=self.limit)
-        U[THETA] /= L
-        return np.array(U)
+            raise ControlError(f"state {s} is in no cell of the goal's component")
+        return np.array(velocity_one(self, c, s))
 
     # ---------------------------------------------------------------- files
     def header(self) -> dict[str, Any]:
@@ -689,6 +296,7 @@ class Policy:
     def arrays(self) -> dict[str, NDArray]:
         """The arrays of the file by name (read-only views)."""
         return {name: getattr(self, name) for name in _ARRAY_NAMES}
+
 
 
 # -------------------------------------------------------------------- validation

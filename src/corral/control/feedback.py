@@ -49,17 +49,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import __version__
 from ..errors import ControlError, GeometryError
-from ..geometry.angles import remainder_near, wrap_near
+from ..geometry.angles import TWO_PI, remainder_near, wrap_near
 from ..geometry.hpoly import readonly
 from ..planning.plan import Plan
-from ..policy import (
-    EDGE_KINDS,
+from ..policy import EDGE_KINDS, Policy, scenario_hash
+from ..table import (
     KIND_EXIT,
     KIND_GOAL,
     KIND_NONE,
-    Policy,
+    THETA,
+    cell_field,
+    field,
     outer_box,
-    scenario_hash,
+    pack,
     speed_limited,
 )
 from ..tolerance import Tolerance
@@ -70,8 +72,6 @@ __all__ = ["CellField", "FeedbackPlan", "build_feedback", "policy_from_feedback"
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-TWO_PI = 2.0 * math.pi
-THETA = 2  # index of the scaled θ coordinate in z
 
 
 def sigma(s: FloatArray | float) -> FloatArray:
@@ -145,13 +145,14 @@ class CellField:
         return readonly(m, dtype=bool)
 
     def raw_field(self, Z: FloatArray) -> FloatArray:
-        """The unlimited, unit-gain field V at scaled points ``Z`` (n, 5), m."""
-        if self.kind == "goal":
-            return self.e - Z
-        D = Z - self.e
-        t = D - (D @ self.a)[:, None] * self.a
-        s = np.sqrt(np.einsum("ij,ij->i", t, t)) / self.rho
-        return -D + (self.eps * sigma(s))[:, None] * self.a
+        """The unlimited, unit-gain field V at scaled points ``Z`` (n, 5), m: the field law
+        :func:`corral.table.field` with gain 1 and no speed limit."""
+        Z = np.atleast_2d(np.asarray(Z, float))
+        n = len(Z)
+        kind = np.full(n, KIND_GOAL if self.kind == "goal" else KIND_EXIT, np.int64)
+        return field(kind, np.broadcast_to(self.e, (n, 5)), np.broadcast_to(self.a, (n, 5)),
+                     np.full(n, self.rho), np.full(n, self.eps), Z, gain=1.0, speed=math.inf,
+                     limit="norm")
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,18 +206,18 @@ class FeedbackPlan:
         return speed_limited(cfg.gain * V, cfg.speed, cfg.limit)
 
     def field_z(self, cell: int, Z: ArrayLike) -> FloatArray:
-        """Applied velocity (scaled, m/s) of ``cell``'s field at scaled local points (n, 5)."""
-        f = self.fields[cell]
-        if f is None:
+        """Applied velocity (scaled, m/s) of ``cell``'s field at scaled local points (n, 5):
+        the field law :func:`corral.table.field` on the policy's table."""
+        if self.fields[cell] is None:
             raise ControlError(f"cell {cell} is not in the goal's component")
-        return self.limit(f.raw_field(np.atleast_2d(np.asarray(Z, float))))
+        return cell_field(self.policy, cell, Z)
 
     def cell_velocity(self, cell: int, states: ArrayLike) -> FloatArray:
         """``(ẋ, ẏ, θ̇, ẇ, ḣ)`` (n, 5) of ``cell``'s field at physical states (the cell's mode,
-        whether or not the states lie in it)."""
-        U = self.field_z(cell, self.to_z(cell, states))
-        U[:, THETA] /= self.theta_scale
-        return U
+        whether or not the states lie in it): :func:`corral.table.cell_velocity`."""
+        if self.fields[cell] is None:
+            raise ControlError(f"cell {cell} is not in the goal's component")
+        return self.policy.cell_velocity(cell, states)
 
     # ---------------------------------------------------------------- point location
     @cached_property
@@ -426,9 +427,8 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
     cfg = fp.config
     cells = cs.cells
     n = len(cells)
-    rows_A = [np.asarray(c.A, float) for c in cells]
-    rows_b = [np.asarray(c.b, float) for c in cells]
-    lens = [len(b) for b in rows_b]
+    cell_A, cell_start = pack([c.A for c in cells], 4)
+    cell_b, _ = pack([c.b for c in cells])
     kind = np.zeros(n, np.int64)
     ekind = np.zeros(n, np.int64)
     erow = np.full(n, -1, np.int64)
@@ -442,10 +442,10 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
     sedge = np.full(n, -1, np.int64)
     EA: list[FloatArray] = []
     Eb: list[FloatArray] = []
-    elens = []
     for i, f in enumerate(fp.fields):
         if f is None:
-            elens.append(0)
+            EA.append(np.zeros((0, 5)))
+            Eb.append(np.zeros(0))
             continue
         kind[i] = KIND_EXIT if f.kind == "exit" else KIND_GOAL
         ekind[i] = EDGE_KINDS[f.edge_kind]
@@ -455,7 +455,8 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         succ[i], sedge[i] = f.successor, f.edge
         EA.append(np.asarray(f.EA, float).reshape(-1, 5))
         Eb.append(np.asarray(f.Eb, float).reshape(-1))
-        elens.append(len(f.Eb))
+    ex_A, ex_start = pack(EA, 5)
+    ex_b, _ = pack(Eb)
     cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
     boxes = np.array([outer_box(c.A, c.b, c.vertices, c.center, fp.tol.feas) for c in cells])
     costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
@@ -470,13 +471,9 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         slice_lo=np.array([s.lo for s in cs.slices], np.float64),
         slice_hi=np.array([s.hi for s in cs.slices], np.float64), goal=goal,
         cell_slice=np.array([c.slice for c in cells], np.int64),
-        cell_row_start=np.concatenate([[0], np.cumsum(lens)]),
-        cell_A=np.vstack(rows_A) if n else np.zeros((0, 4)),
-        cell_b=np.concatenate(rows_b) if n else np.zeros(0),
+        cell_row_start=cell_start, cell_A=cell_A, cell_b=cell_b,
         cell_box=boxes.reshape(n, 2, 4),
         cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
         exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
         exit_radius=r_e, rho=rho, eps=eps,
-        exit_region_row_start=np.concatenate([[0], np.cumsum(elens)]),
-        exit_region_A=np.vstack(EA) if EA else np.zeros((0, 5)),
-        exit_region_b=np.concatenate(Eb) if Eb else np.zeros(0))
+        exit_region_row_start=ex_start, exit_region_A=ex_A, exit_region_b=ex_b)

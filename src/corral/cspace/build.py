@@ -16,6 +16,7 @@ from shapely.strtree import STRtree
 from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
 from ..scenario import Abstraction, Scenario
+from ..table import CellTable, cell_table, containing, locate, slice_membership
 from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles
@@ -128,68 +129,33 @@ class CSpace:
         return tuple(int(x) for x in counts)
 
     @cached_property
-    def _slice_rows(self):
-        """Per slice: stacked rows of all its cells, segment starts and cell ids."""
-        out = []
-        for k in range(len(self.slices)):
-            ids = [c.index for c in self.cells if c.slice == k]
-            if not ids:
-                out.append((np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.intp),
-                            np.zeros(0, np.intp)))
-                continue
-            A = np.vstack([self.cells[i].A for i in ids])
-            b = np.concatenate([self.cells[i].b for i in ids])
-            starts = np.cumsum([0] + [len(self.cells[i].b) for i in ids[:-1]])
-            out.append((A, b, starts.astype(np.intp), np.asarray(ids, np.intp)))
-        return out
+    def table(self) -> CellTable:
+        """The cells as a :class:`corral.table.CellTable` (rows packed with offsets, outer
+        boxes, slices; every cost-to-go 0, so the point location's tie-break is the least
+        index) at this C-space's ``tol.feas`` and ``tol.angle``."""
+        return cell_table(self.cells, [s.lo for s in self.slices], [s.hi for s in self.slices],
+                          tol_feas=self.tol.feas, tol_angle=self.tol.angle)
 
     def slices_of(self, theta: float) -> list[int]:
         """Indices of the (closed) slices containing θ (rad): one, or two on a border."""
         return [s.index for s in self.slices if bool(s.contains_angle(theta, tol=self.tol))]
 
     def cells_containing(self, Z4: ArrayLike, k: int) -> NDArray[np.bool_]:
-        """(n, m_k) membership of 4-D points in the cells of slice k (columns in cell order)."""
-        A, b, starts, _ = self._slice_rows[k]
-        Z4 = np.atleast_2d(np.asarray(Z4, float))
-        if len(starts) == 0:
-            return np.zeros((len(Z4), 0), bool)
-        out = np.empty((len(Z4), len(starts)), bool)
-        chunk = max(1, 2_000_000 // max(1, len(b)))
-        for i in range(0, len(Z4), chunk):
-            viol = Z4[i:i + chunk] @ A.T > b + self.tol.feas
-            out[i:i + chunk] = ~np.logical_or.reduceat(viol, starts, axis=1)
-        return out
+        """(n, m_k) membership of 4-D points in the cells of slice k (columns in cell order):
+        :func:`corral.table.slice_membership`, the point location's containment test."""
+        return slice_membership(self.table, Z4, k)[0]
 
     def locate(self, states: ArrayLike) -> NDArray[np.intp]:
-        """For each state (n, 5) ``(x, y, θ, w, h)``, the lowest-index cell containing it, or -1.
-
-        A state on a slice border may lie in cells of two slices; the lower cell index wins.
-        """
-        S = np.atleast_2d(np.asarray(states, float))
-        res = np.full(len(S), -1, np.intp)
-        Z4 = S[:, [0, 1, 3, 4]]
-        for sl in self.slices:
-            mask = np.asarray(sl.contains_angle(S[:, 2], tol=self.tol)) & (res < 0)
-            if not np.any(mask):
-                continue
-            inside = self.cells_containing(Z4[mask], sl.index)
-            ids = self._slice_rows[sl.index][3]
-            if inside.shape[1] == 0:
-                continue
-            hit = inside.any(axis=1)
-            first = np.argmax(inside, axis=1)
-            sub = np.flatnonzero(mask)
-            res[sub[hit]] = ids[first[hit]]
-        return res
+        """For each state (n, 5) ``(x, y, θ, w, h)``, the lowest-index cell containing it, or -1
+        (:func:`corral.table.locate` on :attr:`table`: all costs are 0, so among the cells
+        holding a state, in one slice or in two on a slice border, the least index wins)."""
+        return locate(self.table, np.atleast_2d(np.asarray(states, float)))
 
     def cells_of_state(self, state: ArrayLike) -> list[int]:
-        """Every cell containing the state ``(x, y, θ, w, h)`` (all slices that hold θ)."""
+        """Every cell containing the state ``(x, y, θ, w, h)`` (all slices that hold θ),
+        ascending: :func:`corral.table.containing`."""
         s = np.asarray(state, float)
-        out: list[int] = []
-        for k in self.slices_of(float(s[2])):
-            inside = self.cells_containing(s[[0, 1, 3, 4]][None, :], k)[0]
-            out.extend(int(i) for i in self._slice_rows[k][3][inside])
-        return sorted(out)
+        return np.flatnonzero(containing(self.table, s[None, :])[0]).tolist()
 
 
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,

@@ -11,10 +11,11 @@ holding
   the inputs), ``digest`` (SHA-256 of every other ``meta`` entry and of every array below:
   version 1 left ``meta`` outside it), the tolerances, clearance, build times, counts and the
   corral version;
-- ragged arrays, as concatenated rows plus offsets: districts and obstacle pieces (x, y),
-  cells (rows ``A z <= b``, vertices, Chebyshev centre and radius, slice, district), edges
-  (u, v, kind, exit-region rows, normal, offset, θ range, centre, radius), and the slices'
-  ``(lo, hi)`` (rad) as a check: the slices themselves are rebuilt from the abstraction.
+- ragged arrays, as concatenated rows plus offsets (:func:`corral.table.pack`, read back with
+  :func:`corral.table.split`): districts and obstacle pieces (x, y), cells (rows ``A z <= b``,
+  vertices, Chebyshev centre and radius, slice, district), edges (u, v, kind, exit-region
+  rows, normal, offset, θ range, centre, radius), and the slices' ``(lo, hi)`` (rad) as a
+  check: the slices themselves are rebuilt from the abstraction.
 
 :func:`load_graph` refuses, with a :class:`~corral.errors.ScenarioError`, a file that is not
 such an archive or is damaged, has another format version, or was built for another
@@ -48,6 +49,7 @@ from ..errors import ScenarioError, write_error
 from ..fileio import atomic_file
 from ..limits import DEFAULT_LIMITS, Limits
 from ..scenario import Scenario
+from ..table import pack, split
 from ..tolerance import Tolerance
 from .graph import CellGraph, Edge, ExitRegion
 
@@ -76,15 +78,6 @@ _LAYOUT: dict[str, tuple[str | int, ...]] = {
 }
 
 
-def _ragged(parts: list[NDArray], width: int) -> tuple[NDArray, NDArray]:
-    """Concatenate 2-D (or 1-D when ``width == 0``) arrays; offsets of length n + 1."""
-    off = np.zeros(len(parts) + 1, np.int64)
-    off[1:] = np.cumsum([len(p) for p in parts])
-    if not parts:
-        return (np.zeros((0, width)) if width else np.zeros(0)), off
-    return np.concatenate([np.asarray(p, float) for p in parts]), off
-
-
 def _digest(arrays: dict[str, NDArray], meta: dict[str, Any] | None = None) -> str:
     """SHA-256 of ``meta`` (but its ``digest``, canonical JSON) and of every array (``meta``
     None: of the arrays alone, to compare two graphs' content)."""
@@ -102,21 +95,21 @@ def _arrays(graph: CellGraph) -> dict[str, NDArray]:
     cs = graph.cspace
     cells, edges = cs.cells, graph.edges
     out: dict[str, NDArray] = {}
-    out["districts_xy"], out["districts_off"] = _ragged(list(cs.districts), 2)
-    out["obstacles_xy"], out["obstacles_off"] = _ragged(list(cs.obstacles), 2)
+    out["districts_xy"], out["districts_off"] = pack(list(cs.districts), 2)
+    out["obstacles_xy"], out["obstacles_off"] = pack(list(cs.obstacles), 2)
     out["slice_lohi"] = np.array([[s.lo, s.hi] for s in cs.slices], float).reshape(-1, 2)
     out["cell_slice"] = np.array([c.slice for c in cells], np.int64)
     out["cell_district"] = np.array([c.district for c in cells], np.int64)
-    out["cell_A"], out["cell_rows_off"] = _ragged([c.A for c in cells], 4)
-    out["cell_b"], _ = _ragged([c.b for c in cells], 0)
-    out["cell_V"], out["cell_vert_off"] = _ragged([c.vertices for c in cells], 4)
+    out["cell_A"], out["cell_rows_off"] = pack([c.A for c in cells], 4)
+    out["cell_b"], _ = pack([c.b for c in cells], 0)
+    out["cell_V"], out["cell_vert_off"] = pack([c.vertices for c in cells], 4)
     out["cell_center"] = np.array([c.center for c in cells], float).reshape(-1, 4)
     out["cell_radius"] = np.array([c.radius for c in cells], float)
     out["edge_u"] = np.array([e.u for e in edges], np.int64)
     out["edge_v"] = np.array([e.v for e in edges], np.int64)
     out["edge_kind"] = np.array([_KINDS.index(e.kind) for e in edges], np.int64)
-    out["edge_A"], out["edge_rows_off"] = _ragged([e.region.A for e in edges], 4)
-    out["edge_b"], _ = _ragged([e.region.b for e in edges], 0)
+    out["edge_A"], out["edge_rows_off"] = pack([e.region.A for e in edges], 4)
+    out["edge_b"], _ = pack([e.region.b for e in edges], 0)
     out["edge_normal"] = np.array(
         [e.region.normal if e.region.normal is not None else np.full(4, np.nan) for e in edges],
         float).reshape(-1, 4)
@@ -331,13 +324,6 @@ def _ro(x: NDArray, dtype=np.float64) -> NDArray:
     return x
 
 
-def _split(flat: NDArray, off: NDArray) -> list[NDArray]:
-    off = np.asarray(off, np.int64)
-    if off.ndim != 1 or off[0] != 0 or off[-1] != len(flat) or np.any(np.diff(off) < 0):
-        raise ValueError("bad offsets")
-    return [flat[off[i]:off[i + 1]] for i in range(len(off) - 1)]
-
-
 _INT_ARRAYS = ("districts_off", "obstacles_off", "cell_slice", "cell_district",
                "cell_rows_off", "cell_vert_off", "edge_u", "edge_v", "edge_kind",
                "edge_rows_off")
@@ -357,12 +343,12 @@ def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Toleran
     if check_slices and (f["slice_lohi"].shape != (len(slices), 2) or not np.array_equal(
             f["slice_lohi"], np.array([[s.lo, s.hi] for s in slices], float).reshape(-1, 2))):
         raise ValueError("the stored slices differ from the abstraction's")
-    districts = tuple(_split(f["districts_xy"], f["districts_off"]))
-    obstacles = tuple(_split(f["obstacles_xy"], f["obstacles_off"]))
+    districts = tuple(split(f["districts_xy"], f["districts_off"]))
+    obstacles = tuple(split(f["obstacles_xy"], f["obstacles_off"]))
     n = len(f["cell_slice"])
-    As = _split(f["cell_A"], f["cell_rows_off"])
-    bs = _split(f["cell_b"], f["cell_rows_off"])
-    Vs = _split(f["cell_V"], f["cell_vert_off"])
+    As = split(f["cell_A"], f["cell_rows_off"])
+    bs = split(f["cell_b"], f["cell_rows_off"])
+    Vs = split(f["cell_V"], f["cell_vert_off"])
     sl, di = f["cell_slice"].tolist(), f["cell_district"].tolist()
     if not (len(As) == len(Vs) == len(f["cell_center"]) == len(f["cell_radius"]) == n
             == len(di)) or (n and (min(sl) < 0 or max(sl) >= len(slices))):
@@ -376,8 +362,8 @@ def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Toleran
                 cspace_hash=str(meta["cspace_hash"]), stats=dict(meta.get("stats", {})))
     m = len(f["edge_u"])
     u, v, kind = f["edge_u"].tolist(), f["edge_v"].tolist(), f["edge_kind"].tolist()
-    EA = _split(f["edge_A"], f["edge_rows_off"])
-    Eb = _split(f["edge_b"], f["edge_rows_off"])
+    EA = split(f["edge_A"], f["edge_rows_off"])
+    Eb = split(f["edge_b"], f["edge_rows_off"])
     if not (len(EA) == len(v) == len(kind) == len(f["edge_center"]) == m) or (
             m and (min(u) < 0 or max(v) >= n or any(x >= y for x, y in zip(u, v, strict=True))
                    or not set(kind) <= {0, 1})):

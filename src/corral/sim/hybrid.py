@@ -27,11 +27,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from ..control.blend import Blend, blend_window, entry_row
-from ..control.feedback import THETA, TWO_PI, CellField, FeedbackPlan
+from ..control.feedback import CellField, FeedbackPlan
 from ..errors import ControlError, ScenarioError
-from ..geometry.angles import remainder_near
+from ..geometry.angles import TWO_PI, remainder_near
 from ..limits import DEFAULT_LIMITS, Limits
-from ..policy import KIND_EXIT, KIND_GOAL, field_at
+from ..table import THETA
+from ..table import field as field_law
 
 __all__ = ["Transition", "Run", "simulate"]
 
@@ -127,24 +128,19 @@ class Run:
 
 
 class _Fields:
-    """Single-point evaluation of a cell's applied field (scaled m/s): the policy's
-    :func:`~corral.policy.field_at` on plain-float copies of the field's parameters."""
+    """Single-point evaluation of a cell's applied field (scaled m/s): the field law
+    :func:`corral.table.field` (a batch of one, in plain floats) on the parameters of the
+    plan's table (``fp.policy``)."""
 
     def __init__(self, fp: FeedbackPlan):
-        cfg = fp.config
-        self.gain, self.speed, self.limit = cfg.gain, cfg.speed, cfg.limit
-        self._params: dict[int, tuple[int, tuple[float, ...], tuple[float, ...], float,
-                                      float]] = {}
+        tab = fp.policy
+        self.gain, self.speed, self.limit = tab.gain, tab.speed, tab.limit
+        self._params = tab.field_lists
 
     def u(self, f: CellField, z: FloatArray) -> FloatArray:
-        p = self._params.get(f.cell)
-        if p is None:
-            kind = KIND_GOAL if f.kind == "goal" else KIND_EXIT
-            p = self._params[f.cell] = (kind, tuple(f.e.tolist()), tuple(f.a.tolist()),
-                                        f.rho, f.eps)
-        kind, e, a, rho, eps = p
-        return np.array(field_at(kind, e, a, rho, eps, z.tolist(), gain=self.gain,
-                                 speed=self.speed, limit=self.limit), dtype=np.float64)
+        kind, _, e, a, rho, eps = self._params[f.cell]
+        return np.array(field_law(kind, e, a, rho, eps, z.tolist(), gain=self.gain,
+                                  speed=self.speed, limit=self.limit), dtype=np.float64)
 
 
 def _rk4(F, t: float, z: FloatArray, h: float) -> FloatArray:
@@ -178,6 +174,199 @@ def _check_work(max_time: float, cfg, limits: Limits) -> None:
             f"a run of up to {max_time:.4g} s with steps of {min(cfg.max_step, cfg.sample_dt):g}"
             f" s needs {steps:.3g} integration steps (limit {limits.max_sim_steps:,}): raise "
             "max_step or lower --max-time", key="control.max_step")
+
+
+class _Integrator:
+    """The state of one hybrid run (the active cell and its field, z, t, the samples) and the
+    three things a step can do: advance inside the cell, cross the exit hyperplane into the
+    successor, or reach the goal. :func:`simulate` drives it; each method is one of those."""
+
+    def __init__(self, fp: FeedbackPlan, s0: FloatArray, c: int, f: CellField, blend: bool,
+                 max_time: float):
+        self.fp, self.cfg, self.tol = fp, fp.config, fp.tol
+        self.L = self.cfg.theta_scale
+        self.blend = blend
+        self.max_time = max_time
+        self.ev = _Fields(fp)
+        self.xtol = self.tol.feas / self.cfg.speed_bound  # s: the time to move by tol.feas
+        self.c, self.f = c, f
+        self.z = fp.to_z(c, s0)[0]
+        self.t = 0.0
+        self.turns = round((s0[THETA] - self.z[THETA] / self.L) / TWO_PI)
+        self.F = self._field_fn(f, None)
+        self.ts: list[float] = []
+        self.zs: list[FloatArray] = []
+        self.cl: list[int] = []
+        self.us: list[FloatArray] = []
+        self.trans: list[Transition] = []
+        self.k_sample = 1
+        self.next_sample = self.cfg.sample_dt
+        self.steps = 0
+        self.reason = "max_time"
+        self.reached = False
+
+    # ---------------------------------------------------------------- helpers
+    def _field_fn(self, f: CellField, bl: Blend | None):
+        """``F(t, z)``: the applied field of cell ``f`` (scaled m/s), blended by ``bl``."""
+        ev = self.ev
+        if bl is None:
+            return lambda tt, zz: ev.u(f, zz)
+        return lambda tt, zz: bl.apply(tt, ev.u(f, zz))
+
+    def record(self, t: float, zz: FloatArray, cc: int, u: FloatArray) -> None:
+        """Append a sample: the physical state (θ continuous) and velocity at time t."""
+        p = zz.copy()
+        p[THETA] = zz[THETA] / self.L + TWO_PI * self.turns
+        v = u.copy()
+        v[THETA] /= self.L
+        self.ts.append(t)
+        self.zs.append(p)
+        self.cl.append(cc)
+        self.us.append(v)
+
+    def record_now(self) -> None:
+        self.record(self.t, self.z, self.c, self.F(self.t, self.z))
+
+    def at_goal(self) -> bool:
+        f = self.f
+        return f.kind == "goal" and float(np.linalg.norm(self.z - f.e)) <= self.cfg.goal_tolerance
+
+    def _inside(self, z: FloatArray) -> bool:
+        """z satisfies every non-exit row of the active cell (within ``tol.feas``)."""
+        f = self.f
+        return bool(np.all(f.A[f.nonexit] @ z <= f.b[f.nonexit] + self.tol.feas))
+
+    # ---------------------------------------------------------------- one step
+    def step(self) -> None:
+        """One RK4 step of at most ``max_step``, up to the next sample time, halved while it
+        would leave through a non-exit facet; then advance, or cross into the successor."""
+        cfg = self.cfg
+        while self.next_sample <= self.t:
+            self.k_sample += 1
+            self.next_sample = self.k_sample * cfg.sample_dt
+        h = min(cfg.max_step, self.next_sample - self.t, self.max_time - self.t)
+        h_try = h
+        f = self.f
+        for _ in range(_HALVINGS + 1):
+            z1 = _rk4(self.F, self.t, self.z, h_try)
+            self.steps += 1
+            if f.kind == "exit" and float(f.a @ z1) > f.beta:
+                self.cross(h_try)
+                return
+            if self._inside(z1):
+                break
+            h_try /= 2
+        else:
+            raise ControlError(f"cell {self.c}: the trajectory leaves through a non-exit facet "
+                               f"at t = {self.t:.6g} s (controller bug)")
+        self.advance(z1, h_try, h)
+
+    def advance(self, z1: FloatArray, h_try: float, h: float) -> None:
+        """Take the step inside the cell; sample on the grid; stop at the goal."""
+        on_grid = h_try == h and h == self.next_sample - self.t
+        self.t = self.next_sample if on_grid else self.t + h_try
+        self.z = z1
+        if self.t >= self.next_sample:  # on the grid (or within rounding of it)
+            self.record_now()
+            self.k_sample += 1
+            self.next_sample = self.k_sample * self.cfg.sample_dt
+        if self.at_goal():
+            if self.ts[-1] != self.t:
+                self.record_now()
+            self.reached, self.reason = True, "goal"
+
+    def _crossing(self, h_try: float) -> tuple[float, FloatArray]:
+        """Time and point (on the exit hyperplane, checked in the cell and the exit region)
+        where the step of length ``h_try`` from (t, z) crosses the exit hyperplane."""
+        f, t, z, c = self.f, self.t, self.z, self.c
+        if float(f.a @ z) - f.beta < 0:
+            tau = brentq(_gap, 0.0, h_try, args=(self.F, t, z, f.a, f.beta), xtol=self.xtol)
+            self.steps += 1
+            z_c = _rk4(self.F, t, z, tau)
+        else:
+            tau, z_c = 0.0, z.copy()
+        z_c = z_c - (float(f.a @ z_c) - f.beta) * f.a
+        t_c = t + tau
+        if np.any(f.A[f.nonexit] @ z_c > f.b[f.nonexit] + self.tol.feas):
+            raise ControlError(f"cell {c}: crossing at t = {t_c:.6g} s is outside the cell")
+        if np.any(f.EA @ z_c > f.Eb + self.tol.feas):
+            raise ControlError(f"cell {c}: exit at t = {t_c:.6g} s is outside the exit region "
+                               "(controller bug)")
+        return t_c, z_c
+
+    def cross(self, h_try: float) -> None:
+        """Cut the step back to the exit crossing and make the successor active (its θ range,
+        its field, blended with ``blend``); record both sides and the transition."""
+        cfg, f, c, L = self.cfg, self.f, self.c, self.L
+        t_c, z_c = self._crossing(h_try)
+        u_minus = self.F(t_c, z_c)
+        self.record(t_c, z_c, c, u_minus)
+        c_new = f.successor
+        f_new = self.fp.fields[c_new]
+        assert f_new is not None
+        th_phys = z_c[THETA] / L + TWO_PI * self.turns
+        z_new = z_c.copy()
+        z_new[THETA] = L * remainder_near(th_phys, f_new.mid)
+        self.turns = round((th_phys - z_new[THETA] / L) / TWO_PI)
+        if np.any(f_new.A @ z_new > f_new.b + self.tol.feas):
+            raise ControlError(f"cell {c} -> {c_new}: crossing at t = {t_c:.6g} s is not in the "
+                               "successor")
+        u_own = self.ev.u(f_new, z_new)
+        bl = None
+        if self.blend:
+            bl = blend_window(f_new, z_new, u_minus, t_c, entry_row(f_new, f.a),
+                              blend_time=cfg.blend_time, speed_bound=cfg.speed_bound)
+        self.F = self._field_fn(f_new, bl)
+        u_plus = self.F(t_c, z_new)
+        self.trans.append(Transition(
+            t=t_c, from_cell=c, to_cell=c_new, state=tuple(float(x) for x in self.zs[-1]),
+            jump=float(np.linalg.norm(u_plus - u_minus)),
+            jump_unblended=float(np.linalg.norm(u_own - u_minus))))
+        self.c, self.f, self.z, self.t = c_new, f_new, z_new, t_c
+        self.record(self.t, self.z, self.c, u_plus)
+        log.debug("t = %.4f s: cell %d -> %d", t_c, c, c_new)
+        if self.at_goal():
+            self.reached, self.reason = True, "goal"
+
+    # ---------------------------------------------------------------- the run
+    def run(self, max_transitions: int | None) -> None:
+        """Step until the goal, ``max_time`` or ``max_transitions``."""
+        self.record_now()
+        if self.at_goal():
+            self.reached, self.reason = True, "goal"
+        while not self.reached and self.t < self.max_time:
+            n = len(self.trans)
+            self.step()
+            if (len(self.trans) > n and max_transitions is not None
+                    and len(self.trans) >= max_transitions):
+                self.reason = "max_transitions"
+                break
+        if self.ts[-1] != self.t:  # stopped between samples (max_time): keep the final state
+            self.record_now()
+
+    def result(self, t_wall: float) -> Run:
+        f = self.f
+        final = float(np.linalg.norm(self.z - f.e)) if f.kind == "goal" else math.inf
+        return Run(t=np.asarray(self.ts), states=np.asarray(self.zs),
+                   cells=np.asarray(self.cl, np.intp), velocities=np.asarray(self.us),
+                   transitions=tuple(self.trans), reached_goal=self.reached,
+                   stop_reason=self.reason, blend=self.blend, steps=self.steps,
+                   final_distance=final, wall_seconds=time.perf_counter() - t_wall)
+
+
+def _start(fp: FeedbackPlan, state: ArrayLike, cell: int | None) -> tuple[FloatArray, int,
+                                                                          CellField]:
+    """The start state, its cell and field; ControlError when it is in none or not in
+    ``cell``."""
+    s0 = np.asarray(state, float)
+    c = fp.cell_of(s0) if cell is None else int(cell)
+    f = fp.fields[c] if c >= 0 else None
+    if f is None:
+        raise ControlError(f"start {s0.tolist()} is in no cell of the goal's component")
+    z = fp.to_z(c, s0)[0]
+    if np.any(f.A @ z > f.b + fp.tol.feas):
+        raise ControlError(f"start {s0.tolist()} is not in cell {c}")
+    return s0, c, f
 
 
 def simulate(
@@ -221,141 +410,10 @@ def simulate(
     """
     t_wall = time.perf_counter()
     cfg = fp.config
-    tol = fp.tol
-    blend = cfg.blend if blend is None else blend
-    L = cfg.theta_scale
-    s0 = np.asarray(state, float)
-    c = fp.cell_of(s0) if cell is None else int(cell)
-    f = fp.fields[c] if c >= 0 else None
-    if f is None:
-        raise ControlError(f"start {s0.tolist()} is in no cell of the goal's component")
-    z = fp.to_z(c, s0)[0]
-    if np.any(f.A @ z > f.b + tol.feas):
-        raise ControlError(f"start {s0.tolist()} is not in cell {c}")
-    turns = round((s0[THETA] - z[THETA] / L) / TWO_PI)
+    s0, c, f = _start(fp, state, cell)
     if max_time is None:
         max_time = fp.route_time_bound(c) + cfg.sample_dt
     _check_work(max_time, cfg, limits)
-    ev = _Fields(fp)
-    xtol = tol.feas / cfg.speed_bound  # s: the time to move by tol.feas
-    ts: list[float] = []
-    zs: list[FloatArray] = []
-    cl: list[int] = []
-    us: list[FloatArray] = []
-    trans: list[Transition] = []
-
-    def record(t: float, zz: FloatArray, cc: int, u: FloatArray) -> None:
-        p = zz.copy()
-        p[THETA] = zz[THETA] / L + TWO_PI * turns
-        v = u.copy()
-        v[THETA] /= L
-        ts.append(t)
-        zs.append(p)
-        cl.append(cc)
-        us.append(v)
-
-    bl: Blend | None = None
-
-    def make_F(f: CellField, bl: Blend | None):
-        if bl is None:
-            return lambda tt, zz: ev.u(f, zz)
-        return lambda tt, zz: bl.apply(tt, ev.u(f, zz))
-
-    F = make_F(f, bl)
-    t = 0.0
-    record(t, z, c, F(t, z))
-    k_sample = 1
-    next_sample = cfg.sample_dt
-    steps = 0
-    reason = "max_time"
-    reached = False
-
-    def at_goal(f: CellField, z: FloatArray) -> bool:
-        return f.kind == "goal" and float(np.linalg.norm(z - f.e)) <= cfg.goal_tolerance
-
-    if at_goal(f, z):
-        reached, reason = True, "goal"
-    while not reached and t < max_time:
-        while next_sample <= t:
-            k_sample += 1
-            next_sample = k_sample * cfg.sample_dt
-        h = min(cfg.max_step, next_sample - t, max_time - t)
-        h_try = h
-        for _ in range(_HALVINGS + 1):
-            z1 = _rk4(F, t, z, h_try)
-            steps += 1
-            crossed = f.kind == "exit" and float(f.a @ z1) > f.beta
-            if crossed:
-                break
-            if np.all(f.A[f.nonexit] @ z1 <= f.b[f.nonexit] + tol.feas):
-                break
-            h_try /= 2
-        else:
-            raise ControlError(f"cell {c}: the trajectory leaves through a non-exit facet at "
-                               f"t = {t:.6g} s (controller bug)")
-        if not crossed:
-            on_grid = h_try == h and h == next_sample - t
-            t = next_sample if on_grid else t + h_try
-            z = z1
-            if t >= next_sample:  # on the grid (or within rounding of it)
-                record(t, z, c, F(t, z))
-                k_sample += 1
-                next_sample = k_sample * cfg.sample_dt
-            if at_goal(f, z):
-                if ts[-1] != t:
-                    record(t, z, c, F(t, z))
-                reached, reason = True, "goal"
-            continue
-        # ---- a crossing of the exit hyperplane inside (t, t + h_try]
-        g0 = float(f.a @ z) - f.beta
-        if g0 < 0:
-            tau = brentq(_gap, 0.0, h_try, args=(F, t, z, f.a, f.beta), xtol=xtol)
-            steps += 1
-            z_c = _rk4(F, t, z, tau)
-        else:
-            tau, z_c = 0.0, z.copy()
-        z_c = z_c - (float(f.a @ z_c) - f.beta) * f.a
-        t_c = t + tau
-        if np.any(f.A[f.nonexit] @ z_c > f.b[f.nonexit] + tol.feas):
-            raise ControlError(f"cell {c}: crossing at t = {t_c:.6g} s is outside the cell")
-        if np.any(f.EA @ z_c > f.Eb + tol.feas):
-            raise ControlError(f"cell {c}: exit at t = {t_c:.6g} s is outside the exit region "
-                               "(controller bug)")
-        u_minus = F(t_c, z_c)
-        record(t_c, z_c, c, u_minus)
-        c_new = f.successor
-        f_new = fp.fields[c_new]
-        assert f_new is not None
-        th_phys = z_c[THETA] / L + TWO_PI * turns
-        z_new = z_c.copy()
-        z_new[THETA] = L * remainder_near(th_phys, f_new.mid)
-        turns = round((th_phys - z_new[THETA] / L) / TWO_PI)
-        if np.any(f_new.A @ z_new > f_new.b + tol.feas):
-            raise ControlError(f"cell {c} -> {c_new}: crossing at t = {t_c:.6g} s is not in the "
-                               "successor")
-        u_own = ev.u(f_new, z_new)
-        bl = None
-        if blend:
-            bl = blend_window(f_new, z_new, u_minus, t_c, entry_row(f_new, f.a),
-                              blend_time=cfg.blend_time, speed_bound=cfg.speed_bound)
-        F = make_F(f_new, bl)
-        u_plus = F(t_c, z_new)
-        trans.append(Transition(
-            t=t_c, from_cell=c, to_cell=c_new, state=tuple(float(x) for x in zs[-1]),
-            jump=float(np.linalg.norm(u_plus - u_minus)),
-            jump_unblended=float(np.linalg.norm(u_own - u_minus))))
-        c, f, z, t = c_new, f_new, z_new, t_c
-        record(t, z, c, u_plus)
-        log.debug("t = %.4f s: cell %d -> %d", t_c, trans[-1].from_cell, c)
-        if at_goal(f, z):
-            reached, reason = True, "goal"
-        if max_transitions is not None and len(trans) >= max_transitions:
-            reason = "max_transitions"
-            break
-    if ts[-1] != t:  # stopped between samples (max_time): the final state is part of the run
-        record(t, z, c, F(t, z))
-    final = float(np.linalg.norm(z - f.e)) if f.kind == "goal" else math.inf
-    return Run(t=np.asarray(ts), states=np.asarray(zs), cells=np.asarray(cl, np.intp),
-               velocities=np.asarray(us), transitions=tuple(trans), reached_goal=reached,
-               stop_reason=reason, blend=blend, steps=steps, final_distance=final,
-               wall_seconds=time.perf_counter() - t_wall)
+    sim = _Integrator(fp, s0, c, f, cfg.blend if blend is None else blend, max_time)
+    sim.run(max_transitions)
+    return sim.result(t_wall)
