@@ -17,6 +17,7 @@ from corral.control import build_feedback, control_config
 from corral.errors import ControlError, CorralError
 from corral.pipeline import plan_scenario
 from corral.policy import Policy
+from corral.robots.unicycle import control_points
 from corral.runtime import ClosedLoopRun, GroupController, run_closed_loop, with_group
 from corral.scenario import Scenario, load_scenario
 
@@ -24,18 +25,25 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @cache
-def planned(name: str) -> tuple[Scenario, Policy]:
+def _graph(name: str):
     scen = load_scenario(EXAMPLES / name)
     pl = plan_scenario(scen)
     assert pl.plan is not None
-    return scen, build_feedback(pl.plan, control_config(scen)).to_policy()
+    return scen, pl.plan
+
+
+@cache
+def planned(name: str, group: tuple = ()) -> tuple[Scenario, Policy]:
+    """The scenario (with ``[group]`` changes) and its policy, at the speed its robots can
+    follow (``control_config`` tightens it)."""
+    scen, plan = _graph(name)
+    scen = with_group(scen, **dict(group))
+    return scen, build_feedback(plan, control_config(scen)).to_policy()
 
 
 def controller(name: str, **kw) -> GroupController:
-    group = kw.pop("group", {})
-    scen, pol = planned(name)
-    if group:
-        scen = with_group(scen, **group)
+    group = tuple(sorted(kw.pop("group", {}).items()))
+    scen, pol = planned(name, group)
     return GroupController.from_scenario(scen, pol, **kw)
 
 
@@ -151,11 +159,15 @@ def test_bad_dt_is_a_control_error(dt):
 
 
 def test_commands_respect_the_speed_limit():
-    ctrl = controller("paper.toml", group={"max_speed": 0.6})
+    ctrl = controller("paper.toml", group={"max_speed": 0.2})
+    _, pol = planned("paper.toml", (("max_speed", 0.2),))
+    _, pol_free = planned("paper.toml")
+    assert pol.speed < pol_free.speed  # the plan was slowed for these robots
     run = run_closed_loop(ctrl, dt=0.05, max_time=30.0)
     speed = np.linalg.norm(run.commands, axis=-1)
-    assert speed.max() <= 0.6 * (1 + 1e-12)
-    assert speed.max() > 0.1  # the robots did move
+    assert speed.max() <= 0.2 * (1 + 1e-12)
+    assert speed.max() > 0.02  # the robots did move
+    assert_safe(run, ctrl.config.tol.feas)
 
 
 def test_abstraction_is_read_only_and_a_copy():
@@ -178,3 +190,27 @@ def test_from_scenario_checks_its_arguments():
     big = dataclasses.replace(scen.group, radius=1.5)
     with pytest.raises(ControlError, match="no room"):
         GroupController.from_scenario(scen, pol, group=big)
+
+
+@pytest.mark.parametrize("kin", ["holonomic", "unicycle"])
+def test_swapped_robots_pass_each_other_without_overlap(kin):
+    """Two neighbours start on each other's targets: they must pass each other; the spacing
+    filter keeps their discs apart (without it they run into each other)."""
+    ctrl = controller("paper.toml", group={"kinematics": kin})
+    P = ctrl.initial_poses()
+    P[[0, 1]] = P[[1, 0]]
+    run = run_closed_loop(ctrl, dt=0.05, max_time=40.0, initial=P)
+    assert_safe(run, ctrl.config.tol.feas)
+    assert ctrl.scaled > 0
+
+    def off_target(k: int) -> np.ndarray:  # the controlled points' distances from targets
+        s = run.states[k]
+        q = control_points(run.poses[k], ctrl.config.lookahead)
+        targets = ctrl._half(s) * ctrl.config.targets
+        c, sn = np.cos(s[2]), np.sin(s[2])
+        d = q - s[0:2]
+        local = np.column_stack([c * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + c * d[:, 1]])
+        return np.linalg.norm(local - targets, axis=1)[:2]
+
+    assert np.all(off_target(0) > 1.0)
+    assert np.all(off_target(-1) < 0.5 * off_target(0))  # they got past each other

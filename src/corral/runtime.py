@@ -83,6 +83,12 @@ HOLD_HALVINGS = 6
 NAV_INSET = 1e-3
 #: Default robot gain k as a multiple of the policy's gain (robots faster than the frame).
 GAIN_FACTOR = 5.0
+#: A robot the spacing filter slows below this fraction of its wanted speed is "blocked" and
+#: swerves by RIGHT_HAND (rad, clockwise: the right-hand rule).
+BLOCKED = 0.5
+RIGHT_HAND = -math.pi / 2.0
+#: Share of the swerve pointing away from the neighbours (the rest is tangential).
+SWERVE_AWAY = 0.5
 
 
 @dataclass(frozen=True)
@@ -480,9 +486,30 @@ class GroupController:
 
     def _commands(self, P: FloatArray, u: FloatArray, h: float
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Robot commands from controlled-point velocities, scaled by the spacing filter; the
+        """Robot commands from controlled-point velocities, through the spacing filter; the
         velocity (N, 2, m/s) they give the disc centres and the bound (N,) of a unicycle's
-        heading drift (``|v| |ω| h``, m/s; 0 for holonomic robots)."""
+        heading drift (``|v| |ω| h``, m/s; 0 for holonomic robots).
+
+        A robot the filter slows below ``BLOCKED`` of its wanted speed swerves (:func:`_swerve`:
+        to the right of, and away from, its close neighbours — the right-hand rule: two robots
+        meeting head-on both pass on the right), and the filter runs again on the result:
+        whatever the wanted velocities, the filter's bound holds."""
+        cmd, vel, turn, mu = self._filtered(P, u, h)
+        blocked = mu < BLOCKED
+        if np.any(blocked):
+            c = self.config
+            reach = 2.0 * (c.radius + c.pose_error + c.command_radius * h)
+            u2 = u.copy()
+            u2[blocked] = _swerve(P[:, 0:2], u, blocked, reach)
+            cmd, vel, turn, mu = self._filtered(P, u2, h)
+        if np.any(mu < 1.0):
+            self.scaled += 1
+        return cmd, vel, turn
+
+    def _filtered(self, P: FloatArray, u: FloatArray, h: float
+                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One pass of :meth:`_commands`: commands, centre velocities, drift bounds and the
+        ratio (N,) of filtered to wanted centre speed."""
         c = self.config
         if c.unicycle:
             cmd = unicycle_commands(P, u, c.lookahead)
@@ -495,18 +522,38 @@ class GroupController:
             turn = np.zeros(c.n)
         out = _spacing_filter(P[:, 0:2], vel, turn, h, radius=c.radius, error=c.pose_error,
                               top=c.command_radius, slide=not c.unicycle)
-        if not np.array_equal(out, vel):
-            self.scaled += 1
-        if c.unicycle:
-            # the filter only shortened the centre velocity v h: scale v alike
-            sp0 = np.abs(cmd[:, 0])
-            sp1 = np.sqrt(np.einsum("ij,ij->i", out, out))
-            mu = np.where(sp0 > 0, np.minimum(sp1 / np.where(sp0 > 0, sp0, 1.0), 1.0), 1.0)
-            return _scaled(cmd, mu, True), vel * mu[:, None], turn * mu
-        return out, out, turn
+        sp0 = np.sqrt(np.einsum("ij,ij->i", vel, vel))
+        sp1 = np.sqrt(np.einsum("ij,ij->i", out, out))
+        if not c.unicycle:
+            # sliding may turn the velocity: "blocked" is the part kept along the wanted one
+            along = np.einsum("ij,ij->i", out, vel)
+            ratio = np.where(sp0 > 0, along / np.where(sp0 > 0, sp0 * sp0, 1.0), 1.0)
+            return out, out, turn, ratio
+        # the filter only shortened the centre velocity v h: scale v alike
+        mu = np.where(sp0 > 0, np.minimum(sp1 / np.where(sp0 > 0, sp0, 1.0), 1.0), 1.0)
+        return _scaled(cmd, mu, True), vel * mu[:, None], turn * mu, mu
 
 
 # ---------------------------------------------------------------------- plain functions
+def _swerve(p: FloatArray, u: FloatArray, blocked: NDArray[np.bool_],
+            reach: float) -> FloatArray:
+    """Wanted velocities (k, 2) of the ``blocked`` robots: their wanted speed along
+    ``R(RIGHT_HAND) n̄ + SWERVE_AWAY n̄``, with ``n̄`` the unit sum of the directions from their
+    neighbours closer than ``reach`` (m) to them."""
+    gi, _, _, nrm = _near_pairs(p, reach)
+    n = len(p)
+    away = np.column_stack([np.bincount(gi, weights=nrm[:, k], minlength=n) for k in (0, 1)])
+    a: FloatArray = away[blocked].astype(float)
+    na = np.sqrt(np.einsum("ij,ij->i", a, a))
+    a = a / np.where(na > 0, na, 1.0)[:, None]
+    cs, sn = math.cos(RIGHT_HAND), math.sin(RIGHT_HAND)
+    d = np.column_stack([cs * a[:, 0] - sn * a[:, 1], sn * a[:, 0] + cs * a[:, 1]])
+    d = d + SWERVE_AWAY * a
+    nd = np.sqrt(np.einsum("ij,ij->i", d, d))
+    speed = np.sqrt(np.einsum("ij,ij->i", u[blocked], u[blocked]))
+    return d * (speed / np.where(nd > 0, nd, 1.0))[:, None]
+
+
 def _scaled(cmd: FloatArray, mu: FloatArray, unicycle: bool) -> FloatArray:
     """Commands with each robot's speed scaled by ``mu`` (unicycles: ``v`` only, so the
     centre's path is the same arc, shorter)."""
@@ -693,7 +740,8 @@ class ClosedLoopRun:
 def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float = 600.0,
                     pose_noise: float = 0.0, command_delay: int = 0,
                     speed_factor: ArrayLike | None = None, drop_ticks: ArrayLike = (),
-                    settle: float = 0.0, seed: int = 0) -> ClosedLoopRun:
+                    settle: float = 0.0, seed: int = 0,
+                    initial: ArrayLike | None = None) -> ClosedLoopRun:
     """Simulate the robots of ``ctrl`` closing the loop every ``dt`` seconds.
 
     Parameters
@@ -718,13 +766,16 @@ def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float 
         Seconds to keep running after the goal is reached (robots settle on their targets).
     seed : int
         Seed of the noise.
+    initial : (N, 3) array_like, optional
+        True poses at the start (default :meth:`GroupController.initial_poses`).
     """
     c = ctrl.config
     rng = np.random.default_rng(seed)
     lam = np.ones(c.n) if speed_factor is None else np.broadcast_to(
         np.asarray(speed_factor, dtype=float), (c.n,))
     drops = {int(k) for k in np.asarray(drop_ticks, dtype=int).ravel().tolist()}
-    poses = ctrl.initial_poses()
+    poses = (ctrl.initial_poses() if initial is None
+             else np.array(initial, dtype=float).reshape(c.n, 3))
     T, S, X, C, cells = [0.0], [ctrl.abstraction], [poses.copy()], [], [ctrl.cell]
     pending = [np.zeros((c.n, 2)) for _ in range(command_delay)]
     t, k, t_done = 0.0, 0, None

@@ -20,16 +20,27 @@ plan`` refuses what ``corral run`` would) and made into a :class:`ControlConfig`
 
 from __future__ import annotations
 
+import logging
+import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
 from ..errors import ScenarioError
 from ..scenario import CONTROL_LIMITS, Scenario, control_values
 
-__all__ = ["ControlConfig", "control_config", "LIMITS"]
+__all__ = ["ControlConfig", "control_config", "LIMITS", "follow_speed_limit", "speed_tightening",
+           "CORRECTION_SHARE", "max_half_diagonal", "feedforward_factor", "follow_speed"]
 
+log = logging.getLogger(__name__)
 LIMITS = CONTROL_LIMITS
+#: The slowest the robots may make the abstraction: a follow-speed below this fraction of the
+#: ``[control] speed`` given means limits too low to follow
+#: any plan in reasonable time (ScenarioError naming the group's key).
+MIN_FOLLOW_RATIO = 1e-3
+#: Share of a robot's command radius kept for its own correction towards its target (the gain
+#: term); the rest, ``1 − CORRECTION_SHARE``, bounds the frame's feed-forward.
+CORRECTION_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -103,8 +114,90 @@ def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
     try:
         vals: dict[str, Any] = {"theta_scale": scenario.costs.theta_scale, **control_values(raw)}
         vals.update({k: v for k, v in overrides.items() if v is not None})
-        return ControlConfig(**vals)
+        cfg = ControlConfig(**vals)
+        tight = speed_tightening(scenario, cfg)
+        if tight is not None:
+            log.warning("%s", tight[1])
+            cfg = replace(cfg, speed=tight[0])
+        return cfg
     except ScenarioError as exc:
         if exc.source is None and scenario.source:
             raise exc.with_source(scenario.source) from None
         raise
+
+
+def follow_speed_limit(scenario: Scenario, limit: str, theta_scale: float) -> float | None:
+    """The largest abstraction speed limit (scaled metric, m/s) the scenario's robots can
+    follow (:func:`corral.robots.unicycle.follow_speed` with the group's command radius and
+    the largest half-diagonal of the shape rows); ``None`` for holonomic robots without
+    ``max_speed``. docs/robots.md, "Differential-drive robots"."""
+    U = scenario.group.command_radius
+    if U is None:
+        return None
+    ab = scenario.abstraction
+    return follow_speed(U, max_half_diagonal(ab.width, ab.height, ab.w_plus_h), theta_scale,
+                        limit)
+
+
+def speed_tightening(scenario: Scenario, cfg: ControlConfig) -> tuple[float, str] | None:
+    """``(speed, message)`` when ``cfg.speed`` is above what the group's robots can follow
+    (:func:`follow_speed_limit`), else ``None``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``group.max_speed`` (or ``group.max_turn_rate`` / ``group.lookahead`` when the
+        turn rate limits a unicycle) when the followable speed is below ``MIN_FOLLOW_RATIO``
+        of the speed asked for: limits too low to follow any plan.
+    """
+    s = follow_speed_limit(scenario, cfg.limit, cfg.theta_scale)
+    if s is None or s >= cfg.speed:
+        return None
+    g = scenario.group
+    key = "group.max_speed"
+    if g.unicycle and g.lookahead_distance * g.turn_rate_limit < (g.speed_limit or 0.0):
+        key = "group.max_turn_rate"
+    if s < MIN_FOLLOW_RATIO * cfg.speed:
+        raise ScenarioError(f"the robots can follow the rectangle at {s:.3g} m/s only, less than "
+                            f"{MIN_FOLLOW_RATIO:g} of the [control] speed {cfg.speed:g} m/s: "
+                            "limits too low to follow any plan (docs/robots.md)", key=key)
+    kind = "unicycle" if g.unicycle else "holonomic"
+    return s, (f"[control] speed {cfg.speed:g} m/s tightened to {s:.4g} m/s so that the "
+               f"{kind} robots (command radius {g.command_radius:.3g} m/s, {key}) can follow "
+               "the rectangle (docs/robots.md, \"Differential-drive robots\")")
+
+
+# ------------------------------------------------ the speed robots can follow (docs/robots.md)
+def max_half_diagonal(width: tuple[float, float], height: tuple[float, float],
+                      w_plus_h: tuple[float, float] = (0.0, math.inf)) -> float:
+    """ρ_max = ½ max √(w² + h²) (m) over the shapes ``w ∈ width``, ``h ∈ height``,
+    ``w + h ∈ w_plus_h`` (a convex function: its maximum is at a vertex of the polygon)."""
+    (w0, w1), (h0, h1), s1 = width, height, w_plus_h[1]
+    cands = [(w1, h1)]
+    if w1 + h1 > s1:  # the sum row cuts the corner: its two ends
+        cands = [(w1, max(h0, s1 - w1)), (max(w0, s1 - h1), h1)]
+    return 0.5 * max(math.hypot(w, h) for w, h in cands)
+
+
+def feedforward_factor(rho_max: float, theta_scale: float, limit: str) -> float:
+    """κ (dimensionless) with ``‖ċ‖ + |θ̇| ρ_max + ½ ‖(ẇ, ḣ)‖ <= κ s`` for every abstraction
+    velocity under the plan's speed limit ``s``.
+
+    ``limit = "norm"`` (``‖(ẋ, ẏ, ℓ_θ θ̇, ẇ, ḣ)‖ <= s``): by Cauchy–Schwarz on
+    ``(‖ċ‖, ℓ_θ |θ̇|, ‖(ẇ, ḣ)‖)`` with weights ``(1, ρ_max / ℓ_θ, ½)``,
+    ``κ = √(1 + (ρ_max/ℓ_θ)² + ¼)``. ``limit = "axis"`` (each scaled component <= s):
+    ``κ = √2 + ρ_max/ℓ_θ + √2/2``.
+    """
+    a = rho_max / theta_scale
+    if limit == "norm":
+        return math.sqrt(1.0 + a * a + 0.25)
+    return math.sqrt(2.0) + a + math.sqrt(2.0) / 2.0
+
+
+def follow_speed(command_radius: float, rho_max: float, theta_scale: float,
+                 limit: str) -> float:
+    """The largest abstraction speed limit ``s`` (scaled metric, m/s) that robots with this
+    command radius (m/s) follow while keeping :data:`CORRECTION_SHARE` of it for their own
+    correction: ``(1 − CORRECTION_SHARE) · command_radius / κ``."""
+    return (1.0 - CORRECTION_SHARE) * command_radius / feedforward_factor(rho_max, theta_scale,
+                                                                         limit)

@@ -25,19 +25,21 @@ for their own correction (the gain term): ``κ s <= (1 − CORRECTION_SHARE) U``
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ..control.config import (
+    CORRECTION_SHARE,
+    feedforward_factor,
+    follow_speed,
+    max_half_diagonal,
+)
 
 __all__ = ["CORRECTION_SHARE", "command_radius", "control_points", "unicycle_commands",
            "integrate_unicycle", "max_half_diagonal", "feedforward_factor", "follow_speed"]
 
 FloatArray = NDArray[np.float64]
 
-#: Share of a robot's command radius kept for its own correction towards its target (the gain
-#: term); the rest, ``1 − CORRECTION_SHARE``, bounds the frame's feed-forward.
-CORRECTION_SHARE = 0.5
 #: |ω dt| below this (rad) integrates as a straight step (sin x / x = 1 to double precision);
 #: numerical, not a tolerance.
 STRAIGHT_TURN = 1e-9
@@ -90,38 +92,3 @@ def integrate_unicycle(poses: ArrayLike, commands: ArrayLike, dt: float) -> Floa
     out[:, 1] += d * np.sin(mid)
     out[:, 2] = phi + dphi
     return out
-
-
-def max_half_diagonal(width: tuple[float, float], height: tuple[float, float],
-                      w_plus_h: tuple[float, float] = (0.0, math.inf)) -> float:
-    """ρ_max = ½ max √(w² + h²) (m) over the shapes ``w ∈ width``, ``h ∈ height``,
-    ``w + h ∈ w_plus_h`` (a convex function: its maximum is at a vertex of the polygon)."""
-    (w0, w1), (h0, h1), s1 = width, height, w_plus_h[1]
-    cands = [(w1, h1)]
-    if w1 + h1 > s1:  # the sum row cuts the corner: its two ends
-        cands = [(w1, max(h0, s1 - w1)), (max(w0, s1 - h1), h1)]
-    return 0.5 * max(math.hypot(w, h) for w, h in cands)
-
-
-def feedforward_factor(rho_max: float, theta_scale: float, limit: str) -> float:
-    """κ (dimensionless) with ``‖ċ‖ + |θ̇| ρ_max + ½ ‖(ẇ, ḣ)‖ <= κ s`` for every abstraction
-    velocity under the plan's speed limit ``s``.
-
-    ``limit = "norm"`` (``‖(ẋ, ẏ, ℓ_θ θ̇, ẇ, ḣ)‖ <= s``): by Cauchy–Schwarz on
-    ``(‖ċ‖, ℓ_θ |θ̇|, ‖(ẇ, ḣ)‖)`` with weights ``(1, ρ_max / ℓ_θ, ½)``,
-    ``κ = √(1 + (ρ_max/ℓ_θ)² + ¼)``. ``limit = "axis"`` (each scaled component <= s):
-    ``κ = √2 + ρ_max/ℓ_θ + √2/2``.
-    """
-    a = rho_max / theta_scale
-    if limit == "norm":
-        return math.sqrt(1.0 + a * a + 0.25)
-    return math.sqrt(2.0) + a + math.sqrt(2.0) / 2.0
-
-
-def follow_speed(command_radius: float, rho_max: float, theta_scale: float,
-                 limit: str) -> float:
-    """The largest abstraction speed limit ``s`` (scaled metric, m/s) that robots with this
-    command radius (m/s) follow while keeping :data:`CORRECTION_SHARE` of it for their own
-    correction: ``(1 − CORRECTION_SHARE) · command_radius / κ``."""
-    return (1.0 - CORRECTION_SHARE) * command_radius / feedforward_factor(rho_max, theta_scale,
-                                                                         limit)
