@@ -258,7 +258,7 @@ def test_the_chosen_layout_keeps_spacing_at_every_allowed_shape(case, seed):
         # to move; the simulation refuses such a rectangle too (RobotError)
         assert np.all(lay.half_min > -TOL.feas)
         with pytest.raises(ValueError):
-            lay.scale
+            _ = lay.scale
         return
     rng = np.random.default_rng(seed)
     # random shapes of the polygon (convex combinations of its vertices) and its vertices
@@ -345,3 +345,23 @@ def test_formation_targets_at_the_smallest_shape_are_two_radii_apart():
         P = formation_targets(6, lay.grid, lay.spread) * lay.half_min
         D = np.linalg.norm(P[:, None] - P[None], axis=-1) + np.eye(6) * 9
         assert D.min() >= 2 * R * (1 - 1e-12)
+
+
+def test_check_robots_ignores_a_heading_column(trap_file, tmp_path):
+    """Unicycle runs write ``t, robot, x, y, heading``: the discs are checked the same way, and
+    an overlap is still found."""
+    from corral import load_scenario
+    from corral.verify import check_robots, read_run
+
+    out = tmp_path / "run"
+    assert main(["run", str(trap_file), "--out", str(out), "--no-figures"]) == 0
+    sc = load_scenario(trap_file)
+    rf = read_run(out)
+    R4 = rf.robots[:, :4]
+    R5 = np.column_stack([R4, np.linspace(-3, 3, len(R4))])
+    v4, m4 = check_robots(sc, rf.t, rf.states, R4)
+    v5, m5 = check_robots(sc, rf.t, rf.states, R5)
+    assert v4 == v5 == [] and m4 == m5
+    R5[1, 2:4] = R5[0, 2:4] + [0.01, 0.0]  # robot 1 onto robot 0 at the first sample
+    v5, _ = check_robots(sc, rf.t, rf.states, R5)
+    assert [v.kind for v in v5 if v.kind == "robot_overlap"] == ["robot_overlap"]

@@ -876,7 +876,8 @@ def _span(ids: FloatArray) -> str:
 
 def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: ArrayLike,
                  summary: dict[str, Any] | None = None) -> tuple[list[Violation], dict[str, Any]]:
-    """Re-check the robots of a run (``robots.csv`` rows ``t, robot, x, y``) from the files.
+    """Re-check the robots of a run (``robots.csv`` rows ``t, robot, x, y``, or
+    ``t, robot, x, y, heading`` for unicycles: the heading is not used) from the files.
 
     Every disc (radius ``scenario.group.radius``, m) must lie in the true rectangle at every
     sample (:func:`corral.robots.verify_robots`, GEOS on the rectangle polygon); the rows must
@@ -899,7 +900,9 @@ def check_robots(scenario: Scenario, t: ArrayLike, states: ArrayLike, rows: Arra
 
     tol = scenario.tol
     radius = scenario.group.radius
-    R = np.asarray(rows, dtype=float).reshape(-1, 4)
+    R = np.asarray(rows, dtype=float)
+    # unicycle runs add a heading column (t, robot, x, y, heading): discs do not depend on it
+    R = R[:, :4] if R.ndim == 2 and R.shape[1] == 5 else R.reshape(-1, 4)
     T = np.asarray(t, dtype=float)
     S = _as_states(states)  # θ reduced: the verifier unwraps it again, harmlessly
     out: list[Violation] = []
