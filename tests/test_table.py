@@ -175,6 +175,21 @@ def test_locate_agrees_with_brute_force(q, uniform):
     check()
 
 
+def test_the_batch_containment_sum_is_the_ordered_sum():
+    """The batch path's einsum computes ((a₀x + a₁y) + a₂w) + a₃h exactly (the one-state
+    path's and the grid's order): if a NumPy build fused or reordered it, batch and batch of
+    one could disagree within an ulp of a facet, and this fails."""
+    rng = np.random.default_rng(11)
+    Z = rng.normal(size=(3000, 4)) * rng.uniform(0.1, 100, (3000, 1))
+    AT = rng.normal(size=(4, 187))
+    bf = rng.normal(size=187)
+    P = table._ordered(Z, AT)
+    assert np.array_equal(table.outside(Z, AT, bf), P > bf)
+    assert np.array_equal(table.outside(Z, AT, P[17]), P > P[17])  # on the boundary: exact
+    x, y, w, h = Z[17].tolist()
+    assert np.array_equal(((x * AT[0] + y * AT[1]) + w * AT[2]) + h * AT[3], P[17])
+
+
 def test_the_grid_prefilter_changes_no_answer(monkeypatch):
     rng = np.random.default_rng(3)
     S = np.column_stack([rng.uniform(-0.2, 2.2, (4000, 2)), rng.uniform(-7, 7, 4000),

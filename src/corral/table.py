@@ -53,11 +53,10 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ControlError
 from .geometry.angles import TWO_PI, offset_from, wrap_near
 
-__all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "cell_table", "locate",
-           "locate_one", "containing", "slice_membership", "slices_holding", "outside",
-           "field", "speed_limited", "cell_field", "cell_velocity", "velocity_one", "to_local",
-           "KIND_NONE",
-           "KIND_EXIT", "KIND_GOAL", "THETA"]
+__all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "outer_boxes",
+           "cell_table", "locate", "locate_one", "containing", "slice_membership",
+           "slices_holding", "outside", "field", "speed_limited", "cell_field", "cell_velocity",
+           "velocity_one", "to_local", "KIND_NONE", "KIND_EXIT", "KIND_GOAL", "THETA"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -167,19 +166,56 @@ def outer_box(A: ArrayLike, b: ArrayLike, vertices: ArrayLike, center: ArrayLike
     return np.vstack([lo, hi])
 
 
+def outer_boxes(A: FloatArray, b: FloatArray, row_start: ArrayLike, vertices: FloatArray,
+                vert_start: ArrayLike, centers: FloatArray, feas: float) -> FloatArray:
+    """(n, 2, 4): :func:`outer_box` of n cells at once, from packed rows ``A`` (R, 4), ``b``
+    (R,) with offsets ``row_start`` (n + 1,), packed vertices (V, 4) with offsets
+    ``vert_start`` and interior points ``centers`` (n, 4) (m). The same formula, vectorised
+    (sums may round in another order: equal to :func:`outer_box` within a few ulps, and as
+    sound). Every cell needs at least one row and one vertex."""
+    rs = np.asarray(row_start, np.intp)
+    vs = np.asarray(vert_start, np.intp)
+    n = len(centers)
+    box = np.empty((n, 2, 4))
+    if n == 0:
+        return box
+    own = np.repeat(np.arange(n), np.diff(rs))
+    na = np.linalg.norm(A, axis=1)
+    r = np.minimum.reduceat((b - np.einsum("ij,ij->i", A, centers[own])) / na, rs[:-1])
+    t = feas / (np.where(r > 0, r, 1.0) * np.minimum.reduceat(na, rs[:-1]))
+    c = centers
+    box[:, 0] = c + (1.0 + t)[:, None] * (np.minimum.reduceat(vertices, vs[:-1], axis=0) - c)
+    box[:, 1] = c + (1.0 + t)[:, None] * (np.maximum.reduceat(vertices, vs[:-1], axis=0) - c)
+    box[:, 0] -= feas
+    box[:, 1] += feas
+    bad = ~(r > 0)
+    box[bad, 0], box[bad, 1] = -_HUGE, _HUGE
+    return box
+
+
 # -------------------------------------------------------------------- the containment test
 def outside(Z4: FloatArray, AT: FloatArray, bf: FloatArray) -> NDArray[np.bool_]:
     """``(n, R)``: row r is violated by point i, ``a_r·z_i > bf_r`` (the one containment test).
 
     ``Z4`` (n, 4) points ``(x, y, w, h)`` (m), ``AT`` (4, R) rows transposed, ``bf`` (R,) the
     offsets plus ``tol_feas``. The products are summed as ``((a₀x + a₁y) + a₂w) + a₃h``, the
-    order the one-state path uses with plain floats, so every path gives the same bits.
+    order the one-state path and the grid use, so every path gives the same bits: NumPy's
+    ``einsum`` for this contraction accumulates over j in order with separate multiplies and
+    adds (no fused multiply-add), i.e. exactly that sum, ~5× faster than four broadcast
+    products (tests/test_table.py checks the equality on the running build).
     """
+    # einsum, not @: BLAS threads for this thin product (k = 4) only contend with other work
+    # on a loaded machine, and BLAS may fuse or reorder the sum
+    return np.einsum("ij,jk->ik", Z4, AT) > bf
+
+
+def _ordered(Z4: FloatArray, AT: FloatArray) -> FloatArray:
+    """The sums of :func:`outside`, written out (the definition; for the tests)."""
     P = Z4[:, 0:1] * AT[0]
     P += Z4[:, 1:2] * AT[1]
     P += Z4[:, 2:3] * AT[2]
     P += Z4[:, 3:4] * AT[3]
-    return P > bf
+    return P
 
 
 def _outside_pairs(Zp: FloatArray, A: FloatArray, bf: FloatArray) -> NDArray[np.bool_]:
@@ -432,12 +468,13 @@ def cell_table(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayLike, *
                ) -> CellTable:
     """The :class:`CellTable` of cells with ``A``, ``b``, ``vertices``, ``center`` and
     ``slice`` attributes (:class:`corral.cspace.Cell`); ``cost_to_go`` defaults to all 0 (the
-    tie-break is then the least index)."""
+    tie-break is then the least index). The boxes are :func:`outer_boxes` (vectorised)."""
     n = len(cells)
     A, start = pack([c.A for c in cells], 4)
     b, _ = pack([c.b for c in cells])
-    box = np.array([outer_box(c.A, c.b, c.vertices, c.center, tol_feas) for c in cells],
-                   float).reshape(n, 2, 4)
+    V, vstart = pack([c.vertices for c in cells], 4)
+    C = np.array([c.center for c in cells], float).reshape(n, 4)
+    box = outer_boxes(A, b, start, V, vstart, C, tol_feas)
     cost = np.zeros(n) if cost_to_go is None else np.asarray(cost_to_go, float)
     return CellTable(slice_lo=np.asarray(slice_lo, float), slice_hi=np.asarray(slice_hi, float),
                      cell_slice=np.array([c.slice for c in cells], np.int64),

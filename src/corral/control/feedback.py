@@ -59,8 +59,8 @@ from ..table import (
     KIND_NONE,
     THETA,
     cell_field,
+    cell_table,
     field,
-    outer_box,
     pack,
     speed_limited,
 )
@@ -427,8 +427,11 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
     cfg = fp.config
     cells = cs.cells
     n = len(cells)
-    cell_A, cell_start = pack([c.A for c in cells], 4)
-    cell_b, _ = pack([c.b for c in cells])
+    # the C-space's table (cells, slices, boxes), extended below by the plan and the fields
+    tol = fp.tol
+    ct = (cs.table if (tol.feas, tol.angle) == (cs.tol.feas, cs.tol.angle) else
+          cell_table(cells, [s.lo for s in cs.slices], [s.hi for s in cs.slices],
+                     tol_feas=tol.feas, tol_angle=tol.angle))
     kind = np.zeros(n, np.int64)
     ekind = np.zeros(n, np.int64)
     erow = np.full(n, -1, np.int64)
@@ -458,7 +461,6 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
     ex_A, ex_start = pack(EA, 5)
     ex_b, _ = pack(Eb)
     cost = np.where(kind != KIND_NONE, np.asarray(plan.cost_to_go, float), np.inf)
-    boxes = np.array([outer_box(c.A, c.b, c.vertices, c.center, fp.tol.feas) for c in cells])
     costs = {k: getattr(plan.costs, k) for k in ("lateral", "rotation", "kind", "theta_scale")}
     goal = plan.goal.as_array()
     return Policy(
@@ -468,11 +470,9 @@ def policy_from_feedback(fp: FeedbackPlan, *, name: str = "") -> Policy:
         speed=float(cfg.speed), limit=cfg.limit, goal_tolerance=float(cfg.goal_tolerance),
         blend=bool(cfg.blend), blend_time=float(cfg.blend_time),
         tol_feas=float(fp.tol.feas), tol_angle=float(fp.tol.angle),
-        slice_lo=np.array([s.lo for s in cs.slices], np.float64),
-        slice_hi=np.array([s.hi for s in cs.slices], np.float64), goal=goal,
-        cell_slice=np.array([c.slice for c in cells], np.int64),
-        cell_row_start=cell_start, cell_A=cell_A, cell_b=cell_b,
-        cell_box=boxes.reshape(n, 2, 4),
+        slice_lo=ct.slice_lo, slice_hi=ct.slice_hi, goal=goal, cell_slice=ct.cell_slice,
+        cell_row_start=ct.cell_row_start, cell_A=ct.cell_A, cell_b=ct.cell_b,
+        cell_box=ct.cell_box,
         cost_to_go=cost, successor=succ, successor_edge=sedge, field_kind=kind,
         exit_kind=ekind, exit_row=erow, exit_normal=a, exit_offset=beta, exit_center=e,
         exit_radius=r_e, rho=rho, eps=eps,
