@@ -82,7 +82,8 @@ def irsim_version() -> str:
 
 def world_config(scenario: Any, poses: FloatArray, *, kinematics: str, radius: float,
                  max_speed: float, max_turn_rate: float, dt: float,
-                 collision_mode: str = "stop") -> dict[str, Any]:
+                 collision_mode: str = "stop",
+                 speed_factor: Sequence[float] | None = None) -> dict[str, Any]:
     """The IR-SIM world of a corral scenario, as the mapping of an IR-SIM YAML file.
 
     Parameters
@@ -101,6 +102,9 @@ def world_config(scenario: Any, poses: FloatArray, *, kinematics: str, radius: f
         IR-SIM's step time, s.
     collision_mode : str
         IR-SIM's ``world.collision_mode``; ``"stop"`` (its default) halts a robot in contact.
+    speed_factor : (N,) sequence of float, optional
+        Per robot, a fraction in (0, 1] of the limits IR-SIM enforces (a slow robot: 0.5);
+        the controller is not told.
 
     Returns
     -------
@@ -120,11 +124,19 @@ def world_config(scenario: Any, poses: FloatArray, *, kinematics: str, radius: f
         vmax, vmin = [max_speed, max_speed], [-max_speed, -max_speed]
     else:
         raise ValueError(f"kinematics must be 'holonomic' or 'unicycle', got {kinematics!r}")
-    robots = [{"number": int(len(P)), "distribution": {"name": "manual"},
-               "kinematics": {"name": IRSIM_KINEMATICS[kinematics]},
-               "shape": {"name": "circle", "radius": float(radius)},
-               "state": P.tolist(), "goal": None,
-               "vel_max": [float(v) for v in vmax], "vel_min": [float(v) for v in vmin]}]
+    lam = np.ones(len(P)) if speed_factor is None else np.asarray(speed_factor, dtype=float)
+    if lam.shape != (len(P),) or not np.all((lam > 0) & (lam <= 1)):
+        raise ValueError(f"speed_factor must hold {len(P)} fractions in (0, 1]")
+    robot = {"kinematics": {"name": IRSIM_KINEMATICS[kinematics]},
+             "shape": {"name": "circle", "radius": float(radius)}, "goal": None}
+    if np.all(lam == 1.0):
+        robots = [{"number": int(len(P)), "distribution": {"name": "manual"}, **robot,
+                   "state": P.tolist(), "vel_max": [float(v) for v in vmax],
+                   "vel_min": [float(v) for v in vmin]}]
+    else:  # one entry per robot, each with its own limits
+        robots = [{"number": 1, **robot, "state": p.tolist(),
+                   "vel_max": [float(f * v) for v in vmax],
+                   "vel_min": [float(f * v) for v in vmin]} for p, f in zip(P, lam, strict=True)]
     static = {"name": "static"}
     obstacles: list[dict[str, Any]] = []
     for poly in ws.obstacle_polygons:
@@ -148,7 +160,7 @@ class IrsimWorld:
     poses : (N, 3) array
         Initial poses, world frame (m, rad).
     kinematics : {"holonomic", "unicycle"}
-    radius, max_speed, max_turn_rate, dt, collision_mode
+    radius, max_speed, max_turn_rate, dt, collision_mode, speed_factor
         As :func:`world_config`.
     workdir : path, optional
         Folder for the generated YAML file (a temporary folder by default); the file is kept
@@ -157,14 +169,14 @@ class IrsimWorld:
 
     def __init__(self, scenario: Any, poses: FloatArray, *, kinematics: str, radius: float,
                  max_speed: float, max_turn_rate: float, dt: float = DEFAULT_DT,
-                 collision_mode: str = "stop", workdir: str | Path | None = None,
-                 log_level: str = "ERROR") -> None:
+                 collision_mode: str = "stop", speed_factor: Sequence[float] | None = None,
+                 workdir: str | Path | None = None, log_level: str = "ERROR") -> None:
         irsim = import_irsim()
         self.kinematics = kinematics
         self.dt = float(dt)
         self.config = world_config(scenario, poses, kinematics=kinematics, radius=radius,
                                    max_speed=max_speed, max_turn_rate=max_turn_rate, dt=dt,
-                                   collision_mode=collision_mode)
+                                   collision_mode=collision_mode, speed_factor=speed_factor)
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         if workdir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="corral_irsim_")
@@ -392,7 +404,8 @@ def check_record(scenario: Any, rec: Record, radius: float, *, tol: Any) -> Chec
 
 
 def closed_loop(ctrl: Any, world: IrsimWorld, *, max_time: float,
-                settle_ticks: int = 0,
+                settle_ticks: int = 0, pose_noise: float = 0.0, command_delay: int = 0,
+                seed: int = 0,
                 on_tick: Callable[[int, FloatArray, FloatArray], None] | None = None) -> Record:
     """Close the loop: IR-SIM's poses into ``ctrl.step``, its commands into IR-SIM.
 
@@ -407,6 +420,14 @@ def closed_loop(ctrl: Any, world: IrsimWorld, *, max_time: float,
         Give up after this simulated time, s.
     settle_ticks : int
         Ticks to keep running after ``ctrl.done`` (the robots must stay inside then too).
+    pose_noise : float
+        The controller measures each position with a uniform error in the disc of this
+        radius (m) and each heading within ``pose_noise / r`` rad (build the controller with
+        ``pose_error >= pose_noise``). The record keeps the true poses.
+    command_delay : int
+        Commands reach IR-SIM this many ticks late (zero commands before the first).
+    seed : int
+        Seed of the pose noise.
     on_tick : callable, optional
         ``on_tick(k, poses, commands)`` after each command, e.g. to inject delay or drop ticks.
 
@@ -426,6 +447,9 @@ def closed_loop(ctrl: Any, world: IrsimWorld, *, max_time: float,
     k = 0
     after = 0
     max_ticks = int(math.ceil(max_time / dt))
+    rng = np.random.default_rng(seed)
+    r = float(ctrl.config.radius) if hasattr(ctrl, "config") else 1.0
+    pending = [np.zeros((world.n, 2)) for _ in range(command_delay)]
     while True:
         P = world.poses()
         ts.append(k * dt)
@@ -438,14 +462,22 @@ def closed_loop(ctrl: Any, world: IrsimWorld, *, max_time: float,
             break
         if goal_time is not None:
             after += 1
+        meas = P.copy()
+        if pose_noise > 0:
+            ang = rng.uniform(0.0, 2.0 * math.pi, world.n)
+            rad = pose_noise * np.sqrt(rng.uniform(0.0, 1.0, world.n))
+            meas[:, 0] += rad * np.cos(ang)
+            meas[:, 1] += rad * np.sin(ang)
+            meas[:, 2] += rng.uniform(-1.0, 1.0, world.n) * pose_noise / r
         t0 = time.perf_counter()
-        U = np.asarray(ctrl.step(P, dt), dtype=float)
+        U = np.asarray(ctrl.step(meas, dt), dtype=float)
         step_s.append(time.perf_counter() - t0)
         cmds.append(U)
         if on_tick is not None:
             on_tick(k, P, U)
+        pending.append(U)
         t0 = time.perf_counter()
-        world.step(U)
+        world.step(pending.pop(0))
         sim_s += time.perf_counter() - t0
         coll.extend((k + 1, a, b) for a, b in world.collisions())
         k += 1

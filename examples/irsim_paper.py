@@ -79,7 +79,8 @@ def with_kinematics(scenario: Any, kinematics: str | None) -> Any:
 
 def run_case(name: str, scenario: Any, *, dt: float = ib.DEFAULT_DT,
              max_time: float | None = None, settle: float = 1.0,
-             yaml_dir: str | Path | None = None) -> Outcome:
+             pose_noise: float = 0.0, command_delay: int = 0, slow: float = 1.0,
+             seed: int = 0, yaml_dir: str | Path | None = None) -> Outcome:
     """Plan ``scenario``, close the loop with IR-SIM and check the record.
 
     Parameters
@@ -94,6 +95,16 @@ def run_case(name: str, scenario: Any, *, dt: float = ib.DEFAULT_DT,
         :data:`EXTRA_TIME`).
     settle : float
         Seconds to keep the loop running after the goal is reached.
+    pose_noise : float
+        Error of the measured positions, m (uniform in a disc; the controller is told the
+        bound as its ``pose_error``).
+    command_delay : int
+        Ticks by which the commands reach IR-SIM late (the controller is told).
+    slow : float
+        Robot 0 is this fraction (0, 1] as fast as the others in IR-SIM (the controller is
+        not told).
+    seed : int
+        Seed of the pose noise.
     yaml_dir : path, optional
         Keep the generated IR-SIM world file here.
     """
@@ -102,19 +113,22 @@ def run_case(name: str, scenario: Any, *, dt: float = ib.DEFAULT_DT,
     result = corral.plan(scenario, workers=1, explain=False, raise_on_no_path=True)
     planned = result.planned
     fp = build_feedback(planned.plan, control_config(scenario))
-    ctrl = GroupController.from_scenario(scenario, fp.to_policy(), dt=dt)
+    ctrl = GroupController.from_scenario(scenario, fp.to_policy(), dt=dt,
+                                         pose_error=pose_noise, command_delay=command_delay)
     bound = fp.route_time_bound(planned.plan.start_cell)
     limit = max_time if max_time is not None else bound + EXTRA_TIME
     g = scenario.group
-    # a holonomic group without max_speed moves "as fast as the plan needs": IR-SIM unclipped
-    speed = math.inf if g.speed_limit is None else g.speed_limit
-    turn = g.turn_rate_limit if math.isfinite(g.turn_rate_limit) else 0.0
+    # IR-SIM enforces the limits the controller assumes: the group's, or for a holonomic group
+    # without max_speed the speed the controller derives from the plan (docs/irsim.md)
+    speed = float(ctrl.config.max_speed)
+    turn = float(ctrl.config.max_turn_rate) if g.unicycle else 0.0
     world = ib.IrsimWorld(scenario, ctrl.initial_poses(), kinematics=g.kinematics,
                           radius=g.radius, max_speed=speed, max_turn_rate=turn, dt=dt,
-                          workdir=yaml_dir)
+                          speed_factor=[slow] + [1.0] * (g.robots - 1), workdir=yaml_dir)
     try:
         rec = ib.closed_loop(ctrl, world, max_time=limit,
-                             settle_ticks=int(round(settle / dt)))
+                             settle_ticks=int(round(settle / dt)), pose_noise=pose_noise,
+                             command_delay=command_delay, seed=seed)
     finally:
         world.close()
     chk = ib.check_record(scenario, rec, g.radius, tol=scenario.tol)
@@ -133,10 +147,12 @@ def table(outcomes: list[Outcome]) -> str:
             f"{c.min_spacing / (2 * c.radius):.3f}", f"{c.max_escape:+.4f}",
             f"{c.min_clearance:.3f}",
             f"{np.mean(step_ms):.3f}/{np.max(step_ms):.2f}" if step_ms.size else "-",
+            f"{1e3 * r.irsim_seconds / max(len(step_ms), 1):.3f}",
             "ok" if c.ok else "FAIL",
         ])
     head = ["case", "kinematics", "N", "goal s", "bound s", "ticks", "IR-SIM coll.",
-            "min dist/2r", "max escape m", "min clear m", "step() ms mean/max", "result"]
+            "min dist/2r", "max escape m", "min clear m", "step() ms mean/max",
+            "IR-SIM ms", "result"]
     return ib.format_table(rows, head)
 
 
@@ -153,10 +169,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-time", type=float, help="simulated time limit, s")
     ap.add_argument("--settle", type=float, default=1.0,
                     help="seconds to keep running after the goal (default 1)")
+    ap.add_argument("--pose-noise", type=float, default=0.0,
+                    help="error of the measured positions, m (default 0)")
+    ap.add_argument("--command-delay", type=int, default=0,
+                    help="ticks by which commands reach IR-SIM late (default 0)")
+    ap.add_argument("--slow", type=float, default=1.0,
+                    help="robot 0 this fraction as fast in IR-SIM, unknown to corral (default 1)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the pose noise")
     ap.add_argument("--yaml-dir", type=Path, help="keep the generated IR-SIM world files here")
     args = ap.parse_args(argv)
     if not (args.dt > 0 and math.isfinite(args.dt)):
         ap.error("--dt must be a positive number")
+    if not (args.pose_noise >= 0 and math.isfinite(args.pose_noise)):
+        ap.error("--pose-noise must be a number >= 0")
+    if args.command_delay < 0:
+        ap.error("--command-delay must be >= 0")
+    if not 0 < args.slow <= 1:
+        ap.error("--slow must be in (0, 1]")
     if args.kinematics and not args.scenario:
         ap.error("--kinematics needs --scenario (the cases fix their kinematics)")
     try:
@@ -167,7 +196,9 @@ def main(argv: list[str] | None = None) -> int:
             jobs = [(n, corral.load_scenario(HERE / CASES[n][0]))
                     for n in (args.case or list(CASES))]
         outcomes = [run_case(n, sc, dt=args.dt, max_time=args.max_time, settle=args.settle,
-                             yaml_dir=args.yaml_dir) for n, sc in jobs]
+                             pose_noise=args.pose_noise, command_delay=args.command_delay,
+                             slow=args.slow, seed=args.seed, yaml_dir=args.yaml_dir)
+                    for n, sc in jobs]
     except CorralError as e:
         sys.stderr.write(f"irsim_paper: {e}\n")
         return 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -206,3 +207,85 @@ def test_check_record_catches_each_broken_guarantee(paper, doorway):
     c5 = ib.check_record(paper, record([[[2.0, 2.5, 0]]], [[2.5, 2.5, 0, 3.3, 3.8]],
                                        goal_time=None), R, tol=tol)
     assert not c5.ok and c5.failures() == ["goal not reached"]
+
+
+# --------------------------------------------------------------------------------------------
+# the example: corral's runtime closing the loop with IR-SIM at 20 Hz
+
+import irsim_paper  # noqa: E402
+
+
+def assert_every_tick_safe(out: irsim_paper.Outcome) -> None:
+    c, rec = out.check, out.record
+    assert c.irsim_collisions == 0, rec.collisions[:5]
+    assert c.inside, f"a disc leaves the rectangle by {c.max_escape:.3g} m"
+    assert c.apart, f"discs overlap: {c.min_spacing:.4f} m"
+    assert c.clear
+    # the record is the run's: one pose row per tick, the rectangle moved, the robots with it
+    assert rec.poses.shape == (c.ticks, out.scenario.group.robots, 3)
+    assert np.linalg.norm(rec.rects[-1, :2] - rec.rects[0, :2]) > 0.1
+    assert np.all(np.abs(rec.t[1:] - rec.t[:-1] - 0.05) < 1e-12)
+
+
+def test_example_script_doorway_holonomic():
+    """The script itself, as a user runs it: table, exit status 0."""
+    res = subprocess.run([sys.executable, str(EXAMPLES / "irsim_paper.py"),
+                          "--case", "doorway-holonomic"], capture_output=True, text=True,
+                         timeout=300, cwd=ROOT)
+    assert res.returncode == 0, res.stdout + res.stderr
+    (row,) = [ln for ln in res.stdout.splitlines() if ln.startswith("doorway-holonomic")]
+    cells = row.split()
+    assert cells[1] == "holonomic" and cells[2] == "4" and cells[-1] == "ok"
+    assert cells[6] == "0"  # IR-SIM collisions
+    assert float(cells[7]) >= 1.0  # min distance / 2r
+    assert float(cells[8]) <= 0.0  # max escape
+    assert "FAIL" not in res.stdout
+
+
+def test_example_exits_1_when_a_guarantee_fails(capsys):
+    # 2 s are not enough to reach the goal: the script says so and fails
+    code = irsim_paper.main(["--case", "doorway-holonomic", "--max-time", "2"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "FAIL doorway-holonomic: goal not reached" in out
+    assert irsim_paper.main(["--scenario", str(EXAMPLES / "no_such.toml")]) == 2
+
+
+def test_example_doorway_unicycle_reaches_the_goal():
+    sc = load_scenario(EXAMPLES / "doorway_unicycle.toml")
+    out = irsim_paper.run_case("doorway-unicycle", sc)
+    assert out.kinematics == "unicycle" and out.check.goal_reached
+    assert_every_tick_safe(out)
+    assert out.check.ok
+    # differential drive: the headings turned (they start along the rectangle's x axis)
+    assert np.ptp(out.record.poses[:, :, 2]) > 0.1
+
+
+def test_example_doorway_holonomic_with_noise_delay_and_a_slow_robot():
+    """IR-SIM holds robot 0 to a tenth of the speed corral assumes; the positions are measured
+    within 2 cm and the commands arrive a tick late: the abstraction waits, nothing breaks."""
+    sc = load_scenario(EXAMPLES / "doorway.toml")
+    base = irsim_paper.run_case("doorway-holonomic", sc)
+    out = irsim_paper.run_case("doorway-holonomic", sc, pose_noise=0.02, command_delay=1,
+                               slow=0.1, seed=3)
+    assert out.check.ok, out.check.failures()
+    assert_every_tick_safe(out)
+    assert base.check.ok and out.check.goal_time > base.check.goal_time
+
+
+def test_example_paper_unicycle_first_30_s():
+    """The paper example with 9 differential-drive robots: the first 30 s (600 ticks) in the
+    default suite, every tick checked; the whole run to the goal is the slow test below."""
+    sc = load_scenario(EXAMPLES / "paper_unicycle.toml")
+    out = irsim_paper.run_case("paper-unicycle", sc, max_time=30.0)
+    assert sc.group.robots == 9 and out.kinematics == "unicycle"
+    assert out.check.ticks == 601
+    assert_every_tick_safe(out)
+
+
+@pytest.mark.slow
+def test_example_paper_unicycle_reaches_the_goal():
+    out = irsim_paper.run_case("paper-unicycle",
+                               load_scenario(EXAMPLES / "paper_unicycle.toml"))
+    assert out.check.ok, out.check.failures()
+    assert_every_tick_safe(out)
