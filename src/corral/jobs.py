@@ -47,7 +47,7 @@ from .verify import DEFAULT_MAX_DT, CheckReport, check_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from .planning.explain import Explanation
-    from .robots import GroupRun
+    from .robots import GroupLayout, GroupRun
 
 __all__ = ["PlanResult", "RunResult", "ScenarioLike", "as_scenario", "plan", "run",
            "plan_json", "build_summary", "simulate_robots", "MAX_SEED"]
@@ -335,7 +335,8 @@ def run(scenario: ScenarioLike | PlanResult | Planned, *, controller: str | None
              else fp.route_time_bound(planned.plan.start_cell) + cfg.sample_dt)
     r = simulate(fp, scen.start.as_array(), cell=planned.plan.start_cell, max_time=limit)
     report = check_trajectory(scen, r.t, r.states, max_dt=DEFAULT_MAX_DT)
-    grun = simulate_robots(scen, r, controller=controller, seed=seed) if robots else None
+    grun = (simulate_robots(scen, r, controller=controller, seed=seed, layout=planned.layout)
+            if robots else None)
     pj = {**plan_json(planned, fp), "seed": seed}
     summary = build_summary(planned, fp, r, report, max_time=limit)
     summary["seed"] = seed
@@ -402,7 +403,7 @@ def build_summary(planned: Planned, fp: FeedbackPlan, run: Run, report: CheckRep
 
 
 def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None,
-                    seed: int = 0) -> GroupRun:
+                    seed: int = 0, layout: GroupLayout | None = None) -> GroupRun:
     """The robots of ``scenario.group`` inside the simulated abstraction ``r`` (METHOD.md 7).
 
     Parameters
@@ -416,16 +417,18 @@ def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None
 
     ``scenario`` is the scenario as planned (``Planned.scenario``: with the group's rows,
     :func:`corral.pipeline.planning_scenario`); the grid and the smallest shape the spacing holds
-    at come from :func:`corral.robots.group_layout`. A warning is logged when its rows do not
-    already hold (a plan made for another controller): spacing is then not guaranteed.
+    at come from ``layout`` (the planner's, ``Planned.layout``) when it is for the same
+    controller, else from :func:`corral.robots.group_layout`. A warning is logged when its rows
+    do not already hold (a plan made for another controller): spacing is then not guaranteed.
     """
     from .robots import group_layout, simulate_group
 
     group = scenario.group
     if controller is not None:
         group = dataclasses.replace(group, controller=controller)
-    layout = group_layout(scenario.abstraction, group, tol=scenario.tol)
-    if layout.tightened:
+    if layout is None or layout.controller != group.controller:
+        layout = group_layout(scenario.abstraction, group, tol=scenario.tol)
+    if layout.tightened and layout.abstraction != scenario.abstraction:
         log.warning("group: the plan's rows do not hold %s's rows %s: spacing is not "
                     "guaranteed", group.controller, layout.added_text())
     return simulate_group(r.t, r.states, group, rng=np.random.default_rng(seed),
