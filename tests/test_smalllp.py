@@ -159,3 +159,75 @@ def test_vertex_enumeration_matches_qhull_on_the_paper_cells():
         assert np.abs(cell.vertices - Vq).max() <= 1e-9
         tight = np.abs(cell.vertices @ cell.A.T - cell.b) <= 1e-9
         assert np.all(tight.sum(axis=0) >= 4)
+
+
+def _python_decompose(base, obstacles, tol):
+    from corral.cspace.decompose import subtract_all
+
+    pieces = [base]
+    for G, f in obstacles:
+        pieces = subtract_all(pieces, G, f, tol=tol)
+        if not pieces:
+            break
+    return pieces
+
+
+def _same_pieces(P, Q):
+    assert len(P) == len(Q)
+    for p, q in zip(P, Q, strict=True):
+        for x, y in ((p.A, q.A), (p.b, q.b), (p.V, q.V), (p.center, q.center)):
+            assert np.array_equal(x, y)
+        assert p.radius == q.radius
+
+
+def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
+    """decompose (compiled steps) gives the same pieces, array for array and bit for bit, as
+    the Python subtract_all loop, on every task of examples/paper.toml; and when every
+    compiled step gives up, the fallback gives the same again."""
+    from corral import load_scenario
+    from corral.cspace import build_cspace, decompose
+
+    sc = load_scenario("examples/paper.toml")
+    calls = []
+    orig = decompose.decompose
+
+    def spy(base, obstacles, *, tol):
+        out = orig(base, obstacles, tol=tol)
+        calls.append((base, list(obstacles), out))
+        return out
+
+    monkeypatch.setattr(decompose, "decompose", spy)
+    import corral.cspace.build as build_mod
+
+    monkeypatch.setattr(build_mod, "decompose", spy)
+    build_cspace(sc, workers=1)
+    assert len(calls) > 100
+    for base, obstacles, out in calls:
+        _same_pieces(out, _python_decompose(base, obstacles, sc.tol))
+    monkeypatch.setattr(decompose, "subtract_flat", lambda *a, **k: (None, 0))
+    for base, obstacles, out in calls[::10]:
+        _same_pieces(out, orig(base, obstacles, tol=sc.tol))
+
+
+def test_compiled_step_leaves_a_decision_at_min_radius_to_highs():
+    """An obstacle leaving a slab exactly 2 min_radius thick: the candidate's radius is the
+    decision radius, the compiled step gives up, and the result is the Python path's."""
+    from corral.cspace.decompose import _to_flat, decompose, make_piece
+    from corral.cspace.fastsub import subtract_flat
+    from corral.tolerance import DEFAULT_TOL as tol
+
+    I = np.eye(4)
+    base = make_piece(np.vstack([I, -I]), np.ones(8), tol=tol)
+    w = 2 * tol.min_radius
+    G, f = np.vstack([I, -I]), np.array([2.0, 2, 2, 2, 1 - w, 2, 2, 2])  # x >= -1 + w
+    res, _ = subtract_flat(_to_flat([base]), G, f, feas=tol.feas, min_radius=tol.min_radius,
+                           rel_feas=1e-9, guard_rel=LP_DECISION_GUARD_REL, merge_rel=1e-10)
+    assert res is None
+    _same_pieces(decompose(base, [(G, f)], tol=tol), _python_decompose(base, [(G, f)], tol))
+    # a thicker slab is decided by the compiled step, with the Python path's pieces
+    f2 = f.copy()
+    f2[4] = 0.5
+    res2, _ = subtract_flat(_to_flat([base]), G, f2, feas=tol.feas, min_radius=tol.min_radius,
+                            rel_feas=1e-9, guard_rel=LP_DECISION_GUARD_REL, merge_rel=1e-10)
+    assert res2 is not None and len(res2[6]) == 1
+    _same_pieces(decompose(base, [(G, f2)], tol=tol), _python_decompose(base, [(G, f2)], tol))

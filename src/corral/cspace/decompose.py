@@ -6,8 +6,10 @@ kept and ordered,
     C \\ int(O) = ∪_i  C ∩ {g_i . z >= f_i} ∩ {g_j . z <= f_j, j < i}
 
 (pieces with disjoint interiors). Cheap tests run first: vertex signs decide most cases; a
-linear programme runs only when they cannot, and the LPs of one obstacle's step are solved in
-batches (one HiGHS solve for many small LPs).
+linear programme runs only when they cannot. :func:`decompose` runs each obstacle's step
+compiled (:mod:`corral.cspace.fastsub`); :func:`subtract_all` is the same step in Python
+(batched LPs through :func:`~corral.geometry.hpoly.chebyshev_balls_stacked`, HiGHS where the
+kernel cannot decide), used where the compiled step gives up and as its reference in the tests.
 """
 
 from __future__ import annotations
@@ -18,8 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry.hpoly import chebyshev_balls, chebyshev_balls_stacked, vertices
+from ..geometry.hpoly import (
+    LP_DECISION_GUARD_REL,
+    VERTEX_MERGE_REL,
+    chebyshev_balls,
+    chebyshev_balls_stacked,
+    count_lps,
+    vertices,
+)
 from ..tolerance import REL_FEAS, Tolerance
+from .fastsub import Flat, subtract_flat
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
 
@@ -142,10 +152,46 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     base : Piece
     obstacles : sequence of (G, f)
         Convex C-obstacles as rows.
+
+    Each obstacle's step runs compiled (:func:`corral.cspace.fastsub.subtract_flat`, the same
+    steps as :func:`subtract_all`); a step it gives up (an LP the kernel cannot certify, a
+    radius near 0 or ``tol.min_radius``, a vertex search that fails) is redone by
+    :func:`subtract_all`, which asks HiGHS or Qhull there, so the decisions are the same.
     """
-    pieces = [base]
+    flat = _to_flat([base])
     for G, f in obstacles:
-        pieces = subtract_all(pieces, G, f, tol=tol)
-        if not pieces:
+        res, n_lp = subtract_flat(flat, G, f, feas=tol.feas, min_radius=tol.min_radius,
+                                  rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
+                                  merge_rel=VERTEX_MERGE_REL)
+        count_lps("smalllp", n_lp)
+        if res is None:  # the compiled step gave up where HiGHS or Qhull must decide
+            count_lps("compiled_steps_redone", 1)
+            flat = _to_flat(subtract_all(_from_flat(flat), G, f, tol=tol))
+        else:
+            flat = res
+        if len(flat[6]) == 0:
             break
-    return pieces
+    return _from_flat(flat)
+
+
+def _to_flat(pieces: Sequence[Piece]) -> Flat:
+    """Pieces as the flat arrays of :mod:`corral.cspace.fastsub`."""
+    d = 4 if not pieces else pieces[0].A.shape[1]
+    ra = np.zeros(len(pieces) + 1, np.int64)
+    va = np.zeros(len(pieces) + 1, np.int64)
+    np.cumsum([len(p.b) for p in pieces], out=ra[1:])
+    np.cumsum([len(p.V) for p in pieces], out=va[1:])
+    if not pieces:
+        return (np.zeros((0, d)), np.zeros(0), ra, np.zeros((0, d)), va, np.zeros((0, d)),
+                np.zeros(0))
+    return (np.ascontiguousarray(np.vstack([p.A for p in pieces])),
+            np.concatenate([p.b for p in pieces]), ra,
+            np.ascontiguousarray(np.vstack([p.V for p in pieces])), va,
+            np.ascontiguousarray(np.vstack([p.center for p in pieces])),
+            np.array([p.radius for p in pieces], float))
+
+
+def _from_flat(flat: Flat) -> list[Piece]:
+    A, b, ra, V, va, C, R = flat
+    return [Piece(A=A[ra[i]:ra[i + 1]], b=b[ra[i]:ra[i + 1]], V=V[va[i]:va[i + 1]],
+                  center=C[i], radius=float(R[i])) for i in range(len(R))]

@@ -34,6 +34,7 @@ __all__ = [
     "vertices",
     "readonly",
     "lp_counts",
+    "count_lps",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -142,6 +143,12 @@ VERTEX_MERGE_REL = 1e-10
 _LOCAL = threading.local()
 _INF = highspy.kHighsInf
 _MS = highspy.HighsModelStatus
+
+
+def count_lps(kind: str, n: int) -> None:
+    """Add ``n`` to the count of ``kind`` in :func:`lp_counts` (for compiled callers that
+    solve their LPs with :mod:`corral.geometry.smalllp` directly)."""
+    _LP_COUNTS[kind] += n
 
 
 def lp_counts(reset: bool = False) -> dict[str, int]:
