@@ -183,8 +183,8 @@ def test_no_path_because_of_the_group_names_the_group(tmp_path, capsys):
     p = tmp_path / "nopath.toml"
     d = nopath_dict()
     p.write_text(_toml(d))
-    assert main(["plan", str(p), "--out", str(tmp_path / "o"), "--no-figures",
-                 "--coverage-samples", "0"]) == 3
+    assert main(["plan", str(p), "--out", str(tmp_path / "o"), "--coverage-samples", "0"]) == 3
+    assert (tmp_path / "o" / "no_path.png").is_file()  # the figure names the verdict too
     captured = capsys.readouterr()
     assert "The robot group closes it" in captured.out
     assert "error" in captured.err and "Traceback" not in captured.err

@@ -105,7 +105,8 @@ def plot_explanation(explanation: Explanation, planned: Planned, ax: Axes | None
                                 textcoords="offset points", fontsize=8, color=BLOCK_COLOR,
                                 zorder=6, bbox={"boxstyle": "round", "fc": "white",
                                                 "ec": BLOCK_COLOR, "alpha": 0.85}))
-    verdict = {"geometry": "the geometry closes it",
+    verdict = {"group": "the robot group's rows close it",
+               "geometry": "the geometry closes it",
                "slices": "a finer slice_deg opens it",
                "unknown": "cause not shown"}[ex.verdict]
     if ex.verdict == "slices" and ex.refinement is not None and ex.refinement.opened:
