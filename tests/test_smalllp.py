@@ -231,3 +231,20 @@ def test_compiled_step_leaves_a_decision_at_min_radius_to_highs():
                             rel_feas=1e-9, guard_rel=LP_DECISION_GUARD_REL, merge_rel=1e-10)
     assert res2 is not None and len(res2[6]) == 1
     _same_pieces(decompose(base, [(G, f2)], tol=tol), _python_decompose(base, [(G, f2)], tol))
+
+
+def test_compiled_make_piece_is_the_python_path(monkeypatch):
+    """make_piece's compiled steps give the Python path's piece bit for bit (random bounded
+    polytopes, some thin or empty), and None exactly where it gives None."""
+    from corral.cspace import decompose
+    from corral.tolerance import DEFAULT_TOL as tol
+
+    blocks = _random_blocks(11, 120)
+    fast = [decompose.make_piece(A, b, tol=tol) for A, b in blocks]
+    monkeypatch.setattr(decompose, "make_piece_flat", lambda *a, **k: (None, None, None, 2))
+    slow = [decompose.make_piece(A, b, tol=tol) for A, b in blocks]
+    assert sum(p is None for p in fast) > 10 and sum(p is not None for p in fast) > 10
+    for p, q in zip(fast, slow, strict=True):
+        assert (p is None) == (q is None)
+        if p is not None:
+            _same_pieces([p], [q])

@@ -29,7 +29,7 @@ from ..geometry.hpoly import (
     vertices,
 )
 from ..tolerance import REL_FEAS, Tolerance
-from .fastsub import Flat, subtract_flat
+from .fastsub import Flat, make_piece_flat, subtract_flat
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
 
@@ -51,6 +51,17 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
 
     Redundant rows are dropped: a row is kept when at least d vertices lie on it.
     """
+    A = np.ascontiguousarray(A, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    keep, V, x, status = make_piece_flat(A, b, min_radius=tol.min_radius, feas=tol.feas,
+                                         rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
+                                         merge_rel=VERTEX_MERGE_REL)
+    count_lps("smalllp", 1)
+    if status == 0:  # the compiled steps of the lines below
+        d = A.shape[1]
+        return Piece(A=A[keep], b=b[keep], V=V, center=x[:d], radius=float(x[d]))
+    if status == 1:
+        return None
     C, R = chebyshev_balls([(A, b)], decide_at=(tol.min_radius,))
     if not R[0] > tol.min_radius:
         return None

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from ..geometry.smalllp import _enumerate, _merge, _solve_block
 
-__all__ = ["Flat", "subtract_flat"]
+__all__ = ["Flat", "subtract_flat", "make_piece_flat"]
 
 #: Flat pieces: (A, b, ra, V, va, C, R), see the module docstring.
 Flat = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
@@ -245,3 +245,65 @@ def subtract_flat(flat: Flat, G: NDArray[np.float64], f: NDArray[np.float64], *,
     if not out[-1]:
         return None, int(out[-2])
     return out[:-2], int(out[-2])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _make_piece(A, b, min_radius, feas, rel_feas, guard_rel,
+                merge_rel):  # pragma: no cover - compiled
+    """LP, vertices and irredundant rows of ``{A z <= b}``; status 0 = a piece, 1 = thinner
+    than ``min_radius``, 2 = given up (the caller asks HiGHS or Qhull)."""
+    m, d = A.shape
+    M = np.empty((m, d + 1))
+    for q in range(m):
+        s2 = 0.0
+        for c in range(d):
+            M[q, c] = A[q, c]
+            s2 += A[q, c] * A[q, c]
+        M[q, d] = np.sqrt(s2)
+    x = np.empty(d + 1)
+    keep = np.zeros(m, np.bool_)
+    V = np.zeros((0, d))
+    if not _solve_block(M, b, x, 0, m):
+        return keep, V, x, 2
+    scale = 1.0
+    for q in range(m):
+        if abs(b[q]) > scale:
+            scale = abs(b[q])
+    g = guard_rel * scale
+    if abs(x[d]) <= g or abs(x[d] - min_radius) <= g:
+        return keep, V, x, 2
+    if not x[d] > min_radius:
+        return keep, V, x, 1
+    Vb, codes, good = _enumerate(A, b, x[:d].copy())
+    if not good:
+        return keep, V, x, 2
+    V = _merge(Vb, codes, merge_rel)
+    thr = max(feas, rel_feas * scale)
+    for q in range(m):
+        cnt = 0
+        for v in range(V.shape[0]):
+            acc = 0.0
+            for c in range(d):
+                acc += V[v, c] * A[q, c]
+            if abs(acc - b[q]) <= thr:
+                cnt += 1
+        keep[q] = cnt >= d
+    return keep, V, x, 0
+
+
+def make_piece_flat(A: NDArray[np.float64], b: NDArray[np.float64], *, min_radius: float,
+                    feas: float, rel_feas: float, guard_rel: float, merge_rel: float):
+    """:func:`corral.cspace.decompose.make_piece`'s steps compiled.
+
+    Returns
+    -------
+    (keep, V, x, status)
+        ``keep`` the irredundant rows, ``V`` the vertices, ``x`` = (centre, radius); status
+        0: a piece, 1: thinner than ``min_radius`` (decided), 2: given up (ask the Python
+        path).
+    """
+    keep, V, x, status = _make_piece(np.ascontiguousarray(A, dtype=np.float64),
+                                     np.ascontiguousarray(b, dtype=np.float64),
+                                     float(min_radius), float(feas), float(rel_feas),
+                                     float(guard_rel), float(merge_rel))
+    return keep, V, x, int(status)
