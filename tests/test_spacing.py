@@ -365,3 +365,21 @@ def test_check_robots_ignores_a_heading_column(trap_file, tmp_path):
     R5[1, 2:4] = R5[0, 2:4] + [0.01, 0.0]  # robot 1 onto robot 0 at the first sample
     v5, _ = check_robots(sc, rf.t, rf.states, R5)
     assert [v.kind for v in v5 if v.kind == "robot_overlap"] == ["robot_overlap"]
+
+
+def test_the_filter_keeps_voronoi_apart_where_the_bare_law_does_not():
+    """A breathing, turning rectangle (±30 % shape, as benchmarks/scaling.py but harder): Lloyd
+    coverage alone brings discs closer than 2r; with the buffered cells (the default) never."""
+    from corral.robots import simulate_group
+
+    t = np.linspace(0.0, 20.0, 401)
+    w = 3.0 * (1 + 0.3 * np.sin(0.6 * t))
+    h = 3.0 * (1 - 0.3 * np.sin(0.6 * t))
+    S = np.column_stack([0.1 * t, np.zeros_like(t), 0.2 * t, w, h])
+    n, r = 25, 0.2  # 5 x 5 grid: pitch at the smallest shape (2.1 - 0.4)/4 = 0.425 >= 0.4
+    kw = dict(rng=np.random.default_rng(0), gain=4.0, tol=TOL)
+    bare = simulate_group(t, S, Group(n, r, "voronoi"), spacing=False, **kw)
+    safe = simulate_group(t, S, Group(n, r, "voronoi"), **kw)
+    assert bare.min_robot_distance < 2 * r
+    assert safe.min_robot_distance >= 2 * r
+    assert safe.robots_inside and bare.robots_inside
