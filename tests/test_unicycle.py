@@ -3,6 +3,7 @@ plan is tightened to, the closed loop on unicycles, and the ``[group]`` keys."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -127,7 +128,8 @@ def _scenario(**group):
 
 def test_control_config_tightens_the_speed_for_unicycles(caplog):
     free = control_config(_scenario())
-    uni = _scenario(kinematics="unicycle", max_speed=0.5, max_turn_rate=2.0)
+    uni = _scenario(kinematics="unicycle", max_speed=0.5, max_turn_rate=2.0,
+                    lookahead=0.0731)  # a message of its own: each is logged once
     with caplog.at_level("WARNING"):
         cfg = control_config(uni)
     assert cfg.speed < free.speed
@@ -243,3 +245,43 @@ def test_initial_poses_put_the_lookahead_point_on_its_target():
     local = np.column_stack([c * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + c * d[:, 1]])
     np.testing.assert_allclose(local, ctrl._half(s) * ctrl.config.targets, atol=1e-12)
     assert np.all(np.abs(P[:, 2] - s[2]) == 0)
+
+
+def _doorway_with(tmp_path, group: dict) -> str:
+    """examples/doorway.toml with keys added to its [group] table (and its map paths kept)."""
+    text = (EXAMPLES / "doorway.toml").read_text()
+    assert "[group]\n" in text
+    extra = "".join(f"{k} = {json.dumps(v)}\n" for k, v in group.items())
+    f = tmp_path / "doorway_fast.toml"
+    f.write_text(text.replace("[group]\n", "[group]\n" + extra, 1))
+    return str(f)
+
+
+@pytest.mark.parametrize("kin", ["unicycle", "holonomic"])
+def test_corral_run_closed_loop_then_check(tmp_path, kin):
+    group = dict(FAST) if kin == "unicycle" else {}
+    scen = _doorway_with(tmp_path, group)
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "corral", "run", scen, "--out", str(out),
+                        "--no-figures", "--kinematics", kin, "--pose-noise", "0.005",
+                        "--seed", "4"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "closed loop" in r.stderr
+    header = (out / "robots.csv").read_text().splitlines()[0]
+    assert header == ("t,robot,x,y,heading" if kin == "unicycle" else "t,robot,x,y")
+    c = subprocess.run([sys.executable, "-m", "corral", "check", scen, str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert c.returncode == 0, c.stderr
+    assert "inside at every sample" in c.stdout + c.stderr
+
+
+def test_check_refuses_a_bad_heading(tmp_path):
+    from corral.errors import RunFileError
+    from corral.robots import read_robots_csv
+
+    f = tmp_path / "robots.csv"
+    f.write_text("t,robot,x,y,heading\n0,0,1,1,0.5\n0,1,2,2,nan\n")
+    with pytest.raises(RunFileError, match="heading"):
+        read_robots_csv(f)
+    f.write_text("t,robot,x,y,heading\n0,0,1,1,0.5\n0,1,2,2,1.5\n")
+    np.testing.assert_array_equal(read_robots_csv(f), [[0, 0, 1, 1], [0, 1, 2, 2]])

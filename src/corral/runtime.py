@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import ControlError
 from .geometry.angles import offset_near
+from .geometry.hpoly import readonly
 from .policy import KIND_NONE, Policy
 from .robots.constraints import group_requirement
 from .robots.controllers import (
@@ -47,6 +48,7 @@ from .robots.controllers import (
     navigation_kappa,
     voronoi_centroids,
 )
+from .robots.simulate import GroupRun
 from .robots.unicycle import (
     CORRECTION_SHARE,
     command_radius,
@@ -57,6 +59,8 @@ from .robots.unicycle import (
     unicycle_commands,
 )
 from .scenario import Group, Scenario
+from .sim import Run
+from .sim.hybrid import Transition
 from .tolerance import Tolerance
 
 __all__ = ["GroupController", "RuntimeConfig", "ClosedLoopRun", "run_closed_loop",
@@ -821,6 +825,47 @@ def _move(poses: FloatArray, cmd: FloatArray, dt: float, unicycle: bool) -> Floa
     out = poses.copy()
     out[:, 0:2] += dt * cmd
     return out
+
+
+def run_outputs(run: ClosedLoopRun, ctrl: GroupController, *, blend: bool
+                ) -> tuple[Run, GroupRun]:
+    """The closed loop as the files of ``corral run`` see a run: the abstraction as a
+    :class:`~corral.sim.Run` (one sample per tick; a cell change gets the doubled sample,
+    same time and state, old then new cell, as ``abstraction.csv`` has it) and the robots as a
+    :class:`~corral.robots.GroupRun` at the ticks (``headings`` for unicycles)."""
+    c = ctrl.config
+    T, S, C = run.t, run.states, run.cells
+    change = np.flatnonzero(C[1:] != C[:-1]) + 1  # tick k changes cell from C[k-1]
+    idx = np.sort(np.concatenate([np.arange(len(T)), change]))
+    cells = C[idx].copy()
+    first = np.r_[True, idx[1:] != idx[:-1]]  # the first of a doubled pair keeps the old cell
+    dup = np.flatnonzero(~first) - 1
+    cells[dup] = C[idx[dup] - 1]
+    states = S[idx]
+    vel = np.zeros_like(S)
+    dt = np.diff(T)
+    vel[:-1] = np.diff(S, axis=0) / np.where(dt > 0, dt, 1.0)[:, None]
+    p = ctrl.policy
+    g = S[-1] - p.goal
+    g[2] = p.theta_scale * offset_near(float(S[-1, 2]), float(p.goal[2]))
+    reached = run.reached_goal
+    abst = Run(t=readonly(T[idx]), states=readonly(states),
+               cells=readonly(cells.astype(np.intp)), velocities=readonly(vel[idx]),
+               transitions=tuple(
+                   Transition(t=float(T[k]), from_cell=int(C[k - 1]), to_cell=int(C[k]),
+                              state=tuple(float(x) for x in S[k]), jump=0.0, jump_unblended=0.0)
+                   for k in change),
+               reached_goal=reached, stop_reason="goal" if reached else "max_time",
+               blend=blend, steps=ctrl.ticks, final_distance=float(np.sqrt(g @ g)),
+               extra={"closed_loop": True, "held_ticks": run.held})
+    local = np.stack([_local(s, P[:, 0:2]) for s, P in zip(S, run.poses, strict=True)])
+    grun = GroupRun(t=readonly(T), states=readonly(S), positions=readonly(run.poses[..., 0:2]),
+                    local=readonly(local), velocities=None, radius=c.radius,
+                    controller=c.controller, gain=c.gain, abstraction_rate=0.0,
+                    targets=None if c.targets is None else readonly(c.targets), grid=None,
+                    substeps=ctrl.ticks, tol=c.tol,
+                    headings=readonly(run.poses[..., 2]) if c.unicycle else None)
+    return abst, grun
 
 
 def with_group(scenario: Scenario, **changes: Any) -> Scenario:

@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 
 from .. import jobs
+from ..control import control_config
 from ..cspace.parallel import make_executor
 from ..jobs import PlanResult
 from ..limits import DEFAULT_LIMITS
@@ -142,6 +143,7 @@ def write_explanation_figure(explanation, planned: Planned, out: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario)
+    control_config(scenario)  # says when the group's speed limits tighten [control] speed
     with atomic_outdir(args.out, command="plan", scenario=scenario,
                        options=options_of(args)) as tmp:
         planned, summary = plan_with_outputs(args, tmp, scenario)

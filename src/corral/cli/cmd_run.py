@@ -12,6 +12,7 @@ still written, for inspection).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import sys
@@ -21,7 +22,7 @@ from .. import jobs
 from ..control import control_config
 from ..errors import ScenarioError, VerificationError
 from ..jobs import RunResult
-from ..scenario import CONTROLLERS
+from ..scenario import CONTROLLERS, KINEMATICS
 from ..sim import Run
 from ..sim.output import write_abstraction_csv
 from .args import count, positive_number, seed
@@ -29,6 +30,11 @@ from .cmd_plan import add_build_options, plan_result_from_args
 from .common import atomic_outdir, load, options_of, progress_bar, write_json
 
 log = logging.getLogger(__name__)
+#: Closed loop: the simulation's time limit as a multiple of the open-loop one (the rectangle
+#: waits while robots lag).
+CLOSED_LOOP_TIME = 3.0
+#: Largest --command-delay, control periods.
+MAX_DELAY_TICKS = 1000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,8 +63,33 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "written with a warning)")
     p.add_argument("--frames", type=count(1, 100_000), default=200, metavar="N",
                    help="at most N animation frames (default 200)")
+    r = p.add_argument_group("closed loop (docs/runtime.md)")
+    r.add_argument("--kinematics", choices=KINEMATICS, default=None,
+                   help="run corral.runtime.GroupController in closed loop on simulated "
+                        "robots of this model (replaces [group] kinematics; robots.csv gets "
+                        "a heading column for unicycles)")
+    r.add_argument("--pose-noise", type=nonneg_number, default=0.0, metavar="M",
+                   help="closed loop: measured positions off by up to M metres (uniform in a "
+                        "disc; the controller is told the bound); default 0")
+    r.add_argument("--command-delay", type=count(0, MAX_DELAY_TICKS), default=0,
+                   metavar="TICKS", help="closed loop: commands reach the robots TICKS "
+                                         "control periods late; default 0")
     add_build_options(p)
     p.set_defaults(func=run)
+
+
+def nonneg_number(text: str) -> float:
+    """A finite number >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+    if not (v >= 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text[:40]}")
+    return v
+
+
+nonneg_number.__name__ = "number"
 
 
 def write_run_files(result: RunResult, folder: Path) -> list[Path]:
@@ -102,6 +133,14 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ScenarioError(f"--frames must be at least 1, got {args.frames}")
     scen = load(args.scenario)
+    closed = getattr(args, "kinematics", None) is not None
+    if closed:
+        from ..runtime import with_group
+
+        changes: dict[str, object] = {"kinematics": args.kinematics}
+        if args.controller is not None:
+            changes["controller"] = args.controller
+        scen = with_group(scen, **changes)
     control_config(scen, blend=args.blend, speed=args.speed)  # a bad [control]: before planning
     planned = plan_result_from_args(scen, args)
     if not planned.ok:
@@ -110,8 +149,11 @@ def run(args: argparse.Namespace) -> int:
             print(planned.explanation.text, file=sys.stderr)
         raise planned.error
     result = jobs.run(planned, controller=args.controller, seed=args.seed,
-                      robots=not args.no_robots, blend=args.blend, speed=args.speed,
-                      max_time=args.max_time)
+                      robots=not args.no_robots and not closed, blend=args.blend,
+                      speed=args.speed, max_time=args.max_time)
+    held = None
+    if closed:
+        result, held = closed_loop(result, args)
     r, grun, report = result.run, result.robots, result.report
     with atomic_outdir(args.out, command="run", scenario=scen, options=options_of(args)) as tmp:
         write_run_files(result, tmp)
@@ -124,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
         dist = f", min robot distance {dmin:.3f} m" if math.isfinite(dmin) else ""
         robots = (f"; {grun.n_robots} robots ({grun.controller}) inside: "
                   f"{'yes' if grun.robots_inside else 'NO'}{dist}")
+    if held is not None:
+        robots += (f"; closed loop ({args.kinematics}, pose noise {args.pose_noise:g} m, "
+                   f"command delay {args.command_delay}): the rectangle waited {held} ticks")
     print(f"corral run: {'reached the goal' if r.reached_goal else 'did NOT reach the goal'} "
           f"in {r.duration:.2f} s through {len(r.cells_visited)} cells; min clearance "
           f"{report.min_clearance:.4f} m; max |Δu| at transitions {r.max_velocity_jump:.3g} m/s"
@@ -135,3 +180,30 @@ def run(args: argparse.Namespace) -> int:
         raise VerificationError(f"robots leave the rectangle by up to {grun.max_robot_escape:.3g}"
                                 " m (see robots.csv)", [])
     return 0 if r.reached_goal else 1
+
+
+def closed_loop(result: RunResult, args: argparse.Namespace) -> tuple[RunResult, int]:
+    """``result`` with its abstraction and robots replaced by the closed loop of
+    :class:`corral.runtime.GroupController` on simulated robots (``--kinematics``,
+    ``--pose-noise``, ``--command-delay``, ``--seed``), checked like any run, and the number
+    of ticks the rectangle waited for its robots."""
+    from ..robots import robots_summary
+    from ..runtime import GroupController, run_closed_loop, run_outputs
+    from ..verify import DEFAULT_MAX_DT, check_trajectory
+
+    scen = result.planned.scenario
+    fp = result.feedback
+    cfg = fp.config
+    ctrl = GroupController.from_scenario(scen, fp.to_policy(), dt=cfg.sample_dt,
+                                         pose_error=args.pose_noise,
+                                         command_delay=args.command_delay)
+    limit = args.max_time if args.max_time is not None else CLOSED_LOOP_TIME * result.max_time
+    cl = run_closed_loop(ctrl, dt=cfg.sample_dt, max_time=limit, pose_noise=args.pose_noise,
+                         command_delay=args.command_delay, seed=args.seed)
+    r, grun = run_outputs(cl, ctrl, blend=cfg.blend)
+    report = check_trajectory(scen, r.t, r.states, max_dt=DEFAULT_MAX_DT)
+    summary = jobs.build_summary(result.planned, fp, r, report, max_time=limit)
+    summary["seed"] = result.seed
+    summary.update(robots_summary(grun))
+    return dataclasses.replace(result, run=r, robots=grun, report=report, summary=summary,
+                               max_time=limit), cl.held

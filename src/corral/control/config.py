@@ -41,6 +41,7 @@ MIN_FOLLOW_RATIO = 1e-3
 #: Share of a robot's command radius kept for its own correction towards its target (the gain
 #: term); the rest, ``1 − CORRECTION_SHARE``, bounds the frame's feed-forward.
 CORRECTION_SHARE = 0.5
+_SAID: set[str] = set()  # tightening messages already logged
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,9 @@ def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
         cfg = ControlConfig(**vals)
         tight = speed_tightening(scenario, cfg)
         if tight is not None:
-            log.warning("%s", tight[1])
+            if tight[1] not in _SAID:  # once per process, not at every call
+                _SAID.add(tight[1])
+                log.warning("%s", tight[1])
             cfg = replace(cfg, speed=tight[0])
         return cfg
     except ScenarioError as exc:

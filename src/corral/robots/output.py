@@ -2,7 +2,9 @@
 
 ``robots.csv`` has the header ``t,robot,x,y``: one row per sample time (those of the abstraction
 trajectory) and robot (0-based), world frame, m; numbers written with 17 significant digits so
-that they read back exactly.
+that they read back exactly. Differential-drive robots (``[group] kinematics = "unicycle"``)
+add a column: ``t,robot,x,y,heading`` (heading φ in rad, world frame, counter-clockwise from
+the x axis; ``x, y`` the axle centre, the disc's centre).
 """
 
 from __future__ import annotations
@@ -16,15 +18,18 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import RunFileError
 from ..geometry.angles import unwrap
 from ..geometry.rect import rectangles
 from ..limits import DEFAULT_LIMITS, Limits
-from ..sim.output import read_csv_table
+from ..sim.output import check_run_file, read_csv_table
 from ..tolerance import Tolerance
 from .simulate import GroupRun
 
 __all__ = [
     "CSV_HEADER",
+    "CSV_HEADER_HEADING",
+    "read_robots_headings",
     "RobotViolation",
     "robots_rows",
     "write_robots_csv",
@@ -35,28 +40,38 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 CSV_HEADER = "t,robot,x,y"
+CSV_HEADER_HEADING = "t,robot,x,y,heading"
 _CHUNK = 200_000
 
 
 def robots_rows(run: GroupRun) -> FloatArray:
-    """``(n_t · N, 4)`` rows ``t, robot, x, y``, time-major."""
+    """``(n_t · N, 4)`` rows ``t, robot, x, y``, time-major; ``(n_t · N, 5)`` with ``heading``
+    for differential-drive robots (``run.headings``)."""
     nt, n = run.positions.shape[:2]
     tt = np.repeat(np.asarray(run.t), n)
     jj = np.tile(np.arange(n, dtype=float), nt)
     P = np.asarray(run.positions).reshape(-1, 2)
-    return np.column_stack([tt, jj, P])
+    if run.headings is None:
+        return np.column_stack([tt, jj, P])
+    return np.column_stack([tt, jj, P, np.asarray(run.headings).reshape(-1)])
 
 
 def write_robots_csv(path: str | Path, run: GroupRun) -> Path:
-    """Write ``robots.csv`` (header ``t,robot,x,y``) and return its path."""
+    """Write ``robots.csv`` (header ``t,robot,x,y``, or ``t,robot,x,y,heading`` for
+    differential-drive robots) and return its path."""
     path = Path(path)
-    np.savetxt(path, robots_rows(run), fmt=["%.17g", "%d", "%.17g", "%.17g"], delimiter=",",
-               header=CSV_HEADER, comments="")
+    rows = robots_rows(run)
+    heading = rows.shape[1] == 5
+    np.savetxt(path, rows, fmt=["%.17g", "%d", "%.17g", "%.17g"] + (["%.17g"] if heading else []),
+               delimiter=",", header=CSV_HEADER_HEADING if heading else CSV_HEADER,
+               comments="")
     return path
 
 
 def read_robots_csv(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> FloatArray:
-    """Read ``robots.csv`` back as ``(m, 4)`` rows ``t, robot, x, y``.
+    """Read ``robots.csv`` back as ``(m, 4)`` rows ``t, robot, x, y`` (a ``heading`` column,
+    of differential-drive robots, must hold finite numbers and is then dropped: containment and
+    spacing are judged on the discs' centres; :func:`read_robots_headings` returns it).
 
     The file is refused above ``limits.max_input_bytes`` before it is read, and read by
     NumPy's chunked parser into one array (bounded memory: at most ``limits.max_samples``
@@ -66,10 +81,32 @@ def read_robots_csv(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Flo
     ------
     RunFileError
         (a ``ValueError``) When the file is missing, not a regular file, too big, has another
-        header than ``t,robot,x,y``, a row of another length, a field that is not a number,
-        or more than ``limits.max_samples`` rows; the message names the line.
+        header than ``t,robot,x,y`` or ``t,robot,x,y,heading``, a row of another length, a
+        field that is not a number, a heading that is not finite, or more than
+        ``limits.max_samples`` rows; the message names the line.
     """
-    return read_csv_table(path, tuple(CSV_HEADER.split(",")), limits=limits)
+    rows = read_robots_headings(path, limits=limits)
+    return rows[:, :4] if rows.shape[1] == 5 else rows
+
+
+def read_robots_headings(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> FloatArray:
+    """``robots.csv`` as it is: ``(m, 4)`` rows, or ``(m, 5)`` with the ``heading`` column
+    (rad) of differential-drive robots. Errors as :func:`read_robots_csv`."""
+    path = Path(path)
+    header = CSV_HEADER
+    check_run_file(path, limits)
+    try:
+        with path.open(encoding="utf-8", errors="replace", newline="") as fh:
+            if fh.readline(4096).strip().replace(" ", "") == CSV_HEADER_HEADING:
+                header = CSV_HEADER_HEADING
+    except OSError:
+        pass  # read_csv_table reports it
+    rows = read_csv_table(path, tuple(header.split(",")), limits=limits)
+    if header == CSV_HEADER_HEADING and len(rows) and not np.isfinite(rows[:, 4]).all():
+        i = int(np.flatnonzero(~np.isfinite(rows[:, 4]))[0])
+        raise RunFileError(f"heading {rows[i, 4]!r} is not a finite number", source=str(path),
+                           key=f"line {i + 2}")
+    return rows
 
 
 def robots_summary(run: GroupRun) -> dict[str, Any]:

@@ -100,6 +100,9 @@ class GroupRun:
         Number of control updates used in total.
     frame_motion, shape_feedforward : bool
         Which feed-forward terms were used.
+    headings : (n_t, N) ndarray or None
+        Headings φ of differential-drive robots, rad, world frame (``None``: holonomic
+        robots, which have none); ``robots.csv`` then has a ``heading`` column.
     tol : Tolerance
     """
 
@@ -118,6 +121,7 @@ class GroupRun:
     frame_motion: bool = True
     shape_feedforward: bool = True
     tol: Tolerance = field(kw_only=True, repr=False)
+    headings: FloatArray | None = field(default=None, kw_only=True, repr=False)
 
     @property
     def n_robots(self) -> int:
