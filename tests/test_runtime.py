@@ -214,3 +214,19 @@ def test_swapped_robots_pass_each_other_without_overlap(kin):
 
     assert np.all(off_target(0) > 1.0)
     assert np.all(off_target(-1) < 0.5 * off_target(0))  # they got past each other
+
+
+def test_near_pairs_grid_equals_all_pairs(monkeypatch):
+    import corral.runtime as rt
+
+    rng = np.random.default_rng(0)
+    for n in (2, 70, 400):
+        p = rng.uniform(0, 4, (n, 2))
+        monkeypatch.setattr(rt, "DENSE_PAIRS", 10**9)
+        a = rt._near_pairs(p, 0.3)
+        monkeypatch.setattr(rt, "DENSE_PAIRS", 0)
+        b = rt._near_pairs(p, 0.3)
+        key = lambda r: sorted(zip(r[0].tolist(), r[1].tolist(), strict=True))  # noqa: E731
+        assert key(a) == key(b)
+        D = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        assert len(a[0]) == int(((D < 0.3) & ~np.eye(n, dtype=bool)).sum())

@@ -93,6 +93,8 @@ BLOCKED = 0.5
 RIGHT_HAND = -math.pi / 2.0
 #: Share of the swerve pointing away from the neighbours (the rest is tangential).
 SWERVE_AWAY = 0.5
+#: Up to this many robots the spacing filter tests all pairs; above, a grid.
+DENSE_PAIRS = 64
 
 
 @dataclass(frozen=True)
@@ -616,25 +618,41 @@ def _boundary_fraction(z: FloatArray, step: FloatArray, safety: float) -> FloatA
 def _near_pairs(p: FloatArray, reach: float
                 ) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
     """Ordered pairs ``(i, j)``, ``i != j``, of points closer than ``reach`` (m): ``i``, ``j``,
-    their distance and the unit vector from ``j`` to ``i``. Blocks of 256 rows: memory
-    ``O(256 N)``, time ``O(N²)``."""
+    their distance and the unit vector from ``j`` to ``i``.
+
+    Up to ``DENSE_PAIRS`` points all pairs are tested; above, a uniform grid of side ``reach``
+    (points sorted by cell; the 9 cells around each point found by ``searchsorted``), so time
+    and memory are ``O(N + pairs)``."""
     n = len(p)
-    I, J, Dd, Nn = [], [], [], []
-    for i0 in range(0, n, 256):
-        i1 = min(n, i0 + 256)
-        D = p[i0:i1, None, :] - p[None, :, :]
-        dist = np.sqrt(np.einsum("ijk,ijk->ij", D, D))
-        near = dist < reach
-        near[np.arange(i1 - i0), np.arange(i0, i1)] = False
-        ii, jj = np.nonzero(near)
-        d = dist[ii, jj]
-        I.append(ii + i0)
-        J.append(jj)
-        Dd.append(d)
-        Nn.append(D[ii, jj] / np.where(d > 0, d, 1.0)[:, None])
-    if not I:
-        return (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0), np.zeros((0, 2)))
-    return np.concatenate(I), np.concatenate(J), np.concatenate(Dd), np.concatenate(Nn)
+    if n <= DENSE_PAIRS:
+        D = p[:, None, :] - p[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", D, D)
+        np.fill_diagonal(d2, np.inf)
+        ii, jj = np.nonzero(d2 < reach * reach)
+    else:
+        k = np.floor((p - p.min(axis=0)) / reach).astype(np.int64)
+        ny = int(k[:, 1].max()) + 3
+        key = (k[:, 0] + 1) * ny + (k[:, 1] + 1)  # a margin of one cell on every side
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        I_, J_ = [], []
+        for off in (-ny - 1, -ny, -ny + 1, -1, 0, 1, ny - 1, ny, ny + 1):
+            lo = np.searchsorted(sk, key + off, "left")
+            hi = np.searchsorted(sk, key + off, "right")
+            cnt = hi - lo
+            tot = int(cnt.sum())
+            if tot == 0:
+                continue
+            start = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
+            I_.append(np.repeat(np.arange(n), cnt))
+            J_.append(order[start + np.arange(tot)])
+        ii, jj = np.concatenate(I_), np.concatenate(J_)
+        D2 = p[ii] - p[jj]
+        keep = (np.einsum("ij,ij->i", D2, D2) < reach * reach) & (ii != jj)
+        ii, jj = ii[keep], jj[keep]
+    V = p[ii] - p[jj]
+    d = np.sqrt(np.einsum("ij,ij->i", V, V))
+    return ii, jj, d, V / np.where(d > 0, d, 1.0)[:, None]
 
 
 def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, *,
@@ -646,10 +664,10 @@ def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, 
     Robot i's approach is at most ``h (−vel_i · n + turn_i)`` (``turn`` bounds the drift of a
     unicycle's heading times its speed, m/s). With ``slide`` (holonomic robots) the part of
     ``vel_i`` beyond the budget along each ``n`` is removed first (the robot slides past its
-    neighbour); then every robot's velocity is scaled by ``μ_i = min(1, b / approach)`` over its
-    neighbours and to at most ``top`` (m/s). The approach is positively homogeneous in the
-    speed, so the bound holds for any slower execution too. Only pairs closer than
-    ``2r + 2e + 2 h top'`` (``top'`` = ``top`` plus the largest ``turn``) can violate it.
+    neighbour; speeds capped at ``top``, m/s); then every robot's velocity is scaled by
+    ``μ_i = min(1, b / approach)`` over its neighbours. The approach is positively homogeneous
+    in the speed, so the bound holds for any slower execution too. Only pairs closer than
+    ``2r + 2e + 2 h v`` (``v`` the largest ``|vel| + turn``, after sliding) can violate it.
 
     Returns
     -------
@@ -661,22 +679,29 @@ def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, 
     V = vel.copy()
     if n < 2:
         return V
-    reach = 2.0 * radius + 2.0 * error + 2.0 * h * (top + float(np.max(turn)))
-    gi, gj, d, nrm = _near_pairs(p, reach)
-    if len(gi) == 0:
-        return V
-    budget = np.maximum(0.0, 0.5 * (d - 2.0 * radius - 2.0 * error))
+    def speed_of(W: FloatArray) -> float:
+        return float(np.max(np.sqrt(np.einsum("ij,ij->i", W, W)) + turn))
 
-    def approach(W: FloatArray) -> FloatArray:
+    def pairs_for(W: FloatArray):
+        fast = speed_of(W)
+        found = _near_pairs(p, 2.0 * radius + 2.0 * error + 2.0 * h * fast)
+        return fast, found, np.maximum(0.0, 0.5 * (found[2] - 2.0 * radius - 2.0 * error))
+
+    def approach(W: FloatArray, gi: NDArray[np.intp], nrm: FloatArray) -> FloatArray:
         return h * (-(W[gi] * nrm).sum(axis=1) + turn[gi])
 
-    if slide:
-        over = np.maximum(approach(V) - budget, 0.0) / h
+    fast, (gi, _, _, nrm), budget = pairs_for(V)
+    if slide and len(gi):
+        over = np.maximum(approach(V, gi, nrm) - budget, 0.0) / h
         for k in range(2):
             V[:, k] += np.bincount(gi, weights=over * nrm[:, k], minlength=n)
         sp = np.sqrt(np.einsum("ij,ij->i", V, V))
         V *= np.where(sp > top, top / np.where(sp > 0, sp, 1.0), 1.0)[:, None]
-    a = approach(V)
+        if speed_of(V) > fast:  # sliding sped a robot up: pairs farther out may matter now
+            fast, (gi, _, _, nrm), budget = pairs_for(V)
+    if len(gi) == 0:
+        return V
+    a = approach(V, gi, nrm)
     mu = np.ones(n)
     with np.errstate(divide="ignore", invalid="ignore"):
         f = np.where(a > budget, budget / np.where(a > 0, a, 1.0), 1.0)
