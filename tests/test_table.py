@@ -188,6 +188,13 @@ def test_the_batch_containment_sum_is_the_ordered_sum():
     assert np.array_equal(table.outside(Z, AT, P[17]), P > P[17])  # on the boundary: exact
     x, y, w, h = Z[17].tolist()
     assert np.array_equal(((x * AT[0] + y * AT[1]) + w * AT[2]) + h * AT[3], P[17])
+    assert [a0 * x + a1 * y + a2 * w + a3 * h for a0, a1, a2, a3 in AT.T.tolist()] == \
+        P[17].tolist()  # the one-state path's plain floats
+    # the grid's pairs: each point against its own cell's rows
+    ATp = rng.normal(size=(3000, 4, 9))
+    bfp = rng.normal(size=(3000, 9))
+    Pp = np.stack([table._ordered(Z[i:i + 1], ATp[i])[0] for i in range(3000)])
+    assert np.array_equal(table._outside_pairs(Z, ATp, bfp), Pp > bfp)
 
 
 def test_the_grid_prefilter_changes_no_answer(monkeypatch):

@@ -218,14 +218,11 @@ def _ordered(Z4: FloatArray, AT: FloatArray) -> FloatArray:
     return P
 
 
-def _outside_pairs(Zp: FloatArray, A: FloatArray, bf: FloatArray) -> NDArray[np.bool_]:
+def _outside_pairs(Zp: FloatArray, AT: FloatArray, bf: FloatArray) -> NDArray[np.bool_]:
     """:func:`outside` for pairs: point ``Zp[p]`` (p, 4) against its own cell's padded rows
-    ``A[p]`` (p, r, 4), ``bf[p]`` (p, r); the same sum in the same order."""
-    P = Zp[:, 0:1] * A[:, :, 0]
-    P += Zp[:, 1:2] * A[:, :, 1]
-    P += Zp[:, 2:3] * A[:, :, 2]
-    P += Zp[:, 3:4] * A[:, :, 3]
-    return P > bf
+    ``AT[p]`` (p, 4, r) (transposed), ``bf[p]`` (p, r); the same sum in the same order (this
+    contraction, over the middle axis, accumulates in order like :func:`outside`'s: tested)."""
+    return np.einsum("pk,pkr->pr", Zp, AT) > bf
 
 
 # -------------------------------------------------------------------- the tables
@@ -239,16 +236,6 @@ class _SliceRows:
     starts: NDArray[np.intp]
     ids: NDArray[np.intp]
     cost: FloatArray
-
-    @cached_property
-    def scalar(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, list[int],
-                              list[float]]:
-        """The four rows of ``AT`` as contiguous arrays, ids and costs as lists (for one
-        state: scalar × array needs no broadcasting machinery)."""
-        AT = self.AT
-        return (np.ascontiguousarray(AT[0]), np.ascontiguousarray(AT[1]),
-                np.ascontiguousarray(AT[2]), np.ascontiguousarray(AT[3]),
-                self.ids.tolist(), self.cost.tolist())
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,6 +348,13 @@ class CellTable:
         (``None``: the slice's rows are few, test them all)."""
         return tuple(None if t is None or len(t.bf) <= _GRID_MIN_ROWS
                      else _Grid.build(self, t.ids) for t in self._slice_rows)
+
+    @cached_property
+    def _float_grids(self) -> tuple[_FloatGrid | None, ...]:
+        """Per slice: the one-state point location's plain-float grid (every slice)."""
+        return tuple(None if t is None
+                     else _FloatGrid(g if g is not None else _Grid.build(self, t.ids), t)
+                     for t, g in zip(self._slice_rows, self._grids, strict=True))
 
     @cached_property
     def _uniform_slices(self) -> tuple[float, float] | None:
@@ -502,7 +496,7 @@ class _Grid:
     cand: NDArray[np.intp]
     box_lo: FloatArray  # (m, 4) per rank
     box_hi: FloatArray
-    A: FloatArray  # (m, r_max, 4) rows per rank, padded with 0 · z <= inf
+    AT: FloatArray  # (m, 4, r_max) rows per rank (transposed), padded with 0 · z <= inf
     bf: FloatArray  # (m, r_max): b + tol_feas
 
     @classmethod
@@ -528,14 +522,14 @@ class _Grid:
         cand = np.array([r for li in lists for r in li], np.intp)
         lens = tab.cell_row_start[ids + 1] - tab.cell_row_start[ids]
         rmax = int(lens.max())
-        A = np.zeros((m, rmax, 4))
+        AT = np.zeros((m, 4, rmax))
         bf = np.full((m, rmax), np.inf)
         for rank, i in enumerate(ids):
             Ai, bi = tab.cell_rows(int(i))
-            A[rank, :len(bi)] = Ai
+            AT[rank, :, :len(bi)] = Ai.T
             bf[rank, :len(bi)] = bi + tab.tol_feas
         return cls(x0, y0, hx, hy, nx, ny, start, cand, np.ascontiguousarray(box[:, 0]),
-                   np.ascontiguousarray(box[:, 1]), A, bf)
+                   np.ascontiguousarray(box[:, 1]), AT, bf)
 
     @staticmethod
     def _index(x: FloatArray, x0: float, h: float, n: int) -> NDArray[np.intp]:
@@ -554,8 +548,51 @@ class _Grid:
         Zp = Z4[ps]
         ok = np.all((Zp >= self.box_lo[pc]) & (Zp <= self.box_hi[pc]), axis=1)
         ps, pc, Zp = ps[ok], pc[ok], Zp[ok]
-        inside = ~np.any(_outside_pairs(Zp, self.A[pc], self.bf[pc]), axis=1)
+        inside = ~np.any(_outside_pairs(Zp, self.AT[pc], self.bf[pc]), axis=1)
         return ps[inside], pc[inside]
+
+
+class _FloatGrid:
+    """One slice's :class:`_Grid` in plain Python floats, for one state at a time: per grid
+    cell the candidate ranks, per rank its outer box and its rows ``(a₀, a₁, a₂, a₃, b + tol)``.
+    A state is tested against its grid cell's candidates in rank order; the first that holds
+    it wins (as in the batch)."""
+
+    def __init__(self, grid: _Grid, sr: _SliceRows):
+        self.x0, self.y0, self.hx, self.hy = grid.x0, grid.y0, grid.hx, grid.hy
+        self.nx, self.ny = grid.nx, grid.ny
+        st = grid.start.tolist()
+        cand = grid.cand.tolist()
+        self.cand = [cand[st[g]:st[g + 1]] for g in range(len(st) - 1)]
+        lens = np.diff(np.append(sr.starts, len(sr.bf))).tolist()
+        self.cells = []
+        for r, n in enumerate(lens):
+            rows = [tuple(row) for row in np.column_stack([grid.AT[r, :, :n].T,
+                                                           grid.bf[r, :n]]).tolist()]
+            self.cells.append((tuple(grid.box_lo[r].tolist()), tuple(grid.box_hi[r].tolist()),
+                               rows))
+        self.ids: list[int] = sr.ids.tolist()
+        self.cost: list[float] = sr.cost.tolist()
+
+    def first(self, x: float, y: float, w: float, h: float) -> int:
+        """Rank of the first cell holding ``(x, y, w, h)`` (m), or -1."""
+        # the column of _Grid._index, clip(floor(q), 0, n - 1), without math.floor (which
+        # raises on an overflowed q = inf)
+        qx = (x - self.x0) / self.hx
+        qy = (y - self.y0) / self.hy
+        gx = 0 if qx < 0 else (self.nx - 1 if qx >= self.nx - 1 else int(qx))
+        gy = 0 if qy < 0 else (self.ny - 1 if qy >= self.ny - 1 else int(qy))
+        for r in self.cand[gx * self.ny + gy]:
+            lo, hi, rows = self.cells[r]
+            if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= w <= hi[2]
+                    and lo[3] <= h <= hi[3]):
+                continue
+            for a0, a1, a2, a3, bf in rows:
+                if a0 * x + a1 * y + a2 * w + a3 * h > bf:
+                    break
+            else:
+                return r
+        return -1
 
 
 # -------------------------------------------------------------------- point location
@@ -622,29 +659,23 @@ def _slices_one(tab: CellTable, theta: float) -> list[int]:
 
 
 def locate_one(tab: CellTable, s: Sequence[float]) -> int:
-    """:func:`locate` for one state ``(x, y, θ, w, h)`` in plain floats (the batch of one:
-    the same containment test, scalar × array products summed in the same order, and the same
-    tie-break, with fewer NumPy calls); -1 when no cell holds it."""
+    """:func:`locate` for one state ``(x, y, θ, w, h)`` in plain floats (the batch of one):
+    the same containment test (each row's ``((a₀x + a₁y) + a₂w) + a₃h`` in Python floats,
+    the same sum in the same order) and the same tie-break, on the few cells of the state's
+    (x, y) grid cell (:class:`_FloatGrid`) instead of NumPy calls; -1 when no cell holds it."""
     if not all(map(math.isfinite, s)):
         return -1  # NaN compares False: it would pass every row
     x, y, th, w, h = s
-    rows = tab._slice_rows
+    grids = tab._float_grids
     best, best_cost = -1, math.inf
     for k in _slices_one(tab, th):
-        sr = rows[k]
-        if sr is None:
+        g = grids[k]
+        if g is None:
             continue
-        # every row of the slice: a few products beat the grid's dozen NumPy calls here
-        a0, a1, a2, a3, ids, cost = sr.scalar
-        P = x * a0
-        P += y * a1
-        P += w * a2
-        P += h * a3
-        out = np.logical_or.reduceat(P > sr.bf, sr.starts)  # True: outside the cell
-        j = int(out.argmin())  # the first cell holding it: least (cost, index)
-        if out[j]:
+        j = g.first(x, y, w, h)
+        if j < 0:
             continue
-        c, cand = cost[j], ids[j]
+        c, cand = g.cost[j], g.ids[j]
         if c < best_cost or (c == best_cost and cand < best):
             best, best_cost = cand, c
     return best
