@@ -265,6 +265,21 @@ def test_the_kernel_decides_every_candidate_as_highs_does(which, small_cs, paper
     assert n_no > 0  # some candidates are not edges: the decision is exercised both ways
 
 
+@pytest.mark.parametrize("which", ["small", "paper"])
+def test_lateral_candidates_are_the_kd_tree_pairs_of_touching_cells(which, small_cs,
+                                                                   paper_planned):
+    """Boxes first, then opposite rows per pair: the pairs (and first rows) of a kd-tree over
+    all the slice's rows, kept when the two cells' boxes touch."""
+    cs = small_cs if which == "small" else paper_planned.graph.cspace
+    tol = cs.tol
+    for k in range(len(cs.slices)):
+        ids = [c.index for c in cs.cells if c.slice == k]
+        want = [(a, b, ra, rb) for a, b, ra, rb in _ref_candidates(cs, ids)
+                if not (np.any(cs.cells[a].bbox[1] < cs.cells[b].bbox[0] - tol.feas)
+                        or np.any(cs.cells[b].bbox[1] < cs.cells[a].bbox[0] - tol.feas))]
+        assert [tuple(r) for r in G._lateral_candidates(cs, ids).tolist()] == want
+
+
 def test_a_regions_ball_does_not_depend_on_the_others_solved_with_it(small_cs):
     """Bit for bit: all regions at once, in reverse order, one by one."""
     A, b, rlen, N, off = next(x for x in _candidate_blocks(small_cs) if len(x[2]) > 3)
@@ -323,17 +338,23 @@ def test_box_pairs_with_the_rtree_are_the_all_pairs_answer(seed, na, nb):
         return lo, lo + rng.uniform(0, 2, (n, 4)).round(1)
 
     a, b = boxes(na), boxes(nb)
-    want = G._box_pairs(*a, *b, 0.05)
-    old = G.ALL_PAIRS_MAX
-    try:
-        G.ALL_PAIRS_MAX = 0
-        got = G._box_pairs(*a, *b, 0.05)
-    finally:
-        G.ALL_PAIRS_MAX = old
-    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
-    brute = [(i, j) for i in range(na) for j in range(nb)
-             if np.all((a[0][i] < b[1][j] - 0.05) & (b[0][j] < a[1][i] - 0.05))]
-    assert list(zip(want[0].tolist(), want[1].tolist(), strict=True)) == brute
+    for touching in (False, True):
+        want = G._box_pairs(*a, *b, 0.05, touching=touching)
+        old = G.ALL_PAIRS_MAX
+        try:
+            G.ALL_PAIRS_MAX = 0
+            got = G._box_pairs(*a, *b, 0.05, touching=touching)
+        finally:
+            G.ALL_PAIRS_MAX = old
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        if touching:  # the lateral test: nowhere apart by more than the margin
+            brute = [(i, j) for i in range(na) for j in range(nb)
+                     if not (np.any(a[1][i] < b[0][j] - 0.05)
+                             or np.any(b[1][j] < a[0][i] - 0.05))]
+        else:  # the rotational test: overlapping by more than the margin everywhere
+            brute = [(i, j) for i in range(na) for j in range(nb)
+                     if np.all((a[0][i] < b[1][j] - 0.05) & (b[0][j] < a[1][i] - 0.05))]
+        assert list(zip(want[0].tolist(), want[1].tolist(), strict=True)) == brute
 
 
 def test_the_edge_table_acts_as_a_tuple_of_edges(small_graph):

@@ -14,12 +14,13 @@ Facets of neighbours need not match: every edge carries its own exit region.
 
 The build is one task per slice and kind (lateral edges of slice k, rotational edges k → k+1),
 run by any executor of :mod:`corral.cspace.parallel`. In a task, candidate pairs are found
-vectorised (a kd-tree over the facet rows for lateral pairs, bounding boxes for rotational
-ones), their regions' rows gathered with one index array, and every candidate's Chebyshev LP
-solved by the compiled kernel of :mod:`corral.geometry.smalllp` (a few µs each, so it decides
-every pair: the vertex tests that used to spare HiGHS LPs now cost more than the LPs). Each
-LP is its own block, so a region's centre depends on that region alone: every executor, a
-lazy build and a full build give it the same bits.
+vectorised (touching bounding boxes, then opposite facet rows, for lateral pairs; overlapping
+boxes for rotational ones; an R-tree proposes the box pairs on big slices), their regions'
+rows are gathered with one index array, and every candidate's Chebyshev LP is solved by the
+compiled kernel of :mod:`corral.geometry.smalllp` (a few µs each, so it decides every pair:
+the vertex tests that used to spare HiGHS LPs now cost more than the LPs). Each LP is its
+own block, so a region's centre depends on that region alone: every executor, a lazy build
+and a full build give it the same bits.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ from typing import Literal, Protocol, overload
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
@@ -50,9 +50,10 @@ __all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_
 log = logging.getLogger(__name__)
 
 #: Distance (dimensionless) between a row ``(a, b / tol.length)`` of one cell and the negated
-#: row of another within which the kd-tree pairs them as one hyperplane with opposite normals
-#: (a candidate search; the facet test decides). Numerical: rows are unit normals and offsets
-#: are in units of the scene length, so it does not scale with the scene.
+#: row of another (Euclidean, ``<=``) within which two touching cells count as sharing a
+#: hyperplane with opposite normals (a candidate search; the LP decides). Numerical: rows
+#: are unit normals and offsets are in units of the scene length, so it does not scale with
+#: the scene.
 OPPOSITE_ROWS = 1e-7
 
 #: Half-width (× ``tol.min_radius``, dimensionless) of the band around ``tol.min_radius`` in
@@ -61,6 +62,9 @@ OPPOSITE_ROWS = 1e-7
 #: (radius 0), thousands per slice, which both solvers put far below ``min_radius``. Wider
 #: than the kernel's certificate (1e-10 relative) and HiGHS' accuracy on these LPs.
 DECISION_BAND = 0.5
+
+#: Row pairs compared per chunk by :func:`_lateral_candidates` (memory, not geometry).
+OPPOSITE_CHUNK = 1 << 20
 
 #: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
 #: proposes the pairs first; the same pairs either way). Work, not geometry.
@@ -414,37 +418,69 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     return C, R
 
 
-def _lateral_candidates(cs: CellSource, ids: list[int], st: _Stack | None = None,
-                        rank: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
-    """Pairs of cells ``a < b`` of one slice with a facet row of a opposite a facet row of b
-    (same hyperplane, opposite normals), and the first matching rows ``(ra, rb)`` of each pair:
-    an (n, 4) array of ``(a, b, ra, rb)`` sorted by ``(a, b)``. ``st``: ``_stack(cs, ids)``.
+def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
+                   rank: NDArray[np.intp] | None = None,
+                   only_with: set[int] | None = None) -> NDArray[np.intp]:
+    """Pairs of cells ``a, b`` of one slice whose bounding boxes touch (within ``tol.feas``)
+    and with a facet row of a opposite a facet row of b (same hyperplane, opposite normals:
+    ``(n, o / L)`` and ``(-n, -o / L)`` within :data:`OPPOSITE_ROWS`), with the first such rows
+    ``(ra, rb)`` of each pair (lowest ``ra``, then ``rb``): an (n, 4) array of
+    ``(a, b, ra, rb)``, ``a`` and ``b`` positions in ``ids``, ``ids[a] < ids[b]``, sorted by
+    ``(ids[a], ids[b])``. ``st``: ``_stack(cs, ids)``.
 
     ``rank`` (one per id, distinct), when given, orders the two cells of a pair instead of
-    their ids: ``a`` is the one of lower rank (the pairs are still sorted by ids)."""
+    their ids: ``a`` is the one of lower rank. With ``only_with``, only the pairs with a cell
+    in that set.
+
+    The boxes come first (an R-tree on big slices): on a grid map one hyperplane carries the
+    facets of dozens of cells along a wall, and pairing rows first would pair all of them.
+    """
     if not ids:
         return np.zeros((0, 4), np.intp)
     st = _stack(cs, ids) if st is None else st
-    L = cs.tol.length
-    F = np.column_stack([st.A, st.b / L])
-    own = np.repeat(np.asarray(ids, np.intp), st.nrows)
-    order_of = own if rank is None else np.repeat(np.asarray(rank, np.intp), st.nrows)
-    row = np.arange(len(st.b)) - np.repeat(st.off, st.nrows)
-    # rows (n, o) of a and (-n, -o) of b: pairs of F and -F closer than OPPOSITE_ROWS (a
-    # kd-tree query for all rows at once)
-    D = cKDTree(F).sparse_distance_matrix(cKDTree(-F), OPPOSITE_ROWS, output_type="ndarray")
-    p, q = D["i"].astype(np.intp), D["j"].astype(np.intp)
-    keep = order_of[p] < order_of[q]
-    p, q = p[keep], q[keep]
-    if len(p) == 0:
+    tol = cs.tol
+    lo, hi = _bboxes(cs, ids)
+    ia, ib = _box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
+    ids_arr = np.asarray(ids, np.intp)
+    key = ids_arr if rank is None else np.asarray(rank, np.intp)
+    keep = key[ia] < key[ib]
+    if only_with is not None:
+        w = np.fromiter(only_with, np.intp, len(only_with))
+        keep &= np.isin(ids_arr[ia], w) | np.isin(ids_arr[ib], w)
+    ia, ib = ia[keep], ib[keep]
+    F = np.column_stack([st.A, st.b / tol.length])
+    na, nb = st.nrows[ia], st.nrows[ib]
+    out = []
+    step = max(1, OPPOSITE_CHUNK // max(1, int((na * nb).max(initial=1))))
+    for c0 in range(0, len(ia), step):
+        a, b = ia[c0:c0 + step], ib[c0:c0 + step]
+        ka, kb = na[c0:c0 + step], nb[c0:c0 + step]
+        # every (row of a, row of b) of every pair, row of a major: pair t's na*nb entries
+        cnt = ka * kb
+        pos = _ragged(np.zeros(len(a), np.intp), cnt)
+        pair = np.repeat(np.arange(len(a)), cnt)
+        kb_r = np.repeat(kb, cnt)
+        ra, rb = pos // kb_r, pos % kb_r
+        d = F[st.off[a][pair] + ra] + F[st.off[b][pair] + rb]
+        hit = np.flatnonzero(np.einsum("pd,pd->p", d, d) <= OPPOSITE_ROWS ** 2)
+        # the first hit of each pair: hits are in (pair, ra, rb) order
+        t, first = np.unique(pair[hit], return_index=True)
+        h = hit[first]
+        out.append(np.column_stack([a[t], b[t], ra[h], rb[h]]))
+    if not out:
         return np.zeros((0, 4), np.intp)
-    order = np.lexsort((q, p))
-    p, q = p[order], q[order]
-    pairs = np.column_stack([own[p], own[q]])
-    # np.unique sorts the pairs and gives the first occurrence of each: the first matching
-    # rows in (p, q) order, the pairs sorted by (a, b)
-    _, first = np.unique(pairs, axis=0, return_index=True)
-    return np.column_stack([own[p[first]], own[q[first]], row[p[first]], row[q[first]]])
+    C = np.concatenate(out)
+    return C[np.lexsort((ids_arr[C[:, 1]], ids_arr[C[:, 0]]))]
+
+
+def _lateral_candidates(cs: CellSource, ids: list[int], st: _Stack | None = None,
+                        rank: NDArray[np.intp] | None = None,
+                        only_with: set[int] | None = None) -> NDArray[np.intp]:
+    """:func:`_lateral_pairs` with cell ids ``(a, b, ra, rb)`` instead of positions in
+    ``ids``."""
+    C = _lateral_pairs(cs, ids, st, rank, only_with)
+    ids_arr = np.asarray(ids, np.intp)
+    return np.column_stack([ids_arr[C[:, 0]], ids_arr[C[:, 1]], C[:, 2], C[:, 3]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -516,26 +552,33 @@ def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
 
 
 def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: FloatArray,
-               margin: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Pairs ``(i, j)``, sorted, of boxes ``a[i]`` and ``b[j]`` overlapping by more than
-    ``margin`` in every coordinate: ``lo_a < hi_b - margin`` and ``lo_b < hi_a - margin``.
+               margin: float, *, touching: bool = False
+               ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Pairs ``(i, j)``, sorted, of boxes ``a[i]`` and ``b[j]`` that overlap by more than
+    ``margin`` in every coordinate (``lo_a < hi_b - margin`` and ``lo_b < hi_a - margin``),
+    or with ``touching``, that are nowhere apart by more than ``margin`` (neither
+    ``hi_a < lo_b - margin`` nor ``hi_b < lo_a - margin`` in any coordinate).
 
-    Small sets compare all pairs; larger ones ask an R-tree of the (x, y) extents for the
-    pairs whose extents touch (a superset) first, then apply the same test to those: the
-    same pairs either way, without the all-pairs arrays (a city map's slice holds
+    Small sets compare all pairs; larger ones ask an R-tree of the (x, y) extents (grown by
+    ``2 margin`` when ``touching``) for a superset first, then apply the same test to those:
+    the same pairs either way, without the all-pairs arrays (a city map's slice holds
     thousands of cells).
     """
-    def strict(i: NDArray[np.intp], j: NDArray[np.intp]) -> NDArray[np.bool_]:
-        return np.all((lo_a[i] < hi_b[j] - margin) & (lo_b[j] < hi_a[i] - margin), axis=1)
+    def test(la, ha, lb, hb):
+        if touching:
+            return ~(np.any(ha < lb - margin, axis=-1) | np.any(hb < la - margin, axis=-1))
+        return np.all((la < hb - margin) & (lb < ha - margin), axis=-1)
 
     if len(lo_a) * len(lo_b) <= ALL_PAIRS_MAX:
-        i, j = np.nonzero(np.all((lo_a[:, None, :] < hi_b[None, :, :] - margin)
-                                 & (lo_b[None, :, :] < hi_a[:, None, :] - margin), axis=2))
+        i, j = np.nonzero(test(lo_a[:, None, :], hi_a[:, None, :], lo_b[None, :, :],
+                               hi_b[None, :, :]))
         return i.astype(np.intp), j.astype(np.intp)
+    pad = 2.0 * abs(margin) if touching else 0.0
     tree = shapely.STRtree(shapely.box(lo_b[:, 0], lo_b[:, 1], hi_b[:, 0], hi_b[:, 1]))
-    i, j = tree.query(shapely.box(lo_a[:, 0], lo_a[:, 1], hi_a[:, 0], hi_a[:, 1]))
+    i, j = tree.query(shapely.box(lo_a[:, 0] - pad, lo_a[:, 1] - pad, hi_a[:, 0] + pad,
+                                  hi_a[:, 1] + pad))
     i, j = i.astype(np.intp), j.astype(np.intp)
-    keep = strict(i, j)
+    keep = test(lo_a[i], hi_a[i], lo_b[j], hi_b[j])
     i, j = i[keep], j[keep]
     order = np.lexsort((j, i))
     return i[order], j[order]
@@ -557,23 +600,11 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     if not ids:
         return _empty_found("lateral", theta)
     st = _stack(cs, ids)
-    C4 = _lateral_candidates(cs, ids, st, rank)
-    if only_with is not None and len(C4):
-        w = np.fromiter(only_with, np.intp, len(only_with))
-        C4 = C4[np.isin(C4[:, 0], w) | np.isin(C4[:, 1], w)]
+    C4 = _lateral_pairs(cs, ids, st, rank, only_with)
     if not len(C4):
         return _empty_found("lateral", theta)
     ids_arr = np.asarray(ids, np.intp)
-    order = np.argsort(ids_arr, kind="stable")
-    ia = order[np.searchsorted(ids_arr, C4[:, 0], sorter=order)]
-    ib = order[np.searchsorted(ids_arr, C4[:, 1], sorter=order)]
-    ra, rb = C4[:, 2], C4[:, 3]
-    lo, hi = _bboxes(cs, ids)
-    keep = ~(np.any(hi[ia] < lo[ib] - tol.feas, axis=1)
-             | np.any(hi[ib] < lo[ia] - tol.feas, axis=1))
-    ia, ib, ra, rb = ia[keep], ib[keep], ra[keep], rb[keep]
-    if not len(ia):
-        return _empty_found("lateral", theta)
+    ia, ib, ra, rb = C4[:, 0], C4[:, 1], C4[:, 2], C4[:, 3]
     # the region: rows of P but r_a, then rows of Q but r_b, inside P's row r_a as equality;
     # an edge when its ball (the kernel's LP, which decides every pair) is thicker than
     # min_radius
