@@ -1086,106 +1086,160 @@ def scenario_from_dict(
     name = top.string("name", "scenario")
     ws = top.table("workspace")
     base = Path(base_dir) if base_dir is not None else Path(".")
+    workspace, tol, length = _workspace(ws, base, tol, limits, budget)
+    abstraction = _abstraction(top.table("abstraction"), limits, length)
+    start, start_keys = _state(top, "start", limits)
+    goal, goal_keys = _state(top, "goal", limits)
+    costs = _costs(top.table("costs", required=False), length)
+    group = _group(top.table("group", required=False), limits, length)
+    # [control]: read by corral.control, validated here so that every command refuses it
+    control = control_values(data.get("control", {}))
+    for k in ("theta_scale", "goal_tolerance"):
+        if k in control:
+            _number(control[k], f"control.{k}", **length)
+    scen = Scenario(name=name, workspace=workspace, abstraction=abstraction, start=start,
+                    goal=goal, costs=costs, group=group, source=source, raw=_plain(data),
+                    tolerance=given_tol)
+    _check_state(scen, "start", start_keys)
+    _check_state(scen, "goal", goal_keys)
+    return scen
 
-    # ---- workspace geometry: explicit polygons, an occupancy map, or a polygon file
-    obstacles: list[FloatArray] = []
-    holes: list[tuple[FloatArray, ...]] = []
-    boundary: FloatArray | None = None
+
+@dataclass
+class _Obstacles:
+    """Obstacle polygons and their holes as the ``[workspace]`` sources add them."""
+
+    polygons: list[FloatArray] = field(default_factory=list)
+    holes: list[tuple[FloatArray, ...]] = field(default_factory=list)
+
+    def extend(self, polygons: Any, holes: Any) -> None:
+        self.polygons.extend(polygons)
+        self.holes.extend(holes)
+
+
+def _workspace(ws: _Reader, base: Path, tol: Tolerance, limits: Limits, budget: _Budget
+               ) -> tuple[Workspace, Tolerance, _Bound]:
+    """The ``[workspace]`` table: the boundary (explicit or from a map), the obstacles (the
+    boundary's holes, the map's, the listed ones, a polygon file's), clearance and districts;
+    with the scene's tolerance (scaled to the boundary unless given) and the bound on lengths
+    (``Limits.max_scene_ratio`` times the boundary's extent)."""
+    obs = _Obstacles()
     if "map" not in ws.data:
         for k in _MAP_ONLY:
             if k in ws.data:
                 raise ScenarioError(f"`{k}` is only read with `map` (an occupancy grid); "
                                     "remove it or add `map`", key=ws.key(k))
+    boundary: FloatArray | None = None
     if "boundary" in ws.data:
-        bkey = ws.key("boundary")
-        bholes: list[Any] = []
-        bv = ws.get("boundary")
-        if isinstance(bv, BaseGeometry):
-            parts = _geometry_parts(bv, bkey, budget)
-            if len(parts) != 1:
-                raise ScenarioError(f"a MultiPolygon of {len(parts)} parts: the workspace is one "
-                                    "polygon (pass one part, e.g. the largest; its holes become "
-                                    "obstacles)", key=bkey)
-            bv, bholes, _ = parts[0]
-        raw_boundary = _coords(bv, bkey, limits)
-        tol = _scene_tol(raw_boundary, tol)
-        boundary = _polygon(raw_boundary, bkey, tol, limits, budget)
-        # a hole of the boundary is space the rectangle must avoid: an obstacle
-        for j, h in enumerate(bholes):
-            obstacles.append(_polygon(h, f"{bkey}.interiors[{j}]", tol, limits, budget))
-            holes.append(())
+        boundary, tol = _boundary(ws, tol, limits, budget, obs)
     if "map" in ws.data:
-        from .maps import load_map_workspace  # maps layer: optional, imported when asked
-
-        map_boundary, map_obs, map_holes = load_map_workspace(ws.data, base,
-                                                              key_prefix=ws.prefix, tol=tol,
-                                                              limits=limits)
-        if boundary is None:
-            boundary = map_boundary
-            tol = _scene_tol(boundary, tol)
-        budget.obstacles(len(obstacles) + len(map_obs), ws.key("map"))
-        budget.vertices += sum(len(o) for o in map_obs)
-        if budget.vertices > limits.max_total_vertices:
-            raise ScenarioError(f"the map gives {budget.vertices} vertices, more than "
-                                f"{limits.max_total_vertices} (Limits.max_total_vertices)",
-                                key=ws.key("map"))
-        obstacles.extend(map_obs)
-        holes.extend(map_holes)
+        boundary, tol = _map_obstacles(ws, base, boundary, tol, limits, budget, obs)
     if boundary is None:
         raise ScenarioError("missing key (give `boundary` or `map`)", key=ws.key("boundary"))
     scale = limits.max_scene_ratio * float(np.max(np.ptp(boundary, axis=0)))
     length: _Bound = {"max_abs": scale, "max_what": f" ({limits.max_scene_ratio:g} times the "
                                                     "boundary's extent, Limits.max_scene_ratio)"}
-    okey = ws.key("obstacles")
-    parts = _polygon_list(ws.get("obstacles", []), okey, "obstacles", budget,
-                          limits.max_obstacles - len(obstacles), "max_obstacles")
+    _listed_obstacles(ws, base, tol, limits, budget, obs)
+    clearance_m = ws.number("clearance", 0.0, nonneg=True, **length)
+    max_obs = ws.integer("max_obstacles_per_district", 8, positive=True,
+                         maximum=limits.max_obstacles, max_what=" (Limits.max_obstacles)")
+    districts = _districts(ws, tol, limits, budget)
+    workspace = Workspace(
+        boundary=readonly(boundary),
+        obstacles=tuple(readonly(o) for o in obs.polygons),
+        obstacle_holes=tuple(tuple(readonly(h) for h in hs) for hs in obs.holes),
+        districts=None if districts is None else tuple(readonly(p) for p in districts),
+        clearance=clearance_m,
+        max_obstacles_per_district=max_obs,
+    )
+    if districts is not None:
+        _check_districts(workspace, ws.key("districts"), tol)
+    return workspace, tol, length
+
+
+def _boundary(ws: _Reader, tol: Tolerance, limits: Limits, budget: _Budget,
+              obs: _Obstacles) -> tuple[FloatArray, Tolerance]:
+    """``workspace.boundary`` (a ring, an array or one shapely polygon, whose holes become
+    obstacles in ``obs``) and the scene tolerance scaled to it."""
+    bkey = ws.key("boundary")
+    bholes: list[Any] = []
+    bv = ws.get("boundary")
+    if isinstance(bv, BaseGeometry):
+        parts = _geometry_parts(bv, bkey, budget)
+        if len(parts) != 1:
+            raise ScenarioError(f"a MultiPolygon of {len(parts)} parts: the workspace is one "
+                                "polygon (pass one part, e.g. the largest; its holes become "
+                                "obstacles)", key=bkey)
+        bv, bholes, _ = parts[0]
+    raw_boundary = _coords(bv, bkey, limits)
+    tol = _scene_tol(raw_boundary, tol)
+    boundary = _polygon(raw_boundary, bkey, tol, limits, budget)
+    # a hole of the boundary is space the rectangle must avoid: an obstacle
+    for j, h in enumerate(bholes):
+        obs.extend([_polygon(h, f"{bkey}.interiors[{j}]", tol, limits, budget)], [()])
+    return boundary, tol
+
+
+def _map_obstacles(ws: _Reader, base: Path, boundary: FloatArray | None, tol: Tolerance,
+                   limits: Limits, budget: _Budget, obs: _Obstacles
+                   ) -> tuple[FloatArray, Tolerance]:
+    """``workspace.map``: its obstacles into ``obs``; its boundary when none is given."""
+    from .maps import load_map_workspace  # maps layer: optional, imported when asked
+
+    map_boundary, map_obs, map_holes = load_map_workspace(ws.data, base, key_prefix=ws.prefix,
+                                                          tol=tol, limits=limits)
+    if boundary is None:
+        boundary = map_boundary
+        tol = _scene_tol(boundary, tol)
+    budget.obstacles(len(obs.polygons) + len(map_obs), ws.key("map"))
+    budget.vertices += sum(len(o) for o in map_obs)
+    if budget.vertices > limits.max_total_vertices:
+        raise ScenarioError(f"the map gives {budget.vertices} vertices, more than "
+                            f"{limits.max_total_vertices} (Limits.max_total_vertices)",
+                            key=ws.key("map"))
+    obs.extend(map_obs, map_holes)
+    return boundary, tol
+
+
+def _listed_obstacles(ws: _Reader, base: Path, tol: Tolerance, limits: Limits, budget: _Budget,
+                      obs: _Obstacles) -> None:
+    """``workspace.obstacles`` and ``workspace.obstacles_file`` into ``obs``."""
+    parts = _polygon_list(ws.get("obstacles", []), ws.key("obstacles"), "obstacles", budget,
+                          limits.max_obstacles - len(obs.polygons), "max_obstacles")
     for part in parts:
         P, H = _with_holes(part, tol, budget)
-        obstacles.append(P)
-        holes.append(H)
+        obs.extend([P], [H])
     if "obstacles_file" in ws.data:
         from .maps import load_obstacles_file
 
         fkey = ws.key("obstacles_file")
         f_obs, f_holes = load_obstacles_file(base / ws.string("obstacles_file"), key=fkey, tol=tol,
                                              limits=limits)
-        budget.obstacles(len(obstacles) + len(f_obs), fkey)
+        budget.obstacles(len(obs.polygons) + len(f_obs), fkey)
         for P, H in zip(f_obs, f_holes, strict=True):
             budget.vertices_of(len(P) + sum(len(h) for h in H), fkey)
-        obstacles.extend(f_obs)
-        holes.extend(f_holes)
-    clearance_m = ws.number("clearance", 0.0, nonneg=True, **length)
-    max_obs = ws.integer("max_obstacles_per_district", 8, positive=True,
-                         maximum=limits.max_obstacles, max_what=" (Limits.max_obstacles)")
+        obs.extend(f_obs, f_holes)
 
+
+def _districts(ws: _Reader, tol: Tolerance, limits: Limits, budget: _Budget
+               ) -> tuple[FloatArray, ...] | None:
+    """``workspace.districts``: ``None`` for ``"auto"``, else convex polygons without holes."""
     d = ws.get("districts", "auto")
     dkey = ws.key("districts")
-    districts: tuple[FloatArray, ...] | None
     if isinstance(d, str) and d == "auto":
-        districts = None
-    elif isinstance(d, str) or (isinstance(d, list | tuple | np.ndarray) and len(d) == 0):
+        return None
+    if isinstance(d, str) or (isinstance(d, list | tuple | np.ndarray) and len(d) == 0):
         raise ScenarioError('expected "auto" or a non-empty list of convex polygons', key=dkey)
-    else:
-        dparts = _polygon_list(d, dkey, "districts", budget,
-                               limits.max_districts, "max_districts")
-        for _, rings, k in dparts:
-            if rings:
-                raise ScenarioError("a district has holes; districts are convex polygons", key=k)
-        districts = tuple(_polygon(p, k, tol, limits, budget) for p, _, k in dparts)
+    dparts = _polygon_list(d, dkey, "districts", budget, limits.max_districts, "max_districts")
+    for _, rings, k in dparts:
+        if rings:
+            raise ScenarioError("a district has holes; districts are convex polygons", key=k)
+    return tuple(_polygon(p, k, tol, limits, budget) for p, _, k in dparts)
 
-    workspace = Workspace(
-        boundary=readonly(boundary),
-        obstacles=tuple(readonly(o) for o in obstacles),
-        obstacle_holes=tuple(tuple(readonly(h) for h in hs) for hs in holes),
-        districts=None if districts is None else tuple(readonly(p) for p in districts),
-        clearance=clearance_m,
-        max_obstacles_per_district=max_obs,
-    )
-    if districts is not None:
-        _check_districts(workspace, dkey, tol)
 
-    # ---- abstraction
-    ab = top.table("abstraction")
+def _abstraction(ab: _Reader, limits: Limits, length: _Bound) -> Abstraction:
+    """The ``[abstraction]`` table: θ-slices (360 a multiple of ``slice_deg``, at least 3, at
+    most ``360 / Limits.min_slice_deg``) and shape constraints with a set of positive area."""
     slice_deg = ab.number("slice_deg", positive=True)
     if slice_deg < limits.min_slice_deg:
         raise ScenarioError(f"slice_deg {slice_deg:g} is below {limits.min_slice_deg:g}, the "
@@ -1196,6 +1250,7 @@ def scenario_from_dict(
         raise ScenarioError("360 must be a multiple of slice_deg, and slice_deg <= 120 (at least 3 "
                             f"slices); got {slice_deg!r}", key=ab.key("slice_deg"))
     turns = limits.max_scene_ratio
+    scale = length["max_abs"]
     abstraction = Abstraction(
         slice_deg=slice_deg,
         slice_offset_deg=ab.number("slice_offset_deg", 0.0, max_abs=360.0 * turns,
@@ -1213,32 +1268,18 @@ def scenario_from_dict(
                                     key=ab.key(k))
         raise ScenarioError("the shape constraints (width, height, w_plus_h) leave no shape with "
                             "positive area", key=ab.key("w_plus_h"))
+    return abstraction
 
-    # ---- start and goal
-    start, start_keys = _state(top, "start", limits)
-    goal, goal_keys = _state(top, "goal", limits)
 
-    co = top.table("costs", required=False)
-    costs = Costs(
+def _costs(co: _Reader, length: _Bound) -> Costs:
+    """The ``[costs]`` table."""
+    return Costs(
         lateral=co.number("lateral", 1.0, nonneg=True),
         rotation=co.number("rotation", 1.0, nonneg=True),
         # string() returns str; with choices=COST_KINDS it is one of Costs.kind's literals
         kind=co.string("kind", "unit", COST_KINDS),  # type: ignore[arg-type]
         theta_scale=co.number("theta_scale", 1.0, positive=True, **length),
     )
-    group = _group(top.table("group", required=False), limits, length)
-    # ---- [control]: read by corral.control, validated here so that every command refuses it
-    control = control_values(data.get("control", {}))
-    for k in ("theta_scale", "goal_tolerance"):
-        if k in control:
-            _number(control[k], f"control.{k}", **length)
-
-    scen = Scenario(name=name, workspace=workspace, abstraction=abstraction, start=start,
-                    goal=goal, costs=costs, group=group, source=source, raw=_plain(data),
-                    tolerance=given_tol)
-    _check_state(scen, "start", start_keys)
-    _check_state(scen, "goal", goal_keys)
-    return scen
 
 
 def _optional_positive(gr: _Reader, k: str, **bound: Any) -> float | None:
