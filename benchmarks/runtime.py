@@ -173,7 +173,7 @@ def behaviour_table(scenario: Any, model: str) -> str:
         ratio = (f"{b['goal'] / base:.2f}" if b["goal"] is not None and base else "-")
         rows.append([name, f"{b['speed']:.4g}",
                      "-" if b["goal"] is None else f"{b['goal']:.2f}", ratio,
-                     f"{b['spacing']:.3f}", f"{b['lag_max']:.3f}", f"{b['lag_p95']:.3f}",
+                     f"{b['spacing']:.3f}", f"{b['lag_max']:.3g}", f"{b['lag_p95']:.3g}",
                      f"{b['held']}/{b['ticks']}", f"{b['escape']:+.4f}",
                      "-" if b["collisions"] is None else b["collisions"], f"{b['wall']:.1f}"])
     return ib.format_table(rows, ["robots", "policy speed m/s", "goal s", "× holonomic",
