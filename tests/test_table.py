@@ -134,6 +134,8 @@ def reference_containing(tab, S):
 _EDGE = [0.0, 0.5, 1.0, 1.5, 2.0]
 coord = st.one_of(st.sampled_from(_EDGE),
                   st.sampled_from(_EDGE).map(lambda v: v + 0.5 * TOL_FEAS),
+                  st.sampled_from(_EDGE).map(lambda v: v + TOL_FEAS),  # exactly b + tol: in
+                  st.sampled_from(_EDGE).map(lambda v: v - TOL_FEAS),
                   st.sampled_from(_EDGE).map(lambda v: v - 2 * TOL_FEAS),
                   st.floats(-0.25, 2.25))
 size = st.one_of(st.sampled_from([0.5, 1.0, 1.5, 1.5 + 2 * TOL_FEAS, 0.5 - 0.5 * TOL_FEAS]),

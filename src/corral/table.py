@@ -55,8 +55,9 @@ from .geometry.angles import TWO_PI, offset_from, wrap_near
 
 __all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "outer_boxes",
            "cell_table", "locate", "locate_one", "containing", "slice_membership",
-           "slices_holding", "outside", "field", "speed_limited", "cell_field", "cell_velocity",
-           "velocity_one", "to_local", "KIND_NONE", "KIND_EXIT", "KIND_GOAL", "THETA"]
+           "slices_holding", "outside", "field", "sigma", "speed_limited", "cell_field",
+           "cell_velocity", "velocity_one", "to_local", "KIND_NONE", "KIND_EXIT", "KIND_GOAL",
+           "THETA"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -805,6 +806,13 @@ def speed_limited(U: FloatArray, speed: float, limit: str) -> FloatArray:
     return U * lam[:, None]
 
 
+def sigma(s: FloatArray | float) -> FloatArray:
+    """The exit-steering profile σ(s) = cos(π s) for s < 1, −1 beyond (dimensionless;
+    continuous, C¹, σ(0) = 1, σ < 0 for s > 1/2, |σ| <= 1)."""
+    s = np.asarray(s, float)
+    return np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
+
+
 def _rowdot(P: FloatArray, Q: FloatArray) -> FloatArray:
     """Row-wise dot products of (n, 5) arrays, summed in coordinate order (as the one-state
     path sums them)."""
@@ -864,8 +872,7 @@ def field(kind: Any, e: Any, a: Any, rho: Any, eps: Any, z: Any, *, gain: float,
         De = D[ex]
         t = De - _rowdot(De, ax)[:, None] * ax
         s = np.sqrt(_rowdot(t, t)) / rho[ex]
-        sig = np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
-        V[ex] = -De + (eps[ex] * sig)[:, None] * ax
+        V[ex] = -De + (eps[ex] * sigma(s))[:, None] * ax
     return speed_limited(gain * V, speed, limit)
 
 

@@ -62,6 +62,7 @@ from ..table import (
     cell_table,
     field,
     pack,
+    sigma,
     speed_limited,
 )
 from ..tolerance import Tolerance
@@ -72,12 +73,6 @@ __all__ = ["CellField", "FeedbackPlan", "build_feedback", "policy_from_feedback"
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
-
-
-def sigma(s: FloatArray | float) -> FloatArray:
-    """The exit-steering profile σ(s) = cos(π s) for s < 1, −1 beyond (dimensionless)."""
-    s = np.asarray(s, float)
-    return np.where(s < 1.0, np.cos(np.pi * np.minimum(s, 1.0)), -1.0)
 
 
 def _lift(A4: FloatArray) -> FloatArray:
