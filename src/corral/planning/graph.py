@@ -64,7 +64,7 @@ OPPOSITE_ROWS = 1e-7
 DECISION_BAND = 0.5
 
 #: Row pairs compared per chunk by :func:`_lateral_candidates` (memory, not geometry).
-OPPOSITE_CHUNK = 1 << 20
+OPPOSITE_CHUNK = 1 << 18
 
 #: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
 #: proposes the pairs first; the same pairs either way). Work, not geometry.
@@ -679,23 +679,37 @@ def _slice_task(cs: CSpace, item: tuple) -> _Found:
 
 def _table(found: list[_Found]) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
-    a sort of the tasks' edges, in task order, by ``(u, v)``)."""
+    a sort of the tasks' edges, in task order, by ``(u, v)``).
+
+    Each task's arrays are scattered into the table's and then dropped from ``found`` (which
+    is emptied), so that the tasks' copies and the table never all live at once (a city
+    map's regions are tens of MiB)."""
     cat = np.concatenate
     u, v = cat([f.u for f in found]), cat([f.v for f in found])
     order = np.lexsort((v, u))
     rlen = cat([f.rlen for f in found])
-    first = np.cumsum(rlen) - rlen
-    src = _ragged(first[order], rlen[order])
-    lateral = cat([np.full(len(f.u), f.kind == "lateral") for f in found])
-    normal = cat([f.normal if f.normal is not None else np.full((len(f.u), 4), np.nan)
-                  for f in found])
-    offset = cat([f.offset if f.offset is not None else np.zeros(len(f.u)) for f in found])
-    theta = cat([np.tile(np.asarray(f.theta, float), (len(f.u), 1)) for f in found])
-    rows = np.concatenate([[0], np.cumsum(rlen[order])])
-    return EdgeTable(u[order], v[order], lateral[order], rows, cat([f.A for f in found])[src],
-                     cat([f.b for f in found])[src], normal[order], offset[order],
-                     theta[order], cat([f.center for f in found])[order],
-                     cat([f.radius for f in found])[order])
+    m = len(u)
+    place = np.empty(m, np.intp)  # edge t (in task order) goes to row place[t] of the table
+    place[order] = np.arange(m)
+    rows = np.concatenate([[0], np.cumsum(rlen[order])]).astype(np.intp)
+    A, b = np.empty((int(rows[-1]), 4)), np.empty(int(rows[-1]))
+    normal, offset = np.full((m, 4), np.nan), np.zeros(m)
+    theta, center, radius = np.empty((m, 2)), np.empty((m, 5)), np.empty(m)
+    lateral = np.zeros(m, bool)
+    e0 = 0
+    while found:
+        f = found.pop(0)
+        e1 = e0 + len(f.u)
+        at = place[e0:e1]
+        dst = _ragged(rows[at], f.rlen)
+        A[dst], b[dst] = f.A, f.b
+        if f.normal is not None and f.offset is not None:
+            normal[at], offset[at] = f.normal, f.offset
+        lateral[at] = f.kind == "lateral"
+        theta[at], center[at], radius[at] = f.theta, f.center, f.radius
+        e0 = e1
+    return EdgeTable(u[order], v[order], lateral, rows, A, b, normal, offset, theta, center,
+                     radius)
 
 
 def build_graph(cspace: CSpace, *, workers: int | str = 1,
