@@ -27,6 +27,7 @@ import contextlib
 import io
 import logging
 import math
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -52,22 +53,32 @@ DEFAULT_DT = 0.05
 
 
 def import_irsim() -> ModuleType:
-    """Import ``irsim`` quietly.
+    """Import ``irsim`` quietly, leaving matplotlib's backend as it was.
 
-    Importing IR-SIM tries the interactive matplotlib backends and prints each failure on
-    stdout (on a machine without a display: TkAgg, Qt5Agg, then Agg); the text is logged at
-    debug level instead. Headless environments build no figure, whatever the backend.
+    Importing IR-SIM switches matplotlib to an interactive backend when it can (TkAgg, then
+    Qt5Agg) and prints each failure on stdout (on a machine without a display: both, then it
+    takes Agg). The text is logged at debug level instead, and the backend is put back: the
+    one in use before, or Agg when matplotlib was not loaded yet (headless IR-SIM draws
+    nothing, and an interactive backend switched on behind a caller's back would open windows
+    for their figures).
 
     Raises
     ------
     ModuleNotFoundError
         IR-SIM is not installed (``pip install ir-sim`` or ``pip install -e '.[irsim]'``).
     """
+    if "irsim" in sys.modules:
+        return sys.modules["irsim"]
+    mpl = sys.modules.get("matplotlib")
+    before = mpl.get_backend() if mpl is not None else "agg"
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         import irsim
     if buf.getvalue().strip():
         log.debug("irsim import: %s", buf.getvalue().strip())
+    mpl = sys.modules["matplotlib"]  # loaded by irsim
+    if mpl.get_backend().lower() != before.lower():
+        mpl.use(before)
     return irsim
 
 

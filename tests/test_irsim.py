@@ -22,12 +22,13 @@ from corral import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
-if os.environ.get("CI") == "true":
-    # CI installs the test extra, which has ir-sim: a missing IR-SIM is a failure there
-    if importlib.util.find_spec("irsim") is None:
+# find_spec, not importorskip: importing irsim switches matplotlib's backend (the bridge's
+# import_irsim puts it back)
+if importlib.util.find_spec("irsim") is None:
+    if os.environ.get("CI") == "true":
+        # CI installs the test extra, which has ir-sim: a missing IR-SIM is a failure there
         raise ImportError("CI=true but ir-sim is not installed (pip install -e '.[test]')")
-else:
-    pytest.importorskip("irsim")
+    pytest.skip("ir-sim is not installed (pip install -e '.[irsim]')", allow_module_level=True)
 
 sys.path.insert(0, str(EXAMPLES))
 import irsim_bridge as ib  # noqa: E402
@@ -52,6 +53,15 @@ def make_world(scenario, poses, kinematics, **kw):
 
 # --------------------------------------------------------------------------------------------
 # the world
+
+
+def test_importing_irsim_leaves_matplotlibs_backend_alone():
+    code = ("import sys, matplotlib; matplotlib.use('svg'); sys.path.insert(0, sys.argv[1]); "
+            "import irsim_bridge as ib; ib.import_irsim(); print(matplotlib.get_backend())")
+    res = subprocess.run([sys.executable, "-c", code, str(EXAMPLES)], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "svg"  # and none of IR-SIM's backend messages on stdout
 
 
 def test_world_config_has_the_scenarios_geometry(paper):
