@@ -61,9 +61,10 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
         Gn[j] = np.sqrt(s2)
     oA = np.empty((max(16, 2 * len(b)), d))
     ob = np.empty(oA.shape[0])
-    ora = [0]
+    ora = np.zeros(n * max(1, r) + 2, np.int64)  # piece starts (at most max(1, r) per piece)
+    nra = 1
     oV = np.empty((max(16, 2 * V.shape[0]), d))
-    ova = [0]
+    ova = np.zeros(len(ora), np.int64)
     oC = np.empty((max(4, 2 * n), d))
     oR = np.empty(oC.shape[0])
     na = 0
@@ -119,14 +120,14 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
                 lpb[mp + j] = f[j]
             nlp += 1
             if not _solve_block(lpM, lpb, x, 0, mp + r):
-                return oA, ob, np.array(ora), oV, np.array(ova), oC, oR, nlp, False
+                return oA, ob, ora, oV, ova, oC, oR, nlp, False
             scale = 1.0
             for q in range(mp + r):
                 if abs(lpb[q]) > scale:
                     scale = abs(lpb[q])
             g = guard_rel * scale
             if abs(x[d]) <= g or abs(x[d] - min_radius) <= g:
-                return oA, ob, np.array(ora), oV, np.array(ova), oC, oR, nlp, False
+                return oA, ob, ora, oV, ova, oC, oR, nlp, False
             if not x[d] > min_radius:
                 keep_whole = True  # a thin overlap: the piece stays whole
         if keep_whole:
@@ -136,11 +137,12 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             oA[na:na + mp] = A[lo:hi]
             ob[na:na + mp] = b[lo:hi]
             na += mp
-            ora.append(na)
+            ora[nra] = na
             oV = _grow2(oV, nv, k)
             oV[nv:nv + k] = V[vlo:vhi]
             nv += k
-            ova.append(nv)
+            ova[nra] = nv
+            nra += 1
             oC = _grow2(oC, npc, 1)
             oR = _grow1(oR, npc, 1)
             oC[npc] = C[i]
@@ -157,7 +159,16 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
                 cut[q] = j
                 negfar[q] = -np.rint(smax[j] / feas)
                 q += 1
-        cut = cut[np.argsort(negfar, kind="mergesort")]
+        for a in range(1, ncut):  # stable insertion sort on negfar (numba's sorts compile slowly)
+            cj = cut[a]
+            nf = negfar[a]
+            p = a - 1
+            while p >= 0 and negfar[p] > nf:
+                cut[p + 1] = cut[p]
+                negfar[p + 1] = negfar[p]
+                p -= 1
+            cut[p + 1] = cj
+            negfar[p + 1] = nf
         for ci in range(ncut):
             j = cut[ci]
             # rows: the piece's, -g_j, then g of the earlier cutting rows
@@ -174,14 +185,14 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             m = mp + 1 + ci
             nlp += 1
             if not _solve_block(lpM, lpb, x, 0, m):
-                return oA, ob, np.array(ora), oV, np.array(ova), oC, oR, nlp, False
+                return oA, ob, ora, oV, ova, oC, oR, nlp, False
             scale = 1.0
             for q in range(m):
                 if abs(lpb[q]) > scale:
                     scale = abs(lpb[q])
             g = guard_rel * scale
             if abs(x[d]) <= g or abs(x[d] - min_radius) <= g:
-                return oA, ob, np.array(ora), oV, np.array(ova), oC, oR, nlp, False
+                return oA, ob, ora, oV, ova, oC, oR, nlp, False
             if not x[d] > min_radius:
                 continue
             Am = lpM[:m, :d].copy()
@@ -189,7 +200,7 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             cen = x[:d].copy()
             Vb, codes, good = _enumerate(Am, bm, cen)
             if not good:
-                return oA, ob, np.array(ora), oV, np.array(ova), oC, oR, nlp, False
+                return oA, ob, ora, oV, ova, oC, oR, nlp, False
             Vm = _merge(Vb, codes, merge_rel)
             kv = Vm.shape[0]
             thr = 1.0
@@ -211,18 +222,19 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
                     oA[na] = Am[q]
                     ob[na] = bm[q]
                     na += 1
-            ora.append(na)
+            ora[nra] = na
             oV = _grow2(oV, nv, kv)
             oV[nv:nv + kv] = Vm
             nv += kv
-            ova.append(nv)
+            ova[nra] = nv
+            nra += 1
             oC = _grow2(oC, npc, 1)
             oR = _grow1(oR, npc, 1)
             oC[npc] = cen
             oR[npc] = x[d]
             npc += 1
-    return (oA[:na].copy(), ob[:na].copy(), np.array(ora), oV[:nv].copy(), np.array(ova),
-            oC[:npc].copy(), oR[:npc].copy(), nlp, True)
+    return (oA[:na].copy(), ob[:na].copy(), ora[:nra].copy(), oV[:nv].copy(),
+            ova[:nra].copy(), oC[:npc].copy(), oR[:npc].copy(), nlp, True)
 
 
 def subtract_flat(flat: Flat, G: NDArray[np.float64], f: NDArray[np.float64], *, feas: float,

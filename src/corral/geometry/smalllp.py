@@ -419,10 +419,14 @@ def _enumerate(A, b, x0):  # pragma: no cover - compiled
                 dot += Q[q, j] * g[j]
             for j in range(d):
                 g[j] -= dot * Q[q, j]
-        nrm = np.sqrt(np.sum(g * g))
+        nrm = 0.0
+        for j in range(d):
+            nrm += g[j] * g[j]
+        nrm = np.sqrt(nrm)
         if nrm <= PIVOT_EPS:
             return empty, none, False
-        Q[step] = g / nrm
+        for j in range(d):
+            Q[step, j] = g[j] / nrm
     # 2. search over the feasible bases
     cap = 64  # doubled when full, up to MAX_BASES
     stack = np.empty((cap, d), np.int64)
@@ -524,6 +528,15 @@ def _enumerate(A, b, x0):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _key_less(key, codes, a, b):  # pragma: no cover - compiled
+    """Whether row a of (key, codes) sorts before row b."""
+    for j in range(key.shape[1]):
+        if key[a, j] != key[b, j]:
+            return key[a, j] < key[b, j]
+    return codes[a] < codes[b]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _merge(V, codes, merge_rel):  # pragma: no cover - compiled
     """The vertices V (one per basis) merged on the grid ``merge_rel × max(1, max |V|)`` and
     sorted by their grid key; of each group the copy of the lowest basis code is kept."""
@@ -538,12 +551,16 @@ def _merge(V, codes, merge_rel):  # pragma: no cover - compiled
     for i in range(k):
         for j in range(d):
             key[i, j] = np.int64(np.rint(V[i, j] / unit))
-    order = np.argsort(codes, kind="mergesort")
-    for j in range(d - 1, -1, -1):  # stable sorts, last key first: lexicographic order
-        col = np.empty(k, np.int64)
-        for i in range(k):
-            col[i] = key[order[i], j]
-        order = order[np.argsort(col, kind="mergesort")]
+    # insertion sort by (key, code): lexicographic on the grid key, the lowest basis code
+    # first among equal keys (a hand-written loop: numba's sorts take seconds to compile)
+    order = np.arange(k)
+    for i in range(1, k):
+        o = order[i]
+        p = i - 1
+        while p >= 0 and _key_less(key, codes, o, order[p]):
+            order[p + 1] = order[p]
+            p -= 1
+        order[p + 1] = o
     first = np.zeros(k, np.bool_)
     n = 0
     for i in range(k):
