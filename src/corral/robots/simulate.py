@@ -62,7 +62,7 @@ from .frame import (
     world_velocity,
 )
 
-__all__ = ["GroupRun", "simulate_group", "initial_positions"]
+__all__ = ["GroupRun", "GroupOptions", "simulate_group", "initial_positions"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -343,16 +343,90 @@ def simulate_group(
     GroupRun
     """
     traj = AbstractionTrajectory.from_arrays(t, states, rates, tol=tol)
+    opts = GroupOptions(gain=gain, time_scale=time_scale, d_min=d_min, grid=grid,
+                        spread=spread, init=init, frame_motion=frame_motion,
+                        shape_feedforward=shape_feedforward, max_step=max_step,
+                        kappa_factor=kappa_factor, nav_safety=nav_safety,
+                        record_velocities=record_velocities, half_min=half_min,
+                        spacing=spacing)
+    law = _group_law(traj, group, controller, opts, tol=tol)
+    zeta = _initial(law, traj, opts, rng)
+    Z, Zdot, total = _integrate(traj, law, zeta, opts, progress)
+    run = _group_run(traj, law, Z, Zdot, total, opts)
+    log.info("simulated %d %s robots over %d samples (%d updates), gain %.3g 1/s, margin %.3g",
+             law.n, law.controller, traj.n, total, law.gain, run.time_scale_margin)
+    return run
+
+
+@dataclass(frozen=True)
+class GroupOptions:
+    """The tuning of :func:`simulate_group` (its keyword arguments of the same names)."""
+
+    gain: float | None = None
+    time_scale: float = 10.0
+    d_min: float | None = None
+    grid: tuple[int, int] | None = None
+    spread: float | tuple[float, float] | None = None
+    init: Init | ArrayLike = "jittered"
+    frame_motion: bool = True
+    shape_feedforward: bool = True
+    max_step: float = 0.5
+    kappa_factor: float = 1.5
+    nav_safety: float = 0.5
+    record_velocities: bool = True
+    half_min: ArrayLike | None = None
+    spacing: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class _Law:
+    """The robot law of one run, fixed before integrating: controller, group size and radius,
+    gain k (1/s), the frame's largest relative rate (1/s), grid, spread, targets, navigation
+    exponents, spacing d_min (m) and scale σ, inner half-extents per sample (m)."""
+
+    controller: str
+    n: int
+    radius: float
+    gain: float
+    rate: float
+    grid: tuple[int, int]
+    spread: float | tuple[float, float]
+    targets: FloatArray | None
+    kappa: FloatArray | None
+    d_min: float
+    half_min: FloatArray
+    sigma: FloatArray
+    half: FloatArray
+    tol: Tolerance
+
+    def field_and_target(self, z: FloatArray, A: FloatArray
+                         ) -> tuple[FloatArray, FloatArray | None]:
+        """ζ̇_ctrl per unit gain, and the target τ of the exponential laws."""
+        if self.controller == "formation":
+            assert self.targets is not None  # set for formation and navigation
+            tau = self.targets
+        elif self.controller == "voronoi":
+            c, _ = voronoi_centroids(z * A, A, tol=self.tol)
+            tau = c / A
+        else:
+            assert self.targets is not None and self.kappa is not None  # navigation: both set
+            return navigation_field(z, self.targets, self.kappa), None
+        return tau - z, tau
+
+
+def _group_law(traj: AbstractionTrajectory, group: Group, controller: str | None,
+               opts: GroupOptions, *, tol: Tolerance) -> _Law:
+    """Check the arguments and fix the law (:class:`_Law`)."""
     ctrl = controller if controller is not None else group.controller
     if ctrl not in CONTROLLERS:
         raise RobotError(f"unknown controller {ctrl!r}; use one of {', '.join(CONTROLLERS)}")
     n, r = int(group.robots), float(group.radius)
     if n < 1 or not r > 0:
         raise RobotError(f"need robots >= 1 and radius > 0, got {n}, {r}")
-    if not 0 < nav_safety < 1:
-        raise RobotError(f"nav_safety must be in (0, 1), got {nav_safety!r}")
-    if not max_step > 0:
-        raise RobotError(f"max_step must be positive, got {max_step!r}")
+    if not 0 < opts.nav_safety < 1:
+        raise RobotError(f"nav_safety must be in (0, 1), got {opts.nav_safety!r}")
+    if not opts.max_step > 0:
+        raise RobotError(f"max_step must be positive, got {opts.max_step!r}")
     S = np.asarray(traj.states)
     A_all = inner_half_extents(S, r)
     if np.any(A_all <= 0):
@@ -360,106 +434,128 @@ def simulate_group(
         raise RobotError(f"the rectangle at t={traj.t[i]:g} is too small for a robot of radius "
                          f"{r:g} (w={S[i, 3]:g}, h={S[i, 4]:g})")
     rate = traj.max_relative_rate(r)
-    duration = float(traj.t[-1] - traj.t[0])
+    k = _robot_gain(traj, rate, opts)
+    grid = grid_shape(n) if opts.grid is None else opts.grid
+    grid = (int(grid[0]), int(grid[1]))
+    grid_cells(n, grid)  # validates
+    lam = default_spread(ctrl, grid) if opts.spread is None else opts.spread
+    targets = formation_targets(n, grid, lam) if ctrl in ("formation", "navigation") else None
+    kappa = (navigation_kappa(targets, opts.kappa_factor)
+             if ctrl == "navigation" and targets is not None else None)
+    dmin = 2.0 * r if opts.d_min is None else float(opts.d_min)
+    Amin = (np.min(A_all, axis=0) if opts.half_min is None
+            else np.asarray(opts.half_min, dtype=float))
+    return _Law(controller=ctrl, n=n, radius=r, gain=k, rate=rate, grid=grid, spread=lam,
+                targets=targets, kappa=kappa, d_min=dmin, half_min=Amin,
+                sigma=spacing_scale(Amin, dmin / 2.0), half=A_all, tol=tol)
+
+
+def _robot_gain(traj: AbstractionTrajectory, rate: float, opts: GroupOptions) -> float:
+    """k (1/s): ``opts.gain``, else ``time_scale ×`` the frame's rate (or 1 / duration)."""
+    gain = opts.gain
     if gain is None:
-        if not time_scale > 0:
-            raise RobotError(f"time_scale must be positive, got {time_scale!r}")
-        gain = time_scale * max(rate, 1.0 / duration)
+        if not opts.time_scale > 0:
+            raise RobotError(f"time_scale must be positive, got {opts.time_scale!r}")
+        gain = opts.time_scale * max(rate, 1.0 / float(traj.t[-1] - traj.t[0]))
     k = float(gain)
     if not k > 0:
         raise RobotError(f"gain must be positive, got {gain!r}")
     if rate > 0 and k / rate < 1.0:
         log.warning("robot gain %.3g 1/s is slower than the abstraction (rate %.3g 1/s)", k, rate)
+    return k
 
-    if grid is None:
-        grid = grid_shape(n)
-    grid = (int(grid[0]), int(grid[1]))
-    grid_cells(n, grid)  # validates
-    lam = default_spread(ctrl, grid) if spread is None else spread
-    targets = formation_targets(n, grid, lam) if ctrl in ("formation", "navigation") else None
-    kappa = (navigation_kappa(targets, kappa_factor)
-             if ctrl == "navigation" and targets is not None else None)
-    dmin = 2.0 * r if d_min is None else float(d_min)
-    Amin = np.min(A_all, axis=0) if half_min is None else np.asarray(half_min, dtype=float)
-    sigma = spacing_scale(Amin, dmin / 2.0)
-    zeta = initial_positions(n, A_all[0], init, rng=rng, grid=grid, targets=targets, d_min=dmin,
-                             spread=lam, scale=sigma)
-    if spacing_ratio(zeta, sigma) < 1.0 - SPACING_MARGIN:
+
+def _initial(law: _Law, traj: AbstractionTrajectory, opts: GroupOptions,
+             rng: np.random.Generator | None) -> FloatArray:
+    """ζ₀ (N, 2), checked for spacing (a warning) and, for navigation, strictly inside."""
+    zeta = initial_positions(law.n, law.half[0], opts.init, rng=rng, grid=law.grid,
+                             targets=law.targets, d_min=law.d_min, spread=law.spread,
+                             scale=law.sigma)
+    if spacing_ratio(zeta, law.sigma) < 1.0 - SPACING_MARGIN:
         log.warning("the robots do not start %.3g m apart at the smallest shape (A_min = %s): "
-                    "spacing is not guaranteed", dmin, np.round(Amin, 6).tolist())
-    if ctrl == "navigation" and np.any(np.abs(zeta) >= 1.0):
+                    "spacing is not guaranteed", law.d_min, np.round(law.half_min, 6).tolist())
+    if law.controller == "navigation" and np.any(np.abs(zeta) >= 1.0):
         raise RobotError("navigation needs initial positions strictly inside the inner box")
+    return zeta
 
-    def field_and_target(z: FloatArray, A: FloatArray) -> tuple[FloatArray, FloatArray | None]:
-        """ζ̇_ctrl per unit gain, and the target τ of the exponential laws."""
-        if ctrl == "formation":
-            assert targets is not None  # set above for formation and navigation
-            tau = targets
-        elif ctrl == "voronoi":
-            c, _ = voronoi_centroids(z * A, A, tol=tol)
-            tau = c / A
-        else:
-            assert targets is not None and kappa is not None  # navigation: both set above
-            return navigation_field(z, targets, kappa), None
-        return tau - z, tau
 
+def _integrate(traj: AbstractionTrajectory, law: _Law, zeta: FloatArray, opts: GroupOptions,
+               progress: Callable[[int, int], None] | None
+               ) -> tuple[FloatArray, FloatArray | None, int]:
+    """ζ at every sample (n_t, N, 2), ζ̇_ctrl at every sample (or ``None``) and the number of
+    control updates: each sample interval split into ``ceil(k Δt / max_step)`` updates."""
+    k = law.gain
     nt = traj.n
-    Z = np.empty((nt, n, 2))
-    Zdot = np.empty((nt, n, 2)) if record_velocities else None
+    Z = np.empty((nt, law.n, 2))
+    Zdot = np.empty((nt, law.n, 2)) if opts.record_velocities else None
     T = np.asarray(traj.t)
     total = 0
     for i in range(nt - 1):
         dt = T[i + 1] - T[i]
-        m = max(1, math.ceil(k * dt / max_step))
+        m = max(1, math.ceil(k * dt / opts.max_step))
         h = dt / m
         decay = math.exp(-k * h)
         Z[i] = zeta
         for j in range(m):
             tau0 = T[i] + j * h
             s0, s1 = traj.at([tau0, tau0 + h])
-            A0 = s0[3:5] / 2.0 - r
-            A1 = s1[3:5] / 2.0 - r
-            F, tau = field_and_target(zeta, A0)
+            F, zeta = _update(law, opts, zeta, s0, s1, h, decay)
             if j == 0 and Zdot is not None:
                 Zdot[i] = k * F
-            if tau is not None:
-                new = tau + (zeta - tau) * decay
-            else:
-                step = k * h * F
-                new = zeta + step * _boundary_fraction(zeta, step, nav_safety)[:, None]
-            # formation keeps spacing by its boxes; the others through the buffered cells
-            zeta = new if ctrl == "formation" or not spacing else safe_step(zeta, new, sigma)
-            if not frame_motion or not shape_feedforward:
-                L = zeta * A0
-                if not frame_motion:
-                    L = L @ rotation(-(s1[2] - s0[2])).T
-                zeta = L / (A0 if shape_feedforward else A1)
             total += 1
         if progress is not None:
             progress(i + 1, nt - 1)
     Z[-1] = zeta
     if Zdot is not None:
-        F, _ = field_and_target(zeta, A_all[-1])
+        F, _ = law.field_and_target(zeta, law.half[-1])
         Zdot[-1] = k * F
+    return Z, Zdot, total
 
+
+def _update(law: _Law, opts: GroupOptions, zeta: FloatArray, s0: FloatArray, s1: FloatArray,
+            h: float, decay: float) -> tuple[FloatArray, FloatArray]:
+    """One control update of length ``h`` (s) from frame state ``s0`` to ``s1``: the field
+    ζ̇_ctrl per unit gain at its start, and the new ζ."""
+    r = law.radius
+    A0 = s0[3:5] / 2.0 - r
+    A1 = s1[3:5] / 2.0 - r
+    F, tau = law.field_and_target(zeta, A0)
+    if tau is not None:
+        new = tau + (zeta - tau) * decay
+    else:
+        step = law.gain * h * F
+        new = zeta + step * _boundary_fraction(zeta, step, opts.nav_safety)[:, None]
+    # formation keeps spacing by its boxes; the others through the buffered cells
+    zeta = (new if law.controller == "formation" or not opts.spacing
+            else safe_step(zeta, new, law.sigma))
+    if not opts.frame_motion or not opts.shape_feedforward:
+        L = zeta * A0
+        if not opts.frame_motion:
+            L = L @ rotation(-(s1[2] - s0[2])).T
+        zeta = L / (A0 if opts.shape_feedforward else A1)
+    return F, zeta
+
+
+def _group_run(traj: AbstractionTrajectory, law: _Law, Z: FloatArray, Zdot: FloatArray | None,
+               total: int, opts: GroupOptions) -> GroupRun:
+    """The :class:`GroupRun` of the integrated ζ: local and world positions and velocities."""
+    S = np.asarray(traj.states)
+    A_all = law.half
     local = Z * A_all[:, None, :]
     vel = None
     if Zdot is not None:
         V = np.asarray(traj.sample_rates)
         local_dot = Zdot * A_all[:, None, :]
-        if shape_feedforward:
+        if opts.shape_feedforward:
             local_dot = local_dot + Z * (V[:, None, 3:5] / 2.0)
-        vel = readonly(world_velocity(S, V, local, local_dot, frame_motion=frame_motion))
-    del Zdot
-    run = GroupRun(
+        vel = readonly(world_velocity(S, V, local, local_dot, frame_motion=opts.frame_motion))
+    return GroupRun(
         t=traj.t, states=traj.states, positions=readonly(world_positions(S, local)),
-        local=readonly(local), velocities=vel, radius=r, controller=ctrl, gain=k,
-        abstraction_rate=rate, targets=None if targets is None else readonly(targets),
-        grid=grid, substeps=total, frame_motion=frame_motion,
-        shape_feedforward=shape_feedforward, tol=tol)
-    log.info("simulated %d %s robots over %d samples (%d updates), gain %.3g 1/s, margin %.3g",
-             n, ctrl, nt, total, k, run.time_scale_margin)
-    return run
+        local=readonly(local), velocities=vel, radius=law.radius, controller=law.controller,
+        gain=law.gain, abstraction_rate=law.rate,
+        targets=None if law.targets is None else readonly(law.targets), grid=law.grid,
+        substeps=total, frame_motion=opts.frame_motion,
+        shape_feedforward=opts.shape_feedforward, tol=law.tol)
 
 
 def _boundary_fraction(z: FloatArray, step: FloatArray, safety: float) -> FloatArray:
