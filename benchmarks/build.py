@@ -84,6 +84,10 @@ def _lp_counter():
 def _clear_caches() -> None:
     from corral.cspace import rows
 
+    clear = getattr(rows, "clear_row_cache", None)
+    if clear is not None:
+        clear()
+        return
     cache = getattr(rows, "_CO_CACHE", None)
     if cache is not None:
         cache.clear()

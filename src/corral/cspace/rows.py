@@ -72,9 +72,11 @@ _CO_CACHE_MAX = 4096
 
 
 def clear_row_cache() -> None:
-    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached` (benchmarks call
-    it so that a timed build does not profit from an earlier one in the same process)."""
+    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached` and the district
+    rows of :func:`district_rows` (benchmarks call it so that a timed build does not profit
+    from an earlier one in the same process)."""
     _CO_CACHE.clear()
+    _DISTRICT_CACHE.clear()
 
 
 def cobstacle_rows_cached(
@@ -118,7 +120,22 @@ def shape_rows4(abstraction: Abstraction) -> tuple[FloatArray, FloatArray]:
     return normalize_rows(A, K)
 
 
+_DISTRICT_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+
+
 def district_rows(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """The convex district ``D`` (ccw vertices) as rows on the centre: ``c in D``."""
-    G, e = halfplanes(np.asarray(polygon, float))
-    return np.column_stack([G, np.zeros((len(G), 2))]), e
+    """The convex district ``D`` (ccw vertices) as rows on the centre: ``c in D``.
+
+    Memoised in this process on the polygon's values (every slice's task of a district needs
+    the same rows); returned read-only.
+    """
+    V = np.ascontiguousarray(polygon, dtype=float)
+    key = (V.shape, V.tobytes())
+    hit = _DISTRICT_CACHE.get(key)
+    if hit is None:
+        if len(_DISTRICT_CACHE) >= _CO_CACHE_MAX:
+            _DISTRICT_CACHE.clear()
+        G, e = halfplanes(V)
+        hit = (readonly(np.column_stack([G, np.zeros((len(G), 2))])), readonly(e))
+        _DISTRICT_CACHE[key] = hit
+    return hit
