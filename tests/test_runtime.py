@@ -230,3 +230,26 @@ def test_near_pairs_grid_equals_all_pairs(monkeypatch):
         assert key(a) == key(b)
         D = np.linalg.norm(p[:, None] - p[None], axis=-1)
         assert len(a[0]) == int(((D < 0.3) & ~np.eye(n, dtype=bool)).sum())
+
+
+def test_a_robot_outside_is_steered_back_while_the_abstraction_waits():
+    """Robot 0 starts with its disc 5 cm outside the start rectangle: the abstraction holds,
+    the robot's escape never grows and reaches 0, then the abstraction moves on."""
+    ctrl = controller("paper.toml")
+    P = ctrl.initial_poses()
+    s = ctrl.abstraction
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    # put robot 0 on the rectangle's +x wall, 5 cm beyond it
+    ell = np.array([s[3] / 2.0 - ctrl.config.radius + 0.05, 0.0])
+    P[0, 0:2] = s[0:2] + np.array([c * ell[0] - sn * ell[1], sn * ell[0] + c * ell[1]])
+    run = run_closed_loop(ctrl, dt=0.05, max_time=10.0, initial=P)
+    esc = run.escape()[:, 0]
+    assert esc[0] == pytest.approx(0.05)
+    assert np.all(np.diff(esc) <= 0.0)  # never farther out
+    back = int(np.argmax(esc == 0.0))
+    assert back > 0 and np.all(esc[back:] == 0.0)
+    # the rectangle did not move until the robot was back in
+    np.testing.assert_array_equal(run.states[back - 1], run.states[0])
+    assert np.linalg.norm(run.states[-1][:2] - run.states[0][:2]) > 0.05
+    others = run.escape()[:, 1:]
+    assert float(others.max()) <= ctrl.config.tol.feas

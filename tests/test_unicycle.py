@@ -285,3 +285,11 @@ def test_check_refuses_a_bad_heading(tmp_path):
         read_robots_csv(f)
     f.write_text("t,robot,x,y,heading\n0,0,1,1,0.5\n0,1,2,2,1.5\n")
     np.testing.assert_array_equal(read_robots_csv(f), [[0, 0, 1, 1], [0, 1, 2, 2]])
+
+
+@pytest.mark.parametrize("ctl", ["voronoi", "navigation"])
+def test_unicycle_coverage_and_navigation_laws(ctl):
+    ctrl = controller("doorway.toml", group={**FAST, "controller": ctl})
+    run = run_closed_loop(ctrl, dt=0.05, max_time=600.0, settle=1.0)
+    assert run.reached_goal
+    assert_safe(run, ctrl.config.tol.feas)
