@@ -383,3 +383,18 @@ def test_the_filter_keeps_voronoi_apart_where_the_bare_law_does_not():
     assert bare.min_robot_distance < 2 * r
     assert safe.min_robot_distance >= 2 * r
     assert safe.robots_inside and bare.robots_inside
+
+
+def test_a_scene_without_a_group_table_is_planned_alone():
+    """No [group]: no robots described, so the default group's rows are not added (the scene's
+    plans, hashes and stored C-spaces stay as they were); a [group] table adds them."""
+    d = trap_dict()
+    del d["group"]
+    sc = scenario_from_dict(d)
+    assert planning_scenario(sc) == (sc, None)
+    p = plan_scenario(sc)
+    assert p.layout is None and "group" not in jobs.plan(sc).plan_json
+    d["group"] = {"robots": 9, "radius": R}  # the default group, said explicitly
+    sc2 = scenario_from_dict(d)
+    planned, layout = planning_scenario(sc2)
+    assert layout is not None and layout.tightened and planned.cspace_hash != sc2.cspace_hash

@@ -421,16 +421,21 @@ def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None
     controller, else from :func:`corral.robots.group_layout`. A warning is logged when its rows
     do not already hold (a plan made for another controller): spacing is then not guaranteed.
     """
-    from .robots import group_layout, simulate_group
+    from .robots import RobotError, group_layout, simulate_group
 
     group = scenario.group
     if controller is not None:
         group = dataclasses.replace(group, controller=controller)
+    rng = np.random.default_rng(seed)
     if layout is None or layout.controller != group.controller:
-        layout = group_layout(scenario.abstraction, group, tol=scenario.tol)
+        try:
+            layout = group_layout(scenario.abstraction, group, tol=scenario.tol)
+        except RobotError as exc:  # no [group] table, and the default group fits no shape
+            log.warning("group: %s: spacing is not guaranteed", exc)
+            return simulate_group(r.t, r.states, group, rng=rng, rates=r.velocities,
+                                  tol=scenario.tol)
     if layout.tightened and layout.abstraction != scenario.abstraction:
         log.warning("group: the plan's rows do not hold %s's rows %s: spacing is not "
                     "guaranteed", group.controller, layout.added_text())
-    return simulate_group(r.t, r.states, group, rng=np.random.default_rng(seed),
-                          grid=layout.grid, half_min=layout.half_min, rates=r.velocities,
-                          tol=scenario.tol)
+    return simulate_group(r.t, r.states, group, rng=rng, grid=layout.grid,
+                          half_min=layout.half_min, rates=r.velocities, tol=scenario.tol)

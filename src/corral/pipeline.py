@@ -17,7 +17,7 @@ from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.lazy import LazyStats, lazy_graph
-from .robots.constraints import GroupLayout, group_layout
+from .robots.constraints import GroupLayout, describes_group, group_layout
 from .robots.frame import RobotError
 from .scenario import Scenario
 
@@ -53,7 +53,7 @@ class Planned:
 
 
 def planning_scenario(scenario: Scenario, controller: str | None = None
-                      ) -> tuple[Scenario, GroupLayout]:
+                      ) -> tuple[Scenario, GroupLayout | None]:
     """The scenario the planner must use, and the group's layout.
 
     The scenario's shape rows intersected with the rows its group needs for ``controller``
@@ -62,12 +62,16 @@ def planning_scenario(scenario: Scenario, controller: str | None = None
     holds at every shape a plan can use (docs/robots.md, "Spacing"). The scenario itself when
     the group fits (same ``cspace_hash``); otherwise a copy with the tightened abstraction
     (another ``cspace_hash``: a C-space file of ``corral build`` is built with the same rows).
+    A scenario loaded without a ``[group]`` table describes no robots: it is planned alone, and
+    the layout is ``None`` (:func:`corral.robots.constraints.describes_group`).
 
     Raises
     ------
     ScenarioError
         The group keeps its spacing in no shape the rows allow (names ``group.robots``).
     """
+    if not describes_group(scenario.raw):
+        return scenario, None
     try:
         layout = group_layout(scenario.abstraction, scenario.group, controller,
                               tol=scenario.tol)

@@ -1387,15 +1387,19 @@ def _group_claim(scenario: Scenario, plan: dict[str, Any]
 
     ``corral plan/run`` plan with the scenario's rows intersected with the group's for the
     controller plan.json's ``group`` names (:func:`corral.robots.group_layout`; the scenario's
-    ``[group] controller`` when absent or not a controller): that scenario's ``cspace_hash``
+    ``[group] controller`` when absent or not a controller; a scenario without ``[group]`` is
+    planned alone): that scenario's ``cspace_hash``
     and rows are what the files must match. A ``group`` entry that is not what the scenario
     gives is a ``plan`` violation.
     """
-    from .robots.constraints import group_layout
+    from .robots.constraints import describes_group, group_layout
     from .robots.frame import RobotError
     from .scenario import CONTROLLERS
 
     claim = plan.get("group")
+    if not describes_group(scenario.raw):  # no [group]: planned alone, no group claim
+        return scenario, (None if "group" not in plan else Violation(
+            "plan", None, None, "", None, "plan.json group: the scenario has no [group] table"))
     ctrl = claim.get("controller") if isinstance(claim, dict) else None
     try:
         layout = group_layout(scenario.abstraction, scenario.group,

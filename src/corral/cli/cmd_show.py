@@ -47,6 +47,9 @@ def group_rows_report(sc) -> list[str]:
     from ..pipeline import planning_scenario
 
     _, layout = planning_scenario(sc)
+    if layout is None:
+        return ["group: no [group] table: the abstraction is planned alone (the default group's "
+                "rows are not added)"]
     req = layout.requirement
     return [f"group: {sc.group.robots} robots, radius {sc.group.radius:g} m, "
             f"{layout.controller}, grid {layout.grid[0]} x {layout.grid[1]}: spacing "

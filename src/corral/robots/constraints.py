@@ -52,6 +52,7 @@ __all__ = [
     "check_group_fits",
     "GroupLayout",
     "group_layout",
+    "describes_group",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -369,6 +370,14 @@ def _grid_rows(n: int, radius: float, controller: str
     wreq = np.asarray(2 * radius + kx * (2 * radius), dtype=np.float64)
     hreq = np.asarray(2 * radius + ky * (2 * radius), dtype=np.float64)
     return nc, nr, wreq, hreq
+
+
+def describes_group(raw: Any) -> bool:
+    """Does a scenario's mapping describe its robots (a ``[group]`` table, or no mapping at all:
+    a :class:`~corral.scenario.Scenario` built in code)? A scene loaded without ``[group]``
+    plans the abstraction alone: the default group's rows are not added (its runs still
+    simulate the default group, with spacing guaranteed only if it fits)."""
+    return not raw or "group" in raw
 
 
 def group_layout(abstraction: Abstraction, group: Group, controller: str | None = None, *,
