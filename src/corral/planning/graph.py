@@ -63,7 +63,7 @@ OPPOSITE_ROWS = 1e-7
 #: than the kernel's certificate (1e-10 relative) and HiGHS' accuracy on these LPs.
 DECISION_BAND = 0.5
 
-#: Row pairs compared per chunk by :func:`_lateral_candidates` (memory, not geometry).
+#: Row pairs compared per chunk by :func:`_lateral_pairs` (memory, not geometry).
 OPPOSITE_CHUNK = 1 << 18
 
 #: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
@@ -448,25 +448,22 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
         w = np.fromiter(only_with, np.intp, len(only_with))
         keep &= np.isin(ids_arr[ia], w) | np.isin(ids_arr[ib], w)
     ia, ib = ia[keep], ib[keep]
-    F = np.column_stack([st.A, st.b / tol.length])
-    na, nb = st.nrows[ia], st.nrows[ib]
+    # rows (a, b / L) of every cell, padded with NaN rows (which match nothing) to the
+    # slice's widest cell
+    width = int(st.nrows.max())
+    F = np.full((len(ids), width, 5), np.nan)
+    at = np.repeat(np.arange(len(ids)), st.nrows)
+    F[at, np.arange(len(st.b)) - st.off[at]] = np.column_stack([st.A, st.b / tol.length])
     out = []
-    step = max(1, OPPOSITE_CHUNK // max(1, int((na * nb).max(initial=1))))
+    step = max(1, OPPOSITE_CHUNK // (width * width))
     for c0 in range(0, len(ia), step):
         a, b = ia[c0:c0 + step], ib[c0:c0 + step]
-        ka, kb = na[c0:c0 + step], nb[c0:c0 + step]
-        # every (row of a, row of b) of every pair, row of a major: pair t's na*nb entries
-        cnt = ka * kb
-        pos = _ragged(np.zeros(len(a), np.intp), cnt)
-        pair = np.repeat(np.arange(len(a)), cnt)
-        kb_r = np.repeat(kb, cnt)
-        ra, rb = pos // kb_r, pos % kb_r
-        d = F[st.off[a][pair] + ra] + F[st.off[b][pair] + rb]
-        hit = np.flatnonzero(np.einsum("pd,pd->p", d, d) <= OPPOSITE_ROWS ** 2)
-        # the first hit of each pair: hits are in (pair, ra, rb) order
-        t, first = np.unique(pair[hit], return_index=True)
-        h = hit[first]
-        out.append(np.column_stack([a[t], b[t], ra[h], rb[h]]))
+        # every (row of a, row of b) of every pair: (pairs, ra, rb), row of a major
+        d = F[a][:, :, None, :] + F[b][:, None, :, :]
+        hit = (np.einsum("pijd,pijd->pij", d, d) <= OPPOSITE_ROWS ** 2).reshape(len(a), -1)
+        t = np.flatnonzero(hit.any(axis=1))
+        first = hit[t].argmax(axis=1)  # the first hit: lowest ra, then rb
+        out.append(np.column_stack([a[t], b[t], first // width, first % width]))
     if not out:
         return np.zeros((0, 4), np.intp)
     C = np.concatenate(out)
