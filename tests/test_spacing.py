@@ -398,3 +398,15 @@ def test_a_scene_without_a_group_table_is_planned_alone():
     sc2 = scenario_from_dict(d)
     planned, layout = planning_scenario(sc2)
     assert layout is not None and layout.tightened and planned.cspace_hash != sc2.cspace_hash
+
+
+def test_unicycle_rows_keep_the_controlled_points_discs_apart():
+    """A unicycle is driven through a point ε ahead of its axle, whose disc has radius r + ε:
+    the group's rows are those of that radius."""
+    ab = Abstraction(slice_deg=10, width=(0.5, 3.0), height=(0.5, 3.0))
+    holo = group_layout(ab, Group(9, R, "formation"), tol=TOL)
+    uni = Group(9, R, "formation", kinematics="unicycle", lookahead=0.05)
+    lay = group_layout(ab, uni, tol=TOL)
+    assert lay.radius == pytest.approx(R + 0.05)
+    assert lay.requirement.width_min == pytest.approx(3 * 2 * (R + 0.05))
+    assert lay.requirement.width_min > holo.requirement.width_min

@@ -51,7 +51,9 @@ def group_rows_report(sc) -> list[str]:
         return ["group: no [group] table: the abstraction is planned alone (the default group's "
                 "rows are not added)"]
     req = layout.requirement
-    return [f"group: {sc.group.robots} robots, radius {sc.group.radius:g} m, "
+    point = (f" (controlled point ε ahead: r + ε = {layout.radius:g} m)"
+             if layout.radius != sc.group.radius else "")
+    return [f"group: {sc.group.robots} robots, radius {sc.group.radius:g} m{point}, "
             f"{layout.controller}, grid {layout.grid[0]} x {layout.grid[1]}: spacing "
             f"{req.d_min:g} m at every shape needs w >= {req.width_min:.4g}, "
             f"h >= {req.height_min:.4g}",

@@ -259,7 +259,8 @@ class GroupLayout:
     controller : str
     robots : int
     radius : float
-        m.
+        The radius the spacing and containment are kept for, m: the robot radius r, plus the
+        look-ahead ε for unicycles (their controlled point carries a disc of radius r + ε).
     grid : (int, int)
         ``(n_c, n_r)``.
     spread : (float, float)
@@ -400,7 +401,9 @@ def group_layout(abstraction: Abstraction, group: Group, controller: str | None 
     ctrl = controller if controller is not None else group.controller
     if ctrl not in CONTROLLERS:
         raise RobotError(f"unknown controller {ctrl!r}")
-    n, r = int(group.robots), float(group.radius)
+    # a unicycle is controlled through a point ε ahead of its axle: that point carries the
+    # disc of radius r + ε (docs/robots.md, "Differential-drive robots")
+    n, r = int(group.robots), float(group.radius) + float(group.lookahead_distance)
     _check(n, r, 2 * r)
     V = np.asarray(abstraction.shape_vertices)
     if len(V) == 0:
