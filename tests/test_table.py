@@ -390,3 +390,7 @@ def test_batch_of_one_is_the_batch(small_fp):
                                f.rho or 1.0, f.eps, Z[0], small_fp.config.gain,
                                small_fp.config.speed, small_fp.config.limit)
         assert np.allclose(U, want, rtol=1e-12, atol=1e-12)
+        # a runtime's own gain and speed: the same law with those parameters
+        U2 = table.cell_field(pol, c, Z, gain=2.0, speed=math.inf)
+        U1 = table.cell_field(pol, c, Z, gain=1.0, speed=math.inf, limit="axis")
+        assert np.array_equal(U2, 2.0 * U1) and np.array_equal(U, table.cell_field(pol, c, Z)[0])

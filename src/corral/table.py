@@ -29,6 +29,19 @@ On these tables:
   same operations in the same order: the same bits, without NumPy's per-call cost).
   :func:`cell_field` and :func:`cell_velocity` read the parameters from a :class:`PlanTable`.
 
+Entry points for a runtime (e.g. a robot group's controller reading a loaded
+:class:`~corral.policy.Policy`)::
+
+    table.locate(tab, states)             # (n,) winning cells, -1 outside
+    table.locate_one(tab, [x, y, th, w, h])  # one state, plain floats: the same answer
+    table.containing(tab, states)         # (n, num_cells) every cell holding each state
+    table.cell_velocity(tab, cells, states)  # (ẋ, ẏ, θ̇, ẇ, ḣ) of given cells' fields
+    table.cell_field(tab, cells, Z, gain=, speed=, limit=)  # scaled local, m/s
+
+The tolerances are the table's (a policy's ``tol_feas``/``tol_angle``, a C-space's ``tol``):
+its outer boxes are built for its ``tol_feas``, so a table at other tolerances is a new one
+(:func:`cell_table`), not a copy with another ``tol_feas``.
+
 Coordinates: a state is ``(x, y, θ, w, h)`` (m, rad, m, m); the fields live in each cell's
 *scaled local* coordinates ``z = (x, y, ℓ_θ θ_loc, w, h)`` (all m), ``θ_loc`` θ wrapped into
 ``[mid − π, mid + π)`` (``mid`` the slice's middle angle, :func:`corral.geometry.angles.wrap_near`)
@@ -926,9 +939,12 @@ def to_local(tab: CellTable, cells: NDArray[np.intp], S: FloatArray, theta_scale
     return Z
 
 
-def cell_field(tab: PlanTable, cell: int | ArrayLike, Z: ArrayLike) -> FloatArray:
+def cell_field(tab: PlanTable, cell: int | ArrayLike, Z: ArrayLike, *,
+               gain: float | None = None, speed: float | None = None,
+               limit: str | None = None) -> FloatArray:
     """The applied field (scaled m/s) of ``cell`` (one int, or one per row) at scaled local
-    points ``Z`` (n, 5), with the table's ``gain``, ``speed`` and ``limit``.
+    points ``Z`` (n, 5): :func:`field` with the table's parameters, and its ``gain`` (1/s),
+    ``speed`` (m/s) and ``limit`` unless given (e.g. a runtime's own gain or speed).
 
     Raises
     ------
@@ -938,7 +954,9 @@ def cell_field(tab: PlanTable, cell: int | ArrayLike, Z: ArrayLike) -> FloatArra
     Zf = np.atleast_2d(np.asarray(Z, float))
     ci = _cells(tab, cell, len(Zf))
     return field(tab.field_kind[ci], tab.exit_center[ci], tab.exit_normal[ci], tab.rho[ci],
-                 tab.eps[ci], Zf, gain=tab.gain, speed=tab.speed, limit=tab.limit)
+                 tab.eps[ci], Zf, gain=tab.gain if gain is None else gain,
+                 speed=tab.speed if speed is None else speed,
+                 limit=tab.limit if limit is None else limit)
 
 
 def cell_velocity(tab: PlanTable, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
