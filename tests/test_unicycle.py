@@ -153,6 +153,7 @@ def test_control_config_tightens_the_speed_for_unicycles(caplog):
     ({"lookahead": 0.1}, "group.lookahead"),
     ({"kinematics": "unicycle", "lookahead": -0.1}, "group.lookahead"),
     ({"max_speed": "fast"}, "group.max_speed"),
+    ({"kinematics": "unicycle", "lookahead": 1.6}, "group.lookahead"),  # no room at the start
 ])
 def test_bad_group_keys_name_the_key(group, key):
     with pytest.raises(ScenarioError) as e:
@@ -293,3 +294,17 @@ def test_unicycle_coverage_and_navigation_laws(ctl):
     run = run_closed_loop(ctrl, dt=0.05, max_time=600.0, settle=1.0)
     assert run.reached_goal
     assert_safe(run, ctrl.config.tol.feas)
+
+
+def test_corral_plan_says_when_it_tightened_the_speed(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "corral", "plan", str(EXAMPLES / "doorway.toml"),
+                        "--out", str(tmp_path / "p"), "--coverage-samples", "0"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "tightened" not in r.stderr  # holonomic robots without max_speed: nothing to say
+    scen = _doorway_with(tmp_path, FAST)
+    r = subprocess.run([sys.executable, "-m", "corral", "plan", scen, "--out",
+                        str(tmp_path / "q"), "--coverage-samples", "0"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "tightened to" in r.stderr and "unicycle" in r.stderr

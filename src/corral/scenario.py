@@ -1092,6 +1092,7 @@ def scenario_from_dict(
     goal, goal_keys = _state(top, "goal", limits)
     costs = _costs(top.table("costs", required=False), length)
     group = _group(top.table("group", required=False), limits, length)
+    _check_lookahead(group, start, top.key("group.lookahead"))
     # [control]: read by corral.control, validated here so that every command refuses it
     control = control_values(data.get("control", {}))
     for k in ("theta_scale", "goal_tolerance"):
@@ -1307,6 +1308,19 @@ def _group(gr: _Reader, limits: Limits, length: _Bound) -> Group:
                 raise ScenarioError('only for kinematics = "unicycle" (holonomic robots turn '
                                     "freely and are driven at their centre)", key=gr.key(k))
     return group
+
+
+def _check_lookahead(group: Group, start: State, key: str) -> None:
+    """A unicycle's controlled point is ε ahead of its disc: the start rectangle must hold a
+    disc of radius ``r + ε`` (docs/robots.md, "Differential-drive robots")."""
+    if not group.unicycle:
+        return
+    need = 2.0 * (group.radius + group.lookahead_distance)
+    if need >= min(start.w, start.h):
+        eps = group.lookahead_distance
+        raise ScenarioError(f"robots of radius {group.radius:g} m driven {eps:g} m ahead need a "
+                            f"rectangle wider than 2 (r + ε) = {need:g} m; the start is "
+                            f"{start.w:g} × {start.h:g} m", key=key)
 
 
 def _plain(data: Any, key: str = "") -> Any:
