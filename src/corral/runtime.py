@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .control.config import follow_speed_limit
 from .errors import ControlError
 from .geometry.angles import offset_near
 from .geometry.hpoly import readonly
@@ -95,6 +96,9 @@ RIGHT_HAND = -math.pi / 2.0
 SWERVE_AWAY = 0.5
 #: Up to this many robots the spacing filter tests all pairs; above, a grid.
 DENSE_PAIRS = 64
+#: Relative slack (rounding of a policy file's speed) before a policy faster than the robots
+#: can follow is reported.
+FOLLOW_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -266,6 +270,12 @@ class GroupController:
             raise ControlError(
                 f"the start rectangle ({s0[3]:g} × {s0[4]:g} m) has no room for the robots' "
                 f"targets: they need {2 * cfg.control_radius:g} m (2 (r + ε + band))")
+        follow = follow_speed_limit(dataclasses.replace(scenario, group=g), policy.limit,
+                                    policy.theta_scale)
+        if follow is not None and policy.speed > follow * (1.0 + FOLLOW_SLACK):
+            log.warning("the policy's speed %.4g m/s is above the %.4g m/s these robots can "
+                        "follow (docs/robots.md): the rectangle will often wait for them",
+                        policy.speed, follow)
         return cls(policy, cfg, s0)
 
     # ------------------------------------------------------------------ state
