@@ -55,6 +55,19 @@ def make_world(scenario, poses, kinematics, **kw):
 # the world
 
 
+def test_corral_never_imports_irsim():
+    """IR-SIM is example code's business: no corral module names it, none loads it."""
+    src = ROOT / "src" / "corral"
+    named = [str(f.relative_to(src)) for f in src.rglob("*.py") if "irsim" in f.read_text()]
+    assert named == []
+    code = ("import sys, corral, corral.runtime, corral.jobs, corral.cli, corral.verify; "
+            "print('irsim' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "False"
+
+
 def test_importing_irsim_leaves_matplotlibs_backend_alone():
     code = ("import sys, matplotlib; matplotlib.use('svg'); sys.path.insert(0, sys.argv[1]); "
             "import irsim_bridge as ib; ib.import_irsim(); print(matplotlib.get_backend())")
