@@ -308,3 +308,15 @@ def test_corral_plan_says_when_it_tightened_the_speed(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "tightened to" in r.stderr and "unicycle" in r.stderr
+
+
+@pytest.mark.parametrize("extra", [["--pose-noise", "0.01"], ["--command-delay", "2"],
+                                   ["--kinematics", "unicycle", "--no-robots"],
+                                   ["--kinematics", "tank"], ["--pose-noise", "-1"]])
+def test_cli_closed_loop_options_are_checked(tmp_path, extra):
+    r = subprocess.run([sys.executable, "-m", "corral", "run", str(EXAMPLES / "doorway.toml"),
+                        "--out", str(tmp_path / "o"), "--no-figures", *extra],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()

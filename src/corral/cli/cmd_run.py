@@ -4,7 +4,11 @@ Writes ``DIR/plan.json`` (as ``corral plan``, plus the controller's parameters),
 ``DIR/abstraction.csv`` (``t,x,y,theta,w,h,cell``), ``DIR/robots.csv`` (``t,robot,x,y``),
 ``DIR/summary.json``, the snapshot figure ``DIR/snapshots.png`` (the rectangle and its robots
 along the route, the paper's Figs. 4 and 5) and the animation ``DIR/robots.gif`` (or
-``robots.mp4`` with ``--animation mp4`` when ffmpeg is installed). Exit codes:
+``robots.mp4`` with ``--animation mp4`` when ffmpeg is installed). With ``--kinematics
+holonomic|unicycle`` the robots are run in closed loop by ``corral.runtime.GroupController``
+on simulated robots (``--pose-noise``, ``--command-delay``, ``--seed``; docs/runtime.md):
+``abstraction.csv`` is then the controller's rectangle at every tick and ``robots.csv`` has a
+``heading`` column for unicycles. Exit codes:
 0 success, 2 bad input, 3 no path, 4 the run's own exact check found a violation (files are
 still written, for inspection).
 """
@@ -132,8 +136,13 @@ def write_run_figures(scen, r: Run, grun, out: Path, args: argparse.Namespace) -
 def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ScenarioError(f"--frames must be at least 1, got {args.frames}")
-    scen = load(args.scenario)
     closed = getattr(args, "kinematics", None) is not None
+    if not closed and (args.pose_noise > 0 or args.command_delay > 0):
+        raise ScenarioError("--pose-noise and --command-delay are options of the closed loop: "
+                            "give --kinematics holonomic or unicycle")
+    if closed and args.no_robots:
+        raise ScenarioError("--no-robots and --kinematics contradict: the closed loop runs robots")
+    scen = load(args.scenario)
     if closed:
         from ..runtime import with_group
 
