@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ..geometry.smalllp import _enumerate, _merge, _solve_block
+from ..geometry.smalllp import enumerate_bases, merge_copies, solve_block
 
 __all__ = ["Flat", "subtract_flat", "make_piece_flat"]
 
@@ -119,7 +119,7 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
                 lpM[mp + j, d] = Gn[j]
                 lpb[mp + j] = f[j]
             nlp += 1
-            if not _solve_block(lpM, lpb, x, 0, mp + r):
+            if not solve_block(lpM, lpb, x, 0, mp + r):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
             scale = 1.0
             for q in range(mp + r):
@@ -184,7 +184,7 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
                 lpb[mp + 1 + p] = f[jj]
             m = mp + 1 + ci
             nlp += 1
-            if not _solve_block(lpM, lpb, x, 0, m):
+            if not solve_block(lpM, lpb, x, 0, m):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
             scale = 1.0
             for q in range(m):
@@ -198,10 +198,10 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             Am = lpM[:m, :d].copy()
             bm = lpb[:m].copy()
             cen = x[:d].copy()
-            Vb, codes, good = _enumerate(Am, bm, cen)
+            Vb, codes, good = enumerate_bases(Am, bm, cen)
             if not good:
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
-            Vm = _merge(Vb, codes, merge_rel)
+            Vm = merge_copies(Vb, codes, merge_rel)
             kv = Vm.shape[0]
             thr = 1.0
             for q in range(m):
@@ -275,7 +275,7 @@ def _make_piece(A, b, min_radius, feas, rel_feas, guard_rel,
     x = np.empty(d + 1)
     keep = np.zeros(m, np.bool_)
     V = np.zeros((0, d))
-    if not _solve_block(M, b, x, 0, m):
+    if not solve_block(M, b, x, 0, m):
         return keep, V, x, 2
     scale = 1.0
     for q in range(m):
@@ -286,10 +286,10 @@ def _make_piece(A, b, min_radius, feas, rel_feas, guard_rel,
         return keep, V, x, 2
     if not x[d] > min_radius:
         return keep, V, x, 1
-    Vb, codes, good = _enumerate(A, b, x[:d].copy())
+    Vb, codes, good = enumerate_bases(A, b, x[:d].copy())
     if not good:
         return keep, V, x, 2
-    V = _merge(Vb, codes, merge_rel)
+    V = merge_copies(Vb, codes, merge_rel)
     thr = max(feas, rel_feas * scale)
     for q in range(m):
         cnt = 0

@@ -33,8 +33,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["solve_max_last", "enumerate_vertices", "merged_vertices", "VERTEX_TIGHT_REL",
-           "MAX_BASES",
+__all__ = ["solve_max_last", "enumerate_vertices", "merged_vertices", "solve_block",
+           "enumerate_bases", "merge_copies", "VERTEX_TIGHT_REL", "MAX_BASES",
            "BLAND_AFTER", "MAX_ITER", "CERT_FEAS_REL", "CERT_GAP_REL"]
 
 FloatArray = NDArray[np.float64]
@@ -46,6 +46,14 @@ MAX_ITER = 2000
 #: Pivot elements and reduced costs smaller than this (relative to the column's or the cost
 #: vector's magnitude) count as zero. Numerical, for doubles.
 PIVOT_EPS = 1e-11
+#: Ratio-test values within this of the minimum count as ties (lowest basis index wins).
+RATIO_TIE = 1e-15
+#: The vertex search's first direction is (1, 1 + GENERIC_STEP, 1 + 2 GENERIC_STEP, ...):
+#: fixed and generic (the golden ratio's fraction), so its path does not depend on the input.
+GENERIC_STEP = 0.61803398875
+#: A direction whose squared norm after projection is below this is replaced by the next unit
+#: vector (the rows met so far span it).
+NULL_DIRECTION_MIN = 1e-6
 #: Largest row violation of a certified primal point, × max(1, max |b|) (numerical; HiGHS'
 #: own primal feasibility tolerance is 1e-7).
 CERT_FEAS_REL = 1e-10
@@ -54,8 +62,10 @@ CERT_GAP_REL = 1e-10
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
-    """Solve one block (rows lo:hi); write the point into X; return True when certified."""
+def solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
+    """Solve one block (rows lo:hi of M, b); write the point into X (length n); True when
+    certified. The compiled building block of :func:`solve_max_last` (callable from other
+    compiled code)."""
     m = hi - lo
     n = M.shape[1]
     if m < n:
@@ -146,8 +156,8 @@ def _solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
                 a = T[r, enter]
                 if a > PIVOT_EPS:
                     t = T[r, W - 1] / a
-                    if t < best - 1e-15 or (t <= best + 1e-15 and leave >= 0
-                                            and basis[r] < basis[leave]):
+                    if t < best - RATIO_TIE or (t <= best + RATIO_TIE and leave >= 0
+                                                and basis[r] < basis[leave]):
                         best = t
                         leave = r
             if leave < 0:
@@ -232,7 +242,7 @@ def _solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True, error_model="numpy")
 def _solve_blocks(M, b, starts, X, ok):  # pragma: no cover - compiled
     for i in range(len(starts) - 1):
-        ok[i] = _solve_block(M, b, X[i], starts[i], starts[i + 1])
+        ok[i] = solve_block(M, b, X[i], starts[i], starts[i + 1])
 
 
 def solve_max_last(M: FloatArray, b: FloatArray, starts: NDArray[np.intp]
@@ -347,7 +357,7 @@ def _hash_add(table, key):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _enumerate(A, b, x0):  # pragma: no cover - compiled
+def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
     """All feasible bases of the bounded polytope {A x <= b} (x0 strictly inside), by a
     search over basis pivots; (vertices (k, d), basis codes (k,), ok)."""
     m, d = A.shape
@@ -372,7 +382,7 @@ def _enumerate(A, b, x0):  # pragma: no cover - compiled
             g = np.zeros(d)
             if trial == 0:
                 for j in range(d):
-                    g[j] = 1.0 + 0.61803398875 * j  # a fixed generic direction
+                    g[j] = 1.0 + GENERIC_STEP * j  # a fixed generic direction
             else:
                 g[trial - 1] = 1.0
             for q in range(step):
@@ -384,7 +394,7 @@ def _enumerate(A, b, x0):  # pragma: no cover - compiled
             nrm = 0.0
             for j in range(d):
                 nrm += g[j] * g[j]
-            if nrm > 1e-6:
+            if nrm > NULL_DIRECTION_MIN:
                 dv = g
                 found = True
                 break
@@ -537,7 +547,7 @@ def _key_less(key, codes, a, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _merge(V, codes, merge_rel):  # pragma: no cover - compiled
+def merge_copies(V, codes, merge_rel):  # pragma: no cover - compiled
     """The vertices V (one per basis) merged on the grid ``merge_rel × max(1, max |V|)`` and
     sorted by their grid key; of each group the copy of the lowest basis code is kept."""
     k, d = V.shape
@@ -602,7 +612,7 @@ def enumerate_vertices(A: FloatArray, b: FloatArray, interior: FloatArray
         degenerate vertex appears once per basis. ``None`` when the search gave up (an
         unbounded set, a singular basis, more than :data:`MAX_BASES` bases).
     """
-    V, codes, ok = _enumerate(np.ascontiguousarray(A, dtype=np.float64),
+    V, codes, ok = enumerate_bases(np.ascontiguousarray(A, dtype=np.float64),
                               np.ascontiguousarray(b, dtype=np.float64),
                               np.ascontiguousarray(interior, dtype=np.float64))
     if not ok:
@@ -615,11 +625,11 @@ def merged_vertices(A: FloatArray, b: FloatArray, interior: FloatArray,
     """:func:`enumerate_vertices`, each vertex once: the copies of a vertex (one per basis)
     merged on the grid ``merge_rel × max(1, max |V|)`` (of a group, the copy of the lowest
     basis code), sorted lexicographically by grid key. ``None`` when the search gave up."""
-    V, codes, ok = _enumerate(np.ascontiguousarray(A, dtype=np.float64),
+    V, codes, ok = enumerate_bases(np.ascontiguousarray(A, dtype=np.float64),
                               np.ascontiguousarray(b, dtype=np.float64),
                               np.ascontiguousarray(interior, dtype=np.float64))
     if not ok:
         return None
     if len(V) == 0:
         return V
-    return _merge(V, codes, float(merge_rel))
+    return merge_copies(V, codes, float(merge_rel))
