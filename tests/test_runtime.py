@@ -253,3 +253,45 @@ def test_a_robot_outside_is_steered_back_while_the_abstraction_waits():
     assert np.linalg.norm(run.states[-1][:2] - run.states[0][:2]) > 0.05
     others = run.escape()[:, 1:]
     assert float(others.max()) <= ctrl.config.tol.feas
+
+
+@pytest.mark.parametrize("kin", ["holonomic", "unicycle"])
+def test_dropped_ticks_without_a_watchdog_need_command_hold(kin):
+    """Robots that keep applying a stale command through a dropped tick: safe with
+    ``command_hold=2`` (the margins cover two ticks)."""
+    group = {"kinematics": kin, "max_speed": 1.0}
+    if kin == "unicycle":
+        group.update(max_turn_rate=4.0, lookahead=0.15)
+    ctrl = controller("doorway.toml", group=group, command_hold=2)
+    drops = list(range(10, 400, 7))
+    run = run_closed_loop(ctrl, dt=0.05, max_time=600.0, drop_ticks=drops, stale_on_drop=True)
+    assert run.reached_goal
+    assert_safe(run, ctrl.config.tol.feas)
+    with pytest.raises(ControlError):
+        controller("doorway.toml", command_hold=0)
+
+
+@pytest.mark.parametrize("hold", [1, 2])
+def test_command_hold_covers_a_stale_command(hold):
+    """A fast robot 0.5 m inside its target near the +x wall, with a high gain: applied for
+    two ticks, its command overshoots the target and the wall unless the controller was told
+    ``command_hold=2`` (then the wall filter limits it to its room over two ticks)."""
+    ctrl = controller("doorway.toml", group={"max_speed": 10.0}, gain=20.0, command_hold=hold)
+    P = ctrl.initial_poses()
+    s = ctrl.abstraction
+    i = int(np.argmax(ctrl.config.targets[:, 0]))
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    back = np.array([c, sn]) * 0.5
+    P[i, 0:2] -= back
+    dt = 0.05
+    cmd = ctrl.step(P, dt)
+    moved = P.copy()
+    moved[:, 0:2] += 2 * dt * cmd  # the command applied through a dropped tick
+    run = ClosedLoopRun(t=np.zeros(1), states=ctrl.abstraction[None], poses=moved[None],
+                        commands=cmd[None], cells=np.zeros(1, np.int64), reached_goal=False,
+                        radius=ctrl.config.radius, unicycle=False, held=0)
+    esc = float(run.escape()[0, i])
+    if hold == 1:
+        assert esc > 0.0  # why command_hold exists: one tick's margin is not two
+    else:
+        assert esc <= ctrl.config.tol.feas

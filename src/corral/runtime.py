@@ -136,6 +136,9 @@ class RuntimeConfig:
     command_delay : int
         Ticks by which commands may reach the robots late: the containment margin of a robot
         is its largest commanded speed over the last ``command_delay + 1`` ticks.
+    command_hold : int
+        Ticks for which a robot may keep applying a command (≥ 1; 2 covers one dropped tick
+        without a watchdog): the margins and filters use ``command_hold · dt``.
     targets : (N, 2) ndarray or None
         Normalised grid targets (formation, navigation).
     kappa : (N,) ndarray or None
@@ -156,6 +159,7 @@ class RuntimeConfig:
     pose_error: float
     dt: float
     command_delay: int
+    command_hold: int
     targets: FloatArray | None
     kappa: FloatArray | None
     tol: Tolerance
@@ -212,7 +216,7 @@ class GroupController:
     @classmethod
     def from_scenario(cls, scenario: Scenario, policy: Policy, *, dt: float = 0.05,
                       pose_error: float = 0.0, command_delay: int = 0,
-                      gain: float | None = None,
+                      command_hold: int = 1, gain: float | None = None,
                       group: Group | None = None) -> GroupController:
         """The controller of ``scenario.group`` (or ``group``) under ``policy``.
 
@@ -229,6 +233,10 @@ class GroupController:
             Bound on the error of the measured positions, m (≥ 0).
         command_delay : int
             Ticks by which commands may reach the robots late (≥ 0).
+        command_hold : int
+            Ticks for which a robot may keep applying one command (≥ 1): 1 when a watchdog
+            stops robots whose command is older than ``dt``; 2 to survive one dropped tick
+            without one (the rectangle then waits more).
         gain : float, optional
             Robot gain k, 1/s (default ``GAIN_FACTOR ×`` the policy's gain).
         group : Group, optional
@@ -242,6 +250,8 @@ class GroupController:
             raise ControlError(f"pose_error must be >= 0, got {pose_error!r}")
         if not (isinstance(command_delay, int) and command_delay >= 0):
             raise ControlError(f"command_delay must be an integer >= 0, got {command_delay!r}")
+        if not (isinstance(command_hold, int) and command_hold >= 1):
+            raise ControlError(f"command_hold must be an integer >= 1, got {command_hold!r}")
         ab = scenario.abstraction
         rho = max_half_diagonal(ab.width, ab.height, ab.w_plus_h)
         eps = g.lookahead_distance
@@ -262,7 +272,8 @@ class GroupController:
                             unicycle=g.unicycle, lookahead=eps, max_speed=vmax,
                             max_turn_rate=g.turn_rate_limit, command_radius=U,
                             frame_speed=min(U, ff), gain=k, pose_error=float(pose_error),
-                            dt=dt, command_delay=command_delay, targets=targets,
+                            dt=dt, command_delay=command_delay, command_hold=command_hold,
+                            targets=targets,
                             kappa=kappa, tol=scenario.tol)
         s0 = np.asarray(scenario.start.as_array(), dtype=float)
         A0 = s0[3:5] / 2.0 - cfg.control_radius
@@ -355,17 +366,18 @@ class GroupController:
         h = _as_float(dt, "dt")
         c = self.config
         s0 = self._state
+        hs = h * c.command_hold  # the longest a robot may apply these commands
         s_full = self._ahead(h)
         u = self._tracking(P, s0, s_full, h)
-        cmd, vel, turn = self._commands(P, u, h)
+        cmd, vel, turn = self._commands(P, u, hs)
         speed = np.sqrt(np.einsum("ij,ij->i", vel, vel)) + turn
         recent = [speed, *self._speeds][:c.command_delay + 1]
         reach = np.minimum(np.max(recent, axis=0), c.max_speed)
-        margin = c.pose_error + reach * h
+        margin = c.pose_error + reach * hs
         s_next, cell, t_adv = self._advance(P[:, 0:2], margin, h)
         # a robot whose grown disc is not inside s_next (the abstraction held): its command
         # may not carry its disc past a wall of s_next (robots outside are steered back)
-        mu = _wall_scale(P[:, 0:2], vel, turn, s_next, h,
+        mu = _wall_scale(P[:, 0:2], vel, turn, s_next, hs,
                          radius=c.radius + c.pose_error)
         if np.any(mu < 1.0):
             cmd = _scaled(cmd, mu, c.unicycle)
@@ -780,7 +792,8 @@ def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float 
                     pose_noise: float = 0.0, command_delay: int = 0,
                     speed_factor: ArrayLike | None = None, drop_ticks: ArrayLike = (),
                     settle: float = 0.0, seed: int = 0,
-                    initial: ArrayLike | None = None) -> ClosedLoopRun:
+                    initial: ArrayLike | None = None,
+                    stale_on_drop: bool = False) -> ClosedLoopRun:
     """Simulate the robots of ``ctrl`` closing the loop every ``dt`` seconds.
 
     Parameters
@@ -799,8 +812,10 @@ def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float 
     speed_factor : (N,) array_like, optional
         Each robot executes this fraction (in [0, 1]) of its commands (a slow robot: 0.5).
     drop_ticks : sequence of int
-        Ticks at which the controller is not called: the loop's next call gets ``2 dt`` and
-        the robots stop (a watchdog zeroes the stale command) during the dropped tick.
+        Ticks at which the controller is not called (it does not know in advance): the robots
+        stop during the dropped tick (a watchdog zeroes the stale command), or, with
+        ``stale_on_drop``, keep applying the last command (give the controller
+        ``command_hold=2``).
     settle : float
         Seconds to keep running after the goal is reached (robots settle on their targets).
     seed : int
@@ -815,13 +830,14 @@ def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float 
     drops = {int(k) for k in np.asarray(drop_ticks, dtype=int).ravel().tolist()}
     poses = (ctrl.initial_poses() if initial is None
              else np.array(initial, dtype=float).reshape(c.n, 3))
-    T, S, X, C, cells = [0.0], [ctrl.abstraction], [poses.copy()], [], [ctrl.cell]
+    T, S, X, cells = [0.0], [ctrl.abstraction], [poses.copy()], [ctrl.cell]
+    C: list[FloatArray] = []
     pending = [np.zeros((c.n, 2)) for _ in range(command_delay)]
     t, k, t_done = 0.0, 0, None
     zero = np.zeros((c.n, 2))
     while t < max_time:
         if k in drops:
-            cmd = zero
+            cmd = C[-1] if stale_on_drop and C else zero
         else:
             meas = poses.copy()
             if pose_noise > 0:
@@ -831,8 +847,7 @@ def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float 
                 meas[:, 1] += rad * np.sin(ang)
                 meas[:, 2] += rng.uniform(-1.0, 1.0, c.n) * pose_noise / max(c.radius,
                                                                              c.lookahead)
-            horizon = 2.0 * dt if (k + 1) in drops else dt
-            cmd = ctrl.step(meas, horizon)
+            cmd = ctrl.step(meas, dt)
         pending.append(cmd)
         applied = pending.pop(0) * lam[:, None]
         poses = _move(poses, applied, dt, c.unicycle)
