@@ -27,8 +27,9 @@ from corral.robots.unicycle import (
     integrate_unicycle,
     unicycle_commands,
 )
-from corral.runtime import run_closed_loop
+from corral.runtime import run_closed_loop, run_outputs
 from corral.scenario import scenario_from_dict
+from corral.table import containing
 
 from .test_runtime import EXAMPLES, assert_safe, controller, planned
 
@@ -206,6 +207,11 @@ def test_unicycle_closed_loop_reaches_the_goal_safely(name):
     assert np.abs(cmd[..., 1]).max() > 0.01  # they did steer
     _, pol = planned(name, tuple(sorted(FAST.items())))
     assert np.linalg.norm(run.states[-1][:2] - pol.goal[:2]) < 0.1
+    # as abstraction.csv has it: every sample in its cell, a transition's doubled sample in both
+    r, grun = run_outputs(run, ctrl, blend=True)
+    inside = containing(ctrl.policy, r.states)
+    assert inside[np.arange(len(r.t)), r.cells].all()
+    assert len(r.transitions) > 0 and grun.headings is not None
 
 
 def test_unicycle_noise_dropped_ticks_slow_robot():

@@ -62,6 +62,7 @@ from .robots.unicycle import (
 from .scenario import Group, Scenario
 from .sim import Run
 from .sim.hybrid import Transition
+from .table import containing
 from .tolerance import Tolerance
 
 __all__ = ["GroupController", "RuntimeConfig", "ClosedLoopRun", "run_closed_loop",
@@ -83,6 +84,8 @@ MAX_SUBSTEP_GAIN = 0.1
 NAV_SAFETY = 0.5
 #: How many times a refused abstraction step is halved before the abstraction holds.
 HOLD_HALVINGS = 6
+#: Bisections of a step that changes cell, for a state in both cells (2⁻⁶⁰ of the step).
+CROSSING_BISECTIONS = 60
 #: Navigation needs a point strictly inside the box: robots found outside it are projected to
 #: ``(1 − NAV_INSET)`` of it first.
 NAV_INSET = 1e-3
@@ -436,11 +439,36 @@ class GroupController:
             if c2 < 0 or p.field_kind[c2] == KIND_NONE:
                 log.debug("an abstraction step of %.3g s leaves the goal's component", h)
                 break
+            if c2 != cell:  # a transition: end the path on a state of both cells
+                frac = self._crossing(s, u * h, cell, c2)
+                states.append(s + frac * h * u)
+                cells.append(c2)
+                times.append(t + frac * h)
+                break
             s, cell, t = nxt, c2, t + h
             states.append(s)
             cells.append(cell)
             times.append(t)
         return states, cells, times
+
+    def _crossing(self, s: FloatArray, step: FloatArray, old: int, new: int) -> float:
+        """The fraction α ∈ (0, 1] of ``step`` at which ``s + α step`` lies in both cells
+        (closed, the policy's tolerances): the transition sample, in the old cell's slice and
+        the new one's, as ``abstraction.csv`` needs it (bisection; 1 when none is found)."""
+        lo, hi = 0.0, 1.0
+        for _ in range(CROSSING_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            both = containing(self.policy, (s + mid * step)[None])[0, [old, new]]
+            if both[0] and both[1]:
+                return mid
+            if both[0]:
+                lo = mid
+            else:
+                hi = mid
+        end = containing(self.policy, (s + step)[None])[0, [old, new]]
+        if not end[0]:
+            log.debug("no state of both cells %d and %d on the step", old, new)
+        return 1.0
 
     def _ahead(self, dt: float) -> FloatArray:
         """The abstraction ``dt`` seconds ahead along its field (no robot considered): where
@@ -473,7 +501,7 @@ class GroupController:
             frac *= 0.5
             s = s0 + frac * times[0] * u
             c = self.policy.cell_of(s)
-            if c >= 0 and self._inside(s[None], pts, margin)[0]:
+            if c == c0 and self._inside(s[None], pts, margin)[0]:
                 return s, c, frac * times[0]
         return s0, c0, 0.0
 
@@ -900,7 +928,7 @@ def run_outputs(run: ClosedLoopRun, ctrl: GroupController, *, blend: bool
     g[2] = p.theta_scale * offset_near(float(S[-1, 2]), float(p.goal[2]))
     reached = run.reached_goal
     abst = Run(t=readonly(T[idx]), states=readonly(states),
-               cells=readonly(cells.astype(np.intp)), velocities=readonly(vel[idx]),
+               cells=readonly(cells, np.intp), velocities=readonly(vel[idx]),
                transitions=tuple(
                    Transition(t=float(T[k]), from_cell=int(C[k - 1]), to_cell=int(C[k]),
                               state=tuple(float(x) for x in S[k]), jump=0.0, jump_unblended=0.0)
