@@ -457,6 +457,7 @@ def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
     xv = np.empty(d)
     e = np.empty(d)
     s = np.empty(m)
+    aes = np.empty(m)  # a_i . e of the current direction
     inb = np.zeros(m, np.bool_)
     while top > 0:
         top -= 1
@@ -502,6 +503,7 @@ def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
                 ae = 0.0
                 for j in range(d):
                     ae += A[i, j] * e[j]
+                aes[i] = ae
                 if ae > PIVOT_EPS:
                     t = max(s[i], 0.0) / ae
                     if t < tmin:
@@ -511,9 +513,7 @@ def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
             for i in range(m):
                 if inb[i]:
                     continue
-                ae = 0.0
-                for j in range(d):
-                    ae += A[i, j] * e[j]
+                ae = aes[i]
                 if ae > PIVOT_EPS and max(s[i], 0.0) - tmin * ae <= eps:
                     c = _basis_code(B, r, i, m, tmp)
                     if 2 * (nseen + 1) > len(table):
