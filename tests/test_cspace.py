@@ -15,6 +15,7 @@ from corral.cspace.coverage import coverage, sample_states, truly_free
 from corral.cspace.rows import cobstacle_rows, district_rows, shape_rows4, workspace_rows
 from corral.geometry.rect import clearance
 from corral.pipeline import plan_scenario
+from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
 
@@ -303,3 +304,23 @@ def test_subtract_all_is_subtract_piece_by_piece(small_planned):
             np.testing.assert_array_equal(x.A, y.A)
             np.testing.assert_allclose(x.V, y.V, atol=1e-9)
 
+
+
+def test_dedupe_rows_keeps_first_occurrences_and_tightest_offsets():
+    """dedupe_rows against a plain reference: rows in order of first occurrence, each with the
+    smallest offset of its duplicates (normals equal up to tol.match)."""
+    from corral.cspace.rows import dedupe_rows
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(5, 4))
+    base /= np.linalg.norm(base, axis=1)[:, None]
+    pick = rng.integers(0, 5, 14)
+    A = base[pick] + rng.uniform(-1e-10, 1e-10, (14, 4)) * DEFAULT_TOL.match
+    b = rng.uniform(0, 1, 14)
+    A2, b2 = dedupe_rows(A, b, tol=DEFAULT_TOL)
+    seen: list[int] = []
+    for i, p in enumerate(pick):
+        if p not in [pick[j] for j in seen]:
+            seen.append(i)
+    np.testing.assert_array_equal(A2, A[seen])
+    np.testing.assert_array_equal(b2, [b[pick == pick[i]].min() for i in seen])

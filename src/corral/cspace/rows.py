@@ -5,6 +5,8 @@ All functions return ``(A, b)`` with unit-normal rows, A of shape (m, 4).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -28,12 +30,13 @@ def dedupe_rows(A: FloatArray, b: FloatArray, *, tol: Tolerance):
     if len(A) == 0:
         return A, b
     key = np.round(A / tol.match).astype(np.int64)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inv = inv.ravel()
-    bb = np.full(len(first), np.inf)
-    np.minimum.at(bb, inv, b)
-    order = np.sort(first)
-    return A[order], bb[inv[order]]
+    # the first row with the same key, for every row (a few rows: an (r, r) comparison is
+    # cheaper than np.unique(axis=0))
+    first_of = np.argmax(np.all(key[:, None, :] == key[None, :, :], axis=2), axis=1)
+    firsts = np.flatnonzero(first_of == np.arange(len(A)))
+    bb = np.full(len(A), np.inf)
+    np.minimum.at(bb, first_of, b)
+    return A[firsts], bb[firsts]
 
 
 def cobstacle_rows(
@@ -114,10 +117,20 @@ def workspace_rows(
 
 
 def shape_rows4(abstraction: Abstraction) -> tuple[FloatArray, FloatArray]:
-    """The shape constraints ``H_s s <= K_s`` as rows in z = (x, y, w, h)."""
+    """The shape constraints ``H_s s <= K_s`` as rows in z = (x, y, w, h).
+
+    Memoised on the abstraction's value (a frozen dataclass: equal abstractions, equal rows;
+    every task of a build needs them); returned read-only.
+    """
+    return _shape_rows4(abstraction)
+
+
+@functools.lru_cache(maxsize=64)
+def _shape_rows4(abstraction: Abstraction) -> tuple[FloatArray, FloatArray]:
     H, K = abstraction.shape_rows()
     A = np.column_stack([np.zeros((len(H), 2)), H])
-    return normalize_rows(A, K)
+    A, b = normalize_rows(A, K)
+    return readonly(A), readonly(b)
 
 
 _DISTRICT_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
