@@ -295,3 +295,15 @@ def test_command_hold_covers_a_stale_command(hold):
         assert esc > 0.0  # why command_hold exists: one tick's margin is not two
     else:
         assert esc <= ctrl.config.tol.feas
+
+
+@pytest.mark.parametrize("name, ctl, delay", [("paper_voronoi.toml", "voronoi", 1),
+                                              ("doorway.toml", "voronoi", 3),
+                                              ("doorway.toml", "formation", 2)])
+def test_command_delay_known_to_the_controller(name, ctl, delay):
+    """Commands reach the robots ``delay`` ticks late: the wall filter counts the commands in
+    flight and the walls' motion meanwhile, the spacing filter the commands in flight."""
+    ctrl = controller(name, group={"controller": ctl}, command_delay=delay)
+    run = run_closed_loop(ctrl, dt=0.05, max_time=300.0, command_delay=delay)
+    assert run.reached_goal
+    assert_safe(run, ctrl.config.tol.feas)

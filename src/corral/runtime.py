@@ -127,7 +127,9 @@ class RuntimeConfig:
         ``U = min(v_max, ε ω_max)`` (``v_max`` holonomic), m/s: the bound of every controlled-
         point velocity commanded.
     frame_speed : float
-        ``min(U, κ s)``, m/s: the largest speed the abstraction's motion gives a point of the
+        ``min(U, κ s)``, m/s: how fast a robot on its target is carried (sets the band).
+    wall_speed : float
+        ``κ s``, m/s: the largest speed the abstraction's motion gives a point of the
         rectangle under the policy's speed limit ``s``.
     gain : float
         Robot gain k, 1/s.
@@ -158,6 +160,7 @@ class RuntimeConfig:
     max_turn_rate: float
     command_radius: float
     frame_speed: float
+    wall_speed: float
     gain: float
     pose_error: float
     dt: float
@@ -274,7 +277,8 @@ class GroupController:
         cfg = RuntimeConfig(n=g.robots, radius=g.radius, controller=g.controller,
                             unicycle=g.unicycle, lookahead=eps, max_speed=vmax,
                             max_turn_rate=g.turn_rate_limit, command_radius=U,
-                            frame_speed=min(U, ff), gain=k, pose_error=float(pose_error),
+                            frame_speed=min(U, ff), wall_speed=ff, gain=k,
+                            pose_error=float(pose_error),
                             dt=dt, command_delay=command_delay, command_hold=command_hold,
                             targets=targets,
                             kappa=kappa, tol=scenario.tol)
@@ -372,7 +376,12 @@ class GroupController:
         hs = h * c.command_hold  # the longest a robot may apply these commands
         s_full = self._ahead(h)
         u = self._tracking(P, s0, s_full, h)
-        cmd, vel, turn = self._commands(P, u, hs)
+        # where the robots may be when these commands start: the pose error plus the
+        # commands still in flight (command_delay ticks of them)
+        err = np.full(c.n, c.pose_error)
+        if c.command_delay and self._speeds:
+            err = err + h * np.sum(self._speeds[:c.command_delay], axis=0)
+        cmd, vel, turn = self._commands(P, u, hs, err)
         speed = np.sqrt(np.einsum("ij,ij->i", vel, vel)) + turn
         recent = [speed, *self._speeds][:c.command_delay + 1]
         reach = np.minimum(np.max(recent, axis=0), c.max_speed)
@@ -380,8 +389,11 @@ class GroupController:
         s_next, cell, t_adv = self._advance(P[:, 0:2], margin, h)
         # a robot whose grown disc is not inside s_next (the abstraction held): its command
         # may not carry its disc past a wall of s_next (robots outside are steered back)
+        # under a command delay d the command starts from within err of the measured position
+        # and against walls that may have moved d ticks (at most wall_speed · dt each)
+        extra = err - c.pose_error + c.command_delay * c.wall_speed * h
         mu = _wall_scale(P[:, 0:2], vel, turn, s_next, hs,
-                         radius=c.radius + c.pose_error)
+                         radius=c.radius + c.pose_error, extra=extra)
         if np.any(mu < 1.0):
             cmd = _scaled(cmd, mu, c.unicycle)
             speed = speed * mu
@@ -540,7 +552,7 @@ class GroupController:
         lam = np.where(n > c.command_radius, c.command_radius / np.where(n > 0, n, 1.0), 1.0)
         return u * lam[:, None]
 
-    def _commands(self, P: FloatArray, u: FloatArray, h: float
+    def _commands(self, P: FloatArray, u: FloatArray, h: float, err: FloatArray
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Robot commands from controlled-point velocities, through the spacing filter; the
         velocity (N, 2, m/s) they give the disc centres and the bound (N,) of a unicycle's
@@ -550,19 +562,19 @@ class GroupController:
         to the right of, and away from, its close neighbours — the right-hand rule: two robots
         meeting head-on both pass on the right), and the filter runs again on the result:
         whatever the wanted velocities, the filter's bound holds."""
-        cmd, vel, turn, mu = self._filtered(P, u, h)
+        cmd, vel, turn, mu = self._filtered(P, u, h, err)
         blocked = mu < BLOCKED
         if np.any(blocked):
             c = self.config
             reach = 2.0 * (c.radius + c.pose_error + c.command_radius * h)
             u2 = u.copy()
             u2[blocked] = _swerve(P[:, 0:2], u, blocked, reach)
-            cmd, vel, turn, mu = self._filtered(P, u2, h)
+            cmd, vel, turn, mu = self._filtered(P, u2, h, err)
         if np.any(mu < 1.0):
             self.scaled += 1
         return cmd, vel, turn
 
-    def _filtered(self, P: FloatArray, u: FloatArray, h: float
+    def _filtered(self, P: FloatArray, u: FloatArray, h: float, err: FloatArray
                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """One pass of :meth:`_commands`: commands, centre velocities, drift bounds and the
         ratio (N,) of filtered to wanted centre speed."""
@@ -576,7 +588,7 @@ class GroupController:
             cmd = u.copy()
             vel = u
             turn = np.zeros(c.n)
-        out = _spacing_filter(P[:, 0:2], vel, turn, h, radius=c.radius, error=c.pose_error,
+        out = _spacing_filter(P[:, 0:2], vel, turn, h, radius=c.radius, error=err,
                               top=c.command_radius, slide=not c.unicycle)
         sp0 = np.sqrt(np.einsum("ij,ij->i", vel, vel))
         sp1 = np.sqrt(np.einsum("ij,ij->i", out, out))
@@ -622,12 +634,12 @@ def _scaled(cmd: FloatArray, mu: FloatArray, unicycle: bool) -> FloatArray:
 
 
 def _wall_scale(p: FloatArray, vel: FloatArray, turn: FloatArray, s: FloatArray, h: float, *,
-                radius: float) -> FloatArray:
+                radius: float, extra: FloatArray) -> FloatArray:
     """Per robot the factor μ ∈ [0, 1] of its speed after which its disc (centre ``p``, radius
     ``radius``) moves no farther towards any wall of rectangle ``s`` than its room there
-    (``max(0, room)``: a robot already outside may not go farther out). The motion towards a
-    wall over ``h`` is at most ``h (vel · n + turn)`` (``n`` the wall's outward normal),
-    positively homogeneous in the speed."""
+    (``max(0, room − extra)``, ``extra`` (N,) m: a robot already outside may not go farther
+    out). The motion towards a wall over ``h`` is at most ``h (vel · n + turn)`` (``n`` the
+    wall's outward normal), positively homogeneous in the speed."""
     c, sn = math.cos(s[2]), math.sin(s[2])
     L = _local(s, p)
     wl = np.column_stack([c * vel[:, 0] + sn * vel[:, 1], -sn * vel[:, 0] + c * vel[:, 1]])
@@ -635,7 +647,7 @@ def _wall_scale(p: FloatArray, vel: FloatArray, turn: FloatArray, s: FloatArray,
     mu = np.ones(len(p))
     for k in range(2):
         for sign in (1.0, -1.0):
-            room = np.maximum(half[k] - sign * L[:, k], 0.0)
+            room = np.maximum(half[k] - sign * L[:, k] - extra, 0.0)
             go = h * (sign * wl[:, k] + turn)
             with np.errstate(divide="ignore", invalid="ignore"):
                 f = np.where(go > room, room / np.where(go > 0, go, 1.0), 1.0)
@@ -706,18 +718,21 @@ def _near_pairs(p: FloatArray, reach: float
 
 
 def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, *,
-                    radius: float, error: float, top: float, slide: bool) -> FloatArray:
+                    radius: float, error: FloatArray, top: float, slide: bool) -> FloatArray:
     """Robot velocities (N, 2) that keep every pair's discs apart, from wanted ones.
 
     For a pair at measured distance ``d̂`` (unit ``n`` from j to i) each robot may approach the
-    other by at most ``b = max(0, (d̂ − 2r − 2e) / 2)`` (``e`` the pose error) over the tick.
+    other by at most ``b = max(0, (d̂ − 2r − e_i − e_j) / 2)`` over the tick (``e`` (N,) the
+    bound on how far a robot is from its measured position when the command starts, m: the
+    pose error, plus the commands in flight under a command delay).
     Robot i's approach is at most ``h (−vel_i · n + turn_i)`` (``turn`` bounds the drift of a
     unicycle's heading times its speed, m/s). With ``slide`` (holonomic robots) the part of
     ``vel_i`` beyond the budget along each ``n`` is removed first (the robot slides past its
     neighbour; speeds capped at ``top``, m/s); then every robot's velocity is scaled by
     ``μ_i = min(1, b / approach)`` over its neighbours. The approach is positively homogeneous
     in the speed, so the bound holds for any slower execution too. Only pairs closer than
-    ``2r + 2e + 2 h v`` (``v`` the largest ``|vel| + turn``, after sliding) can violate it.
+    ``2r + 2 max e + 2 h v`` (``v`` the largest ``|vel| + turn``, after sliding) can violate
+    it.
 
     Returns
     -------
@@ -729,13 +744,16 @@ def _spacing_filter(p: FloatArray, vel: FloatArray, turn: FloatArray, h: float, 
     V = vel.copy()
     if n < 2:
         return V
+    emax = float(np.max(error))
+
     def speed_of(W: FloatArray) -> float:
         return float(np.max(np.sqrt(np.einsum("ij,ij->i", W, W)) + turn))
 
     def pairs_for(W: FloatArray):
         fast = speed_of(W)
-        found = _near_pairs(p, 2.0 * radius + 2.0 * error + 2.0 * h * fast)
-        return fast, found, np.maximum(0.0, 0.5 * (found[2] - 2.0 * radius - 2.0 * error))
+        found = _near_pairs(p, 2.0 * radius + 2.0 * emax + 2.0 * h * fast)
+        gi, gj, d = found[0], found[1], found[2]
+        return fast, found, np.maximum(0.0, 0.5 * (d - 2.0 * radius - error[gi] - error[gj]))
 
     def approach(W: FloatArray, gi: NDArray[np.intp], nrm: FloatArray) -> FloatArray:
         return h * (-(W[gi] * nrm).sum(axis=1) + turn[gi])
