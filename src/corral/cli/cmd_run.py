@@ -146,6 +146,11 @@ def run(args: argparse.Namespace) -> int:
     if closed:
         from ..runtime import with_group
 
+        if args.kinematics != scen.group.kinematics:
+            log.warning("--kinematics %s replaces [group] kinematics = %r: corral check judges "
+                        "the run against its scenario file, so give it one that says "
+                        "kinematics = %r", args.kinematics, scen.group.kinematics,
+                        args.kinematics)
         changes: dict[str, object] = {"kinematics": args.kinematics}
         if args.controller is not None:
             changes["controller"] = args.controller
