@@ -187,7 +187,9 @@ def test_violations_are_embedded(bad_run):
     assert kinds & {"collision", "clearance"}
     hit = [v for v in R["violations"] if v["kind"] in ("collision", "clearance")]
     t, S, _ = _csv_run(bad_run)
-    assert all(t[400] - 0.05 <= v["t"] <= t[420] + 0.05 for v in hit)
+    # file rows 400-420 are data samples 399-419 (row 0 is the header); the dense check may
+    # find the violation on the segments into and out of the forged stretch: t[398] .. t[420]
+    assert all(t[398] <= v["t"] <= t[420] for v in hit)
 
 
 def test_data_cannot_close_the_script(tmp_path, paper_planned):
@@ -412,10 +414,15 @@ def test_browser_violations_marked(bad_run):
     doc = _doc(bad_run / "view.html")
     with_state = [v for v in doc["run"]["violations"] if v["state"] is not None]
     hit = next(v for v in with_state if v["kind"] in ("collision", "clearance"))
-    st = page_state(bad_run / "view.html", f"t={hit['t']}")
+    t, _, _ = _csv_run(bad_run)
+    # the page shows the sample at or before a time; the violation may lie inside the segment
+    # into the forged stretch, so look at the first sample at or after it (a forged one)
+    t_show = float(t[np.searchsorted(t, hit["t"])])
+    assert t_show <= t[419]
+    st = page_state(bad_run / "view.html", f"t={t_show!r}")
     assert st["errors"] == []
     assert st["violations_marked"] == len(with_state) > 0
-    assert st["clearance"] < st["required_clearance"]  # the sample before the violation's time
+    assert st["clearance"] < st["required_clearance"]  # a forged sample: on the wall
     assert st["rect_stroke"] == "#c0392b"  # drawn red
 
 
