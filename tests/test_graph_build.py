@@ -312,7 +312,7 @@ def test_blocks_the_kernel_cannot_certify_go_to_highs_alone(small_cs, monkeypatc
         if not len(rlen):
             continue
         C, R = G._exit_balls(A, b, rlen, N, off)
-        monkeypatch.setattr(G, "solve_max_last", half_certified)
+        monkeypatch.setattr(smalllp, "solve_max_last", half_certified)
         C2, R2 = G._exit_balls(A, b, rlen, N, off)
         monkeypatch.undo()
         odd = np.arange(len(R)) % 2 == 1

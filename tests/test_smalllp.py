@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import corral.cspace.fastsub as fastsub
 from corral.geometry import hpoly
 from corral.geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, chebyshev_balls
 from corral.geometry.smalllp import solve_max_last
@@ -204,7 +205,7 @@ def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
     assert len(calls) > 100
     for base, obstacles, out in calls:
         _same_pieces(out, _python_decompose(base, obstacles, sc.tol))
-    monkeypatch.setattr(decompose, "subtract_flat", lambda *a, **k: (None, 0))
+    monkeypatch.setattr(fastsub, "subtract_flat", lambda *a, **k: (None, 0))
     for base, obstacles, out in calls[::10]:
         _same_pieces(out, orig(base, obstacles, tol=sc.tol))
 
@@ -241,7 +242,7 @@ def test_compiled_make_piece_is_the_python_path(monkeypatch):
 
     blocks = _random_blocks(11, 120)
     fast = [decompose.make_piece(A, b, tol=tol) for A, b in blocks]
-    monkeypatch.setattr(decompose, "make_piece_flat", lambda *a, **k: (None, None, None, 2))
+    monkeypatch.setattr(fastsub, "make_piece_flat", lambda *a, **k: (None, None, None, 2))
     slow = [decompose.make_piece(A, b, tol=tol) for A, b in blocks]
     assert sum(p is None for p in fast) > 10 and sum(p is not None for p in fast) > 10
     for p, q in zip(fast, slow, strict=True):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +30,9 @@ from ..geometry.hpoly import (
     vertices,
 )
 from ..tolerance import REL_FEAS, Tolerance
-from .fastsub import Flat, make_piece_flat, subtract_flat
+
+if TYPE_CHECKING:  # the compiled kernels (numba) are imported on first use, not with corral
+    from .fastsub import Flat
 
 __all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
 
@@ -53,6 +56,8 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
     """
     A = np.ascontiguousarray(A, dtype=float)
     b = np.ascontiguousarray(b, dtype=float)
+    from .fastsub import make_piece_flat  # numba loads on the first build, not on import
+
     keep, V, x, status = make_piece_flat(A, b, min_radius=tol.min_radius, feas=tol.feas,
                                          rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
                                          merge_rel=VERTEX_MERGE_REL)
@@ -169,6 +174,8 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     radius near 0 or ``tol.min_radius``, a vertex search that fails) is redone by
     :func:`subtract_all`, which asks HiGHS or Qhull there, so the decisions are the same.
     """
+    from .fastsub import subtract_flat  # numba loads on the first build, not on import
+
     flat = _to_flat([base])
     for G, f in obstacles:
         res, n_lp = subtract_flat(flat, G, f, feas=tol.feas, min_radius=tol.min_radius,

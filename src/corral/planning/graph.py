@@ -41,7 +41,6 @@ from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
 from ..cspace.slices import Slice
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
-from ..geometry.smalllp import solve_max_last
 from ..tolerance import Tolerance
 
 __all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_graph",
@@ -401,6 +400,8 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
         M[e, :4], rhs[e] = N, off
         M[e + 1, :4], rhs[e + 1] = -N, -off
     starts = np.concatenate([[0], np.cumsum(size)])
+    from ..geometry.smalllp import solve_max_last  # numba loads on first use, not on import
+
     X, ok = solve_max_last(M, rhs, starts)
     C, R = X[:, :4], X[:, 4]
     guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
