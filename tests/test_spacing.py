@@ -410,3 +410,18 @@ def test_unicycle_rows_keep_the_controlled_points_discs_apart():
     assert lay.radius == pytest.approx(R + 0.05)
     assert lay.requirement.width_min == pytest.approx(3 * 2 * (R + 0.05))
     assert lay.requirement.width_min > holo.requirement.width_min
+
+
+def test_corral_run_fails_when_discs_overlap(trap_file, tmp_path, monkeypatch, capsys):
+    """`corral run` answers an overlap as `corral check` does (exit 4), not with exit 0: with
+    the buffered-cell filter switched off, bare Lloyd steps bring discs within 2r on the trap."""
+    import corral.robots.simulate as simulate
+
+    monkeypatch.setattr(simulate, "safe_step", lambda zeta, proposed, sigma: proposed)
+    out = tmp_path / "run"
+    code = main(["run", str(trap_file), "--out", str(out), "--controller", "voronoi",
+                 "--no-figures"])
+    err = capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["min_robot_distance"] < 2 * R  # the bare law did overlap
+    assert code == 4 and "overlap" in err

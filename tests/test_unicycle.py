@@ -318,7 +318,8 @@ def test_corral_plan_says_when_it_tightened_the_speed(tmp_path):
 
 @pytest.mark.parametrize("extra", [["--pose-noise", "0.01"], ["--command-delay", "2"],
                                    ["--kinematics", "unicycle", "--no-robots"],
-                                   ["--kinematics", "tank"], ["--pose-noise", "-1"]])
+                                   ["--kinematics", "tank"], ["--pose-noise", "-1"],
+                                   ["--kinematics", "unicycle"]])  # the file says holonomic
 def test_cli_closed_loop_options_are_checked(tmp_path, extra):
     r = subprocess.run([sys.executable, "-m", "corral", "run", str(EXAMPLES / "doorway.toml"),
                         "--out", str(tmp_path / "o"), "--no-figures", *extra],

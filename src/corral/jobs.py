@@ -184,9 +184,11 @@ class RunResult:
     @property
     def ok(self) -> bool:
         """The goal reached, the exact check clean, and the robots (if simulated) inside the
-        rectangle: what ``corral run`` answers with exit code 0."""
+        rectangle and apart (no two discs overlapping): what ``corral run`` answers with exit
+        code 0."""
         return (self.run.reached_goal and self.report.ok
-                and (self.robots is None or self.robots.robots_inside))
+                and (self.robots is None
+                     or (self.robots.robots_inside and self.robots.robots_apart)))
 
 
 def plan(scenario: ScenarioLike, *, workers: int | str = "auto", executor: Executor | None = None,

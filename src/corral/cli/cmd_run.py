@@ -147,10 +147,13 @@ def run(args: argparse.Namespace) -> int:
         from ..runtime import with_group
 
         if args.kinematics != scen.group.kinematics:
-            log.warning("--kinematics %s replaces [group] kinematics = %r: corral check judges "
-                        "the run against its scenario file, so give it one that says "
-                        "kinematics = %r", args.kinematics, scen.group.kinematics,
-                        args.kinematics)
+            # the plan's rows (radius r + ε for unicycles) and its speed depend on the
+            # kinematics, and `corral check` judges the run against the file: one source
+            raise ScenarioError(
+                f"{args.scenario}: --kinematics {args.kinematics} contradicts [group] kinematics "
+                f"= {scen.group.kinematics!r}; set kinematics = {args.kinematics!r} in [group] "
+                "(the plan's rows and speed depend on it; e.g. examples/paper_unicycle.toml)",
+                key="group.kinematics")
         changes: dict[str, object] = {"kinematics": args.kinematics}
         if args.controller is not None:
             changes["controller"] = args.controller
@@ -193,6 +196,10 @@ def run(args: argparse.Namespace) -> int:
     if grun is not None and not grun.robots_inside:
         raise VerificationError(f"robots leave the rectangle by up to {grun.max_robot_escape:.3g}"
                                 " m (see robots.csv)", [])
+    if grun is not None and not grun.robots_apart:
+        raise VerificationError(f"robot discs overlap: min centre distance "
+                                f"{grun.min_robot_distance:.4g} m < 2r = {2 * grun.radius:.4g} m"
+                                " (see robots.csv)", [])
     return 0 if r.reached_goal else 1
 
 

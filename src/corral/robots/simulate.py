@@ -169,6 +169,12 @@ class GroupRun:
         overlap when it is below ``2 r``)."""
         return float(np.min(self.min_distance_per_sample))
 
+    @cached_property
+    def robots_apart(self) -> bool:
+        """No two discs overlap at any sample: every centre distance ``>= 2r − tol.feas``
+        (the rule of ``corral check``'s ``robot_overlap``)."""
+        return self.min_robot_distance >= 2.0 * self.radius - self.tol.feas
+
     def summary(self) -> dict[str, float | bool | int | str]:
         """The metrics as plain JSON-able values."""
         return {
