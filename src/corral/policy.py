@@ -55,6 +55,7 @@ from .table import (
     KIND_NONE,
     THETA,
     PlanTable,
+    as_states,
     cell_velocity,
     field,
     locate,
@@ -121,32 +122,6 @@ def _ro(x: ArrayLike, dtype: str) -> NDArray:
     import SciPy, and this module must stay NumPy-only)."""
     a = np.array(x, dtype=np.dtype(dtype).newbyteorder("="), copy=True, order="C")
     a.setflags(write=False)
-    return a
-
-
-def _states(states: ArrayLike, *, one: bool = False) -> FloatArray:
-    """Query states as float rows: (n, 5), or (5,) with ``one``. A bad shape, a ragged list or
-    a dtype that is not real numbers is a :class:`ControlError` naming what was given (NaN
-    and inf are accepted here: the queries treat them as outside every cell)."""
-    try:
-        a = np.asarray(states)
-    except (ValueError, TypeError) as exc:  # ragged nested lists
-        raise ControlError(f"states must be numbers of shape (5,) or (n, 5): {exc}") from None
-    if a.dtype.kind not in "biuf":
-        raise ControlError(f"states must be real numbers (x, y, theta, w, h); got dtype "
-                           f"{a.dtype}")
-    a = a.astype(np.float64, copy=False)
-    if one:
-        if a.shape != (5,):
-            raise ControlError(f"a state is (x, y, theta, w, h); got shape {a.shape}")
-        return a
-    if a.ndim == 1 and a.size == 0:
-        return np.zeros((0, 5))
-    if a.ndim == 1:
-        a = a[None, :]
-    if a.ndim != 2 or a.shape[1] != 5:
-        raise ControlError(f"states are rows (x, y, theta, w, h) of shape (n, 5) or (5,); "
-                           f"got shape {np.shape(states)}")
     return a
 
 
@@ -232,7 +207,7 @@ class Policy(PlanTable):
     def cell_of(self, state: ArrayLike) -> int:
         """The controlling cell of one state (see :meth:`locate`); -1 outside the goal's
         component (the batch of one of :func:`corral.table.locate`)."""
-        return locate_one(self, _states(state, one=True).tolist())
+        return locate_one(self, as_states(state, one=True).tolist())
 
     # ---------------------------------------------------------------- fields
     def cell_velocity(self, cell: int | ArrayLike, states: ArrayLike) -> FloatArray:
@@ -251,7 +226,7 @@ class Policy(PlanTable):
         ControlError
             States that are not real numbers of shape (n, 5) or (5,).
         """
-        S = _states(states)
+        S = as_states(states)
         cells = self.locate(S)
         out = np.full(S.shape, np.nan)
         ok = np.flatnonzero(cells >= 0)
@@ -269,7 +244,7 @@ class Policy(PlanTable):
             When the state is in no cell of the goal's component, has NaN or inf entries,
             or is not five real numbers.
         """
-        s = _states(state, one=True).tolist()
+        s = as_states(state, one=True).tolist()
         if not all(map(math.isfinite, s)):
             raise ControlError(f"state {s} has non-finite entries")
         c = locate_one(self, s)

@@ -69,7 +69,8 @@ from .geometry.angles import TWO_PI, offset_from, wrap_near
 __all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "outer_boxes",
            "cell_table", "locate", "locate_one", "containing", "slice_membership",
            "slices_holding", "outside", "field", "sigma", "speed_limited", "cell_field",
-           "cell_velocity", "velocity_one", "to_local", "KIND_NONE", "KIND_EXIT", "KIND_GOAL",
+           "cell_velocity", "velocity_one", "to_local", "as_states", "KIND_NONE", "KIND_EXIT",
+           "KIND_GOAL",
            "THETA"]
 
 FloatArray = NDArray[np.float64]
@@ -610,10 +611,11 @@ class _FloatGrid:
 
 
 # -------------------------------------------------------------------- point location
-def _states(states: ArrayLike) -> FloatArray:
-    """Query states as float rows (n, 5) (a single (5,) state is a batch of one). A bad
-    shape, a ragged list or a dtype that is not real numbers is a :class:`ControlError`
-    naming what was given (NaN and inf are accepted: they are in no cell)."""
+def as_states(states: ArrayLike, *, one: bool = False) -> FloatArray:
+    """Query states as float rows (n, 5) (a single (5,) state is a batch of one), or the one
+    state (5,) with ``one``. A bad shape, a ragged list or a dtype that is not real numbers is
+    a :class:`ControlError` naming what was given (NaN and inf are accepted: they are in no
+    cell)."""
     try:
         a = np.asarray(states)
     except (ValueError, TypeError) as exc:  # ragged nested lists
@@ -622,6 +624,10 @@ def _states(states: ArrayLike) -> FloatArray:
         raise ControlError(f"states must be real numbers (x, y, theta, w, h); got dtype "
                            f"{a.dtype}")
     a = a.astype(np.float64, copy=False)
+    if one:
+        if a.shape != (5,):
+            raise ControlError(f"a state is (x, y, theta, w, h); got shape {a.shape}")
+        return a
     if a.ndim == 1 and a.size == 0:
         return np.zeros((0, 5))
     if a.ndim == 1:
@@ -717,7 +723,7 @@ def locate(tab: CellTable, states: ArrayLike) -> NDArray[np.intp]:
     ControlError
         States that are not real numbers of shape (n, 5) or (5,).
     """
-    S = _states(states)
+    S = as_states(states)
     n = len(S)
     if n == 1:
         return np.array([locate_one(tab, S[0].tolist())], np.intp)
@@ -789,7 +795,7 @@ def containing(tab: CellTable, states: ArrayLike) -> NDArray[np.bool_]:
     """(n, num_cells): every cell of finite cost holding each state (the test of
     :func:`locate`, without the tie-break; :func:`locate` is the first column set in the
     (cost-to-go, index) order). States with NaN or inf entries are in no cell."""
-    S = _states(states)
+    S = as_states(states)
     out = np.zeros((len(S), tab.num_cells), bool)
     if len(S) == 0:
         return out
@@ -968,7 +974,7 @@ def cell_velocity(tab: PlanTable, cell: int | ArrayLike, states: ArrayLike) -> F
     ControlError
         Bad states, a cell without a field, or shapes that do not match.
     """
-    S = _states(states)
+    S = as_states(states)
     ci = _cells(tab, cell, len(S))
     Z = to_local(tab, ci, S, tab.theta_scale)
     U = field(tab.field_kind[ci], tab.exit_center[ci], tab.exit_normal[ci], tab.rho[ci],
