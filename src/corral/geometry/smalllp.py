@@ -62,6 +62,21 @@ CERT_GAP_REL = 1e-10
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _pivot(T, r, col):  # pragma: no cover - compiled
+    """Pivot the tableau ``T`` on ``T[r, col]``: row ``r`` divided by it, ``col`` eliminated
+    from every other row (in place; the one pivot of both phases and of the clean-up)."""
+    n, W = T.shape
+    piv = T[r, col]
+    for k in range(W):
+        T[r, k] /= piv
+    for q in range(n):
+        if q != r and T[q, col] != 0.0:
+            f = T[q, col]
+            for k in range(W):
+                T[q, k] -= f * T[r, k]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
     """Solve one block (rows lo:hi of M, b); write the point into X (length n); True when
     certified. The compiled building block of :func:`solve_max_last` (callable from other
@@ -106,14 +121,7 @@ def solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
                             best = i
                     if best < 0:
                         return False  # M^T rank deficient: unbounded primal direction
-                    piv = T[r, best]
-                    for k in range(W):
-                        T[r, k] /= piv
-                    for q in range(n):
-                        if q != r and T[q, best] != 0.0:
-                            f = T[q, best]
-                            for k in range(W):
-                                T[q, k] -= f * T[r, k]
+                    _pivot(T, r, best)
                     basis[r] = best
             for i in range(m):
                 cost[i] = b[lo + i]
@@ -162,14 +170,7 @@ def solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
                         leave = r
             if leave < 0:
                 return False  # dual unbounded: cannot happen with a free radius
-            piv = T[leave, enter]
-            for k in range(W):
-                T[leave, k] /= piv
-            for q in range(n):
-                if q != leave and T[q, enter] != 0.0:
-                    f = T[q, enter]
-                    for k in range(W):
-                        T[q, k] -= f * T[leave, k]
+            _pivot(T, leave, enter)
             basis[leave] = enter
             it += 1
             if it > MAX_ITER:
