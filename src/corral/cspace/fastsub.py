@@ -28,6 +28,18 @@ Flat = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArra
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _near_decision(b, m, radius, guard_rel, min_radius):  # pragma: no cover - compiled
+    """The radius of an LP on rows ``b[:m]`` lies within ``guard_rel × max(1, max |b|)`` of 0
+    or of ``min_radius``: HiGHS must decide it (the fallback rule of the module notes)."""
+    scale = 1.0
+    for q in range(m):
+        if abs(b[q]) > scale:
+            scale = abs(b[q])
+    g = guard_rel * scale
+    return abs(radius) <= g or abs(radius - min_radius) <= g
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _grow2(buf, n, need):  # pragma: no cover - compiled
     if n + need <= buf.shape[0]:
         return buf
@@ -121,12 +133,7 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             nlp += 1
             if not solve_block(lpM, lpb, x, 0, mp + r):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
-            scale = 1.0
-            for q in range(mp + r):
-                if abs(lpb[q]) > scale:
-                    scale = abs(lpb[q])
-            g = guard_rel * scale
-            if abs(x[d]) <= g or abs(x[d] - min_radius) <= g:
+            if _near_decision(lpb, mp + r, x[d], guard_rel, min_radius):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
             if not x[d] > min_radius:
                 keep_whole = True  # a thin overlap: the piece stays whole
@@ -186,12 +193,7 @@ def _subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel
             nlp += 1
             if not solve_block(lpM, lpb, x, 0, m):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
-            scale = 1.0
-            for q in range(m):
-                if abs(lpb[q]) > scale:
-                    scale = abs(lpb[q])
-            g = guard_rel * scale
-            if abs(x[d]) <= g or abs(x[d] - min_radius) <= g:
+            if _near_decision(lpb, m, x[d], guard_rel, min_radius):
                 return oA, ob, ora, oV, ova, oC, oR, nlp, False
             if not x[d] > min_radius:
                 continue
