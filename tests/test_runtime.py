@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 from functools import cache
 from pathlib import Path
 
@@ -307,3 +309,99 @@ def test_command_delay_known_to_the_controller(name, ctl, delay):
     run = run_closed_loop(ctrl, dt=0.05, max_time=300.0, command_delay=delay)
     assert run.reached_goal
     assert_safe(run, ctrl.config.tol.feas)
+
+
+#: Not NumPy-only: what neither ``import corral.runtime`` nor a tick may load.
+HEAVY = ("scipy", "shapely", "numba", "matplotlib")
+
+
+def _python(code: str, *args: str) -> str:
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.strip()
+
+
+def test_importing_the_runtime_is_numpy_only():
+    """As ``corral.policy``: a fresh interpreter importing ``corral.runtime`` loads none of
+    SciPy, shapely, numba, matplotlib (nor HiGHS)."""
+    out = _python("import sys, corral.runtime\n"
+                  "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+                  f"{HEAVY + ('highspy',)!r}))")
+    assert out == "[]"
+
+
+#: In a subprocess: build the controller of examples/paper.toml with ``[group]`` changes (this
+#: plans, so SciPy and shapely are loaded), then take them out of ``sys.modules`` and refuse
+#: their import (a tick importing them, even lazily inside a function, raises), and run 20
+#: closed-loop ticks; print the modules the ticks loaded, or the refused import.
+_TICKS = """
+import importlib.abc, json, sys
+import numpy as np
+from corral.control import build_feedback, control_config
+from corral.pipeline import plan_scenario
+from corral.robots.unicycle import integrate_unicycle
+from corral.runtime import GroupController, with_group
+from corral.scenario import load_scenario
+
+heavy, path, changes = json.loads(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
+scen = with_group(load_scenario(path), **changes)
+plan = plan_scenario(scen).plan
+ctrl = GroupController.from_scenario(scen, build_feedback(plan, control_config(scen)).to_policy())
+for m in [m for m in sys.modules if m.split(".")[0] in heavy]:
+    del sys.modules[m]
+
+
+class Refuse(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in heavy:
+            raise ImportError(f"a tick imported {name}")
+        return None
+
+
+sys.meta_path.insert(0, Refuse())
+before = set(sys.modules)
+dt = 0.05
+try:
+    poses = ctrl.initial_poses()
+    for _ in range(20):
+        cmd = ctrl.step(poses, dt)
+        if ctrl.config.unicycle:
+            poses = integrate_unicycle(poses, cmd, dt)
+        else:
+            poses = poses.copy()
+            poses[:, 0:2] += dt * cmd
+        ctrl.abstraction, ctrl.done
+except ImportError as exc:
+    print(json.dumps({"refused": str(exc)}))
+else:
+    print(json.dumps({"new": sorted(set(sys.modules) - before), "ticks": ctrl.ticks}))
+"""
+
+
+def _ticks(changes: dict) -> dict:
+    import json
+
+    return json.loads(_python(_TICKS, json.dumps(HEAVY), str(EXAMPLES / "paper.toml"),
+                              json.dumps(changes)))
+
+
+@pytest.mark.parametrize("kin", ["holonomic", "unicycle"])
+@pytest.mark.parametrize("ctl", ["formation", "navigation"])
+def test_a_closed_loop_of_steps_imports_nothing_heavy(ctl, kin):
+    """After construction, ``step`` (with ``abstraction``, ``done``) under the formation and
+    navigation laws imports nothing: no module outside NumPy, the standard library and corral
+    is loaded by 20 ticks, and SciPy, shapely, numba, matplotlib are never asked for."""
+    out = _ticks({"controller": ctl, "kinematics": kin})
+    assert "refused" not in out, out
+    assert out["ticks"] == 20
+    bad = [m for m in out["new"] if m.split(".")[0] not in ("numpy", "corral")
+           and m.split(".")[0] not in sys.stdlib_module_names]
+    assert not bad, bad
+
+
+def test_the_voronoi_law_imports_qhull_on_its_first_step():
+    """The documented exception: the voronoi law needs Qhull (SciPy), imported when it runs;
+    the refusal of the test above really catches an import inside a tick."""
+    out = _ticks({"controller": "voronoi"})
+    assert out.get("refused", "").startswith("a tick imported scipy"), out

@@ -19,9 +19,13 @@ robots are steered towards the positions the group's law (formation, voronoi, na
 :mod:`corral.robots.controllers`) gives them in the rectangle one step ahead; a spacing filter
 scales down every command that could bring two discs closer than ``2 r``.
 
-This module uses NumPy and the layers below it only (no SciPy on the hot path; the
-``voronoi`` law calls Qhull through :func:`corral.robots.voronoi_centroids`). It sits above
-:mod:`corral.robots` and below :mod:`corral.verify`.
+This module imports NumPy and NumPy-only modules of the layers below it only, as
+:mod:`corral.policy` does: importing it, and a loop of :meth:`GroupController.step` under the
+``formation`` and ``navigation`` laws, load none of SciPy, shapely, numba and matplotlib.
+:meth:`GroupController.from_scenario` (the group's shape requirement, shapely) and
+:func:`run_outputs` (SciPy) import what they need when called; the ``voronoi`` law imports
+SciPy (Qhull, through :func:`corral.robots.voronoi_centroids`) on its first step. It sits
+above :mod:`corral.robots` and below :mod:`corral.verify`.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,9 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from .control.config import follow_speed_limit
 from .errors import ControlError
 from .geometry.angles import offset_near
-from .geometry.hpoly import readonly
 from .policy import KIND_NONE, Policy
-from .robots.constraints import group_requirement
 from .robots.controllers import (
     default_spread,
     formation_targets,
@@ -49,7 +51,6 @@ from .robots.controllers import (
     navigation_kappa,
     voronoi_centroids,
 )
-from .robots.simulate import GroupRun
 from .robots.unicycle import (
     CORRECTION_SHARE,
     command_radius,
@@ -59,11 +60,13 @@ from .robots.unicycle import (
     max_half_diagonal,
     unicycle_commands,
 )
-from .scenario import Group, Scenario
-from .sim import Run
-from .sim.hybrid import Transition
 from .table import containing
 from .tolerance import Tolerance
+
+if TYPE_CHECKING:  # construction and run_outputs import these when called (shapely, SciPy)
+    from .robots.simulate import GroupRun
+    from .scenario import Group, Scenario
+    from .sim import Run
 
 __all__ = ["GroupController", "RuntimeConfig", "ClosedLoopRun", "run_closed_loop",
            "BAND_TICKS", "MAX_SUBSTEP_GAIN", "NAV_SAFETY", "HOLD_HALVINGS"]
@@ -267,6 +270,8 @@ class GroupController:
             vmax = ff / (1.0 - CORRECTION_SHARE)
         U = command_radius(vmax, g.turn_rate_limit, eps)
         k = GAIN_FACTOR * policy.gain if gain is None else _as_float(gain, "gain")
+        from .robots.constraints import group_requirement  # shapely: at construction only
+
         req = group_requirement(g, abstraction=ab)
         grid = req.grid if req.grid is not None else grid_shape(g.robots)
         targets = kappa = None
@@ -929,6 +934,11 @@ def run_outputs(run: ClosedLoopRun, ctrl: GroupController, *, blend: bool
     :class:`~corral.sim.Run` (one sample per tick; a cell change gets the doubled sample,
     same time and state, old then new cell, as ``abstraction.csv`` has it) and the robots as a
     :class:`~corral.robots.GroupRun` at the ticks (``headings`` for unicycles)."""
+    from .geometry.hpoly import readonly
+    from .robots.simulate import GroupRun
+    from .sim import Run
+    from .sim.hybrid import Transition
+
     c = ctrl.config
     T, S, C = run.t, run.states, run.cells
     change = np.flatnonzero(C[1:] != C[:-1]) + 1  # tick k changes cell from C[k-1]

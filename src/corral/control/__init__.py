@@ -1,8 +1,38 @@
-"""Feedback control of the abstraction: per-cell fields to exit regions (METHOD.md 6)."""
+"""Feedback control of the abstraction: per-cell fields to exit regions (METHOD.md 6).
 
-from .blend import Blend, blend_window, entry_row
-from .config import ControlConfig, control_config
-from .feedback import CellField, FeedbackPlan, build_feedback, policy_from_feedback, sigma
+The names below come from their submodules on first use (PEP 562), so that importing
+:mod:`corral.control.config` (stdlib only: the robots' follow-speed bounds, used by
+:mod:`corral.runtime` on a robot) does not pull in the planner and SciPy.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .blend import Blend, blend_window, entry_row
+    from .config import ControlConfig, control_config
+    from .feedback import CellField, FeedbackPlan, build_feedback, policy_from_feedback, sigma
 
 __all__ = ["Blend", "CellField", "ControlConfig", "FeedbackPlan", "blend_window",
            "build_feedback", "control_config", "entry_row", "policy_from_feedback", "sigma"]
+
+#: Where each name of ``__all__`` lives.
+_HOME = {"Blend": "blend", "blend_window": "blend", "entry_row": "blend",
+         "ControlConfig": "config", "control_config": "config",
+         "CellField": "feedback", "FeedbackPlan": "feedback", "build_feedback": "feedback",
+         "policy_from_feedback": "feedback", "sigma": "feedback"}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

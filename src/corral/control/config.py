@@ -24,16 +24,18 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from ..errors import ScenarioError
-from ..scenario import CONTROL_LIMITS, Scenario, control_values
+
+if TYPE_CHECKING:
+    from ..scenario import CONTROL_LIMITS as LIMITS
+    from ..scenario import Scenario
 
 __all__ = ["ControlConfig", "control_config", "LIMITS", "follow_speed_limit", "speed_tightening",
            "CORRECTION_SHARE", "max_half_diagonal", "feedforward_factor", "follow_speed"]
 
 log = logging.getLogger(__name__)
-LIMITS = CONTROL_LIMITS
 #: The slowest the robots may make the abstraction: a follow-speed below this fraction of the
 #: ``[control] speed`` given means limits too low to follow
 #: any plan in reasonable time (ScenarioError naming the group's key).
@@ -86,6 +88,8 @@ class ControlConfig:
     eps_fraction: float = 0.5
 
     def __post_init__(self) -> None:
+        from ..scenario import control_values
+
         control_values(asdict(self))  # the rules of the [control] table (ScenarioError)
 
     @property
@@ -111,6 +115,8 @@ def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
     ScenarioError
         Naming the ``control.<key>`` that is wrong (unknown keys included).
     """
+    from ..scenario import control_values
+
     raw = scenario.raw.get("control", {}) if isinstance(scenario.raw, Mapping) else {}
     try:
         vals: dict[str, Any] = {"theta_scale": scenario.costs.theta_scale, **control_values(raw)}
@@ -127,6 +133,14 @@ def control_config(scenario: Scenario, **overrides: Any) -> ControlConfig:
         if exc.source is None and scenario.source:
             raise exc.with_source(scenario.source) from None
         raise
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LIMITS":  # corral.scenario.CONTROL_LIMITS, imported on first use (shapely)
+        from ..scenario import CONTROL_LIMITS
+
+        return CONTROL_LIMITS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def follow_speed_limit(scenario: Scenario, limit: str, theta_scale: float) -> float | None:

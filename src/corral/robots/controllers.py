@@ -12,19 +12,27 @@ All laws act on normalised coordinates ``ζ`` (``ℓ = A ζ``, ``A = (w/2 − r,
 - :func:`safe_step`: the buffered-cell safety filter that keeps discs apart by construction
   (any law's proposed step is projected into the robot's buffered cell in the spacing
   coordinates ``η = σ ζ``, :func:`spacing_scale`), and :func:`jittered_grid`, a spaced start.
+
+NumPy only at import: SciPy (Qhull, the k-d tree) is imported by :func:`voronoi_centroids`,
+:func:`spacing_ratio` and :func:`safe_step` when they first run, and :data:`CONTROLLERS` (from
+:mod:`corral.scenario`, shapely) on first use.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import Delaunay, QhullError, cKDTree
 
-from ..scenario import CONTROLLERS
 from ..tolerance import Tolerance
 from .frame import RobotError
+
+if TYPE_CHECKING:
+    from scipy.spatial import Delaunay
+
+    from ..scenario import CONTROLLERS
 
 __all__ = [
     "CONTROLLERS",
@@ -45,6 +53,14 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "CONTROLLERS":  # corral.scenario's, imported on first use (shapely)
+        from ..scenario import CONTROLLERS
+
+        return CONTROLLERS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,6 +169,8 @@ def _circumcentres(pts: FloatArray, simp: NDArray[np.intp]) -> FloatArray:
 
 
 def _delaunay(pts: FloatArray) -> Delaunay:
+    from scipy.spatial import Delaunay, QhullError
+
     try:
         return Delaunay(pts)
     except QhullError as exc:  # pragma: no cover - degenerate inputs only
@@ -165,6 +183,8 @@ def _walls_reached(P: FloatArray, a: float, b: float) -> NDArray[np.bool_]:
     n = P.shape[0]
     if n < 4:
         return np.ones((n, 4), dtype=bool)
+    from scipy.spatial import Delaunay, QhullError
+
     try:
         tri = Delaunay(P)
     except QhullError:  # collinear sites: be conservative
@@ -377,6 +397,8 @@ def spacing_ratio(zeta: ArrayLike, scale: ArrayLike) -> float:
     E = np.asarray(zeta, dtype=float) * np.asarray(scale, dtype=float)
     if E.shape[0] < 2:
         return math.inf
+    from scipy.spatial import cKDTree
+
     d, _ = cKDTree(E).query(E, k=2)
     return float(d[:, 1].min())
 
@@ -453,6 +475,8 @@ def safe_step(zeta: ArrayLike, proposed: ArrayLike, scale: ArrayLike) -> FloatAr
     # each robot's neighbours closer than 1 + 2 STEP_CAP (at most MAX_NEIGHBOURS of them)
     kq = min(n, MAX_NEIGHBOURS + 1)
     if n >= 2:
+        from scipy.spatial import cKDTree
+
         d, nb = cKDTree(E).query(E, k=kq, distance_upper_bound=1.0 + 2.0 * STEP_CAP)
         d, nb = d[:, 1:], nb[:, 1:]
         m = int(np.max(np.sum(nb < n, axis=1)))  # drop the columns no robot uses

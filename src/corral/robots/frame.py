@@ -23,7 +23,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import CorralError
 from ..geometry.angles import reduce_exact, unwrap
-from ..geometry.hpoly import readonly
 from ..tolerance import Tolerance
 
 __all__ = [
@@ -211,6 +210,8 @@ class AbstractionTrajectory:
             V = np.asarray(rates, dtype=float)
             if V.shape != S.shape or not np.all(np.isfinite(V)):
                 raise RobotError(f"rates must be finite with shape {S.shape}, got {V.shape}")
+        from ..geometry.hpoly import readonly  # SciPy: here, not when the module is imported
+
         return cls(readonly(T), readonly(S), readonly(V))
 
     @property
@@ -220,6 +221,8 @@ class AbstractionTrajectory:
     @cached_property
     def interval_rates(self) -> FloatArray:
         """``(n − 1, 5)`` constant rates of the linear interpolation on each interval."""
+        from ..geometry.hpoly import readonly
+
         return readonly(np.diff(self.states, axis=0) / np.diff(self.t)[:, None])
 
     def at(self, tq: ArrayLike) -> FloatArray:
