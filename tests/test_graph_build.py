@@ -22,8 +22,12 @@ from corral.cspace import parallel as par
 from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls
 from corral.planning import build_graph
 from corral.planning import graph as G
+from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
+
+#: the rows' feasibility slack the graph passes (tol.feas of a unit-scale scene)
+FEAS = DEFAULT_TOL.feas
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +71,9 @@ def _ref_candidates(cs, ids):
 def _ref_ball(A, b, n=None, o=None):
     """One region's ball, solved alone (a batch of one)."""
     if n is None:
-        C, R = G._exit_balls(A, b, np.array([len(b)]))
+        C, R = G._exit_balls(A, b, np.array([len(b)]), feas=FEAS)
     else:
-        C, R = G._exit_balls(A, b, np.array([len(b)]), n[None, :], np.array([o]))
+        C, R = G._exit_balls(A, b, np.array([len(b)]), n[None, :], np.array([o]), feas=FEAS)
     return C[0], float(R[0])
 
 
@@ -256,7 +260,7 @@ def test_the_kernel_decides_every_candidate_as_highs_does(which, small_cs, paper
     for A, b, rlen, N, off in _candidate_blocks(cs):
         if not len(rlen):
             continue
-        _, R = G._exit_balls(A, b, rlen, N, off)
+        _, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
         _, Rh = _highs(A, b, rlen, N, off)
         assert np.array_equal(R > tol.min_radius, Rh > tol.min_radius)
         yes = Rh > tol.min_radius
@@ -283,15 +287,15 @@ def test_lateral_candidates_are_the_kd_tree_pairs_of_touching_cells(which, small
 def test_a_regions_ball_does_not_depend_on_the_others_solved_with_it(small_cs):
     """Bit for bit: all regions at once, in reverse order, one by one."""
     A, b, rlen, N, off = next(x for x in _candidate_blocks(small_cs) if len(x[2]) > 3)
-    C, R = G._exit_balls(A, b, rlen, N, off)
+    C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
     starts = np.concatenate([[0], np.cumsum(rlen)])
     rev = np.arange(len(rlen))[::-1]
     src = G._ragged(starts[rev], rlen[rev])
-    Cr, Rr = G._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev])
+    Cr, Rr = G._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev], feas=FEAS)
     assert np.array_equal(Cr[::-1], C, equal_nan=True) and np.array_equal(Rr[::-1], R)
     for t in range(len(rlen)):
         s, e = starts[t], starts[t + 1]
-        c1, r1 = G._exit_balls(A[s:e], b[s:e], rlen[t:t + 1], N[t:t + 1], off[t:t + 1])
+        c1, r1 = G._exit_balls(A[s:e], b[s:e], rlen[t:t + 1], N[t:t + 1], off[t:t + 1], feas=FEAS)
         assert np.array_equal(c1[0], C[t], equal_nan=True) and r1[0] == R[t]
 
 
@@ -311,9 +315,9 @@ def test_blocks_the_kernel_cannot_certify_go_to_highs_alone(small_cs, monkeypatc
     for A, b, rlen, N, off in _candidate_blocks(small_cs)[:4]:
         if not len(rlen):
             continue
-        C, R = G._exit_balls(A, b, rlen, N, off)
+        C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
         monkeypatch.setattr(smalllp, "solve_max_last", half_certified)
-        C2, R2 = G._exit_balls(A, b, rlen, N, off)
+        C2, R2 = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
         monkeypatch.undo()
         odd = np.arange(len(R)) % 2 == 1
         assert np.array_equal(C2[~odd], C[~odd], equal_nan=True)
@@ -398,3 +402,32 @@ def test_a_graph_of_edge_objects_answers_as_the_table(small_cs, small_graph):
         assert g2.edge(e.v, e.u) is e and g2.has_edge(e.u, e.v)
     for a, b in zip(*[np.array(G.edge_arrays(g)[:2]) for g in (g2, small_graph)], strict=True):
         assert np.array_equal(a, b)
+
+
+def test_facets_a_gap_apart_are_no_edge():
+    """Hypothesis found it (tests/test_sim.py): an obstacle with coordinates perturbed by 5e-10
+    leaves two cells whose facets are 1.75e-9 m apart (> tol.feas = 1.15e-9): they pass the
+    opposite-rows test, but their region has no common point, and the feedback plan refused the
+    exit centre (GeometryError; the code before this session did too). Every edge's centre now
+    lies in both cells and on the exit hyperplane within tol.feas, and the plan builds."""
+    from corral.control import build_feedback, control_config
+    from corral.pipeline import plan_scenario
+
+    d = {"name": "gap",
+         "workspace": {"boundary": [[0, 0], [11.5, 0], [11.5, 9.0], [0, 9.0]],
+                       "obstacles": [[[8.5, 1.0000000005], [7.749999999566987, 1.4330127016422194],
+                                      [7.750000000433013, 0.5669872978577808]]],
+                       "clearance": 0.05},
+         "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [1.5, 3.0],
+                         "height": [1.5, 3.0], "w_plus_h": [3.0, 5.5]},
+         "start": {"x": 1.8, "y": 1.8, "theta_deg": 0, "width": 2.0, "height": 2.0},
+         "goal": {"x": 9.7, "y": 7.2, "theta_deg": 0, "width": 2.0, "height": 2.0}}
+    sc = scenario_from_dict(d)
+    p = plan_scenario(sc, workers=1)
+    assert p.plan is not None
+    cs, tol = p.cspace, sc.tol
+    for e in p.plan.graph.edges:
+        c4 = e.region.center[[0, 1, 3, 4]]
+        for c in (e.u, e.v):
+            assert np.max(cs.cells[c].A @ c4 - cs.cells[c].b) <= tol.feas, (e.index, c)
+    build_feedback(p.plan, control_config(sc), tol=tol)  # raised GeometryError before

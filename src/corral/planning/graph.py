@@ -65,6 +65,13 @@ DECISION_BAND = 0.5
 #: Row pairs compared per chunk by :func:`_lateral_pairs` (memory, not geometry).
 OPPOSITE_CHUNK = 1 << 18
 
+#: A kernel centre of an exit region (an edge) must satisfy the region's rows, and lie on its
+#: hyperplane, within this share of ``tol.feas``, or HiGHS computes it: the kernel certifies
+#: ``M x <= b`` to ``smalllp.CERT_FEAS_REL × max(1, max |b|)``, which on scenes with large row
+#: offsets exceeds ``tol.feas`` (scaled to the boundary), and the feedback plan requires the
+#: centre inside its cell and region within ``tol.feas``.
+CENTER_FEAS_SHARE = 0.1
+
 #: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
 #: proposes the pairs first; the same pairs either way). Work, not geometry.
 ALL_PAIRS_MAX = 1 << 16
@@ -350,7 +357,7 @@ def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.i
 
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                 N: FloatArray | None = None, off: FloatArray | None = None, *,
-                decide_at: float = 0.0) -> tuple[FloatArray, FloatArray]:
+                decide_at: float = 0.0, feas: float) -> tuple[FloatArray, FloatArray]:
     """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
     ``A``, ``b`` after those of the regions before it, inside the hyperplane
     ``N[t] . z = off[t]`` when ``N`` is given (lateral), else in R^4 (rotational).
@@ -365,7 +372,9 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     :data:`DECISION_BAND` × ``decide_at`` of ``decide_at`` (m, the radius the caller compares
     with): every decision ``r > decide_at`` is then HiGHS's wherever the two solvers could
     disagree. (No band around 0: the graph decides nothing there, an empty region and a
-    touching one are both no edge.) Inside a hyperplane
+    touching one are both no edge.) A region thicker than ``decide_at`` whose kernel centre
+    violates one of its rows, or leaves its hyperplane, by more than
+    :data:`CENTER_FEAS_SHARE` × ``feas`` (m, ``tol.feas``) goes to HiGHS too. Inside a hyperplane
     the radius is measured in it: the rows' normals projected onto it, and the hyperplane as
     the two rows ``N . z <= off``, ``-N . z <= -off``.
 
@@ -407,6 +416,8 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
         np.abs(rhs), starts[:-1])), DECISION_BAND * decide_at)
     ok &= np.abs(R - decide_at) > guard
+    worst = _centre_violation(A, b, rlen, C, N, off)  # an edge's centre in its region
+    ok &= ~((R > decide_at) & (worst > CENTER_FEAS_SHARE * feas))
     rows = np.concatenate([[0], np.cumsum(rlen)])
     for t in np.flatnonzero(~ok).tolist():
         mine = slice(int(rows[t]), int(rows[t + 1]))
@@ -417,6 +428,24 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
             c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
         C[t], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
     return C, R
+
+
+def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: FloatArray,
+                      N: FloatArray | None = None, off: FloatArray | None = None
+                      ) -> FloatArray:
+    """(n,) largest violation (m) by centre ``C[t]`` of region t's rows (the ``rlen[t]`` rows of
+    ``A``, ``b`` after those before it) and, with ``N``, of its hyperplane
+    ``N[t] . z = off[t]``; ``-inf`` for a region without rows, NaN for a NaN centre."""
+    n = len(rlen)
+    worst = np.full(n, -np.inf)
+    if len(b):
+        owner = np.repeat(np.arange(n), rlen)
+        with np.errstate(invalid="ignore"):  # NaN centres of empty regions stay NaN
+            np.maximum.at(worst, owner, np.einsum("rd,rd->r", A, C[owner]) - b)
+    if N is not None:
+        assert off is not None  # given with N
+        worst = np.maximum(worst, np.abs(np.einsum("td,td->t", N, C) - off))
+    return worst
 
 
 def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
@@ -609,8 +638,10 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     A, bb, rlen = _pair_rows(st, ia, ib, ra, rb)
     N = st.A[st.off[ia] + ra]
     off = st.b[st.off[ia] + ra]
-    C, R = _exit_balls(A, bb, rlen, N, off, decide_at=tol.min_radius)
-    ok = R > tol.min_radius
+    C, R = _exit_balls(A, bb, rlen, N, off, decide_at=tol.min_radius, feas=tol.feas)
+    # an edge: a ball thicker than min_radius whose centre lies in the region within tol.feas
+    # (two facets 1e-9 apart pass the opposite-rows test, yet leave no common point)
+    ok = (R > tol.min_radius) & (_centre_violation(A, bb, rlen, C, N, off) <= tol.feas)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, bb = A[rows_ok], bb[rows_ok]
@@ -648,8 +679,8 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     # slices' rows); the kernel's LP decides every pair
     st = _stack(cs, ids_k + ids_n)
     A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
-    C, R = _exit_balls(A, b, rlen, decide_at=tol.min_radius)
-    ok = R > tol.min_radius
+    C, R = _exit_balls(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
+    ok = (R > tol.min_radius) & (_centre_violation(A, b, rlen, C) <= tol.feas)  # as lateral
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, b = A[rows_ok], b[rows_ok]
