@@ -26,7 +26,7 @@ SRC = ROOT / "src" / "corral"
 #: import any lower layer and, without a cycle, itself. The one statement of the order: the
 #: README's "Layers" paragraph and the package docstring must name the same modules in it.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "tolerance", "limits", "archive", "fileio"),
+    ("errors", "tolerance", "limits", "archive", "fileio", "exports"),
     ("geometry",),
     ("table",),
     ("maps",),

@@ -4,7 +4,8 @@ shape-changing rectangle, with guarantees (Ayanian & Kumar, ICRA 2010, and beyon
 Layers, bottom up (a module imports only its own layer and those below, without a cycle; the
 README states the same order and tests/test_layers.py enforces it): the leaves
 :mod:`corral.errors`, :mod:`corral.tolerance`, :mod:`corral.limits`, :mod:`corral.archive`,
-:mod:`corral.fileio` → :mod:`corral.geometry` (polytopes, polygons, exact rectangle clearance)
+:mod:`corral.fileio`, :mod:`corral.exports` → :mod:`corral.geometry` (polytopes, polygons,
+exact rectangle clearance)
 → :mod:`corral.table` (the runtime core: the cell table, point location, field law; NumPy
 only) → :mod:`corral.maps` (map files to polygons) → :mod:`corral.scenario` (input values) →
 :mod:`corral.cspace` (slices, C-obstacles, cells) → :mod:`corral.planning` (cell graph,

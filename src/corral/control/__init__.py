@@ -7,8 +7,9 @@ The names below come from their submodules on first use (PEP 562), so that impor
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from ..exports import lazy_exports
 
 if TYPE_CHECKING:
     from .blend import Blend, blend_window, entry_row
@@ -25,14 +26,4 @@ _HOME = {"Blend": "blend", "blend_window": "blend", "entry_row": "blend",
          "policy_from_feedback": "feedback", "sigma": "feedback"}
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, globals())
