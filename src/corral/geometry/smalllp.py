@@ -62,6 +62,23 @@ CERT_GAP_REL = 1e-10
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _orthogonalise(Q, k, g):  # pragma: no cover - compiled
+    """Remove from ``g`` (in place) its components along the orthonormal rows ``Q[:k]``, one
+    row after the other (Gram-Schmidt); return the squared norm of what is left."""
+    d = len(g)
+    for q in range(k):
+        dot = 0.0
+        for j in range(d):
+            dot += Q[q, j] * g[j]
+        for j in range(d):
+            g[j] -= dot * Q[q, j]
+    nrm = 0.0
+    for j in range(d):
+        nrm += g[j] * g[j]
+    return nrm
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _pivot(T, r, col):  # pragma: no cover - compiled
     """Pivot the tableau ``T`` on ``T[r, col]``: row ``r`` divided by it, ``col`` eliminated
     from every other row (in place; the one pivot of both phases and of the clean-up)."""
@@ -386,15 +403,7 @@ def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
                     g[j] = 1.0 + GENERIC_STEP * j  # a fixed generic direction
             else:
                 g[trial - 1] = 1.0
-            for q in range(step):
-                dot = 0.0
-                for j in range(d):
-                    dot += Q[q, j] * g[j]
-                for j in range(d):
-                    g[j] -= dot * Q[q, j]
-            nrm = 0.0
-            for j in range(d):
-                nrm += g[j] * g[j]
+            nrm = _orthogonalise(Q, step, g)
             if nrm > NULL_DIRECTION_MIN:
                 dv = g
                 found = True
@@ -424,16 +433,7 @@ def enumerate_bases(A, b, x0):  # pragma: no cover - compiled
         B0[step] = jmin
         # orthonormalise the new row against Q
         g = A[jmin].copy()
-        for q in range(step):
-            dot = 0.0
-            for j in range(d):
-                dot += Q[q, j] * g[j]
-            for j in range(d):
-                g[j] -= dot * Q[q, j]
-        nrm = 0.0
-        for j in range(d):
-            nrm += g[j] * g[j]
-        nrm = np.sqrt(nrm)
+        nrm = np.sqrt(_orthogonalise(Q, step, g))
         if nrm <= PIVOT_EPS:
             return empty, none, False
         for j in range(d):
