@@ -327,3 +327,16 @@ def test_cli_closed_loop_options_are_checked(tmp_path, extra):
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_pose_noise_the_start_cannot_hold_is_bad_input(tmp_path):
+    """A pose-error bound larger than the start rectangle allows is the user's option, not a
+    bug: exit 2 naming the option (it was exit 6, internal error), nothing written."""
+    r = subprocess.run([sys.executable, "-m", "corral", "run", str(EXAMPLES / "doorway.toml"),
+                        "--out", str(tmp_path / "o"), "--no-figures", "--kinematics",
+                        "holonomic", "--pose-noise", "1e9"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "--pose-noise" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o").exists()

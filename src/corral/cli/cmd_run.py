@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .. import jobs
 from ..control import control_config
-from ..errors import ScenarioError, VerificationError
+from ..errors import ControlError, ScenarioError, VerificationError
 from ..jobs import RunResult
 from ..scenario import CONTROLLERS, KINEMATICS
 from ..sim import Run
@@ -215,9 +215,13 @@ def closed_loop(result: RunResult, args: argparse.Namespace) -> tuple[RunResult,
     scen = result.planned.scenario
     fp = result.feedback
     cfg = fp.config
-    ctrl = GroupController.from_scenario(scen, fp.to_policy(), dt=cfg.sample_dt,
-                                         pose_error=args.pose_noise,
-                                         command_delay=args.command_delay)
+    try:
+        ctrl = GroupController.from_scenario(scen, fp.to_policy(), dt=cfg.sample_dt,
+                                             pose_error=args.pose_noise,
+                                             command_delay=args.command_delay)
+    except ControlError as exc:  # the options do not fit this scenario: bad input (exit 2)
+        raise ScenarioError(f"--pose-noise {args.pose_noise:g} m, --command-delay "
+                            f"{args.command_delay}: {exc}") from None
     limit = args.max_time if args.max_time is not None else CLOSED_LOOP_TIME * result.max_time
     cl = run_closed_loop(ctrl, dt=cfg.sample_dt, max_time=limit, pose_noise=args.pose_noise,
                          command_delay=args.command_delay, seed=args.seed)
