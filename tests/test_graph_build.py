@@ -22,6 +22,7 @@ from corral.cspace import parallel as par
 from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls
 from corral.planning import build_graph
 from corral.planning import graph as G
+from corral.table import ranges
 from corral.tolerance import DEFAULT_TOL
 
 from .conftest import small_dict
@@ -212,7 +213,7 @@ def test_ragged_is_a_concatenation_of_ranges(runs):
     starts = np.array([s for s, _ in runs], np.intp)
     lengths = np.array([n for _, n in runs], np.intp)
     want = [x for s, n in runs for x in range(s, s + n)]
-    assert G._ragged(starts, lengths).tolist() == want
+    assert ranges(starts, lengths).tolist() == want
 
 
 def test_the_paper_graph_is_bit_identical_to_the_plain_loop(paper_planned):
@@ -290,7 +291,7 @@ def test_a_regions_ball_does_not_depend_on_the_others_solved_with_it(small_cs):
     C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
     starts = np.concatenate([[0], np.cumsum(rlen)])
     rev = np.arange(len(rlen))[::-1]
-    src = G._ragged(starts[rev], rlen[rev])
+    src = ranges(starts[rev], rlen[rev])
     Cr, Rr = G._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev], feas=FEAS)
     assert np.array_equal(Cr[::-1], C, equal_nan=True) and np.array_equal(Rr[::-1], R)
     for t in range(len(rlen)):

@@ -41,6 +41,7 @@ from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
 from ..cspace.slices import Slice
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
+from ..table import ranges, split
 from ..tolerance import Tolerance
 
 __all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_graph",
@@ -341,20 +342,6 @@ def _stack(cs: CellSource, ids: list[int]) -> _Stack:
                   np.cumsum(nrows) - nrows, nrows)
 
 
-def _pieces(x: NDArray, lengths: NDArray[np.intp]) -> list[NDArray]:
-    """Consecutive views of ``x`` along axis 0 with the given lengths (as ``np.split``, which
-    costs a ``swapaxes`` per piece: several times slower for thousands of pieces)."""
-    end = np.cumsum(lengths).tolist()
-    return [x[a:e] for a, e in zip([0, *end[:-1]], end, strict=True)]
-
-
-def _ragged(starts: NDArray[np.intp], lengths: NDArray[np.intp]) -> NDArray[np.intp]:
-    """``concatenate([arange(s, s + n) for s, n in zip(starts, lengths)])``, without a loop."""
-    total = int(lengths.sum())
-    first = np.cumsum(lengths) - lengths
-    return np.repeat(starts - first, lengths) + np.arange(total)
-
-
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                 N: FloatArray | None = None, off: FloatArray | None = None, *,
                 decide_at: float = 0.0, feas: float) -> tuple[FloatArray, FloatArray]:
@@ -539,7 +526,8 @@ class _Found:
         if len(self.u) == 0:
             return []
         A, b, center = readonly(self.A), readonly(self.b), readonly(self.center)
-        As, bs = _pieces(A, self.rlen), _pieces(b, self.rlen)
+        starts = np.concatenate([[0], np.cumsum(self.rlen)])
+        As, bs = split(A, starts), split(b, starts)
         u, v, rad = self.u.tolist(), self.v.tolist(), self.radius.tolist()
         if self.kind == "lateral":
             assert self.normal is not None and self.offset is not None  # set for lateral
@@ -568,10 +556,10 @@ def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
     ``(A, b, rlen)`` with pair t's ``rlen[t]`` rows after those of the pairs before it."""
     na, nb = st.nrows[ia], st.nrows[ib]
     src = np.column_stack([st.off[ia], st.off[ib]]).ravel()
-    src = _ragged(src, np.column_stack([na, nb]).ravel())
+    src = ranges(src, np.column_stack([na, nb]).ravel())
     rlen = na + nb
     if ra is not None and rb is not None:
-        pos = _ragged(np.zeros(len(ia), np.intp), rlen)
+        pos = ranges(np.zeros(len(ia), np.intp), rlen)
         na_r = np.repeat(na, rlen)
         src = src[(pos != np.repeat(ra, rlen)) & (pos != na_r + np.repeat(rb, rlen))]
         rlen = rlen - 2
@@ -730,7 +718,7 @@ def _table(found: list[_Found]) -> EdgeTable:
         f = found.pop(0)
         e1 = e0 + len(f.u)
         at = place[e0:e1]
-        dst = _ragged(rows[at], f.rlen)
+        dst = ranges(rows[at], f.rlen)
         A[dst], b[dst] = f.A, f.b
         if f.normal is not None and f.offset is not None:
             normal[at], offset[at] = f.normal, f.offset
