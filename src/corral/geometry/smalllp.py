@@ -62,6 +62,25 @@ CERT_GAP_REL = 1e-10
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _partial_pivot(T, c, n):  # pragma: no cover - compiled
+    """Partial pivoting at column ``c`` of the first ``n`` rows of ``T``: swap into row ``c``
+    (all of ``T``'s columns) the row of rows ``c..n-1`` with the largest ``|T[r, c]|`` (the
+    first on ties); False when that is below PIVOT_EPS (singular)."""
+    p = c
+    for r in range(c + 1, n):
+        if abs(T[r, c]) > abs(T[p, c]):
+            p = r
+    if abs(T[p, c]) <= PIVOT_EPS:
+        return False
+    if p != c:
+        for k in range(T.shape[1]):
+            tmp = T[c, k]
+            T[c, k] = T[p, k]
+            T[p, k] = tmp
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _orthogonalise(Q, k, g):  # pragma: no cover - compiled
     """Remove from ``g`` (in place) its components along the orthonormal rows ``Q[:k]``, one
     row after the other (Gram-Schmidt); return the squared norm of what is left."""
@@ -207,17 +226,8 @@ def solve_block(M, b, X, lo, hi):  # pragma: no cover - compiled
             B[r, j] = M[lo + basis[r], j]
         B[r, n] = b[lo + basis[r]]
     for c in range(n):
-        p = c
-        for r in range(c + 1, n):
-            if abs(B[r, c]) > abs(B[p, c]):
-                p = r
-        if abs(B[p, c]) <= PIVOT_EPS:
+        if not _partial_pivot(B, c, n):
             return False
-        if p != c:
-            for k in range(n + 1):
-                tmp = B[c, k]
-                B[c, k] = B[p, k]
-                B[p, k] = tmp
         for r in range(c + 1, n):
             f = B[r, c] / B[c, c]
             for k in range(c, n + 1):
@@ -313,17 +323,8 @@ def _inverse_into(A, T, out):  # pragma: no cover - compiled
             T[r, n + c] = 0.0
         T[r, n + r] = 1.0
     for c in range(n):
-        p = c
-        for r in range(c + 1, n):
-            if abs(T[r, c]) > abs(T[p, c]):
-                p = r
-        if abs(T[p, c]) <= PIVOT_EPS:
+        if not _partial_pivot(T, c, n):
             return False
-        if p != c:
-            for k in range(2 * n):
-                tmp = T[c, k]
-                T[c, k] = T[p, k]
-                T[p, k] = tmp
         piv = T[c, c]
         for k in range(2 * n):
             T[c, k] /= piv
