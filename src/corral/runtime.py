@@ -51,6 +51,7 @@ from .robots.controllers import (
     navigation_kappa,
     voronoi_centroids,
 )
+from .robots.frame import disc_escape, min_centre_distances, to_local
 from .robots.unicycle import (
     CORRECTION_SHARE,
     command_radius,
@@ -818,25 +819,11 @@ class ClosedLoopRun:
     def escape(self) -> FloatArray:
         """``(n_t, N)`` penetration (m) of each true disc outside the true rectangle (0 when
         inside), exact."""
-        S = self.states
-        d = self.poses[..., 0:2] - S[:, None, 0:2]
-        c, s = np.cos(S[:, 2])[:, None], np.sin(S[:, 2])[:, None]
-        lx = np.abs(c * d[..., 0] + s * d[..., 1]) + self.radius - S[:, None, 3] / 2.0
-        ly = np.abs(-s * d[..., 0] + c * d[..., 1]) + self.radius - S[:, None, 4] / 2.0
-        return np.maximum(np.maximum(lx, ly), 0.0)
+        return disc_escape(self.states, to_local(self.states, self.poses[..., 0:2]), self.radius)
 
     def min_distance(self) -> FloatArray:
         """``(n_t,)`` smallest centre distance between two robots per tick, m."""
-        P = self.poses[..., 0:2]
-        n = P.shape[1]
-        if n < 2:
-            return np.full(len(self.t), np.inf)
-        out = np.empty(len(self.t))
-        iu = np.triu_indices(n, 1)
-        for k, X in enumerate(P):
-            D = X[:, None, :] - X[None, :, :]
-            out[k] = np.sqrt(np.einsum("ijk,ijk->ij", D, D)[iu].min())
-        return out
+        return min_centre_distances(self.poses[..., 0:2])
 
 
 def run_closed_loop(ctrl: GroupController, *, dt: float = 0.05, max_time: float = 600.0,

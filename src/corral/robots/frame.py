@@ -128,6 +128,31 @@ def inner_half_extents(states: ArrayLike, radius: float) -> FloatArray:
     return S[..., 3:5] / 2.0 - radius
 
 
+def disc_escape(states: ArrayLike, local: ArrayLike, radius: float) -> FloatArray:
+    """``(n_t, N)`` penetration (m) of each disc outside the true rectangle, 0 when inside:
+    ``max(|ℓ_x| + r − w/2, |ℓ_y| + r − h/2, 0)`` for local positions ``local`` (n_t, N, 2)
+    (:func:`to_local`) of discs of radius ``radius`` (m) in rectangles ``states`` (n_t, 5)."""
+    A = inner_half_extents(states, radius)[:, None, :]
+    return np.maximum(np.max(np.abs(np.asarray(local, dtype=float)) - A, axis=-1), 0.0)
+
+
+def min_centre_distances(positions: ArrayLike) -> FloatArray:
+    """``(n_t,)`` smallest centre-to-centre distance (m) among the N robots of each sample of
+    ``positions`` (n_t, N, 2); ``inf`` for fewer than two robots. A k-d tree per sample:
+    ``O(N log N)`` each (SciPy, imported here so that importing this module stays NumPy
+    only)."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(positions, dtype=float)
+    out = np.full(P.shape[0], np.inf)
+    if P.shape[1] < 2:
+        return out
+    for i, X in enumerate(P):
+        d, _ = cKDTree(X).query(X, k=2)
+        out[i] = d[:, 1].min()
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class AbstractionTrajectory:
     """A sampled abstraction trajectory, θ unwrapped, with its rates.

@@ -33,7 +33,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from ..geometry.hpoly import readonly
 from ..scenario import Group
@@ -56,7 +55,9 @@ from .controllers import (
 from .frame import (
     AbstractionTrajectory,
     RobotError,
+    disc_escape,
     inner_half_extents,
+    min_centre_distances,
     rotation,
     world_positions,
     world_velocity,
@@ -137,9 +138,7 @@ class GroupRun:
     def escape(self) -> FloatArray:
         """``(n_t, N)`` penetration (m) of each disc outside the true rectangle, 0 when inside:
         ``max(|ℓ_x| + r − w/2, |ℓ_y| + r − h/2, 0)``."""
-        A = inner_half_extents(self.states, self.radius)[:, None, :]
-        over = np.max(np.abs(self.local) - A, axis=-1)
-        return readonly(np.maximum(over, 0.0))
+        return readonly(disc_escape(self.states, self.local, self.radius))
 
     @cached_property
     def max_robot_escape(self) -> float:
@@ -155,13 +154,7 @@ class GroupRun:
     def min_distance_per_sample(self) -> FloatArray:
         """``(n_t,)`` smallest centre-to-centre robot distance per sample, m (``inf`` for one
         robot). A k-d tree per sample: ``O(N log N)`` each."""
-        if self.n_robots < 2:
-            return readonly(np.full(self.t.shape, np.inf))
-        out = np.empty(self.t.shape)
-        for i, P in enumerate(self.positions):
-            d, _ = cKDTree(P).query(P, k=2)
-            out[i] = d[:, 1].min()
-        return readonly(out)
+        return readonly(min_centre_distances(self.positions))
 
     @cached_property
     def min_robot_distance(self) -> float:
