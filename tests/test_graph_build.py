@@ -432,3 +432,21 @@ def test_facets_a_gap_apart_are_no_edge():
         for c in (e.u, e.v):
             assert np.max(cs.cells[c].A @ c4 - cs.cells[c].b) <= tol.feas, (e.index, c)
     build_feedback(p.plan, control_config(sc), tol=tol)  # raised GeometryError before
+
+
+def test_the_stored_arrays_of_an_edge_table_are_those_of_its_edges(paper_planned):
+    """``store._arrays`` reads an EdgeTable's flat arrays directly: the same names, dtypes,
+    shapes and bytes as the per-edge loop over the same edges as a tuple (a rotational edge
+    included, whose normal is NaN and offset 0)."""
+    from corral.planning import store
+    from corral.planning.graph import CellGraph
+
+    g = paper_planned.graph
+    assert isinstance(g.edges, G.EdgeTable) and not g.edges.lateral.all()
+    fast = store._arrays(g)
+    slow = store._arrays(CellGraph(g.cspace, tuple(g.edges), g.build_seconds))
+    assert fast.keys() == slow.keys()
+    for k in slow:
+        assert (fast[k].dtype, fast[k].shape) == (slow[k].dtype, slow[k].shape), k
+        assert fast[k].tobytes() == slow[k].tobytes(), k
+    assert store._digest(fast) == store._digest(slow)

@@ -51,7 +51,7 @@ from ..limits import DEFAULT_LIMITS, Limits
 from ..scenario import Scenario
 from ..table import pack, split
 from ..tolerance import Tolerance
-from .graph import CellGraph, Edge, ExitRegion
+from .graph import CellGraph, Edge, EdgeTable, ExitRegion
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "save_graph", "load_graph", "read_graph", "read_meta"]
 
@@ -105,6 +105,9 @@ def _arrays(graph: CellGraph) -> dict[str, NDArray]:
     out["cell_V"], out["cell_vert_off"] = pack([c.vertices for c in cells], 4)
     out["cell_center"] = np.array([c.center for c in cells], float).reshape(-1, 4)
     out["cell_radius"] = np.array([c.radius for c in cells], float)
+    if isinstance(edges, EdgeTable):
+        out.update(_table_arrays(edges))
+        return out
     out["edge_u"] = np.array([e.u for e in edges], np.int64)
     out["edge_v"] = np.array([e.v for e in edges], np.int64)
     out["edge_kind"] = np.array([_KINDS.index(e.kind) for e in edges], np.int64)
@@ -118,6 +121,27 @@ def _arrays(graph: CellGraph) -> dict[str, NDArray]:
     out["edge_center"] = np.array([e.region.center for e in edges], float).reshape(-1, 5)
     out["edge_radius"] = np.array([e.region.radius for e in edges], float)
     return out
+
+
+def _table_arrays(edges: EdgeTable) -> dict[str, NDArray]:
+    """The edge arrays of :func:`_arrays` read straight off an :class:`EdgeTable` (the same
+    values, dtypes and shapes as the per-edge loop, which would first make an :class:`Edge`
+    and an :class:`ExitRegion` per edge: 3.4 s of a 6 s ``corral build`` on a city map of
+    84 173 edges)."""
+    return {
+        "edge_u": np.array(edges.u, np.int64), "edge_v": np.array(edges.v, np.int64),
+        "edge_kind": np.where(edges.lateral, _KINDS.index("lateral"),
+                              _KINDS.index("rotational")).astype(np.int64),
+        "edge_A": np.array(edges.A, float).reshape(-1, 4),
+        "edge_rows_off": np.array(edges.rows, np.int64),
+        "edge_b": np.array(edges.b, float),
+        # rotational edges: NaN normal rows and offset 0.0 in the table, as their regions
+        "edge_normal": np.array(edges.normal, float).reshape(-1, 4),
+        "edge_offset": np.array(edges.offset, float),
+        "edge_theta": np.array(edges.theta, float).reshape(-1, 2),
+        "edge_center": np.array(edges.center, float).reshape(-1, 5),
+        "edge_radius": np.array(edges.radius, float),
+    }
 
 
 def save_graph(path: str | Path, graph: CellGraph) -> Path:
