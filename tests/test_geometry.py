@@ -291,3 +291,79 @@ def test_chebyshev_ball_falls_back_to_linprog(monkeypatch):
     assert r1 == pytest.approx(r0, abs=1e-8)
     Ae, be = _random_polytope(np.random.default_rng(6), 6, empty=True)
     assert hpoly.chebyshev_ball(Ae, be)[0] is None  # infeasible, through linprog too
+
+
+def _mixed_obstacles(rng, n):
+    """Convex obstacles of 3 to 8 vertices and axis-aligned rectangles (whose edge normals
+    repeat the box axes at a slice centred on 0: rows the dedupe merges)."""
+    from scipy.spatial import ConvexHull
+
+    out = []
+    for i in range(n):
+        if i % 3 == 0:
+            x, y = rng.uniform(-5, 5, 2)
+            a, b = rng.uniform(0.1, 2, 2)
+            out.append(np.array([[x, y], [x + a, y], [x + a, y + b], [x, y + b]]))
+        else:
+            P = rng.uniform(-3, 3, (int(rng.integers(3, 9)), 2)) + rng.uniform(-5, 5, 2)
+            out.append(P[ConvexHull(P).vertices])  # counter-clockwise
+    return out
+
+
+def test_cobstacle_rows_many_is_cobstacle_rows_bit_for_bit():
+    from corral.cspace.rows import cobstacle_rows_many
+
+    rng = np.random.default_rng(3)
+    obs = _mixed_obstacles(rng, 40)
+    ab = Abstraction(slice_deg=90, slice_offset_deg=-45, width=(0.3, 0.9), height=(0.3, 0.9))
+    for s in list(make_slices(ab, tol=DEFAULT_TOL)) + list(
+            make_slices(_abstraction(0.5, 3.0, 0.5, 3.0, 30), tol=DEFAULT_TOL)):
+        got = cobstacle_rows_many(obs, s, 0.05, tol=DEFAULT_TOL)
+        assert len(got) == len(obs)
+        for B, (A1, b1) in zip(obs, got, strict=True):
+            A0, b0 = cobstacle_rows(B, s, 0.05, tol=DEFAULT_TOL)
+            assert A1.shape == A0.shape and b1.shape == b0.shape
+            assert np.array_equal(A0, A1) and np.array_equal(b0, b1)  # every bit
+            assert not A1.flags.writeable and not b1.flags.writeable
+            assert A1.flags.c_contiguous
+    # the rectangles' rows at the slice centred on 0 were merged (4 + 4 -> 4)
+    s0 = make_slices(ab, tol=DEFAULT_TOL)[0]
+    assert len(cobstacle_rows_many(obs[:1], s0, 0.05, tol=DEFAULT_TOL)[0][1]) == 4
+    assert cobstacle_rows_many([], s0, 0.05, tol=DEFAULT_TOL) == []
+
+
+def test_slice_rows_memoises_per_slice_and_pickles_empty():
+    import pickle
+
+    from corral.cspace.rows import SliceRows, clear_row_cache
+
+    rng = np.random.default_rng(4)
+    obs = _mixed_obstacles(rng, 12)
+    sl = make_slices(_abstraction(0.5, 3.0, 0.5, 3.0, 30), tol=DEFAULT_TOL)
+    store = SliceRows(obs, 0.05, tol=DEFAULT_TOL, prefetch=np.arange(12))
+    first = store.cobstacles(sl[1], [5, 2])
+    for j, (A, b) in zip([5, 2], first, strict=True):
+        A0, b0 = cobstacle_rows(obs[j], sl[1], 0.05, tol=DEFAULT_TOL)
+        assert np.array_equal(A, A0) and np.array_equal(b, b0)
+    # the first task of the slice computed every prefetched obstacle; later ones reuse them
+    assert set(store._co[sl[1].index]) == set(range(12))
+    again = store.cobstacles(sl[1], [2, 7])
+    assert again[0][0] is first[1][0]
+    # another slice: other rows
+    assert not np.array_equal(store.cobstacles(sl[2], [2])[0][0], first[1][0])
+    # without prefetch only the asked ones
+    lone = SliceRows(obs, 0.05, tol=DEFAULT_TOL)
+    lone.cobstacles(sl[0], [3])
+    assert set(lone._co[sl[0].index]) == {3}
+    # workspace rows: workspace_rows' values, memoised
+    G = np.array([[1.0, 0], [0, 1], [-1, 0], [0, -1]])
+    e = np.array([10.0, 10, 0, 0])
+    Aw, bw = store.workspace(sl[1], G, e)
+    Aw0, bw0 = workspace_rows(G, e, sl[1], 0.05, tol=DEFAULT_TOL)
+    assert np.array_equal(Aw, Aw0) and np.array_equal(bw, bw0)
+    assert store.workspace(sl[1], G, e)[0] is Aw
+    # a worker's copy starts empty; clear_row_cache empties every live store
+    copy = pickle.loads(pickle.dumps(store))
+    assert copy._co == {} and copy.prefetch == list(range(12))
+    clear_row_cache()
+    assert store._co == {} and store._ws == {}

@@ -21,7 +21,7 @@ from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles
 from .parallel import Executor, make_executor
-from .rows import cobstacle_rows_cached, district_rows, shape_rows4, workspace_rows
+from .rows import SliceRows, district_rows, shape_rows4
 from .slices import Slice, make_slices
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
@@ -181,16 +181,21 @@ def _slice_task(
     abstraction: Abstraction,
     clearance: float,
     tol: Tolerance,
+    store: SliceRows | None = None,
 ) -> list[Piece]:
-    """Cells of one (slice, district): the base prism minus the relevant C-obstacles."""
+    """Cells of one (slice, district): the base prism minus the relevant C-obstacles.
+
+    ``store`` memoises the slice's rows across tasks (a new one when not given).
+    """
+    if store is None:
+        store = SliceRows(obstacles, clearance, tol=tol)
     Ad, bd = district_rows(district)
     As, bs = shape_rows4(abstraction)
-    Aw, bw = workspace_rows(hull[0], hull[1], sl, clearance, tol=tol)
+    Aw, bw = store.workspace(sl, hull[0], hull[1])
     base = make_piece(np.vstack([Ad, As, Aw]), np.concatenate([bd, bs, bw]), tol=tol)
     if base is None:
         return []
-    cos = [cobstacle_rows_cached(obstacles[i], sl, clearance, tol=tol) for i in obstacle_ids]
-    return decompose(base, cos, tol=tol)
+    return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,11 +221,28 @@ class BuildInputs:
         """The districts as shapely polygons."""
         return tuple(Polygon(d) for d in self.districts)
 
+    @cached_property
+    def _slice_rows(self) -> SliceRows:
+        """The rows of a full build: a slice's first task computes those of every obstacle
+        relevant to some district, in one batch."""
+        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
+               else np.zeros(0, np.intp))
+        return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=ids)
+
+    @cached_property
+    def _task_rows(self) -> SliceRows:
+        """The rows of single tasks (:func:`task_pieces`, a lazy build): each task computes
+        only its own missing ones."""
+        return SliceRows(self.obstacles, self.clearance, tol=self.tol)
+
     @property
     def shared(self) -> tuple:
         """The argument every :func:`_cell_task` call shares (sent once to each worker)."""
+        return self._shared(self._slice_rows)
+
+    def _shared(self, store: SliceRows) -> tuple:
         return (self.slices, self.districts, self.relevant, self.obstacles, self.hull,
-                self.abstraction, self.clearance, self.tol)
+                self.abstraction, self.clearance, self.tol, store)
 
     @property
     def tasks(self) -> list[tuple[int, int]]:
@@ -246,15 +268,15 @@ def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildIn
 
 def task_pieces(inputs: BuildInputs, k: int, di: int) -> list[Piece]:
     """The cells (as pieces, in piece order) of slice k in district index di."""
-    return _cell_task(inputs.shared, (k, di))
+    return _cell_task(inputs._shared(inputs._task_rows), (k, di))
 
 
 def _cell_task(shared: tuple, item: tuple[int, int]) -> list[Piece]:
     """One (slice k, district index di) task for :mod:`corral.cspace.parallel` executors."""
-    slices, districts, relevant, obstacles, hull, ab, clearance, tol = shared
+    slices, districts, relevant, obstacles, hull, ab, clearance, tol, store = shared
     k, di = item
     return _slice_task(slices[k], di + 1, districts[di], relevant[di], obstacles, hull, ab,
-                       clearance, tol)
+                       clearance, tol, store)
 
 
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,

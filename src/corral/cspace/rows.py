@@ -6,6 +6,8 @@ All functions return ``(A, b)`` with unit-normal rows, A of shape (m, 4).
 from __future__ import annotations
 
 import functools
+import weakref
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,8 +18,9 @@ from ..scenario import Abstraction
 from ..tolerance import Tolerance
 from .slices import Slice
 
-__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "workspace_rows",
-           "shape_rows4", "district_rows", "dedupe_rows"]
+__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "cobstacle_rows_many",
+           "SliceRows",
+           "workspace_rows", "shape_rows4", "district_rows", "dedupe_rows"]
 
 FloatArray = NDArray[np.float64]
 
@@ -70,16 +73,160 @@ def cobstacle_rows(
     return dedupe_rows(A, b, tol=tol)
 
 
+def cobstacle_rows_many(
+    obstacles: Sequence[FloatArray], sl: Slice, clearance: float, *, tol: Tolerance
+) -> list[tuple[FloatArray, FloatArray]]:
+    """:func:`cobstacle_rows` of every obstacle, bit for bit, computed in a few NumPy calls.
+
+    The obstacles are grouped by vertex count and each group's rows are built as stacked
+    arrays: the same elementwise operations, the same 2-D products per obstacle (``matmul``
+    on a stack runs one product per obstacle, as the single call does) and reductions along
+    the same contiguous last axis, so every number equals :func:`cobstacle_rows`' (the tests
+    compare them bit for bit). One obstacle at a time costs ~0.2 ms of NumPy overhead; a map
+    has thousands of (obstacle, slice) pairs. An obstacle whose rows would need a zero-normal
+    row dropped (none: a C-obstacle row has a unit ``u`` part) goes through
+    :func:`cobstacle_rows`.
+
+    Returns
+    -------
+    list of (A, b)
+        Read-only, in the order of ``obstacles``.
+    """
+    out: list[tuple[FloatArray, FloatArray] | None] = [None] * len(obstacles)
+    Vs = [np.asarray(o, float) for o in obstacles]
+    groups: dict[int, list[int]] = {}
+    for i, V in enumerate(Vs):
+        groups.setdefault(len(V), []).append(i)
+    axes = sl.axes
+    for ids in groups.values():
+        V = np.stack([Vs[i] for i in ids])  # (n, k, 2), C-contiguous like each V
+        n = len(ids)
+        # halfplanes(V), stacked
+        E = np.roll(V, -1, axis=1) - V
+        N = np.stack([E[..., 1], -E[..., 0]], axis=-1)
+        N /= np.linalg.norm(N, axis=-1, keepdims=True)
+        U = np.concatenate([np.broadcast_to(axes, (n, 2, 2)),
+                            np.broadcast_to(-axes, (n, 2, 2)), N], axis=1)  # (n, k + 4, 2)
+        hB = np.max(U @ V.transpose(0, 2, 1), axis=2)  # support(V, U)
+        q = np.abs(U @ axes.T) @ sl.M  # sl.box_support(U)
+        A = np.concatenate([U, -q], axis=2)
+        b = hB + clearance
+        # normalize_rows
+        nr = np.linalg.norm(A, axis=2)
+        zero = nr <= tol.match
+        A = A / nr[..., None]
+        b = b / nr
+        # dedupe_rows per obstacle: the first row with the same key, kept with the least b
+        key = np.round(A / tol.match).astype(np.int64)
+        m = A.shape[1]
+        first_of = np.argmax(np.all(key[:, :, None, :] == key[:, None, :, :], axis=3), axis=2)
+        first = first_of == np.arange(m)
+        bb = np.full((n, m), np.inf)
+        np.minimum.at(bb.reshape(-1), (first_of + m * np.arange(n)[:, None]).reshape(-1),
+                      b.reshape(-1))
+        Ak = A[first]
+        bk = bb[first]
+        Ak.setflags(write=False)
+        bk.setflags(write=False)
+        ends = np.cumsum(first.sum(axis=1))
+        for j, i in enumerate(ids):
+            if zero[j].any():
+                Aj, bj = cobstacle_rows(Vs[i], sl, clearance, tol=tol)
+                out[i] = (readonly(Aj), readonly(bj))
+                continue
+            lo = int(ends[j - 1]) if j else 0
+            out[i] = (Ak[lo:ends[j]], bk[lo:ends[j]])
+    return out  # type: ignore[return-value]  # every slot is filled above
+
+
 _CO_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
 _CO_CACHE_MAX = 4096
 
 
 def clear_row_cache() -> None:
-    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached` and the district
-    rows of :func:`district_rows` (benchmarks call it so that a timed build does not profit
-    from an earlier one in the same process)."""
+    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached`, the district
+    rows of :func:`district_rows` and the rows held by every live :class:`SliceRows`
+    (benchmarks call it so that a timed build does not profit from an earlier one in the
+    same process)."""
     _CO_CACHE.clear()
     _DISTRICT_CACHE.clear()
+    for store in list(_STORES):
+        store.clear()
+
+
+class SliceRows:
+    """One build's C-obstacle and workspace rows per slice, memoised in this process.
+
+    Every district of a slice needs the rows of the obstacles near it at that slice; a
+    store computes them with :func:`cobstacle_rows_many` (a batch per slice, or per task)
+    and hands the same read-only arrays to each later task. It belongs to one build's inputs
+    (fixed obstacles, clearance and tolerance), so it is keyed on the slice and obstacle
+    indices alone. Pickling it (to send it to worker processes) drops the rows: each worker
+    fills its own.
+
+    Parameters
+    ----------
+    obstacles : sequence of (k, 2) ndarray
+        The build's convex obstacle pieces.
+    clearance : float
+        m.
+    tol : Tolerance
+    prefetch : (n,) int ndarray, optional
+        Obstacle indices whose rows the first task of a slice computes together (a full
+        build: every obstacle relevant to some district). ``None``: only the task's own
+        missing ones (a lazy build needs few tasks).
+    """
+
+    def __init__(self, obstacles: Sequence[FloatArray], clearance: float, *, tol: Tolerance,
+                 prefetch: NDArray[np.intp] | None = None) -> None:
+        self.obstacles = obstacles
+        self.clearance = float(clearance)
+        self.tol = tol
+        self.prefetch = None if prefetch is None else [int(i) for i in prefetch]
+        self._co: dict[int, dict[int, tuple[FloatArray, FloatArray]]] = {}
+        self._ws: dict[int, tuple[FloatArray, FloatArray]] = {}
+        _STORES.add(self)
+
+    def clear(self) -> None:
+        """Forget every memoised row."""
+        self._co = {}
+        self._ws = {}
+
+    def __getstate__(self) -> dict:
+        return {"obstacles": self.obstacles, "clearance": self.clearance, "tol": self.tol,
+                "prefetch": self.prefetch, "_co": {}, "_ws": {}}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        _STORES.add(self)
+
+    def cobstacles(self, sl: Slice, ids: Sequence[int] | NDArray[np.intp]
+                   ) -> list[tuple[FloatArray, FloatArray]]:
+        """:func:`cobstacle_rows` of the obstacles ``ids`` at slice ``sl``, in that order."""
+        have = self._co.setdefault(sl.index, {})
+        want = [int(i) for i in ids]
+        missing = [i for i in want if i not in have]
+        if missing:
+            if self.prefetch is not None and not have:
+                extra = set(missing)
+                missing += [i for i in self.prefetch if i not in extra]
+            rows = cobstacle_rows_many([self.obstacles[i] for i in missing], sl,
+                                       self.clearance, tol=self.tol)
+            have.update(zip(missing, rows, strict=True))
+        return [have[i] for i in want]
+
+    def workspace(self, sl: Slice, G: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:func:`workspace_rows` of the hull ``{G p <= e}`` at slice ``sl`` (one hull per
+        build), read-only."""
+        hit = self._ws.get(sl.index)
+        if hit is None:
+            A, b = workspace_rows(G, e, sl, self.clearance, tol=self.tol)
+            hit = (readonly(A), readonly(b))
+            self._ws[sl.index] = hit
+        return hit
+
+
+_STORES: weakref.WeakSet[SliceRows] = weakref.WeakSet()
 
 
 def cobstacle_rows_cached(
