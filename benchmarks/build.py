@@ -4,13 +4,21 @@
                                [--workers 1] [--graph-workers N|auto] [--rounds 1]
 
 Scenes: examples/paper.toml and a harder generated one (a 30 x 20 m room with 24 obstacles,
-automatic districts); any other name is examples/NAME.toml (e.g. room_32_32_4).
+automatic districts); ``city``, issue 15's city map (benchmarks/data/berlin_81x65.toml: Moving
+AI's Berlin_1_256, 65 x 81 cells, see benchmarks/data/README.md); any other name is
+examples/NAME.toml (e.g. room_32_32_4).
 ``--workers`` goes to ``build_cspace``, ``--graph-workers`` (default: the same) to
 ``build_graph`` (a version without that argument builds the graph serially).
 Each (code version, scene) runs in its own Python process, so the peak
 memory (maximum resident set size) is that scene's. Times are medians over --repeat builds in
 that process, wall-clock and CPU; the memoised C-obstacle rows are cleared before each build,
 so every repeat is a cold build.
+
+``--cli N`` measures instead what issue 15's city row measures: ``corral build SCENE --workers N
+--out FILE`` as a command, per version (``--repeat`` runs each, the versions alternating), its
+wall time (process start to exit: imports, map, C-space, graph, file) and its memory: the peak
+over the run of the summed resident sets of the command and its worker processes (sampled from
+/proc every 10 ms, Linux), and the largest single process's maximum RSS (RUSAGE_CHILDREN).
 
 ``--baseline REV`` also runs the code of git revision REV (e.g. ``3105f10``, the last commit
 before the fast build: scipy ``linprog`` for every LP, no batching, no vertex tests in the
@@ -35,6 +43,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ("paper", "cluttered")
+#: Scenes stored as scenario files outside examples/ (name -> path under the repository).
+SCENE_FILES = {"city": "benchmarks/data/berlin_81x65.toml"}
 
 
 def cluttered(seed: int = 7) -> dict:
@@ -57,6 +67,100 @@ def cluttered(seed: int = 7) -> dict:
         "start": {"x": 1.2, "y": 1.2, "theta_deg": 0, "width": 0.8, "height": 0.8},
         "goal": {"x": 28.8, "y": 18.8, "theta_deg": 0, "width": 0.8, "height": 0.8},
     }
+
+
+def scene_path(scene: str) -> Path:
+    """The scenario file of a scene name (not ``cluttered``, which is generated)."""
+    return ROOT / SCENE_FILES[scene] if scene in SCENE_FILES else \
+        ROOT / "examples" / f"{scene}.toml"
+
+
+def _tree_rss(pid: int) -> tuple[int, int]:
+    """Bytes resident (RSS) and proportional (PSS: a page shared by k processes counts 1/k,
+    so forked workers' shared pages count once) in process ``pid`` and all its descendants
+    now (Linux /proc; 0 when gone). A hand-written walk of /proc: no process library is a
+    dependency."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        parent[int(d.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    tree, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        tree.add(p)
+        todo.extend(c for c, pp in parent.items() if pp == p and c not in tree)
+    rss = pss = 0
+    for p in tree:
+        try:
+            for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines():
+                if line.startswith(("Rss:", "Pss:")):
+                    kib = int(line.split()[1]) * 1024
+                    rss, pss = (rss + kib, pss) if line[0] == "R" else (rss, pss + kib)
+        except (OSError, IndexError, ValueError):
+            pass
+    return rss, pss
+
+
+def run_cli(scene: str, workers: int, src: Path | None) -> dict:
+    """``corral build SCENE --workers N`` in a fresh process with ``src`` first on the path:
+    wall seconds, the peak of the process tree's summed RSS and the largest process's maximum
+    RSS (MiB), and the command's own report line."""
+    import tempfile
+
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cspace.npz"
+        cmd = [sys.executable, "-m", "corral", "-q", "build", str(scene_path(scene)),
+               "--workers", str(workers), "--out", str(out)]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        peak = peak_pss = 0
+        while proc.poll() is None:
+            rss, pss = _tree_rss(proc.pid)
+            peak, peak_pss = max(peak, rss), max(peak_pss, pss)
+            time.sleep(0.01)
+        wall = time.perf_counter() - t0
+        stdout, stderr = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"{scene}: corral build failed:\n{stderr[-2000:]}")
+        largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"wall_s": wall, "tree_peak_mib": peak / 2**20, "tree_pss_mib": peak_pss / 2**20,
+            # the maximum over all children so far: only a new maximum is this run's
+            "max_proc_mib": largest / 1024 if largest > before else float("nan"),
+            "report": stdout.strip().splitlines()[-1] if stdout.strip() else ""}
+
+
+def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None,
+             baseline: str | None) -> int:
+    """The ``--cli`` table: per scene and version, medians over ``repeat`` runs."""
+    versions = [("now", ROOT / "src")] + ([(baseline, base_src)] if base_src else [])
+    print(f"corral build SCENE --workers {workers}: median of {repeat} runs per version "
+          f"(versions alternating); tree_peak_MiB = peak of the summed RSS of the command and "
+          f"its workers (sampled every 10 ms), tree_PSS_MiB the same with shared pages "
+          f"counted once (PSS); max_proc_MiB = the largest process's max RSS\n")
+    print("scene | version | wall_s | tree_peak_MiB | tree_PSS_MiB | max_proc_MiB | report")
+    print("--- | --- | --- | --- | --- | --- | ---")
+    for scene in scenes:
+        runs: dict[str, list[dict]] = {v: [] for v, _ in versions}
+        for _ in range(repeat):
+            for v, src in versions:
+                runs[v].append(run_cli(scene, workers, src))
+        for v, _ in versions:
+            r = runs[v]
+            print(f"{scene} | {v} | {statistics.median(x['wall_s'] for x in r):.2f} | "
+                  f"{statistics.median(x['tree_peak_mib'] for x in r):.0f} | "
+                  f"{statistics.median(x['tree_pss_mib'] for x in r):.0f} | "
+                  f"{max(x['max_proc_mib'] for x in r):.0f} | {r[-1]['report'][:160]}")
+    return 0
 
 
 def _lp_counter():
@@ -101,7 +205,7 @@ def measure(scene: str, repeat: int, workers: int,
     from corral.planning import build_graph, plan_route
 
     sc = (scenario_from_dict(cluttered()) if scene == "cluttered"
-          else load_scenario(ROOT / "examples" / f"{scene}.toml"))
+          else load_scenario(scene_path(scene)))
     count = _lp_counter()
     kw = {"workers": workers}
     t_first = time.perf_counter()
@@ -223,6 +327,9 @@ def main(argv=None) -> int:
                     help="build_graph(workers=...); default: --workers")
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also run git revision REV's code and print the ratios")
+    ap.add_argument("--cli", type=int, metavar="N", default=None,
+                    help="measure `corral build SCENE --workers N` as a command instead "
+                         "(wall time, memory of the process and its workers)")
     ap.add_argument("--worker", metavar="SCENE", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -231,6 +338,8 @@ def main(argv=None) -> int:
     scenes = [s for s in args.scenes.split(",") if s]
     rows, ratios = [], []
     base_src = _baseline_src(args.baseline) if args.baseline else None
+    if args.cli is not None:
+        return cli_main(scenes, args.cli, args.repeat, base_src, args.baseline)
     for scene in scenes:
         runs: dict[str, list[dict]] = {"now": [], "base": []}
         for _ in range(args.rounds):  # versions alternate, so a load change hits both
