@@ -31,7 +31,7 @@ from __future__ import annotations
 import heapq
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -92,13 +92,13 @@ class LazyStats:
 def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     """For each district, the districts whose polygons touch it (within ``tol.feas``): a
     superset of the pairs that can hold laterally adjacent cells (those share a segment)."""
-    polys = inputs.district_polygons
-    tree = STRtree(polys)
+    polys = np.array(inputs.district_polygons, dtype=object)
+    # one bulk query for all districts (one STRtree call per district cost ~5 µs each)
+    i, j = STRtree(polys).query(polys, predicate="dwithin", distance=inputs.tol.feas)
     out: list[list[int]] = [[] for _ in polys]
-    for i, p in enumerate(polys):
-        for j in tree.query(p, predicate="dwithin", distance=inputs.tol.feas):
-            if int(j) != i:
-                out[i].append(int(j))
+    for a, b in zip(i.tolist(), j.tolist(), strict=True):
+        if a != b:
+            out[a].append(b)
     return [sorted(x) for x in out]
 
 
@@ -113,20 +113,25 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     adj = adj if adj is not None else _district_adjacency(inputs)
     cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
     C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
-    rows, cols, w = [], [], []
-    for k in range(q):
-        for di in range(nd):
-            u = k * nd + di
-            for dj in adj[di]:
-                rows.append(u)
-                cols.append(k * nd + dj)
-                w.append(max(float(np.hypot(*(C[di] - C[dj]))), inputs.tol.feas))
-            for k2 in {(k + 1) % q, (k - 1) % q} - {k}:
-                rows.append(u)
-                cols.append(k2 * nd + di)
-                sl = inputs.slices[k]
-                w.append(max(inputs.reach * (sl.hi - sl.lo), inputs.tol.feas))
-    M = coo_matrix((np.asarray(w, float), (np.asarray(rows, np.intp), np.asarray(cols, np.intp))),
+    # the same entries as a loop over (k, di, neighbour), as arrays: a Python loop over every
+    # task was most of a small lazy search's bookkeeping
+    src = np.repeat(np.arange(nd), [len(a) for a in adj])
+    dst = np.array([dj for a in adj for dj in a], np.intp)
+    w_lat = np.maximum(np.hypot(*(C[src] - C[dst]).T), inputs.tol.feas)
+    base = np.arange(q, dtype=np.intp)[:, None] * nd
+    rows = [(base + src).ravel()]
+    cols = [(base + dst).ravel()]
+    w = [np.tile(w_lat, q)]
+    width = np.array([sl.hi - sl.lo for sl in inputs.slices])
+    w_rot = np.maximum(inputs.reach * width, inputs.tol.feas)
+    k = np.arange(q, dtype=np.intp)
+    # the neighbouring slices k ± 1 (θ wraps): two with q >= 3, one with q = 2, none with 1
+    for step in (1, -1)[:max(0, min(2, q - 1))]:
+        k2 = (k + step) % q
+        rows.append((k[:, None] * nd + np.arange(nd)).ravel())
+        cols.append((k2[:, None] * nd + np.arange(nd)).ravel())
+        w.append(np.repeat(w_rot, nd))
+    M = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
                    shape=(q * nd, q * nd))
     return M
 
@@ -137,8 +142,8 @@ def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     z = state.as_array()
     ks = [sl.index for sl in inputs.slices if bool(sl.contains_angle(float(z[2]), tol=inputs.tol))]
     p = Point(float(z[0]), float(z[1]))
-    ds = [di for di, d in enumerate(inputs.district_polygons)
-          if d.distance(p) <= 10 * inputs.tol.feas]
+    dist = shapely.distance(np.array(inputs.district_polygons, dtype=object), p)
+    ds = np.flatnonzero(dist <= 10 * inputs.tol.feas).tolist()
     return [(k, di) for k in ks for di in ds]
 
 
@@ -242,6 +247,7 @@ class _Search:
         self.raw: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
+        self.means: list[FloatArray] = []  # per cell: the (x, y) mean of its vertices, m
         self.goal_cells: list[int] = []
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
@@ -283,6 +289,8 @@ class _Search:
         to every built cell (joined in the union-find)."""
         k, di = t
         new = _build_task(self.part, self.inputs, k, di)
+        # each cell's (x, y) vertex mean, made once (update reads it for both sides)
+        self.means += [self.part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
         self.uf.add(len(new))
         self.built[t] = new
         self.frontier[0].discard(t)
@@ -319,7 +327,7 @@ class _Search:
             for i in cells:
                 c = self.part.cells[i]
                 t = (c.slice, c.district - 1)
-                d = float(np.hypot(*(c.vertices[:, :2].mean(axis=0) - target[:2])))
+                d = float(np.hypot(*(self.means[i] - target[:2])))
                 if t not in dist:
                     self.frontier[side].update(nb for nb in self.neighbours(t)
                                                if nb not in self.built)
@@ -489,12 +497,15 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
     part, built = search.part, search.built
     tasks = sorted(built)
     remap = np.empty(len(part.cells), np.intp)
-    remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
-    cs = cspace_from_tasks(
-        scenario, inputs, [(t, [part.pieces[i] for i in built[t]]) for t in tasks],
-        seconds=seconds, complete=complete,
+    order = [i for t in tasks for i in built[t]]
+    remap[order] = np.arange(len(part.cells))
+    # the C-space of no task, then the built cells renumbered: the cells made during the
+    # search are reused (cspace_from_tasks would copy every piece's arrays again)
+    cs = replace(cspace_from_tasks(
+        scenario, inputs, [], seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
-               "tasks_total": len(inputs.slices) * len(inputs.districts)})
+               "tasks_total": len(inputs.slices) * len(inputs.districts)}),
+        cells=tuple(replace(part.cells[i], index=j) for j, i in enumerate(order)))
     edges = []
     for a, b, reg in search.raw:
         u, v = int(remap[a]), int(remap[b])
