@@ -232,3 +232,35 @@ def test_a_ring_after_the_first_route_keeps_the_guarantees_and_never_costs_more(
     c0, c1 = (plan_route(g, sc.start, sc.goal, sc.costs).cost for g in (g0, g1))
     best = plan_route(full, sc.start, sc.goal, sc.costs).cost
     assert best - 1e-9 <= c1 <= c0 + 1e-9
+
+
+@pytest.mark.parametrize("name", ["paper", "random1"])
+def test_task_graph_weights_are_the_definitions(name):
+    """task_graph (arrays) against its definition, task by task: the touching districts of a
+    slice at their centroids' distance, the same district in the slices k ± 1 at reach × Δ;
+    and the district adjacency is the per-district ``dwithin`` query of the polygons."""
+    from shapely.strtree import STRtree
+
+    from corral.cspace.build import build_inputs
+    from corral.planning.lazy import _district_adjacency, task_graph
+
+    inputs = build_inputs(SCENES[name]())
+    polys = inputs.district_polygons
+    tree = STRtree(polys)
+    adj = _district_adjacency(inputs)
+    assert adj == [sorted(int(j) for j in tree.query(p, predicate="dwithin",
+                                                     distance=inputs.tol.feas) if j != i)
+                   for i, p in enumerate(polys)]
+    q, nd = len(inputs.slices), len(inputs.districts)
+    M = task_graph(inputs, adj).tocsr()
+    assert M.shape == (q * nd, q * nd) and M.nnz == q * sum(len(a) + 2 for a in adj)
+    for k in range(q):
+        sl = inputs.slices[k]
+        turn = max(inputs.reach * (sl.hi - sl.lo), inputs.tol.feas)
+        for di in range(nd):
+            want = {k * nd + dj: max(float(np.hypot(*(np.array(polys[di].centroid.coords[0])
+                                                      - polys[dj].centroid.coords[0]))),
+                                     inputs.tol.feas) for dj in adj[di]}
+            want |= {((k + 1) % q) * nd + di: turn, ((k - 1) % q) * nd + di: turn}
+            row = M.getrow(k * nd + di)
+            assert dict(zip(row.indices.tolist(), row.data.tolist(), strict=True)) == want
