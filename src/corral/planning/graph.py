@@ -134,6 +134,17 @@ class Edge:
     region: ExitRegion
 
 
+def _kept(x: NDArray, dtype: type = np.float64) -> NDArray:
+    """``x`` itself when nothing can write to it (a read-only, C-contiguous array of ``dtype``
+    owning its data, as :func:`_table` makes them), else a read-only copy
+    (:func:`~corral.geometry.hpoly.readonly`): copying a city map's 40 MiB of region rows
+    again was a tenth of its graph build."""
+    if (isinstance(x, np.ndarray) and x.dtype == dtype and x.base is None
+            and x.flags.c_contiguous and not x.flags.writeable):
+        return x
+    return readonly(x, dtype=dtype)
+
+
 class EdgeTable(Sequence[Edge]):
     """The edges of a graph as flat arrays; an :class:`Edge` (with its :class:`ExitRegion`,
     read-only views of these arrays) is made on first access and then kept.
@@ -164,12 +175,12 @@ class EdgeTable(Sequence[Edge]):
                  rows: NDArray[np.intp], A: FloatArray, b: FloatArray, normal: FloatArray,
                  offset: FloatArray, theta: FloatArray, center: FloatArray,
                  radius: FloatArray) -> None:
-        self.u, self.v = readonly(u, dtype=np.intp), readonly(v, dtype=np.intp)
-        self.lateral = readonly(lateral, dtype=bool)
-        self.rows = readonly(rows, dtype=np.intp)
-        self.A, self.b = readonly(A), readonly(b)
-        self.normal, self.offset = readonly(normal), readonly(offset)
-        self.theta, self.center, self.radius = readonly(theta), readonly(center), readonly(radius)
+        self.u, self.v = _kept(u, np.intp), _kept(v, np.intp)
+        self.lateral = _kept(lateral, np.bool_)
+        self.rows = _kept(rows, np.intp)
+        self.A, self.b = _kept(A), _kept(b)
+        self.normal, self.offset = _kept(normal), _kept(offset)
+        self.theta, self.center, self.radius = _kept(theta), _kept(center), _kept(radius)
         self._made: list[Edge | None] = [None] * len(self.u)
 
     def __len__(self) -> int:
@@ -345,6 +356,15 @@ def _stack(cs: CellSource, ids: list[int]) -> _Stack:
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                 N: FloatArray | None = None, off: FloatArray | None = None, *,
                 decide_at: float = 0.0, feas: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`_exit_balls_checked` without the centres' violations."""
+    C, R, _ = _exit_balls_checked(A, b, rlen, N, off, decide_at=decide_at, feas=feas)
+    return C, R
+
+
+def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
+                        N: FloatArray | None = None, off: FloatArray | None = None, *,
+                        decide_at: float = 0.0, feas: float
+                        ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
     ``A``, ``b`` after those of the regions before it, inside the hyperplane
     ``N[t] . z = off[t]`` when ``N`` is given (lateral), else in R^4 (rotational).
@@ -371,10 +391,13 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
         NaN rows for empty regions.
     radii : (n,) ndarray
         Negative (or ``-inf``) for empty regions, about 0 for lower-dimensional ones.
+    violations : (n,) ndarray
+        :func:`_centre_violation` of the returned centres (m), so that the caller's test of an
+        edge's centre does not compute it again.
     """
     n = len(rlen)
     if n == 0:
-        return np.zeros((0, 4)), np.zeros(0)
+        return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
     owner = np.repeat(np.arange(n), rlen)
     if N is None:
         M = np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
@@ -406,7 +429,8 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     worst = _centre_violation(A, b, rlen, C, N, off)  # an edge's centre in its region
     ok &= ~((R > decide_at) & (worst > CENTER_FEAS_SHARE * feas))
     rows = np.concatenate([[0], np.cumsum(rlen)])
-    for t in np.flatnonzero(~ok).tolist():
+    redo = np.flatnonzero(~ok)
+    for t in redo.tolist():
         mine = slice(int(rows[t]), int(rows[t + 1]))
         if N is None:
             c, r = chebyshev_ball(A[mine], b[mine])
@@ -414,7 +438,12 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
             assert off is not None  # given with N
             c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
         C[t], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
-    return C, R
+    if len(redo):  # the new centres' violations (a region's value depends on it alone)
+        src = ranges(rows[redo], rlen[redo])
+        worst[redo] = _centre_violation(A[src], b[src], rlen[redo], C[redo],
+                                        None if N is None else N[redo],
+                                        None if off is None else off[redo])
+    return C, R, worst
 
 
 def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: FloatArray,
@@ -473,6 +502,17 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
     F[at, np.arange(len(st.b)) - st.off[at]] = np.column_stack([st.A, st.b / tol.length])
     out = []
     step = max(1, OPPOSITE_CHUNK // (width * width))
+    # First the pairs with an opposite offset (|o_a / L + o_b / L| <= OPPOSITE_ROWS, necessary
+    # for the 5-D distance): one coordinate instead of five, and most touching pairs have
+    # none; the pairs kept then take the full test exactly as before (same arrays, same
+    # einsum), so the same rows are found.
+    Fo = F[:, :, 4]
+    has = np.zeros(len(ia), bool)
+    for c0 in range(0, len(ia), step):
+        a, b = ia[c0:c0 + step], ib[c0:c0 + step]
+        has[c0:c0 + step] = (np.abs(Fo[a][:, :, None] + Fo[b][:, None, :])
+                             <= OPPOSITE_ROWS).reshape(len(a), -1).any(axis=1)
+    ia, ib = ia[has], ib[has]
     for c0 in range(0, len(ia), step):
         a, b = ia[c0:c0 + step], ib[c0:c0 + step]
         # every (row of a, row of b) of every pair: (pairs, ra, rb), row of a major
@@ -600,9 +640,17 @@ def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: Float
 
 
 def _bboxes(cs: CellSource, ids: list[int]) -> tuple[FloatArray, FloatArray]:
-    """Lower and upper corners (n, 4) of the cells' bounding boxes."""
-    boxes = np.array([cs.cells[i].bbox for i in ids], float).reshape(len(ids), 2, 4)
-    return boxes[:, 0], boxes[:, 1]
+    """Lower and upper corners (n, 4) of the cells' bounding boxes (the values of
+    ``Cell.bbox``: the vertices' minimum and maximum, here for all cells in one reduction
+    instead of one cached property per cell, which a pool's worker computes afresh)."""
+    if not ids:
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    cells = cs.cells
+    V = [cells[i].vertices for i in ids]
+    n = np.fromiter((len(v) for v in V), np.intp, len(V))
+    flat = np.concatenate(V)
+    start = np.cumsum(n) - n
+    return np.minimum.reduceat(flat, start, axis=0), np.maximum.reduceat(flat, start, axis=0)
 
 
 def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
@@ -626,10 +674,11 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     A, bb, rlen = _pair_rows(st, ia, ib, ra, rb)
     N = st.A[st.off[ia] + ra]
     off = st.b[st.off[ia] + ra]
-    C, R = _exit_balls(A, bb, rlen, N, off, decide_at=tol.min_radius, feas=tol.feas)
+    C, R, worst = _exit_balls_checked(A, bb, rlen, N, off, decide_at=tol.min_radius,
+                                      feas=tol.feas)
     # an edge: a ball thicker than min_radius whose centre lies in the region within tol.feas
     # (two facets 1e-9 apart pass the opposite-rows test, yet leave no common point)
-    ok = (R > tol.min_radius) & (_centre_violation(A, bb, rlen, C, N, off) <= tol.feas)
+    ok = (R > tol.min_radius) & (worst <= tol.feas)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, bb = A[rows_ok], bb[rows_ok]
@@ -667,8 +716,8 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     # slices' rows); the kernel's LP decides every pair
     st = _stack(cs, ids_k + ids_n)
     A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
-    C, R = _exit_balls(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
-    ok = (R > tol.min_radius) & (_centre_violation(A, b, rlen, C) <= tol.feas)  # as lateral
+    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
+    ok = (R > tol.min_radius) & (worst <= tol.feas)  # as lateral
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, b = A[rows_ok], b[rows_ok]
@@ -725,8 +774,10 @@ def _table(found: list[_Found]) -> EdgeTable:
         lateral[at] = f.kind == "lateral"
         theta[at], center[at], radius[at] = f.theta, f.center, f.radius
         e0 = e1
-    return EdgeTable(u[order], v[order], lateral, rows, A, b, normal, offset, theta, center,
-                     radius)
+    table = (u[order], v[order], lateral, rows, A, b, normal, offset, theta, center, radius)
+    for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
+        a.setflags(write=False)
+    return EdgeTable(*table)
 
 
 def build_graph(cspace: CSpace, *, workers: int | str = 1,
