@@ -475,20 +475,52 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     if not new:
         return []
     out = []
+    lo, hi = _hull_box(part, new)
     ids = list(new)
     for dj in adj[di]:
-        ids += built.get((k, dj), [])
+        ids += _near(part, built.get((k, dj), []), lo, hi, touching=True)
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
     rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
     out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
-    if built.get((up, di)):
-        out += rotational_edges(part, k, new, built[(up, di)])
-    if built.get((down, di)):
-        out += rotational_edges(part, down, built[(down, di)], new)
+    if near_up := _near(part, built.get((up, di), []), lo, hi, touching=False):
+        out += rotational_edges(part, k, new, near_up)
+    if near_down := _near(part, built.get((down, di), []), lo, hi, touching=False):
+        out += rotational_edges(part, down, near_down, new)
     return out
+
+
+def _hull_box(part: _Partial, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+    """Lower and upper corners (4,) of the box around the cells ``ids``' bounding boxes."""
+    boxes = np.array([part.cells[i].bbox for i in ids])
+    return boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+
+
+def _near(part: _Partial, ids: list[int], lo: FloatArray, hi: FloatArray, *,
+          touching: bool) -> list[int]:
+    """The cells of ``ids`` whose bounding box may pair with a cell inside the box
+    ``[lo, hi]``: with ``touching``, apart from it by at most ``2 tol.feas`` in every
+    coordinate, else overlapping it by more than ``tol.min_radius / 2``.
+
+    The graph pairs two cells only when their boxes are at most ``tol.feas`` apart (lateral)
+    or overlap by more than ``tol.min_radius`` (rotational). A cell that passes that test
+    with one new cell passes this looser one with the box around all of them (min and max
+    are exact and rounding is monotone), so leaving the others out of the graph's call drops
+    no pair and changes no region (each region is its own LP), and saves pairing them with
+    every other built cell only to discard them."""
+    if not ids:
+        return []
+    boxes = np.array([part.cells[i].bbox for i in ids])
+    blo, bhi = boxes[:, 0], boxes[:, 1]
+    if touching:
+        m = 2.0 * part.tol.feas
+        ok = np.all((hi >= blo - m) & (bhi >= lo - m), axis=1)
+    else:
+        m = 0.5 * part.tol.min_radius
+        ok = np.all((lo < bhi - m) & (blo < hi - m), axis=1)
+    return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
 
 
 def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
