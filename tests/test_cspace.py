@@ -237,6 +237,41 @@ def test_slice_task_base_respects_districts():
     assert len(pieces) == 1  # no obstacles: the base prism itself
 
 
+
+def test_cells_keep_the_frozen_decomposition_arrays_and_copy_writable_ones():
+    from corral.cspace.build import Cell
+    from corral.cspace.decompose import Piece, decompose, make_piece
+
+    sc = scenario_from_dict(small_dict())
+    cs = build_cspace(sc)
+    for c in cs.cells:
+        for a in (c.A, c.b, c.vertices, c.center):
+            assert not a.flags.writeable and a.flags.c_contiguous and a.dtype == np.float64
+            assert not (isinstance(a.base, np.ndarray) and a.base.flags.writeable)
+    # decompose's pieces are frozen views: a cell keeps them as they are
+    base = make_piece(np.vstack([np.eye(4), -np.eye(4)]), np.ones(8), tol=DEFAULT_TOL)
+    assert base is not None
+    G = np.array([[1.0, 0, 0, 0], [-1, 0, 0, 0], [0, 1, 0, 0], [0, -1, 0, 0]])
+    pieces = decompose(base, [(G, np.array([0.2, 0.2, 0.2, 0.2]))], tol=DEFAULT_TOL)
+    assert len(pieces) == 4
+    cell = Cell.from_piece(pieces[0], index=0, slice=0, district=1)
+    assert cell.A is pieces[0].A and cell.vertices is pieces[0].V
+    # a writable array, or a read-only view of a writable one, is copied
+    A = np.vstack([np.eye(4), -np.eye(4)])
+    view = A[:4]
+    view.setflags(write=False)
+    p = Piece(A=view, b=np.ones(4), V=np.zeros((1, 4)), center=np.zeros(4), radius=1.0)
+    cell = Cell.from_piece(p, index=0, slice=0, district=1)
+    assert cell.A is not view and not cell.A.flags.writeable and cell.b is not p.b
+    A[0, 0] = 7.0
+    assert cell.A[0, 0] == 1.0
+    # no obstacle: the base's own arrays are the caller's, left writable
+    only = decompose(base, [], tol=DEFAULT_TOL)
+    assert len(only) == 1 and base.A.flags.writeable
+    assert not np.shares_memory(only[0].A, base.A)
+    np.testing.assert_array_equal(only[0].A, base.A)
+    np.testing.assert_array_equal(only[0].V, base.V)
+
 # ---- generated scenes -----------------------------------------------------------------------
 
 @st.composite

@@ -21,7 +21,7 @@ from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles
 from .parallel import Executor, make_executor
-from .rows import SliceRows, district_rows, shape_rows4
+from .rows import SliceRows, district_rows
 from .slices import Slice, make_slices
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
@@ -64,10 +64,15 @@ class Cell:
 
     @classmethod
     def from_piece(cls, piece: Piece, *, index: int, slice: int, district: int) -> Cell:
-        """The cell of a decomposition piece (arrays copied read-only)."""
-        return cls(index=index, slice=slice, district=district, A=readonly(piece.A),
-                   b=readonly(piece.b), vertices=readonly(piece.V),
-                   center=readonly(piece.center), radius=piece.radius)
+        """The cell of a decomposition piece (arrays read-only: kept when they are frozen
+        already, as :func:`~corral.cspace.decompose.decompose`'s are, else copied)."""
+        # the frozen dataclass' __init__ sets each field through object.__setattr__ (8 calls,
+        # ~1 us a cell, 10^4 cells a map): the same fields written to the instance dict at once
+        cell = object.__new__(cls)
+        cell.__dict__.update(index=index, slice=slice, district=district, A=_frozen(piece.A),
+                             b=_frozen(piece.b), vertices=_frozen(piece.V),
+                             center=_frozen(piece.center), radius=float(piece.radius))
+        return cell
 
     @cached_property
     def bbox(self) -> FloatArray:
@@ -78,6 +83,18 @@ class Cell:
         """Membership of 4-D points (n, 4)."""
         Z = np.atleast_2d(np.asarray(Z, float))
         return np.all(Z @ self.A.T <= self.b + tol.feas, axis=1)
+
+
+def _frozen(x: FloatArray) -> FloatArray:
+    """``x`` itself when it is a read-only C-contiguous float64 array that is not a view of
+    a writable array, else a read-only copy (:func:`readonly`). A build makes ~10^4 cells
+    of 4 arrays each, already frozen by :func:`~corral.cspace.decompose.decompose`: copying
+    them again was a tenth of a map's build."""
+    if (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
+            and not x.flags.writeable
+            and not (isinstance(x.base, np.ndarray) and x.base.flags.writeable)):
+        return x
+    return readonly(x)
 
 
 def box_reach(abstraction: Abstraction, slices: Sequence[Slice]) -> float:
@@ -190,9 +207,8 @@ def _slice_task(
     if store is None:
         store = SliceRows(obstacles, clearance, tol=tol)
     Ad, bd = district_rows(district)
-    As, bs = shape_rows4(abstraction)
-    Aw, bw = store.workspace(sl, hull[0], hull[1])
-    base = make_piece(np.vstack([Ad, As, Aw]), np.concatenate([bd, bs, bw]), tol=tol)
+    As, bs = store.box(sl, abstraction, hull[0], hull[1])  # shape and workspace rows
+    base = make_piece(np.concatenate([Ad, As]), np.concatenate([bd, bs]), tol=tol)
     if base is None:
         return []
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)

@@ -176,7 +176,7 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     """
     from .fastsub import subtract_flat  # numba loads on the first build, not on import
 
-    flat = _to_flat([base])
+    flat = first = _to_flat([base])
     for G, f in obstacles:
         res, n_lp = subtract_flat(flat, G, f, feas=tol.feas, min_radius=tol.min_radius,
                                   rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
@@ -189,12 +189,25 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
             flat = res
         if len(flat[6]) == 0:
             break
-    return _from_flat(flat)
+    # the result is frozen (the cells keep it); never the base's arrays, which are the
+    # caller's (no step ran, or a kernel handing its input back)
+    if any(np.may_share_memory(flat[i], first[i]) for i in (0, 1, 3, 5)):
+        flat = _copy_flat(flat)
+    return _from_flat(flat, freeze=True)
 
 
 def _to_flat(pieces: Sequence[Piece]) -> Flat:
-    """Pieces as the flat arrays of :mod:`corral.cspace.fastsub`."""
+    """Pieces as the flat arrays of :mod:`corral.cspace.fastsub`: writable C-contiguous
+    float64 arrays (the compiled kernel is specialised on those; it does not write to its
+    inputs). One piece (a task's base): its own arrays when they are such, no stacking."""
     d = 4 if not pieces else pieces[0].A.shape[1]
+    if len(pieces) == 1:
+        p = pieces[0]
+        return (np.require(p.A, np.float64, ("C", "W")), np.require(p.b, np.float64, ("C", "W")),
+                np.array([0, len(p.b)], np.int64), np.require(p.V, np.float64, ("C", "W")),
+                np.array([0, len(p.V)], np.int64),
+                np.require(np.reshape(p.center, (1, -1)), np.float64, ("C", "W")),
+                np.array([p.radius], float))
     ra = np.zeros(len(pieces) + 1, np.int64)
     va = np.zeros(len(pieces) + 1, np.int64)
     np.cumsum([len(p.b) for p in pieces], out=ra[1:])
@@ -209,7 +222,19 @@ def _to_flat(pieces: Sequence[Piece]) -> Flat:
             np.array([p.radius for p in pieces], float))
 
 
-def _from_flat(flat: Flat) -> list[Piece]:
+def _copy_flat(flat: Flat) -> Flat:
     A, b, ra, V, va, C, R = flat
-    return [Piece(A=A[ra[i]:ra[i + 1]], b=b[ra[i]:ra[i + 1]], V=V[va[i]:va[i + 1]],
-                  center=C[i], radius=float(R[i])) for i in range(len(R))]
+    return (A.copy(), b.copy(), ra.copy(), V.copy(), va.copy(), C.copy(), R.copy())
+
+
+def _from_flat(flat: Flat, *, freeze: bool = False) -> list[Piece]:
+    """The pieces of flat arrays, as views. ``freeze``: make the flat arrays read-only first
+    (they are final: :class:`~corral.cspace.build.Cell` then keeps the views, no copies)."""
+    A, b, ra, V, va, C, R = flat
+    if freeze:
+        for a in (A, b, V, C):
+            a.setflags(write=False)
+    rl = ra.tolist()
+    vl = va.tolist()
+    return [Piece(A=A[rl[i]:rl[i + 1]], b=b[rl[i]:rl[i + 1]], V=V[vl[i]:vl[i + 1]],
+                  center=C[i], radius=r) for i, r in enumerate(R.tolist())]

@@ -185,16 +185,18 @@ class SliceRows:
         self.prefetch = None if prefetch is None else [int(i) for i in prefetch]
         self._co: dict[int, dict[int, tuple[FloatArray, FloatArray]]] = {}
         self._ws: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._box: dict[int, tuple[FloatArray, FloatArray]] = {}
         _STORES.add(self)
 
     def clear(self) -> None:
         """Forget every memoised row."""
         self._co = {}
         self._ws = {}
+        self._box = {}
 
     def __getstate__(self) -> dict:
         return {"obstacles": self.obstacles, "clearance": self.clearance, "tol": self.tol,
-                "prefetch": self.prefetch, "_co": {}, "_ws": {}}
+                "prefetch": self.prefetch, "_co": {}, "_ws": {}, "_box": {}}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -223,6 +225,18 @@ class SliceRows:
             A, b = workspace_rows(G, e, sl, self.clearance, tol=self.tol)
             hit = (readonly(A), readonly(b))
             self._ws[sl.index] = hit
+        return hit
+
+    def box(self, sl: Slice, abstraction: Abstraction, G: FloatArray, e: FloatArray
+            ) -> tuple[FloatArray, FloatArray]:
+        """The rows every task of slice ``sl`` shares: :func:`shape_rows4` of the build's
+        abstraction, then :meth:`workspace` of its hull ``{G p <= e}``, stacked, read-only."""
+        hit = self._box.get(sl.index)
+        if hit is None:
+            As, bs = shape_rows4(abstraction)
+            Aw, bw = self.workspace(sl, G, e)
+            hit = (readonly(np.vstack([As, Aw])), readonly(np.concatenate([bs, bw])))
+            self._box[sl.index] = hit
         return hit
 
 
