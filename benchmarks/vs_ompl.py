@@ -146,6 +146,8 @@ class CorralResult:
     certified_min_clearance: float
     check_seconds: float
     tasks: str     # lazy: (slice, district) tasks built / all
+    route_tasks: int = 0   # lazy: tasks the route's cells lie in
+    parts: tuple[float, float, float] = (math.nan,) * 3  # lazy: inputs, decompose, edges s
 
 
 def time_plan(sc: Scenario, lazy: bool) -> tuple[float, float, Planned]:
@@ -183,10 +185,17 @@ def run_corral(sc: Scenario, checker: ExactChecker, repeat: int, *, lazy: bool =
     rep = check_trajectory(sc, run.t, run.states)
     st = planned.lazy
     tasks = f"{st.tasks_built}/{st.tasks_total}" if st is not None else ""
+    cells = planned.cspace.cells
+    route_tasks = len({(cells[i].slice, cells[i].district) for i in plan.route})
+    parts = (math.nan,) * 3
+    if st is not None:  # medians of the lazy runs' parts (NaN: a corral without them)
+        parts = tuple(statistics.median(getattr(r[2].lazy, a, math.nan) for r in runs)
+                      for a in ("inputs_seconds", "decompose_seconds", "edges_seconds"))
     return CorralResult(statistics.median(times), statistics.median(cpus),
                         statistics.median(queries), True, plan.cost, len(planned.cspace.cells),
                         len(plan.route), bad_exit, len(rep.violations), run.reached_goal,
-                        rep.certified_min_clearance, time.perf_counter() - t1, tasks)
+                        rep.certified_min_clearance, time.perf_counter() - t1, tasks,
+                        route_tasks, parts)
 
 
 @dataclass
@@ -349,6 +358,10 @@ def main(argv=None) -> int:
             "goal": "yes" if c.reached_goal else "no",
             "lazy_s": lz.seconds if lz.ok else math.nan,
             "lazy_tasks": lz.tasks,
+            "lazy_route_tasks": lz.route_tasks,
+            "lazy_inputs_s": lz.parts[0],
+            "lazy_decomp_s": lz.parts[1],
+            "lazy_edges_s": lz.parts[2],
             "lazy_cells": lz.cells,
             "lazy_route": lz.route,
             "lazy_cost": lz.cost,
@@ -398,7 +411,10 @@ def main(argv=None) -> int:
           f"each OMPL seed, median of {args.seeds}); corral_cpu_s its CPU time "
           "including worker processes; query_s = Dijkstra alone on the built graph (not used in "
           "the speedup); speedup = ompl_med_s / corral_s; lazy_* = plan_scenario(lazy=True), "
-          "the tasks a first route needs (lazy_tasks built of all), re-checked the same way; "
+          "the tasks a first route needs (lazy_tasks built of all; lazy_route_tasks of them hold "
+          "the route's cells; lazy_inputs_s, lazy_decomp_s, lazy_edges_s: the medians of its "
+          "time making the districts, decomposing the tasks and finding their edges), re-checked "
+          "the same way; "
           "speedup_lazy = ompl_med_s / lazy_s, and 10x tests it; both start with an empty row "
           "memo")
     print("columns: collide = solved OMPL paths closer than the clearance somewhere under the "

@@ -264,3 +264,9 @@ def test_task_graph_weights_are_the_definitions(name):
             want |= {((k + 1) % q) * nd + di: turn, ((k - 1) % q) * nd + di: turn}
             row = M.getrow(k * nd + di)
             assert dict(zip(row.indices.tolist(), row.data.tolist(), strict=True)) == want
+
+
+def test_stats_split_the_time_into_its_parts():
+    _, stats = lazy_graph(SCENES["paper"]())
+    parts = (stats.inputs_seconds, stats.decompose_seconds, stats.edges_seconds)
+    assert all(p > 0 for p in parts) and sum(parts) <= stats.seconds

@@ -77,12 +77,20 @@ class _Partial:
 
 @dataclass(frozen=True)
 class LazyStats:
-    """What a lazy build did: tasks built of all, in order, and the wall time (s)."""
+    """What a lazy build did: tasks built of all, in order, and the wall time (s).
+
+    ``inputs_seconds``, ``decompose_seconds`` and ``edges_seconds`` (s) are the parts of
+    ``seconds`` spent making the scene's slices and districts (``build_inputs``), decomposing
+    the built tasks, and finding their cells' edges; the rest is the search's bookkeeping and
+    assembling the graph."""
 
     tasks_total: int
     order: tuple[Task, ...]
     seconds: float
     joined: bool
+    inputs_seconds: float = 0.0
+    decompose_seconds: float = 0.0
+    edges_seconds: float = 0.0
 
     @property
     def tasks_built(self) -> int:
@@ -267,6 +275,7 @@ class _Search:
         # side with none left (and its own tasks built) is closed
         self.frontier: tuple[set[Task], set[Task]] = (set(), set())
         self._f: FloatArray | None = None
+        self.decompose_seconds = self.edges_seconds = 0.0  # s, summed over the built tasks
 
     def f_of(self, t: Task) -> float:
         """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
@@ -288,7 +297,9 @@ class _Search:
         """Build task t: its cells, which of them hold the start or the goal, and their edges
         to every built cell (joined in the union-find)."""
         k, di = t
+        t0 = time.perf_counter()
         new = _build_task(self.part, self.inputs, k, di)
+        self.decompose_seconds += time.perf_counter() - t0
         # each cell's (x, y) vertex mean, made once (update reads it for both sides)
         self.means += [self.part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
         self.uf.add(len(new))
@@ -301,7 +312,10 @@ class _Search:
             for i in _holding(self.part, new, sl, z, self.tol):
                 cells.append(i)
                 self.uf.mark(i, bit)
-        for a, b, reg in _new_edges(self.part, self.built, self.adj, self.q, k, di, new):
+        t0 = time.perf_counter()
+        found = _new_edges(self.part, self.built, self.adj, self.q, k, di, new)
+        self.edges_seconds += time.perf_counter() - t0
+        for a, b, reg in found:
             self.raw.append((a, b, reg))
             self.uf.union(a, b)
         return new
@@ -409,11 +423,12 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     """
     t0 = time.perf_counter()
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
+    t_inputs = time.perf_counter() - t0
     q, nd = len(inputs.slices), len(inputs.districts)
     start_tasks = _state_tasks(inputs, scenario.start)
     goal_tasks = _state_tasks(inputs, scenario.goal)
     if q < 3 or not start_tasks or not goal_tasks:
-        return None, LazyStats(q * nd, (), time.perf_counter() - t0, False)
+        return None, LazyStats(q * nd, (), time.perf_counter() - t0, False, t_inputs)
     search = _Search(scenario, inputs, start_tasks, goal_tasks)
     joined = search.run()
     complete = len(search.built) == q * nd
@@ -429,7 +444,8 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
         complete = len(search.built) == q * nd
         graph = _assemble(scenario, inputs, search, complete, time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
-    stats = LazyStats(q * nd, tuple(search.built), seconds, joined)
+    stats = LazyStats(q * nd, tuple(search.built), seconds, joined, t_inputs,
+                      search.decompose_seconds, search.edges_seconds)
     log.info("lazy build: %d of %d tasks, %d cells, %s in %.3f s", len(search.built), q * nd,
              len(search.part.cells), "joined" if joined else "not joined", seconds)
     return graph, stats
