@@ -25,6 +25,7 @@ and a full build give it the same bits.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import operator
 import time
@@ -546,25 +547,40 @@ class _Found:
     which may be the larger id);
     its region's rows are the ``rlen[t]`` rows of ``A`` (and ``b``) after those of the edges
     before it; ``normal`` and ``offset`` are None for rotational edges.
+
+    Those rows are copies of cell rows: the rows of cell ``first[t]`` but its row
+    ``skip[t, 0]``, then those of cell ``second[t]`` but its row ``skip[t, 1]`` (lateral: the
+    hyperplane's rows, ``normal``/``offset`` being ``first[t]``'s row ``skip[t, 0]``;
+    rotational: ``skip`` is -1, no row left out). :meth:`compact` drops ``A``, ``b``,
+    ``normal`` and ``offset``, which :func:`_table` gathers again from the cells: a pool's
+    worker then sends ~100 bytes per edge instead of ~700 (58 MB on a city map).
     """
 
     kind: Literal["lateral", "rotational"]
     u: NDArray[np.intp]
     v: NDArray[np.intp]
-    A: FloatArray
-    b: FloatArray
+    A: FloatArray | None
+    b: FloatArray | None
     rlen: NDArray[np.intp]
     normal: FloatArray | None
     offset: FloatArray | None
     theta: tuple[float, float]
     center: FloatArray
     radius: FloatArray
+    first: NDArray[np.intp]
+    second: NDArray[np.intp]
+    skip: NDArray[np.intp]
+
+    def compact(self) -> _Found:
+        """This task's edges without the rows that :func:`_table` gathers from the cells."""
+        return dataclasses.replace(self, A=None, b=None, normal=None, offset=None)
 
     def regions(self) -> list[tuple[int, int, ExitRegion]]:
         """``(u, v, ExitRegion)`` per edge; the regions' arrays are read-only views of this
         task's read-only arrays (the values are those of the per-edge arrays of a loop)."""
         if len(self.u) == 0:
             return []
+        assert self.A is not None and self.b is not None  # not compact()
         A, b, center = readonly(self.A), readonly(self.b), readonly(self.center)
         starts = np.concatenate([[0], np.cumsum(self.rlen)])
         As, bs = split(A, starts), split(b, starts)
@@ -585,7 +601,7 @@ def _empty_found(kind: Literal["lateral", "rotational"],
                  theta: tuple[float, float]) -> _Found:
     z = np.zeros(0, np.intp)
     return _Found(kind, z, z, np.zeros((0, 4)), np.zeros(0), z, None, None, theta,
-                  np.zeros((0, 5)), np.zeros(0))
+                  np.zeros((0, 5)), np.zeros(0), z, z, np.zeros((0, 2), np.intp))
 
 
 def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
@@ -684,8 +700,9 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
         A, bb = A[rows_ok], bb[rows_ok]
     C, R = C[ok], R[ok]
     center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), sl.mid), C[:, 2], C[:, 3]])
-    return _Found("lateral", ids_arr[ia[ok]], ids_arr[ib[ok]], A, bb, rlen[ok], N[ok],
-                  off[ok], theta, center, R)
+    u, v = ids_arr[ia[ok]], ids_arr[ib[ok]]
+    return _Found("lateral", u, v, A, bb, rlen[ok], N[ok], off[ok], theta, center, R, u, v,
+                  np.column_stack([ra[ok], rb[ok]]))
 
 
 def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
@@ -726,7 +743,7 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     ik = np.array([cells[i].index for i in ids_k], np.intp)[pi[ok]]
     jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
     return _Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), A, b, rlen[ok], None,
-                  None, (theta, theta), center, R)
+                  None, (theta, theta), center, R, ik, jn, np.full((len(ik), 2), -1, np.intp))
 
 
 def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
@@ -737,43 +754,51 @@ def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
 
 def _slice_task(cs: CSpace, item: tuple) -> _Found:
     """One task of :func:`build_graph`: ``("lateral", k, ids)`` or ``("rotational", k, ids_k,
-    ids_next)`` (module level: an executor pickles it by reference)."""
+    ids_next)`` (module level: an executor pickles it by reference); :meth:`_Found.compact`,
+    since :func:`_table` gathers the rows from the cells."""
     if item[0] == "lateral":
-        return _lateral_found(cs, item[1], item[2])
-    return _rotational_found(cs, item[1], item[2], item[3])
+        return _lateral_found(cs, item[1], item[2]).compact()
+    return _rotational_found(cs, item[1], item[2], item[3]).compact()
 
 
-def _table(found: list[_Found]) -> EdgeTable:
+def _table(cs: CSpace, found: list[_Found]) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
     a sort of the tasks' edges, in task order, by ``(u, v)``).
 
-    Each task's arrays are scattered into the table's and then dropped from ``found`` (which
-    is emptied), so that the tasks' copies and the table never all live at once (a city
-    map's regions are tens of MiB)."""
+    The regions' rows (and the lateral edges' hyperplanes) are gathered, in table order,
+    from the rows of all cells of ``cs`` with one index array (``first``, ``second`` and
+    ``skip`` of the tasks, :class:`_Found`): copies of the same values the tasks gathered, so
+    the same bits, without the tasks' copies (which a pool's workers would have to send)."""
     cat = np.concatenate
     u, v = cat([f.u for f in found]), cat([f.v for f in found])
     order = np.lexsort((v, u))
-    rlen = cat([f.rlen for f in found])
     m = len(u)
-    place = np.empty(m, np.intp)  # edge t (in task order) goes to row place[t] of the table
-    place[order] = np.arange(m)
-    rows = np.concatenate([[0], np.cumsum(rlen[order])]).astype(np.intp)
-    A, b = np.empty((int(rows[-1]), 4)), np.empty(int(rows[-1]))
+    lateral = cat([np.full(len(f.u), f.kind == "lateral") for f in found])[order]
+    first, second = cat([f.first for f in found])[order], cat([f.second for f in found])[order]
+    skip = cat([f.skip for f in found])[order]
+    theta = cat([np.tile(np.asarray(f.theta, float), (len(f.u), 1)) for f in found])[order]
+    center = cat([f.center for f in found])[order]
+    radius = cat([f.radius for f in found])[order]
+    found.clear()
+    st = _stack(cs, list(range(len(cs.cells)))) if m else None
+    if st is None:
+        A, b, rows = np.zeros((0, 4)), np.zeros(0), np.zeros(1, np.intp)
+    else:
+        # rows of `first` but skip[:, 0], then rows of `second` but skip[:, 1] (-1: none)
+        na, nb = st.nrows[first], st.nrows[second]
+        src = ranges(np.column_stack([st.off[first], st.off[second]]).ravel(),
+                     np.column_stack([na, nb]).ravel())
+        full = na + nb
+        pos = ranges(np.zeros(m, np.intp), full)
+        s0, s1 = np.repeat(skip[:, 0], full), np.repeat(skip[:, 1], full)
+        keep = (pos != s0) & ((s1 < 0) | (pos != np.repeat(na, full) + s1))
+        src = src[keep]
+        A, b = st.A[src], st.b[src]
+        rows = np.concatenate([[0], np.cumsum(full - 2 * lateral)]).astype(np.intp)
     normal, offset = np.full((m, 4), np.nan), np.zeros(m)
-    theta, center, radius = np.empty((m, 2)), np.empty((m, 5)), np.empty(m)
-    lateral = np.zeros(m, bool)
-    e0 = 0
-    while found:
-        f = found.pop(0)
-        e1 = e0 + len(f.u)
-        at = place[e0:e1]
-        dst = ranges(rows[at], f.rlen)
-        A[dst], b[dst] = f.A, f.b
-        if f.normal is not None and f.offset is not None:
-            normal[at], offset[at] = f.normal, f.offset
-        lateral[at] = f.kind == "lateral"
-        theta[at], center[at], radius[at] = f.theta, f.center, f.radius
-        e0 = e1
+    if st is not None and lateral.any():
+        hyper = st.off[first[lateral]] + skip[lateral, 0]
+        normal[lateral], offset[lateral] = st.A[hyper], st.b[hyper]
     table = (u[order], v[order], lateral, rows, A, b, normal, offset, theta, center, radius)
     for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
         a.setflags(write=False)
@@ -814,7 +839,7 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
     found = executor.map(_slice_task, cspace, items)
-    edges = _table(list(found))
+    edges = _table(cspace, list(found))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)
