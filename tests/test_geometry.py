@@ -367,3 +367,62 @@ def test_slice_rows_memoises_per_slice_and_pickles_empty():
     assert copy._co == {} and copy.prefetch == list(range(12))
     clear_row_cache()
     assert store._co == {} and store._ws == {}
+
+
+def _clean_ring_per_vertex(coords, tol):
+    """clean_ring with its repeated-vertex test one vertex at a time (as it was written)."""
+    P = np.asarray(coords, dtype=float).reshape(-1, 2)
+    if len(P) > 1 and np.allclose(P[0], P[-1], atol=tol.feas, rtol=0):
+        P = P[:-1]
+    keep = np.ones(len(P), bool)
+    for i in range(1, len(P)):
+        if np.linalg.norm(P[i] - P[i - 1]) <= tol.feas:
+            keep[i] = False
+    P = P[keep]
+    if len(P) > 1 and np.linalg.norm(P[0] - P[-1]) <= tol.feas:
+        P = P[:-1]
+    return clean_ring(P, tol=tol)  # no repeats left: only the collinear and orientation steps
+
+
+def test_clean_ring_repeated_vertices_at_the_tolerance():
+    """Consecutive vertices about tol.feas apart (a few ulps either side): merged or kept
+    exactly as the per-vertex np.linalg.norm test decides."""
+    feas = DEFAULT_TOL.feas
+    rng = np.random.default_rng(5)
+    merged = kept = 0
+    for _ in range(400):
+        P = rng.uniform(-3, 3, (int(rng.integers(3, 9)), 2))
+        P = P[np.argsort(np.arctan2(*(P - P.mean(axis=0)).T[::-1]))]  # a star-shaped ring
+        j = int(rng.integers(0, len(P)))
+        a = rng.uniform(0, 2 * np.pi)
+        step = feas * (1 + int(rng.integers(-3, 4)) * 2.0**-52)
+        Q = np.insert(P, j + 1, P[j] + step * np.array([math.cos(a), math.sin(a)]), axis=0)
+        V = clean_ring(Q)
+        np.testing.assert_array_equal(V, _clean_ring_per_vertex(Q, DEFAULT_TOL))
+        if np.linalg.norm(Q[j + 1] - Q[j]) <= feas:
+            merged += 1
+        else:
+            kept += 1
+    assert merged > 20 and kept > 20  # both sides of the threshold were exercised
+    assert len(clean_ring([[0, 0], [0, 0], [1, 0], [1, 0], [1, 1], [0, 1]])) == 4
+    # exactly tol.feas apart: merged (the test is <=)
+    V = clean_ring([[0, 0], [0, -feas], [2, 0], [2, 2], [0, 2]])
+    assert len(V) == 4 and not any(np.array_equal(v, [0, -feas]) for v in V)
+
+
+def test_relevant_obstacles_many_is_one_query_per_district():
+    from shapely.strtree import STRtree
+
+    from corral.cspace.districts import relevant_obstacles, relevant_obstacles_many
+
+    rng = np.random.default_rng(6)
+    obs = [Polygon(o) for o in _mixed_obstacles(rng, 30)]
+    tree = STRtree(obs)
+    ds = [Polygon(shapely.box(x, y, x + 2, y + 3)) for x, y in rng.uniform(-9, 12, (25, 2))]
+    got = relevant_obstacles_many(ds, tree, 0.7)
+    assert len(got) == len(ds)
+    for d, g in zip(ds, got, strict=True):
+        ref = relevant_obstacles(d, tree, 0.7)
+        assert g.dtype == ref.dtype and np.array_equal(g, ref)
+    assert any(len(g) == 0 for g in got) and any(len(g) > 1 for g in got)
+    assert relevant_obstacles_many([], tree, 0.7) == []

@@ -19,7 +19,7 @@ from ..scenario import Abstraction, Scenario
 from ..table import CellTable, cell_table, containing, locate, slice_membership
 from ..tolerance import Tolerance
 from .decompose import Piece, decompose, make_piece
-from .districts import auto_districts, relevant_obstacles
+from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
 from .rows import SliceRows, district_rows
 from .slices import Slice, make_slices
@@ -276,7 +276,7 @@ def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildIn
     obstacles = ws.convex_obstacles
     districts = scenario_districts(scenario, slices, tol=tol)
     tree = STRtree([Polygon(o) for o in obstacles])
-    relevant = tuple(relevant_obstacles(Polygon(d), tree, reach) for d in districts)
+    relevant = tuple(relevant_obstacles_many([Polygon(d) for d in districts], tree, reach))
     return BuildInputs(slices=tuple(slices), districts=tuple(districts),
                        obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
                        abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)

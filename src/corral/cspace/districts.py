@@ -29,7 +29,7 @@ from shapely.strtree import STRtree
 from ..geometry.polygon import clean_ring, convex_pieces
 from ..tolerance import Tolerance
 
-__all__ = ["auto_districts", "relevant_obstacles", "CUT_CANDIDATES"]
+__all__ = ["auto_districts", "relevant_obstacles", "relevant_obstacles_many", "CUT_CANDIDATES"]
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +57,21 @@ def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArra
     """Indices (sorted) of the obstacles within ``reach`` of ``district``."""
     idx = tree.query(district, predicate="dwithin", distance=reach)
     return np.sort(np.asarray(idx, dtype=np.intp))
+
+
+def relevant_obstacles_many(districts: Sequence[Polygon], tree: STRtree,
+                            reach: float) -> list[NDArray[np.intp]]:
+    """:func:`relevant_obstacles` of each district, from one query of the tree (a map has
+    hundreds of districts: one call each was most of the build's set-up)."""
+    if not len(districts):
+        return []
+    which, idx = tree.query(np.asarray(districts, dtype=object), predicate="dwithin",
+                            distance=reach)
+    order = np.lexsort((idx, which))  # by district, then obstacle index
+    which = which[order]
+    idx = np.asarray(idx[order], dtype=np.intp)
+    cuts = np.searchsorted(which, np.arange(len(districts) + 1))
+    return [idx[cuts[i]:cuts[i + 1]] for i in range(len(districts))]
 
 
 def auto_districts(

@@ -42,11 +42,18 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     P = np.asarray(coords, dtype=float).reshape(-1, 2)
     if len(P) > 1 and np.allclose(P[0], P[-1], atol=tol.feas, rtol=0):
         P = P[:-1]
-    # repeated vertices
+    # repeated vertices: P[i] within tol.feas of P[i - 1] (i > 0). The distances are taken
+    # for all vertices at once; the few within a hair of tol.feas are retaken one by one with
+    # np.linalg.norm (a dot product, whose rounding may differ in the last bit), so every
+    # decision is that of the per-vertex test
     keep = np.ones(len(P), bool)
-    for i in range(len(P)):
-        if np.linalg.norm(P[i] - P[i - 1]) <= tol.feas and i > 0:
-            keep[i] = False
+    if len(P) > 1:
+        D = P[1:] - P[:-1]
+        dist = np.sqrt(D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1])
+        near = np.flatnonzero(np.abs(dist - tol.feas) <= 1e-6 * tol.feas)
+        for q in near:
+            dist[q] = np.linalg.norm(D[q])
+        keep[1:] = ~(dist <= tol.feas)
     P = P[keep]
     if len(P) > 1 and np.linalg.norm(P[0] - P[-1]) <= tol.feas:
         P = P[:-1]
