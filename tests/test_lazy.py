@@ -276,10 +276,8 @@ def test_stats_split_the_time_into_its_parts():
 def test_near_keeps_every_cell_the_graph_would_pair(touching):
     """_new_edges asks the graph about the built cells _near keeps: every cell whose box the
     graph's own box test pairs with one of the new cells (boxes a hair apart included)."""
-    from types import SimpleNamespace
-
     from corral.planning.graph import _box_pairs
-    from corral.planning.lazy import _hull_box, _near
+    from corral.planning.lazy import _near
     from corral.tolerance import Tolerance
 
     tol = Tolerance()
@@ -297,10 +295,9 @@ def test_near_keeps_every_cell_the_graph_would_pair(touching):
         hi[j, c] = lo[j, c] + 1.0
     lo[45:50, 0] = hi[50:].max() + 1.0  # and five beyond every new cell: left out
     hi[45:50, 0] = lo[45:50, 0] + 1.0
-    cells = [SimpleNamespace(bbox=np.vstack([a, b])) for a, b in zip(lo, hi, strict=True)]
-    part = SimpleNamespace(cells=cells, tol=tol)
     new, old = list(range(50, 60)), list(range(50))
     i, _ = _box_pairs(lo[old], hi[old], lo[new], hi[new], margin, touching=touching)
     paired = {old[k] for k in i.tolist()}
-    kept = set(_near(part, old, *_hull_box(part, new), touching=touching))
+    kept = set(_near(old, lo[old], hi[old], lo[new].min(axis=0), hi[new].max(axis=0),
+                     touching=touching, tol=tol))
     assert paired and paired <= kept and not kept & set(range(45, 50))

@@ -252,6 +252,7 @@ class _Search:
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
+        self.boxes: dict[Task, tuple[FloatArray, FloatArray]] = {}  # of tasks with cells
         self.raw: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
@@ -313,7 +314,9 @@ class _Search:
                 cells.append(i)
                 self.uf.mark(i, bit)
         t0 = time.perf_counter()
-        found = _new_edges(self.part, self.built, self.adj, self.q, k, di, new)
+        if new:
+            self.boxes[t] = _task_boxes(self.part, new)
+        found = _new_edges(self.part, self.built, self.boxes, self.adj, self.q, k, di, new)
         self.edges_seconds += time.perf_counter() - t0
         for a, b, reg in found:
             self.raw.append((a, b, reg))
@@ -484,41 +487,52 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     return ids
 
 
-def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
+def _new_edges(part: _Partial, built: dict[Task, list[int]],
+               boxes: dict[Task, tuple[FloatArray, FloatArray]], adj: list[list[int]], q: int,
                k: int, di: int, new: list[int]) -> list[tuple[int, int, ExitRegion]]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them."""
+    themselves), as the full graph has them; ``boxes[t]``: the bounding boxes' lower and
+    upper corners of task t's cells, in ``built[t]``'s order."""
     if not new:
         return []
     out = []
-    lo, hi = _hull_box(part, new)
+    lo, hi = boxes[(k, di)][0].min(axis=0), boxes[(k, di)][1].max(axis=0)
+    tol = part.tol
+
+    def near(t: Task, touching: bool) -> list[int]:
+        ids = built.get(t, [])
+        return _near(ids, *boxes[t], lo, hi, touching=touching, tol=tol) if ids else []
+
     ids = list(new)
     for dj in adj[di]:
-        ids += _near(part, built.get((k, dj), []), lo, hi, touching=True)
+        ids += near((k, dj), True)
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
     rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
     out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
-    if near_up := _near(part, built.get((up, di), []), lo, hi, touching=False):
+    if near_up := near((up, di), False):
         out += rotational_edges(part, k, new, near_up)
-    if near_down := _near(part, built.get((down, di), []), lo, hi, touching=False):
+    if near_down := near((down, di), False):
         out += rotational_edges(part, down, near_down, new)
     return out
 
 
-def _hull_box(part: _Partial, ids: list[int]) -> tuple[FloatArray, FloatArray]:
-    """Lower and upper corners (4,) of the box around the cells ``ids``' bounding boxes."""
-    boxes = np.array([part.cells[i].bbox for i in ids])
-    return boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+def _task_boxes(part: _Partial, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+    """Lower and upper corners (n, 4) of the bounding boxes of the cells ``ids`` (one min /
+    max reduceat over their stacked vertices: exact, the same as each cell's ``bbox``)."""
+    V = [part.cells[i].vertices for i in ids]
+    starts = np.cumsum([0] + [len(v) for v in V[:-1]])
+    Vs = np.concatenate(V)
+    return np.minimum.reduceat(Vs, starts, axis=0), np.maximum.reduceat(Vs, starts, axis=0)
 
 
-def _near(part: _Partial, ids: list[int], lo: FloatArray, hi: FloatArray, *,
-          touching: bool) -> list[int]:
-    """The cells of ``ids`` whose bounding box may pair with a cell inside the box
-    ``[lo, hi]``: with ``touching``, apart from it by at most ``2 tol.feas`` in every
-    coordinate, else overlapping it by more than ``tol.min_radius / 2``.
+def _near(ids: list[int], blo: FloatArray, bhi: FloatArray, lo: FloatArray, hi: FloatArray,
+          *, touching: bool, tol: Tolerance) -> list[int]:
+    """The cells of ``ids`` (boxes ``[blo, bhi]``, one row each) that may pair with a cell
+    inside the box ``[lo, hi]``: with ``touching``, apart from it by at most ``2 tol.feas``
+    in every coordinate, else overlapping it by more than ``tol.min_radius / 2``.
 
     The graph pairs two cells only when their boxes are at most ``tol.feas`` apart (lateral)
     or overlap by more than ``tol.min_radius`` (rotational). A cell that passes that test
@@ -526,15 +540,11 @@ def _near(part: _Partial, ids: list[int], lo: FloatArray, hi: FloatArray, *,
     are exact and rounding is monotone), so leaving the others out of the graph's call drops
     no pair and changes no region (each region is its own LP), and saves pairing them with
     every other built cell only to discard them."""
-    if not ids:
-        return []
-    boxes = np.array([part.cells[i].bbox for i in ids])
-    blo, bhi = boxes[:, 0], boxes[:, 1]
     if touching:
-        m = 2.0 * part.tol.feas
+        m = 2.0 * tol.feas
         ok = np.all((hi >= blo - m) & (bhi >= lo - m), axis=1)
     else:
-        m = 0.5 * part.tol.min_radius
+        m = 0.5 * tol.min_radius
         ok = np.all((lo < bhi - m) & (blo < hi - m), axis=1)
     return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
 
