@@ -17,8 +17,9 @@ so every repeat is a cold build.
 ``--cli N`` measures instead what issue 15's city row measures: ``corral build SCENE --workers N
 --out FILE`` as a command, per version (``--repeat`` runs each, the versions alternating), its
 wall time (process start to exit: imports, map, C-space, graph, file) and its memory: the peak
-over the run of the summed resident sets of the command and its worker processes (sampled from
-/proc every 10 ms, Linux), and the largest single process's maximum RSS (RUSAGE_CHILDREN).
+over the run of the summed resident sets (RSS; and PSS, which counts pages that forked
+processes share once) of the command and its worker processes, and the command's own peak RSS
+(all sampled from /proc every 10 ms, Linux).
 
 ``--baseline REV`` also runs the code of git revision REV (e.g. ``3105f10``, the last commit
 before the fast build: scipy ``linprog`` for every LP, no batching, no vertex tests in the
@@ -108,8 +109,8 @@ def _tree_rss(pid: int) -> tuple[int, int]:
 
 def run_cli(scene: str, workers: int, src: Path | None) -> dict:
     """``corral build SCENE --workers N`` in a fresh process with ``src`` first on the path:
-    wall seconds, the peak of the process tree's summed RSS and the largest process's maximum
-    RSS (MiB), and the command's own report line."""
+    wall seconds, the peaks of the process tree's summed RSS and PSS and of the command's own
+    RSS (MiB), and the command's report line."""
     import tempfile
 
     env = dict(os.environ)
@@ -119,23 +120,25 @@ def run_cli(scene: str, workers: int, src: Path | None) -> dict:
         out = Path(tmp) / "cspace.npz"
         cmd = [sys.executable, "-m", "corral", "-q", "build", str(scene_path(scene)),
                "--workers", str(workers), "--out", str(out)]
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
-        peak = peak_pss = 0
+        peak = peak_pss = parent = 0
         while proc.poll() is None:
             rss, pss = _tree_rss(proc.pid)
             peak, peak_pss = max(peak, rss), max(peak_pss, pss)
+            try:  # the command's own resident set (pages)
+                own = int(Path(f"/proc/{proc.pid}/statm").read_text().split()[1])
+                parent = max(parent, own * os.sysconf("SC_PAGE_SIZE"))
+            except (OSError, IndexError, ValueError):
+                pass
             time.sleep(0.01)
         wall = time.perf_counter() - t0
         stdout, stderr = proc.communicate()
         if proc.returncode != 0:
             raise RuntimeError(f"{scene}: corral build failed:\n{stderr[-2000:]}")
-        largest = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {"wall_s": wall, "tree_peak_mib": peak / 2**20, "tree_pss_mib": peak_pss / 2**20,
-            # the maximum over all children so far: only a new maximum is this run's
-            "max_proc_mib": largest / 1024 if largest > before else float("nan"),
+            "parent_mib": parent / 2**20,
             "report": stdout.strip().splitlines()[-1] if stdout.strip() else ""}
 
 
@@ -146,8 +149,8 @@ def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None
     print(f"corral build SCENE --workers {workers}: median of {repeat} runs per version "
           f"(versions alternating); tree_peak_MiB = peak of the summed RSS of the command and "
           f"its workers (sampled every 10 ms), tree_PSS_MiB the same with shared pages "
-          f"counted once (PSS); max_proc_MiB = the largest process's max RSS\n")
-    print("scene | version | wall_s | tree_peak_MiB | tree_PSS_MiB | max_proc_MiB | report")
+          f"counted once (PSS); parent_MiB = the command's own peak RSS\n")
+    print("scene | version | wall_s | tree_peak_MiB | tree_PSS_MiB | parent_MiB | report")
     print("--- | --- | --- | --- | --- | --- | ---")
     for scene in scenes:
         runs: dict[str, list[dict]] = {v: [] for v, _ in versions}
@@ -159,7 +162,8 @@ def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None
             print(f"{scene} | {v} | {statistics.median(x['wall_s'] for x in r):.2f} | "
                   f"{statistics.median(x['tree_peak_mib'] for x in r):.0f} | "
                   f"{statistics.median(x['tree_pss_mib'] for x in r):.0f} | "
-                  f"{max(x['max_proc_mib'] for x in r):.0f} | {r[-1]['report'][:160]}")
+                  f"{statistics.median(x['parent_mib'] for x in r):.0f} | "
+                  f"{r[-1]['report'][:160]}")
     return 0
 
 

@@ -62,6 +62,30 @@ def test_executors_keep_item_order_and_report_progress(executor):
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
 
 
+def _slow_pid(shared, item):
+    """The item and the process that ran it, after a pause (so that every process gets some)."""
+    import os
+    import time
+
+    time.sleep(shared)
+    return item, os.getpid()
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_the_calling_process_is_one_of_the_workers(workers):
+    """``ProcessExecutor(n)`` is n processes in all: this one runs chunks too (the last ones)
+    and the pool's n - 1 the first ones; the results stay in item order."""
+    import os
+
+    items = list(range(24))
+    out = ProcessExecutor(workers, chunks_per_worker=4).map(_slow_pid, 0.02, items)
+    assert [i for i, _ in out] == items
+    pids = [p for _, p in out]
+    assert os.getpid() in pids and pids[-1] == os.getpid()  # the last chunk: this process
+    assert pids[0] != os.getpid()  # the first chunk: the pool
+    assert 2 <= len(set(pids)) <= workers  # this one, the pool, and no more than n in all
+
+
 def test_executor_errors_propagate():
     with pytest.raises(TypeError):
         ProcessExecutor(2).map(_square_plus, {"offset": "x"}, [1, 2, 3])

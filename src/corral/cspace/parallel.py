@@ -4,9 +4,10 @@ Every executor runs ``fn(shared, item)`` for each item and returns the results *
 order**, so a build gives the same cells in the same order whatever runs it:
 
 - :class:`SerialExecutor`: in this process, one task after the other.
-- :class:`ProcessExecutor`: a local process pool (``concurrent.futures``), tasks sent in
-  chunks of consecutive items. The shared data (obstacles, districts, abstraction, ...)
-  reaches each worker once, through the pool's initializer, not once per task.
+- :class:`ProcessExecutor`: this process and a local process pool (``concurrent.futures``),
+  ``workers`` processes in all, tasks in chunks of consecutive items. The shared data
+  (obstacles, districts, abstraction, ...) reaches each pool process once, through the
+  pool's initializer, not once per task.
 - :class:`DaskExecutor`: a Dask distributed cluster (``tcp://HOST:PORT`` or a ``Client``);
   the shared data is scattered to every worker once. Needs the ``dask`` extra and the same
   corral on the workers (checked: :func:`code_fingerprint`).
@@ -27,6 +28,7 @@ import os
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -147,13 +149,25 @@ def _mp_context(start_method: str | None):
     return multiprocessing.get_context("spawn")  # pragma: no cover - Windows
 
 
+#: Chunks queued per pool process of :class:`ProcessExecutor` ahead of the one it runs, so
+#: that it never waits for the calling process, which hands out chunks between its own.
+QUEUED_PER_WORKER = 2
+
+
 @dataclass(frozen=True)
 class ProcessExecutor:
-    """A local process pool of ``workers`` processes.
+    """``workers`` processes in all: this one and a local pool of ``workers - 1``.
+
+    The calling process runs chunks too (the last ones first, the pool the first ones): it
+    would otherwise only wait, and one process fewer is one copy fewer of the interpreter,
+    the libraries and the compiled kernels (~100-200 MiB on a map), and its results need no
+    pickling. Which process runs a chunk changes nothing: the same function on the same items,
+    results in item order.
 
     Parameters
     ----------
     workers : int
+        Processes in all, this one included (2: one pool process).
     chunks_per_worker : int
         Tasks are sent in ``workers * chunks_per_worker`` chunks of consecutive tasks.
     start_method : str, optional
@@ -166,7 +180,7 @@ class ProcessExecutor:
 
     @property
     def description(self) -> str:
-        return f"process pool of {self.workers}"
+        return f"{self.workers} processes"
 
     def map(self, fn: TaskFn, shared: Any, items: Sequence[Any],
             progress: Progress | None = None) -> list[Any]:
@@ -175,22 +189,37 @@ class ProcessExecutor:
         if n == 0:
             return []
         chunks = _chunks(n, self.workers * self.chunks_per_worker)
+        helpers = min(self.workers - 1, len(chunks) - 1)
+        if helpers < 1:  # one chunk, or one process: nothing to share
+            return SerialExecutor().map(fn, shared, items, progress)
         out: list[Any] = [None] * n
         done = 0
+
+        def place(ch: list[int], results: list[Any]) -> None:
+            nonlocal done
+            for i, r in zip(ch, results, strict=True):
+                out[i] = r
+            done += len(ch)
+            if progress is not None:
+                progress(done, n)
+
+        todo = deque(chunks)
         ctx = _mp_context(self.start_method)
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(chunks)), mp_context=ctx,
+        with ProcessPoolExecutor(max_workers=helpers, mp_context=ctx,
                                  initializer=_init_worker, initargs=(fn, shared)) as pool:
-            futs = {pool.submit(_run_chunk, [items[i] for i in ch]): ch for ch in chunks}
-            pending = set(futs)
+            futs: dict[Any, list[int]] = {}
             try:
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in finished:
-                        for i, r in zip(futs[f], f.result(), strict=True):
-                            out[i] = r
-                        done += len(futs[f])
-                        if progress is not None:
-                            progress(done, n)
+                while todo or futs:
+                    for f in [f for f in futs if f.done()]:
+                        place(futs.pop(f), f.result())
+                    while todo and len(futs) < QUEUED_PER_WORKER * helpers:
+                        ch = todo.popleft()
+                        futs[pool.submit(_run_chunk, [items[i] for i in ch])] = ch
+                    if todo:  # this process: the last chunk left
+                        ch = todo.pop()
+                        place(ch, [fn(shared, items[i]) for i in ch])
+                    elif futs:
+                        wait(list(futs), return_when=FIRST_COMPLETED)
             except BaseException:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise

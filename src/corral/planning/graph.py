@@ -817,7 +817,8 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
     ----------
     cspace : CSpace
     workers : int or "auto"
-        1 (default): serial; n > 1: a process pool of n; ``"auto"``: serial unless the first
+        1 (default): serial; n > 1: n processes (this one and a pool of n - 1, see
+        :class:`~corral.cspace.parallel.ProcessExecutor`); ``"auto"``: serial unless the first
         tasks show that a pool pays (:class:`~corral.cspace.parallel.AutoExecutor`; a graph of
         a few hundred cells stays serial). Ignored when ``executor`` is given.
     executor : Executor, optional
