@@ -271,33 +271,3 @@ def test_stats_split_the_time_into_its_parts():
     parts = (stats.inputs_seconds, stats.decompose_seconds, stats.edges_seconds)
     assert all(p > 0 for p in parts) and sum(parts) <= stats.seconds
 
-
-@pytest.mark.parametrize("touching", [True, False])
-def test_near_keeps_every_cell_the_graph_would_pair(touching):
-    """_new_edges asks the graph about the built cells _near keeps: every cell whose box the
-    graph's own box test pairs with one of the new cells (boxes a hair apart included)."""
-    from corral.planning.graph import _box_pairs
-    from corral.planning.lazy import _near
-    from corral.tolerance import Tolerance
-
-    tol = Tolerance()
-    margin = tol.feas if touching else tol.min_radius
-    rng = np.random.default_rng(3)
-    lo = rng.uniform(0, 4, (60, 4))
-    hi = lo + rng.uniform(0.05, 1.5, (60, 4))
-    # old cells 0..49: each a copy of a new cell's box (50..59) moved in one coordinate to
-    # start just below, at or just beyond that box's upper side, by a few margins
-    steps = [-2.0, -0.5, 0.0, 0.5, 0.99, 1.5] if touching else [-3.0, -1.5, -1.01, -0.5]
-    for j in range(50):
-        src, c = 50 + j % 10, j % 4
-        lo[j], hi[j] = lo[src], hi[src]
-        lo[j, c] = hi[src, c] + steps[j % len(steps)] * margin
-        hi[j, c] = lo[j, c] + 1.0
-    lo[45:50, 0] = hi[50:].max() + 1.0  # and five beyond every new cell: left out
-    hi[45:50, 0] = lo[45:50, 0] + 1.0
-    new, old = list(range(50, 60)), list(range(50))
-    i, _ = _box_pairs(lo[old], hi[old], lo[new], hi[new], margin, touching=touching)
-    paired = {old[k] for k in i.tolist()}
-    kept = set(_near(old, lo[old], hi[old], lo[new].min(axis=0), hi[new].max(axis=0),
-                     touching=touching, tol=tol))
-    assert paired and paired <= kept and not kept & set(range(45, 50))

@@ -252,7 +252,6 @@ class _Search:
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
-        self.boxes: dict[Task, tuple[FloatArray, FloatArray]] = {}  # of tasks with cells
         self.raw: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
@@ -314,9 +313,7 @@ class _Search:
                 cells.append(i)
                 self.uf.mark(i, bit)
         t0 = time.perf_counter()
-        if new:
-            self.boxes[t] = _task_boxes(self.part, new)
-        found = _new_edges(self.part, self.built, self.boxes, self.adj, self.q, k, di, new)
+        found = _new_edges(self.part, self.built, self.adj, self.q, k, di, new)
         self.edges_seconds += time.perf_counter() - t0
         for a, b, reg in found:
             self.raw.append((a, b, reg))
@@ -487,66 +484,27 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     return ids
 
 
-def _new_edges(part: _Partial, built: dict[Task, list[int]],
-               boxes: dict[Task, tuple[FloatArray, FloatArray]], adj: list[list[int]], q: int,
+def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
                k: int, di: int, new: list[int]) -> list[tuple[int, int, ExitRegion]]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them; ``boxes[t]``: the bounding boxes' lower and
-    upper corners of task t's cells, in ``built[t]``'s order."""
+    themselves), as the full graph has them."""
     if not new:
         return []
     out = []
-    lo, hi = boxes[(k, di)][0].min(axis=0), boxes[(k, di)][1].max(axis=0)
-    tol = part.tol
-
-    def near(t: Task, touching: bool) -> list[int]:
-        ids = built.get(t, [])
-        return _near(ids, *boxes[t], lo, hi, touching=touching, tol=tol) if ids else []
-
     ids = list(new)
     for dj in adj[di]:
-        ids += near((k, dj), True)
+        ids += built.get((k, dj), [])
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
     rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
     out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
-    if near_up := near((up, di), False):
-        out += rotational_edges(part, k, new, near_up)
-    if near_down := near((down, di), False):
-        out += rotational_edges(part, down, near_down, new)
+    if built.get((up, di)):
+        out += rotational_edges(part, k, new, built[(up, di)])
+    if built.get((down, di)):
+        out += rotational_edges(part, down, built[(down, di)], new)
     return out
-
-
-def _task_boxes(part: _Partial, ids: list[int]) -> tuple[FloatArray, FloatArray]:
-    """Lower and upper corners (n, 4) of the bounding boxes of the cells ``ids`` (one min /
-    max reduceat over their stacked vertices: exact, the same as each cell's ``bbox``)."""
-    V = [part.cells[i].vertices for i in ids]
-    starts = np.cumsum([0] + [len(v) for v in V[:-1]])
-    Vs = np.concatenate(V)
-    return np.minimum.reduceat(Vs, starts, axis=0), np.maximum.reduceat(Vs, starts, axis=0)
-
-
-def _near(ids: list[int], blo: FloatArray, bhi: FloatArray, lo: FloatArray, hi: FloatArray,
-          *, touching: bool, tol: Tolerance) -> list[int]:
-    """The cells of ``ids`` (boxes ``[blo, bhi]``, one row each) that may pair with a cell
-    inside the box ``[lo, hi]``: with ``touching``, apart from it by at most ``2 tol.feas``
-    in every coordinate, else overlapping it by more than ``tol.min_radius / 2``.
-
-    The graph pairs two cells only when their boxes are at most ``tol.feas`` apart (lateral)
-    or overlap by more than ``tol.min_radius`` (rotational). A cell that passes that test
-    with one new cell passes this looser one with the box around all of them (min and max
-    are exact and rounding is monotone), so leaving the others out of the graph's call drops
-    no pair and changes no region (each region is its own LP), and saves pairing them with
-    every other built cell only to discard them."""
-    if touching:
-        m = 2.0 * tol.feas
-        ok = np.all((hi >= blo - m) & (bhi >= lo - m), axis=1)
-    else:
-        m = 0.5 * tol.min_radius
-        ok = np.all((lo < bhi - m) & (blo < hi - m), axis=1)
-    return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
 
 
 def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
