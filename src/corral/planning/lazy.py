@@ -31,7 +31,7 @@ from __future__ import annotations
 import heapq
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -513,15 +513,12 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
     part, built = search.part, search.built
     tasks = sorted(built)
     remap = np.empty(len(part.cells), np.intp)
-    order = [i for t in tasks for i in built[t]]
-    remap[order] = np.arange(len(part.cells))
-    # the C-space of no task, then the built cells renumbered: the cells made during the
-    # search are reused (cspace_from_tasks would copy every piece's arrays again)
-    cs = replace(cspace_from_tasks(
-        scenario, inputs, [], seconds=seconds, complete=complete,
+    remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
+    cs = cspace_from_tasks(
+        scenario, inputs, [(t, [part.pieces[i] for i in built[t]]) for t in tasks],
+        seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
-               "tasks_total": len(inputs.slices) * len(inputs.districts)}),
-        cells=tuple(replace(part.cells[i], index=j) for j, i in enumerate(order)))
+               "tasks_total": len(inputs.slices) * len(inputs.districts)})
     edges = []
     for a, b, reg in search.raw:
         u, v = int(remap[a]), int(remap[b])
