@@ -2,6 +2,7 @@
 
     pip install 'corral[ompl]'        # OMPL 2.0.1 (nanobind bindings), an optional extra
     python benchmarks/vs_ompl.py [--seeds 20] [--time-limit 30] [--scenes doorway paper cluttered]
+    python benchmarks/vs_ompl.py --baseline REV [--rounds 3] [--runs 11]   # lazy plans only
 
 One process, one run. For every scene:
 
@@ -24,6 +25,13 @@ One process, one run. For every scene:
   discrete motion validator at its state-validity-checking resolution. Every solved path (as
   returned, not simplified) is re-checked densely and exactly with ``check_trajectory``,
   interpolated as OMPL interpolates (linear in x, y, w, h; shortest way in θ).
+
+``--baseline REV`` measures only corral's lazy first plan, of this code and of git revision
+REV's (its ``src`` extracted as ``benchmarks/build.py --baseline`` does), side by side: each
+round runs one fresh process per version (alternating, so a change of the machine's load hits
+both), each timing ``--runs`` lazy plans after one warm-up; the table gives the median over
+the rounds of each process's median, the ratio, and whether both versions built the same
+tasks in the same order, the same cells and edges, and the same route and cost.
 
 Times are wall-clock seconds. The OMPL median counts a failure as the time limit (a lower
 bound), so it is never flattered by dropping hard seeds. Peak memory is the process's maximum
@@ -295,6 +303,64 @@ class Ompl:
                         "collision" in kinds)
 
 
+def lazy_worker(names: Sequence[str], runs: int) -> dict:
+    """``runs`` timed lazy plans per scene (after one warm-up), each with an empty row memo:
+    the median and minimum wall time (s) and what was built (to compare versions)."""
+    import corral
+
+    out: dict = {"src": corral.__file__}
+    for name in names:
+        sc = load_scene(name)
+        plan_scenario(sc, lazy=True)
+        times = []
+        for _ in range(runs):
+            t, _, p = time_plan(sc, lazy=True)
+            times.append(t)
+        assert p.plan is not None and p.lazy is not None
+        out[name] = {"median_s": statistics.median(times), "min_s": min(times),
+                     "same": [[list(t) for t in p.lazy.order], len(p.cspace.cells),
+                              len(p.graph.edges), list(p.plan.route), p.plan.cost]}
+    return out
+
+
+def side_by_side(names: Sequence[str], rev: str, rounds: int, runs: int) -> int:
+    """The lazy plan of this code and of revision ``rev``, alternating processes (module
+    docstring); prints the table."""
+    import json
+    import os
+    import subprocess
+
+    spec = importlib.util.spec_from_file_location("_corral_bench_build",
+                                                  ROOT / "benchmarks" / "build.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    versions = {"now": ROOT / "src", rev: build._baseline_src(rev)}
+    got: dict[str, list[dict]] = {v: [] for v in versions}
+    for _ in range(rounds):
+        for v, src in versions.items():
+            env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get(
+                "PYTHONPATH", ""))
+            cmd = [sys.executable, __file__, "--lazy-worker", "--runs", str(runs),
+                   "--scenes", *names]
+            res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+            if res.returncode != 0:
+                raise RuntimeError(f"{v}: worker failed:\n{res.stderr[-2000:]}")
+            got[v].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    print(f"| scene | lazy_s now | lazy_s {rev} | {rev} / now | same tasks, cells, edges, "
+          "route, cost |")
+    print("|---|---|---|---|---|")
+    for name in names:
+        now = statistics.median(r[name]["median_s"] for r in got["now"])
+        old = statistics.median(r[name]["median_s"] for r in got[rev])
+        same = got["now"][0][name]["same"] == got[rev][0][name]["same"]
+        print(f"| {name} | {now:.4f} | {old:.4f} | {old / now:.2f} | "
+              f"{'yes' if same else 'NO'} |")
+    print(f"\nlazy_s: plan_scenario(lazy=True) with an empty row memo, median of {runs} runs "
+          f"per process after one warm-up, median over {rounds} processes per version "
+          f"(alternating); sources: {got['now'][0]['src']} and {got[rev][0]['src']}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20,
@@ -310,7 +376,22 @@ def main(argv=None) -> int:
                     help="OMPL state validity checking resolution, a fraction of the space's "
                          "extent (default: OMPL's, 0.01)")
     ap.add_argument("--per-seed", action="store_true", help="also print every OMPL seed")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="instead: corral's lazy plan of this code and of git revision REV, "
+                         "side by side (no OMPL)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="with --baseline: processes per version, alternating (3)")
+    ap.add_argument("--runs", type=int, default=11,
+                    help="with --baseline: lazy plans per process (11)")
+    ap.add_argument("--lazy-worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.lazy_worker:
+        import json
+
+        print(json.dumps(lazy_worker(args.scenes, args.runs)))
+        return 0
+    if args.baseline:
+        return side_by_side(args.scenes, args.baseline, args.rounds, args.runs)
     try:
         import ompl  # noqa: F401
         from ompl import util as ou
