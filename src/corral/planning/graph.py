@@ -64,6 +64,12 @@ OPPOSITE_ROWS = 1e-7
 #: than the kernel's certificate (1e-10 relative) and HiGHS' accuracy on these LPs.
 DECISION_BAND = 0.5
 
+#: A unit vector of generic direction in the rows' space ``(a, b / L)``: the candidate test of
+#: :func:`_lateral_pairs` compares the rows' projections on it first (any unit vector keeps
+#: every opposite pair; one with no zero or repeated component also separates axis-aligned
+#: rows, which share most single coordinates on a grid map).
+_PROJECTION = np.sqrt([2.0, 3.0, 5.0, 7.0, 11.0]) / np.sqrt(28.0)
+
 #: Row pairs compared per chunk by :func:`_lateral_pairs` (memory, not geometry).
 OPPOSITE_CHUNK = 1 << 18
 
@@ -503,25 +509,22 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
     F[at, np.arange(len(st.b)) - st.off[at]] = np.column_stack([st.A, st.b / tol.length])
     out = []
     step = max(1, OPPOSITE_CHUNK // (width * width))
-    # First the pairs with an opposite offset (|o_a / L + o_b / L| <= OPPOSITE_ROWS, necessary
-    # for the 5-D distance): one coordinate instead of five, and most touching pairs have
-    # none; the pairs kept then take the full test exactly as before (same arrays, same
-    # einsum), so the same rows are found.
-    Fo = F[:, :, 4]
-    has = np.zeros(len(ia), bool)
+    # A necessary condition first, on one number per row: ``|s_a + s_b| <= |d|`` for the
+    # projections ``s = F . PROJECTION`` (a unit vector; Cauchy-Schwarz), tested against
+    # twice OPPOSITE_ROWS (the rounding of s, ~1e-15, is far inside the margin). Generic
+    # directions make it selective where a single coordinate is not (on a grid map the
+    # normals and the offsets of touching cells coincide). Only the (pair, ra, rb) it keeps
+    # take the full test, the same sum of squares as before.
+    S = F @ _PROJECTION
     for c0 in range(0, len(ia), step):
         a, b = ia[c0:c0 + step], ib[c0:c0 + step]
-        has[c0:c0 + step] = (np.abs(Fo[a][:, :, None] + Fo[b][:, None, :])
-                             <= OPPOSITE_ROWS).reshape(len(a), -1).any(axis=1)
-    ia, ib = ia[has], ib[has]
-    for c0 in range(0, len(ia), step):
-        a, b = ia[c0:c0 + step], ib[c0:c0 + step]
-        # every (row of a, row of b) of every pair: (pairs, ra, rb), row of a major
-        d = F[a][:, :, None, :] + F[b][:, None, :, :]
-        hit = (np.einsum("pijd,pijd->pij", d, d) <= OPPOSITE_ROWS ** 2).reshape(len(a), -1)
-        t = np.flatnonzero(hit.any(axis=1))
-        first = hit[t].argmax(axis=1)  # the first hit: lowest ra, then rb
-        out.append(np.column_stack([a[t], b[t], first // width, first % width]))
+        near = np.abs(S[a][:, :, None] + S[b][:, None, :]) <= 2.0 * OPPOSITE_ROWS
+        p, i, j = np.nonzero(near)  # row-major: per pair by ra, then rb
+        d = (F[a[p], i] + F[b[p], j])[:, None, None, :]
+        hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= OPPOSITE_ROWS ** 2
+        p, i, j = p[hit], i[hit], j[hit]
+        t, first = np.unique(p, return_index=True)  # the first hit: lowest ra, then rb
+        out.append(np.column_stack([a[t], b[t], i[first], j[first]]))
     if not out:
         return np.zeros((0, 4), np.intp)
     C = np.concatenate(out)
