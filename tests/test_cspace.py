@@ -272,6 +272,33 @@ def test_cells_keep_the_frozen_decomposition_arrays_and_copy_writable_ones():
     np.testing.assert_array_equal(only[0].A, base.A)
     np.testing.assert_array_equal(only[0].V, base.V)
 
+
+def test_task_pieces_travel_as_flat_arrays_and_cells_view_them_read_only():
+    import pickle
+
+    from corral.cspace.build import _cell_task, build_inputs, cspace_from_tasks
+    from corral.cspace.decompose import Pieces
+
+    sc = scenario_from_dict(small_dict())
+    ref = build_cspace(sc, workers=1)
+    inputs = build_inputs(sc)
+    results = [_cell_task(inputs.shared, t) for t in inputs.tasks]
+    assert all(isinstance(r, Pieces) for r in results)
+    r = max(results, key=len)
+    assert len(r) == len(list(r)) == len(r[:]) > 1 and r[-1].radius == r.flat[6][-1]
+    assert np.shares_memory(r[0].A, r.flat[0])  # views, not copies
+    # what a worker sends back: the 7 arrays only, which arrive writable
+    back = [pickle.loads(pickle.dumps(x)) for x in results]
+    assert all(x._list is None for x in back) and back[0].flat[0].flags.writeable
+    cs = cspace_from_tasks(sc, inputs, list(zip(inputs.tasks, back, strict=True)), seconds=0)
+    assert len(cs.cells) == len(ref.cells)
+    for c, d in zip(cs.cells, ref.cells, strict=True):
+        assert (c.index, c.slice, c.district, c.radius) == (d.index, d.slice, d.district, d.radius)
+        for x, y in ((c.A, d.A), (c.b, d.b), (c.vertices, d.vertices), (c.center, d.center)):
+            assert np.array_equal(x, y) and not x.flags.writeable
+            assert not (isinstance(x.base, np.ndarray) and x.base.flags.writeable)
+    assert len(Pieces.empty()) == 0 and not Pieces.empty()
+
 # ---- generated scenes -----------------------------------------------------------------------
 
 @st.composite

@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,11 +19,14 @@ from ..geometry.hpoly import readonly
 from ..scenario import Abstraction, Scenario
 from ..table import CellTable, cell_table, containing, locate, slice_membership
 from ..tolerance import Tolerance
-from .decompose import Piece, decompose, make_piece
+from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
 from .rows import SliceRows, district_rows
 from .slices import Slice, make_slices
+
+if TYPE_CHECKING:  # the compiled kernels (numba) are imported on first use, not with corral
+    from .fastsub import Flat
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
            "cspace_from_tasks", "scenario_districts", "task_pieces"]
@@ -199,8 +203,9 @@ def _slice_task(
     clearance: float,
     tol: Tolerance,
     store: SliceRows | None = None,
-) -> list[Piece]:
-    """Cells of one (slice, district): the base prism minus the relevant C-obstacles.
+) -> Pieces:
+    """Cells of one (slice, district): the base prism minus the relevant C-obstacles, as
+    :class:`~corral.cspace.decompose.Pieces` (flat read-only arrays, which the cells keep).
 
     ``store`` memoises the slice's rows across tasks (a new one when not given).
     """
@@ -210,7 +215,7 @@ def _slice_task(
     As, bs = store.box(sl, abstraction, hull[0], hull[1])  # shape and workspace rows
     base = make_piece(np.concatenate([Ad, As]), np.concatenate([bd, bs]), tol=tol)
     if base is None:
-        return []
+        return Pieces.empty()
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
@@ -282,17 +287,40 @@ def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildIn
                        abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
 
 
-def task_pieces(inputs: BuildInputs, k: int, di: int) -> list[Piece]:
+def task_pieces(inputs: BuildInputs, k: int, di: int) -> Pieces:
     """The cells (as pieces, in piece order) of slice k in district index di."""
     return _cell_task(inputs._shared(inputs._task_rows), (k, di))
 
 
-def _cell_task(shared: tuple, item: tuple[int, int]) -> list[Piece]:
-    """One (slice k, district index di) task for :mod:`corral.cspace.parallel` executors."""
+def _cell_task(shared: tuple, item: tuple[int, int]) -> Pieces:
+    """One (slice k, district index di) task for :mod:`corral.cspace.parallel` executors
+    (its :class:`~corral.cspace.decompose.Pieces` go back from a worker as 7 arrays, not 4
+    per cell)."""
     slices, districts, relevant, obstacles, hull, ab, clearance, tol, store = shared
     k, di = item
     return _slice_task(slices[k], di + 1, districts[di], relevant[di], obstacles, hull, ab,
                        clearance, tol, store)
+
+
+def _cells_of_flat(flat: Flat, start: int, k: int, district: int) -> list[Cell]:
+    """The cells of a task's flat arrays, numbered from ``start``: read-only views of them.
+
+    The arrays are frozen here too (a worker's come back unpickled, writable); nothing else
+    holds them. Each cell's fields go to its dict at once, as in :meth:`Cell.from_piece`.
+    """
+    A, b, ra, V, va, C, R = flat
+    for a in (A, b, V, C):
+        a.setflags(write=False)
+    rl, vl = ra.tolist(), va.tolist()
+    new = object.__new__
+    cells = []
+    for i, r in enumerate(R.tolist()):
+        cell = new(Cell)
+        cell.__dict__.update(index=start + i, slice=k, district=district,
+                             A=A[rl[i]:rl[i + 1]], b=b[rl[i]:rl[i + 1]],
+                             vertices=V[vl[i]:vl[i + 1]], center=C[i], radius=r)
+        cells.append(cell)
+    return cells
 
 
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
@@ -300,11 +328,18 @@ def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
                       seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
     """The :class:`CSpace` of the tasks' pieces, cells numbered in the order given.
 
+    A task's :class:`~corral.cspace.decompose.Pieces` (what :func:`_cell_task` returns): the
+    cells keep views of its flat arrays; any other sequence of pieces: copied read-only
+    where they are not already (:meth:`Cell.from_piece`).
+
     ``complete=False`` marks a C-space holding only some tasks (a lazy build): its cells are
     exact, but places outside the built tasks have no cells although they may be free.
     """
     cells: list[Cell] = []
     for (k, di), pieces in results:
+        if isinstance(pieces, Pieces):
+            cells += _cells_of_flat(pieces.flat, len(cells), k, di + 1)
+            continue
         for p in pieces:
             cells.append(Cell.from_piece(p, index=len(cells), slice=k, district=di + 1))
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}

@@ -14,9 +14,9 @@ kernel cannot decide), used where the compiled step gives up and as its referenc
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,8 @@ from ..tolerance import REL_FEAS, Tolerance
 if TYPE_CHECKING:  # the compiled kernels (numba) are imported on first use, not with corral
     from .fastsub import Flat
 
-__all__ = ["Piece", "make_piece", "subtract", "subtract_all", "decompose"]
+__all__ = ["Piece", "Pieces", "make_piece", "subtract", "subtract_all", "decompose",
+           "decompose_flat"]
 
 FloatArray = NDArray[np.float64]
 
@@ -159,9 +160,65 @@ def subtract_all(pieces: Sequence[Piece], G: FloatArray, f: FloatArray, *,
     return [q for sl in slots for q in sl]
 
 
+class Pieces(Sequence[Piece]):
+    """The pieces of flat arrays ``(A, b, ra, V, va, C, R)`` (:mod:`corral.cspace.fastsub`)
+    as a sequence of :class:`Piece` views, made when first asked for; ``flat`` holds the
+    arrays themselves (a build keeps those: 10^4 pieces a map, one object each was a third
+    of the Python around the kernels)."""
+
+    def __init__(self, flat: Flat) -> None:
+        self.flat = flat
+        self._list: list[Piece] | None = None
+
+    @classmethod
+    def empty(cls, d: int = 4) -> Pieces:
+        """No pieces (in d dimensions)."""
+        flat = _to_flat([], d=d)
+        for a in flat:
+            a.setflags(write=False)
+        return cls(flat)
+
+    def __getstate__(self) -> dict:  # the arrays only (a worker sends them back)
+        return {"flat": self.flat, "_list": None}
+
+    def _pieces(self) -> list[Piece]:
+        if self._list is None:
+            self._list = _from_flat(self.flat)
+        return self._list
+
+    def __len__(self) -> int:
+        return len(self.flat[6])
+
+    @overload
+    def __getitem__(self, i: int) -> Piece: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[Piece]: ...
+
+    def __getitem__(self, i: int | slice) -> Piece | list[Piece]:
+        return self._pieces()[i]
+
+    def __iter__(self) -> Iterator[Piece]:
+        return iter(self._pieces())
+
+    def __repr__(self) -> str:
+        return f"Pieces({len(self)})"
+
+
 def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *,
-              tol: Tolerance) -> list[Piece]:
+              tol: Tolerance) -> Pieces:
     """Convex pieces, disjoint interiors, whose union is ``base`` minus every obstacle's interior.
+
+    :func:`decompose_flat`'s arrays as :class:`Pieces` (read-only views).
+    """
+    return Pieces(decompose_flat(base, obstacles, tol=tol))
+
+
+def decompose_flat(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *,
+                   tol: Tolerance) -> Flat:
+    """:func:`decompose`'s pieces as flat arrays ``(A, b, ra, V, va, C, R)`` (see
+    :mod:`corral.cspace.fastsub`), read-only, new (not the base's); a build keeps them so
+    (10^4 pieces a map: one object each was a third of the Python around the kernels).
 
     Parameters
     ----------
@@ -193,14 +250,16 @@ def decompose(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray]], *
     # caller's (no step ran, or a kernel handing its input back)
     if any(np.may_share_memory(flat[i], first[i]) for i in (0, 1, 3, 5)):
         flat = _copy_flat(flat)
-    return _from_flat(flat, freeze=True)
+    for a in flat:
+        a.setflags(write=False)
+    return flat
 
 
-def _to_flat(pieces: Sequence[Piece]) -> Flat:
+def _to_flat(pieces: Sequence[Piece], *, d: int = 4) -> Flat:
     """Pieces as the flat arrays of :mod:`corral.cspace.fastsub`: writable C-contiguous
     float64 arrays (the compiled kernel is specialised on those; it does not write to its
     inputs). One piece (a task's base): its own arrays when they are such, no stacking."""
-    d = 4 if not pieces else pieces[0].A.shape[1]
+    d = d if not pieces else pieces[0].A.shape[1]
     if len(pieces) == 1:
         p = pieces[0]
         return (np.require(p.A, np.float64, ("C", "W")), np.require(p.b, np.float64, ("C", "W")),
@@ -227,13 +286,9 @@ def _copy_flat(flat: Flat) -> Flat:
     return (A.copy(), b.copy(), ra.copy(), V.copy(), va.copy(), C.copy(), R.copy())
 
 
-def _from_flat(flat: Flat, *, freeze: bool = False) -> list[Piece]:
-    """The pieces of flat arrays, as views. ``freeze``: make the flat arrays read-only first
-    (they are final: :class:`~corral.cspace.build.Cell` then keeps the views, no copies)."""
+def _from_flat(flat: Flat) -> list[Piece]:
+    """The pieces of flat arrays, as views."""
     A, b, ra, V, va, C, R = flat
-    if freeze:
-        for a in (A, b, V, C):
-            a.setflags(write=False)
     rl = ra.tolist()
     vl = va.tolist()
     return [Piece(A=A[rl[i]:rl[i + 1]], b=b[rl[i]:rl[i + 1]], V=V[vl[i]:vl[i + 1]],
