@@ -360,6 +360,38 @@ def _stack(cs: CellSource, ids: list[int]) -> _Stack:
                   np.cumsum(nrows) - nrows, nrows)
 
 
+@dataclass(frozen=True, eq=False)
+class _CellArrays:
+    """Every cell's rows (a :class:`_Stack` of the ids ``0..n-1``), bounding box and index,
+    made once per build: a task gathers its cells' from these arrays with index arrays
+    instead of visiting its cells one by one (with a forked pool the workers inherit them)."""
+
+    st: _Stack
+    lo: FloatArray
+    hi: FloatArray
+    index: NDArray[np.intp]
+
+    def stack(self, ids: list[int]) -> _Stack:
+        """``_stack(cs, ids)``: the same values (copied, never recomputed)."""
+        at = np.asarray(ids, np.intp)
+        nrows = self.st.nrows[at]
+        src = ranges(self.st.off[at], nrows)
+        return _Stack(self.st.A[src], self.st.b[src], np.cumsum(nrows) - nrows, nrows)
+
+    def bboxes(self, ids: list[int]) -> tuple[FloatArray, FloatArray]:
+        """``_bboxes(cs, ids)``."""
+        at = np.asarray(ids, np.intp)
+        return self.lo[at], self.hi[at]
+
+
+def _cell_arrays(cs: CellSource) -> _CellArrays:
+    """The :class:`_CellArrays` of all cells of ``cs``."""
+    ids = list(range(len(cs.cells)))
+    lo, hi = _bboxes(cs, ids)
+    return _CellArrays(_stack(cs, ids), lo, hi,
+                       np.fromiter((c.index for c in cs.cells), np.intp, len(ids)))
+
+
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                 N: FloatArray | None = None, off: FloatArray | None = None, *,
                 decide_at: float = 0.0, feas: float) -> tuple[FloatArray, FloatArray]:
@@ -473,7 +505,8 @@ def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: F
 
 def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
                    rank: NDArray[np.intp] | None = None,
-                   only_with: set[int] | None = None) -> NDArray[np.intp]:
+                   only_with: set[int] | None = None,
+                   pre: _CellArrays | None = None) -> NDArray[np.intp]:
     """Pairs of cells ``a, b`` of one slice whose bounding boxes touch (within ``tol.feas``)
     and with a facet row of a opposite a facet row of b (same hyperplane, opposite normals:
     ``(n, o / L)`` and ``(-n, -o / L)`` within :data:`OPPOSITE_ROWS`), with the first such rows
@@ -483,16 +516,17 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
 
     ``rank`` (one per id, distinct), when given, orders the two cells of a pair instead of
     their ids: ``a`` is the one of lower rank. With ``only_with``, only the pairs with a cell
-    in that set.
+    in that set. ``pre``: the build's :class:`_CellArrays` (else read from the cells).
 
     The boxes come first (an R-tree on big slices): on a grid map one hyperplane carries the
     facets of dozens of cells along a wall, and pairing rows first would pair all of them.
     """
     if not ids:
         return np.zeros((0, 4), np.intp)
-    st = _stack(cs, ids) if st is None else st
+    if st is None:
+        st = _stack(cs, ids) if pre is None else pre.stack(ids)
     tol = cs.tol
-    lo, hi = _bboxes(cs, ids)
+    lo, hi = _bboxes(cs, ids) if pre is None else pre.bboxes(ids)
     ia, ib = _box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
     ids_arr = np.asarray(ids, np.intp)
     key = ids_arr if rank is None else np.asarray(rank, np.intp)
@@ -674,15 +708,17 @@ def _bboxes(cs: CellSource, ids: list[int]) -> tuple[FloatArray, FloatArray]:
 
 def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
                    only_with: set[int] | None = None,
-                   rank: NDArray[np.intp] | None = None) -> _Found:
-    """:func:`lateral_edges` as a :class:`_Found`."""
+                   rank: NDArray[np.intp] | None = None,
+                   pre: _CellArrays | None = None) -> _Found:
+    """:func:`lateral_edges` as a :class:`_Found` (``pre``: the build's :class:`_CellArrays`,
+    else the cells are read one by one)."""
     tol = cs.tol
     sl = cs.slices[k]
     theta = (sl.lo, sl.hi)
     if not ids:
         return _empty_found("lateral", theta)
-    st = _stack(cs, ids)
-    C4 = _lateral_pairs(cs, ids, st, rank, only_with)
+    st = _stack(cs, ids) if pre is None else pre.stack(ids)
+    C4 = _lateral_pairs(cs, ids, st, rank, only_with, pre)
     if not len(C4):
         return _empty_found("lateral", theta)
     ids_arr = np.asarray(ids, np.intp)
@@ -722,19 +758,21 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
     return _lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
 
 
-def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]) -> _Found:
-    """:func:`rotational_edges` as a :class:`_Found`."""
+def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int], *,
+                      pre: _CellArrays | None = None) -> _Found:
+    """:func:`rotational_edges` as a :class:`_Found` (``pre`` as for :func:`_lateral_found`)."""
     tol = cs.tol
     cells = cs.cells
     theta = cs.slices[k].hi
     if not ids_k or not ids_n:
         return _empty_found("rotational", (theta, theta))
-    pi, pj = _box_pairs(*_bboxes(cs, ids_k), *_bboxes(cs, ids_n), tol.min_radius)
+    boxes = _bboxes if pre is None else (lambda _cs, ids: pre.bboxes(ids))
+    pi, pj = _box_pairs(*boxes(cs, ids_k), *boxes(cs, ids_n), tol.min_radius)
     if not len(pi):
         return _empty_found("rotational", (theta, theta))
     # the region: rows of P then rows of P', every pair at once (one gather from both
     # slices' rows); the kernel's LP decides every pair
-    st = _stack(cs, ids_k + ids_n)
+    st = _stack(cs, ids_k + ids_n) if pre is None else pre.stack(ids_k + ids_n)
     A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
     C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
     ok = (R > tol.min_radius) & (worst <= tol.feas)  # as lateral
@@ -743,8 +781,12 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
         A, b = A[rows_ok], b[rows_ok]
     C, R = C[ok], R[ok]
     center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), theta), C[:, 2], C[:, 3]])
-    ik = np.array([cells[i].index for i in ids_k], np.intp)[pi[ok]]
-    jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
+    if pre is None:
+        ik = np.array([cells[i].index for i in ids_k], np.intp)[pi[ok]]
+        jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
+    else:
+        ik = pre.index[np.asarray(ids_k, np.intp)[pi[ok]]]
+        jn = pre.index[np.asarray(ids_n, np.intp)[pj[ok]]]
     return _Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), A, b, rlen[ok], None,
                   None, (theta, theta), center, R, ik, jn, np.full((len(ik), 2), -1, np.intp))
 
@@ -755,23 +797,26 @@ def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
     return _rotational_found(cs, k, ids_k, ids_n).regions()
 
 
-def _slice_task(cs: CSpace, item: tuple) -> _Found:
-    """One task of :func:`build_graph`: ``("lateral", k, ids)`` or ``("rotational", k, ids_k,
-    ids_next)`` (module level: an executor pickles it by reference); :meth:`_Found.compact`,
-    since :func:`_table` gathers the rows from the cells."""
+def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
+    """One task of :func:`build_graph` on the shared ``(cspace, cell arrays)``:
+    ``("lateral", k, ids)`` or ``("rotational", k, ids_k, ids_next)`` (module level: an
+    executor pickles it by reference); :meth:`_Found.compact`, since :func:`_table` gathers
+    the rows from the cells."""
+    cs, pre = shared
     if item[0] == "lateral":
-        return _lateral_found(cs, item[1], item[2]).compact()
-    return _rotational_found(cs, item[1], item[2], item[3]).compact()
+        return _lateral_found(cs, item[1], item[2], pre=pre).compact()
+    return _rotational_found(cs, item[1], item[2], item[3], pre=pre).compact()
 
 
-def _table(cs: CSpace, found: list[_Found]) -> EdgeTable:
+def _table(pre: _CellArrays, found: list[_Found]) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
     a sort of the tasks' edges, in task order, by ``(u, v)``).
 
     The regions' rows (and the lateral edges' hyperplanes) are gathered, in table order,
-    from the rows of all cells of ``cs`` with one index array (``first``, ``second`` and
+    from the rows of all cells with one index array (``first``, ``second`` and
     ``skip`` of the tasks, :class:`_Found`): copies of the same values the tasks gathered, so
-    the same bits, without the tasks' copies (which a pool's workers would have to send)."""
+    the same bits, without the tasks' copies (which a pool's workers would have to send).
+    ``pre``: the build's :class:`_CellArrays`."""
     cat = np.concatenate
     u, v = cat([f.u for f in found]), cat([f.v for f in found])
     order = np.lexsort((v, u))
@@ -783,7 +828,7 @@ def _table(cs: CSpace, found: list[_Found]) -> EdgeTable:
     center = cat([f.center for f in found])[order]
     radius = cat([f.radius for f in found])[order]
     found.clear()
-    st = _stack(cs, list(range(len(cs.cells)))) if m else None
+    st = pre.st if m else None
     if st is None:
         A, b, rows = np.zeros((0, 4)), np.zeros(0), np.zeros(1, np.intp)
     else:
@@ -842,8 +887,9 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
     for k in range(q):
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
-    found = executor.map(_slice_task, cspace, items)
-    edges = _table(cspace, list(found))
+    pre = _cell_arrays(cspace)
+    found = executor.map(_slice_task, (cspace, pre), items)
+    edges = _table(pre, list(found))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)
