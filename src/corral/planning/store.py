@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import zipfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -87,7 +88,7 @@ def _digest(arrays: dict[str, NDArray], meta: dict[str, Any] | None = None) -> s
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
         h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
-        h.update(a.tobytes())
+        h.update(a.data if a.size else b"")  # the bytes of a.tobytes(), without a copy
     return h.hexdigest()
 
 
@@ -128,20 +129,36 @@ def _table_arrays(edges: EdgeTable) -> dict[str, NDArray]:
     values, dtypes and shapes as the per-edge loop, which would first make an :class:`Edge`
     and an :class:`ExitRegion` per edge: 3.4 s of a 6 s ``corral build`` on a city map of
     84 173 edges)."""
+    # asarray: the table's read-only arrays themselves where the dtype is already the file's
+    # (no second copy of a city map's 40 MB of region rows while the file is written)
     return {
-        "edge_u": np.array(edges.u, np.int64), "edge_v": np.array(edges.v, np.int64),
+        "edge_u": np.asarray(edges.u, np.int64), "edge_v": np.asarray(edges.v, np.int64),
         "edge_kind": np.where(edges.lateral, _KINDS.index("lateral"),
                               _KINDS.index("rotational")).astype(np.int64),
-        "edge_A": np.array(edges.A, float).reshape(-1, 4),
-        "edge_rows_off": np.array(edges.rows, np.int64),
-        "edge_b": np.array(edges.b, float),
+        "edge_A": np.asarray(edges.A, float).reshape(-1, 4),
+        "edge_rows_off": np.asarray(edges.rows, np.int64),
+        "edge_b": np.asarray(edges.b, float),
         # rotational edges: NaN normal rows and offset 0.0 in the table, as their regions
-        "edge_normal": np.array(edges.normal, float).reshape(-1, 4),
-        "edge_offset": np.array(edges.offset, float),
-        "edge_theta": np.array(edges.theta, float).reshape(-1, 2),
-        "edge_center": np.array(edges.center, float).reshape(-1, 5),
-        "edge_radius": np.array(edges.radius, float),
+        "edge_normal": np.asarray(edges.normal, float).reshape(-1, 4),
+        "edge_offset": np.asarray(edges.offset, float),
+        "edge_theta": np.asarray(edges.theta, float).reshape(-1, 2),
+        "edge_center": np.asarray(edges.center, float).reshape(-1, 5),
+        "edge_radius": np.asarray(edges.radius, float),
     }
+
+
+#: zlib level of the stored archive. 1, the fastest, compresses a city map's 78 MB of arrays
+#: in 0.39 s to 9.7 MB; ``np.savez_compressed`` (zlib's default 6) took 0.78 s for 6.9 MB.
+ZIP_LEVEL = 1
+
+
+def _write_npz(f: Any, arrays: dict[str, NDArray]) -> None:
+    """``np.savez_compressed(f, **arrays)`` at :data:`ZIP_LEVEL` (numpy fixes the level): the
+    same members, written as numpy writes them."""
+    with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED, compresslevel=ZIP_LEVEL) as z:
+        for name, a in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
 
 
 def save_graph(path: str | Path, graph: CellGraph) -> Path:
@@ -183,9 +200,7 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     try:
         (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
         with atomic_file(path) as f:
-            # numpy's stubs match **arrays against allow_pickle: bool; the keys are names
-            np.savez_compressed(f, meta=np.array(json.dumps(meta, sort_keys=True)),
-                                **arrays)  # type: ignore[arg-type]
+            _write_npz(f, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays})
     except OSError as exc:
         raise write_error(path, exc, ScenarioError) from None
     return path
