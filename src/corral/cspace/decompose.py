@@ -262,10 +262,9 @@ def _to_flat(pieces: Sequence[Piece], *, d: int = 4) -> Flat:
     d = d if not pieces else pieces[0].A.shape[1]
     if len(pieces) == 1:
         p = pieces[0]
-        return (np.require(p.A, np.float64, ("C", "W")), np.require(p.b, np.float64, ("C", "W")),
-                np.array([0, len(p.b)], np.int64), np.require(p.V, np.float64, ("C", "W")),
-                np.array([0, len(p.V)], np.int64),
-                np.require(np.reshape(p.center, (1, -1)), np.float64, ("C", "W")),
+        return (_writable(p.A), _writable(p.b), np.array([0, len(p.b)], np.int64),
+                _writable(p.V), np.array([0, len(p.V)], np.int64),
+                _writable(np.reshape(p.center, (1, -1))),
                 np.array([p.radius], float))
     ra = np.zeros(len(pieces) + 1, np.int64)
     va = np.zeros(len(pieces) + 1, np.int64)
@@ -279,6 +278,15 @@ def _to_flat(pieces: Sequence[Piece], *, d: int = 4) -> Flat:
             np.ascontiguousarray(np.vstack([p.V for p in pieces])), va,
             np.ascontiguousarray(np.vstack([p.center for p in pieces])),
             np.array([p.radius for p in pieces], float))
+
+
+def _writable(a: NDArray) -> FloatArray:
+    """``a`` when it is a writable C-contiguous float64 array, else such a copy (what
+    ``np.require(a, float, "CW")`` does, at a tenth of its cost: four arrays a task)."""
+    if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+            and a.flags.writeable):
+        return a
+    return np.array(a, np.float64, order="C")
 
 
 def _copy_flat(flat: Flat) -> Flat:

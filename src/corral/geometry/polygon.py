@@ -64,8 +64,9 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     changed = True
     while changed and len(P) > 3:
         changed = False
-        prev = np.roll(P, 1, axis=0)
-        nxt = np.roll(P, -1, axis=0)
+        n = np.arange(len(P))
+        prev = P[n - 1]  # np.roll(P, 1, axis=0): the same rows, fewer calls
+        nxt = P[(n + 1) % len(P)]
         chord = nxt - prev
         rel = P - prev
         cross = rel[:, 0] * chord[:, 1] - rel[:, 1] * chord[:, 0]
