@@ -56,6 +56,9 @@ def _module_name(path: Path) -> str:
 
 
 MODULES: dict[str, Path] = {_module_name(p): p for p in sorted(SRC.rglob("*.py"))}
+#: The C extension modules (setup.py's ext_modules, one ``_name.c`` source each): modules of
+#: their package's layer that import no corral module.
+EXTENSIONS: dict[str, Path] = {_module_name(p): p for p in sorted(SRC.rglob("_*.c"))}
 TOP = sorted({m.split(".")[1] for m in MODULES if m != FACADE})
 
 
@@ -145,7 +148,7 @@ def test_the_facade_imports_only_the_leaves_when_it_runs():
 
 def _cycles(edges: list[Imp]) -> list[list[str]]:
     """The strongly connected components of more than one module (Tarjan), and self-imports."""
-    graph: dict[str, set[str]] = {m: set() for m in MODULES}
+    graph: dict[str, set[str]] = {m: set() for m in [*MODULES, *EXTENSIONS]}
     for i in edges:
         graph[i.importer].add(i.target)
     index: dict[str, int] = {}

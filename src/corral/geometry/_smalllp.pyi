@@ -1,0 +1,13 @@
+# Types of the C extension module corral.geometry._smalllp (source: _smalllp.c).
+import numpy as np
+from numpy.typing import NDArray
+
+def set_params(pivot_eps: float, ratio_tie: float, cert_feas_rel: float, cert_gap_rel: float,
+               generic_step: float, null_direction_min: float, vertex_tight_rel: float,
+               bland_after: int, max_iter: int, max_bases: int, /) -> None: ...
+def solve_blocks(M: NDArray[np.float64], b: NDArray[np.float64], starts: NDArray[np.int64],
+                 X: NDArray[np.float64], ok: NDArray[np.bool_], /) -> None: ...
+def enumerate_bases(A: NDArray[np.float64], b: NDArray[np.float64], x0: NDArray[np.float64], /
+                    ) -> tuple[NDArray[np.float64], NDArray[np.int64], bool]: ...
+def merge_copies(V: NDArray[np.float64], codes: NDArray[np.int64], merge_rel: float, /
+                 ) -> NDArray[np.float64]: ...

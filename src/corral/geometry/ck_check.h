@@ -1,0 +1,106 @@
+/*
+ * ck_check.h -- argument checks and result arrays shared by corral's C extension modules
+ * (_smalllp.c, ../cspace/_fastsub.c). Include after <numpy/arrayobject.h>.
+ *
+ * The kernels index raw buffers, so every array crossing the boundary is checked here: an
+ * ndarray of the right kind and item size (float64 / int64 / bool), native byte order, aligned,
+ * C-contiguous, the right number of dimensions, writeable when written. Wrong input raises
+ * TypeError or ValueError, never reads out of bounds.
+ */
+#ifndef CORRAL_CK_CHECK_H
+#define CORRAL_CK_CHECK_H
+
+static PyObject *ck_value_error(const char *msg)
+{
+    PyErr_SetString(PyExc_ValueError, msg);
+    return NULL;
+}
+
+static int ck_params_ready(const ck_params *p)
+{
+    if (!p->set) {
+        PyErr_SetString(PyExc_RuntimeError, "set_params has not been called");
+        return 0;
+    }
+    return 1;
+}
+
+/* obj as an ndarray of type typenum (NPY_FLOAT64, NPY_INT64 or NPY_BOOL) with ndim dims,
+   C-contiguous and aligned (and writeable when write); a borrowed reference, or NULL with
+   TypeError/ValueError set. */
+static PyArrayObject *ck_array(PyObject *obj, const char *name, int typenum, int ndim,
+                               int write)
+{
+    if (!PyArray_Check(obj)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a numpy.ndarray, not %.100s", name,
+                     Py_TYPE(obj)->tp_name);
+        return NULL;
+    }
+    PyArrayObject *a = (PyArrayObject *)obj;
+    char kind = PyArray_DESCR(a)->kind;
+    char want = typenum == NPY_FLOAT64 ? 'f' : typenum == NPY_INT64 ? 'i' : 'b';
+    npy_intp size = typenum == NPY_BOOL ? 1 : 8;
+    if (kind != want || PyArray_ITEMSIZE(a) != size || !PyArray_ISNOTSWAPPED(a)) {
+        PyErr_Format(PyExc_TypeError, "%s must have dtype %s", name,
+                     typenum == NPY_FLOAT64 ? "float64" : typenum == NPY_INT64 ? "int64"
+                                                                                : "bool");
+        return NULL;
+    }
+    if (PyArray_NDIM(a) != ndim) {
+        PyErr_Format(PyExc_ValueError, "%s must have %d dimension(s), not %d", name, ndim,
+                     PyArray_NDIM(a));
+        return NULL;
+    }
+    if (!PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISALIGNED(a)) {
+        PyErr_Format(PyExc_ValueError, "%s must be C-contiguous and aligned", name);
+        return NULL;
+    }
+    if (write && !PyArray_ISWRITEABLE(a)) {
+        PyErr_Format(PyExc_ValueError, "%s must be writeable", name);
+        return NULL;
+    }
+    return a;
+}
+
+/* starts[0..k] non-decreasing within [0, N]. */
+static int ck_check_starts(const int64_t *s, npy_intp k, npy_intp N, const char *name)
+{
+    for (npy_intp i = 0; i <= k; i++) {
+        if (s[i] < 0 || s[i] > N || (i > 0 && s[i] < s[i - 1])) {
+            PyErr_Format(PyExc_ValueError,
+                         "%s must be non-decreasing offsets within [0, %zd]", name, N);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* A new (rows, cols) float64 array, copied from src (rows * cols values) when src != NULL. */
+static PyObject *ck_new_f64_2d(npy_intp rows, npy_intp cols, const double *src)
+{
+    npy_intp dims[2] = {rows, cols};
+    PyObject *a = PyArray_SimpleNew(2, dims, NPY_FLOAT64);
+    if (a && src && rows * cols > 0)
+        memcpy(PyArray_DATA((PyArrayObject *)a), src, sizeof(double) * (size_t)(rows * cols));
+    return a;
+}
+
+static PyObject *ck_new_f64_1d(npy_intp n, const double *src)
+{
+    npy_intp dims[1] = {n};
+    PyObject *a = PyArray_SimpleNew(1, dims, NPY_FLOAT64);
+    if (a && src && n > 0)
+        memcpy(PyArray_DATA((PyArrayObject *)a), src, sizeof(double) * (size_t)n);
+    return a;
+}
+
+static PyObject *ck_new_i64_1d(npy_intp n, const int64_t *src)
+{
+    npy_intp dims[1] = {n};
+    PyObject *a = PyArray_SimpleNew(1, dims, NPY_INT64);
+    if (a && src && n > 0)
+        memcpy(PyArray_DATA((PyArrayObject *)a), src, sizeof(int64_t) * (size_t)n);
+    return a;
+}
+
+#endif /* CORRAL_CK_CHECK_H */

@@ -1,0 +1,703 @@
+/*
+ * smalllp_core.h -- the small-LP kernel and the vertex search of corral.geometry.smalllp, in C.
+ *
+ * Included (static functions, no Python) by the two extension modules that use it:
+ * corral/geometry/_smalllp.c (corral.geometry._smalllp) and corral/cspace/_fastsub.c
+ * (corral.cspace._fastsub), so that the geometry layer does not depend on cspace.
+ *
+ * Why hand-written C: every cell and graph build solves thousands of LPs with n = 5 variables
+ * and 10-60 rows and enumerates the vertices of thousands of 4-D polytopes. HiGHS spends
+ * ~0.1-0.3 ms per LP in set-up and Qhull ~0.1 ms per polytope; no library solves or enumerates
+ * at a few microseconds each, which is what these loops do.
+ *
+ * Method (the docstrings of smalllp.py hold the full statement):
+ *  - ck_solve_block: maximise x[n-1] subject to M x <= b (rows lo:hi) through its dual
+ *    min b.y s.t. M^T y = e_n, y >= 0, by a dense two-phase tableau simplex (Dantzig's rule,
+ *    lowest index on ties, Bland's rule after bland_after iterations); the primal point solves
+ *    the n basic rows (Gaussian elimination, partial pivoting); the answer is certified
+ *    (primal feasibility, dual feasibility, zero gap) or reported as not certified.
+ *  - ck_enumerate_bases: from an interior point to a vertex (moving in the null space of the
+ *    rows met so far), then a depth-first search over basis pivots (one row leaves, each row
+ *    tight at the end of the edge may enter), the bases seen kept in an open-addressing set of
+ *    their codes (sorted row indices as digits in base m).
+ *  - ck_merge_copies: vertices merged on a grid, sorted by grid key then basis code.
+ *
+ * Exactness: the operations are the ones of the former numba kernels, in the same order
+ * (every sum accumulated left to right). Build with -ffp-contract=off (no FMA contraction) and
+ * without -ffast-math (setup.py), so the answers are the same bit for bit.
+ *
+ * The tolerances are parameters (ck_params, set once from the Python constants of
+ * corral.geometry.smalllp), not literals here.
+ *
+ * Memory: every buffer lives in a ck_ws workspace (grown with realloc, freed by the caller with
+ * ck_ws_free); functions return CK_OK, CK_GIVEUP (the caller asks HiGHS/Qhull) or CK_NOMEM.
+ */
+#ifndef CORRAL_SMALLLP_CORE_H
+#define CORRAL_SMALLLP_CORE_H
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define CK_OK 1
+#define CK_GIVEUP 0
+#define CK_NOMEM (-1)
+
+typedef struct {
+    double pivot_eps;          /* PIVOT_EPS */
+    double ratio_tie;          /* RATIO_TIE */
+    double cert_feas_rel;      /* CERT_FEAS_REL */
+    double cert_gap_rel;       /* CERT_GAP_REL */
+    double generic_step;       /* GENERIC_STEP */
+    double null_direction_min; /* NULL_DIRECTION_MIN */
+    double vertex_tight_rel;   /* VERTEX_TIGHT_REL */
+    int64_t bland_after;       /* BLAND_AFTER */
+    int64_t max_iter;          /* MAX_ITER */
+    int64_t max_bases;         /* MAX_BASES */
+    int set;                   /* 1 once set from Python */
+} ck_params;
+
+/* A growable buffer of doubles or int64s. */
+typedef struct {
+    void *p;
+    size_t cap; /* elements */
+} ck_buf;
+
+static int ck_reserve(ck_buf *bf, size_t n, size_t elsize)
+{
+    if (n <= bf->cap)
+        return 1;
+    size_t cap = bf->cap ? bf->cap : 16;
+    while (cap < n)
+        cap *= 2;
+    void *q = realloc(bf->p, cap * elsize);
+    if (!q)
+        return 0;
+    bf->p = q;
+    bf->cap = cap;
+    return 1;
+}
+
+#define CK_D(bf) ((double *)(bf).p)
+#define CK_I(bf) ((int64_t *)(bf).p)
+
+/* Every buffer of one kernel call (one allocation each, reused across the call). */
+typedef struct {
+    /* solve_block */
+    ck_buf T, cost, basis, B, x, res;
+    /* enumerate_bases */
+    ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
+        ework, eB, exv, ee, es, eaes, einb;
+    size_t estack_rows, eV_rows, etable_len; /* logical sizes (numba's len()) */
+    /* merge_copies */
+    ck_buf mkey, morder, mfirst, mout;
+} ck_ws;
+
+#define CK_NBUF(ws) (sizeof(ck_ws) / sizeof(ck_buf))
+
+static void ck_ws_free(ck_ws *ws)
+{
+    ck_buf *all[] = {&ws->T, &ws->cost, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->ex,
+                     &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->eV,
+                     &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
+                     &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb,
+                     &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout};
+    for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
+        free(all[i]->p);
+        all[i]->p = NULL;
+        all[i]->cap = 0;
+    }
+}
+
+/* Python's max(a, b) for floats: a unless b > a. */
+static inline double ck_pymax(double a, double b) { return b > a ? b : a; }
+
+/* Partial pivoting at column c of the first n rows of T (row stride w): swap into row c the
+   row of rows c..n-1 with the largest |T[r, c]| (the first on ties); 0 when below pivot_eps. */
+static int ck_partial_pivot(double *T, int64_t w, int64_t c, int64_t n, const ck_params *P)
+{
+    int64_t p = c;
+    for (int64_t r = c + 1; r < n; r++)
+        if (fabs(T[r * w + c]) > fabs(T[p * w + c]))
+            p = r;
+    if (fabs(T[p * w + c]) <= P->pivot_eps)
+        return 0;
+    if (p != c) {
+        for (int64_t k = 0; k < w; k++) {
+            double tmp = T[c * w + k];
+            T[c * w + k] = T[p * w + k];
+            T[p * w + k] = tmp;
+        }
+    }
+    return 1;
+}
+
+/* Remove from g (length d) its components along the orthonormal rows Q[:k] (stride d), one
+   after the other (Gram-Schmidt); return the squared norm of what is left. */
+static double ck_orthogonalise(const double *Q, int64_t k, double *g, int64_t d)
+{
+    for (int64_t q = 0; q < k; q++) {
+        double dot = 0.0;
+        for (int64_t j = 0; j < d; j++)
+            dot += Q[q * d + j] * g[j];
+        for (int64_t j = 0; j < d; j++)
+            g[j] -= dot * Q[q * d + j];
+    }
+    double nrm = 0.0;
+    for (int64_t j = 0; j < d; j++)
+        nrm += g[j] * g[j];
+    return nrm;
+}
+
+/* Pivot the tableau T (n rows, W columns) on T[r, col]. */
+static void ck_pivot(double *T, int64_t n, int64_t W, int64_t r, int64_t col)
+{
+    double piv = T[r * W + col];
+    for (int64_t k = 0; k < W; k++)
+        T[r * W + k] /= piv;
+    for (int64_t q = 0; q < n; q++) {
+        if (q != r && T[q * W + col] != 0.0) {
+            double f = T[q * W + col];
+            for (int64_t k = 0; k < W; k++)
+                T[q * W + k] -= f * T[r * W + k];
+        }
+    }
+}
+
+/* One block: rows lo:hi of M (row stride n = number of variables) and b; the certified point
+   into X (length n). CK_OK when certified, CK_GIVEUP when not, CK_NOMEM. */
+static int ck_solve_block(const double *M, int64_t n, const double *b, double *X, int64_t lo,
+                          int64_t hi, ck_ws *ws, const ck_params *P)
+{
+    int64_t m = hi - lo;
+    if (m < n)
+        return CK_GIVEUP;
+    double scale = 1.0;
+    for (int64_t i = lo; i < hi; i++)
+        if (fabs(b[i]) > scale)
+            scale = fabs(b[i]);
+    /* tableau of the dual in standard form: n rows (M^T y = e_n), columns 0..m-1 the y's,
+       m..m+n-1 the artificials, m+n the right-hand side */
+    int64_t W = m + n + 1;
+    if (!ck_reserve(&ws->T, (size_t)(n * W), sizeof(double))
+        || !ck_reserve(&ws->cost, (size_t)(m + n), sizeof(double))
+        || !ck_reserve(&ws->basis, (size_t)n, sizeof(int64_t))
+        || !ck_reserve(&ws->B, (size_t)(n * (n + 1)), sizeof(double))
+        || !ck_reserve(&ws->x, (size_t)n, sizeof(double))
+        || !ck_reserve(&ws->res, (size_t)n, sizeof(double)))
+        return CK_NOMEM;
+    double *T = CK_D(ws->T);
+    double *cost = CK_D(ws->cost);
+    int64_t *basis = CK_I(ws->basis);
+    memset(T, 0, sizeof(double) * (size_t)(n * W));
+    for (int64_t j = 0; j < n; j++) {
+        for (int64_t i = 0; i < m; i++)
+            T[j * W + i] = M[(lo + i) * n + j];
+        T[j * W + m + j] = 1.0;
+    }
+    T[(n - 1) * W + W - 1] = 1.0; /* c = e_n >= 0: the artificials start feasible */
+    for (int64_t j = 0; j < n; j++)
+        basis[j] = m + j;
+    memset(cost, 0, sizeof(double) * (size_t)(m + n));
+    for (int phase = 0; phase < 2; phase++) {
+        if (phase == 0) {
+            for (int64_t i = 0; i < m; i++)
+                cost[i] = 0.0;
+            for (int64_t j = 0; j < n; j++)
+                cost[m + j] = 1.0;
+        } else {
+            /* drive artificials still basic (at level 0) out of the basis */
+            for (int64_t r = 0; r < n; r++) {
+                if (basis[r] >= m) {
+                    int64_t best = -1;
+                    double bv = 0.0;
+                    for (int64_t i = 0; i < m; i++) {
+                        double v = fabs(T[r * W + i]);
+                        if (v > bv + P->pivot_eps) {
+                            bv = v;
+                            best = i;
+                        }
+                    }
+                    if (best < 0)
+                        return CK_GIVEUP; /* M^T rank deficient: unbounded primal direction */
+                    ck_pivot(T, n, W, r, best);
+                    basis[r] = best;
+                }
+            }
+            for (int64_t i = 0; i < m; i++)
+                cost[i] = b[lo + i];
+            for (int64_t j = 0; j < n; j++)
+                cost[m + j] = 0.0;
+        }
+        int64_t ncols = phase == 0 ? m + n : m; /* phase 2: artificials never re-enter */
+        double cmax = 1.0;
+        for (int64_t i = 0; i < ncols; i++)
+            if (fabs(cost[i]) > cmax)
+                cmax = fabs(cost[i]);
+        int64_t it = 0;
+        for (;;) {
+            /* reduced costs d_k = cost_k - cost_B . T[:, k] */
+            int64_t enter = -1;
+            double dbest = -P->pivot_eps * cmax;
+            for (int64_t k = 0; k < ncols; k++) {
+                int isb = 0;
+                for (int64_t r = 0; r < n; r++) {
+                    if (basis[r] == k) {
+                        isb = 1;
+                        break;
+                    }
+                }
+                if (isb)
+                    continue;
+                double dk = cost[k];
+                for (int64_t r = 0; r < n; r++)
+                    dk -= cost[basis[r]] * T[r * W + k];
+                if (it >= P->bland_after) {
+                    if (dk < -P->pivot_eps * cmax) {
+                        enter = k;
+                        break;
+                    }
+                } else if (dk < dbest) {
+                    dbest = dk;
+                    enter = k;
+                }
+            }
+            if (enter < 0)
+                break;
+            /* ratio test (lowest basis index on ties: Bland-compatible) */
+            int64_t leave = -1;
+            double best = INFINITY;
+            for (int64_t r = 0; r < n; r++) {
+                double a = T[r * W + enter];
+                if (a > P->pivot_eps) {
+                    double t = T[r * W + W - 1] / a;
+                    if (t < best - P->ratio_tie
+                        || (t <= best + P->ratio_tie && leave >= 0 && basis[r] < basis[leave])) {
+                        best = t;
+                        leave = r;
+                    }
+                }
+            }
+            if (leave < 0)
+                return CK_GIVEUP; /* dual unbounded: cannot happen with a free radius */
+            ck_pivot(T, n, W, leave, enter);
+            basis[leave] = enter;
+            it += 1;
+            if (it > P->max_iter)
+                return CK_GIVEUP;
+        }
+        if (phase == 0) {
+            double infeas = 0.0;
+            for (int64_t r = 0; r < n; r++)
+                if (basis[r] >= m)
+                    infeas += T[r * W + W - 1];
+            if (infeas > P->cert_gap_rel)
+                return CK_GIVEUP; /* dual infeasible: primal unbounded */
+        }
+    }
+    /* primal point: the n basic rows are tight, M_B x = b_B (Gaussian elimination, partial
+       pivoting) */
+    double *B = CK_D(ws->B);
+    int64_t w = n + 1;
+    for (int64_t r = 0; r < n; r++) {
+        for (int64_t j = 0; j < n; j++)
+            B[r * w + j] = M[(lo + basis[r]) * n + j];
+        B[r * w + n] = b[lo + basis[r]];
+    }
+    for (int64_t c = 0; c < n; c++) {
+        if (!ck_partial_pivot(B, w, c, n, P))
+            return CK_GIVEUP;
+        for (int64_t r = c + 1; r < n; r++) {
+            double f = B[r * w + c] / B[c * w + c];
+            for (int64_t k = c; k < n + 1; k++)
+                B[r * w + k] -= f * B[c * w + k];
+        }
+    }
+    double *x = CK_D(ws->x);
+    for (int64_t c = n - 1; c >= 0; c--) {
+        double s = B[c * w + n];
+        for (int64_t k = c + 1; k < n; k++)
+            s -= B[c * w + k] * x[k];
+        x[c] = s / B[c * w + c];
+    }
+    /* certificate: primal feasibility, dual feasibility (y >= 0, M^T y = e_n), zero gap */
+    double feas = P->cert_feas_rel * scale;
+    for (int64_t i = lo; i < hi; i++) {
+        double s = -b[i];
+        for (int64_t j = 0; j < n; j++)
+            s += M[i * n + j] * x[j];
+        if (s > feas)
+            return CK_GIVEUP;
+    }
+    double dual_val = 0.0;
+    double *res = CK_D(ws->res);
+    for (int64_t j = 0; j < n; j++)
+        res[j] = 0.0;
+    for (int64_t r = 0; r < n; r++) {
+        double y = T[r * W + W - 1];
+        if (y < -feas)
+            return CK_GIVEUP;
+        int64_t i = lo + basis[r];
+        dual_val += y * b[i];
+        for (int64_t j = 0; j < n; j++)
+            res[j] += y * M[i * n + j];
+    }
+    res[n - 1] -= 1.0;
+    for (int64_t j = 0; j < n; j++)
+        if (fabs(res[j]) > P->cert_gap_rel * scale)
+            return CK_GIVEUP;
+    if (fabs(dual_val - x[n - 1]) > P->cert_gap_rel * scale)
+        return CK_GIVEUP;
+    for (int64_t j = 0; j < n; j++)
+        X[j] = x[j];
+    return CK_OK;
+}
+
+/* Gauss-Jordan inverse of A (n, n) with partial pivoting into out, workspace T (n, 2n). */
+static int ck_inverse_into(const double *A, int64_t n, double *T, double *out,
+                           const ck_params *P)
+{
+    int64_t w = 2 * n;
+    for (int64_t r = 0; r < n; r++) {
+        for (int64_t c = 0; c < n; c++) {
+            T[r * w + c] = A[r * n + c];
+            T[r * w + n + c] = 0.0;
+        }
+        T[r * w + n + r] = 1.0;
+    }
+    for (int64_t c = 0; c < n; c++) {
+        if (!ck_partial_pivot(T, w, c, n, P))
+            return 0;
+        double piv = T[c * w + c];
+        for (int64_t k = 0; k < w; k++)
+            T[c * w + k] /= piv;
+        for (int64_t r = 0; r < n; r++) {
+            if (r != c && T[r * w + c] != 0.0) {
+                double f = T[r * w + c];
+                for (int64_t k = 0; k < w; k++)
+                    T[r * w + k] -= f * T[c * w + k];
+            }
+        }
+    }
+    for (int64_t r = 0; r < n; r++)
+        for (int64_t c = 0; c < n; c++)
+            out[r * n + c] = T[r * w + n + c];
+    return 1;
+}
+
+/* The code of basis B (length d) with position skip replaced by row extra (skip = -1: B
+   itself): its sorted row indices as digits in base m (insertion sort in tmp). */
+static int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t extra,
+                             int64_t m, int64_t *tmp)
+{
+    for (int64_t i = 0; i < d; i++)
+        tmp[i] = i == skip ? extra : B[i];
+    for (int64_t i = 1; i < d; i++) {
+        int64_t v = tmp[i];
+        int64_t k = i - 1;
+        while (k >= 0 && tmp[k] > v) {
+            tmp[k + 1] = tmp[k];
+            k -= 1;
+        }
+        tmp[k + 1] = v;
+    }
+    int64_t code = 0;
+    for (int64_t i = 0; i < d; i++)
+        code = code * m + tmp[i];
+    return code;
+}
+
+/* Insert the non-negative key into the open-addressing set table (-1 = empty, len a power of
+   two); 0 when it was there already. Knuth's multiplicative hash, wrapping (unsigned). */
+static int ck_hash_add(int64_t *table, size_t len, int64_t key)
+{
+    uint64_t mask = (uint64_t)len - 1;
+    uint64_t h = (((uint64_t)(key ^ (key >> 13))) * 2654435761ULL) & mask;
+    for (;;) {
+        int64_t k = table[h];
+        if (k == key)
+            return 0;
+        if (k < 0) {
+            table[h] = key;
+            return 1;
+        }
+        h = (h + 1) & mask;
+    }
+}
+
+/* All feasible bases of the bounded polytope {A x <= b} (A (m, d), x0 strictly inside): the
+   vertices into ws->eV (*nout rows of d) and their codes into ws->ecodes. */
+static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const double *b,
+                              const double *x0, ck_ws *ws, int64_t *nout_p,
+                              const ck_params *P)
+{
+    *nout_p = 0;
+    if (m < d + 1)
+        return CK_GIVEUP;
+    double scale = 1.0;
+    for (int64_t i = 0; i < m; i++)
+        if (fabs(b[i]) > scale)
+            scale = fabs(b[i]);
+    double eps = P->vertex_tight_rel * scale;
+    size_t ud = (size_t)d, um = (size_t)m;
+    if (!ck_reserve(&ws->ex, ud, 8) || !ck_reserve(&ws->eB0, ud, 8)
+        || !ck_reserve(&ws->eQ, ud * ud, 8) || !ck_reserve(&ws->eisact, um, 1)
+        || !ck_reserve(&ws->edv, ud, 8) || !ck_reserve(&ws->eg, ud, 8)
+        || !ck_reserve(&ws->etmp, ud, 8) || !ck_reserve(&ws->eAB, ud * ud, 8)
+        || !ck_reserve(&ws->ebB, ud, 8) || !ck_reserve(&ws->eBinv, ud * ud, 8)
+        || !ck_reserve(&ws->ework, 2 * ud * ud, 8) || !ck_reserve(&ws->eB, ud, 8)
+        || !ck_reserve(&ws->exv, ud, 8) || !ck_reserve(&ws->ee, ud, 8)
+        || !ck_reserve(&ws->es, um, 8) || !ck_reserve(&ws->eaes, um, 8)
+        || !ck_reserve(&ws->einb, um, 1))
+        return CK_NOMEM;
+    double *x = CK_D(ws->ex);
+    int64_t *B0 = CK_I(ws->eB0);
+    double *Q = CK_D(ws->eQ);
+    char *isact = (char *)ws->eisact.p;
+    double *dv = CK_D(ws->edv);
+    double *g = CK_D(ws->eg);
+    memcpy(x, x0, sizeof(double) * ud);
+    memset(Q, 0, sizeof(double) * ud * ud);
+    memset(isact, 0, um);
+    /* 1. from x0 to a vertex: move in the null space of the rows met so far */
+    for (int64_t step = 0; step < d; step++) {
+        int found = 0;
+        for (int64_t trial = 0; trial < d + 1; trial++) {
+            for (int64_t j = 0; j < d; j++)
+                g[j] = 0.0;
+            if (trial == 0) {
+                for (int64_t j = 0; j < d; j++)
+                    g[j] = 1.0 + P->generic_step * (double)j; /* a fixed generic direction */
+            } else {
+                g[trial - 1] = 1.0;
+            }
+            double nrm = ck_orthogonalise(Q, step, g, d);
+            if (nrm > P->null_direction_min) {
+                memcpy(dv, g, sizeof(double) * ud);
+                found = 1;
+                break;
+            }
+        }
+        if (!found)
+            return CK_GIVEUP;
+        double tmin = INFINITY;
+        int64_t jmin = -1;
+        for (int64_t i = 0; i < m; i++) {
+            if (isact[i])
+                continue;
+            double ad = 0.0, ax = 0.0;
+            for (int64_t j = 0; j < d; j++) {
+                ad += A[i * d + j] * dv[j];
+                ax += A[i * d + j] * x[j];
+            }
+            if (ad > P->pivot_eps) {
+                double t = (b[i] - ax) / ad;
+                if (t < tmin) {
+                    tmin = t;
+                    jmin = i;
+                }
+            }
+        }
+        if (jmin < 0)
+            return CK_GIVEUP; /* unbounded */
+        for (int64_t j = 0; j < d; j++)
+            x[j] += tmin * dv[j];
+        isact[jmin] = 1;
+        B0[step] = jmin;
+        /* orthonormalise the new row against Q */
+        memcpy(g, A + jmin * d, sizeof(double) * ud);
+        double nrm = sqrt(ck_orthogonalise(Q, step, g, d));
+        if (nrm <= P->pivot_eps)
+            return CK_GIVEUP;
+        for (int64_t j = 0; j < d; j++)
+            Q[step * d + j] = g[j] / nrm;
+    }
+    /* 2. search over the feasible bases: the same capacities and limits as the numba kernel
+       (output and stack doubled from 64 up to max_bases, the seen-set at half full) */
+    size_t cap = 64;
+    ws->estack_rows = 64;
+    ws->etable_len = 256;
+    if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8) || !ck_reserve(&ws->eV, cap * ud, 8)
+        || !ck_reserve(&ws->ecodes, cap, 8) || !ck_reserve(&ws->etable, ws->etable_len, 8))
+        return CK_NOMEM;
+    int64_t *tmp = CK_I(ws->etmp);
+    int64_t *table = CK_I(ws->etable);
+    for (size_t i = 0; i < ws->etable_len; i++)
+        table[i] = -1;
+    int64_t nseen = 1;
+    ck_hash_add(table, ws->etable_len, ck_basis_code(B0, d, -1, 0, m, tmp));
+    memcpy(CK_I(ws->estack), B0, sizeof(int64_t) * ud);
+    size_t top = 1;
+    int64_t nout = 0;
+    double *AB = CK_D(ws->eAB), *bB = CK_D(ws->ebB), *Binv = CK_D(ws->eBinv);
+    double *work = CK_D(ws->ework), *xv = CK_D(ws->exv), *e = CK_D(ws->ee);
+    double *s = CK_D(ws->es), *aes = CK_D(ws->eaes);
+    int64_t *B = CK_I(ws->eB);
+    char *inb = (char *)ws->einb.p;
+    while (top > 0) {
+        top -= 1;
+        int64_t *stack = CK_I(ws->estack);
+        for (int64_t r = 0; r < d; r++) {
+            B[r] = stack[top * ud + (size_t)r];
+            for (int64_t j = 0; j < d; j++)
+                AB[r * d + j] = A[B[r] * d + j];
+            bB[r] = b[B[r]];
+        }
+        if (!ck_inverse_into(AB, d, work, Binv, P))
+            return CK_GIVEUP;
+        for (int64_t r = 0; r < d; r++) {
+            xv[r] = 0.0;
+            for (int64_t j = 0; j < d; j++)
+                xv[r] += Binv[r * d + j] * bB[j];
+        }
+        if ((size_t)nout >= cap) {
+            if ((int64_t)cap >= P->max_bases)
+                return CK_GIVEUP;
+            cap *= 2;
+            if (!ck_reserve(&ws->eV, cap * ud, 8) || !ck_reserve(&ws->ecodes, cap, 8))
+                return CK_NOMEM;
+        }
+        memcpy(CK_D(ws->eV) + (size_t)nout * ud, xv, sizeof(double) * ud);
+        CK_I(ws->ecodes)[nout] = ck_basis_code(B, d, -1, 0, m, tmp);
+        nout += 1;
+        for (int64_t i = 0; i < m; i++) {
+            inb[i] = 0;
+            double ax = 0.0;
+            for (int64_t j = 0; j < d; j++)
+                ax += A[i * d + j] * xv[j];
+            s[i] = b[i] - ax;
+        }
+        for (int64_t r = 0; r < d; r++)
+            inb[B[r]] = 1;
+        for (int64_t r = 0; r < d; r++) {
+            for (int64_t j = 0; j < d; j++)
+                e[j] = -Binv[j * d + r]; /* off row B[r], along the other d - 1 rows */
+            double tmin = INFINITY;
+            for (int64_t i = 0; i < m; i++) {
+                if (inb[i])
+                    continue;
+                double ae = 0.0;
+                for (int64_t j = 0; j < d; j++)
+                    ae += A[i * d + j] * e[j];
+                aes[i] = ae;
+                if (ae > P->pivot_eps) {
+                    double t = ck_pymax(s[i], 0.0) / ae;
+                    if (t < tmin)
+                        tmin = t;
+                }
+            }
+            if (tmin == INFINITY)
+                return CK_GIVEUP; /* unbounded edge */
+            for (int64_t i = 0; i < m; i++) {
+                if (inb[i])
+                    continue;
+                double ae = aes[i];
+                if (ae > P->pivot_eps && ck_pymax(s[i], 0.0) - tmin * ae <= eps) {
+                    int64_t c = ck_basis_code(B, d, r, i, m, tmp);
+                    if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
+                        /* grow the seen-set: a new table of twice the length, old keys in
+                           slot order (as numba did) */
+                        size_t nl = 2 * ws->etable_len;
+                        int64_t *grown = malloc(sizeof(int64_t) * nl);
+                        if (!grown)
+                            return CK_NOMEM;
+                        for (size_t q = 0; q < nl; q++)
+                            grown[q] = -1;
+                        for (size_t q = 0; q < ws->etable_len; q++)
+                            if (table[q] >= 0)
+                                ck_hash_add(grown, nl, table[q]);
+                        free(ws->etable.p);
+                        ws->etable.p = grown;
+                        ws->etable.cap = nl;
+                        ws->etable_len = nl;
+                        table = grown;
+                    }
+                    if (ck_hash_add(table, ws->etable_len, c)) {
+                        nseen += 1;
+                        if (top >= ws->estack_rows) {
+                            if ((int64_t)ws->estack_rows >= P->max_bases)
+                                return CK_GIVEUP;
+                            ws->estack_rows *= 2;
+                            if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8))
+                                return CK_NOMEM;
+                        }
+                        int64_t *st = CK_I(ws->estack);
+                        for (int64_t j = 0; j < d; j++)
+                            st[top * ud + (size_t)j] = B[j];
+                        st[top * ud + (size_t)r] = i;
+                        top += 1;
+                    }
+                }
+            }
+        }
+    }
+    *nout_p = nout;
+    return CK_OK;
+}
+
+/* Whether row a of (key, codes) sorts before row b (key rows of d). */
+static int ck_key_less(const int64_t *key, int64_t d, const int64_t *codes, int64_t a,
+                       int64_t b)
+{
+    for (int64_t j = 0; j < d; j++)
+        if (key[a * d + j] != key[b * d + j])
+            return key[a * d + j] < key[b * d + j];
+    return codes[a] < codes[b];
+}
+
+/* The vertices V (k, d; one per basis) merged on the grid merge_rel x max(1, max |V|) and
+   sorted by grid key; of each group the copy of the lowest basis code. The result into
+   ws->mout (*n_p rows of d). V must not alias ws->mout. */
+static int ck_merge_copies(const double *V, int64_t k, int64_t d, const int64_t *codes,
+                           double merge_rel, ck_ws *ws, int64_t *n_p)
+{
+    size_t uk = (size_t)k, ud = (size_t)d;
+    *n_p = 0;
+    if (!ck_reserve(&ws->mkey, uk * ud + 1, 8) || !ck_reserve(&ws->morder, uk + 1, 8)
+        || !ck_reserve(&ws->mfirst, uk + 1, 1) || !ck_reserve(&ws->mout, uk * ud + 1, 8))
+        return CK_NOMEM;
+    double scale = 1.0;
+    for (size_t i = 0; i < uk * ud; i++)
+        if (fabs(V[i]) > scale)
+            scale = fabs(V[i]);
+    double unit = scale * merge_rel;
+    int64_t *key = CK_I(ws->mkey);
+    for (size_t i = 0; i < uk * ud; i++)
+        key[i] = (int64_t)rint(V[i] / unit);
+    /* insertion sort by (key, code): lexicographic on the grid key, the lowest basis code
+       first among equal keys; stable and short (tens of vertices) */
+    int64_t *order = CK_I(ws->morder);
+    for (int64_t i = 0; i < k; i++)
+        order[i] = i;
+    for (int64_t i = 1; i < k; i++) {
+        int64_t o = order[i];
+        int64_t p = i - 1;
+        while (p >= 0 && ck_key_less(key, d, codes, o, order[p])) {
+            order[p + 1] = order[p];
+            p -= 1;
+        }
+        order[p + 1] = o;
+    }
+    double *out = CK_D(ws->mout);
+    int64_t n = 0;
+    for (int64_t i = 0; i < k; i++) {
+        int same = i > 0;
+        if (same) {
+            for (int64_t j = 0; j < d; j++) {
+                if (key[order[i] * d + j] != key[order[i - 1] * d + j]) {
+                    same = 0;
+                    break;
+                }
+            }
+        }
+        if (!same) {
+            memcpy(out + (size_t)n * ud, V + (size_t)order[i] * ud, sizeof(double) * ud);
+            n += 1;
+        }
+    }
+    *n_p = n;
+    return CK_OK;
+}
+
+#endif /* CORRAL_SMALLLP_CORE_H */
