@@ -271,3 +271,17 @@ def test_stats_split_the_time_into_its_parts():
     parts = (stats.inputs_seconds, stats.decompose_seconds, stats.edges_seconds)
     assert all(p > 0 for p in parts) and sum(parts) <= stats.seconds
 
+
+
+def test_the_turn_counts_from_the_candidates_slice():
+    """On the paper scene start and goal lie in slice 0 and the corridor joins them without a
+    turn: a candidate one slice off waits behind the slice-0 ones that come as close, so the
+    search builds no task off slice 0 (it used to try the rotations next to the channel)."""
+    sc = SCENES["paper"]()
+    graph, stats = lazy_graph(sc)
+    assert stats.joined and {k for k, _ in stats.order} == {0}
+    full = build_graph(build_cspace(sc, workers=1))
+    plan = plan_route(graph, sc.start, sc.goal, sc.costs)
+    m = cell_correspondence(graph.cspace, full.cspace)
+    assert all(full.has_edge(m[a], m[b]) for a, b in zip(plan.route[:-1], plan.route[1:],
+                                                         strict=True))

@@ -18,7 +18,8 @@ Search. Tasks form a graph: (k, m)-(k, m') for districts that share a border, (k
 (θ wraps). The start and goal tasks are built first. Then, each step, the unbuilt neighbour of a
 built task holding a cell of the start's (goal's) component is built whose such cell comes
 closest to the goal (start): distance from the cell's vertex mean, plus ``reach × Δ`` (m, how far
-a corner of the largest box moves over one slice) per slice still to turn. Ties go to the
+a corner of the largest box moves over one slice) per slice still to turn from the
+neighbour's slice to the goal's (start's). Ties go to the
 smaller ``d(start tasks, task) + d(task, goal tasks)`` on the task graph (weights: centroid
 distance between districts, ``reach × Δ`` between slices), then to (slice, district). As soon
 as either component has no unbuilt neighbouring task left it is closed in the full graph too,
@@ -351,9 +352,12 @@ class _Search:
         ks_start = [k for k, _ in self.start_tasks]
         ks_goal = [k for k, _ in self.goal_tasks]
         for t in sorted(changed):
-            h = min(self.hs.get(t, np.inf) + self.turn * _slice_steps(t[0], ks_goal, self.q),
-                    self.hg.get(t, np.inf) + self.turn * _slice_steps(t[0], ks_start, self.q))
+            hs, hg = self.hs.get(t, np.inf), self.hg.get(t, np.inf)
             for nb in self.neighbours(t):
+                # the turn still to make counts from the candidate's slice (a neighbour one
+                # slice off waits behind those of t's slice that come as close)
+                h = min(hs + self.turn * _slice_steps(nb[0], ks_goal, self.q),
+                        hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
                 if nb not in self.built and h < self.queued.get(nb, np.inf):
                     self.queued[nb] = h
                     heapq.heappush(self.heap, (1, h, self.f_of(nb), *nb))
