@@ -249,3 +249,114 @@ def test_compiled_make_piece_is_the_python_path(monkeypatch):
         assert (p is None) == (q is None)
         if p is not None:
             _same_pieces([p], [q])
+
+
+def test_the_c_extension_modules_are_loaded():
+    """The kernels run from the C extension modules built by ``pip install -e .`` (a build that
+    silently did not compile fails here, not as a slow or missing kernel later)."""
+    import importlib.machinery
+
+    import corral.cspace._fastsub as cf
+    import corral.geometry._smalllp as cs
+
+    for mod in (cs, cf):
+        assert mod.__file__ is not None
+        assert mod.__file__.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))
+    assert fastsub._c_subtract is cf.subtract
+    from corral.geometry import smalllp
+
+    assert smalllp._c_solve_blocks is cs.solve_blocks
+
+
+def _bad_calls():
+    """Calls of the extension's entry points with a wrong dtype, shape, contiguity or offsets,
+    each with the exception it must raise."""
+    import corral.cspace._fastsub as cf
+    import corral.geometry._smalllp as cs
+
+    M = np.ones((6, 5))
+    b = np.ones(6)
+    st = np.array([0, 6], np.int64)
+    X = np.zeros((1, 5))
+    ok = np.zeros(1, bool)
+    A4 = np.vstack([np.eye(4), -np.eye(4)])
+    b8 = np.ones(8)
+    ra = np.array([0, 8], np.int64)
+    V = np.zeros((16, 4))
+    va = np.array([0, 16], np.int64)
+    C = np.zeros((1, 4))
+    R = np.ones(1)
+    tol = (1e-9, 0.01, 1e-9, 1e-9, 1e-10)
+    return [
+        (TypeError, cs.solve_blocks, (M.astype(np.float32), b, st, X, ok)),
+        (TypeError, cs.solve_blocks, (M.tolist(), b, st, X, ok)),
+        (TypeError, cs.solve_blocks, (M, b, st.astype(np.int32), X, ok)),
+        (ValueError, cs.solve_blocks, (np.asfortranarray(np.ones((6, 5))), b, st, X, ok)),
+        (ValueError, cs.solve_blocks, (M[:, ::2], b, st, X, ok)),
+        (ValueError, cs.solve_blocks, (M, b[:5], st, X, ok)),
+        (ValueError, cs.solve_blocks, (M, b, np.array([0, 7], np.int64), X, ok)),
+        (ValueError, cs.solve_blocks, (M, b, np.array([3, 1], np.int64), X, ok)),
+        (ValueError, cs.solve_blocks, (M, b, st, np.zeros((2, 5)), ok)),
+        (ValueError, cs.solve_blocks, (M, b, st, X, np.zeros(1, bool)[::-1].copy()[:0])),
+        (ValueError, cs.enumerate_bases, (A4, b8, np.zeros(3))),
+        (ValueError, cs.enumerate_bases, (A4, b8[:7], np.zeros(4))),
+        (ValueError, cs.merge_copies, (np.zeros((3, 4)), np.zeros(2, np.int64), 1e-10)),
+        (ValueError, cf.subtract, (A4, b8, np.array([0, 9], np.int64), V, va, C, R, A4, b8)
+         + tol),
+        (ValueError, cf.subtract, (A4, b8, ra, V, np.array([0, 17], np.int64), C, R, A4, b8)
+         + tol),
+        (ValueError, cf.subtract, (A4, b8, ra, V, va, np.zeros((2, 4)), R, A4, b8) + tol),
+        (ValueError, cf.subtract, (A4, b8, ra, V, va, C, R, np.zeros((8, 3)), b8) + tol),
+        (ValueError, cf.make_piece, (A4, b8[:5]) + tol),
+        (TypeError, cf.make_piece, (A4.astype(np.int64), b8) + tol),
+    ]
+
+
+def test_the_c_kernels_refuse_bad_arrays():
+    """Wrong dtype, dimensions, contiguity, shapes or offsets raise TypeError/ValueError (the
+    kernels index raw buffers: they must never read out of bounds); good input still works."""
+    for exc, fn, args in _bad_calls():
+        with pytest.raises(exc):
+            fn(*args)
+    import corral.cspace._fastsub as cf
+
+    A4 = np.vstack([np.eye(4), -np.eye(4)])
+    keep, V, x, status = cf.make_piece(A4, np.ones(8), 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
+    assert status == 0 and keep.all() and V.shape == (16, 4) and x[4] == pytest.approx(1.0)
+
+
+def test_the_c_kernels_do_not_leak_on_bad_input():
+    """10^4 calls with bad input and 10^3 good ones: the NumPy/Python memory traced does not
+    grow (a result array not released would show) and the peak RSS stays within a few MiB
+    (a workspace not freed on an error path would show)."""
+    import resource
+    import tracemalloc
+
+    import corral.cspace._fastsub as cf
+
+    calls = _bad_calls()
+    A4 = np.vstack([np.eye(4), -np.eye(4), np.ones((1, 4)) / 2.0])
+    b9 = np.concatenate([np.ones(8), [1.5]])
+
+    def run(n):
+        for i in range(n):
+            exc, fn, args = calls[i % len(calls)]
+            try:
+                fn(*args)
+            except exc:
+                pass
+            if i % 10 == 0:
+                cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
+
+    run(2000)  # warm-up: allocator pools, exception machinery
+    tracemalloc.start()
+    try:
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t0 = tracemalloc.get_traced_memory()[0]
+        run(10000)
+        t1 = tracemalloc.get_traced_memory()[0]
+        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    finally:
+        tracemalloc.stop()
+    assert t1 - t0 < 64 * 1024, (t0, t1)  # bytes: a leaked result per good call is ~100 kB
+    assert after - before < 4 * 1024, (before, after)  # KiB
