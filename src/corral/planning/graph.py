@@ -648,15 +648,26 @@ def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
     for every pair t at once (one gather), without rows ``ra[t]`` / ``rb[t]`` when given;
     ``(A, b, rlen)`` with pair t's ``rlen[t]`` rows after those of the pairs before it."""
     na, nb = st.nrows[ia], st.nrows[ib]
-    src = np.column_stack([st.off[ia], st.off[ib]]).ravel()
-    src = ranges(src, np.column_stack([na, nb]).ravel())
-    rlen = na + nb
-    if ra is not None and rb is not None:
-        pos = ranges(np.zeros(len(ia), np.intp), rlen)
-        na_r = np.repeat(na, rlen)
-        src = src[(pos != np.repeat(ra, rlen)) & (pos != na_r + np.repeat(rb, rlen))]
-        rlen = rlen - 2
-    return st.A[src], st.b[src], rlen
+    if ra is None or rb is None:
+        src = ranges(np.column_stack([st.off[ia], st.off[ib]]).ravel(),
+                     np.column_stack([na, nb]).ravel())
+        return st.A[src], st.b[src], na + nb
+    src = _rows_but(st.off[ia], na, st.off[ib], nb, ra, rb)
+    return st.A[src], st.b[src], na + nb - 2
+
+
+def _rows_but(off_a: NDArray[np.intp], na: NDArray[np.intp], off_b: NDArray[np.intp],
+              nb: NDArray[np.intp], sa: NDArray[np.intp], sb: NDArray[np.intp]
+              ) -> NDArray[np.intp]:
+    """Row indices, pair after pair, of rows ``off_a[t] .. off_a[t] + na[t]`` but the
+    ``sa[t]``-th, then ``off_b[t] .. off_b[t] + nb[t]`` but the ``sb[t]``-th (``-1``: none
+    left out): four runs per pair for one :func:`~corral.table.ranges`, instead of masks
+    over every row."""
+    ca, cb = np.where(sa < 0, na, sa), np.where(sb < 0, nb, sb)  # rows before the left-out
+    starts = np.column_stack([off_a, off_a + ca + 1, off_b, off_b + cb + 1]).ravel()
+    lens = np.column_stack([ca, np.maximum(na - ca - 1, 0), cb,
+                            np.maximum(nb - cb - 1, 0)]).ravel()
+    return ranges(starts, lens)
 
 
 def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: FloatArray,
@@ -834,15 +845,9 @@ def _table(pre: _CellArrays, found: list[_Found]) -> EdgeTable:
     else:
         # rows of `first` but skip[:, 0], then rows of `second` but skip[:, 1] (-1: none)
         na, nb = st.nrows[first], st.nrows[second]
-        src = ranges(np.column_stack([st.off[first], st.off[second]]).ravel(),
-                     np.column_stack([na, nb]).ravel())
-        full = na + nb
-        pos = ranges(np.zeros(m, np.intp), full)
-        s0, s1 = np.repeat(skip[:, 0], full), np.repeat(skip[:, 1], full)
-        keep = (pos != s0) & ((s1 < 0) | (pos != np.repeat(na, full) + s1))
-        src = src[keep]
+        src = _rows_but(st.off[first], na, st.off[second], nb, skip[:, 0], skip[:, 1])
         A, b = st.A[src], st.b[src]
-        rows = np.concatenate([[0], np.cumsum(full - 2 * lateral)]).astype(np.intp)
+        rows = np.concatenate([[0], np.cumsum(na + nb - 2 * lateral)]).astype(np.intp)
     normal, offset = np.full((m, 4), np.nan), np.zeros(m)
     if st is not None and lateral.any():
         hyper = st.off[first[lateral]] + skip[lateral, 0]
