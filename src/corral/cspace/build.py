@@ -180,8 +180,10 @@ class CSpace:
 
 
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
-                       tol: Tolerance | None = None) -> tuple[FloatArray, ...]:
-    """The scenario's districts: as given, or automatic (``districts = "auto"``)."""
+                       tol: Tolerance | None = None,
+                       tree: STRtree | None = None) -> tuple[FloatArray, ...]:
+    """The scenario's districts: as given, or automatic (``districts = "auto"``; ``tree``:
+    the STRtree of the workspace's convex obstacles, when the caller has it)."""
     tol = tol or scenario.tol
     ws = scenario.workspace
     if ws.districts is not None:
@@ -189,7 +191,8 @@ def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None
     slices = slices if slices is not None else make_slices(scenario.abstraction, tol=tol)
     reach = box_reach(scenario.abstraction, slices) + ws.clearance
     return tuple(readonly(d) for d in auto_districts(
-        ws.boundary_polygon, ws.convex_obstacles, reach, ws.max_obstacles_per_district, tol=tol))
+        ws.boundary_polygon, ws.convex_obstacles, reach, ws.max_obstacles_per_district, tol=tol,
+        tree=tree))
 
 
 def _slice_task(
@@ -279,8 +282,8 @@ def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildIn
     slices = make_slices(ab, tol=tol)
     reach = box_reach(ab, slices) + ws.clearance
     obstacles = ws.convex_obstacles
-    districts = scenario_districts(scenario, slices, tol=tol)
-    tree = STRtree([Polygon(o) for o in obstacles])
+    tree = STRtree([Polygon(o) for o in obstacles])  # one tree for the districts and relevance
+    districts = scenario_districts(scenario, slices, tol=tol, tree=tree)
     relevant = tuple(relevant_obstacles_many([Polygon(d) for d in districts], tree, reach))
     return BuildInputs(slices=tuple(slices), districts=tuple(districts),
                        obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,

@@ -81,6 +81,7 @@ def auto_districts(
     max_obstacles: int = 8,
     *,
     tol: Tolerance,
+    tree: STRtree | None = None,
 ) -> list[FloatArray]:
     """Convex districts tiling ``boundary``.
 
@@ -93,15 +94,18 @@ def auto_districts(
         m, how far from its centre the over-approximated rectangle can reach (plus clearance).
     max_obstacles : int
         Target bound on obstacles within ``reach`` of a district.
+    tree : STRtree, optional
+        The obstacles' tree, when the caller has one (of ``obstacles`` as shapely polygons,
+        in that order).
 
     Returns
     -------
     list of (k, 2) ndarray
         Counter-clockwise convex districts, in a deterministic (depth-first) order.
     """
-    polys = [Polygon(o) for o in obstacles]
-    tree = STRtree(polys)
-    bounds = (np.array([p.bounds for p in polys], float).reshape(-1, 4))
+    if tree is None:
+        tree = STRtree([Polygon(o) for o in obstacles])
+    bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
     out: list[FloatArray] = []
 
     def split(P: Polygon) -> None:
