@@ -8,6 +8,7 @@ batched build gives the same Chebyshev centres to the last bit.
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -450,3 +451,34 @@ def test_the_stored_arrays_of_an_edge_table_are_those_of_its_edges(paper_planned
         assert (fast[k].dtype, fast[k].shape) == (slow[k].dtype, slow[k].shape), k
         assert fast[k].tobytes() == slow[k].tobytes(), k
     assert store._digest(fast) == store._digest(slow)
+
+
+CITY = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "berlin_81x65.toml"
+
+
+def test_the_city_benchmark_map_reads_as_issue_15s_65_by_81_grid():
+    """benchmarks/data's city map (a derivation of Moving AI's Berlin_1_256, README there)
+    is a 65 x 81 grid through corral's own reader, and its scenario loads onto it."""
+    from corral import load_scenario
+    from corral.maps import read_movingai
+
+    grid = read_movingai(CITY.with_suffix(".map"))
+    assert grid.shape == (65, 81)
+    assert 0.2 < grid.blocked.mean() < 0.5  # a street map, neither empty nor solid
+    sc = load_scenario(CITY)
+    lo, hi = np.min(sc.workspace.boundary, axis=0), np.max(sc.workspace.boundary, axis=0)
+    assert np.allclose(hi - lo, [81.0, 65.0])
+
+
+@pytest.mark.slow
+def test_the_city_graph_with_two_processes_is_the_serial_graph():
+    """On the city map (18 596 cells, 84 173 edges): 2 processes (this one and a pool of
+    one) give the serial build's edges, bit for bit."""
+    from corral import load_scenario
+
+    cs = build_cspace(load_scenario(CITY), workers=1)
+    ref, two = build_graph(cs).edges, build_graph(cs, workers=2).edges
+    assert len(ref) > 80_000
+    for name in ("u", "v", "lateral", "rows", "A", "b", "normal", "offset", "theta",
+                 "center", "radius"):
+        assert getattr(ref, name).tobytes() == getattr(two, name).tobytes(), name
