@@ -79,7 +79,8 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
             i = int(np.flatnonzero(coll)[0])
             P = np.delete(P, i, axis=0)
             changed = True
-    area2 = np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    nxt = P[(np.arange(len(P)) + 1) % len(P)] if len(P) else P  # np.roll(P, -1, axis=0)
+    area2 = (P[:, 0] * nxt[:, 1] - nxt[:, 0] * P[:, 1]).sum()
     if area2 < 0:
         P = P[::-1]
     return P
