@@ -111,31 +111,38 @@ def cobstacle_rows_many(
         q = np.abs(U @ axes.T) @ sl.M  # sl.box_support(U)
         A = np.concatenate([U, -q], axis=2)
         b = hB + clearance
-        # normalize_rows
-        nr = np.linalg.norm(A, axis=2)
-        zero = nr <= tol.match
+        # normalize_rows. np.linalg.norm(A, axis=2) is sqrt(add.reduce(A * A, axis=2)), which
+        # sums the 4 squares left to right: written out, the same sum without the reduction's
+        # per-row set-up (a third of this function on a map)
+        S = A * A
+        nr = np.sqrt(((S[..., 0] + S[..., 1]) + S[..., 2]) + S[..., 3])
+        zero = (nr <= tol.match).any(axis=1).tolist()
         A = A / nr[..., None]
         b = b / nr
         # dedupe_rows per obstacle: the first row with the same key, kept with the least b
+        # (the class minimum; min is exact in any order). The key equality of all row pairs
+        # component by component: the same booleans as np.all over a 4-D comparison
         key = np.round(A / tol.match).astype(np.int64)
         m = A.shape[1]
-        first_of = np.argmax(np.all(key[:, :, None, :] == key[:, None, :, :], axis=3), axis=2)
-        first = first_of == np.arange(m)
-        bb = np.full((n, m), np.inf)
-        np.minimum.at(bb.reshape(-1), (first_of + m * np.arange(n)[:, None]).reshape(-1),
-                      b.reshape(-1))
+        eq = key[:, :, None, 0] == key[:, None, :, 0]
+        for c in range(1, 4):
+            eq &= key[:, :, None, c] == key[:, None, :, c]
+        first = np.argmax(eq, axis=2) == np.arange(m)
+        bb = np.where(eq, b[:, None, :], np.inf).min(axis=2)
         Ak = A[first]
         bk = bb[first]
         Ak.setflags(write=False)
         bk.setflags(write=False)
-        ends = np.cumsum(first.sum(axis=1))
+        ends = np.cumsum(first.sum(axis=1)).tolist()
+        lo = 0
         for j, i in enumerate(ids):
-            if zero[j].any():
+            hi = ends[j]
+            if zero[j]:
                 Aj, bj = cobstacle_rows(Vs[i], sl, clearance, tol=tol)
                 out[i] = (readonly(Aj), readonly(bj))
-                continue
-            lo = int(ends[j - 1]) if j else 0
-            out[i] = (Ak[lo:ends[j]], bk[lo:ends[j]])
+            else:
+                out[i] = (Ak[lo:hi], bk[lo:hi])
+            lo = hi
     return out  # type: ignore[return-value]  # every slot is filled above
 
 
