@@ -30,8 +30,9 @@ One process, one run. For every scene:
 REV's (its ``src`` extracted as ``benchmarks/build.py --baseline`` does), side by side: each
 round runs one fresh process per version (alternating, so a change of the machine's load hits
 both), each timing ``--runs`` lazy plans after one warm-up; the table gives the median over
-the rounds of each process's median, the ratio, and whether both versions built the same
-tasks in the same order, the same cells and edges, and the same route and cost.
+the rounds of each process's median, the ratio, whether both versions built the same tasks in
+the same order, the same number of cells and edges, and whether their plans have the same
+waypoints (start, exit-region centres, goal: bit for bit) and cost.
 
 Times are wall-clock seconds. The OMPL median counts a failure as the time limit (a lower
 bound), so it is never flattered by dropping hard seeds. Peak memory is the process's maximum
@@ -318,8 +319,9 @@ def lazy_worker(names: Sequence[str], runs: int) -> dict:
             times.append(t)
         assert p.plan is not None and p.lazy is not None
         out[name] = {"median_s": statistics.median(times), "min_s": min(times),
-                     "same": [[list(t) for t in p.lazy.order], len(p.cspace.cells),
-                              len(p.graph.edges), list(p.plan.route), p.plan.cost]}
+                     "build": [[list(t) for t in p.lazy.order], len(p.cspace.cells),
+                               len(p.graph.edges)],
+                     "plan": [p.plan.waypoints().tolist(), p.plan.cost]}
     return out
 
 
@@ -346,15 +348,15 @@ def side_by_side(names: Sequence[str], rev: str, rounds: int, runs: int) -> int:
             if res.returncode != 0:
                 raise RuntimeError(f"{v}: worker failed:\n{res.stderr[-2000:]}")
             got[v].append(json.loads(res.stdout.strip().splitlines()[-1]))
-    print(f"| scene | lazy_s now | lazy_s {rev} | {rev} / now | same tasks, cells, edges, "
-          "route, cost |")
-    print("|---|---|---|---|---|")
+    print(f"| scene | lazy_s now | lazy_s {rev} | {rev} / now | same tasks (in order), "
+          "cells, edges | same route (waypoints) and cost |")
+    print("|---|---|---|---|---|---|")
     for name in names:
         now = statistics.median(r[name]["median_s"] for r in got["now"])
         old = statistics.median(r[name]["median_s"] for r in got[rev])
-        same = got["now"][0][name]["same"] == got[rev][0][name]["same"]
+        same = [got["now"][0][name].get(k) == got[rev][0][name].get(k) for k in ("build", "plan")]
         print(f"| {name} | {now:.4f} | {old:.4f} | {old / now:.2f} | "
-              f"{'yes' if same else 'NO'} |")
+              + " | ".join("yes" if x else "no" for x in same) + " |")
     print(f"\nlazy_s: plan_scenario(lazy=True) with an empty row memo, median of {runs} runs "
           f"per process after one warm-up, median over {rounds} processes per version "
           f"(alternating); sources: {got['now'][0]['src']} and {got[rev][0]['src']}")
