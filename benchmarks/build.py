@@ -120,6 +120,8 @@ def run_cli(scene: str, workers: int, src: Path | None) -> dict:
         out = Path(tmp) / "cspace.npz"
         cmd = [sys.executable, "-m", "corral", "-q", "build", str(scene_path(scene)),
                "--workers", str(workers), "--out", str(out)]
+        ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu0 = ch0.ru_utime + ch0.ru_stime
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
@@ -135,9 +137,12 @@ def run_cli(scene: str, workers: int, src: Path | None) -> dict:
             time.sleep(0.01)
         wall = time.perf_counter() - t0
         stdout, stderr = proc.communicate()
+        ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = ch.ru_utime + ch.ru_stime - cpu0
         if proc.returncode != 0:
             raise RuntimeError(f"{scene}: corral build failed:\n{stderr[-2000:]}")
-    return {"wall_s": wall, "tree_peak_mib": peak / 2**20, "tree_pss_mib": peak_pss / 2**20,
+    return {"wall_s": wall, "cpu_s": cpu, "tree_peak_mib": peak / 2**20,
+            "tree_pss_mib": peak_pss / 2**20,
             "parent_mib": parent / 2**20,
             "report": stdout.strip().splitlines()[-1] if stdout.strip() else ""}
 
@@ -150,8 +155,8 @@ def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None
           f"(versions alternating); tree_peak_MiB = peak of the summed RSS of the command and "
           f"its workers (sampled every 10 ms), tree_PSS_MiB the same with shared pages "
           f"counted once (PSS); parent_MiB = the command's own peak RSS\n")
-    print("scene | version | wall_s | tree_peak_MiB | tree_PSS_MiB | parent_MiB | report")
-    print("--- | --- | --- | --- | --- | --- | ---")
+    print("scene | version | wall_s | cpu_s | tree_peak_MiB | tree_PSS_MiB | parent_MiB | report")
+    print("--- | --- | --- | --- | --- | --- | --- | ---")
     for scene in scenes:
         runs: dict[str, list[dict]] = {v: [] for v, _ in versions}
         for _ in range(repeat):
@@ -160,11 +165,19 @@ def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None
         for v, _ in versions:
             r = runs[v]
             print(f"{scene} | {v} | {statistics.median(x['wall_s'] for x in r):.2f} | "
+                  f"{statistics.median(x['cpu_s'] for x in r):.2f} | "
                   f"{statistics.median(x['tree_peak_mib'] for x in r):.0f} | "
                   f"{statistics.median(x['tree_pss_mib'] for x in r):.0f} | "
                   f"{statistics.median(x['parent_mib'] for x in r):.0f} | "
                   f"{r[-1]['report'][:160]}")
     return 0
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (a pool's processes, reaped
+    when the pool shuts down at the end of each map), user + system."""
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
 def _lp_counter():
@@ -231,16 +244,16 @@ def measure(scene: str, repeat: int, workers: int,
     for _ in range(repeat):
         _clear_caches()
         n0 = count()
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0, c0 = time.perf_counter(), _cpu()
         cs = build_cspace(sc, **kw)
-        w1, c1 = time.perf_counter(), time.process_time()
+        w1, c1 = time.perf_counter(), _cpu()
         g = build_graph(cs, **gkw)
-        w2, c2 = time.perf_counter(), time.process_time()
+        w2, c2 = time.perf_counter(), _cpu()
         try:
             plan_route(g, sc.start, sc.goal, sc.costs)
         except Exception:  # noqa: BLE001 - reported in the table
             status = "no_path"
-        w3, c3 = time.perf_counter(), time.process_time()
+        w3, c3 = time.perf_counter(), _cpu()
         lps.append(count() - n0)
         for key, a, b in (("cspace", w0, w1), ("graph", w1, w2), ("plan", w2, w3)):
             wall[key].append(b - a)
@@ -293,15 +306,15 @@ def run_worker(scene: str, repeat: int, workers: int, src: Path | None,
 
 
 COLS = ("scene", "version", "slices", "districts", "obst", "cells", "max_cells_task", "edges",
-        "LPs", "first_cspace_s", "cspace_s", "graph_s", "graph_w", "plan_s", "total_s",
-        "total_cpu_s", "peak_MiB", "status")
+        "LPs", "first_cspace_s", "cspace_s", "graph_s", "graph_cpu_s", "graph_w", "plan_s",
+        "total_s", "total_cpu_s", "peak_MiB", "status")
 
 
 def _row(r: dict, version: str) -> tuple:
     return (r["scene"], version, r["slices"], r["districts"], r["obstacles"], r["cells"],
             r["max_cells_per_task"], r["edges"], r["lps"], r.get("first_cspace_s", "-"),
             r["cspace_s"],
-            r["graph_s"], r.get("graph_workers", 1),
+            r["graph_s"], r["graph_cpu_s"], r.get("graph_workers", 1),
             r["plan_s"], r["total_s"], r["total_cpu_s"], r["peak_mib"], r["status"])
 
 
@@ -360,14 +373,15 @@ def main(argv=None) -> int:
             ratios.append((scene, old["cspace_s"] / new["cspace_s"],
                            old["graph_s"] / new["graph_s"], old["total_s"] / new["total_s"],
                            old["total_cpu_s"] / new["total_cpu_s"],
-                           old["cspace_cpu_s"] / new["cspace_cpu_s"], old["lps"] / new["lps"]))
+                           old["cspace_cpu_s"] / new["cspace_cpu_s"],
+                           old["graph_cpu_s"] / new["graph_cpu_s"]))
     print(" | ".join(COLS))
     print(" | ".join("---" for _ in COLS))
     for r in rows:
         print(" | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r))
     if ratios:
         print(f"\nspeed-up of now over {args.baseline} (old / new):\n")
-        hdr = ("scene", "cspace", "graph", "total", "total_cpu", "cspace_cpu", "LPs")
+        hdr = ("scene", "cspace", "graph", "total", "total_cpu", "cspace_cpu", "graph_cpu")
         print(" | ".join(hdr))
         print(" | ".join("---" for _ in hdr))
         for r in ratios:
@@ -376,8 +390,10 @@ def main(argv=None) -> int:
           f"{args.rounds} processes per version, alternating), wall-clock seconds "
           f"except total_cpu_s; build_cspace(workers={args.workers}); graph_w = the "
           f"build_graph workers (1 for a version without the argument); with a pool (workers "
-          f"> 1) the LPs and CPU seconds of its processes are not counted; peak_MiB = the scene's "
-          f"process maximum RSS; LPs = linear programmes solved per build (C-space + graph); "
+          f"> 1) the LPs of its processes are not counted, their CPU seconds are (reaped "
+          f"children); peak_MiB = the scene's process maximum RSS (without a pool's "
+          f"processes: --cli measures those); LPs = linear programmes solved per build "
+          f"(C-space + graph, as hpoly.lp_counts reports them); "
           f"first_cspace_s = the process's first build_cspace (imports done; it loads the "
           f"compiled kernels from numba's cache, or compiles them when the cache is empty)")
     return 0
