@@ -299,6 +299,36 @@ def test_task_pieces_travel_as_flat_arrays_and_cells_view_them_read_only():
             assert not (isinstance(x.base, np.ndarray) and x.base.flags.writeable)
     assert len(Pieces.empty()) == 0 and not Pieces.empty()
 
+
+def test_tasks_with_bit_identical_base_rows_share_the_base_piece(monkeypatch):
+    """examples/paper.toml's slices come in mirror pairs (θ, -θ) whose box rows are equal
+    bit for bit: their tasks of a district make the base once, and every task's pieces are
+    those of a task made alone (no memo)."""
+    from corral import load_scenario
+    from corral.cspace import build as b
+    from corral.cspace.rows import SliceRows
+
+    sc = load_scenario("examples/paper.toml")
+    inputs = b.build_inputs(sc)
+    made = []
+    orig = b.make_piece
+
+    def spy(A, bb, *, tol):
+        made.append(1)
+        return orig(A, bb, tol=tol)
+
+    monkeypatch.setattr(b, "make_piece", spy)
+    shared = inputs._shared(SliceRows(inputs.obstacles, inputs.clearance, tol=inputs.tol))
+    results = [b._cell_task(shared, t) for t in inputs.tasks]
+    assert 0 < len(made) < len(inputs.tasks)  # some bases were shared
+    for (k, di), r in zip(inputs.tasks, results, strict=True):
+        alone = b._slice_task(inputs.slices[k], di + 1, inputs.districts[di],
+                              inputs.relevant[di], inputs.obstacles, inputs.hull,
+                              inputs.abstraction, inputs.clearance, inputs.tol)
+        assert len(alone) == len(r)
+        for x, y in zip(alone.flat, r.flat, strict=True):
+            assert np.array_equal(x, y)
+
 # ---- generated scenes -----------------------------------------------------------------------
 
 @st.composite

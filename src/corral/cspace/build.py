@@ -195,6 +195,9 @@ def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None
         tree=tree))
 
 
+_UNSEEN = object()
+
+
 def _slice_task(
     sl: Slice,
     district_id: int,
@@ -216,7 +219,15 @@ def _slice_task(
         store = SliceRows(obstacles, clearance, tol=tol)
     Ad, bd = district_rows(district)
     As, bs = store.box(sl, abstraction, hull[0], hull[1])  # shape and workspace rows
-    base = make_piece(np.concatenate([Ad, As]), np.concatenate([bd, bs]), tol=tol)
+    A = np.concatenate([Ad, As])
+    b = np.concatenate([bd, bs])
+    # the same rows, bit for bit, give the same piece: a slice and its mirror image (θ and
+    # -θ: |cos| and |sin| are exactly even) share the box rows, so their tasks of a district
+    # share the base (17 % of paper's tasks)
+    key = A.tobytes() + b.tobytes()
+    base = store.bases.get(key, _UNSEEN)
+    if base is _UNSEEN:
+        base = store.bases[key] = make_piece(A, b, tol=tol)
     if base is None:
         return Pieces.empty()
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)

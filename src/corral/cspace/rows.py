@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import weakref
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -193,6 +194,9 @@ class SliceRows:
         self._co: dict[int, dict[int, tuple[FloatArray, FloatArray]]] = {}
         self._ws: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._box: dict[int, tuple[FloatArray, FloatArray]] = {}
+        #: the build's base pieces keyed on their rows' bytes (filled by the build: tasks of
+        #: mirror-image slices can have bit-identical base rows, hence the same piece)
+        self.bases: dict[bytes, Any] = {}
         _STORES.add(self)
 
     def clear(self) -> None:
@@ -200,10 +204,11 @@ class SliceRows:
         self._co = {}
         self._ws = {}
         self._box = {}
+        self.bases = {}
 
     def __getstate__(self) -> dict:
         return {"obstacles": self.obstacles, "clearance": self.clearance, "tol": self.tol,
-                "prefetch": self.prefetch, "_co": {}, "_ws": {}, "_box": {}}
+                "prefetch": self.prefetch, "_co": {}, "_ws": {}, "_box": {}, "bases": {}}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
