@@ -102,7 +102,7 @@ def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     """For each district, the districts whose polygons touch it (within ``tol.feas``): a
     superset of the pairs that can hold laterally adjacent cells (those share a segment)."""
     polys = np.array(inputs.district_polygons, dtype=object)
-    # one bulk query for all districts (one STRtree call per district cost ~5 µs each)
+    # one bulk query for all districts instead of a Python loop of one query per district
     i, j = STRtree(polys).query(polys, predicate="dwithin", distance=inputs.tol.feas)
     out: list[list[int]] = [[] for _ in polys]
     for a, b in zip(i.tolist(), j.tolist(), strict=True):
@@ -256,8 +256,8 @@ class _Search:
         self.raw: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
-        self.means: list[FloatArray] = []  # per cell: the (x, y) mean of its vertices, m
         self.goal_cells: list[int] = []
+        self.means: list[FloatArray] = []  # per cell: the (x, y) mean of its vertices, m
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
         # the goal (start), then by f, then (k, di)
