@@ -329,6 +329,68 @@ def test_tasks_with_bit_identical_base_rows_share_the_base_piece(monkeypatch):
         for x, y in zip(alone.flat, r.flat, strict=True):
             assert np.array_equal(x, y)
 
+
+def _auto_districts_recursive(boundary, obstacles, reach, max_obstacles, tol):
+    """auto_districts as it was written: one piece at a time, depth first (the reference)."""
+    import shapely
+    from shapely.geometry import Polygon
+    from shapely.strtree import STRtree
+
+    from corral.cspace.districts import _best_cut, relevant_obstacles
+    from corral.geometry.polygon import clean_ring, convex_pieces
+
+    polys = [Polygon(o) for o in obstacles]
+    tree = STRtree(polys)
+    bounds = np.array([p.bounds for p in polys], float).reshape(-1, 4)
+    out = []
+
+    def split(P):
+        minx, miny, maxx, maxy = P.bounds
+        idx = relevant_obstacles(P, tree, reach)
+        if len(idx) <= max_obstacles or max(maxx - minx, maxy - miny) <= 2.0 * reach:
+            out.append(clean_ring(np.asarray(P.exterior.coords), tol=tol))
+            return
+        ob = bounds[idx]
+        if maxx - minx >= maxy - miny:
+            m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
+            halves = [shapely.box(minx - 1, miny - 1, m, maxy + 1),
+                      shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
+        else:
+            m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
+            halves = [shapely.box(minx - 1, miny - 1, maxx + 1, m),
+                      shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
+        for H in halves:
+            for piece in shapely.get_parts(P.intersection(H)):
+                if isinstance(piece, Polygon) and piece.area > tol.feas * max(1.0, piece.length):
+                    split(piece)
+
+    for piece in convex_pieces(boundary, tol=tol):
+        split(Polygon(piece))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_auto_districts_level_by_level_is_the_recursive_split(seed):
+    """The same districts, bit for bit and in the same order, as the depth-first recursion,
+    on an L-shaped room (two convex roots) with random obstacles, some dense spots."""
+    from shapely.geometry import Polygon
+
+    from corral.cspace.districts import auto_districts
+
+    rng = np.random.default_rng(seed)
+    boundary = Polygon([(0, 0), (40, 0), (40, 12), (14, 12), (14, 30), (0, 30)])
+    obs = []
+    for x, y in rng.uniform([0.5, 0.5], [39, 29], (90, 2)):
+        if boundary.contains(Polygon([(x, y), (x + 0.6, y), (x + 0.6, y + 0.6)])):
+            a, b = rng.uniform(0.2, 1.2, 2)
+            obs.append(np.array([[x, y], [x + a, y], [x + a, y + b], [x, y + b]]))
+    for max_obs in (1, 3, 8):
+        ref = _auto_districts_recursive(boundary, obs, 0.9, max_obs, DEFAULT_TOL)
+        got = auto_districts(boundary, obs, 0.9, max_obs, tol=DEFAULT_TOL)
+        assert len(got) == len(ref) > 4
+        for g, r in zip(got, ref, strict=True):
+            assert g.shape == r.shape and np.array_equal(g, r)
+
 # ---- generated scenes -----------------------------------------------------------------------
 
 @st.composite

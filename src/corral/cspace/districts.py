@@ -106,30 +106,57 @@ def auto_districts(
     if tree is None:
         tree = STRtree([Polygon(o) for o in obstacles])
     bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
-    out: list[FloatArray] = []
-
-    def split(P: Polygon) -> None:
-        minx, miny, maxx, maxy = P.bounds
-        idx = relevant_obstacles(P, tree, reach)
-        wide = max(maxx - minx, maxy - miny)
-        if len(idx) <= max_obstacles or wide <= 2.0 * reach:
-            out.append(clean_ring(np.asarray(P.exterior.coords), tol=tol))
-            return
-        ob = bounds[idx]
-        if maxx - minx >= maxy - miny:
-            m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
-            halves = [shapely.box(minx - 1, miny - 1, m, maxy + 1),
-                      shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
-        else:
-            m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
-            halves = [shapely.box(minx - 1, miny - 1, maxx + 1, m),
-                      shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
-        for H in halves:
-            part = P.intersection(H)
-            for piece in shapely.get_parts(part):
-                if isinstance(piece, Polygon) and piece.area > tol.feas * max(1.0, piece.length):
-                    split(piece)
-
-    for piece in convex_pieces(boundary, tol=tol):
-        split(Polygon(piece))
-    return out
+    # The recursive split, run level by level so that each level's tree queries, cuts and
+    # part filters are one shapely call over all its pieces (the same GEOS operations on the
+    # same inputs as one piece at a time: the same pieces). A piece's path (root, then
+    # (half, part) per cut) orders the districts as the depth-first recursion did.
+    level: list[tuple[tuple[int, ...], Polygon]] = [
+        ((i,), Polygon(piece)) for i, piece in enumerate(convex_pieces(boundary, tol=tol))]
+    leaves: list[tuple[tuple[int, ...], FloatArray]] = []
+    while level:
+        geoms = np.empty(len(level), dtype=object)
+        geoms[:] = [g for _, g in level]
+        box_of = shapely.bounds(geoms).tolist()
+        which, hit = tree.query(geoms, predicate="dwithin", distance=reach)
+        order = np.argsort(which, kind="stable")
+        hit = hit[order]
+        cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
+        owners: list[tuple[int, int]] = []
+        halves = []
+        for i, (path, P) in enumerate(level):
+            minx, miny, maxx, maxy = box_of[i]
+            wide = max(maxx - minx, maxy - miny)
+            if cuts[i + 1] - cuts[i] <= max_obstacles or wide <= 2.0 * reach:
+                leaves.append((path, clean_ring(np.asarray(P.exterior.coords), tol=tol)))
+                continue
+            ob = bounds[hit[cuts[i]:cuts[i + 1]]]
+            if maxx - minx >= maxy - miny:
+                m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
+                halves += [shapely.box(minx - 1, miny - 1, m, maxy + 1),
+                           shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
+            else:
+                m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
+                halves += [shapely.box(minx - 1, miny - 1, maxx + 1, m),
+                           shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
+            owners += [(i, 0), (i, 1)]
+        if not owners:
+            break
+        cut_geoms = np.empty(len(owners), dtype=object)
+        cut_geoms[:] = [level[i][1] for i, _ in owners]
+        box_geoms = np.empty(len(halves), dtype=object)
+        box_geoms[:] = halves
+        parts, of = shapely.get_parts(shapely.intersection(cut_geoms, box_geoms),
+                                      return_index=True)
+        areas = shapely.area(parts).tolist()
+        lengths = shapely.length(parts).tolist()
+        nxt = []
+        start = 0
+        for j, (piece, o) in enumerate(zip(parts.tolist(), of.tolist(), strict=True)):
+            if j == 0 or o != of[j - 1]:
+                start = j
+            if isinstance(piece, Polygon) and areas[j] > tol.feas * max(1.0, lengths[j]):
+                i, h = owners[o]
+                nxt.append((level[i][0] + (h, j - start), piece))
+        level = nxt
+    leaves.sort(key=lambda t: t[0])
+    return [d for _, d in leaves]
