@@ -40,7 +40,12 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     (k', 2) ndarray, counter-clockwise.
     """
     P = np.asarray(coords, dtype=float).reshape(-1, 2)
-    if len(P) > 1 and np.allclose(P[0], P[-1], atol=tol.feas, rtol=0):
+    # closed ring: np.allclose(P[0], P[-1], atol=tol.feas, rtol=0), which for finite
+    # numbers is |P[0] - P[-1]| <= tol.feas per coordinate (its rtol term is 0); written so,
+    # without its ~40 us of set-up (districts clean hundreds of rings), np.allclose otherwise
+    finite = bool(np.isfinite(P).all())
+    if len(P) > 1 and (bool((np.abs(P[0] - P[-1]) <= tol.feas).all()) if finite
+                       else np.allclose(P[0], P[-1], atol=tol.feas, rtol=0)):
         P = P[:-1]
     # repeated vertices: P[i] within tol.feas of P[i - 1] (i > 0). The distances are taken
     # for all vertices at once; the few within a hair of tol.feas are retaken one by one with
@@ -72,9 +77,17 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
         cross = rel[:, 0] * chord[:, 1] - rel[:, 1] * chord[:, 0]
         clen2 = np.einsum("ij,ij->i", chord, chord)
         along = np.einsum("ij,ij->i", rel, chord)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dist = np.abs(cross) / np.sqrt(clen2)
-        coll = (clen2 > 0) & (dist <= tol.feas) & (along > 0) & (along < clen2)
+        # |cross| / |chord| where the chord is not 0 (elsewhere the test is False anyway):
+        # the same quotients, without an errstate context per pass (kept for non-finite
+        # input, whose warnings it silences)
+        pos = clen2 > 0
+        if finite:
+            dist = np.divide(np.abs(cross), np.sqrt(clen2), out=np.full(len(P), np.inf),
+                             where=pos)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dist = np.abs(cross) / np.sqrt(clen2)
+        coll = pos & (dist <= tol.feas) & (along > 0) & (along < clen2)
         if np.any(coll):
             i = int(np.flatnonzero(coll)[0])
             P = np.delete(P, i, axis=0)
