@@ -426,3 +426,75 @@ def test_relevant_obstacles_many_is_one_query_per_district():
         assert g.dtype == ref.dtype and np.array_equal(g, ref)
     assert any(len(g) == 0 for g in got) and any(len(g) > 1 for g in got)
     assert relevant_obstacles_many([], tree, 0.7) == []
+
+
+
+def _clean_ring_reference(coords, tol):
+    """clean_ring as it was first written (np.allclose, a per-vertex loop, np.roll, errstate)."""
+    P = np.asarray(coords, dtype=float).reshape(-1, 2)
+    if len(P) > 1 and np.allclose(P[0], P[-1], atol=tol.feas, rtol=0):
+        P = P[:-1]
+    keep = np.ones(len(P), bool)
+    for i in range(len(P)):
+        if np.linalg.norm(P[i] - P[i - 1]) <= tol.feas and i > 0:
+            keep[i] = False
+    P = P[keep]
+    if len(P) > 1 and np.linalg.norm(P[0] - P[-1]) <= tol.feas:
+        P = P[:-1]
+    changed = True
+    while changed and len(P) > 3:
+        changed = False
+        prev = np.roll(P, 1, axis=0)
+        nxt = np.roll(P, -1, axis=0)
+        chord = nxt - prev
+        rel = P - prev
+        cross = rel[:, 0] * chord[:, 1] - rel[:, 1] * chord[:, 0]
+        clen2 = np.einsum("ij,ij->i", chord, chord)
+        along = np.einsum("ij,ij->i", rel, chord)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = np.abs(cross) / np.sqrt(clen2)
+        coll = (clen2 > 0) & (dist <= tol.feas) & (along > 0) & (along < clen2)
+        if np.any(coll):
+            P = np.delete(P, int(np.flatnonzero(coll)[0]), axis=0)
+            changed = True
+    area2 = np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    if area2 < 0:
+        P = P[::-1]
+    return P
+
+
+def test_clean_ring_is_the_reference_on_hostile_rings():
+    """Closing copies about tol.feas off, collinear and repeated vertices, spikes, inf and NaN
+    coordinates: the same vertices, bit for bit, and the same kinds of warning as the
+    reference."""
+    import warnings
+
+    rng = np.random.default_rng(8)
+    feas = DEFAULT_TOL.feas
+    for _ in range(3000):
+        k = int(rng.integers(1, 10))
+        P = rng.uniform(-3, 3, (k, 2))
+        r = rng.random()
+        if r < 0.2 and k > 1:
+            P[-1] = P[0] + rng.uniform(-2 * feas, 2 * feas, 2)
+        elif r < 0.35 and k > 2:
+            P[1] = (P[0] + P[2]) / 2 + rng.uniform(-feas, feas, 2)
+        elif r < 0.45:
+            P[rng.integers(0, k), rng.integers(0, 2)] = rng.choice([np.inf, -np.inf, np.nan])
+        elif r < 0.55 and k > 2:
+            P[2] = P[0]
+        elif r < 0.7:
+            P = np.vstack([P, P[:1]])
+        with warnings.catch_warnings(record=True) as w0:
+            warnings.simplefilter("always")
+            ref = _clean_ring_reference(P, DEFAULT_TOL)
+        with warnings.catch_warnings(record=True) as w1:
+            warnings.simplefilter("always")
+            got = clean_ring(P, tol=DEFAULT_TOL)
+        assert got.shape == ref.shape and np.array_equal(got, ref, equal_nan=True)
+        # the same kinds of warning (the vectorised steps warn once where a loop warned per
+        # vertex)
+        assert {str(w.message) for w in w1} == {str(w.message) for w in w0}
+    # a closing copy exactly tol.feas off in each coordinate (√2 tol.feas away): closed
+    P = np.array([[0, 0], [2, 0], [2, 2], [0, 2], [feas, -feas]])
+    assert len(_clean_ring_reference(P, DEFAULT_TOL)) == len(clean_ring(P)) == 4
