@@ -30,6 +30,9 @@
 #include "../geometry/ck_check.h"
 
 static ck_params PARAMS;
+/* Each thread's buffers, reused from call to call (no malloc in the loops after the first
+   calls; a call takes them and gives them back, so a thread never shares them). */
+static _Thread_local ck_ws TLS_WS;
 
 static PyObject *py_set_params(PyObject *self, PyObject *args)
 {
@@ -77,6 +80,8 @@ static void fs_ws_free(fs_ws *w)
         all[i]->cap = 0;
     }
 }
+
+static _Thread_local fs_ws TLS_FS;
 
 typedef struct {
     int64_t na, nv, npc, nra, nlp;
@@ -135,10 +140,7 @@ static int fs_subtract(const double *A, const double *b, const int64_t *ra, cons
         }
         for (int64_t v = vlo; v < vhi; v++) {
             for (int64_t j = 0; j < r; j++) {
-                double acc = 0.0;
-                for (int64_t q = 0; q < d; q++)
-                    acc += V[v * d + q] * G[j * d + q];
-                double t = acc - f[j];
+                double t = ck_dot(V + v * d, G + j * d, d) - f[j];
                 if (t < smin[j])
                     smin[j] = t;
                 if (t > smax[j])
@@ -269,10 +271,7 @@ static int fs_subtract(const double *A, const double *b, const int64_t *ra, cons
             for (int64_t qq = 0; qq < m; qq++) {
                 int64_t cnt = 0;
                 for (int64_t v = 0; v < kv; v++) {
-                    double acc = 0.0;
-                    for (int64_t c = 0; c < d; c++)
-                        acc += Vm[v * d + c] * Am[qq * d + c];
-                    if (fabs(acc - bm[qq]) <= thr)
+                    if (fabs(ck_dot(Vm + v * d, Am + qq * d, d) - bm[qq]) <= thr)
                         cnt += 1;
                 }
                 if (cnt >= d) {
@@ -326,8 +325,8 @@ static PyObject *py_subtract(PyObject *self, PyObject *args)
     const int64_t *rad = PyArray_DATA(ra), *vad = PyArray_DATA(va);
     if (!ck_check_starts(rad, n, NA, "ra") || !ck_check_starts(vad, n, NV, "va"))
         return NULL;
-    fs_ws w = {0};
-    ck_ws ws = {0};
+    fs_ws w = TLS_FS;
+    ck_ws ws = TLS_WS;
     fs_counts o;
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -336,7 +335,7 @@ static PyObject *py_subtract(PyObject *self, PyObject *args)
                      PyArray_DATA(f), r, feas, min_radius, rel_feas, guard_rel, merge_rel, &w,
                      &ws, &o);
     Py_END_ALLOW_THREADS
-    ck_ws_free(&ws);
+    TLS_WS = ws;
     PyObject *res = NULL;
     if (rc == CK_NOMEM) {
         PyErr_NoMemory();
@@ -356,7 +355,7 @@ static PyObject *py_subtract(PyObject *self, PyObject *args)
         for (int i = 0; i < 7; i++)
             Py_XDECREF(arr[i]);
     }
-    fs_ws_free(&w);
+    TLS_FS = w;
     return res;
 }
 
@@ -407,10 +406,7 @@ static int fs_make_piece(const double *A, const double *b, int64_t m, int64_t d,
     for (int64_t q = 0; q < m; q++) {
         int64_t cnt = 0;
         for (int64_t v = 0; v < *kv; v++) {
-            double acc = 0.0;
-            for (int64_t c = 0; c < d; c++)
-                acc += Vm[v * d + c] * A[q * d + c];
-            if (fabs(acc - b[q]) <= thr)
+            if (fabs(ck_dot(Vm + v * d, A + q * d, d) - b[q]) <= thr)
                 cnt += 1;
         }
         keep[q] = cnt >= d;
@@ -448,7 +444,7 @@ static PyObject *py_make_piece(PyObject *self, PyObject *args)
     double *xd = PyArray_DATA((PyArrayObject *)x);
     for (npy_intp j = 0; j <= d; j++)
         xd[j] = NAN; /* stays NaN where the LP is not certified (status 2) */
-    ck_ws ws = {0};
+    ck_ws ws = TLS_WS;
     int64_t kv = 0;
     int status = 2, rc;
     const double *Ad = PyArray_DATA(A), *bd = PyArray_DATA(b);
@@ -467,7 +463,7 @@ static PyObject *py_make_piece(PyObject *self, PyObject *args)
             res = Py_BuildValue("(OOOi)", keep, V, x, status);
         Py_XDECREF(V);
     }
-    ck_ws_free(&ws);
+    TLS_WS = ws;
     Py_DECREF(keep);
     Py_DECREF(x);
     return res;

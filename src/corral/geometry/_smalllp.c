@@ -20,6 +20,9 @@
 #include "ck_check.h"
 
 static ck_params PARAMS;
+/* Each thread's buffers, reused from call to call (no malloc in the loops after the first
+   calls; a call takes them and gives them back, so a thread never shares them). */
+static _Thread_local ck_ws TLS_WS;
 
 static PyObject *py_set_params(PyObject *self, PyObject *args)
 {
@@ -64,7 +67,7 @@ static PyObject *py_solve_blocks(PyObject *self, PyObject *args)
     const double *Md = PyArray_DATA(M), *bd = PyArray_DATA(b);
     double *Xd = PyArray_DATA(X);
     npy_bool *okd = PyArray_DATA(ok);
-    ck_ws ws = {0};
+    ck_ws ws = TLS_WS;
     int nomem = 0;
     Py_BEGIN_ALLOW_THREADS
     for (npy_intp i = 0; i < k; i++) {
@@ -76,7 +79,7 @@ static PyObject *py_solve_blocks(PyObject *self, PyObject *args)
         okd[i] = rc == CK_OK;
     }
     Py_END_ALLOW_THREADS
-    ck_ws_free(&ws);
+    TLS_WS = ws;
     if (nomem)
         return PyErr_NoMemory();
     Py_RETURN_NONE;
@@ -98,7 +101,7 @@ static PyObject *py_enumerate_bases(PyObject *self, PyObject *args)
     if (PyArray_DIM(b, 0) != m || PyArray_DIM(x0, 0) != d)
         return ck_value_error("A (m, d), b (m,) and x0 (d,) do not match");
     const double *Ad = PyArray_DATA(A), *bd = PyArray_DATA(b), *xd = PyArray_DATA(x0);
-    ck_ws ws = {0};
+    ck_ws ws = TLS_WS;
     int64_t nout = 0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -117,7 +120,7 @@ static PyObject *py_enumerate_bases(PyObject *self, PyObject *args)
         Py_XDECREF(V);
         Py_XDECREF(codes);
     }
-    ck_ws_free(&ws);
+    TLS_WS = ws;
     return res;
 }
 
@@ -137,14 +140,14 @@ static PyObject *py_merge_copies(PyObject *self, PyObject *args)
         return ck_value_error("codes must have one entry per row of V");
     const double *Vd = PyArray_DATA(V);
     const int64_t *cd = PyArray_DATA(codes);
-    ck_ws ws = {0};
+    ck_ws ws = TLS_WS;
     int64_t n = 0;
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = ck_merge_copies(Vd, k, d, cd, merge_rel, &ws, &n);
     Py_END_ALLOW_THREADS
     PyObject *res = rc == CK_OK ? ck_new_f64_2d(n, d, CK_D(ws.mout)) : PyErr_NoMemory();
-    ck_ws_free(&ws);
+    TLS_WS = ws;
     return res;
 }
 

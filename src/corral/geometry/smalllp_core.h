@@ -85,10 +85,10 @@ static int ck_reserve(ck_buf *bf, size_t n, size_t elsize)
 /* Every buffer of one kernel call (one allocation each, reused across the call). */
 typedef struct {
     /* solve_block */
-    ck_buf T, cost, basis, B, x, res;
+    ck_buf T, cost, basis, B, x, res, isb;
     /* enumerate_bases */
     ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
-        ework, eB, exv, ee, es, eaes, einb;
+        ework, eB, exv, ee, es, eaes, einb, esB;
     size_t estack_rows, eV_rows, etable_len; /* logical sizes (numba's len()) */
     /* merge_copies */
     ck_buf mkey, morder, mfirst, mout;
@@ -98,16 +98,33 @@ typedef struct {
 
 static void ck_ws_free(ck_ws *ws)
 {
-    ck_buf *all[] = {&ws->T, &ws->cost, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->ex,
+    ck_buf *all[] = {&ws->T, &ws->cost, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->isb, &ws->ex,
                      &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->eV,
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
-                     &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb,
+                     &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
                      &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
         free(all[i]->p);
         all[i]->p = NULL;
         all[i]->cap = 0;
     }
+}
+
+/* a . b accumulated from 0.0 left to right (the numba kernels' order); d = 4 (every call of the
+   C-space build) unrolled, the same operations. */
+static inline double ck_dot(const double *a, const double *b, int64_t d)
+{
+    double s = 0.0;
+    if (d == 4) {
+        s += a[0] * b[0];
+        s += a[1] * b[1];
+        s += a[2] * b[2];
+        s += a[3] * b[3];
+        return s;
+    }
+    for (int64_t j = 0; j < d; j++)
+        s += a[j] * b[j];
+    return s;
 }
 
 /* Python's max(a, b) for floats: a unless b > a. */
@@ -185,7 +202,8 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
         || !ck_reserve(&ws->basis, (size_t)n, sizeof(int64_t))
         || !ck_reserve(&ws->B, (size_t)(n * (n + 1)), sizeof(double))
         || !ck_reserve(&ws->x, (size_t)n, sizeof(double))
-        || !ck_reserve(&ws->res, (size_t)n, sizeof(double)))
+        || !ck_reserve(&ws->res, (size_t)n, sizeof(double))
+        || !ck_reserve(&ws->isb, (size_t)(m + n), 1))
         return CK_NOMEM;
     double *T = CK_D(ws->T);
     double *cost = CK_D(ws->cost);
@@ -197,8 +215,12 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
         T[j * W + m + j] = 1.0;
     }
     T[(n - 1) * W + W - 1] = 1.0; /* c = e_n >= 0: the artificials start feasible */
-    for (int64_t j = 0; j < n; j++)
+    char *isb = (char *)ws->isb.p; /* isb[k]: column k is basic (bookkeeping of basis[]) */
+    memset(isb, 0, (size_t)(m + n));
+    for (int64_t j = 0; j < n; j++) {
         basis[j] = m + j;
+        isb[m + j] = 1;
+    }
     memset(cost, 0, sizeof(double) * (size_t)(m + n));
     for (int phase = 0; phase < 2; phase++) {
         if (phase == 0) {
@@ -222,7 +244,9 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
                     if (best < 0)
                         return CK_GIVEUP; /* M^T rank deficient: unbounded primal direction */
                     ck_pivot(T, n, W, r, best);
+                    isb[basis[r]] = 0;
                     basis[r] = best;
+                    isb[best] = 1;
                 }
             }
             for (int64_t i = 0; i < m; i++)
@@ -241,14 +265,7 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
             int64_t enter = -1;
             double dbest = -P->pivot_eps * cmax;
             for (int64_t k = 0; k < ncols; k++) {
-                int isb = 0;
-                for (int64_t r = 0; r < n; r++) {
-                    if (basis[r] == k) {
-                        isb = 1;
-                        break;
-                    }
-                }
-                if (isb)
+                if (isb[k])
                     continue;
                 double dk = cost[k];
                 for (int64_t r = 0; r < n; r++)
@@ -282,7 +299,9 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
             if (leave < 0)
                 return CK_GIVEUP; /* dual unbounded: cannot happen with a free radius */
             ck_pivot(T, n, W, leave, enter);
+            isb[basis[leave]] = 0;
             basis[leave] = enter;
+            isb[enter] = 1;
             it += 1;
             if (it > P->max_iter)
                 return CK_GIVEUP;
@@ -408,6 +427,42 @@ static int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t 
     return code;
 }
 
+/* B (length d) sorted ascending into out (insertion sort; a basis' rows are distinct). */
+static void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
+{
+    for (int64_t i = 0; i < d; i++) {
+        int64_t v = B[i];
+        int64_t k = i - 1;
+        while (k >= 0 && out[k] > v) {
+            out[k + 1] = out[k];
+            k -= 1;
+        }
+        out[k + 1] = v;
+    }
+}
+
+/* ck_basis_code of the basis whose sorted rows are sB with row `leave` replaced by row
+   `enter` (not in the basis): the same integer, by one pass over sB instead of a sort. */
+static int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, int64_t enter,
+                            int64_t m)
+{
+    int64_t code = 0;
+    int placed = 0;
+    for (int64_t i = 0; i < d; i++) {
+        int64_t v = sB[i];
+        if (v == leave)
+            continue;
+        if (!placed && enter < v) {
+            code = code * m + enter;
+            placed = 1;
+        }
+        code = code * m + v;
+    }
+    if (!placed)
+        code = code * m + enter;
+    return code;
+}
+
 /* Insert the non-negative key into the open-addressing set table (-1 = empty, len a power of
    two); 0 when it was there already. Knuth's multiplicative hash, wrapping (unsigned). */
 static int ck_hash_add(int64_t *table, size_t len, int64_t key)
@@ -447,8 +502,9 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
         || !ck_reserve(&ws->etmp, ud, 8) || !ck_reserve(&ws->eAB, ud * ud, 8)
         || !ck_reserve(&ws->ebB, ud, 8) || !ck_reserve(&ws->eBinv, ud * ud, 8)
         || !ck_reserve(&ws->ework, 2 * ud * ud, 8) || !ck_reserve(&ws->eB, ud, 8)
-        || !ck_reserve(&ws->exv, ud, 8) || !ck_reserve(&ws->ee, ud, 8)
-        || !ck_reserve(&ws->es, um, 8) || !ck_reserve(&ws->eaes, um, 8)
+        || !ck_reserve(&ws->exv, ud, 8) || !ck_reserve(&ws->ee, ud * ud, 8)
+        || !ck_reserve(&ws->es, um, 8) || !ck_reserve(&ws->eaes, um * ud, 8)
+        || !ck_reserve(&ws->esB, ud, 8)
         || !ck_reserve(&ws->einb, um, 1))
         return CK_NOMEM;
     double *x = CK_D(ws->ex);
@@ -533,7 +589,7 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
     double *AB = CK_D(ws->eAB), *bB = CK_D(ws->ebB), *Binv = CK_D(ws->eBinv);
     double *work = CK_D(ws->ework), *xv = CK_D(ws->exv), *e = CK_D(ws->ee);
     double *s = CK_D(ws->es), *aes = CK_D(ws->eaes);
-    int64_t *B = CK_I(ws->eB);
+    int64_t *B = CK_I(ws->eB), *sB = CK_I(ws->esB);
     char *inb = (char *)ws->einb.p;
     while (top > 0) {
         top -= 1;
@@ -563,24 +619,30 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
         nout += 1;
         for (int64_t i = 0; i < m; i++) {
             inb[i] = 0;
-            double ax = 0.0;
-            for (int64_t j = 0; j < d; j++)
-                ax += A[i * d + j] * xv[j];
-            s[i] = b[i] - ax;
+            s[i] = b[i] - ck_dot(A + i * d, xv, d);
         }
         for (int64_t r = 0; r < d; r++)
             inb[B[r]] = 1;
-        for (int64_t r = 0; r < d; r++) {
+        /* the edge directions e_r = -Binv[:, r] (off row B[r], along the other d - 1 rows) as
+           rows of e, and aes[i * d + r] = a_i . e_r for every row i off the basis, all r at
+           once (each a row's dot product in the same order) */
+        for (int64_t r = 0; r < d; r++)
             for (int64_t j = 0; j < d; j++)
-                e[j] = -Binv[j * d + r]; /* off row B[r], along the other d - 1 rows */
+                e[r * d + j] = -Binv[j * d + r];
+        for (int64_t i = 0; i < m; i++) {
+            if (inb[i])
+                continue;
+            for (int64_t r = 0; r < d; r++)
+                aes[i * d + r] = ck_dot(A + i * d, e + r * d, d);
+        }
+        /* the basis sorted once: the codes of its neighbours by one removal and insertion */
+        ck_sorted(B, d, sB);
+        for (int64_t r = 0; r < d; r++) {
             double tmin = INFINITY;
             for (int64_t i = 0; i < m; i++) {
                 if (inb[i])
                     continue;
-                double ae = 0.0;
-                for (int64_t j = 0; j < d; j++)
-                    ae += A[i * d + j] * e[j];
-                aes[i] = ae;
+                double ae = aes[i * d + r];
                 if (ae > P->pivot_eps) {
                     double t = ck_pymax(s[i], 0.0) / ae;
                     if (t < tmin)
@@ -592,9 +654,9 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
             for (int64_t i = 0; i < m; i++) {
                 if (inb[i])
                     continue;
-                double ae = aes[i];
+                double ae = aes[i * d + r];
                 if (ae > P->pivot_eps && ck_pymax(s[i], 0.0) - tmin * ae <= eps) {
-                    int64_t c = ck_basis_code(B, d, r, i, m, tmp);
+                    int64_t c = ck_swap_code(sB, d, B[r], i, m);
                     if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
                         /* grow the seen-set: a new table of twice the length, old keys in
                            slot order (as numba did) */
