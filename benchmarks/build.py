@@ -19,7 +19,7 @@ so every repeat is a cold build.
 wall time (process start to exit: imports, map, C-space, graph, file) and its memory: the peak
 over the run of the summed resident sets (RSS; and PSS, which counts pages that forked
 processes share once) of the command and its worker processes, and the command's own peak RSS
-(all sampled from /proc every 10 ms, Linux).
+(RSS sampled from /proc every 10 ms, PSS and the worker processes every 0.1 s; Linux).
 
 ``--baseline REV`` also runs the code of git revision REV (e.g. ``3105f10``, the last commit
 before the fast build: scipy ``linprog`` for every LP, no batching, no vertex tests in the
@@ -76,11 +76,9 @@ def scene_path(scene: str) -> Path:
         ROOT / "examples" / f"{scene}.toml"
 
 
-def _tree_rss(pid: int) -> tuple[int, int]:
-    """Bytes resident (RSS) and proportional (PSS: a page shared by k processes counts 1/k,
-    so forked workers' shared pages count once) in process ``pid`` and all its descendants
-    now (Linux /proc; 0 when gone). A hand-written walk of /proc: no process library is a
-    dependency."""
+def _tree(pid: int) -> set[int]:
+    """Process ``pid`` and its descendants (Linux /proc). A hand-written walk of /proc: no
+    process library is a dependency."""
     parent: dict[int, int] = {}
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -95,16 +93,27 @@ def _tree_rss(pid: int) -> tuple[int, int]:
         p = todo.pop()
         tree.add(p)
         todo.extend(c for c, pp in parent.items() if pp == p and c not in tree)
-    rss = pss = 0
-    for p in tree:
+    return tree
+
+
+def _tree_rss(pids: set[int], pss: bool) -> tuple[int, int]:
+    """Bytes resident (RSS, from the cheap statm) in the processes ``pids`` now (0 for those
+    gone) and, with ``pss``, proportional (PSS, from smaps_rollup: a page shared by k
+    processes counts 1/k, so forked workers' shared pages count once; reading it walks the
+    process's page tables under its memory lock, which slows a busy process down, so it is
+    asked for less often), else 0."""
+    page = os.sysconf("SC_PAGE_SIZE")
+    rss = prop = 0
+    for p in pids:
         try:
-            for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines():
-                if line.startswith(("Rss:", "Pss:")):
-                    kib = int(line.split()[1]) * 1024
-                    rss, pss = (rss + kib, pss) if line[0] == "R" else (rss, pss + kib)
+            rss += int(Path(f"/proc/{p}/statm").read_text().split()[1]) * page
+            if pss:
+                for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines():
+                    if line.startswith("Pss:"):
+                        prop += int(line.split()[1]) * 1024
         except (OSError, IndexError, ValueError):
             pass
-    return rss, pss
+    return rss, prop
 
 
 def run_cli(scene: str, workers: int, src: Path | None) -> dict:
@@ -126,8 +135,14 @@ def run_cli(scene: str, workers: int, src: Path | None) -> dict:
         proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         peak = peak_pss = parent = 0
+        pids, found_at, pss_at = {proc.pid}, 0.0, 0.0
         while proc.poll() is None:
-            rss, pss = _tree_rss(proc.pid)
+            now = time.perf_counter()
+            if now - found_at > 0.1:  # the /proc walk costs more than the samples
+                pids, found_at = _tree(proc.pid), now
+            with_pss = now - pss_at > 0.1
+            pss_at = now if with_pss else pss_at
+            rss, pss = _tree_rss(pids, with_pss)
             peak, peak_pss = max(peak, rss), max(peak_pss, pss)
             try:  # the command's own resident set (pages)
                 own = int(Path(f"/proc/{proc.pid}/statm").read_text().split()[1])
@@ -154,7 +169,7 @@ def cli_main(scenes: list[str], workers: int, repeat: int, base_src: Path | None
     print(f"corral build SCENE --workers {workers}: median of {repeat} runs per version "
           f"(versions alternating); tree_peak_MiB = peak of the summed RSS of the command and "
           f"its workers (sampled every 10 ms), tree_PSS_MiB the same with shared pages "
-          f"counted once (PSS); parent_MiB = the command's own peak RSS\n")
+          f"counted once (PSS, sampled every 0.1 s); parent_MiB = the command's own peak RSS\n")
     print("scene | version | wall_s | cpu_s | tree_peak_MiB | tree_PSS_MiB | parent_MiB | report")
     print("--- | --- | --- | --- | --- | --- | --- | ---")
     for scene in scenes:
