@@ -360,3 +360,23 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
         tracemalloc.stop()
     assert t1 - t0 < 64 * 1024, (t0, t1)  # bytes: a leaked result per good call is ~100 kB
     assert after - before < 4 * 1024, (before, after)  # KiB
+
+
+def test_the_c_extension_modules_are_built_from_the_current_sources():
+    """In a source tree (an editable install), each extension module is newer than its C
+    sources: a ``.c``/``.h`` edited without ``pip install -e .`` again would otherwise run the
+    old kernel."""
+    import pathlib
+
+    import corral.cspace._fastsub as cf
+    import corral.geometry._smalllp as cs
+
+    geometry = pathlib.Path(cs.__file__).parent
+    headers = [geometry / "smalllp_core.h", geometry / "ck_check.h"]
+    for mod, source in ((cs, geometry / "_smalllp.c"),
+                        (cf, pathlib.Path(cf.__file__).parent / "_fastsub.c")):
+        if not source.exists():
+            pytest.skip("not a source tree (a non-editable install)")
+        built = pathlib.Path(mod.__file__).stat().st_mtime
+        newest = max(p.stat().st_mtime for p in [source, *headers])
+        assert built >= newest, f"{mod.__name__} is older than its C sources: pip install -e ."

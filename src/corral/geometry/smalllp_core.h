@@ -22,7 +22,7 @@
  *    their codes (sorted row indices as digits in base m).
  *  - ck_merge_copies: vertices merged on a grid, sorted by grid key then basis code.
  *
- * Exactness: the operations are the ones of the former numba kernels, in the same order
+ * Exactness: the operations are the ones of the former numba kernels (ea53f10), in the same order
  * (every sum accumulated left to right). Build with -ffp-contract=off (no FMA contraction) and
  * without -ffast-math (setup.py), so the answers are the same bit for bit.
  *
@@ -89,7 +89,7 @@ typedef struct {
     /* enumerate_bases */
     ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
         ework, eB, exv, ee, es, eaes, einb, esB;
-    size_t estack_rows, eV_rows, etable_len; /* logical sizes (numba's len()) */
+    size_t estack_rows, eV_rows, etable_len; /* logical sizes (len() of the former arrays) */
     /* merge_copies */
     ck_buf mkey, morder, mfirst, mout;
 } ck_ws;
@@ -110,7 +110,7 @@ static void ck_ws_free(ck_ws *ws)
     }
 }
 
-/* a . b accumulated from 0.0 left to right (the numba kernels' order); d = 4 (every call of the
+/* a . b accumulated from 0.0 left to right (the former kernels' order); d = 4 (every call of the
    C-space build) unrolled, the same operations. */
 static inline double ck_dot(const double *a, const double *b, int64_t d)
 {
@@ -569,7 +569,7 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
         for (int64_t j = 0; j < d; j++)
             Q[step * d + j] = g[j] / nrm;
     }
-    /* 2. search over the feasible bases: the same capacities and limits as the numba kernel
+    /* 2. search over the feasible bases: the same capacities and limits as the former kernel
        (output and stack doubled from 64 up to max_bases, the seen-set at half full) */
     size_t cap = 64;
     ws->estack_rows = 64;
@@ -659,7 +659,7 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
                     int64_t c = ck_swap_code(sB, d, B[r], i, m);
                     if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
                         /* grow the seen-set: a new table of twice the length, old keys in
-                           slot order (as numba did) */
+                           slot order (as before) */
                         size_t nl = 2 * ws->etable_len;
                         int64_t *grown = malloc(sizeof(int64_t) * nl);
                         if (!grown)
