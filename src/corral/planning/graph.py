@@ -458,7 +458,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
         M[e, :4], rhs[e] = N, off
         M[e + 1, :4], rhs[e + 1] = -N, -off
     starts = np.concatenate([[0], np.cumsum(size)])
-    from ..geometry.smalllp import solve_max_last  # numba loads on first use, not on import
+    from ..geometry.smalllp import solve_max_last  # the compiled kernel, on first use
 
     X, ok = solve_max_last(M, rhs, starts)
     C, R = X[:, :4], X[:, 4]
@@ -496,7 +496,12 @@ def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: F
     if len(b):
         owner = np.repeat(np.arange(n), rlen)
         with np.errstate(invalid="ignore"):  # NaN centres of empty regions stay NaN
-            np.maximum.at(worst, owner, np.einsum("rd,rd->r", A, C[owner]) - b)
+            viol = np.einsum("rd,rd->r", A, C[owner]) - b
+            # each region's rows are consecutive: one reduceat per region with rows (the
+            # maximum, exact and NaN-propagating as maximum.at, which is ~10x slower)
+            has = rlen > 0
+            start = (np.cumsum(rlen) - rlen)[has]
+            worst[has] = np.maximum.reduceat(viol, start)
     if N is not None:
         assert off is not None  # given with N
         worst = np.maximum(worst, np.abs(np.einsum("td,td->t", N, C) - off))
