@@ -409,8 +409,9 @@ def main(argv=None) -> int:
           f"children); peak_MiB = the scene's process maximum RSS (without a pool's "
           f"processes: --cli measures those); LPs = linear programmes solved per build "
           f"(C-space + graph, as hpoly.lp_counts reports them); "
-          f"first_cspace_s = the process's first build_cspace (imports done; it loads the "
-          f"compiled kernels from numba's cache, or compiles them when the cache is empty)")
+          f"first_cspace_s = the process's first build_cspace (imports done; the C kernels "
+          f"are built at install time; a version with numba kernels loads them from numba's "
+          f"cache here, or compiles them when the cache is empty)")
     return 0
 
 

@@ -31,7 +31,7 @@ from ..geometry.hpoly import (
 )
 from ..tolerance import REL_FEAS, Tolerance
 
-if TYPE_CHECKING:  # the compiled kernels (numba) are imported on first use, not with corral
+if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
     from .fastsub import Flat
 
 __all__ = ["Piece", "Pieces", "make_piece", "subtract", "subtract_all", "decompose",
@@ -57,7 +57,7 @@ def make_piece(A: FloatArray, b: FloatArray, *, tol: Tolerance) -> Piece | None:
     """
     A = np.ascontiguousarray(A, dtype=float)
     b = np.ascontiguousarray(b, dtype=float)
-    from .fastsub import make_piece_flat  # numba loads on the first build, not on import
+    from .fastsub import make_piece_flat  # the C kernel loads on the first build, not on import
 
     keep, V, x, status = make_piece_flat(A, b, min_radius=tol.min_radius, feas=tol.feas,
                                          rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
@@ -231,7 +231,7 @@ def decompose_flat(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray
     radius near 0 or ``tol.min_radius``, a vertex search that fails) is redone by
     :func:`subtract_all`, which asks HiGHS or Qhull there, so the decisions are the same.
     """
-    from .fastsub import subtract_flat  # numba loads on the first build, not on import
+    from .fastsub import subtract_flat  # the C kernel loads on the first build, not on import
 
     flat = first = _to_flat([base])
     for G, f in obstacles:
