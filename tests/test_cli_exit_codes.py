@@ -171,3 +171,56 @@ def test_outputs_get_the_umask_mode_not_the_temporary_files(tmp_path):
     for f in [*out.iterdir(), pol]:
         assert stat.S_IMODE(os.stat(f).st_mode) == want_file, f
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def _subparsers(parser) -> dict:
+    import argparse
+
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices
+
+
+def test_the_command_table_matches_the_modules_and_the_light_parser_lists_them_all():
+    """COMMANDS names exactly the cmd_* modules, with the help their register() gives, and a
+    parser built for one command lists every other by name (so `corral --help` is complete)."""
+    import pkgutil
+
+    modules = sorted(m.name[4:] for m in pkgutil.iter_modules(cli.__path__)
+                     if m.name.startswith("cmd_"))
+    assert sorted(cli.COMMANDS) == modules
+    full = cli.build_parser()
+    sub = full._subparsers._group_actions[0]
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    assert helps == cli.COMMANDS
+    build = _subparsers(cli.build_parser("build"))
+    assert sorted(build) == modules
+    assert any(a.dest == "out" for a in build["build"]._actions)
+    assert not any(a.dest == "out" for a in build["plan"]._actions)  # only listed
+    assert cli.command_of(["-v", "-q", "build", "x.toml"]) == "build"
+    assert cli.command_of(["--help"]) is None
+    assert cli.command_of(["nope"]) is None
+
+
+def _modules_after(code: str) -> set[str]:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code + "\nimport sys\n"
+                          "print(' '.join(sorted(sys.modules)))"],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    return set(out.split())
+
+
+def test_corral_help_imports_no_command_and_build_no_scipy():
+    """`corral --help` imports no sub-command (nor NumPy); `corral build`'s module loads no SciPy
+    (scipy.spatial alone costs ~0.3 s at every start)."""
+    help_mods = _modules_after("import contextlib, io\nfrom corral.cli import main\n"
+                               "with contextlib.redirect_stdout(io.StringIO()):\n"
+                               "    try:\n        main(['--help'])\n"
+                               "    except SystemExit:\n        pass")
+    assert not {m for m in help_mods if m.startswith("corral.cli.cmd_")}
+    assert "numpy" not in help_mods
+    build_mods = _modules_after("import corral.cli.cmd_build, corral.cli.cmd_plan")
+    assert "corral.cli.cmd_build" in build_mods
+    assert not {m for m in build_mods if m.split(".")[0] == "scipy"}, sorted(
+        m for m in build_mods if m.startswith("scipy"))

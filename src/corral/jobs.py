@@ -42,12 +42,12 @@ from .errors import NoPathError, ScenarioError
 from .limits import DEFAULT_LIMITS
 from .pipeline import Planned, plan_scenario, plan_summary
 from .scenario import CONTROLLERS, Scenario, load_scenario, scenario_from_dict
-from .sim import Run, simulate
-from .verify import DEFAULT_MAX_DT, CheckReport, check_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from .planning.explain import Explanation
     from .robots import GroupLayout, GroupRun
+    from .sim import Run
+    from .verify import CheckReport
 
 __all__ = ["PlanResult", "RunResult", "ScenarioLike", "as_scenario", "plan", "run",
            "plan_json", "build_summary", "simulate_robots", "MAX_SEED"]
@@ -331,6 +331,11 @@ def run(scenario: ScenarioLike | PlanResult | Planned, *, controller: str | None
     if planned.plan is None:
         assert planned.error is not None
         raise planned.error
+    # Imported here, not at module level: the simulator and the exact checker pull in
+    # scipy.optimize and scipy.spatial (~0.3 s), which `corral plan` and `corral build` never use.
+    from .sim import simulate
+    from .verify import DEFAULT_MAX_DT, check_trajectory
+
     fp = build_feedback(planned.plan, cfg)
     # the simulation's own default, recorded in summary.json
     limit = (max_time if max_time is not None
@@ -400,8 +405,15 @@ def build_summary(planned: Planned, fp: FeedbackPlan, run: Run, report: CheckRep
         "time_bound": fp.route_time_bound(planned.plan.start_cell)
         if planned.plan is not None else None,
         "max_time": max_time,
-        "check_max_dt": report.extra.get("max_dt", DEFAULT_MAX_DT),
+        "check_max_dt": report.extra.get("max_dt", _default_max_dt()),
     }
+
+
+def _default_max_dt() -> float:
+    """:data:`corral.verify.DEFAULT_MAX_DT`, imported on use (see :func:`run`)."""
+    from .verify import DEFAULT_MAX_DT
+
+    return DEFAULT_MAX_DT
 
 
 def simulate_robots(scenario: Scenario, r: Run, *, controller: str | None = None,

@@ -7,19 +7,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .certify import load_graph
 from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
-from .planning.lazy import LazyStats, lazy_graph
 from .robots.constraints import GroupLayout, describes_group, group_layout
 from .robots.frame import RobotError
 from .scenario import Scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .planning.lazy import LazyStats
 
 __all__ = ["Planned", "plan_scenario", "plan_summary", "planning_scenario"]
 
@@ -132,6 +133,10 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
     scenario, layout = planning_scenario(user, controller)
     source = None
     if cspace_file is not None:
+        # Imported on use, not at module level (as lazy_graph below): certify and the lazy
+        # planner load scipy.sparse/scipy.optimize, which a plain build never needs.
+        from .certify import load_graph
+
         graph = load_graph(cspace_file, scenario, certify=certify)
         source = str(cspace_file)
     given = graph.cspace if graph is not None else cspace
@@ -140,6 +145,8 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
                             "(cspace_hash differs)", source=scenario.source)
     stats = None
     if graph is None and cspace is None and lazy:
+        from .planning.lazy import lazy_graph
+
         graph, stats = lazy_graph(scenario)
         if graph is None:
             log.info("lazy build found no route (%d of %d tasks built): building the whole "

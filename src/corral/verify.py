@@ -61,7 +61,6 @@ from typing import Any, TypeGuard
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from .control.config import ControlConfig, control_config
 from .errors import RunFileError, ScenarioError
@@ -857,6 +856,10 @@ def _min_distance_per_time(rows: FloatArray, below: float = -math.inf
     R = rows[np.argsort(rows[:, 0], kind="stable")]
     _, start = np.unique(R[:, 0], return_index=True)  # first row of each time, in R
     bounds = np.r_[start, len(R)]
+    # Imported here, not at module level: scipy.spatial costs ~0.3 s and most importers of this
+    # module (the CLI's output folders, corral plan) never check robot spacing.
+    from scipy.spatial import cKDTree
+
     for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
         P = R[lo:hi, 2:4]
         if len(P) >= 2:

@@ -1,9 +1,11 @@
 """The ``corral`` command line.
 
 Sub-commands live in modules ``corral.cli.cmd_<name>``; each defines ``register(subparsers)``
-that adds its parser and sets ``func(args) -> int``. Errors derived from
-:class:`~corral.errors.CorralError` become a one-line message on stderr and the error's exit
-code; nothing is left half-written in ``--out``. Every exit code the CLI uses:
+that adds its parser and sets ``func(args) -> int``. :data:`COMMANDS` names them with their
+one-line help: :func:`main` imports only the module of the command it runs (``corral --help``
+imports none), since the modules between them load NumPy, shapely, HiGHS and SciPy. Errors
+derived from :class:`~corral.errors.CorralError` become a one-line message on stderr and the
+error's exit code; nothing is left half-written in ``--out``. Every exit code the CLI uses:
 
 ====  ===========================================================================================
 code  meaning
@@ -30,7 +32,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
-import pkgutil
 import signal
 import sys
 import traceback
@@ -39,7 +40,7 @@ from types import FrameType
 
 from ..errors import CorralError
 
-__all__ = ["main", "build_parser", "Terminated", "EXIT_IO", "EXIT_INTERNAL",
+__all__ = ["main", "build_parser", "COMMANDS", "Terminated", "EXIT_IO", "EXIT_INTERNAL",
            "EXIT_INTERRUPTED", "EXIT_TERMINATED"]
 
 EXIT_IO = 5
@@ -53,7 +54,25 @@ class Terminated(KeyboardInterrupt):
     (temporary output folders, files being replaced) runs as it does for Ctrl-C."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: Every sub-command and its one-line help (as its module's ``register`` gives it; a test
+#: checks that they agree), in the order ``corral --help`` lists them.
+COMMANDS: dict[str, str] = {
+    "build": "build the C-space and graph once; save them for --cspace",
+    "certify": "prove a policy or C-space file safe for a scenario "
+               "(exact geometry; exit 4 names the first unsafe cell)",
+    "check": "re-verify a run folder with exact geometry",
+    "export": "write the feedback policy to a portable file",
+    "plan": "build the C-space and plan; write plan.json and figures",
+    "run": "plan, control and simulate the abstraction",
+    "show": "draw workspace, converted obstacles, districts, start, goal",
+    "view": "write DIR/view.html: the plan and the run in a browser",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``corral`` parser: with every sub-command's full parser (``command=None``), or with
+    only ``command``'s (none for a name not in :data:`COMMANDS`, e.g. ``""``), the others listed
+    by name and help alone (their modules not imported: how :func:`main` starts fast)."""
     p = argparse.ArgumentParser(
         prog="corral",
         description="Plan and verify motion of robot groups inside a shape-changing rectangle.",
@@ -65,11 +84,23 @@ def build_parser() -> argparse.ArgumentParser:
                         "prints its traceback")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    pkg = importlib.import_module(__name__)
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-        if info.name.startswith("cmd_"):
-            importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    for name, help_text in COMMANDS.items():
+        if command is None or name == command:
+            importlib.import_module(f"{__name__}.cmd_{name}").register(sub)
+        else:  # listed in `corral --help`; its module is not imported
+            sub.add_parser(name, help=help_text)
     return p
+
+
+def command_of(argv: Sequence[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word that is not an option (the top-level
+    options, ``-v``/``-q``, take no value), or ``None`` when there is none or it is unknown."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
 
 
 def _on_sigterm(signum: int, frame: FrameType | None) -> None:
@@ -78,8 +109,10 @@ def _on_sigterm(signum: int, frame: FrameType | None) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (see the module's table)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    # "" when argv names no known command (``corral --help``, a usage error): no module at all
+    parser = build_parser(command_of(words) or "")
+    args = parser.parse_args(words)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     previous = None

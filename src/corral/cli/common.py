@@ -18,7 +18,6 @@ import numpy as np
 from ..errors import ScenarioError
 from ..fileio import open_to_umask
 from ..scenario import Scenario, load_scenario
-from ..verify import MANIFEST, MANIFEST_FORMAT, write_manifest
 
 __all__ = ["atomic_outdir", "progress_bar", "write_json", "to_jsonable", "load", "options_of"]
 
@@ -53,6 +52,10 @@ def _replaceable(out: Path) -> bool:
         raise _refuse(out, f"cannot be read: {exc.strerror}") from None
     if not names:
         return True
+    # Imported on use, not at module level: corral.verify loads the robots, the simulator's
+    # file readers and SciPy, which every command importing this module would pay at start.
+    from ..verify import MANIFEST, MANIFEST_FORMAT
+
     try:
         man = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError):
@@ -103,6 +106,8 @@ def atomic_outdir(out: str | Path, *, command: str | None = None,
     aside: Path | None = None
     try:
         yield tmp
+        from ..verify import write_manifest  # on use: see _replaceable
+
         write_manifest(tmp, command=command, options=options, scenario=scenario)
         _replaceable(out)  # again: it may have changed while the command ran
         if out.exists():

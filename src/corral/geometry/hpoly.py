@@ -18,7 +18,6 @@ from functools import cached_property
 import highspy
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from ..errors import GeometryError
 from ..tolerance import DEFAULT_TOL, Tolerance
@@ -539,6 +538,10 @@ def vertices(A: ArrayLike, b: ArrayLike, interior: ArrayLike, *,
 
 def _qhull_vertices(A: FloatArray, b: FloatArray, interior: ArrayLike) -> FloatArray:
     """Qhull's vertices of ``{A z <= b}`` (finite rows only, duplicates not merged)."""
+    # Imported here, not at module level: ``scipy.spatial`` takes ~0.3 s to import and most
+    # callers (every CLI command, the C-space build on the C kernels) never reach Qhull.
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
     hs = np.hstack([A, -b[:, None]])
     try:
         hi = HalfspaceIntersection(hs, np.asarray(interior, dtype=float))
@@ -634,6 +637,8 @@ class Polytope:
     @cached_property
     def volume(self) -> float:
         """d-dimensional volume (Qhull)."""
+        from scipy.spatial import ConvexHull  # here, not at module level: see _qhull_vertices
+
         return float(ConvexHull(self.vertices).volume)
 
     def contains(self, Z: ArrayLike, *, tol: Tolerance = DEFAULT_TOL

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from ..control.blend import Blend, blend_window, entry_row
 from ..control.feedback import CellField, FeedbackPlan
@@ -280,6 +279,10 @@ class _Integrator:
         where the step of length ``h_try`` from (t, z) crosses the exit hyperplane."""
         f, t, z, c = self.f, self.t, self.z, self.c
         if float(f.a @ z) - f.beta < 0:
+            # Imported here, not at module level: scipy.optimize costs ~0.2 s to import and
+            # every command that merely imports corral.jobs (plan, build) would pay it.
+            from scipy.optimize import brentq
+
             tau = brentq(_gap, 0.0, h_try, args=(self.F, t, z, f.a, f.beta), xtol=self.xtol)
             self.steps += 1
             z_c = _rk4(self.F, t, z, tau)
