@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import Executor, make_executor
 from ..cspace.slices import Slice
+from ..geometry import smalllp  # the C kernel (called as smalllp.solve_max_last)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
 from ..table import ranges, split
 from ..tolerance import Tolerance
@@ -458,9 +459,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
         M[e, :4], rhs[e] = N, off
         M[e + 1, :4], rhs[e + 1] = -N, -off
     starts = np.concatenate([[0], np.cumsum(size)])
-    from ..geometry.smalllp import solve_max_last  # the compiled kernel, on first use
-
-    X, ok = solve_max_last(M, rhs, starts)
+    X, ok = smalllp.solve_max_last(M, rhs, starts)
     C, R = X[:, :4], X[:, 4]
     guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
         np.abs(rhs), starts[:-1])), DECISION_BAND * decide_at)
@@ -694,9 +693,14 @@ def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: Float
         return np.all((la < hb - margin) & (lb < ha - margin), axis=-1)
 
     if len(lo_a) * len(lo_b) <= ALL_PAIRS_MAX:
-        i, j = np.nonzero(test(lo_a[:, None, :], hi_a[:, None, :], lo_b[None, :, :],
-                               hi_b[None, :, :]))
-        return i.astype(np.intp), j.astype(np.intp)
+        # x first, on the (na, nb) matrix of one coordinate (few boxes pass it), then the
+        # full test on the pairs left: the same pairs, in the same row-major order, without
+        # the (na, nb, 4) arrays of every pair
+        x = test(lo_a[:, None, :1], hi_a[:, None, :1], lo_b[None, :, :1], hi_b[None, :, :1])
+        i, j = np.nonzero(x)
+        i, j = i.astype(np.intp), j.astype(np.intp)
+        keep = test(lo_a[i], hi_a[i], lo_b[j], hi_b[j])
+        return i[keep], j[keep]
     pad = 2.0 * abs(margin) if touching else 0.0
     tree = shapely.STRtree(shapely.box(lo_b[:, 0], lo_b[:, 1], hi_b[:, 0], hi_b[:, 1]))
     i, j = tree.query(shapely.box(lo_a[:, 0] - pad, lo_a[:, 1] - pad, hi_a[:, 0] + pad,
