@@ -88,7 +88,7 @@ typedef struct {
     ck_buf T, cost, basis, B, x, res, isb;
     /* enumerate_bases */
     ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
-        ework, eB, exv, ee, es, eaes, einb, esB;
+        ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt;
     size_t estack_rows, eV_rows, etable_len; /* logical sizes (len() of the former arrays) */
     /* merge_copies */
     ck_buf mkey, morder, mfirst, mout;
@@ -102,6 +102,7 @@ static void ck_ws_free(ck_ws *ws)
                      &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->eV,
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
                      &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
+                     &ws->ecrow, &ws->ecnt,
                      &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
         free(all[i]->p);
@@ -132,7 +133,7 @@ static inline double ck_pymax(double a, double b) { return b > a ? b : a; }
 
 /* Partial pivoting at column c of the first n rows of T (row stride w): swap into row c the
    row of rows c..n-1 with the largest |T[r, c]| (the first on ties); 0 when below pivot_eps. */
-static int ck_partial_pivot(double *T, int64_t w, int64_t c, int64_t n, const ck_params *P)
+static inline int ck_partial_pivot(double *T, int64_t w, int64_t c, int64_t n, const ck_params *P)
 {
     int64_t p = c;
     for (int64_t r = c + 1; r < n; r++)
@@ -152,7 +153,7 @@ static int ck_partial_pivot(double *T, int64_t w, int64_t c, int64_t n, const ck
 
 /* Remove from g (length d) its components along the orthonormal rows Q[:k] (stride d), one
    after the other (Gram-Schmidt); return the squared norm of what is left. */
-static double ck_orthogonalise(const double *Q, int64_t k, double *g, int64_t d)
+static inline double ck_orthogonalise(const double *Q, int64_t k, double *g, int64_t d)
 {
     for (int64_t q = 0; q < k; q++) {
         double dot = 0.0;
@@ -374,7 +375,7 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
 }
 
 /* Gauss-Jordan inverse of A (n, n) with partial pivoting into out, workspace T (n, 2n). */
-static int ck_inverse_into(const double *A, int64_t n, double *T, double *out,
+static inline int ck_inverse_into(const double *A, int64_t n, double *T, double *out,
                            const ck_params *P)
 {
     int64_t w = 2 * n;
@@ -407,7 +408,7 @@ static int ck_inverse_into(const double *A, int64_t n, double *T, double *out,
 
 /* The code of basis B (length d) with position skip replaced by row extra (skip = -1: B
    itself): its sorted row indices as digits in base m (insertion sort in tmp). */
-static int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t extra,
+static inline int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t extra,
                              int64_t m, int64_t *tmp)
 {
     for (int64_t i = 0; i < d; i++)
@@ -428,7 +429,7 @@ static int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t 
 }
 
 /* B (length d) sorted ascending into out (insertion sort; a basis' rows are distinct). */
-static void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
+static inline void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
 {
     for (int64_t i = 0; i < d; i++) {
         int64_t v = B[i];
@@ -443,7 +444,7 @@ static void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
 
 /* ck_basis_code of the basis whose sorted rows are sB with row `leave` replaced by row
    `enter` (not in the basis): the same integer, by one pass over sB instead of a sort. */
-static int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, int64_t enter,
+static inline int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, int64_t enter,
                             int64_t m)
 {
     int64_t code = 0;
@@ -481,11 +482,12 @@ static int ck_hash_add(int64_t *table, size_t len, int64_t key)
     }
 }
 
-/* All feasible bases of the bounded polytope {A x <= b} (A (m, d), x0 strictly inside): the
-   vertices into ws->eV (*nout rows of d) and their codes into ws->ecodes. */
-static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const double *b,
-                              const double *x0, ck_ws *ws, int64_t *nout_p,
-                              const ck_params *P)
+/* The body of ck_enumerate_bases (below), inlined into it twice: once with d = 4 (every
+   search of the C-space build, so that the compiler unrolls the loops over d), once for any d.
+   The same operations in the same order either way (no FP reassociation: setup.py's flags). */
+static inline __attribute__((always_inline)) int
+ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, const double *x0,
+                     ck_ws *ws, int64_t *nout_p, const ck_params *P)
 {
     *nout_p = 0;
     if (m < d + 1)
@@ -503,8 +505,9 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
         || !ck_reserve(&ws->ebB, ud, 8) || !ck_reserve(&ws->eBinv, ud * ud, 8)
         || !ck_reserve(&ws->ework, 2 * ud * ud, 8) || !ck_reserve(&ws->eB, ud, 8)
         || !ck_reserve(&ws->exv, ud, 8) || !ck_reserve(&ws->ee, ud * ud, 8)
-        || !ck_reserve(&ws->es, um, 8) || !ck_reserve(&ws->eaes, um * ud, 8)
-        || !ck_reserve(&ws->esB, ud, 8)
+        || !ck_reserve(&ws->es, um * ud, 8) || !ck_reserve(&ws->eaes, um * ud, 8)
+        || !ck_reserve(&ws->esB, ud, 8) || !ck_reserve(&ws->ecrow, um * ud, 8)
+        || !ck_reserve(&ws->ecnt, ud, 8)
         || !ck_reserve(&ws->einb, um, 1))
         return CK_NOMEM;
     double *x = CK_D(ws->ex);
@@ -588,9 +591,12 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
     int64_t nout = 0;
     double *AB = CK_D(ws->eAB), *bB = CK_D(ws->ebB), *Binv = CK_D(ws->eBinv);
     double *work = CK_D(ws->ework), *xv = CK_D(ws->exv), *e = CK_D(ws->ee);
-    double *s = CK_D(ws->es), *aes = CK_D(ws->eaes);
+    /* per edge r (row r of d x m): the rows it approaches, max(s_i, 0), a_i . e_r */
+    double *cp = CK_D(ws->es), *cae = CK_D(ws->eaes);
+    int64_t *crow = CK_I(ws->ecrow), *nc = CK_I(ws->ecnt);
     int64_t *B = CK_I(ws->eB), *sB = CK_I(ws->esB);
-    char *inb = (char *)ws->einb.p;
+    char *inb = (char *)ws->einb.p; /* the rows of the basis: set, read, cleared per basis */
+    memset(inb, 0, um);
     while (top > 0) {
         top -= 1;
         int64_t *stack = CK_I(ws->estack);
@@ -617,45 +623,51 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
         memcpy(CK_D(ws->eV) + (size_t)nout * ud, xv, sizeof(double) * ud);
         CK_I(ws->ecodes)[nout] = ck_basis_code(B, d, -1, 0, m, tmp);
         nout += 1;
-        for (int64_t i = 0; i < m; i++) {
-            inb[i] = 0;
-            s[i] = b[i] - ck_dot(A + i * d, xv, d);
-        }
-        for (int64_t r = 0; r < d; r++)
-            inb[B[r]] = 1;
         /* the edge directions e_r = -Binv[:, r] (off row B[r], along the other d - 1 rows) as
-           rows of e, and aes[i * d + r] = a_i . e_r for every row i off the basis, all r at
-           once (each a row's dot product in the same order) */
+           rows of e; for every row i off the basis its slack s_i = b_i - a_i . xv and
+           a_i . e_r, all r at once (each dot product in the former order); per edge r, the rows
+           that the edge approaches (a_i . e_r > pivot_eps) in row order, with max(s_i, 0) and
+           a_i . e_r: the ratio test and the entering rows then read only those (the same
+           values, compared in the same order as a pass over all rows) */
         for (int64_t r = 0; r < d; r++)
             for (int64_t j = 0; j < d; j++)
                 e[r * d + j] = -Binv[j * d + r];
+        for (int64_t r = 0; r < d; r++) {
+            inb[B[r]] = 1;
+            nc[r] = 0;
+        }
         for (int64_t i = 0; i < m; i++) {
             if (inb[i])
                 continue;
-            for (int64_t r = 0; r < d; r++)
-                aes[i * d + r] = ck_dot(A + i * d, e + r * d, d);
+            double pi = ck_pymax(b[i] - ck_dot(A + i * d, xv, d), 0.0);
+            for (int64_t r = 0; r < d; r++) {
+                double ae = ck_dot(A + i * d, e + r * d, d);
+                if (ae > P->pivot_eps) {
+                    int64_t k = r * m + nc[r];
+                    crow[k] = i;
+                    cae[k] = ae;
+                    cp[k] = pi;
+                    nc[r] += 1;
+                }
+            }
         }
+        for (int64_t r = 0; r < d; r++)
+            inb[B[r]] = 0;
         /* the basis sorted once: the codes of its neighbours by one removal and insertion */
         ck_sorted(B, d, sB);
         for (int64_t r = 0; r < d; r++) {
             double tmin = INFINITY;
-            for (int64_t i = 0; i < m; i++) {
-                if (inb[i])
-                    continue;
-                double ae = aes[i * d + r];
-                if (ae > P->pivot_eps) {
-                    double t = ck_pymax(s[i], 0.0) / ae;
-                    if (t < tmin)
-                        tmin = t;
-                }
+            const int64_t k0 = r * m, k1 = r * m + nc[r];
+            for (int64_t k = k0; k < k1; k++) {
+                double t = cp[k] / cae[k];
+                if (t < tmin)
+                    tmin = t;
             }
             if (tmin == INFINITY)
                 return CK_GIVEUP; /* unbounded edge */
-            for (int64_t i = 0; i < m; i++) {
-                if (inb[i])
-                    continue;
-                double ae = aes[i * d + r];
-                if (ae > P->pivot_eps && ck_pymax(s[i], 0.0) - tmin * ae <= eps) {
+            for (int64_t k = k0; k < k1; k++) {
+                int64_t i = crow[k];
+                if (cp[k] - tmin * cae[k] <= eps) {
                     int64_t c = ck_swap_code(sB, d, B[r], i, m);
                     if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
                         /* grow the seen-set: a new table of twice the length, old keys in
@@ -696,6 +708,17 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
     }
     *nout_p = nout;
     return CK_OK;
+}
+
+/* All feasible bases of the bounded polytope {A x <= b} (A (m, d), x0 strictly inside): the
+   vertices into ws->eV (*nout rows of d) and their codes into ws->ecodes. */
+static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const double *b,
+                              const double *x0, ck_ws *ws, int64_t *nout_p,
+                              const ck_params *P)
+{
+    if (d == 4)
+        return ck_enumerate_bases_d(A, m, 4, b, x0, ws, nout_p, P);
+    return ck_enumerate_bases_d(A, m, d, b, x0, ws, nout_p, P);
 }
 
 /* Whether row a of (key, codes) sorts before row b (key rows of d). */
