@@ -192,3 +192,45 @@ def test_save_is_atomic_and_leaves_no_temporary_files(stored, tmp_path):
     save_graph(f, planned.graph)  # replaced in place
     assert read_meta(f)["digest"] == first  # the same graph gives the same arrays
     assert sorted(p.name for p in f.parent.iterdir()) == ["x.npz"]
+
+
+def test_stored_and_compressed_files_hold_the_same_graph(stored, tmp_path):
+    """The default file stores its members, ``compress=True`` (as every file before it, d148126
+    and earlier, was written) deflates them: both load to the same arrays and digest; a flipped
+    byte in a deflated member is refused as in a stored one."""
+    from corral.planning.store import _arrays
+
+    f, planned = stored
+    z = save_graph(tmp_path / "z.npz", planned.graph, compress=True)
+    with zipfile.ZipFile(f) as a, zipfile.ZipFile(z) as b:
+        assert {i.compress_type for i in a.infolist()} == {zipfile.ZIP_STORED}
+        assert {i.compress_type for i in b.infolist()} == {zipfile.ZIP_DEFLATED}
+        assert a.namelist() == b.namelist()
+    assert z.stat().st_size < f.stat().st_size
+    meta_f, meta_z = read_meta(f), read_meta(z)
+    assert meta_f["digest"] == meta_z["digest"]
+    g_f, g_z = load_graph(f, planned.scenario), load_graph(z, planned.scenario)
+    a_f, a_z = _arrays(g_f), _arrays(g_z)
+    assert a_f.keys() == a_z.keys()
+    for k in a_f:
+        assert a_f[k].dtype == a_z[k].dtype and np.array_equal(a_f[k], a_z[k], equal_nan=True), k
+    raw = z.read_bytes()
+    with zipfile.ZipFile(z) as zz:
+        info = zz.getinfo("cell_A.npy")
+    extra = int.from_bytes(raw[info.header_offset + 28:info.header_offset + 30], "little")
+    pos = info.header_offset + 30 + len(info.filename) + extra + info.compress_size // 2
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(raw[:pos] + bytes([raw[pos] ^ 0xFF]) + raw[pos + 1:])
+    with pytest.raises(ScenarioError, match="not a readable corral C-space file"):
+        load_graph(bad, planned.scenario)
+
+
+def test_cli_build_compress_option(tmp_path):
+    """``corral build --compress`` deflates; without it the members are stored."""
+    scen = tmp_path / "s.toml"
+    scen.write_text(toml_of(small_dict()))
+    for flag, kind in [([], zipfile.ZIP_STORED), (["--compress"], zipfile.ZIP_DEFLATED)]:
+        out = tmp_path / f"c{len(flag)}.npz"
+        assert main(["-q", "build", str(scen), "--out", str(out), "--workers", "1", *flag]) == 0
+        with zipfile.ZipFile(out) as z:
+            assert {i.compress_type for i in z.infolist()} == {kind}

@@ -4,7 +4,8 @@ The C-space and the cell graph depend only on the workspace and the abstraction;
 (format in :mod:`corral.planning.store`) records the scenario's ``cspace_hash``, and
 ``corral plan/run --cspace FILE`` answers another start, goal or costs with Dijkstra alone.
 The file is refused (exit 2) when it was built for another workspace or abstraction, by
-another format version, or is damaged.
+another format version, or is damaged. ``--workers N`` means N processes in all (this one and
+a pool of N - 1); the file is written uncompressed unless ``--compress`` is given.
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario TOML file (its start, goal and costs are unused)")
     p.add_argument("--out", required=True, metavar="FILE",
                    help="output file, e.g. cspace.npz (replaced atomically)")
+    p.add_argument("--compress", action="store_true",
+                   help="deflate the file (zlib level 1): ~8x smaller, ~0.4 s longer on a city "
+                        "map (benchmarks/data/berlin_81x65.toml: 9.7 MB instead of 78 MB); "
+                        "either kind is read by --cspace")
     add_build_options(p, reuse=False)
     p.set_defaults(func=run)
 
@@ -46,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         close()
     graph = build_graph(cs, executor=executor)
-    path = save_graph(args.out, graph)
+    path = save_graph(args.out, graph, compress=args.compress)
     print(f"build: {len(cs.cells)} cells, {len(graph.edges)} edges "
           f"(C-space {cs.build_seconds:.2f} s on {executor.description}, graph "
           f"{graph.build_seconds:.2f} s; {time.perf_counter() - t0:.2f} s in all); "

@@ -32,8 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None:
     """``--workers``, ``--dask`` and (``reuse``) ``--cspace``: how the C-space is had."""
     p.add_argument("--workers", default="auto", metavar="N|auto",
-                   help="C-space build: 1 serial, N a local process pool of N, 'auto' (default) "
-                        "serial switching to a pool of all CPUs when the build proves long")
+                   help="C-space build: 1 serial; N > 1 N processes in all (this one and a "
+                        "local pool of N - 1); 'auto' (default) serial, switching to all CPUs "
+                        "when the build proves long")
     p.add_argument("--dask", default=None, metavar="tcp://HOST:PORT",
                    help="build the C-space on this Dask scheduler (needs corral[dask] and corral "
                         "on the workers); overrides --workers")

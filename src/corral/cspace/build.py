@@ -381,8 +381,9 @@ def build_cspace(
     progress : callable(done, total), optional
         Called after each (slice, district) task (or chunk of tasks, in parallel).
     workers : int or "auto"
-        1: serial; n > 1: a local process pool of n; ``"auto"`` (default): serial, switching
-        to a pool when the first tasks show the build is long (see
+        1: serial; n > 1: n processes in all, this one and a local pool of n - 1
+        (:class:`~corral.cspace.parallel.ProcessExecutor`); ``"auto"`` (default): serial,
+        switching to a pool when the first tasks show the build is long (see
         :class:`~corral.cspace.parallel.AutoExecutor`). Ignored when ``executor`` is given.
     executor : Executor, optional
         Any executor of :mod:`corral.cspace.parallel` (e.g. a ``DaskExecutor``).

@@ -147,22 +147,36 @@ def _table_arrays(edges: EdgeTable) -> dict[str, NDArray]:
     }
 
 
-#: zlib level of the stored archive. 1, the fastest, compresses a city map's 78 MB of arrays
-#: in 0.39 s to 9.7 MB; ``np.savez_compressed`` (zlib's default 6) took 0.78 s for 6.9 MB.
+#: zlib level of a compressed archive (``save_graph(..., compress=True)``, ``corral build
+#: --compress``). 1, the fastest, compresses a city map's 78 MB of arrays in 0.39-0.49 s to
+#: 9.7 MB; ``np.savez_compressed`` (zlib's default 6) took 0.78 s for 6.9 MB.
 ZIP_LEVEL = 1
 
 
-def _write_npz(f: Any, arrays: dict[str, NDArray]) -> None:
-    """``np.savez_compressed(f, **arrays)`` at :data:`ZIP_LEVEL` (numpy fixes the level): the
-    same members, written as numpy writes them."""
-    with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED, compresslevel=ZIP_LEVEL) as z:
+def _write_npz(f: Any, arrays: dict[str, NDArray], *, compress: bool = False) -> None:
+    """``np.savez(f, **arrays)`` (``compress`` false: members stored, as ``np.savez``), or
+    ``np.savez_compressed`` at :data:`ZIP_LEVEL` (numpy fixes the level): the same members,
+    written as numpy writes them; either is read by ``np.load`` and :func:`load_graph`."""
+    how = (zipfile.ZIP_DEFLATED, ZIP_LEVEL) if compress else (zipfile.ZIP_STORED, None)
+    with zipfile.ZipFile(f, "w", how[0], compresslevel=how[1]) as z:
         for name, a in arrays.items():
             with z.open(f"{name}.npy", "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
 
 
-def save_graph(path: str | Path, graph: CellGraph) -> Path:
+def save_graph(path: str | Path, graph: CellGraph, *, compress: bool = False) -> Path:
     """Write ``graph`` (and its C-space) to ``path`` atomically (a temporary file, renamed).
+
+    Parameters
+    ----------
+    path : path
+    graph : CellGraph
+    compress : bool
+        Deflate the members (zlib level :data:`ZIP_LEVEL`). Off by default: on a city map
+        (``benchmarks/data/berlin_81x65.toml``: 142 707 cell and 1 262 735 exit-region rows)
+        zlib took 0.38 of save_graph's 0.49 s, for a file of 9.7 MB instead of 78 MB; the
+        arrays, the digest and the file's reading are the same either way (files of either
+        kind, and those written compressed before this option existed, load alike).
 
     Returns
     -------
@@ -200,7 +214,8 @@ def save_graph(path: str | Path, graph: CellGraph) -> Path:
     try:
         (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
         with atomic_file(path) as f:
-            _write_npz(f, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays})
+            _write_npz(f, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays},
+                       compress=compress)
     except OSError as exc:
         raise write_error(path, exc, ScenarioError) from None
     return path
