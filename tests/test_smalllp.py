@@ -8,7 +8,14 @@ import pytest
 import corral.cspace.fastsub as fastsub
 from corral.geometry import hpoly
 from corral.geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, chebyshev_balls
-from corral.geometry.smalllp import solve_max_last
+from corral.geometry.smalllp import (
+    GENERIC_STEP,
+    NULL_DIRECTION_MIN,
+    PIVOT_EPS,
+    VERTEX_TIGHT_REL,
+    enumerate_bases,
+    solve_max_last,
+)
 
 
 def _random_blocks(seed: int, n: int = 150):
@@ -380,3 +387,142 @@ def test_the_c_extension_modules_are_built_from_the_current_sources():
         built = pathlib.Path(mod.__file__).stat().st_mtime
         newest = max(p.stat().st_mtime for p in [source, *headers])
         assert built >= newest, f"{mod.__name__} is older than its C sources: pip install -e ."
+
+
+def _reference_search(A, b, x0):
+    """The vertex search of :func:`corral.geometry.smalllp.enumerate_bases` as its docstring
+    and ``smalllp_core.h`` state it, in plain Python floats (every sum from 0.0, left to
+    right; IEEE doubles as the C build, no FMA): the bases in visit order and their vertices,
+    or None when the search gives up. Slow, for small polytopes only (well below MAX_BASES)."""
+    A = [[float(v) for v in row] for row in A]
+    b = [float(v) for v in b]
+    m, d = len(A), len(A[0])
+
+    def dot(u, v):
+        s = 0.0
+        for j in range(d):
+            s += u[j] * v[j]
+        return s
+
+    def orth(Q, g):
+        for q in Q:
+            t = dot(q, g)
+            for j in range(d):
+                g[j] -= t * q[j]
+        return dot(g, g)
+
+    def pymax(a, c):
+        return c if c > a else a
+
+    def inverse(M):
+        T = [list(M[r]) + [1.0 if c == r else 0.0 for c in range(d)] for r in range(d)]
+        for c in range(d):
+            p = c
+            for r in range(c + 1, d):
+                if abs(T[r][c]) > abs(T[p][c]):
+                    p = r
+            if abs(T[p][c]) <= PIVOT_EPS:
+                return None
+            T[c], T[p] = T[p], T[c]
+            piv = T[c][c]
+            T[c] = [v / piv for v in T[c]]
+            for r in range(d):
+                if r != c and T[r][c] != 0.0:
+                    f = T[r][c]
+                    T[r] = [T[r][k] - f * T[c][k] for k in range(2 * d)]
+        return [row[d:] for row in T]
+
+    def code(B):
+        c = 0
+        for v in sorted(B):
+            c = c * m + v
+        return c
+
+    eps = VERTEX_TIGHT_REL * max([1.0] + [abs(v) for v in b])
+    x, Q, B0 = [float(v) for v in x0], [], []
+    for _ in range(d):  # 1. to a vertex, in the null space of the rows met so far
+        for trial in range(d + 1):
+            g = [1.0 + GENERIC_STEP * j for j in range(d)] if trial == 0 else \
+                [1.0 if j == trial - 1 else 0.0 for j in range(d)]
+            if orth(Q, g) > NULL_DIRECTION_MIN:
+                break
+        else:
+            return None
+        tmin, jmin = np.inf, -1
+        for i in range(m):
+            if i not in B0:
+                ad, ax = dot(A[i], g), dot(A[i], x)
+                if ad > PIVOT_EPS and (b[i] - ax) / ad < tmin:
+                    tmin, jmin = (b[i] - ax) / ad, i
+        if jmin < 0:
+            return None
+        x = [x[j] + tmin * g[j] for j in range(d)]
+        B0.append(jmin)
+        g = list(A[jmin])
+        nrm = float(np.sqrt(orth(Q, g)))
+        if nrm <= PIVOT_EPS:
+            return None
+        Q.append([v / nrm for v in g])
+    seen, stack, V, codes = {code(B0)}, [B0], [], []
+    while stack:  # 2. depth first over the basis pivots
+        B = stack.pop()
+        Binv = inverse([A[i] for i in B])
+        if Binv is None:
+            return None
+        xv = [dot(Binv[r], [b[i] for i in B]) for r in range(d)]
+        V.append(xv)
+        codes.append(code(B))
+        s = [b[i] - dot(A[i], xv) for i in range(m)]
+        for r in range(d):
+            e = [-Binv[j][r] for j in range(d)]
+            ae = {i: dot(A[i], e) for i in range(m) if i not in B}
+            ts = [pymax(s[i], 0.0) / ae[i] for i in ae if ae[i] > PIVOT_EPS]
+            if not ts:
+                return None
+            tmin = np.inf
+            for t in ts:  # the first minimum in row order (as the C loop)
+                if t < tmin:
+                    tmin = t
+            for i in ae:
+                if ae[i] > PIVOT_EPS and pymax(s[i], 0.0) - tmin * ae[i] <= eps:
+                    nb = list(B)
+                    nb[r] = i
+                    if code(nb) not in seen:
+                        seen.add(code(nb))
+                        stack.append(nb)
+    return np.array(V), np.array(codes, dtype=np.int64)
+
+
+@pytest.mark.parametrize("d", [3, 4, 5])
+def test_compiled_vertex_search_is_its_reference_statement_bit_for_bit(d):
+    """The compiled search (d = 4 has its own specialised copy in smalllp_core.h, other d the
+    general one) visits the same bases in the same order as the plain-Python statement of the
+    method and gives the same vertices bit for bit, on random polytopes (a box cut by random
+    rows) and degenerate ones (a repeated row, rows through one box corner)."""
+    rng = np.random.default_rng(40 + d)
+    I = np.eye(d)
+    cases = []
+    for _ in range(12):
+        k = int(rng.integers(1, 9))
+        R = rng.normal(size=(k, d))
+        R /= np.linalg.norm(R, axis=1)[:, None]
+        A = np.vstack([I, -I, R])
+        b = np.concatenate([rng.uniform(0.5, 2.0, 2 * d), rng.uniform(0.2, 1.0, k)])
+        cases.append((A, b))
+    corner = np.ones(d) / np.sqrt(d)  # a row through the box corner (1, ..., 1) ...
+    tilt = np.concatenate([[2.0], np.ones(d - 1)])
+    tilt /= np.linalg.norm(tilt)  # ... and another one: a degenerate vertex
+    cases.append((np.vstack([I, -I, I[:1]]), np.concatenate([np.ones(2 * d), [1.0]])))
+    cases.append((np.vstack([I, -I, corner, tilt]),
+                  np.concatenate([np.ones(2 * d), [corner.sum()], [tilt.sum()]])))
+    n_bases = 0
+    for A, b in cases:
+        c, _ = chebyshev_ball(A, b)
+        ref = _reference_search(A, b, c)
+        V, codes, ok = enumerate_bases(np.ascontiguousarray(A), np.ascontiguousarray(b),
+                                       np.ascontiguousarray(c))
+        assert ref is not None and ok
+        assert np.array_equal(codes, ref[1])
+        assert V.tobytes() == ref[0].tobytes()
+        n_bases += len(codes)
+    assert n_bases > 10 * len(cases)  # the searches walked real polytopes
