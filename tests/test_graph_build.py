@@ -482,3 +482,18 @@ def test_the_city_graph_with_two_processes_is_the_serial_graph():
     for name in ("u", "v", "lateral", "rows", "A", "b", "normal", "offset", "theta",
                  "center", "radius"):
         assert getattr(ref, name).tobytes() == getattr(two, name).tobytes(), name
+
+
+def test_the_serial_build_in_one_go_is_the_task_by_task_build(paper_planned):
+    """A serial build solves all slices' LPs in two kernel calls (:func:`G._all_slices`); the
+    tasks one by one (as a pool runs them) give the same table, bit for bit, on the paper's
+    scene (18 slices, lateral and rotational edges in every one)."""
+    cs = paper_planned.graph.cspace
+    one_go = build_graph(cs).edges
+    ex = _PicklingExecutor()
+    by_task = build_graph(cs, executor=ex).edges
+    assert ex.calls == 2 * len(cs.slices) and len(one_go) > 1000
+    for name in ("u", "v", "lateral", "rows", "A", "b", "normal", "offset", "theta",
+                 "center", "radius"):
+        a, b = getattr(one_go, name), getattr(by_task, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name

@@ -39,7 +39,7 @@ import shapely
 from numpy.typing import NDArray
 
 from ..cspace.build import Cell, CSpace
-from ..cspace.parallel import Executor, make_executor
+from ..cspace.parallel import Executor, SerialExecutor, make_executor
 from ..cspace.slices import Slice
 from ..geometry import smalllp  # the C kernel (called as smalllp.solve_max_last)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
@@ -828,6 +828,81 @@ def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
     return _rotational_found(cs, item[1], item[2], item[3], pre=pre).compact()
 
 
+def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list[_Found]:
+    """Every task of :func:`build_graph` (lateral k, rotational k, for k = 0, 1, ...) in one
+    go, as compact :class:`_Found` in task order: the candidates slice by slice as the tasks
+    find them, then one kernel call for all lateral regions and one for all rotational ones,
+    their rows gathered from the build's rows with one index array per kind.
+
+    The same edges, regions and bits as the tasks one by one (a region's ball is a function
+    of its rows alone, :func:`_exit_balls_checked`; the rows are copies of the same cell
+    rows), without their fixed costs per slice and kind (two kernel calls and some thirty
+    NumPy calls each), which are most of a small scene's graph build. Serial builds only: a
+    pool's workers share the tasks out one by one."""
+    tol = cs.tol
+    q = len(cs.slices)
+    cat = np.concatenate
+    z = np.zeros(0, np.intp)
+    # lateral candidates: global cell ids and the opposite rows, per slice
+    la, lb, lra, lrb, lcount = [], [], [], [], []
+    ra_, rb_ = [], []
+    for k in range(q):
+        ids = by_slice[k]
+        C4 = _lateral_pairs(cs, ids, pre=pre)
+        ids_arr = np.asarray(ids, np.intp)
+        la.append(ids_arr[C4[:, 0]])
+        lb.append(ids_arr[C4[:, 1]])
+        lra.append(C4[:, 2])
+        lrb.append(C4[:, 3])
+        lcount.append(len(C4))
+    # rotational candidates: overlapping boxes of slice k and slice k + 1
+    for k in range(q):
+        ids_k, ids_n = by_slice[k], by_slice[(k + 1) % q]
+        if ids_k and ids_n:
+            pi, pj = _box_pairs(*pre.bboxes(ids_k), *pre.bboxes(ids_n), tol.min_radius)
+            ra_.append(np.asarray(ids_k, np.intp)[pi])
+            rb_.append(np.asarray(ids_n, np.intp)[pj])
+        else:
+            ra_.append(z)
+            rb_.append(z)
+    st = pre.st
+    ga, gb, ra, rb = cat(la), cat(lb), cat(lra), cat(lrb)
+    A, bb, rlen = _pair_rows(st, ga, gb, ra, rb)
+    N, off = st.A[st.off[ga] + ra], st.b[st.off[ga] + ra]
+    C, R, worst = _exit_balls_checked(A, bb, rlen, N, off, decide_at=tol.min_radius,
+                                      feas=tol.feas)
+    lat_C, lat_R, lat_ok = C, R, (R > tol.min_radius) & (worst <= tol.feas)  # as lateral_edges
+    gk, gn = cat(ra_), cat(rb_)
+    A, bb, rlen = _pair_rows(st, gk, gn)
+    C, R, worst = _exit_balls_checked(A, bb, rlen, decide_at=tol.min_radius, feas=tol.feas)
+    rot_ok = (R > tol.min_radius) & (worst <= tol.feas)  # as rotational_edges
+    del A, bb
+    out: list[_Found] = []
+    l0 = r0 = 0
+    for k in range(q):
+        sl = cs.slices[k]
+        l1 = l0 + lcount[k]
+        Ck, Rk, okk = lat_C[l0:l1], lat_R[l0:l1], lat_ok[l0:l1]
+        u, v = ga[l0:l1][okk], gb[l0:l1][okk]
+        Ck, Rk = Ck[okk], Rk[okk]
+        center = np.column_stack([Ck[:, 0], Ck[:, 1], np.full(len(Ck), sl.mid), Ck[:, 2],
+                                  Ck[:, 3]])
+        out.append(_Found("lateral", u, v, None, None, z, None, None, (sl.lo, sl.hi), center,
+                          Rk, u, v, np.column_stack([ra[l0:l1][okk], rb[l0:l1][okk]])))
+        r1 = r0 + len(ra_[k])
+        Ck, Rk, okk = C[r0:r1], R[r0:r1], rot_ok[r0:r1]
+        Ck, Rk = Ck[okk], Rk[okk]
+        theta = sl.hi
+        center = np.column_stack([Ck[:, 0], Ck[:, 1], np.full(len(Ck), theta), Ck[:, 2],
+                                  Ck[:, 3]])
+        ik, jn = pre.index[gk[r0:r1][okk]], pre.index[gn[r0:r1][okk]]
+        out.append(_Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), None, None, z,
+                          None, None, (theta, theta), center, Rk, ik, jn,
+                          np.full((len(ik), 2), -1, np.intp)))
+        l0, r0 = l1, r1
+    return out
+
+
 def _table(pre: _CellArrays, found: list[_Found]) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
     a sort of the tasks' edges, in task order, by ``(u, v)``).
@@ -902,7 +977,10 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
     pre = _cell_arrays(cspace)
-    found = executor.map(_slice_task, (cspace, pre), items)
+    if isinstance(executor, SerialExecutor):  # the same tasks, their LPs in two kernel calls
+        found = _all_slices(cspace, pre, by_slice)
+    else:
+        found = executor.map(_slice_task, (cspace, pre), items)
     edges = _table(pre, list(found))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
