@@ -597,6 +597,7 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     int64_t *B = CK_I(ws->eB), *sB = CK_I(ws->esB);
     char *inb = (char *)ws->einb.p; /* the rows of the basis: set, read, cleared per basis */
     memset(inb, 0, um);
+    const double pivot_eps = P->pivot_eps;
     while (top > 0) {
         top -= 1;
         int64_t *stack = CK_I(ws->estack);
@@ -641,14 +642,14 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                 continue;
             double pi = ck_pymax(b[i] - ck_dot(A + i * d, xv, d), 0.0);
             for (int64_t r = 0; r < d; r++) {
+                /* written at the next free slot always, kept (the count advanced) only when
+                   the edge approaches row i: no branch to mispredict */
                 double ae = ck_dot(A + i * d, e + r * d, d);
-                if (ae > P->pivot_eps) {
-                    int64_t k = r * m + nc[r];
-                    crow[k] = i;
-                    cae[k] = ae;
-                    cp[k] = pi;
-                    nc[r] += 1;
-                }
+                int64_t k = r * m + nc[r];
+                crow[k] = i;
+                cae[k] = ae;
+                cp[k] = pi;
+                nc[r] += ae > pivot_eps;
             }
         }
         for (int64_t r = 0; r < d; r++)
