@@ -36,6 +36,8 @@ import dataclasses
 import hashlib
 import json
 import zipfile
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
 
@@ -153,15 +155,24 @@ def _table_arrays(edges: EdgeTable) -> dict[str, NDArray]:
 ZIP_LEVEL = 1
 
 
-def _write_npz(f: Any, arrays: dict[str, NDArray], *, compress: bool = False) -> None:
+def _write_npz(f: Any, arrays: dict[str, NDArray], *, compress: bool = False,
+               last: Callable[[], dict[str, NDArray]] | None = None) -> None:
     """``np.savez(f, **arrays)`` (``compress`` false: members stored, as ``np.savez``), or
     ``np.savez_compressed`` at :data:`ZIP_LEVEL` (numpy fixes the level): the same members,
-    written as numpy writes them; either is read by ``np.load`` and :func:`load_graph`."""
+    written as numpy writes them; either is read by ``np.load`` and :func:`load_graph`.
+    ``last()``, when given, is called once ``arrays`` are written, and its members follow them
+    (readers look members up by name, not by place)."""
     how = (zipfile.ZIP_DEFLATED, ZIP_LEVEL) if compress else (zipfile.ZIP_STORED, None)
     with zipfile.ZipFile(f, "w", how[0], compresslevel=how[1]) as z:
-        for name, a in arrays.items():
-            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
+
+        def put(members: dict[str, NDArray]) -> None:
+            for name, a in members.items():
+                with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
+
+        put(arrays)
+        if last is not None:
+            put(last())
 
 
 def save_graph(path: str | Path, graph: CellGraph, *, compress: bool = False) -> Path:
@@ -210,12 +221,19 @@ def save_graph(path: str | Path, graph: CellGraph, *, compress: bool = False) ->
         "stats": cs.stats,
     }
     meta = json.loads(json.dumps(meta))  # the digest sees what a reader will parse
-    meta["digest"] = _digest(arrays, meta)
+
+    def meta_member() -> dict[str, NDArray]:
+        meta["digest"] = digest.result()
+        return {"meta": np.array(json.dumps(meta, sort_keys=True))}
+
     try:
         (path.parent if str(path.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
-        with atomic_file(path) as f:
-            _write_npz(f, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays},
-                       compress=compress)
+        # The digest (SHA-256 of every array: 0.06 s on a city map's 78 MB) is computed in a
+        # thread while the arrays are written (hashlib, zlib and the writes release the GIL on
+        # large buffers); ``meta``, which holds it, is written last.
+        with ThreadPoolExecutor(1) as pool, atomic_file(path) as f:
+            digest = pool.submit(_digest, arrays, meta)
+            _write_npz(f, arrays, compress=compress, last=meta_member)
     except OSError as exc:
         raise write_error(path, exc, ScenarioError) from None
     return path
