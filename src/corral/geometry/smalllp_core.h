@@ -85,7 +85,7 @@ static int ck_reserve(ck_buf *bf, size_t n, size_t elsize)
 /* Every buffer of one kernel call (one allocation each, reused across the call). */
 typedef struct {
     /* solve_block */
-    ck_buf T, cost, basis, B, x, res, isb;
+    ck_buf T, cost, basis, B, x, res, isb, cB;
     /* enumerate_bases */
     ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
         ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt;
@@ -98,7 +98,7 @@ typedef struct {
 
 static void ck_ws_free(ck_ws *ws)
 {
-    ck_buf *all[] = {&ws->T, &ws->cost, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->isb, &ws->ex,
+    ck_buf *all[] = {&ws->T, &ws->cost, &ws->cB, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->isb, &ws->ex,
                      &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->eV,
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
                      &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
@@ -204,7 +204,8 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
         || !ck_reserve(&ws->B, (size_t)(n * (n + 1)), sizeof(double))
         || !ck_reserve(&ws->x, (size_t)n, sizeof(double))
         || !ck_reserve(&ws->res, (size_t)n, sizeof(double))
-        || !ck_reserve(&ws->isb, (size_t)(m + n), 1))
+        || !ck_reserve(&ws->isb, (size_t)(m + n), 1)
+        || !ck_reserve(&ws->cB, (size_t)n, sizeof(double)))
         return CK_NOMEM;
     double *T = CK_D(ws->T);
     double *cost = CK_D(ws->cost);
@@ -261,7 +262,10 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
             if (fabs(cost[i]) > cmax)
                 cmax = fabs(cost[i]);
         int64_t it = 0;
+        double *cB = CK_D(ws->cB); /* cost[basis[r]], read once per iteration */
         for (;;) {
+            for (int64_t r = 0; r < n; r++)
+                cB[r] = cost[basis[r]];
             /* reduced costs d_k = cost_k - cost_B . T[:, k] */
             int64_t enter = -1;
             double dbest = -P->pivot_eps * cmax;
@@ -270,7 +274,7 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
                     continue;
                 double dk = cost[k];
                 for (int64_t r = 0; r < n; r++)
-                    dk -= cost[basis[r]] * T[r * W + k];
+                    dk -= cB[r] * T[r * W + k];
                 if (it >= P->bland_after) {
                     if (dk < -P->pivot_eps * cmax) {
                         enter = k;
