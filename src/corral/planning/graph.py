@@ -371,6 +371,10 @@ class _CellArrays:
     lo: FloatArray
     hi: FloatArray
     index: NDArray[np.intp]
+    #: ``[A | |A|]``: every row and its norm, the kernel's rows of a rotational region
+    #: (:func:`_exit_balls_checked` computes the norms so; a cell's rows recur in every
+    #: region of the cell, ~7 per cell on a cluttered scene, so they are computed once here)
+    M5: FloatArray
 
     def stack(self, ids: list[int]) -> _Stack:
         """``_stack(cs, ids)``: the same values (copied, never recomputed)."""
@@ -389,8 +393,15 @@ def _cell_arrays(cs: CellSource) -> _CellArrays:
     """The :class:`_CellArrays` of all cells of ``cs``."""
     ids = list(range(len(cs.cells)))
     lo, hi = _bboxes(cs, ids)
-    return _CellArrays(_stack(cs, ids), lo, hi,
-                       np.fromiter((c.index for c in cs.cells), np.intp, len(ids)))
+    st = _stack(cs, ids)
+    return _CellArrays(st, lo, hi, np.fromiter((c.index for c in cs.cells), np.intp, len(ids)),
+                       _norm_rows(st.A))
+
+
+def _norm_rows(A: FloatArray) -> FloatArray:
+    """``[A | |A|]`` (n, 5): the rows and their Euclidean norms (the kernel's rows of a
+    rotational region, :func:`_exit_balls_checked`)."""
+    return np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
 
 
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
@@ -403,7 +414,7 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
 
 def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                         N: FloatArray | None = None, off: FloatArray | None = None, *,
-                        decide_at: float = 0.0, feas: float
+                        decide_at: float = 0.0, feas: float, M: FloatArray | None = None
                         ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
     ``A``, ``b`` after those of the regions before it, inside the hyperplane
@@ -423,7 +434,8 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     violates one of its rows, or leaves its hyperplane, by more than
     :data:`CENTER_FEAS_SHARE` × ``feas`` (m, ``tol.feas``) goes to HiGHS too. Inside a hyperplane
     the radius is measured in it: the rows' normals projected onto it, and the hyperplane as
-    the two rows ``N . z <= off``, ``-N . z <= -off``.
+    the two rows ``N . z <= off``, ``-N . z <= -off``. ``M`` (rotational only): the kernel's
+    rows ``_norm_rows(A)`` when the caller has them (gathered from :attr:`_CellArrays.M5`).
 
     Returns
     -------
@@ -440,20 +452,21 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
         return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
     owner = np.repeat(np.arange(n), rlen)
     if N is None:
-        M = np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
+        M = _norm_rows(A) if M is None else M
         rhs = b
         size = rlen
     else:
         assert off is not None  # given with N
         Nr = N[owner]
-        proj = A - (np.einsum("rd,rd->r", A, Nr) / np.einsum("rd,rd->r", Nr, Nr))[:, None] * Nr
+        # |N|^2 once per region, then per row (the same products, summed the same way)
+        nn = np.einsum("td,td->t", N, N)[owner]
+        proj = A - (np.einsum("rd,rd->r", A, Nr) / nn)[:, None] * Nr
         # rows of region t: its rlen[t] rows, then N[t] <= off[t] and -N[t] <= -off[t]
         size = rlen + 2
         first = np.cumsum(size) - size
-        pos = np.arange(len(b)) - np.repeat(np.cumsum(rlen) - rlen, rlen)
         M = np.zeros((int(size.sum()), 5))
         rhs = np.empty(len(M))
-        dst = np.repeat(first, rlen) + pos
+        dst = np.arange(len(b)) + 2 * owner  # row r of region t: after 2 t hyperplane rows
         M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
         e = first + rlen
         M[e, :4], rhs[e] = N, off
@@ -653,11 +666,17 @@ def _pair_rows(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp],
     ``(A, b, rlen)`` with pair t's ``rlen[t]`` rows after those of the pairs before it."""
     na, nb = st.nrows[ia], st.nrows[ib]
     if ra is None or rb is None:
-        src = ranges(np.column_stack([st.off[ia], st.off[ib]]).ravel(),
-                     np.column_stack([na, nb]).ravel())
+        src = _pair_src(st, ia, ib)
         return st.A[src], st.b[src], na + nb
     src = _rows_but(st.off[ia], na, st.off[ib], nb, ra, rb)
     return st.A[src], st.b[src], na + nb - 2
+
+
+def _pair_src(st: _Stack, ia: NDArray[np.intp], ib: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Indices into ``st``'s rows of cell ``ia[t]``'s rows then cell ``ib[t]``'s, pair after
+    pair (:func:`_pair_rows` without rows left out)."""
+    return ranges(np.column_stack([st.off[ia], st.off[ib]]).ravel(),
+                  np.column_stack([st.nrows[ia], st.nrows[ib]]).ravel())
 
 
 def _rows_but(off_a: NDArray[np.intp], na: NDArray[np.intp], off_b: NDArray[np.intp],
@@ -792,9 +811,17 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
         return _empty_found("rotational", (theta, theta))
     # the region: rows of P then rows of P', every pair at once (one gather from both
     # slices' rows); the kernel's LP decides every pair
-    st = _stack(cs, ids_k + ids_n) if pre is None else pre.stack(ids_k + ids_n)
-    A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
-    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
+    if pre is None:
+        st = _stack(cs, ids_k + ids_n)
+        A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
+        M = None
+    else:  # gathered from the build's rows, with their norms (_CellArrays.M5)
+        gk, gn = np.asarray(ids_k, np.intp)[pi], np.asarray(ids_n, np.intp)[pj]
+        src = _pair_src(pre.st, gk, gn)
+        M = pre.M5[src]
+        A, b, rlen = M[:, :4], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
+    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas,
+                                      M=M)
     ok = (R > tol.min_radius) & (worst <= tol.feas)  # as lateral
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
@@ -873,10 +900,12 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
                                       feas=tol.feas)
     lat_C, lat_R, lat_ok = C, R, (R > tol.min_radius) & (worst <= tol.feas)  # as lateral_edges
     gk, gn = cat(ra_), cat(rb_)
-    A, bb, rlen = _pair_rows(st, gk, gn)
-    C, R, worst = _exit_balls_checked(A, bb, rlen, decide_at=tol.min_radius, feas=tol.feas)
+    src = _pair_src(st, gk, gn)
+    M = pre.M5[src]
+    C, R, worst = _exit_balls_checked(M[:, :4], st.b[src], st.nrows[gk] + st.nrows[gn],
+                                      decide_at=tol.min_radius, feas=tol.feas, M=M)
     rot_ok = (R > tol.min_radius) & (worst <= tol.feas)  # as rotational_edges
-    del A, bb
+    del M
     out: list[_Found] = []
     l0 = r0 = 0
     for k in range(q):
