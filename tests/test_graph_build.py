@@ -497,3 +497,36 @@ def test_the_serial_build_in_one_go_is_the_task_by_task_build(paper_planned):
                  "center", "radius"):
         a, b = getattr(one_go, name), getattr(by_task, name)
         assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+
+
+@pytest.mark.parametrize("scene", ["paper", "small"])
+def test_opposite_rows_by_the_rows_join_are_those_of_every_pairs_rows(scene, paper_planned,
+                                                                      small_cs):
+    """The two ways of :func:`G._lateral_pairs` to find a touching pair's first opposite rows
+    (the sort-and-search join of the slice's rows; all rows of every pair) agree, slice by
+    slice, and find most pairs' rows."""
+    cs = paper_planned.graph.cspace if scene == "paper" else small_cs
+    pre = G._cell_arrays(cs)
+    tol = cs.tol
+    found = 0
+    for k in range(len(cs.slices)):
+        ids = [c.index for c in cs.cells if c.slice == k]
+        st_ = pre.stack(ids)
+        lo, hi = pre.bboxes(ids)
+        ia, ib = G._box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
+        ia, ib = ia[ia < ib], ib[ia < ib]  # ids ascend with the position
+        F5 = np.column_stack([st_.A, st_.b / tol.length])
+        S = F5 @ G._PROJECTION
+        order = np.argsort(S, kind="stable")
+        first = np.searchsorted(S[order], -S - 2.0 * G.OPPOSITE_ROWS, "left")
+        cnt = np.searchsorted(S[order], -S + 2.0 * G.OPPOSITE_ROWS, "right") - first
+        by_rows = G._opposite_by_rows(st_, F5, order, first, cnt, ia, ib)
+        by_pairs = np.concatenate(G._opposite_by_pairs(st_, F5, S, ia, ib,
+                                                       int(st_.nrows.max())))
+        assert np.array_equal(by_rows, by_pairs)
+        # each hit is a pair's rows opposite within OPPOSITE_ROWS, from a touching pair
+        a, b, ra, rb = by_rows.T
+        d = F5[st_.off[a] + ra] + F5[st_.off[b] + rb]
+        assert np.all(np.einsum("pd,pd->p", d, d) <= G.OPPOSITE_ROWS ** 2)
+        found += len(by_rows)
+    assert found > 0.5 * sum(1 for c in cs.cells)

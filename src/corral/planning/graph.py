@@ -552,34 +552,86 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
         w = np.fromiter(only_with, np.intp, len(only_with))
         keep &= np.isin(ids_arr[ia], w) | np.isin(ids_arr[ib], w)
     ia, ib = ia[keep], ib[keep]
-    # rows (a, b / L) of every cell, padded with NaN rows (which match nothing) to the
-    # slice's widest cell
+    if not len(ia):
+        return np.zeros((0, 4), np.intp)
+    # A necessary condition first, on one number per row: ``|s_a + s_b| <= |d|`` for the
+    # projections ``s = (a, b / L) . PROJECTION`` (a unit vector; Cauchy-Schwarz), tested
+    # against twice OPPOSITE_ROWS (the rounding of s, ~1e-15, is far inside the margin).
+    # Generic directions make it selective where a single coordinate is not (on a grid map
+    # the normals and the offsets of touching cells coincide). Only the (pair, ra, rb) it
+    # keeps take the full test, the same sum of squares as before.
+    F5 = np.column_stack([st.A, st.b / tol.length])
+    S = F5 @ _PROJECTION
     width = int(st.nrows.max())
-    F = np.full((len(ids), width, 5), np.nan)
-    at = np.repeat(np.arange(len(ids)), st.nrows)
-    F[at, np.arange(len(st.b)) - st.off[at]] = np.column_stack([st.A, st.b / tol.length])
+    # The rows that pass it, found by sorting the slice's s (a hand-written sort-and-search
+    # join: no library joins float keys within a margin): 20-40x fewer than all (pair, ra,
+    # rb) of the touching pairs on the four benchmark scenes. Where a slice has more (many
+    # cells' facets on one hyperplane), every pair's rows are compared instead; the full test
+    # and the first hit make the two ways give the same rows.
+    order = np.argsort(S, kind="stable")
+    lo = np.searchsorted(S[order], -S - 2.0 * OPPOSITE_ROWS, "left")
+    cnt = np.searchsorted(S[order], -S + 2.0 * OPPOSITE_ROWS, "right") - lo
+    if int(cnt.sum()) > len(ia) * width * width:
+        out = _opposite_by_pairs(st, F5, S, ia, ib, width)
+    else:
+        out = [_opposite_by_rows(st, F5, order, lo, cnt, ia, ib)]
+    if not out:
+        return np.zeros((0, 4), np.intp)
+    C = np.concatenate(out)
+    return C[np.lexsort((ids_arr[C[:, 1]], ids_arr[C[:, 0]]))]
+
+
+def _opposite_by_rows(st: _Stack, F5: FloatArray, order: NDArray[np.intp],
+                      lo: NDArray[np.intp], cnt: NDArray[np.intp], ia: NDArray[np.intp],
+                      ib: NDArray[np.intp]) -> NDArray[np.intp]:
+    """:func:`_lateral_pairs`' opposite rows from the rows' matches: row r's candidates are the
+    rows ``order[lo[r]:lo[r] + cnt[r]]`` (those with ``s`` near ``-s_r``); kept where the two
+    cells are a pair ``(ia, ib)`` (sorted, positions in the stack ``st``), then the full
+    test; ``(a, b, ra, rb)`` per pair with a hit, the first (lowest ``ra``, then ``rb``), in
+    pair order."""
+    n = len(st.nrows)
+    cell = np.repeat(np.arange(n), st.nrows)  # the cell (position) of every row
+    pos = np.arange(len(cell)) - st.off[cell]  # the row's number in its cell
+    r = np.repeat(np.arange(len(cell)), cnt)
+    q = order[ranges(lo, cnt)]
+    key = cell[r].astype(np.int64) * n + cell[q]
+    pk = ia.astype(np.int64) * n + ib  # sorted: _box_pairs' order
+    t = np.minimum(np.searchsorted(pk, key), len(pk) - 1)
+    mine = pk[t] == key
+    t, r, q = t[mine], r[mine], q[mine]
+    d = (F5[r] + F5[q])[:, None, None, :]
+    hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= OPPOSITE_ROWS ** 2
+    t, i, j = t[hit], pos[r[hit]], pos[q[hit]]
+    first = np.lexsort((j, i, t))
+    t, i, j = t[first], i[first], j[first]
+    one = np.ones(len(t), bool)
+    one[1:] = t[1:] != t[:-1]  # the first hit of each pair: lowest ra, then rb
+    t, i, j = t[one], i[one], j[one]
+    return np.column_stack([ia[t], ib[t], i, j])
+
+
+def _opposite_by_pairs(st: _Stack, F5: FloatArray, S: FloatArray, ia: NDArray[np.intp],
+                       ib: NDArray[np.intp], width: int) -> list[NDArray[np.intp]]:
+    """:func:`_opposite_by_rows` by comparing every row of ``ia[t]`` with every row of
+    ``ib[t]`` (chunks of pairs; rows padded with NaN, which match nothing, to ``width``)."""
+    n = len(st.nrows)
+    F = np.full((n, width, 5), np.nan)
+    P = np.full((n, width), np.nan)
+    at = np.repeat(np.arange(n), st.nrows)
+    F[at, np.arange(len(st.b)) - st.off[at]] = F5
+    P[at, np.arange(len(st.b)) - st.off[at]] = S
     out = []
     step = max(1, OPPOSITE_CHUNK // (width * width))
-    # A necessary condition first, on one number per row: ``|s_a + s_b| <= |d|`` for the
-    # projections ``s = F . PROJECTION`` (a unit vector; Cauchy-Schwarz), tested against
-    # twice OPPOSITE_ROWS (the rounding of s, ~1e-15, is far inside the margin). Generic
-    # directions make it selective where a single coordinate is not (on a grid map the
-    # normals and the offsets of touching cells coincide). Only the (pair, ra, rb) it keeps
-    # take the full test, the same sum of squares as before.
-    S = F @ _PROJECTION
     for c0 in range(0, len(ia), step):
         a, b = ia[c0:c0 + step], ib[c0:c0 + step]
-        near = np.abs(S[a][:, :, None] + S[b][:, None, :]) <= 2.0 * OPPOSITE_ROWS
+        near = np.abs(P[a][:, :, None] + P[b][:, None, :]) <= 2.0 * OPPOSITE_ROWS
         p, i, j = np.nonzero(near)  # row-major: per pair by ra, then rb
         d = (F[a[p], i] + F[b[p], j])[:, None, None, :]
         hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= OPPOSITE_ROWS ** 2
         p, i, j = p[hit], i[hit], j[hit]
         t, first = np.unique(p, return_index=True)  # the first hit: lowest ra, then rb
         out.append(np.column_stack([a[t], b[t], i[first], j[first]]))
-    if not out:
-        return np.zeros((0, 4), np.intp)
-    C = np.concatenate(out)
-    return C[np.lexsort((ids_arr[C[:, 1]], ids_arr[C[:, 0]]))]
+    return out
 
 
 def _lateral_candidates(cs: CellSource, ids: list[int], st: _Stack | None = None,
