@@ -29,9 +29,9 @@ import dataclasses
 import logging
 import operator
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Literal, Protocol, overload
 
 import numpy as np
@@ -388,6 +388,24 @@ class _CellArrays:
         at = np.asarray(ids, np.intp)
         return self.lo[at], self.hi[at]
 
+    def geoms(self, ids: list[int], pad: float = 0.0) -> NDArray[np.object_]:
+        """The (x, y) extents of cells ``ids`` grown by ``pad`` as shapely boxes (the boxes
+        :func:`_box_pairs` gives its R-tree), made for all cells on first use per ``pad``
+        and kept: a city map's tasks made the same boxes up to three times each."""
+        made = self.__dict__.setdefault("_geoms", {})  # a cache beside the frozen fields
+        if pad not in made:
+            lo, hi = self.lo, self.hi
+            made[pad] = shapely.box(lo[:, 0] - pad, lo[:, 1] - pad, hi[:, 0] + pad,
+                                    hi[:, 1] + pad)
+        return made[pad][np.asarray(ids, np.intp)]
+
+
+def _geoms_of(pre: _CellArrays, ids_a: list[int], ids_b: list[int], pad_a: float = 0.0
+              ) -> tuple[NDArray[np.object_], NDArray[np.object_]]:
+    """The boxes of cells ``ids_a`` grown by ``pad_a`` and those of ``ids_b``
+    (:meth:`_CellArrays.geoms`; ``geoms`` of :func:`_box_pairs`)."""
+    return pre.geoms(ids_a, pad_a), pre.geoms(ids_b)
+
 
 def _cell_arrays(cs: CellSource) -> _CellArrays:
     """The :class:`_CellArrays` of all cells of ``cs``."""
@@ -544,7 +562,8 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
         st = _stack(cs, ids) if pre is None else pre.stack(ids)
     tol = cs.tol
     lo, hi = _bboxes(cs, ids) if pre is None else pre.bboxes(ids)
-    ia, ib = _box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
+    ia, ib = _box_pairs(lo, hi, lo, hi, tol.feas, touching=True, geoms=None if pre is None else
+                        partial(_geoms_of, pre, ids, ids, 2.0 * abs(tol.feas)))
     ids_arr = np.asarray(ids, np.intp)
     key = ids_arr if rank is None else np.asarray(rank, np.intp)
     keep = key[ia] < key[ib]
@@ -746,7 +765,8 @@ def _rows_but(off_a: NDArray[np.intp], na: NDArray[np.intp], off_b: NDArray[np.i
 
 
 def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: FloatArray,
-               margin: float, *, touching: bool = False
+               margin: float, *, touching: bool = False,
+               geoms: Callable[[], tuple[NDArray[np.object_], NDArray[np.object_]]] | None = None
                ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Pairs ``(i, j)``, sorted, of boxes ``a[i]`` and ``b[j]`` that overlap by more than
     ``margin`` in every coordinate (``lo_a < hi_b - margin`` and ``lo_b < hi_a - margin``),
@@ -756,7 +776,8 @@ def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: Float
     Small sets compare all pairs; larger ones ask an R-tree of the (x, y) extents (grown by
     ``2 margin`` when ``touching``) for a superset first, then apply the same test to those:
     the same pairs either way, without the all-pairs arrays (a city map's slice holds
-    thousands of cells).
+    thousands of cells). ``geoms``, when given, returns those boxes as shapely geometries
+    ``(a's grown, b's)`` (:meth:`_CellArrays.geoms`), else they are made here.
     """
     def test(la, ha, lb, hb):
         if touching:
@@ -773,9 +794,13 @@ def _box_pairs(lo_a: FloatArray, hi_a: FloatArray, lo_b: FloatArray, hi_b: Float
         keep = test(lo_a[i], hi_a[i], lo_b[j], hi_b[j])
         return i[keep], j[keep]
     pad = 2.0 * abs(margin) if touching else 0.0
-    tree = shapely.STRtree(shapely.box(lo_b[:, 0], lo_b[:, 1], hi_b[:, 0], hi_b[:, 1]))
-    i, j = tree.query(shapely.box(lo_a[:, 0] - pad, lo_a[:, 1] - pad, hi_a[:, 0] + pad,
-                                  hi_a[:, 1] + pad))
+    if geoms is None:
+        ga = shapely.box(lo_a[:, 0] - pad, lo_a[:, 1] - pad, hi_a[:, 0] + pad, hi_a[:, 1] + pad)
+        gb = shapely.box(lo_b[:, 0], lo_b[:, 1], hi_b[:, 0], hi_b[:, 1])
+    else:
+        ga, gb = geoms()
+    tree = shapely.STRtree(gb)
+    i, j = tree.query(ga)
     i, j = i.astype(np.intp), j.astype(np.intp)
     keep = test(lo_a[i], hi_a[i], lo_b[j], hi_b[j])
     i, j = i[keep], j[keep]
@@ -858,7 +883,8 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     if not ids_k or not ids_n:
         return _empty_found("rotational", (theta, theta))
     boxes = _bboxes if pre is None else (lambda _cs, ids: pre.bboxes(ids))
-    pi, pj = _box_pairs(*boxes(cs, ids_k), *boxes(cs, ids_n), tol.min_radius)
+    pi, pj = _box_pairs(*boxes(cs, ids_k), *boxes(cs, ids_n), tol.min_radius,
+                        geoms=None if pre is None else partial(_geoms_of, pre, ids_k, ids_n))
     if not len(pi):
         return _empty_found("rotational", (theta, theta))
     # the region: rows of P then rows of P', every pair at once (one gather from both
@@ -938,7 +964,8 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
     for k in range(q):
         ids_k, ids_n = by_slice[k], by_slice[(k + 1) % q]
         if ids_k and ids_n:
-            pi, pj = _box_pairs(*pre.bboxes(ids_k), *pre.bboxes(ids_n), tol.min_radius)
+            pi, pj = _box_pairs(*pre.bboxes(ids_k), *pre.bboxes(ids_n), tol.min_radius,
+                                geoms=partial(_geoms_of, pre, ids_k, ids_n))
             ra_.append(np.asarray(ids_k, np.intp)[pi])
             rb_.append(np.asarray(ids_n, np.intp)[pj])
         else:
