@@ -468,23 +468,24 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     n = len(rlen)
     if n == 0:
         return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
-    owner = np.repeat(np.arange(n), rlen)
     if N is None:
         M = _norm_rows(A) if M is None else M
         rhs = b
         size = rlen
     else:
         assert off is not None  # given with N
-        Nr = N[owner]
+        # per row, by np.repeat (the same values as N[owner], ~5x faster than that gather)
+        Nr = np.repeat(N, rlen, axis=0)
         # |N|^2 once per region, then per row (the same products, summed the same way)
-        nn = np.einsum("td,td->t", N, N)[owner]
+        nn = np.repeat(np.einsum("td,td->t", N, N), rlen)
         proj = A - (np.einsum("rd,rd->r", A, Nr) / nn)[:, None] * Nr
         # rows of region t: its rlen[t] rows, then N[t] <= off[t] and -N[t] <= -off[t]
         size = rlen + 2
         first = np.cumsum(size) - size
         M = np.zeros((int(size.sum()), 5))
         rhs = np.empty(len(M))
-        dst = np.arange(len(b)) + 2 * owner  # row r of region t: after 2 t hyperplane rows
+        # row r of region t: after the 2 t hyperplane rows of the regions before it
+        dst = np.arange(len(b)) + np.repeat(2 * np.arange(n), rlen)
         M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
         e = first + rlen
         M[e, :4], rhs[e] = N, off
@@ -524,9 +525,9 @@ def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: F
     n = len(rlen)
     worst = np.full(n, -np.inf)
     if len(b):
-        owner = np.repeat(np.arange(n), rlen)
         with np.errstate(invalid="ignore"):  # NaN centres of empty regions stay NaN
-            viol = np.einsum("rd,rd->r", A, C[owner]) - b
+            # each row's centre by np.repeat (C[owner]'s values, ~5x faster than that gather)
+            viol = np.einsum("rd,rd->r", A, np.repeat(C, rlen, axis=0)) - b
             # each region's rows are consecutive: one reduceat per region with rows (the
             # maximum, exact and NaN-propagating as maximum.at, which is ~10x slower)
             has = rlen > 0
