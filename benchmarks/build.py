@@ -294,13 +294,31 @@ def measure(scene: str, repeat: int, workers: int,
 
 
 def _baseline_src(rev: str) -> Path:
-    """The ``src`` tree of git revision ``rev``, extracted once under out/bench_baseline."""
+    """The ``src`` tree of git revision ``rev``, extracted once under out/bench_baseline.
+
+    A revision with C extension modules (a ``setup.py``) gets them built into its tree, as
+    ``pip install`` would (``setup.py build_ext`` into a scratch directory, the ``.so`` files
+    copied beside their sources); older revisions (numba or HiGHS/Qhull only) need nothing.
+    """
     dest = ROOT / "out" / "bench_baseline" / rev
     if not (dest / "src" / "corral").is_dir():
         dest.mkdir(parents=True, exist_ok=True)
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"],
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    setup = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:setup.py"],
+                           capture_output=True)
+    built = dest / ".extensions_built"
+    if setup.returncode == 0 and not built.exists():
+        (dest / "setup.py").write_bytes(setup.stdout)
+        lib = dest / "build_lib"
+        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--build-lib", str(lib),
+                        "--build-temp", str(dest / "build_tmp")], cwd=dest, check=True,
+                       capture_output=True)
+        for so in lib.rglob("*.so"):
+            target = dest / "src" / so.relative_to(lib)
+            target.write_bytes(so.read_bytes())
+        built.touch()
     return dest / "src"
 
 
