@@ -13,12 +13,15 @@ Edges:
 Facets of neighbours need not match: every edge carries its own exit region.
 
 The build is one task per slice and kind (lateral edges of slice k, rotational edges k → k+1),
-run by any executor of :mod:`corral.cspace.parallel`. In a task, candidate pairs are found
-vectorised (touching bounding boxes, then opposite facet rows, for lateral pairs; overlapping
-boxes for rotational ones; an R-tree proposes the box pairs on big slices), their regions'
-rows are gathered with one index array, and every candidate's Chebyshev LP is solved by the
-compiled kernel of :mod:`corral.geometry.smalllp` (a few µs each, so it decides every pair:
-the vertex tests that used to spare HiGHS LPs now cost more than the LPs). Each LP is its
+run by any executor of :mod:`corral.cspace.parallel` (a serial build runs them all in one
+go, :func:`_all_slices`: two kernel calls in all). In a task, candidate pairs are found
+vectorised (touching bounding boxes, then opposite facet rows, matched by sorting the rows'
+projections, for lateral pairs; overlapping boxes for rotational ones; an R-tree proposes the
+box pairs on big slices), their regions' rows are gathered with one index array, and every
+candidate's Chebyshev LP is solved by the compiled kernel of :mod:`corral.geometry.smalllp`
+(~2 µs each, so it decides every pair: the vertex tests that used to spare HiGHS LPs now cost
+more than the LPs, and a test of the two cells' boxes against each other's rows, exact but
+rejecting under a third of the non-edges, cost more than the LPs it spared). Each LP is its
 own block, so a region's centre depends on that region alone: every executor, a lazy build
 and a full build give it the same bits.
 """
