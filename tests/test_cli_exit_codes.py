@@ -212,15 +212,18 @@ def _modules_after(code: str) -> set[str]:
 
 
 def test_corral_help_imports_no_command_and_build_no_scipy():
-    """`corral --help` imports no sub-command (nor NumPy); `corral build`'s module loads no SciPy
-    (scipy.spatial alone costs ~0.3 s at every start)."""
+    """`corral --help` imports no sub-command (nor NumPy); `corral build`'s module loads neither
+    the planning jobs nor SciPy, nor does `corral plan`'s (scipy.spatial alone costs ~0.3 s at
+    every start)."""
     help_mods = _modules_after("import contextlib, io\nfrom corral.cli import main\n"
                                "with contextlib.redirect_stdout(io.StringIO()):\n"
                                "    try:\n        main(['--help'])\n"
                                "    except SystemExit:\n        pass")
     assert not {m for m in help_mods if m.startswith("corral.cli.cmd_")}
     assert "numpy" not in help_mods
+    alone = _modules_after("import corral.cli.cmd_build")
+    assert "corral.cli.cmd_build" in alone
+    assert "corral.jobs" not in alone and "corral.cli.cmd_plan" not in alone
     build_mods = _modules_after("import corral.cli.cmd_build, corral.cli.cmd_plan")
-    assert "corral.cli.cmd_build" in build_mods
     assert not {m for m in build_mods if m.split(".")[0] == "scipy"}, sorted(
         m for m in build_mods if m.startswith("scipy"))

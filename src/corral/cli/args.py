@@ -7,7 +7,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-__all__ = ["count", "seed", "positive_seconds", "positive_number"]
+__all__ = ["count", "seed", "positive_seconds", "positive_number", "add_build_options"]
 
 
 def count(lo: int, hi: int) -> Callable[[str], int]:
@@ -44,3 +44,30 @@ def positive_number(text: str) -> float:
 
 positive_number.__name__ = "number"
 positive_seconds = positive_number
+
+
+def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None:
+    """``--workers``, ``--dask`` and (``reuse``) ``--cspace``: how the C-space is had.
+
+    Here, not in ``cmd_plan`` (which re-exports it): ``corral build`` registers these options
+    without importing the planning jobs (corral.jobs, the policy, the controllers)."""
+    p.add_argument("--workers", default="auto", metavar="N|auto",
+                   help="C-space build: 1 serial; N > 1 N processes in all (this one and a "
+                        "local pool of N - 1); 'auto' (default) serial, switching to all CPUs "
+                        "when the build proves long")
+    p.add_argument("--dask", default=None, metavar="tcp://HOST:PORT",
+                   help="build the C-space on this Dask scheduler (needs corral[dask] and corral "
+                        "on the workers); overrides --workers")
+    if reuse:
+        p.add_argument("--cspace", default=None, metavar="FILE",
+                       help="use the C-space and graph stored by `corral build` (same workspace "
+                            "and abstraction; start, goal and costs may differ): Dijkstra only, "
+                            "after the file is re-certified against the scenario")
+        p.add_argument("--no-certify", action="store_true",
+                       help="with --cspace: trust the file's digest instead of re-certifying "
+                            "its cells and exit regions (saves ~0.5-1 s on the paper example; "
+                            "only for files you built yourself; docs/certify.md)")
+        p.add_argument("--lazy", action="store_true",
+                       help="build only the slices and districts a first route needs (fast; "
+                            "exact, but the route need not be the cheapest and the feedback "
+                            "plan covers the built cells only); ignored with --cspace")

@@ -19,7 +19,7 @@ from ..cspace.parallel import make_executor
 from ..pipeline import planning_scenario
 from ..planning import build_graph
 from ..planning.store import check_output_path, save_graph
-from .cmd_plan import add_build_options
+from .args import add_build_options
 from .common import load, progress_bar
 
 log = logging.getLogger(__name__)

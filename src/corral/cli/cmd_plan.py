@@ -13,7 +13,7 @@ from ..jobs import PlanResult
 from ..limits import DEFAULT_LIMITS
 from ..pipeline import Planned
 from ..scenario import Scenario
-from .args import count, seed
+from .args import add_build_options, count, seed
 from .common import atomic_outdir, load, options_of, progress_bar, write_json
 
 log = logging.getLogger(__name__)
@@ -27,30 +27,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output folder (created, or an earlier corral folder replaced whole)")
     add_plan_options(p)
     p.set_defaults(func=run)
-
-
-def add_build_options(p: argparse.ArgumentParser, *, reuse: bool = True) -> None:
-    """``--workers``, ``--dask`` and (``reuse``) ``--cspace``: how the C-space is had."""
-    p.add_argument("--workers", default="auto", metavar="N|auto",
-                   help="C-space build: 1 serial; N > 1 N processes in all (this one and a "
-                        "local pool of N - 1); 'auto' (default) serial, switching to all CPUs "
-                        "when the build proves long")
-    p.add_argument("--dask", default=None, metavar="tcp://HOST:PORT",
-                   help="build the C-space on this Dask scheduler (needs corral[dask] and corral "
-                        "on the workers); overrides --workers")
-    if reuse:
-        p.add_argument("--cspace", default=None, metavar="FILE",
-                       help="use the C-space and graph stored by `corral build` (same workspace "
-                            "and abstraction; start, goal and costs may differ): Dijkstra only, "
-                            "after the file is re-certified against the scenario")
-        p.add_argument("--no-certify", action="store_true",
-                       help="with --cspace: trust the file's digest instead of re-certifying "
-                            "its cells and exit regions (saves ~0.5-1 s on the paper example; "
-                            "only for files you built yourself; docs/certify.md)")
-        p.add_argument("--lazy", action="store_true",
-                       help="build only the slices and districts a first route needs (fast; "
-                            "exact, but the route need not be the cheapest and the feedback "
-                            "plan covers the built cells only); ignored with --cspace")
 
 
 def plan_result_from_args(scenario: Scenario, args: argparse.Namespace, *,
