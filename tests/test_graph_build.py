@@ -484,12 +484,21 @@ def test_the_city_graph_with_two_processes_is_the_serial_graph():
         assert getattr(ref, name).tobytes() == getattr(two, name).tobytes(), name
 
 
-def test_the_serial_build_in_one_go_is_the_task_by_task_build(paper_planned):
-    """A serial build solves all slices' LPs in two kernel calls (:func:`G._all_slices`); the
-    tasks one by one (as a pool runs them) give the same table, bit for bit, on the paper's
-    scene (18 slices, lateral and rotational edges in every one)."""
+@pytest.mark.parametrize("group_cells", [G.GROUP_CELLS, 60])
+def test_the_serial_build_in_one_go_is_the_task_by_task_build(paper_planned, group_cells,
+                                                              monkeypatch):
+    """A serial build solves a group of slices' LPs in two kernel calls
+    (:func:`G._all_slices`; the paper's 422 cells: one group, or with 60 cells a group,
+    several); the tasks one by one (as a pool runs them) give the same table, bit for bit, on
+    the paper's scene (18 slices, lateral and rotational edges in every one)."""
     cs = paper_planned.graph.cspace
+    monkeypatch.setattr(G, "GROUP_CELLS", group_cells)
+    groups = []
+    real = G._all_slices
+    monkeypatch.setattr(G, "_all_slices", lambda *a: groups.append(list(a[3])) or real(*a))
     one_go = build_graph(cs).edges
+    assert sum(groups, []) == list(range(len(cs.slices)))
+    assert (len(groups) == 1) == (group_cells >= len(cs.cells))
     ex = _PicklingExecutor()
     by_task = build_graph(cs, executor=ex).edges
     assert ex.calls == 2 * len(cs.slices) and len(one_go) > 1000

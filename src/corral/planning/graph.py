@@ -88,6 +88,12 @@ CENTER_FEAS_SHARE = 0.1
 #: Largest number of box pairs :func:`_box_pairs` compares all at once (above it, an R-tree
 #: proposes the pairs first; the same pairs either way). Work, not geometry.
 ALL_PAIRS_MAX = 1 << 16
+#: Cells per group of slices whose tasks a serial :func:`build_graph` runs in one go
+#: (:func:`_all_slices`; a slice with more is a group of its own). Memory, not geometry: the
+#: paper's 422 cells, a cluttered room's 2 868 are one group (two kernel calls in all); a
+#: city map's 18 596 are five, ~60 MiB less at once than in one group.
+GROUP_CELLS = 4096
+
 FloatArray = NDArray[np.float64]
 
 
@@ -950,17 +956,20 @@ def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
     return _rotational_found(cs, item[1], item[2], item[3], pre=pre).compact()
 
 
-def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list[_Found]:
-    """Every task of :func:`build_graph` (lateral k, rotational k, for k = 0, 1, ...) in one
-    go, as compact :class:`_Found` in task order: the candidates slice by slice as the tasks
-    find them, then one kernel call for all lateral regions and one for all rotational ones,
-    their rows gathered from the build's rows with one index array per kind.
+def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
+                ks: Sequence[int]) -> list[_Found]:
+    """The tasks of :func:`build_graph` of slices ``ks`` (lateral k, rotational k, for k in
+    ``ks``) in one go, as compact :class:`_Found` in task order: the candidates slice by slice
+    as the tasks find them, then one kernel call for all their lateral regions and one for
+    all their rotational ones, the rows gathered from the build's rows with one index array
+    per kind.
 
     The same edges, regions and bits as the tasks one by one (a region's ball is a function
     of its rows alone, :func:`_exit_balls_checked`; the rows are copies of the same cell
     rows), without their fixed costs per slice and kind (two kernel calls and some thirty
-    NumPy calls each), which are most of a small scene's graph build. Serial builds only: a
-    pool's workers share the tasks out one by one."""
+    NumPy calls each), which are most of a small scene's graph build. Serial builds only
+    (in groups of slices of at most :data:`GROUP_CELLS` cells, which bound the regions'
+    rows held at once); a pool's workers share the tasks out one by one."""
     tol = cs.tol
     q = len(cs.slices)
     cat = np.concatenate
@@ -968,7 +977,7 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
     # lateral candidates: global cell ids and the opposite rows, per slice
     la, lb, lra, lrb, lcount = [], [], [], [], []
     ra_, rb_ = [], []
-    for k in range(q):
+    for k in ks:
         ids = by_slice[k]
         C4 = _lateral_pairs(cs, ids, pre=pre)
         ids_arr = np.asarray(ids, np.intp)
@@ -978,7 +987,7 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
         lrb.append(C4[:, 3])
         lcount.append(len(C4))
     # rotational candidates: overlapping boxes of slice k and slice k + 1
-    for k in range(q):
+    for k in ks:
         ids_k, ids_n = by_slice[k], by_slice[(k + 1) % q]
         if ids_k and ids_n:
             pi, pj = _box_pairs(*pre.bboxes(ids_k), *pre.bboxes(ids_n), tol.min_radius,
@@ -1004,9 +1013,9 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
     del M
     out: list[_Found] = []
     l0 = r0 = 0
-    for k in range(q):
+    for g, k in enumerate(ks):
         sl = cs.slices[k]
-        l1 = l0 + lcount[k]
+        l1 = l0 + lcount[g]
         Ck, Rk, okk = lat_C[l0:l1], lat_R[l0:l1], lat_ok[l0:l1]
         u, v = ga[l0:l1][okk], gb[l0:l1][okk]
         Ck, Rk = Ck[okk], Rk[okk]
@@ -1014,7 +1023,7 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]]) -> list
                                   Ck[:, 3]])
         out.append(_Found("lateral", u, v, None, None, z, None, None, (sl.lo, sl.hi), center,
                           Rk, u, v, np.column_stack([ra[l0:l1][okk], rb[l0:l1][okk]])))
-        r1 = r0 + len(ra_[k])
+        r1 = r0 + len(ra_[g])
         Ck, Rk, okk = C[r0:r1], R[r0:r1], rot_ok[r0:r1]
         Ck, Rk = Ck[okk], Rk[okk]
         theta = sl.hi
@@ -1102,8 +1111,14 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
     pre = _cell_arrays(cspace)
-    if isinstance(executor, SerialExecutor):  # the same tasks, their LPs in two kernel calls
-        found = _all_slices(cspace, pre, by_slice)
+    if isinstance(executor, SerialExecutor):  # the same tasks, a group's LPs in two calls
+        found = []
+        group: list[int] = []
+        for k in range(q):
+            group.append(k)
+            if k == q - 1 or sum(len(by_slice[j]) for j in group + [k + 1]) > GROUP_CELLS:
+                found += _all_slices(cspace, pre, by_slice, group)
+                group = []
     else:
         found = executor.map(_slice_task, (cspace, pre), items)
     edges = _table(pre, list(found))
