@@ -91,7 +91,7 @@ ALL_PAIRS_MAX = 1 << 16
 #: Cells per group of slices whose tasks a serial :func:`build_graph` runs in one go
 #: (:func:`_all_slices`; a slice with more is a group of its own). Memory, not geometry: the
 #: paper's 422 cells, a cluttered room's 2 868 are one group (two kernel calls in all); a
-#: city map's 18 596 are five, ~60 MiB less at once than in one group.
+#: city map's 18 596 are six, ~60 MiB less at once than in one group.
 GROUP_CELLS = 4096
 
 FloatArray = NDArray[np.float64]
