@@ -43,7 +43,7 @@ import shapely
 from numpy.typing import NDArray
 
 from ..cspace.build import Cell, CSpace
-from ..cspace.parallel import Executor, SerialExecutor, make_executor
+from ..cspace.parallel import AutoExecutor, Executor, SerialExecutor, make_executor
 from ..cspace.slices import Slice
 from ..geometry import smalllp  # the C kernel (called as smalllp.solve_max_last)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
@@ -1037,6 +1037,15 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
     return out
 
 
+def _group_task(shared: tuple[CSpace, _CellArrays, list[list[int]]],
+                ks: list[int]) -> list[_Found]:
+    """One task of a serial (or ``"auto"``) :func:`build_graph`: :func:`_all_slices` of the
+    slices ``ks`` on the shared ``(cspace, cell arrays, cell ids by slice)`` (module level:
+    an executor pickles it by reference)."""
+    cs, pre, by_slice = shared
+    return _all_slices(cs, pre, by_slice, ks)
+
+
 def _table(pre: _CellArrays, found: list[_Found]) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
     a sort of the tasks' edges, in task order, by ``(u, v)``).
@@ -1111,14 +1120,16 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         items.append(("lateral", k, by_slice[k]))
         items.append(("rotational", k, by_slice[k], by_slice[(k + 1) % q]))
     pre = _cell_arrays(cspace)
-    if isinstance(executor, SerialExecutor):  # the same tasks, a group's LPs in two calls
-        found = []
-        group: list[int] = []
+    if isinstance(executor, (SerialExecutor, AutoExecutor)):
+        # the same tasks, a group of slices' LPs in two kernel calls (auto: serial groups
+        # until they show that a pool pays, as for single tasks)
+        groups: list[list[int]] = [[]]
         for k in range(q):
-            group.append(k)
-            if k == q - 1 or sum(len(by_slice[j]) for j in group + [k + 1]) > GROUP_CELLS:
-                found += _all_slices(cspace, pre, by_slice, group)
-                group = []
+            if groups[-1] and sum(len(by_slice[j]) for j in groups[-1] + [k]) > GROUP_CELLS:
+                groups.append([])
+            groups[-1].append(k)
+        found = [f for fs in executor.map(_group_task, (cspace, pre, by_slice), groups)
+                 for f in fs]
     else:
         found = executor.map(_slice_task, (cspace, pre), items)
     edges = _table(pre, list(found))
