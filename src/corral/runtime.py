@@ -21,7 +21,7 @@ scales down every command that could bring two discs closer than ``2 r``.
 
 This module imports NumPy and NumPy-only modules of the layers below it only, as
 :mod:`corral.policy` does: importing it, and a loop of :meth:`GroupController.step` under the
-``formation`` and ``navigation`` laws, load none of SciPy, shapely, numba and matplotlib.
+``formation`` and ``navigation`` laws, load none of SciPy, shapely and matplotlib.
 :meth:`GroupController.from_scenario` (the group's shape requirement, shapely) and
 :func:`run_outputs` (SciPy) import what they need when called; the ``voronoi`` law imports
 SciPy (Qhull, through :func:`corral.robots.voronoi_centroids`) on its first step. It sits
