@@ -46,11 +46,12 @@ from ..cspace.build import (
     BuildInputs,
     Cell,
     CSpace,
+    _cells_of_flat,
     build_inputs,
     cspace_from_tasks,
     task_pieces,
 )
-from ..cspace.decompose import Piece
+from ..cspace.decompose import Pieces
 from ..cspace.slices import Slice
 from ..geometry.hpoly import readonly
 from ..scenario import Scenario, State
@@ -68,12 +69,13 @@ Task = tuple[int, int]  # (slice k, district index di)
 @dataclass
 class _Partial:
     """The cells built so far, as the graph functions read a C-space (``cells``, ``tol``,
-    ``slices``); cells are numbered in build order, ``pieces[i]`` is the piece of cell i."""
+    ``slices``); cells are numbered in build order, ``pieces[t]`` holds task t's pieces (its
+    cells are views of their flat arrays)."""
 
     slices: tuple[Slice, ...]
     tol: Tolerance
     cells: list[Cell] = field(default_factory=list)
-    pieces: list[Piece] = field(default_factory=list)
+    pieces: dict[Task, Pieces] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -479,13 +481,13 @@ def _slice_steps(k: int, targets: list[int], q: int) -> int:
 
 def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[int]:
     """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
-    ids = []
-    for p in task_pieces(inputs, k, di):
-        i = len(part.cells)
-        part.cells.append(Cell.from_piece(p, index=i, slice=k, district=di + 1))
-        part.pieces.append(p)
-        ids.append(i)
-    return ids
+    # the task's cells straight from its flat arrays, as cspace_from_tasks makes a full
+    # build's (one Cell.from_piece per piece, and the Piece objects, cost ~5 us a cell)
+    pieces = task_pieces(inputs, k, di)
+    start = len(part.cells)
+    part.cells += _cells_of_flat(pieces.flat, start, k, di + 1)
+    part.pieces[(k, di)] = pieces
+    return list(range(start, len(part.cells)))
 
 
 def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
@@ -519,7 +521,8 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
     remap = np.empty(len(part.cells), np.intp)
     remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
     cs = cspace_from_tasks(
-        scenario, inputs, [(t, [part.pieces[i] for i in built[t]]) for t in tasks],
+        # a task's cells are its pieces in order (_build_task), so its Pieces make them
+        scenario, inputs, [(t, part.pieces[t]) for t in tasks],
         seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})

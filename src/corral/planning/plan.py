@@ -22,6 +22,7 @@ from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
+from ..table import containing
 from .graph import CellGraph, Edge, EdgeTable, edge_arrays
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
@@ -353,8 +354,11 @@ def plan_route(graph: CellGraph, start: State, goal: State, costs: Costs) -> Pla
         When the start or goal is in no cell, or the start cannot reach the goal.
     """
     cs = graph.cspace
-    start_cells = cs.cells_of_state(start.as_array())
-    goal_cells = cs.cells_of_state(goal.as_array())
+    # Both states in one containment test (rows are independent, so each row is what
+    # ``cs.cells_of_state`` gives): one pass over the slices' rows instead of two.
+    held = containing(cs.table, np.stack([start.as_array(), goal.as_array()]))
+    start_cells = np.flatnonzero(held[0]).tolist()
+    goal_cells = np.flatnonzero(held[1]).tolist()
     if not goal_cells or not start_cells:
         which = "goal" if not goal_cells else "start"
         raise NoPathError(
