@@ -285,3 +285,16 @@ def test_the_turn_counts_from_the_candidates_slice():
     m = cell_correspondence(graph.cspace, full.cspace)
     assert all(full.has_edge(m[a], m[b]) for a, b in zip(plan.route[:-1], plan.route[1:],
                                                          strict=True))
+
+
+def test_plan_route_end_cells_are_each_states_cells(both):
+    """plan_route tests the start and the goal in one containment pass: each one's cells are
+    still exactly ``cells_of_state`` of that state (lazy and full graphs; the start's and the
+    goal's differ on these scenes, so a swap or a shared row would show)."""
+    sc, lazy, full = both
+    for g in (lazy, full):
+        p = plan_route(g, sc.start, sc.goal, sc.costs)
+        starts = g.cspace.cells_of_state(sc.start.as_array())
+        goals = g.cspace.cells_of_state(sc.goal.as_array())
+        assert starts and goals and set(starts) != set(goals)
+        assert list(p.start_cells) == starts and list(p.goal_cells) == goals
