@@ -46,7 +46,6 @@ from ..cspace.build import (
     BuildInputs,
     Cell,
     CSpace,
-    _cells_of_flat,
     build_inputs,
     cspace_from_tasks,
     task_pieces,
@@ -481,12 +480,11 @@ def _slice_steps(k: int, targets: list[int], q: int) -> int:
 
 def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[int]:
     """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
-    # the task's cells straight from its flat arrays, as cspace_from_tasks makes a full
-    # build's (one Cell.from_piece per piece, and the Piece objects, cost ~5 us a cell)
     pieces = task_pieces(inputs, k, di)
     start = len(part.cells)
-    part.cells += _cells_of_flat(pieces.flat, start, k, di + 1)
-    part.pieces[(k, di)] = pieces
+    part.cells += [Cell.from_piece(p, index=start + j, slice=k, district=di + 1)
+                   for j, p in enumerate(pieces)]
+    part.pieces[(k, di)] = pieces  # _assemble makes the final cells from their flat arrays
     return list(range(start, len(part.cells)))
 
 
