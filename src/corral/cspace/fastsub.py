@@ -33,6 +33,7 @@ from ..geometry.smalllp import (
     PIVOT_EPS,
     RATIO_TIE,
     VERTEX_TIGHT_REL,
+    kernel_import_error,
 )
 
 try:  # the compiled kernels (C, built by pip install: setup.py)
@@ -40,10 +41,7 @@ try:  # the compiled kernels (C, built by pip install: setup.py)
     from ._fastsub import set_params as _c_set_params
     from ._fastsub import subtract as _c_subtract
 except ImportError as exc:  # pragma: no cover - a broken install
-    raise ImportError(
-        "corral's compiled kernel corral.cspace._fastsub is not built or does not load "
-        f"({exc}); reinstall corral with `pip install -e .` (or `pip install .`) from its "
-        "source tree, which needs a C compiler (gcc or clang) and the Python headers") from exc
+    raise kernel_import_error("corral.cspace._fastsub", exc) from exc
 
 __all__ = ["Flat", "subtract_flat", "make_piece_flat"]
 

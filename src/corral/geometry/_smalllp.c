@@ -19,28 +19,6 @@
 #include "smalllp_core.h"
 #include "ck_check.h"
 
-static ck_params PARAMS;
-/* Each thread's buffers, reused from call to call (no malloc in the loops after the first
-   calls; a call takes them and gives them back, so a thread never shares them). */
-static _Thread_local ck_ws TLS_WS;
-
-static PyObject *py_set_params(PyObject *self, PyObject *args)
-{
-    (void)self;
-    ck_params p;
-    long long ba, mi, mb;
-    if (!PyArg_ParseTuple(args, "dddddddLLL", &p.pivot_eps, &p.ratio_tie, &p.cert_feas_rel,
-                          &p.cert_gap_rel, &p.generic_step, &p.null_direction_min,
-                          &p.vertex_tight_rel, &ba, &mi, &mb))
-        return NULL;
-    p.bland_after = ba;
-    p.max_iter = mi;
-    p.max_bases = mb;
-    p.set = 1;
-    PARAMS = p;
-    Py_RETURN_NONE;
-}
-
 static PyObject *py_solve_blocks(PyObject *self, PyObject *args)
 {
     (void)self;

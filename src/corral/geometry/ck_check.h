@@ -25,6 +25,32 @@ static int ck_params_ready(const ck_params *p)
     return 1;
 }
 
+/* Each module's state (one copy per module: every .c includes this header once). The
+   parameters are the Python modules' named constants, set once at import (set_params). */
+static ck_params PARAMS;
+/* Each thread's buffers, reused from call to call (no malloc in the loops after the first
+   calls; a call takes them and gives them back, so a thread never shares them). */
+static _Thread_local ck_ws TLS_WS;
+
+/* set_params(pivot_eps, ratio_tie, cert_feas_rel, cert_gap_rel, generic_step,
+   null_direction_min, vertex_tight_rel, bland_after, max_iter, max_bases) */
+static PyObject *py_set_params(PyObject *self, PyObject *args)
+{
+    (void)self;
+    ck_params p;
+    long long ba, mi, mb;
+    if (!PyArg_ParseTuple(args, "dddddddLLL", &p.pivot_eps, &p.ratio_tie, &p.cert_feas_rel,
+                          &p.cert_gap_rel, &p.generic_step, &p.null_direction_min,
+                          &p.vertex_tight_rel, &ba, &mi, &mb))
+        return NULL;
+    p.bland_after = ba;
+    p.max_iter = mi;
+    p.max_bases = mb;
+    p.set = 1;
+    PARAMS = p;
+    Py_RETURN_NONE;
+}
+
 /* obj as an ndarray of type typenum (NPY_FLOAT64, NPY_INT64 or NPY_BOOL) with ndim dims,
    C-contiguous and aligned (and writeable when write); a borrowed reference, or NULL with
    TypeError/ValueError set. */

@@ -39,16 +39,23 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+
+def kernel_import_error(module: str, exc: ImportError) -> ImportError:
+    """The error of a compiled kernel that is not built or does not load: it names the fix
+    (corral does not fall back to a slower path silently)."""
+    return ImportError(
+        f"corral's compiled kernel {module} is not built or does not load ({exc}); reinstall "
+        "corral with `pip install -e .` (or `pip install .`) from its source tree, which needs "
+        "a C compiler (gcc or clang) and the Python headers")
+
+
 try:  # the compiled kernels (C, built by pip install: setup.py)
     from ._smalllp import enumerate_bases as _c_enumerate_bases
     from ._smalllp import merge_copies as _c_merge_copies
     from ._smalllp import set_params as _c_set_params
     from ._smalllp import solve_blocks as _c_solve_blocks
 except ImportError as exc:  # pragma: no cover - a broken install
-    raise ImportError(
-        "corral's compiled kernel corral.geometry._smalllp is not built or does not load "
-        f"({exc}); reinstall corral with `pip install -e .` (or `pip install .`) from its "
-        "source tree, which needs a C compiler (gcc or clang) and the Python headers") from exc
+    raise kernel_import_error("corral.geometry._smalllp", exc) from exc
 
 __all__ = ["solve_max_last", "enumerate_vertices", "merged_vertices",
            "enumerate_bases", "merge_copies", "VERTEX_TIGHT_REL", "MAX_BASES",

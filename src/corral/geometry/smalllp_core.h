@@ -393,16 +393,7 @@ static inline int ck_inverse_into(const double *A, int64_t n, double *T, double 
     for (int64_t c = 0; c < n; c++) {
         if (!ck_partial_pivot(T, w, c, n, P))
             return 0;
-        double piv = T[c * w + c];
-        for (int64_t k = 0; k < w; k++)
-            T[c * w + k] /= piv;
-        for (int64_t r = 0; r < n; r++) {
-            if (r != c && T[r * w + c] != 0.0) {
-                double f = T[r * w + c];
-                for (int64_t k = 0; k < w; k++)
-                    T[r * w + k] -= f * T[c * w + k];
-            }
-        }
+        ck_pivot(T, n, w, c, c);  /* the same operations as the simplex's pivot */
     }
     for (int64_t r = 0; r < n; r++)
         for (int64_t c = 0; c < n; c++)
