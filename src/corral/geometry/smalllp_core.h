@@ -401,6 +401,21 @@ static inline int ck_inverse_into(const double *A, int64_t n, double *T, double 
     return 1;
 }
 
+/* Row indices a (length d) sorted ascending in place (insertion sort: a basis has d rows, 4 in
+   the C-space, all distinct). */
+static inline void ck_sort_rows(int64_t *a, int64_t d)
+{
+    for (int64_t i = 1; i < d; i++) {
+        int64_t v = a[i];
+        int64_t k = i - 1;
+        while (k >= 0 && a[k] > v) {
+            a[k + 1] = a[k];
+            k -= 1;
+        }
+        a[k + 1] = v;
+    }
+}
+
 /* The code of basis B (length d) with position skip replaced by row extra (skip = -1: B
    itself): its sorted row indices as digits in base m (insertion sort in tmp). */
 static inline int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, int64_t extra,
@@ -408,33 +423,19 @@ static inline int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, i
 {
     for (int64_t i = 0; i < d; i++)
         tmp[i] = i == skip ? extra : B[i];
-    for (int64_t i = 1; i < d; i++) {
-        int64_t v = tmp[i];
-        int64_t k = i - 1;
-        while (k >= 0 && tmp[k] > v) {
-            tmp[k + 1] = tmp[k];
-            k -= 1;
-        }
-        tmp[k + 1] = v;
-    }
+    ck_sort_rows(tmp, d);
     int64_t code = 0;
     for (int64_t i = 0; i < d; i++)
         code = code * m + tmp[i];
     return code;
 }
 
-/* B (length d) sorted ascending into out (insertion sort; a basis' rows are distinct). */
+/* B (length d) sorted ascending into out. */
 static inline void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
 {
-    for (int64_t i = 0; i < d; i++) {
-        int64_t v = B[i];
-        int64_t k = i - 1;
-        while (k >= 0 && out[k] > v) {
-            out[k + 1] = out[k];
-            k -= 1;
-        }
-        out[k + 1] = v;
-    }
+    for (int64_t i = 0; i < d; i++)
+        out[i] = B[i];
+    ck_sort_rows(out, d);
 }
 
 /* ck_basis_code of the basis whose sorted rows are sB with row `leave` replaced by row
