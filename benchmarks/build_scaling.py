@@ -76,7 +76,7 @@ def paper_with_slices(slice_deg: float):
 def measure(sc, repeat: int) -> dict:
     tc, tg, lp = [], [], []
     for _ in range(repeat):
-        rows._CO_CACHE.clear()
+        rows.clear_row_cache()
         lp_counts(reset=True)
         c0 = time.process_time()
         cs = build_cspace(sc, workers=1)

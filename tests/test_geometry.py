@@ -253,32 +253,6 @@ def test_vertex_order_does_not_depend_on_the_interior_point(seed):
     np.testing.assert_allclose(V1, V2, atol=1e-9)
 
 
-def test_cobstacle_rows_cached_is_the_uncached_value_read_only():
-    from corral.cspace.rows import cobstacle_rows_cached, dedupe_rows
-
-    ab = _abstraction(0.5, 3.0, 0.5, 3.0, 30)
-    sl = make_slices(ab, tol=DEFAULT_TOL)
-    B = np.array([[1.0, 1], [2, 1], [2, 2.5], [1, 2.5]])
-    for s in sl[:3]:
-        A0, b0 = cobstacle_rows(B, s, 0.1, tol=DEFAULT_TOL)
-        A1, b1 = cobstacle_rows_cached(B.copy(), s, 0.1, tol=DEFAULT_TOL)
-        A2, b2 = cobstacle_rows_cached(B.copy(), s, 0.1, tol=DEFAULT_TOL)
-        np.testing.assert_array_equal(A0, A1)
-        np.testing.assert_array_equal(b0, b1)
-        assert A1 is A2 and not A1.flags.writeable
-    # another obstacle or clearance: another value
-    assert not np.array_equal(cobstacle_rows_cached(B + 1, sl[0], 0.1, tol=DEFAULT_TOL)[1],
-                              cobstacle_rows_cached(B, sl[0], 0.1, tol=DEFAULT_TOL)[1])
-    assert not np.array_equal(cobstacle_rows_cached(B, sl[0], 0.2, tol=DEFAULT_TOL)[1],
-                              cobstacle_rows_cached(B, sl[0], 0.1, tol=DEFAULT_TOL)[1])
-    # dedupe: duplicates merged to the tightest offset, first-occurrence order kept
-    A = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0]])
-    b = np.array([3.0, 2, 1, 5, 4])
-    Ad, bd = dedupe_rows(A, b, tol=DEFAULT_TOL)
-    np.testing.assert_array_equal(Ad, A[[0, 1, 3]])
-    np.testing.assert_array_equal(bd, [1.0, 2, 5])
-
-
 def test_chebyshev_ball_falls_back_to_linprog(monkeypatch):
     from corral.geometry import hpoly
 
@@ -308,6 +282,17 @@ def _mixed_obstacles(rng, n):
             P = rng.uniform(-3, 3, (int(rng.integers(3, 9)), 2)) + rng.uniform(-5, 5, 2)
             out.append(P[ConvexHull(P).vertices])  # counter-clockwise
     return out
+
+
+def test_dedupe_rows_merges_to_the_tightest_offset_in_first_order():
+    from corral.cspace.rows import dedupe_rows
+
+    # dedupe: duplicates merged to the tightest offset, first-occurrence order kept
+    A = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0]])
+    b = np.array([3.0, 2, 1, 5, 4])
+    Ad, bd = dedupe_rows(A, b, tol=DEFAULT_TOL)
+    np.testing.assert_array_equal(Ad, A[[0, 1, 3]])
+    np.testing.assert_array_equal(bd, [1.0, 2, 5])
 
 
 def test_cobstacle_rows_many_is_cobstacle_rows_bit_for_bit():

@@ -19,7 +19,7 @@ from ..scenario import Abstraction
 from ..tolerance import Tolerance
 from .slices import Slice
 
-__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_cached", "cobstacle_rows_many",
+__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_many",
            "SliceRows",
            "workspace_rows", "shape_rows4", "district_rows", "dedupe_rows"]
 
@@ -147,16 +147,11 @@ def cobstacle_rows_many(
     return out  # type: ignore[return-value]  # every slot is filled above
 
 
-_CO_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
-_CO_CACHE_MAX = 4096
-
-
 def clear_row_cache() -> None:
-    """Forget the memoised C-obstacle rows of :func:`cobstacle_rows_cached`, the district
-    rows of :func:`district_rows` and the rows held by every live :class:`SliceRows`
+    """Forget the memoised district rows of :func:`district_rows` and the C-obstacle and
+    workspace rows held by every live :class:`SliceRows`
     (benchmarks call it so that a timed build does not profit from an earlier one in the
     same process)."""
-    _CO_CACHE.clear()
     _DISTRICT_CACHE.clear()
     for store in list(_STORES):
         store.clear()
@@ -255,28 +250,6 @@ class SliceRows:
 _STORES: weakref.WeakSet[SliceRows] = weakref.WeakSet()
 
 
-def cobstacle_rows_cached(
-    obstacle: FloatArray, sl: Slice, clearance: float, *, tol: Tolerance
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`cobstacle_rows`, memoised in this process on the values of its arguments.
-
-    The same (obstacle, slice) pair is needed by every district near the obstacle; the rows
-    are returned read-only, so sharing them is safe. The key holds the obstacle's and the
-    slice's numbers themselves (not object identities), so a hit is always the same input.
-    """
-    V = np.ascontiguousarray(obstacle, dtype=float)
-    key = (V.shape, V.tobytes(), sl.index, sl.lo, sl.hi, sl.axes.tobytes(), sl.M.tobytes(),
-           float(clearance), tol)
-    hit = _CO_CACHE.get(key)
-    if hit is None:
-        if len(_CO_CACHE) >= _CO_CACHE_MAX:
-            _CO_CACHE.clear()
-        A, b = cobstacle_rows(V, sl, clearance, tol=tol)
-        hit = (readonly(A), readonly(b))
-        _CO_CACHE[key] = hit
-    return hit
-
-
 def workspace_rows(
     G: ArrayLike, e: ArrayLike, sl: Slice, clearance: float, *, tol: Tolerance
 ) -> tuple[FloatArray, FloatArray]:
@@ -307,6 +280,7 @@ def _shape_rows4(abstraction: Abstraction) -> tuple[FloatArray, FloatArray]:
 
 
 _DISTRICT_CACHE: dict[tuple, tuple[FloatArray, FloatArray]] = {}
+_DISTRICT_CACHE_MAX = 4096
 
 
 def district_rows(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -319,7 +293,7 @@ def district_rows(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
     key = (V.shape, V.tobytes())
     hit = _DISTRICT_CACHE.get(key)
     if hit is None:
-        if len(_DISTRICT_CACHE) >= _CO_CACHE_MAX:
+        if len(_DISTRICT_CACHE) >= _DISTRICT_CACHE_MAX:
             _DISTRICT_CACHE.clear()
         G, e = halfplanes(V)
         hit = (readonly(np.column_stack([G, np.zeros((len(G), 2))])), readonly(e))
