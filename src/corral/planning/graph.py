@@ -427,13 +427,11 @@ def _cell_arrays(cs: CellSource) -> _CellArrays:
         z = np.zeros(0, np.intp)
         return _CellArrays(_Stack(np.zeros((0, 4)), np.zeros(0), z, z), np.zeros((0, 4)),
                            np.zeros((0, 4)), z, np.zeros((0, 5)))
-    bs, V = list(map(attrgetter("b"), cells)), list(map(attrgetter("vertices"), cells))
+    bs = list(map(attrgetter("b"), cells))
     nrows = np.fromiter(map(len, bs), np.intp, n)
-    nv = np.fromiter(map(len, V), np.intp, n)
     st = _Stack(np.concatenate(list(map(attrgetter("A"), cells))), np.concatenate(bs),
                 np.cumsum(nrows) - nrows, nrows)
-    flat, start = np.concatenate(V), np.cumsum(nv) - nv
-    lo, hi = np.minimum.reduceat(flat, start, axis=0), np.maximum.reduceat(flat, start, axis=0)
+    lo, hi = _vertex_boxes(list(map(attrgetter("vertices"), cells)))
     return _CellArrays(st, lo, hi, np.fromiter(map(attrgetter("index"), cells), np.intp, n),
                        _norm_rows(st.A))
 
@@ -536,6 +534,19 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                                         None if N is None else N[redo],
                                         None if off is None else off[redo])
     return C, R, worst
+
+
+def _is_edge(R: FloatArray, worst: FloatArray, tol: Tolerance) -> NDArray[np.bool_]:
+    """Which exit balls make an edge: thicker than ``min_radius``, the centre inside its
+    region within ``tol.feas`` (two facets 1e-9 apart pass the opposite-rows test, yet leave
+    no common point)."""
+    return (R > tol.min_radius) & (worst <= tol.feas)
+
+
+def _centres5(C: FloatArray, theta: float) -> FloatArray:
+    """Exit-region centres (k, 5) from the kernel's (k, 4) centres in z = (x, y, w, h) and
+    the region's θ (rad)."""
+    return np.column_stack([C[:, 0], C[:, 1], np.full(len(C), theta), C[:, 2], C[:, 3]])
 
 
 def _centre_violation(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], C: FloatArray,
@@ -838,8 +849,13 @@ def _bboxes(cs: CellSource, ids: list[int]) -> tuple[FloatArray, FloatArray]:
     if not ids:
         return np.zeros((0, 4)), np.zeros((0, 4))
     cells = cs.cells
-    V = [cells[i].vertices for i in ids]
-    n = np.fromiter((len(v) for v in V), np.intp, len(V))
+    return _vertex_boxes([cells[i].vertices for i in ids])
+
+
+def _vertex_boxes(V: list[FloatArray]) -> tuple[FloatArray, FloatArray]:
+    """The minimum and maximum (n, 4) of each of the n vertex arrays ``V`` (not empty), in
+    one reduction over their concatenation."""
+    n = np.fromiter(map(len, V), np.intp, len(V))
     flat = np.concatenate(V)
     start = np.cumsum(n) - n
     return np.minimum.reduceat(flat, start, axis=0), np.maximum.reduceat(flat, start, axis=0)
@@ -870,14 +886,12 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     off = st.b[st.off[ia] + ra]
     C, R, worst = _exit_balls_checked(A, bb, rlen, N, off, decide_at=tol.min_radius,
                                       feas=tol.feas)
-    # an edge: a ball thicker than min_radius whose centre lies in the region within tol.feas
-    # (two facets 1e-9 apart pass the opposite-rows test, yet leave no common point)
-    ok = (R > tol.min_radius) & (worst <= tol.feas)
+    ok = _is_edge(R, worst, tol)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, bb = A[rows_ok], bb[rows_ok]
     C, R = C[ok], R[ok]
-    center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), sl.mid), C[:, 2], C[:, 3]])
+    center = _centres5(C, sl.mid)
     u, v = ids_arr[ia[ok]], ids_arr[ib[ok]]
     return _Found("lateral", u, v, A, bb, rlen[ok], N[ok], off[ok], theta, center, R, u, v,
                   np.column_stack([ra[ok], rb[ok]]))
@@ -923,12 +937,12 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
         A, b, rlen = M[:, :4], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
     C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas,
                                       M=M)
-    ok = (R > tol.min_radius) & (worst <= tol.feas)  # as lateral
+    ok = _is_edge(R, worst, tol)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, b = A[rows_ok], b[rows_ok]
     C, R = C[ok], R[ok]
-    center = np.column_stack([C[:, 0], C[:, 1], np.full(len(C), theta), C[:, 2], C[:, 3]])
+    center = _centres5(C, theta)
     if pre is None:
         ik = np.array([cells[i].index for i in ids_k], np.intp)[pi[ok]]
         jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
@@ -1003,13 +1017,13 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
     N, off = st.A[st.off[ga] + ra], st.b[st.off[ga] + ra]
     C, R, worst = _exit_balls_checked(A, bb, rlen, N, off, decide_at=tol.min_radius,
                                       feas=tol.feas)
-    lat_C, lat_R, lat_ok = C, R, (R > tol.min_radius) & (worst <= tol.feas)  # as lateral_edges
+    lat_C, lat_R, lat_ok = C, R, _is_edge(R, worst, tol)
     gk, gn = cat(ra_), cat(rb_)
     src = _pair_src(st, gk, gn)
     M = pre.M5[src]
     C, R, worst = _exit_balls_checked(M[:, :4], st.b[src], st.nrows[gk] + st.nrows[gn],
                                       decide_at=tol.min_radius, feas=tol.feas, M=M)
-    rot_ok = (R > tol.min_radius) & (worst <= tol.feas)  # as rotational_edges
+    rot_ok = _is_edge(R, worst, tol)
     del M
     out: list[_Found] = []
     l0 = r0 = 0
@@ -1019,16 +1033,14 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
         Ck, Rk, okk = lat_C[l0:l1], lat_R[l0:l1], lat_ok[l0:l1]
         u, v = ga[l0:l1][okk], gb[l0:l1][okk]
         Ck, Rk = Ck[okk], Rk[okk]
-        center = np.column_stack([Ck[:, 0], Ck[:, 1], np.full(len(Ck), sl.mid), Ck[:, 2],
-                                  Ck[:, 3]])
+        center = _centres5(Ck, sl.mid)
         out.append(_Found("lateral", u, v, None, None, z, None, None, (sl.lo, sl.hi), center,
                           Rk, u, v, np.column_stack([ra[l0:l1][okk], rb[l0:l1][okk]])))
         r1 = r0 + len(ra_[g])
         Ck, Rk, okk = C[r0:r1], R[r0:r1], rot_ok[r0:r1]
         Ck, Rk = Ck[okk], Rk[okk]
         theta = sl.hi
-        center = np.column_stack([Ck[:, 0], Ck[:, 1], np.full(len(Ck), theta), Ck[:, 2],
-                                  Ck[:, 3]])
+        center = _centres5(Ck, theta)
         ik, jn = pre.index[gk[r0:r1][okk]], pre.index[gn[r0:r1][okk]]
         out.append(_Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), None, None, z,
                           None, None, (theta, theta), center, Rk, ik, jn,
