@@ -320,10 +320,13 @@ static PyObject *py_subtract(PyObject *self, PyObject *args)
     } else if (rc == CK_GIVEUP) {
         res = Py_BuildValue("(OL)", Py_None, (long long)o.nlp);
     } else {
-        PyObject *arr[7] = {ck_new_f64_2d(o.na, d, CK_D(w.A)), ck_new_f64_1d(o.na, CK_D(w.b)),
-                            ck_new_i64_1d(o.nra, CK_I(w.ra)), ck_new_f64_2d(o.nv, d, CK_D(w.V)),
-                            ck_new_i64_1d(o.nra, CK_I(w.va)), ck_new_f64_2d(o.npc, d, CK_D(w.C)),
-                            ck_new_f64_1d(o.npc, CK_D(w.R))};
+        PyObject *arr[7] = {ck_new_f64_2d(o.na, d, CK_D(w.A)),
+                            ck_new_1d(o.na, CK_D(w.b), NPY_FLOAT64),
+                            ck_new_1d(o.nra, CK_I(w.ra), NPY_INT64),
+                            ck_new_f64_2d(o.nv, d, CK_D(w.V)),
+                            ck_new_1d(o.nra, CK_I(w.va), NPY_INT64),
+                            ck_new_f64_2d(o.npc, d, CK_D(w.C)),
+                            ck_new_1d(o.npc, CK_D(w.R), NPY_FLOAT64)};
         int good = 1;
         for (int i = 0; i < 7; i++)
             good = good && arr[i] != NULL;

@@ -92,7 +92,7 @@ static PyObject *py_enumerate_bases(PyObject *self, PyObject *args)
         if (rc != CK_OK)
             nout = 0;
         PyObject *V = ck_new_f64_2d(nout, d, rc == CK_OK ? CK_D(ws.eV) : NULL);
-        PyObject *codes = ck_new_i64_1d(nout, rc == CK_OK ? CK_I(ws.ecodes) : NULL);
+        PyObject *codes = ck_new_1d(nout, rc == CK_OK ? CK_I(ws.ecodes) : NULL, NPY_INT64);
         if (V && codes)
             res = Py_BuildValue("(OOO)", V, codes, rc == CK_OK ? Py_True : Py_False);
         Py_XDECREF(V);

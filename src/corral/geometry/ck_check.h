@@ -111,21 +111,15 @@ static PyObject *ck_new_f64_2d(npy_intp rows, npy_intp cols, const double *src)
     return a;
 }
 
-static PyObject *ck_new_f64_1d(npy_intp n, const double *src)
+/* A new 1-D array of n items of type typenum (NPY_FLOAT64 or NPY_INT64), copied from src
+   (when not NULL). */
+static PyObject *ck_new_1d(npy_intp n, const void *src, int typenum)
 {
     npy_intp dims[1] = {n};
-    PyObject *a = PyArray_SimpleNew(1, dims, NPY_FLOAT64);
+    PyObject *a = PyArray_SimpleNew(1, dims, typenum);
     if (a && src && n > 0)
-        memcpy(PyArray_DATA((PyArrayObject *)a), src, sizeof(double) * (size_t)n);
-    return a;
-}
-
-static PyObject *ck_new_i64_1d(npy_intp n, const int64_t *src)
-{
-    npy_intp dims[1] = {n};
-    PyObject *a = PyArray_SimpleNew(1, dims, NPY_INT64);
-    if (a && src && n > 0)
-        memcpy(PyArray_DATA((PyArrayObject *)a), src, sizeof(int64_t) * (size_t)n);
+        memcpy(PyArray_DATA((PyArrayObject *)a), src,
+               (size_t)n * (size_t)PyArray_ITEMSIZE((PyArrayObject *)a));
     return a;
 }
 
