@@ -25,7 +25,7 @@ from .parallel import Executor, make_executor
 from .rows import SliceRows, district_rows
 from .slices import Slice, make_slices
 
-if TYPE_CHECKING:  # the compiled kernels (numba) are imported on first use, not with corral
+if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
     from .fastsub import Flat
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
