@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -117,3 +119,44 @@ def test_no_obstacles_one_district_per_convex_piece():
     D = auto_districts(B, [], REACH, 8, tol=DEFAULT_TOL)
     assert len(D) == 1
     assert_tiling(D, B)
+
+
+def _best_cut_numpy(lo, hi, obs_lo, obs_hi, reach):
+    """_best_cut as it was first written (np.linspace, one comparison array, np.lexsort)."""
+    from corral.cspace.districts import CUT_CANDIDATES
+
+    mid = 0.5 * (lo + hi)
+    q = 0.25 * (hi - lo)
+    t = np.linspace(mid - q, mid + q, CUT_CANDIDATES)
+    if len(obs_lo) == 0:
+        return mid
+    hits = ((obs_lo[None, :] - reach <= t[:, None])
+            & (t[:, None] <= obs_hi[None, :] + reach)).sum(axis=1)
+    order = np.lexsort((np.abs(t - mid), hits))
+    return float(t[order[0]])
+
+
+def test_best_cut_is_the_numpy_reference():
+    """Plain-Python candidates and counts against np.linspace, the comparison array and
+    np.lexsort: the same cut, bit for bit, on random extents (ties, extents touching a
+    candidate exactly, none, more than the Python count's limit, degenerate districts)."""
+    from corral.cspace.districts import _SMALL_COUNT, CUT_CANDIDATES, _best_cut, _candidates
+
+    rng = np.random.default_rng(21)
+    for _ in range(3000):
+        lo = float(rng.uniform(-100, 100))
+        hi = lo + float(rng.choice([0.0, 1e-12, rng.uniform(0, 50)]))
+        n = int(rng.choice([0, 1, 3, _SMALL_COUNT, _SMALL_COUNT + 1, 60]))
+        a = rng.uniform(lo - 5, hi + 5, n)
+        w = rng.uniform(0, 3, n)
+        if rng.random() < 0.3:  # extents on the candidates themselves
+            t = np.linspace(0.75 * lo + 0.25 * hi, 0.25 * lo + 0.75 * hi, CUT_CANDIDATES)
+            a = t[rng.integers(0, CUT_CANDIDATES, n)] + 0.7
+            w = np.zeros(n)
+        if rng.random() < 0.3:
+            a, w = np.round(a), np.round(w)  # many ties
+        reach = float(rng.choice([0.0, 0.7, 1.1]))
+        got = _best_cut(lo, hi, a, a + w, reach)
+        ref = _best_cut_numpy(lo, hi, a, a + w, reach)
+        assert type(got) is float and got == ref and math.copysign(1, got) == math.copysign(1, ref)
+        assert _candidates(lo, hi, CUT_CANDIDATES) == np.linspace(lo, hi, CUT_CANDIDATES).tolist()

@@ -483,3 +483,92 @@ def test_clean_ring_is_the_reference_on_hostile_rings():
     # a closing copy exactly tol.feas off in each coordinate (√2 tol.feas away): closed
     P = np.array([[0, 0], [2, 0], [2, 2], [0, 2], [feas, -feas]])
     assert len(_clean_ring_reference(P, DEFAULT_TOL)) == len(clean_ring(P)) == 4
+
+
+def _clean_ring_numpy(coords, tol):
+    """clean_ring on its NumPy path whatever the ring's size (the plain-Python path off)."""
+    import corral.geometry.polygon as pg
+
+    old = pg._SMALL_RING
+    pg._SMALL_RING = -1
+    try:
+        return pg.clean_ring(coords, tol=tol)
+    finally:
+        pg._SMALL_RING = old
+
+
+def test_clean_ring_small_rings_in_python_are_the_numpy_path_bit_for_bit():
+    """The plain-Python path of short rings against the NumPy path on hostile rings: vertices
+    a few ulps either side of tol.feas from their neighbour or from the chord of theirs,
+    closing copies, spikes, exact grids (zero areas), nearly collinear rings whose area sign
+    is decided by rounding, 1e-9 to 1e9 m scales, up to the path's size limit."""
+    import corral.geometry.polygon as pg
+
+    rng = np.random.default_rng(11)
+    feas = DEFAULT_TOL.feas
+    dropped = reversed_ = 0
+    for _ in range(6000):
+        k = int(rng.integers(1, pg._SMALL_RING + 1))
+        P = rng.uniform(-3, 3, (k, 2)) * 10.0 ** int(rng.integers(-9, 9))
+        r = rng.random()
+        if r < 0.1 and k > 1:
+            P[-1] = P[0] + rng.uniform(-2 * feas, 2 * feas, 2)
+        elif r < 0.3 and k > 2:
+            j = int(rng.integers(1, k - 1))
+            d = P[j + 1] - P[j - 1]
+            n = np.array([-d[1], d[0]]) / (np.hypot(*d) or 1.0)
+            off = feas * (1 + int(rng.integers(-4, 5)) * 2.0**-50)
+            P[j] = P[j - 1] + rng.random() * d + off * n
+        elif r < 0.4 and k > 1:
+            j = int(rng.integers(0, k - 1))
+            a = rng.uniform(0, 2 * np.pi)
+            step = feas * (1 + int(rng.integers(-4, 5)) * 2.0**-52)
+            P[j + 1] = P[j] + step * np.array([math.cos(a), math.sin(a)])
+        elif r < 0.5 and k > 2:
+            P[2] = P[0]
+        elif r < 0.6:
+            P = np.vstack([P, P[:1]])
+        elif r < 0.75:
+            x = np.sort(rng.uniform(-1, 1, k))
+            P = np.column_stack([x, 0.3 * x + 1e-17 * rng.standard_normal(k)])
+        elif r < 0.85:
+            P = np.round(P * 4) / 4
+        ref = _clean_ring_numpy(P, DEFAULT_TOL)
+        got = clean_ring(P, tol=DEFAULT_TOL)
+        assert got.dtype == ref.dtype and got.shape == ref.shape
+        assert np.ascontiguousarray(got).tobytes() == np.ascontiguousarray(ref).tobytes()
+        dropped += len(got) < len(P) - (r >= 0.5 and r < 0.6)
+        reversed_ += len(got) > 1 and len(P) > 1 and np.array_equal(got[0], P[-1])
+    assert dropped > 500 and reversed_ > 500  # both kinds of decision were exercised
+    # over the size limit, non-finite or huge coordinates: the NumPy path itself
+    big = np.column_stack([np.cos(np.arange(40) / 6.4), np.sin(np.arange(40) / 6.4)])
+    assert np.array_equal(clean_ring(big), _clean_ring_numpy(big, DEFAULT_TOL))
+    huge = np.array([[0, 0], [1e200, 0], [1e200, 1e200], [0, 1e200]])
+    with np.errstate(over="ignore", invalid="ignore"):  # the NumPy path overflows, warned
+        assert np.array_equal(clean_ring(huge), _clean_ring_numpy(huge, DEFAULT_TOL))
+
+
+def test_pairwise_sum_is_numpys_sum():
+    from corral.geometry.polygon import _pairwise_sum
+
+    rng = np.random.default_rng(12)
+    for n in list(range(0, 40)) + [127, 128, 129, 200, 300, 1000]:
+        for _ in range(20):
+            v = rng.standard_normal(n) * 10.0 ** rng.integers(-3, 17, n)
+            assert _pairwise_sum(v.tolist()) == np.sum(v)
+            assert math.copysign(1, _pairwise_sum([-0.0] * n)) == math.copysign(
+                1, np.sum(np.full(n, -0.0)))
+
+
+def test_to_shapely_many_is_polygon_of_each_ring():
+    from corral.geometry.polygon import to_shapely, to_shapely_many
+
+    rng = np.random.default_rng(13)
+    rings = [rng.uniform(-5, 5, (int(rng.integers(3, 9)), 2)) for _ in range(30)]
+    rings += [np.vstack([r, r[:1]]) for r in rings[:5]]  # already closed
+    rings += [[[0, 0], [1, 0], [0, 1]]]  # a list
+    got = to_shapely_many(rings)
+    assert got.dtype == object and len(got) == len(rings)
+    for g, r in zip(got, rings, strict=True):
+        assert shapely.to_wkb(g) == shapely.to_wkb(to_shapely(r))
+    assert len(to_shapely_many([])) == 0

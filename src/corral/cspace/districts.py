@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from shapely.geometry import Polygon
 from shapely.strtree import STRtree
 
-from ..geometry.polygon import clean_ring, convex_pieces
+from ..geometry.polygon import clean_ring, convex_pieces, to_shapely_many
 from ..tolerance import Tolerance
 
 __all__ = ["auto_districts", "relevant_obstacles", "relevant_obstacles_many", "CUT_CANDIDATES"]
@@ -38,19 +38,48 @@ FloatArray = NDArray[np.float64]
 CUT_CANDIDATES = 17
 
 
+def _candidates(start: float, stop: float, num: int) -> list[float]:
+    """``np.linspace(start, stop, num).tolist()``, bit for bit: ``i * step + start`` with
+    ``step = (stop - start) / (num - 1)`` (``i / (num - 1) * delta + start`` when the step
+    is 0), the last one ``stop`` itself (NumPy's own steps, without its ~15 us of set-up)."""
+    div = num - 1
+    delta = stop - start
+    step = delta / div
+    if step == 0:
+        t = [i / div * delta + start for i in range(num)]
+    else:
+        t = [i * step + start for i in range(num)]
+    t[-1] = stop
+    return t
+
+
+#: Up to this many obstacle extents, :func:`_best_cut` counts the hits in plain Python (a
+#: district's few); beyond it with one NumPy comparison (the first cuts of a large map).
+_SMALL_COUNT = 24
+
+
 def _best_cut(lo: float, hi: float, obs_lo: FloatArray, obs_hi: FloatArray,
               reach: float) -> float:
     """Cut position in ``[lo + q, hi - q]`` (``q`` = quarter of the extent, m) met by the fewest
-    obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle."""
+    obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle, then to
+    the first candidate."""
     mid = 0.5 * (lo + hi)
     q = 0.25 * (hi - lo)
-    t = np.linspace(mid - q, mid + q, CUT_CANDIDATES)
     if len(obs_lo) == 0:
         return mid
-    hits = ((obs_lo[None, :] - reach <= t[:, None])
-            & (t[:, None] <= obs_hi[None, :] + reach)).sum(axis=1)
-    order = np.lexsort((np.abs(t - mid), hits))
-    return float(t[order[0]])
+    t = _candidates(mid - q, mid + q, CUT_CANDIDATES)
+    if len(obs_lo) <= _SMALL_COUNT:
+        grown = [(a - reach, b + reach) for a, b in zip(obs_lo.tolist(), obs_hi.tolist(),
+                                                        strict=True)]
+        hits = [sum(1 for a, b in grown if a <= x <= b) for x in t]
+    else:
+        T = np.array(t)
+        hits = ((obs_lo[None, :] - reach <= T[:, None])
+                & (T[:, None] <= obs_hi[None, :] + reach)).sum(axis=1).tolist()
+    # the fewest hits, then the least distance to the middle, then the first (a stable
+    # lexsort's order)
+    best = min(range(len(t)), key=lambda i: (hits[i], abs(t[i] - mid)))
+    return t[best]
 
 
 def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArray[np.intp]:
@@ -59,7 +88,7 @@ def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArra
     return np.sort(np.asarray(idx, dtype=np.intp))
 
 
-def relevant_obstacles_many(districts: Sequence[Polygon], tree: STRtree,
+def relevant_obstacles_many(districts: Sequence[Polygon] | NDArray[np.object_], tree: STRtree,
                             reach: float) -> list[NDArray[np.intp]]:
     """:func:`relevant_obstacles` of each district, from one query of the tree (a map has
     hundreds of districts: one call each was most of the build's set-up)."""
@@ -104,15 +133,15 @@ def auto_districts(
         Counter-clockwise convex districts, in a deterministic (depth-first) order.
     """
     if tree is None:
-        tree = STRtree([Polygon(o) for o in obstacles])
+        tree = STRtree(to_shapely_many(obstacles))
     bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
     # The recursive split, run level by level so that each level's tree queries, cuts and
     # part filters are one shapely call over all its pieces (the same GEOS operations on the
     # same inputs as one piece at a time: the same pieces). A piece's path (root, then
     # (half, part) per cut) orders the districts as the depth-first recursion did.
     level: list[tuple[tuple[int, ...], Polygon]] = [
-        ((i,), Polygon(piece)) for i, piece in enumerate(convex_pieces(boundary, tol=tol))]
-    leaves: list[tuple[tuple[int, ...], FloatArray]] = []
+        ((i,), P) for i, P in enumerate(to_shapely_many(convex_pieces(boundary, tol=tol)))]
+    leaves: list[tuple[tuple[int, ...], Polygon]] = []
     while level:
         geoms = np.empty(len(level), dtype=object)
         geoms[:] = [g for _, g in level]
@@ -127,7 +156,7 @@ def auto_districts(
             minx, miny, maxx, maxy = box_of[i]
             wide = max(maxx - minx, maxy - miny)
             if cuts[i + 1] - cuts[i] <= max_obstacles or wide <= 2.0 * reach:
-                leaves.append((path, clean_ring(np.asarray(P.exterior.coords), tol=tol)))
+                leaves.append((path, P))
                 continue
             ob = bounds[hit[cuts[i]:cuts[i + 1]]]
             if maxx - minx >= maxy - miny:
@@ -159,4 +188,10 @@ def auto_districts(
                 nxt.append((level[i][0] + (h, j - start), piece))
         level = nxt
     leaves.sort(key=lambda t: t[0])
-    return [d for _, d in leaves]
+    # every leaf's exterior coordinates from one call (the values of
+    # np.asarray(P.exterior.coords), leaf by leaf), each ring cleaned
+    geoms = np.empty(len(leaves), dtype=object)
+    geoms[:] = [P for _, P in leaves]
+    coords, of = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+    cuts = np.searchsorted(of, np.arange(len(leaves) + 1)).tolist()
+    return [clean_ring(coords[cuts[i]:cuts[i + 1]], tol=tol) for i in range(len(leaves))]

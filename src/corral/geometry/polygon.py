@@ -7,6 +7,10 @@ returned counter-clockwise, with repeated and collinear vertices removed.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import cast
+
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +25,7 @@ __all__ = [
     "support",
     "convex_pieces",
     "to_shapely",
+    "to_shapely_many",
     "polygon_from_halfplanes",
 ]
 
@@ -40,6 +45,11 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     (k', 2) ndarray, counter-clockwise.
     """
     P = np.asarray(coords, dtype=float).reshape(-1, 2)
+    if len(P) <= _SMALL_RING:
+        pts = P.tolist()
+        # finite and small enough that no square or product overflows (NumPy would warn)
+        if all(abs(x) <= _SMALL_COORD and abs(y) <= _SMALL_COORD for x, y in pts):
+            return np.array(_clean_small(pts, tol.feas), dtype=float).reshape(-1, 2)
     # closed ring: np.allclose(P[0], P[-1], atol=tol.feas, rtol=0), which for finite
     # numbers is |P[0] - P[-1]| <= tol.feas per coordinate (its rtol term is 0); written so,
     # without its ~40 us of set-up (districts clean hundreds of rings), np.allclose otherwise
@@ -99,6 +109,110 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     return P
 
 
+#: Rings of at most this many vertices are cleaned in plain Python (:func:`_clean_small`):
+#: NumPy's per-call cost (~1 us a call, ~60 calls) exceeds the work on a few vertices; a
+#: district or an obstacle piece has 3-10.
+_SMALL_RING = 32
+#: ... and coordinates of at most this magnitude (m): no product of differences overflows.
+_SMALL_COORD = 1e150
+
+#: Relative margin around tol.feas inside which a vertex distance is retaken with
+#: ``np.linalg.norm`` (a BLAS dot product whose rounding may differ from ``sqrt(dx² + dy²)``
+#: in the last bits): outside it both agree on the comparison.
+_NEAR = 1e-6
+
+
+def _norm_le(dx: float, dy: float, feas: float) -> bool:
+    """``np.linalg.norm([dx, dy]) <= feas``, from ``sqrt(dx*dx + dy*dy)`` unless that lies
+    within a hair of ``feas`` (then np.linalg.norm itself decides)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    if abs(d - feas) <= _NEAR * feas:
+        d = float(np.linalg.norm(np.array([dx, dy])))
+    return d <= feas
+
+
+def _pairwise_sum(v: list[float]) -> float:
+    """``np.sum`` of a contiguous float64 array with the values ``v``, bit for bit: NumPy's
+    pairwise summation (blocks of at most 128 summed in 8 interleaved partial sums, shorter
+    than 8 summed left to right from -0.0; numpy/_core/src/umath/loops_utils.h.src), added to
+    the reduction's start 0.0 (so an empty or all -0.0 sum is 0.0, as NumPy's)."""
+    return 0.0 + _pairwise(v)
+
+
+def _pairwise(v: list[float]) -> float:
+    n = len(v)
+    if n < 8:
+        acc = -0.0
+        for x in v:
+            acc += x
+        return acc
+    if n <= 128:
+        r = v[:8]
+        i = 8
+        stop = n - n % 8
+        while i < stop:
+            r = [r[j] + v[i + j] for j in range(8)]
+            i += 8
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for x in v[i:]:
+            res += x
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(v[:n2]) + _pairwise(v[n2:])
+
+
+def _clean_small(pts: list[list[float]], feas: float) -> list[list[float]]:
+    """:func:`clean_ring` of a short ring of finite vertices in plain Python floats.
+
+    The same decisions as the NumPy steps, bit for bit: every quantity is the same IEEE
+    expression evaluated in the same order (NumPy's elementwise ufuncs and the two-term
+    einsum round each product and sum separately, as Python does; the area is
+    :func:`_pairwise_sum`), and the distances NumPy takes with ``np.linalg.norm`` are
+    :func:`_norm_le`'s. The output vertices are input vertices, never recomputed.
+    Hand-written because no library cleans a ring with these exact rules; tests compare it
+    with the NumPy path on hostile rings.
+    """
+    if len(pts) > 1:
+        (x0, y0), (x1, y1) = pts[0], pts[-1]
+        if abs(x0 - x1) <= feas and abs(y0 - y1) <= feas:
+            pts = pts[:-1]
+    if len(pts) > 1:
+        keep = pts[:1]
+        for q in range(1, len(pts)):
+            (ax, ay), (bx, by) = pts[q - 1], pts[q]
+            if not _norm_le(bx - ax, by - ay, feas):
+                keep.append(pts[q])
+        pts = keep
+    if len(pts) > 1 and _norm_le(pts[0][0] - pts[-1][0], pts[0][1] - pts[-1][1], feas):
+        pts = pts[:-1]
+    changed = True
+    while changed and len(pts) > 3:
+        changed = False
+        m = len(pts)
+        for i in range(m):
+            px, py = pts[i - 1]
+            cx, cy = pts[i]
+            nx, ny = pts[(i + 1) % m]
+            chx, chy = nx - px, ny - py
+            rx, ry = cx - px, cy - py
+            clen2 = chx * chx + chy * chy
+            if not clen2 > 0:
+                continue
+            along = rx * chx + ry * chy
+            if (abs(rx * chy - ry * chx) / math.sqrt(clen2) <= feas and along > 0
+                    and along < clen2):
+                del pts[i]
+                changed = True
+                break
+    m = len(pts)
+    area2 = _pairwise_sum([pts[i][0] * pts[(i + 1) % m][1] - pts[(i + 1) % m][0] * pts[i][1]
+                           for i in range(m)])
+    if area2 < 0:
+        pts = pts[::-1]
+    return pts
+
+
 def is_convex(V: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> bool:
     """True when the counter-clockwise polygon ``V`` is convex (within ``tol.match``)."""
     V = np.asarray(V, float)
@@ -142,6 +256,25 @@ def support(V: ArrayLike, U: ArrayLike) -> FloatArray:
 def to_shapely(V: ArrayLike) -> Polygon:
     """A shapely polygon of the vertex array ``V``."""
     return Polygon(np.asarray(V, float))
+
+
+def to_shapely_many(rings: Sequence[ArrayLike]) -> NDArray[np.object_]:
+    """``[to_shapely(V) for V in rings]`` as an object array, from one shapely call: the same
+    polygons, coordinate for coordinate (each ring closed as :class:`Polygon` closes it), at
+    ~1 us a ring instead of ~7 (a build makes one per obstacle piece and district).
+
+    Parameters
+    ----------
+    rings : sequence of (k, 2) array_like
+        Vertex arrays without holes, k >= 3.
+    """
+    if not len(rings):
+        return np.empty(0, dtype=object)
+    arrs = [np.asarray(V, float) for V in rings]
+    idx = np.repeat(np.arange(len(arrs)), [len(V) for V in arrs])
+    # an array in, an array out (the stubs type the scalar case too)
+    return cast(NDArray[np.object_],
+                shapely.polygons(shapely.linearrings(np.concatenate(arrs), indices=idx)))
 
 
 def _thin(poly: Polygon, tol: Tolerance) -> bool:
