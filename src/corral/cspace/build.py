@@ -16,13 +16,14 @@ from shapely.strtree import STRtree
 
 from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
+from ..geometry.polygon import to_shapely_many
 from ..scenario import Abstraction, Scenario
 from ..table import CellTable, cell_table, containing, locate, slice_membership
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
-from .rows import SliceRows, district_rows
+from .rows import SliceRows, district_rows, on_clear
 from .slices import Slice, make_slices
 
 if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
@@ -285,20 +286,57 @@ class BuildInputs:
         return [(sl.index, di) for sl in self.slices for di in range(len(self.districts))]
 
 
+#: :func:`build_inputs`' memo: the inputs of the last few C-spaces, keyed on
+#: ``(cspace_hash, tol)``, least recently used first (cleared by
+#: :func:`~corral.cspace.rows.clear_row_cache`).
+_INPUTS: dict[tuple[str, Tolerance], BuildInputs] = {}
+_INPUTS_MAX = 8
+on_clear(_INPUTS.clear)
+
+
 def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildInputs:
-    """Slices, districts and relevant obstacles of ``scenario`` (cheap: no LP)."""
+    """Slices, districts and relevant obstacles of ``scenario`` (cheap: no LP).
+
+    Memoised in this process for the last :data:`_INPUTS_MAX` C-spaces: they depend only on
+    the workspace, the abstraction and ``tol``, which the key ``(scenario.cspace_hash, tol)``
+    covers (the hash of the geometry, districts, clearance, abstraction and a given
+    tolerance; a scenario's copy with another start, goal or costs, such as the one
+    :func:`corral.pipeline.planning_scenario` makes, has the same). A second query of the
+    same C-space then reuses them, with the rows and base pieces its lazy tasks memoised
+    (:attr:`BuildInputs._task_rows`). :func:`~corral.cspace.rows.clear_row_cache` forgets
+    them. A full build (:func:`build_cspace`) makes its own, so that its rows of every
+    obstacle and slice are not kept.
+    """
     tol = tol or scenario.tol
+    key = (scenario.cspace_hash, tol)
+    hit = _INPUTS.pop(key, None)
+    if hit is None:
+        hit = _make_inputs(scenario, tol)
+        while len(_INPUTS) >= _INPUTS_MAX:
+            _INPUTS.pop(next(iter(_INPUTS)))
+    _INPUTS[key] = hit  # now the most recently used
+    return hit
+
+
+def _make_inputs(scenario: Scenario, tol: Tolerance) -> BuildInputs:
+    """:func:`build_inputs` without the memo."""
     ws = scenario.workspace
     ab = scenario.abstraction
     slices = make_slices(ab, tol=tol)
     reach = box_reach(ab, slices) + ws.clearance
     obstacles = ws.convex_obstacles
-    tree = STRtree([Polygon(o) for o in obstacles])  # one tree for the districts and relevance
+    # one tree for the districts and relevance
+    tree = STRtree(to_shapely_many(obstacles))
     districts = scenario_districts(scenario, slices, tol=tol, tree=tree)
-    relevant = tuple(relevant_obstacles_many([Polygon(d) for d in districts], tree, reach))
-    return BuildInputs(slices=tuple(slices), districts=tuple(districts),
-                       obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
-                       abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
+    polygons = to_shapely_many(districts)
+    relevant = tuple(relevant_obstacles_many(polygons, tree, reach))
+    inputs = BuildInputs(slices=tuple(slices), districts=tuple(districts),
+                         obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
+                         abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
+    # the cached property, filled with the polygons made here (a frozen dataclass: through
+    # the instance dict, where functools.cached_property keeps its value)
+    inputs.__dict__["district_polygons"] = tuple(polygons)
+    return inputs
 
 
 def task_pieces(inputs: BuildInputs, k: int, di: int) -> Pieces:
@@ -394,7 +432,7 @@ def build_cspace(
         The same cells in the same order whatever the executor.
     """
     t0 = time.perf_counter()
-    inputs = build_inputs(scenario, tol=tol)
+    inputs = _make_inputs(scenario, tol or scenario.tol)
     executor = executor if executor is not None else make_executor(workers)
     log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces (%s)",
              len(inputs.slices), len(inputs.districts), len(inputs.obstacles),

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import functools
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,7 +19,7 @@ from ..scenario import Abstraction
 from ..tolerance import Tolerance
 from .slices import Slice
 
-__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_many",
+__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_many", "on_clear",
            "SliceRows",
            "workspace_rows", "shape_rows4", "district_rows", "dedupe_rows"]
 
@@ -148,13 +148,26 @@ def cobstacle_rows_many(
 
 
 def clear_row_cache() -> None:
-    """Forget the memoised district rows of :func:`district_rows` and the C-obstacle and
-    workspace rows held by every live :class:`SliceRows`
+    """Forget the memoised district rows of :func:`district_rows`, the C-obstacle and
+    workspace rows held by every live :class:`SliceRows`, and every memo registered with
+    :func:`on_clear` (the build inputs of :func:`corral.cspace.build.build_inputs`)
     (benchmarks call it so that a timed build does not profit from an earlier one in the
     same process)."""
     _DISTRICT_CACHE.clear()
     for store in list(_STORES):
         store.clear()
+    for clear in _CLEARERS:
+        clear()
+
+
+_CLEARERS: list[Callable[[], None]] = []
+
+
+def on_clear(clear: Callable[[], None]) -> None:
+    """Have :func:`clear_row_cache` call ``clear`` too (a memo of a higher module: this one
+    cannot import it)."""
+    if clear not in _CLEARERS:
+        _CLEARERS.append(clear)
 
 
 class SliceRows:

@@ -1,0 +1,146 @@
+"""build_inputs (corral.cspace.build): its per-C-space memo, and inputs equal to a fresh
+make's bit for bit, never stale."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import shapely
+
+from corral import scenario_from_dict
+from corral.cspace import build
+from corral.cspace.build import build_cspace, build_inputs
+from corral.cspace.rows import clear_row_cache
+from corral.pipeline import plan_scenario, planning_scenario
+from corral.scenario import State
+from corral.tolerance import Tolerance
+
+from .conftest import small_dict
+
+
+def same_inputs(a: build.BuildInputs, b: build.BuildInputs) -> bool:
+    """The same slices, districts, obstacles, relevant obstacles, hull and numbers, bit for
+    bit."""
+    def eq(x, y):
+        x, y = np.asarray(x), np.asarray(y)
+        return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+    return (len(a.slices) == len(b.slices)
+            and all(eq(s.M, t.M) and eq(s.axes, t.axes) and (s.lo, s.hi, s.kappa)
+                    == (t.lo, t.hi, t.kappa) for s, t in zip(a.slices, b.slices, strict=True))
+            and len(a.districts) == len(b.districts)
+            and all(eq(x, y) for x, y in zip(a.districts, b.districts, strict=True))
+            and len(a.obstacles) == len(b.obstacles)
+            and all(eq(x, y) for x, y in zip(a.obstacles, b.obstacles, strict=True))
+            and len(a.relevant) == len(b.relevant)
+            and all(eq(x, y) for x, y in zip(a.relevant, b.relevant, strict=True))
+            and eq(a.hull[0], b.hull[0]) and eq(a.hull[1], b.hull[1])
+            and a.abstraction == b.abstraction and a.clearance == b.clearance
+            and a.reach == b.reach and a.tol == b.tol)
+
+
+def fresh(sc, tol=None):
+    return build._make_inputs(sc, tol or sc.tol)
+
+
+def test_memo_returns_the_same_inputs_for_the_same_cspace():
+    clear_row_cache()
+    sc = scenario_from_dict(small_dict())
+    a = build_inputs(sc)
+    assert same_inputs(a, fresh(sc))
+    assert build_inputs(sc) is a
+    # another start, goal or costs: the same C-space, the same inputs
+    other = sc.with_(start=State(3.0, 3.0, 0.0, 3.3, 3.8), goal=State(12.0, 4.0, 0.1, 2.5, 4.0))
+    assert other.cspace_hash == sc.cspace_hash and build_inputs(other) is a
+    # the same scenario loaded again (another object): the same key
+    assert build_inputs(scenario_from_dict(small_dict())) is a
+    # a tolerance passed explicitly is part of the key
+    tight = dataclasses.replace(sc.tol, feas=sc.tol.feas / 2)
+    b = build_inputs(sc, tol=tight)
+    assert b is not a and b.tol == tight and same_inputs(b, fresh(sc, tight))
+    assert build_inputs(sc, tol=sc.tol) is a
+    # clear_row_cache forgets them
+    clear_row_cache()
+    c = build_inputs(sc)
+    assert c is not a and same_inputs(c, a)
+
+
+@pytest.mark.parametrize("change", ["obstacle", "boundary", "clearance", "slice_deg", "width",
+                                    "districts", "max_obstacles", "tolerance"])
+def test_a_changed_scenario_never_gets_stale_inputs(change):
+    """Every input of the C-space changed in turn after the original's inputs are memoised:
+    the changed scenario's inputs are a fresh make's, not the original's."""
+    clear_row_cache()
+    d = small_dict()
+    sc = scenario_from_dict(d)
+    a = build_inputs(sc)
+    ws = d["workspace"]
+    if change == "obstacle":
+        ws["obstacles"][0] = [[5.5, 0], [5.9, 0], [5.9, 4.9], [5.5, 4.9]]
+    elif change == "boundary":
+        ws["boundary"] = [[0, 0], [17, 0], [17, 9], [0, 9]]
+    elif change == "clearance":
+        ws["clearance"] = 0.06
+    elif change == "slice_deg":
+        d["abstraction"]["slice_deg"] = 30
+        d["abstraction"]["slice_offset_deg"] = -15
+    elif change == "width":
+        d["abstraction"]["width"] = [2.1, 5.8]
+    elif change == "districts":
+        ws["districts"] = [[[0, 0], [8, 0], [8, 9], [0, 9]], [[8, 0], [16, 0], [16, 9], [8, 9]]]
+    elif change == "max_obstacles":
+        ws["max_obstacles_per_district"] = 1
+    sc2 = scenario_from_dict(d, tol=Tolerance(feas=2e-9)) if change == "tolerance" \
+        else scenario_from_dict(d)
+    assert sc2.cspace_hash != sc.cspace_hash
+    b = build_inputs(sc2)
+    assert b is not a and same_inputs(b, fresh(sc2))
+    assert not same_inputs(b, a) or change == "tolerance"
+    assert build_inputs(sc) is a  # the original's are still there
+
+
+def test_memo_is_bounded_and_the_full_build_keeps_nothing():
+    clear_row_cache()
+    sc = scenario_from_dict(small_dict())
+    first = build_inputs(sc)
+    for i in range(build._INPUTS_MAX):
+        d = small_dict()
+        d["workspace"]["clearance"] = 0.05 + 0.001 * (i + 1)
+        build_inputs(scenario_from_dict(d))
+    assert len(build._INPUTS) == build._INPUTS_MAX
+    assert build_inputs(sc) is not first  # the least recently used went first
+    clear_row_cache()
+    assert not build._INPUTS
+    cs = build_cspace(sc, workers=1)
+    assert not build._INPUTS and cs.cells
+
+
+def test_second_lazy_query_reuses_inputs_and_plans_the_same():
+    """A second query on the same scenario: the memoised inputs (and their task rows), and
+    the same plan as a cold one, bit for bit."""
+    clear_row_cache()
+    sc = scenario_from_dict(small_dict())
+    ps = planning_scenario(sc)[0]
+    cold = plan_scenario(sc, lazy=True)
+    key = (ps.cspace_hash, ps.tol)
+    assert key in build._INPUTS
+    kept = build._INPUTS[key]
+    warm = plan_scenario(sc, lazy=True)
+    assert build._INPUTS[key] is kept
+    for p in (cold, warm):
+        assert p.plan is not None
+    np.testing.assert_array_equal(cold.plan.waypoints(), warm.plan.waypoints())
+    assert cold.plan.cost == warm.plan.cost and cold.plan.route == warm.plan.route
+    assert [c.A.tobytes() for c in cold.cspace.cells] == [c.A.tobytes() for c in warm.cspace.cells]
+
+
+def test_district_polygons_are_the_districts():
+    clear_row_cache()
+    sc = scenario_from_dict(small_dict())
+    inputs = build_inputs(sc)
+    polys = inputs.district_polygons
+    assert len(polys) == len(inputs.districts)
+    for P, d in zip(polys, inputs.districts, strict=True):
+        assert shapely.to_wkb(P) == shapely.to_wkb(shapely.Polygon(d))
