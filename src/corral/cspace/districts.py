@@ -18,6 +18,7 @@ nearest the middle), which keeps cuts in the gaps between obstacles. Determinist
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 
 import numpy as np
@@ -55,11 +56,11 @@ def _candidates(start: float, stop: float, num: int) -> list[float]:
 
 #: Up to this many obstacle extents, :func:`_best_cut` counts the hits in plain Python (a
 #: district's few); beyond it with one NumPy comparison (the first cuts of a large map).
-_SMALL_COUNT = 24
+_SMALL_COUNT = 64
 
 
-def _best_cut(lo: float, hi: float, obs_lo: FloatArray, obs_hi: FloatArray,
-              reach: float) -> float:
+def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
+              obs_hi: Sequence[float] | FloatArray, reach: float) -> float:
     """Cut position in ``[lo + q, hi - q]`` (``q`` = quarter of the extent, m) met by the fewest
     obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle, then to
     the first candidate."""
@@ -68,14 +69,21 @@ def _best_cut(lo: float, hi: float, obs_lo: FloatArray, obs_hi: FloatArray,
     if len(obs_lo) == 0:
         return mid
     t = _candidates(mid - q, mid + q, CUT_CANDIDATES)
+    hits: list[int] | None = None
     if len(obs_lo) <= _SMALL_COUNT:
-        grown = [(a - reach, b + reach) for a, b in zip(obs_lo.tolist(), obs_hi.tolist(),
-                                                        strict=True)]
-        hits = [sum(1 for a, b in grown if a <= x <= b) for x in t]
-    else:
+        los = [a - reach for a in np.asarray(obs_lo, float).tolist()]
+        his = [b + reach for b in np.asarray(obs_hi, float).tolist()]
+        if all(a <= b for a, b in zip(los, his, strict=True)):
+            # the extents holding x: those starting at or before x less those ending before
+            # it (each of which starts before it too), two bisections of the sorted ends
+            los.sort()
+            his.sort()
+            hits = [bisect_right(los, x) - bisect_left(his, x) for x in t]
+    if hits is None:
         T = np.array(t)
-        hits = ((obs_lo[None, :] - reach <= T[:, None])
-                & (T[:, None] <= obs_hi[None, :] + reach)).sum(axis=1).tolist()
+        lo_r = np.asarray(obs_lo, float)[None, :] - reach
+        hi_r = np.asarray(obs_hi, float)[None, :] + reach
+        hits = ((lo_r <= T[:, None]) & (T[:, None] <= hi_r)).sum(axis=1).tolist()
     # the fewest hits, then the least distance to the middle, then the first (a stable
     # lexsort's order)
     best = min(range(len(t)), key=lambda i: (hits[i], abs(t[i] - mid)))
@@ -134,7 +142,7 @@ def auto_districts(
     """
     if tree is None:
         tree = STRtree(to_shapely_many(obstacles))
-    bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
+    bounds = shapely.bounds(tree.geometries).reshape(-1, 4).tolist()
     # The recursive split, run level by level so that each level's tree queries, cuts and
     # part filters are one shapely call over all its pieces (the same GEOS operations on the
     # same inputs as one piece at a time: the same pieces). A piece's path (root, then
@@ -151,29 +159,28 @@ def auto_districts(
         hit = hit[order]
         cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
         owners: list[tuple[int, int]] = []
-        halves = []
+        halves: list[tuple[float, float, float, float]] = []  # the boxes' corners
+        hits = hit.tolist()
         for i, (path, P) in enumerate(level):
             minx, miny, maxx, maxy = box_of[i]
             wide = max(maxx - minx, maxy - miny)
             if cuts[i + 1] - cuts[i] <= max_obstacles or wide <= 2.0 * reach:
                 leaves.append((path, P))
                 continue
-            ob = bounds[hit[cuts[i]:cuts[i + 1]]]
+            ob = [bounds[j] for j in hits[cuts[i]:cuts[i + 1]]]
             if maxx - minx >= maxy - miny:
-                m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
-                halves += [shapely.box(minx - 1, miny - 1, m, maxy + 1),
-                           shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
+                m = _best_cut(minx, maxx, [o[0] for o in ob], [o[2] for o in ob], reach)
+                halves += [(minx - 1, miny - 1, m, maxy + 1), (m, miny - 1, maxx + 1, maxy + 1)]
             else:
-                m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
-                halves += [shapely.box(minx - 1, miny - 1, maxx + 1, m),
-                           shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
+                m = _best_cut(miny, maxy, [o[1] for o in ob], [o[3] for o in ob], reach)
+                halves += [(minx - 1, miny - 1, maxx + 1, m), (minx - 1, m, maxx + 1, maxy + 1)]
             owners += [(i, 0), (i, 1)]
         if not owners:
             break
         cut_geoms = np.empty(len(owners), dtype=object)
         cut_geoms[:] = [level[i][1] for i, _ in owners]
-        box_geoms = np.empty(len(halves), dtype=object)
-        box_geoms[:] = halves
+        # every box of the level from one call (shapely.box of each corner set, as arrays)
+        box_geoms = shapely.box(*np.array(halves).T)
         parts, of = shapely.get_parts(shapely.intersection(cut_geoms, box_geoms),
                                       return_index=True)
         areas = shapely.area(parts).tolist()
