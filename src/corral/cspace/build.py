@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,7 +19,7 @@ from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
 from ..geometry.polygon import to_shapely_many
 from ..scenario import Abstraction, Scenario
-from ..table import CellTable, cell_table, containing, locate, slice_membership
+from ..table import CellTable, cell_table, containing, locate, outer_boxes, slice_membership
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
@@ -90,15 +91,25 @@ class Cell:
         return np.all(Z @ self.A.T <= self.b + tol.feas, axis=1)
 
 
+_F8 = np.dtype(np.float64)
+
+
 def _frozen(x: FloatArray) -> FloatArray:
     """``x`` itself when it is a read-only C-contiguous float64 array that is not a view of
     a writable array, else a read-only copy (:func:`readonly`). A build makes ~10^4 cells
     of 4 arrays each, already frozen by :func:`~corral.cspace.decompose.decompose`: copying
-    them again was a tenth of a map's build."""
-    if (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
+    them again was a tenth of a map's build. (One ``flags`` object per test and the dtype
+    by identity, native float64's singleton: a lazy plan tests ~300 arrays.)"""
+    if type(x) is np.ndarray and x.dtype is _F8:
+        f = x.flags
+        if f.c_contiguous and not f.writeable:
+            base = x.base
+            if base is None or not (isinstance(base, np.ndarray) and base.flags.writeable):
+                return x
+    elif (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
             and not x.flags.writeable
             and not (isinstance(x.base, np.ndarray) and x.base.flags.writeable)):
-        return x
+        return x  # a subclass, or float64 of another descriptor object
     return readonly(x)
 
 
@@ -155,6 +166,9 @@ class CSpace:
         """The cells as a :class:`corral.table.CellTable` (rows packed with offsets, outer
         boxes, slices; every cost-to-go 0, so the point location's tie-break is the least
         index) at this C-space's ``tol.feas`` and ``tol.angle``."""
+        flats = _FLATS.get(self)
+        if flats is not None and self.cells:
+            return _table_of_flats(self, flats)
         return cell_table(self.cells, [s.lo for s in self.slices], [s.hi for s in self.slices],
                           tol_feas=self.tol.feas, tol_angle=self.tol.angle)
 
@@ -178,6 +192,50 @@ class CSpace:
         ascending: :func:`corral.table.containing`."""
         s = np.asarray(state, float)
         return np.flatnonzero(containing(self.table, s[None, :])[0]).tolist()
+
+
+#: The flat arrays whose views a C-space's cells are (:func:`cspace_from_tasks`): per task in
+#: cell order, ``(slice k, flat)``. Kept beside the C-space, not in it, so that a pickled
+#: C-space (sent to the graph's workers) carries its cells only.
+_FLATS: weakref.WeakKeyDictionary[CSpace, tuple[tuple[int, Flat], ...]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _table_of_flats(cs: CSpace, flats: Sequence[tuple[int, Flat]]) -> CellTable:
+    """``cell_table(cs.cells, ...)`` (:attr:`CSpace.table`) from the flat arrays the cells are
+    views of: the same arrays, bit for bit (a task's cells' rows, vertices and centres,
+    concatenated in cell order as :func:`corral.table.pack` concatenates them, are slices of
+    its flat arrays; the offsets are the same sums; the boxes are the same
+    :func:`corral.table.outer_boxes` of the same arrays), one concatenation per array of a
+    few tasks instead of one part per cell (~80 us of a lazy plan's 77 cells)."""
+    As, bs, Vs, Cs = [], [], [], []
+    rows, verts, ks = [0], [0], []  # Python ints: a few NumPy calls fewer per task
+    for k, (A, b, ra, V, va, C, R) in flats:
+        n = len(R)
+        if not n:
+            continue
+        rl, vl = ra.tolist(), va.tolist()
+        r0, r1, v0, v1 = rl[0], rl[n], vl[0], vl[n]
+        As.append(A[r0:r1])
+        bs.append(b[r0:r1])
+        Vs.append(V[v0:v1])
+        Cs.append(C[:n])
+        dr, dv = rows[-1] - r0, verts[-1] - v0
+        rows += [r + dr for r in rl[1:n + 1]]
+        verts += [v + dv for v in vl[1:n + 1]]
+        ks += [k] * n
+    start = np.array(rows, np.int64)
+    vstart = np.array(verts, np.int64)
+    A4, b1, V4 = np.concatenate(As), np.concatenate(bs), np.concatenate(Vs)
+    C4 = np.concatenate(Cs).reshape(-1, 4)
+    n = len(C4)
+    feas = cs.tol.feas
+    return CellTable(slice_lo=np.asarray([s.lo for s in cs.slices], float),
+                     slice_hi=np.asarray([s.hi for s in cs.slices], float),
+                     cell_slice=np.array(ks, np.int64), cell_row_start=start, cell_A=A4, cell_b=b1,
+                     cell_box=outer_boxes(A4, b1, start, V4, vstart, C4, feas),
+                     cost_to_go=np.zeros(n), tol_feas=float(feas),
+                     tol_angle=float(cs.tol.angle))
 
 
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
@@ -388,17 +446,24 @@ def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
     exact, but places outside the built tasks have no cells although they may be free.
     """
     cells: list[Cell] = []
+    flats: list[tuple[int, Flat]] | None = []
     for (k, di), pieces in results:
         if isinstance(pieces, Pieces):
             cells += _cells_of_flat(pieces.flat, len(cells), k, di + 1)
+            if flats is not None:
+                flats.append((k, pieces.flat))
             continue
+        flats = None  # some cells are not views of flat arrays
         for p in pieces:
             cells.append(Cell.from_piece(p, index=len(cells), slice=k, district=di + 1))
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
-    return CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
-                  cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
-                  tol=inputs.tol, build_seconds=seconds, cspace_hash=scenario.cspace_hash,
-                  stats=base | (stats or {}), complete=complete)
+    cs = CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
+                cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
+                tol=inputs.tol, build_seconds=seconds, cspace_hash=scenario.cspace_hash,
+                stats=base | (stats or {}), complete=complete)
+    if flats:
+        _FLATS[cs] = tuple(flats)
+    return cs
 
 
 def build_cspace(
