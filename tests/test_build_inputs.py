@@ -144,3 +144,49 @@ def test_district_polygons_are_the_districts():
     assert len(polys) == len(inputs.districts)
     for P, d in zip(polys, inputs.districts, strict=True):
         assert shapely.to_wkb(P) == shapely.to_wkb(shapely.Polygon(d))
+
+
+def _slices_reference(abstraction, tol):
+    """make_slices as it was first written (one Slice(...) and one axes array per slice)."""
+    import math
+
+    from corral.cspace.slices import Slice, tight_kappa_ok, wrap_angle
+    from corral.geometry.hpoly import readonly
+
+    q, d = abstraction.num_slices, abstraction.slice_width
+    off = float(wrap_angle(abstraction.slice_offset, -math.pi))
+    delta = d / 2.0
+    kappa = math.cos(delta) if tight_kappa_ok(abstraction, delta, tol=tol) else 1.0
+    sig = math.sin(min(delta, math.pi / 2))
+    M = readonly([[kappa / 2, sig / 2], [sig / 2, kappa / 2]])
+    out = []
+    for k in range(q):
+        lo = off + k * d
+        mid = lo + delta
+        axes = readonly([[math.cos(mid), math.sin(mid)], [-math.sin(mid), math.cos(mid)]])
+        out.append(Slice(index=k, lo=lo, hi=lo + d, kappa=kappa, M=M, axes=axes))
+    return out
+
+
+@pytest.mark.parametrize("slice_deg,offset", [(10, 0), (20, -10), (30, 7.5), (90, 45),
+                                              (120, -200), (360, 0), (7.2, 3.3)])
+def test_make_slices_is_the_reference(slice_deg, offset):
+    from corral.cspace.slices import make_slices
+    from corral.scenario import Abstraction
+    from corral.tolerance import DEFAULT_TOL
+
+    ab = Abstraction(slice_deg=slice_deg, slice_offset_deg=offset, width=(1.0, 3.0),
+                     height=(1.0, 3.0), w_plus_h=(2.5, 5.0))
+    got, ref = make_slices(ab, tol=DEFAULT_TOL), _slices_reference(ab, DEFAULT_TOL)
+    assert len(got) == len(ref) == ab.num_slices
+    for s, t in zip(got, ref, strict=True):
+        assert type(s) is type(t) and repr(s) == repr(t)
+        assert (s.index, s.lo, s.hi, s.kappa, s.mid, s.half) == (t.index, t.lo, t.hi, t.kappa,
+                                                                  t.mid, t.half)
+        for x, y in ((s.M, t.M), (s.axes, t.axes)):
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+            assert x.flags.c_contiguous
+            with pytest.raises(ValueError, match="read-only"):
+                x[0, 0] = 1.0
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            s.lo = 0.0  # type: ignore[misc]

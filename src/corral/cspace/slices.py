@@ -96,10 +96,20 @@ def make_slices(abstraction: Abstraction, *, tol: Tolerance) -> tuple[Slice, ...
     kappa = math.cos(delta) if tight_kappa_ok(abstraction, delta, tol=tol) else 1.0
     sig = math.sin(min(delta, math.pi / 2))
     M = readonly([[kappa / 2, sig / 2], [sig / 2, kappa / 2]])
-    out = []
-    for k in range(q):
-        lo = off + k * d
+    los = [off + k * d for k in range(q)]
+    axes = []
+    for lo in los:
         mid = lo + delta
-        axes = readonly([[math.cos(mid), math.sin(mid)], [-math.sin(mid), math.cos(mid)]])
-        out.append(Slice(index=k, lo=lo, hi=lo + d, kappa=kappa, M=M, axes=axes))
+        c, s = math.cos(mid), math.sin(mid)
+        axes.append([[c, s], [-s, c]])
+    # every slice's axes in one read-only (q, 2, 2) array, each slice holding a view (one
+    # array instead of q); each Slice's fields written to its dict at once, as the frozen
+    # dataclass' __init__ would set them one by one (~1 us a slice)
+    AX = readonly(np.array(axes, float).reshape(q, 2, 2))
+    out = []
+    new = object.__new__
+    for k, lo in enumerate(los):
+        sl = new(Slice)
+        sl.__dict__.update(index=k, lo=lo, hi=lo + d, kappa=kappa, M=M, axes=AX[k])
+        out.append(sl)
     return tuple(out)
