@@ -190,3 +190,30 @@ def test_make_slices_is_the_reference(slice_deg, offset):
                 x[0, 0] = 1.0
         with pytest.raises(dataclasses.FrozenInstanceError):
             s.lo = 0.0  # type: ignore[misc]
+
+
+def test_lazy_rows_prefetch_a_small_scene_and_give_the_same_pieces(monkeypatch):
+    """At most TASK_PREFETCH_MAX relevant obstacles: a slice's first lazy task computes the
+    rows of all of them; the pieces are those of a store that computes each task's own rows
+    only (the threshold 0), and of the full build's store, bit for bit."""
+    from corral.cspace.build import task_pieces
+
+    clear_row_cache()
+    sc = scenario_from_dict(small_dict())
+    inputs = fresh(sc)
+    ids = sorted(set(np.concatenate(inputs.relevant).tolist()))
+    assert 0 < len(ids) <= build.TASK_PREFETCH_MAX
+    store = inputs._task_rows
+    assert store.prefetch == ids
+    monkeypatch.setattr(build, "TASK_PREFETCH_MAX", 0)
+    lone = fresh(sc)
+    assert lone._task_rows.prefetch is None
+    tasks = [(0, 0), (0, len(inputs.districts) - 1), (3, 0)]
+    for k, di in tasks:
+        a, b = task_pieces(inputs, k, di), task_pieces(lone, k, di)
+        full = build._cell_task(inputs.shared, (k, di))
+        for x, y, z in zip(a.flat, b.flat, full.flat, strict=True):
+            assert x.tobytes() == y.tobytes() == z.tobytes() and x.shape == y.shape == z.shape
+    assert set(store._co[0]) == set(ids)  # the first task of slice 0 computed every one
+    assert set(lone._task_rows._co[0]) == {int(i) for di in (0, len(inputs.districts) - 1)
+                                          for i in inputs.relevant[di]}

@@ -292,6 +292,11 @@ def _slice_task(
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
+#: A lazy build's slice computes the rows of every relevant obstacle on its first task when
+#: there are at most this many (:attr:`BuildInputs._task_rows`).
+TASK_PREFETCH_MAX = 48
+
+
 @dataclass(frozen=True, eq=False)
 class BuildInputs:
     """What every (slice, district) task of a build needs: the scenario's slices, districts,
@@ -325,9 +330,18 @@ class BuildInputs:
 
     @cached_property
     def _task_rows(self) -> SliceRows:
-        """The rows of single tasks (:func:`task_pieces`, a lazy build): each task computes
-        only its own missing ones."""
-        return SliceRows(self.obstacles, self.clearance, tol=self.tol)
+        """The rows of single tasks (:func:`task_pieces`, a lazy build). With at most
+        :data:`TASK_PREFETCH_MAX` obstacles relevant to some district, a slice's first task
+        computes all of theirs in one batch, as a full build does: a batch costs about the
+        same up to there (NumPy's per-call cost, per vertex count), and a lazy search builds
+        several tasks of a slice (cluttered: 3 tasks, ~0.25 ms of rows instead of ~0.48;
+        paper: 7, ~0.08 instead of ~0.7). Beyond it (a map) each task computes only its own
+        missing ones. The rows of an obstacle do not depend on the batch
+        (:func:`~corral.cspace.rows.cobstacle_rows_many`)."""
+        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
+               else np.zeros(0, np.intp))
+        prefetch = ids if len(ids) <= TASK_PREFETCH_MAX else None
+        return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=prefetch)
 
     @property
     def shared(self) -> tuple:
