@@ -134,3 +134,28 @@ def test_from_piece_copies_what_is_not_frozen():
     assert_read_only([c])
     base[0, 0] = 99.0  # the caller's arrays stay theirs
     assert c.A[0, 0] == 0.0 and c.center[0] == 0.0 and type(c.radius) is float
+
+
+def test_cells_of_pieces_views_or_copies_the_same_cells(small):
+    """cells_of_pieces of a task's Pieces (views of its flat arrays, no Piece objects) and of
+    its pieces as a list (Cell.from_piece each): equal cells, numbered from ``start``."""
+    from corral.cspace.build import cells_of_pieces
+
+    inputs = build_inputs(small)
+    pieces = task_pieces(inputs, 2, 0)
+    assert len(pieces)
+    fresh_pieces = Pieces(pieces.flat)  # not iterated yet: no Piece objects
+    a = cells_of_pieces(fresh_pieces, 7, 2, 1)
+    assert fresh_pieces._list is None
+    b = cells_of_pieces(list(pieces), 7, 2, 1)
+    assert [c.index for c in a] == list(range(7, 7 + len(pieces))) == [c.index for c in b]
+    for c, d in zip(a, b, strict=True):
+        assert (c.slice, c.district, c.radius) == (d.slice, d.district, d.radius) == (
+            2, 1, c.radius)
+        for name in CELL_ARRAYS:
+            x, y = getattr(c, name), getattr(d, name)
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+            assert np.shares_memory(x, pieces.flat[{"A": 0, "b": 1, "vertices": 3,
+                                                    "center": 5}[name]])
+    assert_read_only(a + b)
+    assert cells_of_pieces(Pieces.empty(), 0, 0, 1) == [] == cells_of_pieces([], 0, 0, 1)

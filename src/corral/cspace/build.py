@@ -31,7 +31,7 @@ if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
     from .fastsub import Flat
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
-           "cspace_from_tasks", "scenario_districts", "task_pieces"]
+           "cells_of_pieces", "cspace_from_tasks", "scenario_districts", "task_pieces"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -447,6 +447,23 @@ def _cells_of_flat(flat: Flat, start: int, k: int, district: int) -> list[Cell]:
     return cells
 
 
+def cells_of_pieces(pieces: Pieces | Sequence[Piece], start: int, k: int,
+                    district: int) -> list[Cell]:
+    """The cells of one task's pieces, numbered from ``start``, in slice ``k`` and district
+    number ``district`` (1-based).
+
+    A :class:`~corral.cspace.decompose.Pieces` (what :func:`task_pieces` returns): read-only
+    views of its flat arrays, made without a :class:`~corral.cspace.decompose.Piece` per cell
+    (iterating the pieces makes one, and :meth:`Cell.from_piece` tests four arrays of each:
+    ~3 us a cell instead of ~1). Any other sequence of pieces: :meth:`Cell.from_piece` each.
+    Either way the same cells, bit for bit.
+    """
+    if isinstance(pieces, Pieces):
+        return _cells_of_flat(pieces.flat, start, k, district)
+    return [Cell.from_piece(p, index=start + j, slice=k, district=district)
+            for j, p in enumerate(pieces)]
+
+
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
                       results: Sequence[tuple[tuple[int, int], Sequence[Piece]]], *,
                       seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
@@ -462,14 +479,12 @@ def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
     cells: list[Cell] = []
     flats: list[tuple[int, Flat]] | None = []
     for (k, di), pieces in results:
-        if isinstance(pieces, Pieces):
-            cells += _cells_of_flat(pieces.flat, len(cells), k, di + 1)
-            if flats is not None:
+        if flats is not None:
+            if isinstance(pieces, Pieces):
                 flats.append((k, pieces.flat))
-            continue
-        flats = None  # some cells are not views of flat arrays
-        for p in pieces:
-            cells.append(Cell.from_piece(p, index=len(cells), slice=k, district=di + 1))
+            else:
+                flats = None  # some cells are not views of flat arrays
+        cells += cells_of_pieces(pieces, len(cells), k, di + 1)
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
     cs = CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
                 cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
