@@ -572,3 +572,33 @@ def test_to_shapely_many_is_polygon_of_each_ring():
     for g, r in zip(got, rings, strict=True):
         assert shapely.to_wkb(g) == shapely.to_wkb(to_shapely(r))
     assert len(to_shapely_many([])) == 0
+
+
+def test_cobstacle_rows_many_bytes_on_hostile_obstacles():
+    """cobstacle_rows_many against cobstacle_rows compared as bytes (signed zeros too) on
+    obstacles far from the origin, tiny and large ones, 3 to 16 vertices, rectangles
+    rotated onto the slices' axes (rows merged by the dedupe), mixed in one batch."""
+    from scipy.spatial import ConvexHull
+
+    from corral.cspace.rows import cobstacle_rows_many
+
+    rng = np.random.default_rng(31)
+    ab = _abstraction(0.5, 3.0, 0.5, 3.0, 45)
+    slices = make_slices(ab, tol=DEFAULT_TOL)
+    obs = []
+    for i in range(60):
+        c = rng.uniform(-1, 1, 2) * 10.0 ** int(rng.integers(0, 6))
+        size = 10.0 ** float(rng.uniform(-3, 2))
+        if i % 4 == 0:  # a rectangle at a slice's mid-angle: its normals are the box axes
+            a = slices[int(rng.integers(0, len(slices)))].mid
+            R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+            obs.append(np.array([[0, 0], [2, 0], [2, 1], [0, 1]]) * size @ R.T + c)
+        else:
+            P = rng.uniform(-1, 1, (int(rng.integers(3, 17)), 2)) * size
+            obs.append(P[ConvexHull(P).vertices] + c)
+    for s in slices:
+        got = cobstacle_rows_many(obs, s, 0.05, tol=DEFAULT_TOL)
+        for B, (A1, b1) in zip(obs, got, strict=True):
+            A0, b0 = cobstacle_rows(B, s, 0.05, tol=DEFAULT_TOL)
+            assert A1.shape == A0.shape and A1.tobytes() == A0.tobytes()
+            assert b1.shape == b0.shape and b1.tobytes() == b0.tobytes()

@@ -99,15 +99,21 @@ def cobstacle_rows_many(
     for i, V in enumerate(Vs):
         groups.setdefault(len(V), []).append(i)
     axes = sl.axes
-    for ids in groups.values():
+    for k, ids in groups.items():
         V = np.stack([Vs[i] for i in ids])  # (n, k, 2), C-contiguous like each V
         n = len(ids)
-        # halfplanes(V), stacked
-        E = np.roll(V, -1, axis=1) - V
-        N = np.stack([E[..., 1], -E[..., 0]], axis=-1)
-        N /= np.linalg.norm(N, axis=-1, keepdims=True)
-        U = np.concatenate([np.broadcast_to(axes, (n, 2, 2)),
-                            np.broadcast_to(-axes, (n, 2, 2)), N], axis=1)  # (n, k + 4, 2)
+        # halfplanes(V), stacked, written into U's rows after the box axes: the same values
+        # as np.roll(V, -1, axis=1) - V, np.stack([E[..., 1], -E[..., 0]], axis=-1) and
+        # np.linalg.norm(N, axis=-1) (the square root of the two squares' sum, which is what
+        # its reduction over two numbers adds), in fewer NumPy calls
+        E = V[:, (np.arange(k) + 1) % k] - V
+        U = np.empty((n, k + 4, 2))  # (n, k + 4, 2): r1, r2, -r1, -r2, edge normals
+        U[:, :2] = axes
+        U[:, 2:4] = -axes
+        N = U[:, 4:]
+        N[..., 0] = E[..., 1]
+        N[..., 1] = -E[..., 0]
+        N /= np.sqrt(N[..., 0] * N[..., 0] + N[..., 1] * N[..., 1])[..., None]
         hB = np.max(U @ V.transpose(0, 2, 1), axis=2)  # support(V, U)
         q = np.abs(U @ axes.T) @ sl.M  # sl.box_support(U)
         A = np.concatenate([U, -q], axis=2)
