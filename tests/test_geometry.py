@@ -572,6 +572,10 @@ def test_to_shapely_many_is_polygon_of_each_ring():
     for g, r in zip(got, rings, strict=True):
         assert shapely.to_wkb(g) == shapely.to_wkb(to_shapely(r))
     assert len(to_shapely_many([])) == 0
+    for few in (rings[:1], rings[1:3], rings[-3:]):  # the per-ring path and the bulk one
+        got = to_shapely_many(few)
+        assert got.dtype == object and got.shape == (len(few),)
+        assert [shapely.to_wkb(g) for g in got] == [shapely.to_wkb(to_shapely(r)) for r in few]
 
 
 def test_cobstacle_rows_many_bytes_on_hostile_obstacles():

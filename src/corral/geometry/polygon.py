@@ -268,8 +268,10 @@ def to_shapely_many(rings: Sequence[ArrayLike]) -> NDArray[np.object_]:
     rings : sequence of (k, 2) array_like
         Vertex arrays without holes, k >= 3.
     """
-    if not len(rings):
-        return np.empty(0, dtype=object)
+    if len(rings) <= 2:  # below the bulk call's own set-up (~10 us)
+        out = np.empty(len(rings), dtype=object)
+        out[:] = [Polygon(np.asarray(V, float)) for V in rings]
+        return out
     arrs = [np.asarray(V, float) for V in rings]
     idx = np.repeat(np.arange(len(arrs)), [len(V) for V in arrs])
     # an array in, an array out (the stubs type the scalar case too)
