@@ -160,3 +160,24 @@ def test_best_cut_is_the_numpy_reference():
         ref = _best_cut_numpy(lo, hi, a, a + w, reach)
         assert type(got) is float and got == ref and math.copysign(1, got) == math.copysign(1, ref)
         assert _candidates(lo, hi, CUT_CANDIDATES) == np.linspace(lo, hi, CUT_CANDIDATES).tolist()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_districts_are_the_same_whichever_count_path(monkeypatch, seed):
+    """A map's districts with every extent count in Python, with every one in NumPy, and with
+    the default split between them (a map's first cuts meet more than _SMALL_COUNT
+    obstacles): the same rings, bit for bit."""
+    from corral.cspace import districts as D
+
+    obs = lattice_obstacles(60.0, seed=seed)
+    boundary = box(0, 0, 60, 60)
+    ref = auto_districts(boundary, obs, REACH, 4, tol=DEFAULT_TOL)
+    tree = STRtree([Polygon(o) for o in obs])
+    first = tree.query(boundary, predicate="dwithin", distance=REACH)
+    assert len(first) > D._SMALL_COUNT  # the default run took both paths
+    for limit in (-1, 10**9):
+        monkeypatch.setattr(D, "_SMALL_COUNT", limit)
+        got = auto_districts(boundary, obs, REACH, 4, tol=DEFAULT_TOL)
+        assert len(got) == len(ref) > 50
+        assert all(a.shape == b.shape and a.tobytes() == b.tobytes()
+                   for a, b in zip(got, ref, strict=True))

@@ -142,7 +142,8 @@ def auto_districts(
     """
     if tree is None:
         tree = STRtree(to_shapely_many(obstacles))
-    bounds = shapely.bounds(tree.geometries).reshape(-1, 4).tolist()
+    bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
+    bounds_list = bounds.tolist()
     # The recursive split, run level by level so that each level's tree queries, cuts and
     # part filters are one shapely call over all its pieces (the same GEOS operations on the
     # same inputs as one piece at a time: the same pieces). A piece's path (root, then
@@ -167,12 +168,19 @@ def auto_districts(
             if cuts[i + 1] - cuts[i] <= max_obstacles or wide <= 2.0 * reach:
                 leaves.append((path, P))
                 continue
-            ob = [bounds[j] for j in hits[cuts[i]:cuts[i + 1]]]
+            # the extents as Python lists for a district's few, as arrays for a map's many
+            ext: Sequence[Sequence[float]] | FloatArray
+            if cuts[i + 1] - cuts[i] <= _SMALL_COUNT:
+                few = [bounds_list[j] for j in hits[cuts[i]:cuts[i + 1]]]
+                ext = [[o[c] for o in few] for c in range(4)]
+            else:
+                ext = bounds[hit[cuts[i]:cuts[i + 1]]].T
+            lo_x, lo_y, hi_x, hi_y = ext
             if maxx - minx >= maxy - miny:
-                m = _best_cut(minx, maxx, [o[0] for o in ob], [o[2] for o in ob], reach)
+                m = _best_cut(minx, maxx, lo_x, hi_x, reach)
                 halves += [(minx - 1, miny - 1, m, maxy + 1), (m, miny - 1, maxx + 1, maxy + 1)]
             else:
-                m = _best_cut(miny, maxy, [o[1] for o in ob], [o[3] for o in ob], reach)
+                m = _best_cut(miny, maxy, lo_y, hi_y, reach)
                 halves += [(minx - 1, miny - 1, maxx + 1, m), (minx - 1, m, maxx + 1, maxy + 1)]
             owners += [(i, 0), (i, 1)]
         if not owners:
