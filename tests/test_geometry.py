@@ -15,7 +15,7 @@ from shapely.geometry import Polygon
 from corral.cspace.rows import cobstacle_rows, workspace_rows
 from corral.cspace.slices import make_slices, tight_kappa_ok
 from corral.geometry import Polytope
-from corral.geometry.polygon import clean_ring, convex_pieces, is_convex
+from corral.geometry.polygon import clean_ring, convex_pieces, halfplanes, is_convex
 from corral.geometry.rect import rectangle_corners
 from corral.scenario import Abstraction
 from corral.tolerance import DEFAULT_TOL
@@ -606,3 +606,50 @@ def test_cobstacle_rows_many_bytes_on_hostile_obstacles():
             A0, b0 = cobstacle_rows(B, s, 0.05, tol=DEFAULT_TOL)
             assert A1.shape == A0.shape and A1.tobytes() == A0.tobytes()
             assert b1.shape == b0.shape and b1.tobytes() == b0.tobytes()
+
+
+def test_halfplanes_small_polygons_in_python_are_the_numpy_path_bit_for_bit():
+    """halfplanes' plain-Python path against its NumPy steps, compared as bytes (signed zeros
+    too): random convex polygons, axis-aligned boxes through the origin (offsets and normal
+    components of zero, either sign), far, tiny and huge ones, zero-length edges (the NumPy
+    path, with its warning)."""
+    import warnings
+
+    from scipy.spatial import ConvexHull
+
+    def numpy_path(V):
+        V = np.asarray(V, float)
+        E = np.roll(V, -1, axis=0) - V
+        G = np.column_stack([E[:, 1], -E[:, 0]])
+        G /= np.linalg.norm(G, axis=1, keepdims=True)
+        return G, np.einsum("ij,ij->i", G, V)
+
+    rng = np.random.default_rng(41)
+    polys = [np.array([[-3.0, 0.0], [2.0, 0.0], [2.0, 1.0], [-3.0, 1.0]]),
+             np.array([[0.0, -0.0], [-0.0, -2.0], [1.0, -2.0], [1.0, 0.0]])[::-1],
+             np.array([[-1.0, -1.0], [0.0, -1.0], [0.0, 0.0], [-1.0, 0.0]])]
+    for _ in range(3000):
+        r = rng.random()
+        if r < 0.3:
+            x0, y0 = rng.integers(-3, 3, 2).astype(float)
+            a, b = rng.integers(1, 4, 2).astype(float)
+            polys.append(np.array([[x0, y0], [x0 + a, y0], [x0 + a, y0 + b], [x0, y0 + b]]))
+        else:
+            P = rng.uniform(-1, 1, (int(rng.integers(3, 20)), 2))
+            P = P[ConvexHull(P).vertices] * 10.0 ** int(rng.integers(-8, 8))
+            polys.append(P + rng.uniform(-1, 1, 2) * 10.0 ** int(rng.integers(0, 7)))
+    polys.append(np.array([[1e200, 0.0], [2e200, 0.0], [2e200, 1e200]]))  # huge: NumPy path
+    for V in polys:
+        with np.errstate(over="ignore", invalid="ignore"):  # the huge one overflows, warned
+            G0, e0 = numpy_path(V)
+            G1, e1 = halfplanes(V)
+        assert G1.shape == G0.shape and G1.tobytes() == G0.tobytes()
+        assert e1.shape == e0.shape and e1.tobytes() == e0.tobytes()
+    assert any(np.signbit(halfplanes(V)[0]).any() and (halfplanes(V)[0] == 0).any()
+               for V in polys[:3])  # signed zeros were exercised
+    # a zero-length edge: NaN rows and NumPy's warning, as before
+    Z = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        G, e = halfplanes(Z)
+    assert np.isnan(G[1]).all() and any("invalid value" in str(x.message) for x in w)

@@ -314,7 +314,11 @@ def district_rows(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if hit is None:
         if len(_DISTRICT_CACHE) >= _DISTRICT_CACHE_MAX:
             _DISTRICT_CACHE.clear()
-        G, e = halfplanes(V)
-        hit = (readonly(np.column_stack([G, np.zeros((len(G), 2))])), readonly(e))
+        G, e = halfplanes(V)  # new arrays, frozen in place
+        A = np.zeros((len(G), 4))  # the rows [G, 0, 0]
+        A[:, :2] = G
+        A.setflags(write=False)
+        e.setflags(write=False)
+        hit = (A, e)
         _DISTRICT_CACHE[key] = hit
     return hit

@@ -229,11 +229,45 @@ def halfplanes(V: ArrayLike) -> tuple[FloatArray, FloatArray]:
     Row i belongs to the edge from ``V[i]`` to ``V[i+1]``.
     """
     V = np.asarray(V, float)
+    if V.ndim == 2 and V.shape[1] == 2 and 0 < len(V) <= _SMALL_RING:
+        small = _halfplanes_small(V.tolist())
+        if small is not None:
+            return small
     E = np.roll(V, -1, axis=0) - V
     G = np.column_stack([E[:, 1], -E[:, 0]])
     G /= np.linalg.norm(G, axis=1, keepdims=True)
     e = np.einsum("ij,ij->i", G, V)
     return G, e
+
+
+def _halfplanes_small(pts: list[list[float]]) -> tuple[FloatArray, FloatArray] | None:
+    """:func:`halfplanes` of a short polygon in plain Python floats, or ``None`` where the
+    NumPy steps must run (an edge of zero length, whose 0/0 NumPy warns about, or
+    coordinates so large that a square could overflow).
+
+    The same values bit for bit: each edge vector is the same difference, its length the
+    square root of the two squares' sum (``np.linalg.norm(axis=1)`` reduces two numbers:
+    one addition), the offset the two-term sum ``einsum`` computes (each product rounded,
+    then added to an accumulator that starts at 0.0, so a zero offset is +0.0).
+    Hand-written for NumPy's per-call cost on a district's 4-8 vertices (~5 us instead of
+    ~30; tests compare both paths).
+    """
+    k = len(pts)
+    G: list[tuple[float, float]] = []
+    e: list[float] = []
+    for i in range(k):
+        x0, y0 = pts[i]
+        x1, y1 = pts[i + 1 - k]  # the next vertex, wrapping to the first
+        if not (abs(x0) <= _SMALL_COORD and abs(y0) <= _SMALL_COORD):
+            return None
+        gx, gy = y1 - y0, -(x1 - x0)
+        n = math.sqrt(gx * gx + gy * gy)
+        if not n > 0:
+            return None
+        gx, gy = gx / n, gy / n
+        G.append((gx, gy))
+        e.append((0.0 + gx * x0) + gy * y0)  # einsum's sum starts at 0.0: 0.0, never -0.0
+    return np.array(G, dtype=float), np.array(e, dtype=float)
 
 
 def support(V: ArrayLike, U: ArrayLike) -> FloatArray:
