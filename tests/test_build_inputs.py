@@ -217,3 +217,33 @@ def test_lazy_rows_prefetch_a_small_scene_and_give_the_same_pieces(monkeypatch):
     assert set(store._co[0]) == set(ids)  # the first task of slice 0 computed every one
     assert set(lone._task_rows._co[0]) == {int(i) for di in (0, len(inputs.districts) - 1)
                                           for i in inputs.relevant[di]}
+
+
+def test_contains_angle_of_a_float_is_the_array_answer():
+    """A Python float θ (the scalar path) and the same θ as an array: the same answers, on
+    random angles, on the slice borders and a few ulps either side of them (tol.angle), far
+    turns away and at ±0."""
+    import math
+
+    from corral.cspace.slices import make_slices
+    from corral.scenario import Abstraction
+    from corral.tolerance import DEFAULT_TOL
+
+    ab = Abstraction(slice_deg=30, slice_offset_deg=-15, width=(1.0, 3.0), height=(1.0, 3.0))
+    rng = np.random.default_rng(51)
+    thetas = rng.uniform(-20, 20, 400).tolist() + [0.0, -0.0, math.pi, -math.pi, 1e6]
+    for sl in make_slices(ab, tol=DEFAULT_TOL):
+        for edge in (sl.lo, sl.hi):
+            for turns in (-3, 0, 2):
+                x = edge + turns * 2 * math.pi
+                for ulps in (-3, -1, 0, 1, 3):
+                    thetas.append(x + ulps * (DEFAULT_TOL.angle + 1e-16))
+                    thetas.append(float(np.nextafter(x, x + ulps)))
+    flips = 0
+    for sl in make_slices(ab, tol=DEFAULT_TOL):
+        got = [sl.contains_angle(t, tol=DEFAULT_TOL) for t in thetas]
+        ref = sl.contains_angle(np.array(thetas), tol=DEFAULT_TOL).tolist()
+        assert all(type(g) is bool for g in got) and got == ref
+        assert [bool(sl.contains_angle(np.float64(t), tol=DEFAULT_TOL)) for t in thetas] == ref
+        flips += sum(a != b for a, b in zip(ref, ref[1:], strict=False))
+    assert flips > 100  # both answers, near the borders too

@@ -77,7 +77,14 @@ class Slice:
         return 0.5 * (self.hi - self.lo)
 
     def contains_angle(self, theta: float | FloatArray, *, tol: Tolerance):
-        """Whether θ (rad, any value) lies in the closed slice."""
+        """Whether θ (rad, any value) lies in the closed slice: a ``bool`` for a Python
+        ``float`` θ, else a boolean array (NumPy's scalar for a 0-d one)."""
+        if type(theta) is float:
+            # offset_from's scalar path (Python %, bit-equal to np.mod) and the same two
+            # comparisons, without NumPy's ~5 us on a 0-d array (a lazy plan asks each slice
+            # for its start and goal)
+            t0 = (theta - self.lo) % TWO_PI
+            return t0 <= (self.hi - self.lo) + tol.angle or t0 >= TWO_PI - tol.angle
         t = offset_from(np.asarray(theta, float), self.lo)  # in [0, 2π)
         return (t <= (self.hi - self.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
 
