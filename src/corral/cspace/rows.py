@@ -103,10 +103,11 @@ def cobstacle_rows_many(
         V = np.stack([Vs[i] for i in ids])  # (n, k, 2), C-contiguous like each V
         n = len(ids)
         # halfplanes(V), stacked, written into U's rows after the box axes: the same values
-        # as np.roll(V, -1, axis=1) - V, np.stack([E[..., 1], -E[..., 0]], axis=-1) and
-        # np.linalg.norm(N, axis=-1) (the square root of the two squares' sum, which is what
-        # its reduction over two numbers adds), in fewer NumPy calls
-        E = V[:, (np.arange(k) + 1) % k] - V
+        # as np.roll(V, -1, axis=1) - V (the vertices shifted by one, as np.roll shifts them),
+        # np.stack([E[..., 1], -E[..., 0]], axis=-1) and np.linalg.norm(N, axis=-1) (the
+        # square root of the two squares' sum, which is what its reduction over two numbers
+        # adds), in fewer NumPy calls
+        E = np.concatenate([V[:, 1:], V[:, :1]], axis=1) - V
         U = np.empty((n, k + 4, 2))  # (n, k + 4, 2): r1, r2, -r1, -r2, edge normals
         U[:, :2] = axes
         U[:, 2:4] = -axes
