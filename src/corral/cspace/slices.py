@@ -83,7 +83,7 @@ class Slice:
             # offset_from's scalar path (Python %, bit-equal to np.mod) and the same two
             # comparisons, without NumPy's ~5 us on a 0-d array (a lazy plan asks each slice
             # for its start and goal)
-            t0 = (theta - self.lo) % TWO_PI
+            t0 = offset_from(theta, float(self.lo))
             return t0 <= (self.hi - self.lo) + tol.angle or t0 >= TWO_PI - tol.angle
         t = offset_from(np.asarray(theta, float), self.lo)  # in [0, 2π)
         return (t <= (self.hi - self.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
