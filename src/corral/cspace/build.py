@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -16,20 +17,21 @@ from shapely.strtree import STRtree
 
 from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
+from ..geometry.polygon import to_shapely_many
 from ..scenario import Abstraction, Scenario
-from ..table import CellTable, cell_table, containing, locate, slice_membership
+from ..table import CellTable, cell_table, containing, locate, outer_boxes, slice_membership
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
-from .rows import SliceRows, district_rows
+from .rows import SliceRows, district_rows, on_clear
 from .slices import Slice, make_slices
 
 if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
     from .fastsub import Flat
 
 __all__ = ["Cell", "CSpace", "BuildInputs", "build_cspace", "build_inputs", "box_reach",
-           "cspace_from_tasks", "scenario_districts", "task_pieces"]
+           "cells_of_pieces", "cspace_from_tasks", "scenario_districts", "task_pieces"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -89,15 +91,25 @@ class Cell:
         return np.all(Z @ self.A.T <= self.b + tol.feas, axis=1)
 
 
+_F8 = np.dtype(np.float64)
+
+
 def _frozen(x: FloatArray) -> FloatArray:
     """``x`` itself when it is a read-only C-contiguous float64 array that is not a view of
     a writable array, else a read-only copy (:func:`readonly`). A build makes ~10^4 cells
     of 4 arrays each, already frozen by :func:`~corral.cspace.decompose.decompose`: copying
-    them again was a tenth of a map's build."""
-    if (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
+    them again was a tenth of a map's build. (One ``flags`` object per test and the dtype
+    by identity, native float64's singleton: a lazy plan tests ~300 arrays.)"""
+    if type(x) is np.ndarray and x.dtype is _F8:
+        f = x.flags
+        if f.c_contiguous and not f.writeable:
+            base = x.base
+            if base is None or not (isinstance(base, np.ndarray) and base.flags.writeable):
+                return x
+    elif (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
             and not x.flags.writeable
             and not (isinstance(x.base, np.ndarray) and x.base.flags.writeable)):
-        return x
+        return x  # a subclass, or float64 of another descriptor object
     return readonly(x)
 
 
@@ -154,6 +166,9 @@ class CSpace:
         """The cells as a :class:`corral.table.CellTable` (rows packed with offsets, outer
         boxes, slices; every cost-to-go 0, so the point location's tie-break is the least
         index) at this C-space's ``tol.feas`` and ``tol.angle``."""
+        flats = _FLATS.get(self)
+        if flats is not None and self.cells:
+            return _table_of_flats(self, flats)
         return cell_table(self.cells, [s.lo for s in self.slices], [s.hi for s in self.slices],
                           tol_feas=self.tol.feas, tol_angle=self.tol.angle)
 
@@ -177,6 +192,50 @@ class CSpace:
         ascending: :func:`corral.table.containing`."""
         s = np.asarray(state, float)
         return np.flatnonzero(containing(self.table, s[None, :])[0]).tolist()
+
+
+#: The flat arrays whose views a C-space's cells are (:func:`cspace_from_tasks`): per task in
+#: cell order, ``(slice k, flat)``. Kept beside the C-space, not in it, so that a pickled
+#: C-space (sent to the graph's workers) carries its cells only.
+_FLATS: weakref.WeakKeyDictionary[CSpace, tuple[tuple[int, Flat], ...]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _table_of_flats(cs: CSpace, flats: Sequence[tuple[int, Flat]]) -> CellTable:
+    """``cell_table(cs.cells, ...)`` (:attr:`CSpace.table`) from the flat arrays the cells are
+    views of: the same arrays, bit for bit (a task's cells' rows, vertices and centres,
+    concatenated in cell order as :func:`corral.table.pack` concatenates them, are slices of
+    its flat arrays; the offsets are the same sums; the boxes are the same
+    :func:`corral.table.outer_boxes` of the same arrays), one concatenation per array of a
+    few tasks instead of one part per cell (~80 us of a lazy plan's 77 cells)."""
+    As, bs, Vs, Cs = [], [], [], []
+    rows, verts, ks = [0], [0], []  # Python ints: a few NumPy calls fewer per task
+    for k, (A, b, ra, V, va, C, R) in flats:
+        n = len(R)
+        if not n:
+            continue
+        rl, vl = ra.tolist(), va.tolist()
+        r0, r1, v0, v1 = rl[0], rl[n], vl[0], vl[n]
+        As.append(A[r0:r1])
+        bs.append(b[r0:r1])
+        Vs.append(V[v0:v1])
+        Cs.append(C[:n])
+        dr, dv = rows[-1] - r0, verts[-1] - v0
+        rows += [r + dr for r in rl[1:n + 1]]
+        verts += [v + dv for v in vl[1:n + 1]]
+        ks += [k] * n
+    start = np.array(rows, np.int64)
+    vstart = np.array(verts, np.int64)
+    A4, b1, V4 = np.concatenate(As), np.concatenate(bs), np.concatenate(Vs)
+    C4 = np.concatenate(Cs).reshape(-1, 4)
+    n = len(C4)
+    feas = cs.tol.feas
+    return CellTable(slice_lo=np.asarray([s.lo for s in cs.slices], float),
+                     slice_hi=np.asarray([s.hi for s in cs.slices], float),
+                     cell_slice=np.array(ks, np.int64), cell_row_start=start, cell_A=A4, cell_b=b1,
+                     cell_box=outer_boxes(A4, b1, start, V4, vstart, C4, feas),
+                     cost_to_go=np.zeros(n), tol_feas=float(feas),
+                     tol_angle=float(cs.tol.angle))
 
 
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
@@ -233,6 +292,11 @@ def _slice_task(
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
+#: A lazy build's slice computes the rows of every relevant obstacle on its first task when
+#: there are at most this many (:attr:`BuildInputs._task_rows`).
+TASK_PREFETCH_MAX = 48
+
+
 @dataclass(frozen=True, eq=False)
 class BuildInputs:
     """What every (slice, district) task of a build needs: the scenario's slices, districts,
@@ -266,9 +330,18 @@ class BuildInputs:
 
     @cached_property
     def _task_rows(self) -> SliceRows:
-        """The rows of single tasks (:func:`task_pieces`, a lazy build): each task computes
-        only its own missing ones."""
-        return SliceRows(self.obstacles, self.clearance, tol=self.tol)
+        """The rows of single tasks (:func:`task_pieces`, a lazy build). With at most
+        :data:`TASK_PREFETCH_MAX` obstacles relevant to some district, a slice's first task
+        computes all of theirs in one batch, as a full build does: a batch costs about the
+        same up to there (NumPy's per-call cost, per vertex count), and a lazy search builds
+        several tasks of a slice (cluttered: 3 tasks, ~0.25 ms of rows instead of ~0.48;
+        paper: 7, ~0.08 instead of ~0.7). Beyond it (a map) each task computes only its own
+        missing ones. The rows of an obstacle do not depend on the batch
+        (:func:`~corral.cspace.rows.cobstacle_rows_many`)."""
+        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
+               else np.zeros(0, np.intp))
+        prefetch = ids if len(ids) <= TASK_PREFETCH_MAX else None
+        return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=prefetch)
 
     @property
     def shared(self) -> tuple:
@@ -285,20 +358,57 @@ class BuildInputs:
         return [(sl.index, di) for sl in self.slices for di in range(len(self.districts))]
 
 
+#: :func:`build_inputs`' memo: the inputs of the last few C-spaces, keyed on
+#: ``(cspace_hash, tol)``, least recently used first (cleared by
+#: :func:`~corral.cspace.rows.clear_row_cache`).
+_INPUTS: dict[tuple[str, Tolerance], BuildInputs] = {}
+_INPUTS_MAX = 8
+on_clear(_INPUTS.clear)
+
+
 def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildInputs:
-    """Slices, districts and relevant obstacles of ``scenario`` (cheap: no LP)."""
+    """Slices, districts and relevant obstacles of ``scenario`` (cheap: no LP).
+
+    Memoised in this process for the last :data:`_INPUTS_MAX` C-spaces: they depend only on
+    the workspace, the abstraction and ``tol``, which the key ``(scenario.cspace_hash, tol)``
+    covers (the hash of the geometry, districts, clearance, abstraction and a given
+    tolerance; a scenario's copy with another start, goal or costs, such as the one
+    :func:`corral.pipeline.planning_scenario` makes, has the same). A second query of the
+    same C-space then reuses them, with the rows and base pieces its lazy tasks memoised
+    (:attr:`BuildInputs._task_rows`). :func:`~corral.cspace.rows.clear_row_cache` forgets
+    them. A full build (:func:`build_cspace`) makes its own, so that its rows of every
+    obstacle and slice are not kept.
+    """
     tol = tol or scenario.tol
+    key = (scenario.cspace_hash, tol)
+    hit = _INPUTS.pop(key, None)
+    if hit is None:
+        hit = _make_inputs(scenario, tol)
+        while len(_INPUTS) >= _INPUTS_MAX:
+            _INPUTS.pop(next(iter(_INPUTS)))
+    _INPUTS[key] = hit  # now the most recently used
+    return hit
+
+
+def _make_inputs(scenario: Scenario, tol: Tolerance) -> BuildInputs:
+    """:func:`build_inputs` without the memo."""
     ws = scenario.workspace
     ab = scenario.abstraction
     slices = make_slices(ab, tol=tol)
     reach = box_reach(ab, slices) + ws.clearance
     obstacles = ws.convex_obstacles
-    tree = STRtree([Polygon(o) for o in obstacles])  # one tree for the districts and relevance
+    # one tree for the districts and relevance
+    tree = STRtree(to_shapely_many(obstacles))
     districts = scenario_districts(scenario, slices, tol=tol, tree=tree)
-    relevant = tuple(relevant_obstacles_many([Polygon(d) for d in districts], tree, reach))
-    return BuildInputs(slices=tuple(slices), districts=tuple(districts),
-                       obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
-                       abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
+    polygons = to_shapely_many(districts)
+    relevant = tuple(relevant_obstacles_many(polygons, tree, reach))
+    inputs = BuildInputs(slices=tuple(slices), districts=tuple(districts),
+                         obstacles=tuple(obstacles), relevant=relevant, hull=ws.hull_rows,
+                         abstraction=ab, clearance=ws.clearance, reach=reach, tol=tol)
+    # the cached property, filled with the polygons made here (a frozen dataclass: through
+    # the instance dict, where functools.cached_property keeps its value)
+    inputs.__dict__["district_polygons"] = tuple(polygons)
+    return inputs
 
 
 def task_pieces(inputs: BuildInputs, k: int, di: int) -> Pieces:
@@ -337,6 +447,23 @@ def _cells_of_flat(flat: Flat, start: int, k: int, district: int) -> list[Cell]:
     return cells
 
 
+def cells_of_pieces(pieces: Pieces | Sequence[Piece], start: int, k: int,
+                    district: int) -> list[Cell]:
+    """The cells of one task's pieces, numbered from ``start``, in slice ``k`` and district
+    number ``district`` (1-based).
+
+    A :class:`~corral.cspace.decompose.Pieces` (what :func:`task_pieces` returns): read-only
+    views of its flat arrays, made without a :class:`~corral.cspace.decompose.Piece` per cell
+    (iterating the pieces makes one, and :meth:`Cell.from_piece` tests four arrays of each:
+    ~3 us a cell instead of ~1). Any other sequence of pieces: :meth:`Cell.from_piece` each.
+    Either way the same cells, bit for bit.
+    """
+    if isinstance(pieces, Pieces):
+        return _cells_of_flat(pieces.flat, start, k, district)
+    return [Cell.from_piece(p, index=start + j, slice=k, district=district)
+            for j, p in enumerate(pieces)]
+
+
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
                       results: Sequence[tuple[tuple[int, int], Sequence[Piece]]], *,
                       seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
@@ -350,17 +477,22 @@ def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
     exact, but places outside the built tasks have no cells although they may be free.
     """
     cells: list[Cell] = []
+    flats: list[tuple[int, Flat]] | None = []
     for (k, di), pieces in results:
-        if isinstance(pieces, Pieces):
-            cells += _cells_of_flat(pieces.flat, len(cells), k, di + 1)
-            continue
-        for p in pieces:
-            cells.append(Cell.from_piece(p, index=len(cells), slice=k, district=di + 1))
+        if flats is not None:
+            if isinstance(pieces, Pieces):
+                flats.append((k, pieces.flat))
+            else:
+                flats = None  # some cells are not views of flat arrays
+        cells += cells_of_pieces(pieces, len(cells), k, di + 1)
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
-    return CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
-                  cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
-                  tol=inputs.tol, build_seconds=seconds, cspace_hash=scenario.cspace_hash,
-                  stats=base | (stats or {}), complete=complete)
+    cs = CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
+                cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,
+                tol=inputs.tol, build_seconds=seconds, cspace_hash=scenario.cspace_hash,
+                stats=base | (stats or {}), complete=complete)
+    if flats:
+        _FLATS[cs] = tuple(flats)
+    return cs
 
 
 def build_cspace(
@@ -394,7 +526,7 @@ def build_cspace(
         The same cells in the same order whatever the executor.
     """
     t0 = time.perf_counter()
-    inputs = build_inputs(scenario, tol=tol)
+    inputs = _make_inputs(scenario, tol or scenario.tol)
     executor = executor if executor is not None else make_executor(workers)
     log.info("building C-space: %d slices x %d districts, %d convex obstacle pieces (%s)",
              len(inputs.slices), len(inputs.districts), len(inputs.obstacles),

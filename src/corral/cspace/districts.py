@@ -18,6 +18,7 @@ nearest the middle), which keeps cuts in the gaps between obstacles. Determinist
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,7 +27,7 @@ from numpy.typing import NDArray
 from shapely.geometry import Polygon
 from shapely.strtree import STRtree
 
-from ..geometry.polygon import clean_ring, convex_pieces
+from ..geometry.polygon import clean_ring, convex_pieces, to_shapely_many
 from ..tolerance import Tolerance
 
 __all__ = ["auto_districts", "relevant_obstacles", "relevant_obstacles_many", "CUT_CANDIDATES"]
@@ -38,19 +39,55 @@ FloatArray = NDArray[np.float64]
 CUT_CANDIDATES = 17
 
 
-def _best_cut(lo: float, hi: float, obs_lo: FloatArray, obs_hi: FloatArray,
-              reach: float) -> float:
+def _candidates(start: float, stop: float, num: int) -> list[float]:
+    """``np.linspace(start, stop, num).tolist()``, bit for bit: ``i * step + start`` with
+    ``step = (stop - start) / (num - 1)`` (``i / (num - 1) * delta + start`` when the step
+    is 0), the last one ``stop`` itself (NumPy's own steps, without its ~15 us of set-up)."""
+    div = num - 1
+    delta = stop - start
+    step = delta / div
+    if step == 0:
+        t = [i / div * delta + start for i in range(num)]
+    else:
+        t = [i * step + start for i in range(num)]
+    t[-1] = stop
+    return t
+
+
+#: Up to this many obstacle extents, :func:`_best_cut` counts the hits in plain Python (a
+#: district's few); beyond it with one NumPy comparison (the first cuts of a large map).
+_SMALL_COUNT = 64
+
+
+def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
+              obs_hi: Sequence[float] | FloatArray, reach: float) -> float:
     """Cut position in ``[lo + q, hi - q]`` (``q`` = quarter of the extent, m) met by the fewest
-    obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle."""
+    obstacle extents ``[obs_lo, obs_hi]`` grown by ``reach``; ties go to the middle, then to
+    the first candidate."""
     mid = 0.5 * (lo + hi)
     q = 0.25 * (hi - lo)
-    t = np.linspace(mid - q, mid + q, CUT_CANDIDATES)
     if len(obs_lo) == 0:
         return mid
-    hits = ((obs_lo[None, :] - reach <= t[:, None])
-            & (t[:, None] <= obs_hi[None, :] + reach)).sum(axis=1)
-    order = np.lexsort((np.abs(t - mid), hits))
-    return float(t[order[0]])
+    t = _candidates(mid - q, mid + q, CUT_CANDIDATES)
+    hits: list[int] | None = None
+    if len(obs_lo) <= _SMALL_COUNT:
+        los = [a - reach for a in np.asarray(obs_lo, float).tolist()]
+        his = [b + reach for b in np.asarray(obs_hi, float).tolist()]
+        if all(a <= b for a, b in zip(los, his, strict=True)):
+            # the extents holding x: those starting at or before x less those ending before
+            # it (each of which starts before it too), two bisections of the sorted ends
+            los.sort()
+            his.sort()
+            hits = [bisect_right(los, x) - bisect_left(his, x) for x in t]
+    if hits is None:
+        T = np.array(t)
+        lo_r = np.asarray(obs_lo, float)[None, :] - reach
+        hi_r = np.asarray(obs_hi, float)[None, :] + reach
+        hits = ((lo_r <= T[:, None]) & (T[:, None] <= hi_r)).sum(axis=1).tolist()
+    # the fewest hits, then the least distance to the middle, then the first (a stable
+    # lexsort's order)
+    best = min(range(len(t)), key=lambda i: (hits[i], abs(t[i] - mid)))
+    return t[best]
 
 
 def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArray[np.intp]:
@@ -59,7 +96,7 @@ def relevant_obstacles(district: Polygon, tree: STRtree, reach: float) -> NDArra
     return np.sort(np.asarray(idx, dtype=np.intp))
 
 
-def relevant_obstacles_many(districts: Sequence[Polygon], tree: STRtree,
+def relevant_obstacles_many(districts: Sequence[Polygon] | NDArray[np.object_], tree: STRtree,
                             reach: float) -> list[NDArray[np.intp]]:
     """:func:`relevant_obstacles` of each district, from one query of the tree (a map has
     hundreds of districts: one call each was most of the build's set-up)."""
@@ -104,15 +141,16 @@ def auto_districts(
         Counter-clockwise convex districts, in a deterministic (depth-first) order.
     """
     if tree is None:
-        tree = STRtree([Polygon(o) for o in obstacles])
+        tree = STRtree(to_shapely_many(obstacles))
     bounds = shapely.bounds(tree.geometries).reshape(-1, 4)
+    bounds_list = bounds.tolist()
     # The recursive split, run level by level so that each level's tree queries, cuts and
     # part filters are one shapely call over all its pieces (the same GEOS operations on the
     # same inputs as one piece at a time: the same pieces). A piece's path (root, then
     # (half, part) per cut) orders the districts as the depth-first recursion did.
     level: list[tuple[tuple[int, ...], Polygon]] = [
-        ((i,), Polygon(piece)) for i, piece in enumerate(convex_pieces(boundary, tol=tol))]
-    leaves: list[tuple[tuple[int, ...], FloatArray]] = []
+        ((i,), P) for i, P in enumerate(to_shapely_many(convex_pieces(boundary, tol=tol)))]
+    leaves: list[tuple[tuple[int, ...], Polygon]] = []
     while level:
         geoms = np.empty(len(level), dtype=object)
         geoms[:] = [g for _, g in level]
@@ -122,29 +160,35 @@ def auto_districts(
         hit = hit[order]
         cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
         owners: list[tuple[int, int]] = []
-        halves = []
+        halves: list[tuple[float, float, float, float]] = []  # the boxes' corners
+        hits = hit.tolist()
         for i, (path, P) in enumerate(level):
             minx, miny, maxx, maxy = box_of[i]
             wide = max(maxx - minx, maxy - miny)
             if cuts[i + 1] - cuts[i] <= max_obstacles or wide <= 2.0 * reach:
-                leaves.append((path, clean_ring(np.asarray(P.exterior.coords), tol=tol)))
+                leaves.append((path, P))
                 continue
-            ob = bounds[hit[cuts[i]:cuts[i + 1]]]
-            if maxx - minx >= maxy - miny:
-                m = _best_cut(minx, maxx, ob[:, 0], ob[:, 2], reach)
-                halves += [shapely.box(minx - 1, miny - 1, m, maxy + 1),
-                           shapely.box(m, miny - 1, maxx + 1, maxy + 1)]
+            # the extents as Python lists for a district's few, as arrays for a map's many
+            ext: Sequence[Sequence[float]] | FloatArray
+            if cuts[i + 1] - cuts[i] <= _SMALL_COUNT:
+                few = [bounds_list[j] for j in hits[cuts[i]:cuts[i + 1]]]
+                ext = [[o[c] for o in few] for c in range(4)]
             else:
-                m = _best_cut(miny, maxy, ob[:, 1], ob[:, 3], reach)
-                halves += [shapely.box(minx - 1, miny - 1, maxx + 1, m),
-                           shapely.box(minx - 1, m, maxx + 1, maxy + 1)]
+                ext = bounds[hit[cuts[i]:cuts[i + 1]]].T
+            lo_x, lo_y, hi_x, hi_y = ext
+            if maxx - minx >= maxy - miny:
+                m = _best_cut(minx, maxx, lo_x, hi_x, reach)
+                halves += [(minx - 1, miny - 1, m, maxy + 1), (m, miny - 1, maxx + 1, maxy + 1)]
+            else:
+                m = _best_cut(miny, maxy, lo_y, hi_y, reach)
+                halves += [(minx - 1, miny - 1, maxx + 1, m), (minx - 1, m, maxx + 1, maxy + 1)]
             owners += [(i, 0), (i, 1)]
         if not owners:
             break
         cut_geoms = np.empty(len(owners), dtype=object)
         cut_geoms[:] = [level[i][1] for i, _ in owners]
-        box_geoms = np.empty(len(halves), dtype=object)
-        box_geoms[:] = halves
+        # every box of the level from one call (shapely.box of each corner set, as arrays)
+        box_geoms = shapely.box(*np.array(halves).T)
         parts, of = shapely.get_parts(shapely.intersection(cut_geoms, box_geoms),
                                       return_index=True)
         areas = shapely.area(parts).tolist()
@@ -159,4 +203,10 @@ def auto_districts(
                 nxt.append((level[i][0] + (h, j - start), piece))
         level = nxt
     leaves.sort(key=lambda t: t[0])
-    return [d for _, d in leaves]
+    # every leaf's exterior coordinates from one call (the values of
+    # np.asarray(P.exterior.coords), leaf by leaf), each ring cleaned
+    geoms = np.empty(len(leaves), dtype=object)
+    geoms[:] = [P for _, P in leaves]
+    coords, of = shapely.get_coordinates(shapely.get_exterior_ring(geoms), return_index=True)
+    cuts = np.searchsorted(of, np.arange(len(leaves) + 1)).tolist()
+    return [clean_ring(coords[cuts[i]:cuts[i + 1]], tol=tol) for i in range(len(leaves))]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import functools
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,7 +19,7 @@ from ..scenario import Abstraction
 from ..tolerance import Tolerance
 from .slices import Slice
 
-__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_many",
+__all__ = ["clear_row_cache", "cobstacle_rows", "cobstacle_rows_many", "on_clear",
            "SliceRows",
            "workspace_rows", "shape_rows4", "district_rows", "dedupe_rows"]
 
@@ -99,15 +99,22 @@ def cobstacle_rows_many(
     for i, V in enumerate(Vs):
         groups.setdefault(len(V), []).append(i)
     axes = sl.axes
-    for ids in groups.values():
+    for k, ids in groups.items():
         V = np.stack([Vs[i] for i in ids])  # (n, k, 2), C-contiguous like each V
         n = len(ids)
-        # halfplanes(V), stacked
-        E = np.roll(V, -1, axis=1) - V
-        N = np.stack([E[..., 1], -E[..., 0]], axis=-1)
-        N /= np.linalg.norm(N, axis=-1, keepdims=True)
-        U = np.concatenate([np.broadcast_to(axes, (n, 2, 2)),
-                            np.broadcast_to(-axes, (n, 2, 2)), N], axis=1)  # (n, k + 4, 2)
+        # halfplanes(V), stacked, written into U's rows after the box axes: the same values
+        # as np.roll(V, -1, axis=1) - V (the vertices shifted by one, as np.roll shifts them),
+        # np.stack([E[..., 1], -E[..., 0]], axis=-1) and np.linalg.norm(N, axis=-1) (the
+        # square root of the two squares' sum, which is what its reduction over two numbers
+        # adds), in fewer NumPy calls
+        E = np.concatenate([V[:, 1:], V[:, :1]], axis=1) - V
+        U = np.empty((n, k + 4, 2))  # (n, k + 4, 2): r1, r2, -r1, -r2, edge normals
+        U[:, :2] = axes
+        U[:, 2:4] = -axes
+        N = U[:, 4:]
+        N[..., 0] = E[..., 1]
+        N[..., 1] = -E[..., 0]
+        N /= np.sqrt(N[..., 0] * N[..., 0] + N[..., 1] * N[..., 1])[..., None]
         hB = np.max(U @ V.transpose(0, 2, 1), axis=2)  # support(V, U)
         q = np.abs(U @ axes.T) @ sl.M  # sl.box_support(U)
         A = np.concatenate([U, -q], axis=2)
@@ -148,13 +155,26 @@ def cobstacle_rows_many(
 
 
 def clear_row_cache() -> None:
-    """Forget the memoised district rows of :func:`district_rows` and the C-obstacle and
-    workspace rows held by every live :class:`SliceRows`
+    """Forget the memoised district rows of :func:`district_rows`, the C-obstacle and
+    workspace rows held by every live :class:`SliceRows`, and every memo registered with
+    :func:`on_clear` (the build inputs of :func:`corral.cspace.build.build_inputs`)
     (benchmarks call it so that a timed build does not profit from an earlier one in the
     same process)."""
     _DISTRICT_CACHE.clear()
     for store in list(_STORES):
         store.clear()
+    for clear in _CLEARERS:
+        clear()
+
+
+_CLEARERS: list[Callable[[], None]] = []
+
+
+def on_clear(clear: Callable[[], None]) -> None:
+    """Have :func:`clear_row_cache` call ``clear`` too (a memo of a higher module: this one
+    cannot import it)."""
+    if clear not in _CLEARERS:
+        _CLEARERS.append(clear)
 
 
 class SliceRows:
@@ -295,7 +315,11 @@ def district_rows(polygon: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if hit is None:
         if len(_DISTRICT_CACHE) >= _DISTRICT_CACHE_MAX:
             _DISTRICT_CACHE.clear()
-        G, e = halfplanes(V)
-        hit = (readonly(np.column_stack([G, np.zeros((len(G), 2))])), readonly(e))
+        G, e = halfplanes(V)  # new arrays, frozen in place
+        A = np.zeros((len(G), 4))  # the rows [G, 0, 0]
+        A[:, :2] = G
+        A.setflags(write=False)
+        e.setflags(write=False)
+        hit = (A, e)
         _DISTRICT_CACHE[key] = hit
     return hit
