@@ -316,6 +316,54 @@ def _bad_calls():
         (ValueError, cf.subtract, (A4, b8, ra, V, va, C, R, np.zeros((8, 3)), b8) + tol),
         (ValueError, cf.make_piece, (A4, b8[:5]) + tol),
         (TypeError, cf.make_piece, (A4.astype(np.int64), b8) + tol),
+    ] + _graph_bad_calls()
+
+
+def _graph_bad_calls():
+    """Bad calls of the graph's kernels (lateral_regions, rotational_regions, exit_balls)."""
+    import corral.geometry._smalllp as cs
+
+    A = np.vstack([np.eye(4), -np.eye(4)])
+    b = np.ones(8)
+    V = np.zeros((2, 4))
+    i1 = np.zeros(1, np.int64)
+    par = (1e-9, 1.0, 1e-14, 1e-3, 1e-7, 5e-4, 1e-10)
+    lat = ([A], [b], [V], i1, i1, None, 0.0, par)
+    rot = ([A], [b], [V], i1, [A], [b], [V], i1, 1e-3, 0.0, par)
+    X, ok, w = np.zeros((1, 5)), np.zeros(1, bool), np.zeros(1)
+    st1 = np.array([0, 8], np.int64)
+
+    def lat_with(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(lat))
+
+    def rot_with(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(rot))
+
+    return [
+        (TypeError, cs.lateral_regions, lat_with(0, (A,))),
+        (ValueError, cs.lateral_regions, lat_with(1, [b, b])),
+        (TypeError, cs.lateral_regions, lat_with(0, [A.astype(np.float32)])),
+        (ValueError, cs.lateral_regions, lat_with(0, [np.asfortranarray(np.ones((8, 4)))])),
+        (ValueError, cs.lateral_regions, lat_with(0, [np.ones((8, 3))])),
+        (ValueError, cs.lateral_regions, lat_with(1, [b[:7]])),
+        (ValueError, cs.lateral_regions, lat_with(2, [np.zeros((0, 4))])),
+        (TypeError, cs.lateral_regions, lat_with(2, [None])),
+        (ValueError, cs.lateral_regions, lat_with(3, np.zeros(2, np.int64))),
+        (TypeError, cs.lateral_regions, lat_with(4, i1.astype(np.int32))),
+        (ValueError, cs.lateral_regions, lat_with(5, np.zeros(3, bool))),
+        (TypeError, cs.lateral_regions, lat_with(5, np.zeros(1, np.int64))),
+        (TypeError, cs.lateral_regions, lat_with(7, list(par))),
+        (TypeError, cs.lateral_regions, lat_with(7, par[:6])),
+        (ValueError, cs.rotational_regions, rot_with(7, np.zeros(3, np.int64))),
+        (ValueError, cs.rotational_regions, rot_with(5, [b, b])),
+        (TypeError, cs.rotational_regions, rot_with(4, [A.tolist()])),
+        (ValueError, cs.exit_balls, (A, b, np.array([0, 9], np.int64), None, None, par, X, ok,
+                                     w)),
+        (ValueError, cs.exit_balls, (A, b, st1, np.zeros((1, 4)), None, par, X, ok, w)),
+        (ValueError, cs.exit_balls, (A, b, st1, np.zeros((2, 4)), np.zeros(2), par, X, ok, w)),
+        (ValueError, cs.exit_balls, (A, b, st1, None, None, par, np.zeros((1, 4)), ok, w)),
+        (ValueError, cs.exit_balls, (A[:, :3].copy(), b, st1, None, None, par, X, ok, w)),
+        (TypeError, cs.exit_balls, (A, b, st1, None, None, par, X, ok, w.astype(np.float32))),
     ]
 
 

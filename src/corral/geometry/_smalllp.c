@@ -9,6 +9,8 @@
  *   solve_blocks(M, b, starts, X, ok) -> None          (X, ok written in place)
  *   enumerate_bases(A, b, x0) -> (V, codes, ok)
  *   merge_copies(V, codes, merge_rel) -> V merged
+ *   lateral_regions(...), rotational_regions(...), exit_balls(...)  (corral.planning.graph's
+ *   exit regions; see the block comment above their code)
  * The loops run without the GIL.
  */
 #define PY_SSIZE_T_CLEAN
@@ -129,6 +131,618 @@ static PyObject *py_merge_copies(PyObject *self, PyObject *args)
     return res;
 }
 
+
+/* ---------------------------------------------------------------------------------------
+ * The exit regions of corral.planning.graph: one call per lateral_edges / rotational_edges
+ * call of a lazy build (candidate pairs, the pairs' region rows, their Chebyshev LPs and the
+ * edge decision), and exit_balls, the arithmetic of graph._exit_balls_checked for the full
+ * build's stacked regions.
+ *
+ * Why hand-written: a lazy plan calls the graph once per new task on a few dozen cells; as
+ * NumPy the call was ~100 array operations on arrays of a few rows (~0.5 ms whatever its
+ * size), a tenth of the plan. No library fuses box tests, row matching and thousands of
+ * 5-variable LPs at that size.
+ *
+ * Exactness: every value is the one graph.py's NumPy path computes, bit for bit: the same
+ * operations in the same order. NumPy's einsum over a contiguous axis of 4 or 5 doubles
+ * sums in two accumulators (even and odd terms, each from 0.0, then added); eg_dot4/eg_sq5
+ * do the same (tests/test_graph_kernel.py compares both paths on hostile inputs). Maxima
+ * propagate NaN as np.maximum does. Compiled without FMA contraction (setup.py).
+ * --------------------------------------------------------------------------------------- */
+
+/* The decision constants of graph.py (named there), passed by each call. */
+typedef struct {
+    double feas;        /* tol.feas: lateral boxes' margin; an edge's centre within it */
+    double length;      /* tol.length: offsets / length in the opposite-rows test */
+    double opposite_sq; /* OPPOSITE_ROWS ** 2 */
+    double decide_at;   /* the radius compared with (tol.min_radius), m */
+    double guard_rel;   /* hpoly.LP_DECISION_GUARD_REL */
+    double band_at;     /* DECISION_BAND * decide_at */
+    double centre_feas; /* CENTER_FEAS_SHARE * feas */
+} eg_params;
+
+/* np.einsum("rd,rd->r") of two 4-vectors: accumulators of the even and odd terms. */
+static inline double eg_dot4(const double *a, const double *b)
+{
+    double e = 0.0, o = 0.0;
+    e += a[0] * b[0];
+    o += a[1] * b[1];
+    e += a[2] * b[2];
+    o += a[3] * b[3];
+    return 0.0 + (e + o);
+}
+
+/* The same for the squares of a 5-vector. */
+static inline double eg_sq5(const double *d)
+{
+    double e = 0.0, o = 0.0;
+    e += d[0] * d[0];
+    o += d[1] * d[1];
+    e += d[2] * d[2];
+    o += d[3] * d[3];
+    e += d[4] * d[4];
+    return 0.0 + (e + o);
+}
+
+/* np.maximum(a, b) (NaN wins). */
+static inline double eg_max(double a, double b) { return (a >= b || a != a) ? a : b; }
+/* np.minimum(a, b) (NaN wins). */
+static inline double eg_min(double a, double b) { return (a <= b || a != a) ? a : b; }
+
+/* One exit region's ball as graph._exit_balls_checked computes it before its HiGHS re-solves:
+   the m rows (Ar, stride 4; br), inside the hyperplane N.z = off when N != NULL. X[5] gets the
+   certified (centre, radius), NaN when not certified; *worst the centre's largest violation
+   (graph._centre_violation). Returns 1 when the kernel's answer stands, 0 when HiGHS must
+   re-solve the region (not certified, radius within the decision band, or a thick region's
+   centre outside), CK_NOMEM. Mb ((m + 2) x 5) and rb (m + 2) are scratch. */
+static int eg_ball(const double *Ar, const double *br, int64_t m, const double *N, double off,
+                   double *Mb, double *rb, ck_ws *ws, const eg_params *E, double *X,
+                   double *worst)
+{
+    int64_t size = m;
+    if (N) {
+        double nn = eg_dot4(N, N);
+        for (int64_t r = 0; r < m; r++) {
+            const double *a = Ar + 4 * r;
+            double t = eg_dot4(a, N) / nn, p[4];
+            for (int d = 0; d < 4; d++) {
+                p[d] = a[d] - t * N[d];
+                Mb[5 * r + d] = a[d];
+            }
+            Mb[5 * r + 4] = sqrt(eg_dot4(p, p));
+            rb[r] = br[r];
+        }
+        for (int d = 0; d < 4; d++) {
+            Mb[5 * m + d] = N[d];
+            Mb[5 * (m + 1) + d] = -N[d];
+        }
+        Mb[5 * m + 4] = Mb[5 * (m + 1) + 4] = 0.0;
+        rb[m] = off;
+        rb[m + 1] = -off;
+        size = m + 2;
+    } else {
+        for (int64_t r = 0; r < m; r++) {
+            const double *a = Ar + 4 * r;
+            for (int d = 0; d < 4; d++)
+                Mb[5 * r + d] = a[d];
+            Mb[5 * r + 4] = sqrt(eg_dot4(a, a));
+            rb[r] = br[r];
+        }
+    }
+    int rc = ck_solve_block(Mb, 5, rb, X, 0, size, ws, &PARAMS);
+    if (rc == CK_NOMEM)
+        return CK_NOMEM;
+    int ok = rc == CK_OK;
+    if (!ok)
+        for (int d = 0; d < 5; d++)
+            X[d] = NAN;
+    double R = X[4];
+    double big = size > 0 ? fabs(rb[0]) : NAN;
+    for (int64_t r = 1; r < size; r++)
+        big = eg_max(big, fabs(rb[r]));
+    double guard = eg_min(E->guard_rel * eg_max(1.0, big), E->band_at);
+    ok = ok && fabs(R - E->decide_at) > guard;
+    double w = -INFINITY;
+    if (m > 0) {
+        w = eg_dot4(Ar, X) - br[0];
+        for (int64_t r = 1; r < m; r++)
+            w = eg_max(w, eg_dot4(Ar + 4 * r, X) - br[r]);
+    }
+    if (N)
+        w = eg_max(w, fabs(eg_dot4(N, X) - off));
+    *worst = w;
+    return ok && !(R > E->decide_at && w > E->centre_feas);
+}
+
+/* The cells of one call: rows (A, b) and bounding box (the vertices' minimum and maximum). */
+typedef struct {
+    const double *A, *b;
+    int64_t m;
+    double lo[4], hi[4];
+} eg_cell;
+
+/* The cells of three lists (rows A (m, 4), b (m,), vertices (k >= 1, 4)) into c[0..n-1];
+   0 with TypeError/ValueError set. The lists must stay alive while c is used. */
+static int eg_cells(PyObject *As, PyObject *bs, PyObject *Vs, eg_cell *c, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyArrayObject *A, *b, *V;
+        if (!(A = ck_array(PyList_GET_ITEM(As, i), "A", NPY_FLOAT64, 2, 0))
+            || !(b = ck_array(PyList_GET_ITEM(bs, i), "b", NPY_FLOAT64, 1, 0))
+            || !(V = ck_array(PyList_GET_ITEM(Vs, i), "vertices", NPY_FLOAT64, 2, 0)))
+            return 0;
+        npy_intp m = PyArray_DIM(A, 0), k = PyArray_DIM(V, 0);
+        if (PyArray_DIM(A, 1) != 4 || PyArray_DIM(b, 0) != m || PyArray_DIM(V, 1) != 4 || k < 1) {
+            ck_value_error("a cell needs rows A (m, 4), b (m,) and vertices (k >= 1, 4)");
+            return 0;
+        }
+        c[i].A = PyArray_DATA(A);
+        c[i].b = PyArray_DATA(b);
+        c[i].m = m;
+        const double *v = PyArray_DATA(V);
+        for (int d = 0; d < 4; d++)
+            c[i].lo[d] = c[i].hi[d] = v[d];
+        for (npy_intp r = 1; r < k; r++)
+            for (int d = 0; d < 4; d++) {
+                c[i].lo[d] = eg_min(c[i].lo[d], v[4 * r + d]);
+                c[i].hi[d] = eg_max(c[i].hi[d], v[4 * r + d]);
+            }
+    }
+    return 1;
+}
+
+/* The lists' common length, or -1 with TypeError/ValueError set. */
+static Py_ssize_t eg_lists(PyObject *As, PyObject *bs, PyObject *Vs)
+{
+    if (!PyList_Check(As) || !PyList_Check(bs) || !PyList_Check(Vs)) {
+        PyErr_SetString(PyExc_TypeError, "the cells' A, b and vertices must be lists");
+        return -1;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(As);
+    if (PyList_GET_SIZE(bs) != n || PyList_GET_SIZE(Vs) != n) {
+        ck_value_error("A, b and vertices must be lists of the same length");
+        return -1;
+    }
+    return n;
+}
+
+/* The seven doubles of eg_params from a tuple; 0 with an error set. */
+static int eg_parse_params(PyObject *o, eg_params *E)
+{
+    if (!PyTuple_Check(o)) {
+        PyErr_SetString(PyExc_TypeError, "params must be a tuple of 7 floats");
+        return 0;
+    }
+    return PyArg_ParseTuple(o, "ddddddd", &E->feas, &E->length, &E->opposite_sq, &E->decide_at,
+                            &E->guard_rel, &E->band_at, &E->centre_feas);
+}
+
+/* A growable output of one call (doubles or int64s). */
+typedef struct {
+    ck_buf u, v, ra, rb, rlen, A, b, N, off, ctr, rad, worst, redo;
+    int64_t k, rows; /* regions, rows kept */
+} eg_out;
+
+static void eg_out_free(eg_out *o)
+{
+    ck_buf *all[] = {&o->u, &o->v, &o->ra, &o->rb, &o->rlen, &o->A, &o->b, &o->N, &o->off,
+                     &o->ctr, &o->rad, &o->worst, &o->redo};
+    for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++)
+        free(all[i]->p);
+}
+
+/* Room for one more region of m rows; 0 when out of memory. */
+static int eg_out_grow(eg_out *o, int64_t m)
+{
+    size_t k = (size_t)o->k + 1, r = (size_t)(o->rows + m);
+    return ck_reserve(&o->u, k, 8) && ck_reserve(&o->v, k, 8) && ck_reserve(&o->ra, k, 8)
+           && ck_reserve(&o->rb, k, 8) && ck_reserve(&o->rlen, k, 8)
+           && ck_reserve(&o->A, 4 * (r ? r : 1), 8) && ck_reserve(&o->b, r ? r : 1, 8)
+           && ck_reserve(&o->N, 4 * k, 8) && ck_reserve(&o->off, k, 8)
+           && ck_reserve(&o->ctr, 5 * k, 8) && ck_reserve(&o->rad, k, 8)
+           && ck_reserve(&o->worst, k, 8) && ck_reserve(&o->redo, k, 1);
+}
+
+/* Decide the region just written at the end of o (its rows o->A/b from o->rows, m of them)
+   and keep it (an edge, or one HiGHS must re-solve) or drop it. CK_OK or CK_NOMEM. */
+static int eg_decide(eg_out *o, int64_t m, const double *N, double off, double theta,
+                     double *Mb, double *rb, ck_ws *ws, const eg_params *E)
+{
+    int64_t k = o->k;
+    double X[5], w;
+    int st = eg_ball(CK_D(o->A) + 4 * o->rows, CK_D(o->b) + o->rows, m, N, off, Mb, rb, ws, E,
+                     X, &w);
+    if (st == CK_NOMEM)
+        return CK_NOMEM;
+    /* graph._is_edge for an answer that stands */
+    if (st == 1 && !(X[4] > E->decide_at && w <= E->feas))
+        return CK_OK;
+    double *c = CK_D(o->ctr) + 5 * k;
+    c[0] = X[0];
+    c[1] = X[1];
+    c[2] = theta;
+    c[3] = X[2];
+    c[4] = X[3];
+    CK_D(o->rad)[k] = X[4];
+    CK_D(o->worst)[k] = w;
+    ((npy_bool *)o->redo.p)[k] = st != 1;
+    CK_I(o->rlen)[k] = m;
+    if (N) {
+        memcpy(CK_D(o->N) + 4 * k, N, 4 * sizeof(double));
+        CK_D(o->off)[k] = off;
+    }
+    o->rows += m;
+    o->k = k + 1;
+    return CK_OK;
+}
+
+/* Scratch for eg_ball of regions of up to m rows (and the hyperplane's two). */
+static int eg_scratch(ck_buf *Mb, ck_buf *rb, int64_t m)
+{
+    return ck_reserve(Mb, (size_t)(5 * (m + 2)), 8) && ck_reserve(rb, (size_t)(m + 2), 8);
+}
+
+/* The result tuple of a call from o, every array read-only: lateral (u, v, ra, rb, rlen, A,
+   b, N, off, center, radius, worst, redo), rotational the same without ra, rb, N and off.
+   NULL with an error set. */
+static PyObject *eg_result(eg_out *o, int lateral)
+{
+    npy_intp k = o->k, r = o->rows;
+    PyObject *a[13] = {NULL};
+    a[0] = ck_new_1d(k, o->u.p, NPY_INT64);
+    a[1] = ck_new_1d(k, o->v.p, NPY_INT64);
+    a[2] = ck_new_1d(k, o->ra.p, NPY_INT64);
+    a[3] = ck_new_1d(k, o->rb.p, NPY_INT64);
+    a[4] = ck_new_1d(k, o->rlen.p, NPY_INT64);
+    a[5] = ck_new_f64_2d(r, 4, CK_D(o->A));
+    a[6] = ck_new_1d(r, o->b.p, NPY_FLOAT64);
+    a[7] = ck_new_f64_2d(k, 4, CK_D(o->N));
+    a[8] = ck_new_1d(k, o->off.p, NPY_FLOAT64);
+    a[9] = ck_new_f64_2d(k, 5, CK_D(o->ctr));
+    a[10] = ck_new_1d(k, o->rad.p, NPY_FLOAT64);
+    a[11] = ck_new_1d(k, o->worst.p, NPY_FLOAT64);
+    npy_intp dims[1] = {k};
+    a[12] = PyArray_SimpleNew(1, dims, NPY_BOOL);
+    PyObject *res = NULL;
+    int good = 1;
+    for (int i = 0; i < 13; i++)
+        good = good && a[i];
+    if (good) {
+        if (k > 0)
+            memcpy(PyArray_DATA((PyArrayObject *)a[12]), o->redo.p, (size_t)k);
+        for (int i = 0; i < 13; i++)
+            PyArray_CLEARFLAGS((PyArrayObject *)a[i], NPY_ARRAY_WRITEABLE);
+        if (lateral)
+            res = PyTuple_Pack(13, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
+                               a[10], a[11], a[12]);
+        else
+            res = PyTuple_Pack(9, a[0], a[1], a[4], a[5], a[6], a[9], a[10], a[11], a[12]);
+    }
+    for (int i = 0; i < 13; i++)
+        Py_XDECREF(a[i]);
+    return res;
+}
+
+typedef struct {
+    int64_t a, b;
+    const int64_t *sid;
+} eg_pair;
+
+static int eg_pair_cmp(const void *x, const void *y)
+{
+    const eg_pair *p = x, *q = y;
+    int64_t pa = p->sid[p->a], qa = q->sid[q->a];
+    if (pa != qa)
+        return pa < qa ? -1 : 1;
+    int64_t pb = p->sid[p->b], qb = q->sid[q->b];
+    return pb < qb ? -1 : pb > qb;
+}
+
+/* A growable list of cell pairs. */
+typedef struct {
+    eg_pair *p;
+    size_t n, cap;
+} eg_pairs;
+
+static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
+{
+    if (P->n == P->cap) {
+        size_t cap = P->cap ? 2 * P->cap : 64;
+        eg_pair *q = realloc(P->p, cap * sizeof(eg_pair));
+        if (!q)
+            return 0;
+        P->p = q;
+        P->cap = cap;
+    }
+    P->p[P->n++] = (eg_pair){a, b, sid};
+    return 1;
+}
+
+/* The lateral regions of the candidate pairs (graph._lateral_found without HiGHS): pairs of
+   touching boxes (within feas), oriented by key, with a cell in want (when given), sorted by
+   (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); the region and its ball. */
+static int eg_lateral(const eg_cell *c, int64_t n, const int64_t *key, const int64_t *sid,
+                      const npy_bool *want, double theta, const eg_params *E, eg_out *o,
+                      ck_ws *ws)
+{
+    eg_pairs P = {NULL, 0, 0};
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    int rc = CK_NOMEM;
+    double mg = E->feas;
+    int64_t maxm = 0;
+    for (int64_t i = 0; i < n; i++)
+        maxm = c[i].m > maxm ? c[i].m : maxm;
+    if (!eg_scratch(&Mb, &rb, 2 * maxm))
+        goto done;
+    for (int64_t i = 0; i < n; i++)
+        for (int64_t j = 0; j < n; j++) {
+            if (i == j || !(key[i] < key[j]) || (want && !want[i] && !want[j]))
+                continue;
+            int touch = 1;
+            for (int d = 0; d < 4 && touch; d++)
+                touch = !(c[i].hi[d] < c[j].lo[d] - mg || c[j].hi[d] < c[i].lo[d] - mg);
+            if (touch && !eg_push(&P, i, j, sid))
+                goto done;
+        }
+    if (P.n > 1)
+        qsort(P.p, P.n, sizeof(eg_pair), eg_pair_cmp);
+    for (size_t t = 0; t < P.n; t++) {
+        const eg_cell *a = c + P.p[t].a, *b = c + P.p[t].b;
+        int64_t ra = -1, rbw = -1;
+        for (int64_t i = 0; i < a->m && ra < 0; i++)
+            for (int64_t j = 0; j < b->m; j++) {
+                double d[5];
+                for (int e = 0; e < 4; e++)
+                    d[e] = a->A[4 * i + e] + b->A[4 * j + e];
+                d[4] = a->b[i] / E->length + b->b[j] / E->length;
+                if (eg_sq5(d) <= E->opposite_sq) {
+                    ra = i;
+                    rbw = j;
+                    break;
+                }
+            }
+        if (ra < 0)
+            continue;
+        int64_t m = a->m + b->m - 2;
+        if (!eg_out_grow(o, m))
+            goto done;
+        double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
+        int64_t r = 0;
+        for (int64_t i = 0; i < a->m; i++)
+            if (i != ra) {
+                memcpy(A + 4 * r, a->A + 4 * i, 4 * sizeof(double));
+                bb[r++] = a->b[i];
+            }
+        for (int64_t j = 0; j < b->m; j++)
+            if (j != rbw) {
+                memcpy(A + 4 * r, b->A + 4 * j, 4 * sizeof(double));
+                bb[r++] = b->b[j];
+            }
+        CK_I(o->u)[o->k] = sid[P.p[t].a];
+        CK_I(o->v)[o->k] = sid[P.p[t].b];
+        CK_I(o->ra)[o->k] = ra;
+        CK_I(o->rb)[o->k] = rbw;
+        if (eg_decide(o, m, a->A + 4 * ra, a->b[ra], theta, CK_D(Mb), CK_D(rb), ws, E)
+            == CK_NOMEM)
+            goto done;
+    }
+    rc = CK_OK;
+done:
+    free(P.p);
+    free(Mb.p);
+    free(rb.p);
+    return rc;
+}
+
+/* The rotational regions (graph._rotational_found without HiGHS): pairs (i, j), in row-major
+   order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every coordinate;
+   the rows of ck[i] then those of cn[j]; the ball. u, v: the lower and the higher index. */
+static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const eg_cell *cn,
+                         int64_t nn, const int64_t *in, double margin, double theta,
+                         const eg_params *E, eg_out *o, ck_ws *ws)
+{
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    int rc = CK_NOMEM;
+    int64_t mk = 0, mn = 0;
+    for (int64_t i = 0; i < nk; i++)
+        mk = ck[i].m > mk ? ck[i].m : mk;
+    for (int64_t j = 0; j < nn; j++)
+        mn = cn[j].m > mn ? cn[j].m : mn;
+    if (!eg_scratch(&Mb, &rb, mk + mn))
+        goto done;
+    for (int64_t i = 0; i < nk; i++)
+        for (int64_t j = 0; j < nn; j++) {
+            const eg_cell *a = ck + i, *b = cn + j;
+            int over = 1;
+            for (int d = 0; d < 4 && over; d++)
+                over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
+            if (!over)
+                continue;
+            int64_t m = a->m + b->m;
+            if (!eg_out_grow(o, m))
+                goto done;
+            double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
+            memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
+            memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
+            memcpy(bb, a->b, (size_t)a->m * sizeof(double));
+            memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
+            CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
+            CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
+            if (eg_decide(o, m, NULL, 0.0, theta, CK_D(Mb), CK_D(rb), ws, E) == CK_NOMEM)
+                goto done;
+        }
+    rc = CK_OK;
+done:
+    free(Mb.p);
+    free(rb.p);
+    return rc;
+}
+
+/* An int64 (n,) array argument (a borrowed pointer to its data), or NULL with an error. */
+static const int64_t *eg_ids(PyObject *obj, const char *name, Py_ssize_t n)
+{
+    PyArrayObject *a = ck_array(obj, name, NPY_INT64, 1, 0);
+    if (!a)
+        return NULL;
+    if (PyArray_DIM(a, 0) != n) {
+        PyErr_Format(PyExc_ValueError, "%s must have one entry per cell", name);
+        return NULL;
+    }
+    return PyArray_DATA(a);
+}
+
+/* lateral_regions(As, bs, Vs, key, sid, want, theta, params) -> (u, v, ra, rb, rlen, A, b,
+   N, off, center, radius, worst, redo): see smalllp.lateral_regions. */
+static PyObject *py_lateral_regions(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *As, *bs, *Vs, *okey, *osid, *owant, *opar;
+    double theta;
+    eg_params E;
+    if (!PyArg_ParseTuple(args, "OOOOOOdO", &As, &bs, &Vs, &okey, &osid, &owant, &theta, &opar)
+        || !ck_params_ready(&PARAMS) || !eg_parse_params(opar, &E))
+        return NULL;
+    Py_ssize_t n = eg_lists(As, bs, Vs);
+    if (n < 0)
+        return NULL;
+    const int64_t *key, *sid;
+    if (!(key = eg_ids(okey, "key", n)) || !(sid = eg_ids(osid, "sid", n)))
+        return NULL;
+    const npy_bool *want = NULL;
+    if (owant != Py_None) {
+        PyArrayObject *w = ck_array(owant, "want", NPY_BOOL, 1, 0);
+        if (!w)
+            return NULL;
+        if (PyArray_DIM(w, 0) != n)
+            return ck_value_error("want must have one entry per cell");
+        want = PyArray_DATA(w);
+    }
+    eg_cell *c = malloc(sizeof(eg_cell) * (size_t)(n ? n : 1));
+    if (!c)
+        return PyErr_NoMemory();
+    PyObject *res = NULL;
+    eg_out o;
+    memset(&o, 0, sizeof(o));
+    if (eg_cells(As, bs, Vs, c, n)) {
+        ck_ws ws = TLS_WS;
+        int rc;
+        Py_BEGIN_ALLOW_THREADS
+        rc = eg_lateral(c, n, key, sid, want, theta, &E, &o, &ws);
+        Py_END_ALLOW_THREADS
+        TLS_WS = ws;
+        res = rc == CK_OK ? eg_result(&o, 1) : PyErr_NoMemory();
+    }
+    eg_out_free(&o);
+    free(c);
+    return res;
+}
+
+/* rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta,
+   params) -> (u, v, rlen, A, b, center, radius, worst, redo): see
+   smalllp.rotational_regions. */
+static PyObject *py_rotational_regions(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *Ak, *bk, *Vk, *oik, *An, *bn, *Vn, *oin, *opar;
+    double margin, theta;
+    eg_params E;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOddO", &Ak, &bk, &Vk, &oik, &An, &bn, &Vn, &oin,
+                          &margin, &theta, &opar)
+        || !ck_params_ready(&PARAMS) || !eg_parse_params(opar, &E))
+        return NULL;
+    Py_ssize_t nk = eg_lists(Ak, bk, Vk), nn;
+    if (nk < 0 || (nn = eg_lists(An, bn, Vn)) < 0)
+        return NULL;
+    const int64_t *ik, *in;
+    if (!(ik = eg_ids(oik, "index_k", nk)) || !(in = eg_ids(oin, "index_n", nn)))
+        return NULL;
+    eg_cell *c = malloc(sizeof(eg_cell) * (size_t)(nk + nn ? nk + nn : 1));
+    if (!c)
+        return PyErr_NoMemory();
+    PyObject *res = NULL;
+    eg_out o;
+    memset(&o, 0, sizeof(o));
+    if (eg_cells(Ak, bk, Vk, c, nk) && eg_cells(An, bn, Vn, c + nk, nn)) {
+        ck_ws ws = TLS_WS;
+        int rc;
+        Py_BEGIN_ALLOW_THREADS
+        rc = eg_rotational(c, nk, ik, c + nk, nn, in, margin, theta, &E, &o, &ws);
+        Py_END_ALLOW_THREADS
+        TLS_WS = ws;
+        res = rc == CK_OK ? eg_result(&o, 0) : PyErr_NoMemory();
+    }
+    eg_out_free(&o);
+    free(c);
+    return res;
+}
+
+/* exit_balls(A, b, starts, N, off, params, X, ok, worst) -> None: region i is rows
+   starts[i]:starts[i+1] of A (R, 4) and b, inside N[i].z = off[i] when N is not None; X
+   (k, 5), ok (k,) and worst (k,) written in place (eg_ball). */
+static PyObject *py_exit_balls(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oA, *ob, *os, *oN, *ooff, *opar, *oX, *ook, *ow;
+    eg_params E;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOO", &oA, &ob, &os, &oN, &ooff, &opar, &oX, &ook, &ow)
+        || !ck_params_ready(&PARAMS) || !eg_parse_params(opar, &E))
+        return NULL;
+    PyArrayObject *A, *b, *st, *X, *ok, *W, *N = NULL, *off = NULL;
+    if (!(A = ck_array(oA, "A", NPY_FLOAT64, 2, 0)) || !(b = ck_array(ob, "b", NPY_FLOAT64, 1, 0))
+        || !(st = ck_array(os, "starts", NPY_INT64, 1, 0))
+        || !(X = ck_array(oX, "X", NPY_FLOAT64, 2, 1))
+        || !(ok = ck_array(ook, "ok", NPY_BOOL, 1, 1))
+        || !(W = ck_array(ow, "worst", NPY_FLOAT64, 1, 1)))
+        return NULL;
+    npy_intp R = PyArray_DIM(A, 0), k = PyArray_DIM(st, 0) - 1;
+    if (PyArray_DIM(A, 1) != 4 || PyArray_DIM(b, 0) != R)
+        return ck_value_error("A must be (R, 4) and b (R,)");
+    if (k < 0 || PyArray_DIM(X, 0) != k || PyArray_DIM(X, 1) != 5 || PyArray_DIM(ok, 0) != k
+        || PyArray_DIM(W, 0) != k)
+        return ck_value_error("X must be (k, 5), ok and worst (k,), k = len(starts) - 1");
+    if ((oN == Py_None) != (ooff == Py_None))
+        return ck_value_error("N and off are given together");
+    if (oN != Py_None) {
+        if (!(N = ck_array(oN, "N", NPY_FLOAT64, 2, 0))
+            || !(off = ck_array(ooff, "off", NPY_FLOAT64, 1, 0)))
+            return NULL;
+        if (PyArray_DIM(N, 0) != k || PyArray_DIM(N, 1) != 4 || PyArray_DIM(off, 0) != k)
+            return ck_value_error("N must be (k, 4) and off (k,)");
+    }
+    const int64_t *s = PyArray_DATA(st);
+    if (!ck_check_starts(s, k, R, "starts"))
+        return NULL;
+    int64_t maxm = 0;
+    for (npy_intp i = 0; i < k; i++)
+        maxm = s[i + 1] - s[i] > maxm ? s[i + 1] - s[i] : maxm;
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    if (!eg_scratch(&Mb, &rb, maxm))
+        return PyErr_NoMemory();
+    const double *Ad = PyArray_DATA(A), *bd = PyArray_DATA(b);
+    const double *Nd = N ? PyArray_DATA(N) : NULL, *od = off ? PyArray_DATA(off) : NULL;
+    double *Xd = PyArray_DATA(X), *Wd = PyArray_DATA(W);
+    npy_bool *okd = PyArray_DATA(ok);
+    ck_ws ws = TLS_WS;
+    int nomem = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (npy_intp i = 0; i < k; i++) {
+        int r = eg_ball(Ad + 4 * s[i], bd + s[i], s[i + 1] - s[i], Nd ? Nd + 4 * i : NULL,
+                        od ? od[i] : 0.0, CK_D(Mb), CK_D(rb), &ws, &E, Xd + 5 * i, Wd + i);
+        if (r == CK_NOMEM) {
+            nomem = 1;
+            break;
+        }
+        okd[i] = r == 1;
+    }
+    Py_END_ALLOW_THREADS
+    TLS_WS = ws;
+    free(Mb.p);
+    free(rb.p);
+    if (nomem)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef METHODS[] = {
     {"set_params", py_set_params, METH_VARARGS,
      "set_params(pivot_eps, ratio_tie, cert_feas_rel, cert_gap_rel, generic_step, "
@@ -138,6 +752,14 @@ static PyMethodDef METHODS[] = {
     {"enumerate_bases", py_enumerate_bases, METH_VARARGS,
      "enumerate_bases(A, b, x0) -> (V, codes, ok)"},
     {"merge_copies", py_merge_copies, METH_VARARGS, "merge_copies(V, codes, merge_rel) -> V"},
+    {"lateral_regions", py_lateral_regions, METH_VARARGS,
+     "lateral_regions(As, bs, Vs, key, sid, want, theta, params) -> (u, v, ra, rb, rlen, A, b, "
+     "N, off, center, radius, worst, redo)"},
+    {"rotational_regions", py_rotational_regions, METH_VARARGS,
+     "rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta, "
+     "params) -> (u, v, rlen, A, b, center, radius, worst, redo)"},
+    {"exit_balls", py_exit_balls, METH_VARARGS,
+     "exit_balls(A, b, starts, N, off, params, X, ok, worst): each region's ball in place"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_smalllp",

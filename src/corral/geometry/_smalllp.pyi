@@ -11,3 +11,18 @@ def enumerate_bases(A: NDArray[np.float64], b: NDArray[np.float64], x0: NDArray[
                     ) -> tuple[NDArray[np.float64], NDArray[np.int64], bool]: ...
 def merge_copies(V: NDArray[np.float64], codes: NDArray[np.int64], merge_rel: float, /
                  ) -> NDArray[np.float64]: ...
+
+_Params = tuple[float, float, float, float, float, float, float]
+_F = NDArray[np.float64]
+_I = NDArray[np.int64]
+_B = NDArray[np.bool_]
+
+def lateral_regions(As: list[_F], bs: list[_F], Vs: list[_F], key: _I, sid: _I, want: _B | None,
+                    theta: float, params: _Params, /
+                    ) -> tuple[_I, _I, _I, _I, _I, _F, _F, _F, _F, _F, _F, _F, _B]: ...
+def rotational_regions(As_k: list[_F], bs_k: list[_F], Vs_k: list[_F], index_k: _I,
+                       As_n: list[_F], bs_n: list[_F], Vs_n: list[_F], index_n: _I,
+                       margin: float, theta: float, params: _Params, /
+                       ) -> tuple[_I, _I, _I, _F, _F, _F, _F, _F, _B]: ...
+def exit_balls(A: _F, b: _F, starts: _I, N: _F | None, off: _F | None, params: _Params,
+               X: _F, ok: _B, worst: _F, /) -> None: ...

@@ -24,6 +24,12 @@ more than the LPs, and a test of the two cells' boxes against each other's rows,
 rejecting under a third of the non-edges, cost more than the LPs it spared). Each LP is its
 own block, so a region's centre depends on that region alone: every executor, a lazy build
 and a full build give it the same bits.
+
+A lazy build's calls (:func:`lateral_edges`, :func:`rotational_edges`, a few dozen cells
+each) run one compiled kernel call each instead (``smalllp.lateral_regions``,
+``rotational_regions``: the same candidates, rows, balls and edge test, operation for
+operation, so the same bits as the NumPy path; tests/test_graph_kernel.py compares them):
+as NumPy, each call was ~100 array operations on a few rows, ~0.5 ms whatever its size.
 """
 
 from __future__ import annotations
@@ -907,8 +913,104 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
 
     The region of a pair is a function of the two cells in that order, so a lazy build that
     passes as ``rank`` the full build's order of its cells gets the full build's regions, bit
-    for bit."""
-    return _lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
+    for bit.
+
+    One call of the compiled kernel (:func:`corral.geometry.smalllp.lateral_regions`: the
+    candidates, their regions' rows and balls and the edge test, the same values as
+    :func:`_lateral_found`'s NumPy path, which the full build runs), then HiGHS for the
+    regions the kernel leaves to it (:func:`_exit_balls_checked`'s rule)."""
+    if not ids:
+        return []
+    tol = cs.tol
+    sl = cs.slices[k]
+    cells = cs.cells
+    sel = [cells[i] for i in ids]
+    sid = np.array(ids, np.int64)
+    key = sid if rank is None else np.ascontiguousarray(rank, np.int64)
+    want = None if only_with is None else np.array([i in only_with for i in ids], np.bool_)
+    (u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst,
+     redo) = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
+                                     [c.vertices for c in sel], key, sid, want, sl.mid,
+                                     _kernel_params(tol))
+    if redo.any():
+        u, v, rlen, A, b, N, off, center, R = _redone(tol, redo, u, v, rlen, A, b, N, off,
+                                                      center, R, worst, sl.mid)
+    return _regions("lateral", u, v, rlen, A, b, N, off, (sl.lo, sl.hi), center, R)
+
+
+def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
+    """The decision constants of the graph's kernels (``smalllp.lateral_regions``,
+    ``rotational_regions``, ``exit_balls``) for regions decided at ``tol.min_radius``: the
+    values :func:`_exit_balls_checked`, :func:`_lateral_pairs` and :func:`_is_edge` use."""
+    d = tol.min_radius
+    return (tol.feas, tol.length, OPPOSITE_ROWS ** 2, d, LP_DECISION_GUARD_REL,
+            DECISION_BAND * d, CENTER_FEAS_SHARE * tol.feas)
+
+
+def _redone(tol: Tolerance, redo: NDArray[np.bool_], u: NDArray[np.int64],
+            v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+            N: FloatArray | None, off: FloatArray | None, center: FloatArray, R: FloatArray,
+            worst: FloatArray, theta: float) -> tuple:
+    """The kernel's regions (:func:`smalllp.lateral_regions`, ``rotational_regions``: edges,
+    and the regions marked ``redo``) with the ``redo`` ones solved by HiGHS as
+    :func:`_exit_balls_checked` does, and kept when they make an edge (:func:`_is_edge`):
+    ``(u, v, rlen, A, b, N, off, center, R)`` of the edges, ``N``/``off`` None for
+    rotational ones."""
+    center, R, worst = center.copy(), R.copy(), worst.copy()
+    rows = np.concatenate([[0], np.cumsum(rlen)])
+    at = np.flatnonzero(redo)
+    C = np.full((len(at), 4), np.nan)
+    for s, t in enumerate(at.tolist()):
+        mine = slice(int(rows[t]), int(rows[t + 1]))
+        if N is None:
+            c, r = chebyshev_ball(A[mine], b[mine])
+        else:
+            assert off is not None  # given with N
+            c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
+        C[s], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
+    src = ranges(rows[at], rlen[at])
+    worst[at] = _centre_violation(A[src], b[src], rlen[at], C, None if N is None else N[at],
+                                  None if off is None else off[at])
+    center[at] = _centres5(C, theta)
+    ok = ~redo | _is_edge(R, worst, tol)
+    rows_ok = np.repeat(ok, rlen)
+    return (u[ok], v[ok], rlen[ok], A[rows_ok], b[rows_ok], None if N is None else N[ok],
+            None if off is None else off[ok], center[ok], R[ok])
+
+
+def _regions(kind: Literal["lateral", "rotational"], u: NDArray[np.int64],
+             v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+             N: FloatArray | None, off: FloatArray | None, theta: tuple[float, float],
+             center: FloatArray, R: FloatArray) -> list[tuple[int, int, ExitRegion]]:
+    """``(u, v, ExitRegion)`` per edge, the regions' arrays read-only views of the given
+    arrays (:meth:`_Found.regions`' values). Each region is made as
+    :meth:`~corral.cspace.build.Cell.from_piece` makes a cell: its fields written to the
+    instance dict at once (the frozen dataclass' ``__init__`` sets them one by one through
+    ``object.__setattr__``, ~1 µs of a lazy task's ~100 edges each)."""
+    if not len(u):
+        return []
+    A, b, center = readonly(A), readonly(b), readonly(center)
+    cut = np.cumsum(rlen).tolist()
+    lo = [0, *cut[:-1]]
+    new = object.__new__
+    out = []
+    if kind == "lateral":
+        assert N is not None and off is not None  # given for lateral edges
+        normal = readonly(N)
+        for t, (p, q, a, z, o, r) in enumerate(zip(u.tolist(), v.tolist(), lo, cut,
+                                                   off.tolist(), R.tolist(), strict=True)):
+            reg = new(ExitRegion)
+            reg.__dict__.update(kind=kind, A=A[a:z], b=b[a:z], normal=normal[t], offset=o,
+                                theta=theta, center=center[t], radius=r)
+            out.append((p, q, reg))
+        return out
+    for t, (p, q, a, z, r) in enumerate(zip(u.tolist(), v.tolist(), lo, cut, R.tolist(),
+                                            strict=True)):
+        reg = new(ExitRegion)
+        reg.__dict__.update(kind=kind, A=A[a:z], b=b[a:z], normal=None, offset=0.0,
+                            theta=theta, center=center[t], radius=r)
+        out.append((p, q, reg))
+    return out
 
 
 def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int], *,
@@ -955,8 +1057,26 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
 
 def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
                       ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
-    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1."""
-    return _rotational_found(cs, k, ids_k, ids_n).regions()
+    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1.
+
+    One call of the compiled kernel (:func:`corral.geometry.smalllp.rotational_regions`, the
+    values of :func:`_rotational_found`'s NumPy path), then HiGHS for the regions it leaves
+    to it."""
+    if not ids_k or not ids_n:
+        return []
+    tol = cs.tol
+    theta = cs.slices[k].hi
+    cells = cs.cells
+    sk, sn = [cells[i] for i in ids_k], [cells[i] for i in ids_n]
+    (u, v, rlen, A, b, center, R, worst, redo) = smalllp.rotational_regions(
+        [c.A for c in sk], [c.b for c in sk], [c.vertices for c in sk],
+        np.array([c.index for c in sk], np.int64), [c.A for c in sn], [c.b for c in sn],
+        [c.vertices for c in sn], np.array([c.index for c in sn], np.int64),
+        tol.min_radius, theta, _kernel_params(tol))
+    if redo.any():
+        u, v, rlen, A, b, _, _, center, R = _redone(tol, redo, u, v, rlen, A, b, None, None,
+                                                    center, R, worst, theta)
+    return _regions("rotational", u, v, rlen, A, b, None, None, (theta, theta), center, R)
 
 
 def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:

@@ -1,0 +1,164 @@
+"""The graph's compiled exit-region kernels (``smalllp.lateral_regions``,
+``rotational_regions``) against graph.py's NumPy path, bit for bit.
+
+``lateral_edges`` and ``rotational_edges`` (a lazy build's calls) run the kernel; the full
+build runs the NumPy path (``_lateral_found``, ``_rotational_found``). Both must give the
+same edges with the same bits: here on real cells (every slice of two scenes, random ranks and
+``only_with`` sets) and on hostile ones (rotated grids of boxes whose facets match within, at
+and just beyond the opposite-rows threshold, touching only at corners, or a gap apart; offsets
+of mixed magnitudes), and with every region sent to HiGHS.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from corral import scenario_from_dict
+from corral.cspace import build_cspace
+from corral.planning import graph as G
+from corral.tolerance import DEFAULT_TOL
+
+from .conftest import small_dict
+
+
+def _state(edges) -> list:
+    """Everything of every ``(u, v, region)``, arrays as (dtype, shape, bytes, writeable)."""
+    def arr(a):
+        return None if a is None else (a.dtype.str, a.shape, a.tobytes(), a.flags.writeable)
+
+    return [(u, v, r.kind, arr(r.A), arr(r.b), arr(r.normal), r.offset, r.theta,
+             arr(r.center), r.radius) for u, v, r in edges]
+
+
+def _lateral_both(cs, k, ids, only_with=None, rank=None):
+    new = G.lateral_edges(cs, k, ids, only_with=only_with, rank=rank)
+    ref = G._lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
+    return _state(new), _state(ref)
+
+
+def _rotational_both(cs, k, ids_k, ids_n):
+    new = G.rotational_edges(cs, k, ids_k, ids_n)
+    ref = G._rotational_found(cs, k, ids_k, ids_n).regions()
+    return _state(new), _state(ref)
+
+
+@pytest.fixture(scope="module")
+def small_cs():
+    return build_cspace(scenario_from_dict(small_dict()), workers=1)
+
+
+@pytest.fixture(scope="module", params=["small", "paper"])
+def real_cs(request, small_cs, paper_planned):
+    return small_cs if request.param == "small" else paper_planned.graph.cspace
+
+
+def _by_slice(cs):
+    by = [[] for _ in cs.slices]
+    for c in cs.cells:
+        by[c.slice].append(c.index)
+    return by
+
+
+def test_the_kernel_gives_the_numpy_paths_edges_on_every_slice(real_cs):
+    cs = real_cs
+    rng = np.random.default_rng(0)
+    by = _by_slice(cs)
+    q = len(by)
+    n_lat = n_rot = 0
+    for k in range(q):
+        ids = by[k]
+        new, ref = _lateral_both(cs, k, ids)
+        assert new == ref
+        n_lat += len(new)
+        # a lazy build's calls: some cells new, the pairs oriented by a rank
+        rank = rng.permutation(len(ids))
+        some = set(rng.choice(ids, size=max(1, len(ids) // 4), replace=False).tolist()) \
+            if ids else set()
+        new, ref = _lateral_both(cs, k, ids, only_with=some, rank=rank)
+        assert new == ref
+        sub = sorted(rng.choice(ids, size=len(ids) // 2, replace=False).tolist()) if ids else []
+        assert _lateral_both(cs, k, sub, only_with=set(sub[:3]))[0] == \
+            _lateral_both(cs, k, sub, only_with=set(sub[:3]))[1]
+        new, ref = _rotational_both(cs, k, ids, by[(k + 1) % q])
+        assert new == ref
+        n_rot += len(new)
+    assert n_lat > 0 and n_rot > 0
+
+
+def test_regions_left_to_highs_are_the_numpy_paths(small_cs, monkeypatch):
+    """Every region outside a huge decision band goes to HiGHS, in both paths: the kernel's
+    path re-solves the same regions alone and keeps the same edges."""
+    monkeypatch.setattr(G, "LP_DECISION_GUARD_REL", 1e9)
+    monkeypatch.setattr(G, "DECISION_BAND", 1e9)
+    cs = small_cs
+    by = _by_slice(cs)
+    for k in (0, 1):
+        new, ref = _lateral_both(cs, k, by[k])
+        assert new == ref and new
+        new, ref = _rotational_both(cs, k, by[k], by[(k + 1) % len(by)])
+        assert new == ref and new
+
+
+def _grid_cells(rng, n_side, jitter, scale):
+    """Boxes of a 2 x n_side x n_side x 1 grid in (x, y, w, h), rotated by a random
+    orthogonal map, with facet offsets jittered by ``jitter`` (relative to ``scale``): some
+    facet pairs opposite within, at or beyond OPPOSITE_ROWS, some cells only touching at a
+    corner (no edge), some a gap apart."""
+    Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    cells = []
+    corners = np.array(np.meshgrid(*[[0, 1]] * 4, indexing="ij")).reshape(4, -1).T
+    for i in range(2):
+        for j in range(n_side):
+            for m in range(n_side):
+                lo = np.array([i, j, m, 0.0]) * scale + 1e3 * scale * np.array([1, -2, 0.5, 3])
+                hi = lo + scale
+                lo = lo + jitter * scale * rng.choice([-1.0, 0.0, 1.0], 4)
+                A = np.vstack([np.eye(4), -np.eye(4)]) @ Q.T
+                c = 0.5 * (lo + hi)
+                # offsets for the rotated frame: z = Q y, a row e.y <= hi -> (Q e).z <= hi
+                b = np.concatenate([hi, -lo]) + 0.0 * c[0]
+                V = (lo + (hi - lo) * corners) @ Q.T
+                cells.append(SimpleNamespace(A=np.ascontiguousarray(A), b=b, vertices=V,
+                                             index=len(cells)))
+    return cells
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 1e-12, 5e-8, 1e-7, 2e-7, 1e-6]),
+       st.sampled_from([1e-3, 1.0, 37.0]))
+def test_hostile_grids_give_the_numpy_paths_edges(seed, jitter, scale):
+    rng = np.random.default_rng(seed)
+    tol = DEFAULT_TOL
+    cells = _grid_cells(rng, 3, jitter, scale)
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    cs = SimpleNamespace(cells=cells, tol=tol, slices=[sl, sl])
+    ids = list(range(len(cells)))
+    new, ref = _lateral_both(cs, 0, ids)
+    assert new == ref
+    rank = rng.permutation(len(ids))
+    new, ref = _lateral_both(cs, 0, ids, only_with={0, 5, 11}, rank=rank)
+    assert new == ref
+    half = len(ids) // 2
+    new, ref = _rotational_both(cs, 0, ids[:half], ids[half - 3:])
+    assert new == ref
+
+
+def test_the_kernels_refuse_bad_input():
+    import corral.geometry._smalllp as cs
+
+    from .test_smalllp import _graph_bad_calls
+
+    for exc, fn, args in _graph_bad_calls():
+        with pytest.raises(exc):
+            fn(*args)
+    # good input, nothing to find
+    A = np.vstack([np.eye(4), -np.eye(4)])
+    out = cs.lateral_regions([A], [np.ones(8)], [np.zeros((1, 4))], np.zeros(1, np.int64),
+                             np.zeros(1, np.int64), None, 0.0, G._kernel_params(DEFAULT_TOL))
+    assert len(out) == 13 and all(len(a) == 0 for a in out)
+    assert all(not a.flags.writeable for a in out)
