@@ -128,10 +128,19 @@ def _grid_cells(rng, n_side, jitter, scale):
     return cells
 
 
-@settings(max_examples=25, deadline=None)
+#: cube sides (m) of the hostile grids: regions of radius just above and below
+#: ``min_radius`` (half the side; some decided by HiGHS in the band), and large ones
+SCALES = [1.9 * DEFAULT_TOL.min_radius, 2.05 * DEFAULT_TOL.min_radius,
+          2.6 * DEFAULT_TOL.min_radius, 1e-3, 1.0, 37.0]
+
+
+@settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 1e-12, 5e-8, 1e-7, 2e-7, 1e-6]),
-       st.sampled_from([1e-3, 1.0, 37.0]))
+       st.sampled_from(SCALES))
 def test_hostile_grids_give_the_numpy_paths_edges(seed, jitter, scale):
+    """Also the kernel's thin-region test (``eg_thin``: pairs proven thinner than a quarter of
+    ``min_radius`` skip their LP) keeps every edge: corner-touching cells are dropped by it,
+    cells a hair thicker than ``2 min_radius`` still make their edges."""
     rng = np.random.default_rng(seed)
     tol = DEFAULT_TOL
     cells = _grid_cells(rng, 3, jitter, scale)

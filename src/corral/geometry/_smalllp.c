@@ -257,7 +257,7 @@ static int eg_ball(const double *Ar, const double *br, int64_t m, const double *
 /* The cells of one call: rows (A, b) and bounding box (the vertices' minimum and maximum). */
 typedef struct {
     const double *A, *b;
-    int64_t m;
+    int64_t m, r0; /* r0: the first row's place in a call's flat row arrays */
     double lo[4], hi[4];
 } eg_cell;
 
@@ -458,22 +458,106 @@ static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
     return 1;
 }
 
+/* Whether the lateral region of cells a, b on a's row ra (= -b's row rb) is proven thinner
+   than a quarter of E->decide_at without its LP (a cheap test first, as the decomposition's):
+   every point z of the region with a ball of radius r around it inside the hyperplane meets
+   rows i of a and j of b as a_i.z + r |p_i| <= b_i, a_j.z + r |p_j| <= b_j (p the rows
+   projected onto the hyperplane), so r (|p_i| + |p_j|) <= b_i + b_j - (a_i + a_j).z, and z
+   lies in a (whose box, grown to 2 max(|lo|, |hi|) + length per coordinate, bounds |z|).
+   Cells touching along a 2-D face (two pairs of opposite rows) are so: ~70 % of a lazy
+   task's non-edges. A pair it proves thin is no edge whatever the LP (the kernel's radius,
+   certified to ~1e-10 x max |b|, or HiGHS', to ~1e-7, then lies below decide_at outside its
+   decision band), so dropping it leaves every edge and every bit as they were; the test
+   never decides an edge. */
+static int eg_thin(const eg_cell *a, int64_t ra, const eg_cell *b, int64_t rb,
+                   const eg_params *E, double *pa, double *pb)
+{
+    const double *N = a->A + 4 * ra;
+    double cap = 0.25 * E->decide_at, zmax[4];
+    int projected = 0;
+    for (int64_t i = 0; i < a->m; i++) {
+        if (i == ra)
+            continue;
+        const double *x = a->A + 4 * i;
+        for (int64_t j = 0; j < b->m; j++) {
+            /* |p_i| + |p_j| <= 2 (unit rows) and the other terms are >= 0: most pairs fail
+               on their offsets alone */
+            if (j == rb || !(a->b[i] + b->b[j] <= 2.5 * cap))
+                continue;
+            if (!projected) {
+                double nn = eg_dot4(N, N);
+                for (int pass = 0; pass < 2; pass++) {
+                    const eg_cell *c = pass ? b : a;
+                    double *p = pass ? pb : pa;
+                    for (int64_t r = 0; r < c->m; r++) {
+                        const double *w = c->A + 4 * r;
+                        double t = eg_dot4(w, N) / nn, q[4];
+                        for (int d = 0; d < 4; d++)
+                            q[d] = w[d] - t * N[d];
+                        p[r] = sqrt(eg_dot4(q, q));
+                    }
+                }
+                for (int d = 0; d < 4; d++)
+                    zmax[d] = 2.0 * eg_max(fabs(a->lo[d]), fabs(a->hi[d])) + E->length;
+                projected = 1;
+            }
+            const double *y = b->A + 4 * j;
+            double s = pa[i] + pb[j];
+            if (!(s >= 1e-3))
+                continue; /* rows (nearly) along the normal bound nothing here */
+            double num = a->b[i] + b->b[j];
+            for (int d = 0; d < 4; d++)
+                num += fabs(x[d] + y[d]) * zmax[d];
+            if (num <= cap * s)
+                return 1;
+        }
+    }
+    return 0;
+}
+
 /* The lateral regions of the candidate pairs (graph._lateral_found without HiGHS): pairs of
    touching boxes (within feas), oriented by key, with a cell in want (when given), sorted by
-   (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); the region and its ball. */
-static int eg_lateral(const eg_cell *c, int64_t n, const int64_t *key, const int64_t *sid,
+   (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); unless eg_thin proves it no
+   edge, the region and its ball. (All pairs of boxes compared: a lazy call has a few dozen
+   cells; the full build's big slices take graph.py's R-tree path.) */
+static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *sid,
                       const npy_bool *want, double theta, const eg_params *E, eg_out *o,
                       ck_ws *ws)
 {
     eg_pairs P = {NULL, 0, 0};
-    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0}, pq = {NULL, 0}, F5 = {NULL, 0}, S = {NULL, 0};
     int rc = CK_NOMEM;
     double mg = E->feas;
     int64_t maxm = 0;
     for (int64_t i = 0; i < n; i++)
         maxm = c[i].m > maxm ? c[i].m : maxm;
-    if (!eg_scratch(&Mb, &rb, 2 * maxm))
+    int64_t nrows = 0;
+    for (int64_t i = 0; i < n; i++)
+        nrows += c[i].m;
+    if (!eg_scratch(&Mb, &rb, 2 * maxm) || !ck_reserve(&pq, (size_t)(2 * maxm + 1), 8)
+        || !ck_reserve(&F5, (size_t)(5 * nrows + 1), 8) || !ck_reserve(&S, (size_t)(nrows + 1), 8))
         goto done;
+    /* every row as (a, b / length) (graph._lateral_pairs' F5, the same division) and its
+       projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so testing
+       it first against twice OPPOSITE_ROWS (far beyond the rounding of s) keeps every hit
+       of the full test and skips most row pairs */
+    double proj[5], pn = sqrt(28.0), smargin = 2.0 * sqrt(E->opposite_sq);
+    const double primes[5] = {2.0, 3.0, 5.0, 7.0, 11.0};
+    for (int e = 0; e < 5; e++)
+        proj[e] = sqrt(primes[e]) / pn;
+    for (int64_t i = 0, r0 = 0; i < n; r0 += c[i].m, i++) {
+        c[i].r0 = r0;
+        for (int64_t r = 0; r < c[i].m; r++) {
+            double *f = CK_D(F5) + 5 * (r0 + r);
+            for (int e = 0; e < 4; e++)
+                f[e] = c[i].A[4 * r + e];
+            f[4] = c[i].b[r] / E->length;
+            double v = 0.0;
+            for (int e = 0; e < 5; e++)
+                v += f[e] * proj[e];
+            CK_D(S)[r0 + r] = v;
+        }
+    }
     for (int64_t i = 0; i < n; i++)
         for (int64_t j = 0; j < n; j++) {
             if (i == j || !(key[i] < key[j]) || (want && !want[i] && !want[j]))
@@ -489,19 +573,22 @@ static int eg_lateral(const eg_cell *c, int64_t n, const int64_t *key, const int
     for (size_t t = 0; t < P.n; t++) {
         const eg_cell *a = c + P.p[t].a, *b = c + P.p[t].b;
         int64_t ra = -1, rbw = -1;
+        const double *Fa = CK_D(F5) + 5 * a->r0, *Fb = CK_D(F5) + 5 * b->r0;
+        const double *Sa = CK_D(S) + a->r0, *Sb = CK_D(S) + b->r0;
         for (int64_t i = 0; i < a->m && ra < 0; i++)
             for (int64_t j = 0; j < b->m; j++) {
+                if (fabs(Sa[i] + Sb[j]) > smargin)
+                    continue;
                 double d[5];
-                for (int e = 0; e < 4; e++)
-                    d[e] = a->A[4 * i + e] + b->A[4 * j + e];
-                d[4] = a->b[i] / E->length + b->b[j] / E->length;
+                for (int e = 0; e < 5; e++)
+                    d[e] = Fa[5 * i + e] + Fb[5 * j + e];
                 if (eg_sq5(d) <= E->opposite_sq) {
                     ra = i;
                     rbw = j;
                     break;
                 }
             }
-        if (ra < 0)
+        if (ra < 0 || eg_thin(a, ra, b, rbw, E, CK_D(pq), CK_D(pq) + maxm))
             continue;
         int64_t m = a->m + b->m - 2;
         if (!eg_out_grow(o, m))
@@ -531,6 +618,9 @@ done:
     free(P.p);
     free(Mb.p);
     free(rb.p);
+    free(pq.p);
+    free(F5.p);
+    free(S.p);
     return rc;
 }
 
