@@ -171,3 +171,52 @@ def test_the_kernels_refuse_bad_input():
                              np.zeros(1, np.int64), None, 0.0, G._kernel_params(DEFAULT_TOL))
     assert len(out) == 13 and all(len(a) == 0 for a in out)
     assert all(not a.flags.writeable for a in out)
+
+
+def _edge_state(edges) -> list:
+    return [(e.index, *_state([(e.u, e.v, e.region)])[0]) for e in edges]
+
+
+def test_a_table_of_batches_is_the_lazy_assemblys_tuple_of_edges(real_cs):
+    """``batch_table(batches, remap)`` against what ``lazy._assemble`` makes of the same
+    edges as ``(u, v, region)`` lists (renumbered, ``u < v`` with lateral regions flipped,
+    sorted stably): the same edges, indices and bits, and the batches' ``regions()`` are
+    ``lateral_edges``/``rotational_edges``."""
+    from corral.geometry.hpoly import readonly
+    from corral.planning.graph import Edge, batch_table, lateral_batch, rotational_batch
+
+    def _flip(r):  # lazy._flip: the lateral region seen from the other cell
+        return G.ExitRegion(r.kind, r.A, r.b, readonly(-r.normal), -r.offset, r.theta,
+                            r.center, r.radius)
+
+    cs = real_cs
+    rng = np.random.default_rng(1)
+    by = _by_slice(cs)
+    q = len(by)
+    batches = []
+    for k in range(q):
+        ids = by[k]
+        rank = rng.permutation(len(ids))
+        lat = lateral_batch(cs, k, ids, rank=rank)
+        assert _state(lat.regions()) == _state(G.lateral_edges(cs, k, ids, rank=rank))
+        rot = rotational_batch(cs, k, ids, by[(k + 1) % q])
+        assert _state(rot.regions()) == _state(G.rotational_edges(cs, k, ids, by[(k + 1) % q]))
+        batches += [lat, rot, lateral_batch(cs, k, [])]
+    batches += batches[:4]  # repeated pairs: ties keep batch order
+    remap = rng.permutation(len(cs.cells))
+    edges = []
+    for bt in batches:
+        for a, b, reg in bt.regions():
+            u, v = int(remap[a]), int(remap[b])
+            if u > v:
+                u, v = v, u
+                if reg.kind == "lateral":
+                    reg = _flip(reg)
+            edges.append((u, v, reg))
+    edges.sort(key=lambda e: (e[0], e[1]))
+    ref = tuple(Edge(i, u, v, reg.kind, reg) for i, (u, v, reg) in enumerate(edges))
+    table = batch_table(batches, remap)
+    assert len(table) == len(ref) > 0
+    assert _edge_state(table) == _edge_state(ref)
+    assert {e.kind for e in table} == {"lateral", "rotational"}
+    assert len(batch_table([], remap)) == 0 == len(batch_table(batches[2:3], remap))

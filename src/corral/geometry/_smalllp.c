@@ -559,13 +559,15 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
         }
     }
     for (int64_t i = 0; i < n; i++)
-        for (int64_t j = 0; j < n; j++) {
-            if (i == j || !(key[i] < key[j]) || (want && !want[i] && !want[j]))
+        for (int64_t j = i + 1; j < n; j++) {
+            if (want && !want[i] && !want[j])
                 continue;
             int touch = 1;
             for (int d = 0; d < 4 && touch; d++)
                 touch = !(c[i].hi[d] < c[j].lo[d] - mg || c[j].hi[d] < c[i].lo[d] - mg);
-            if (touch && !eg_push(&P, i, j, sid))
+            /* the pair oriented by key (a pair of equal keys is none, as in graph.py) */
+            if (touch && key[i] != key[j]
+                && !eg_push(&P, key[i] < key[j] ? i : j, key[i] < key[j] ? j : i, sid))
                 goto done;
         }
     if (P.n > 1)

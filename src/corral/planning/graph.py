@@ -56,8 +56,9 @@ from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
 from ..table import ranges, split
 from ..tolerance import Tolerance
 
-__all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_graph",
-           "edge_arrays", "lateral_edges", "rotational_edges"]
+__all__ = ["ExitRegion", "Edge", "EdgeTable", "EdgeBatch", "CellGraph", "CellSource",
+           "build_graph", "edge_arrays", "lateral_edges", "rotational_edges", "lateral_batch",
+           "rotational_batch", "batch_table"]
 
 log = logging.getLogger(__name__)
 
@@ -913,16 +914,25 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
 
     The region of a pair is a function of the two cells in that order, so a lazy build that
     passes as ``rank`` the full build's order of its cells gets the full build's regions, bit
-    for bit.
+    for bit. ``lateral_batch(...).regions()``."""
+    return lateral_batch(cs, k, ids, only_with=only_with, rank=rank).regions()
+
+
+def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
+                  only_with: set[int] | None = None,
+                  rank: NDArray[np.intp] | None = None) -> EdgeBatch:
+    """:func:`lateral_edges` as an :class:`EdgeBatch` (flat arrays, no Python object per
+    edge; :func:`batch_table` makes a graph's table of them).
 
     One call of the compiled kernel (:func:`corral.geometry.smalllp.lateral_regions`: the
     candidates, their regions' rows and balls and the edge test, the same values as
     :func:`_lateral_found`'s NumPy path, which the full build runs), then HiGHS for the
     regions the kernel leaves to it (:func:`_exit_balls_checked`'s rule)."""
-    if not ids:
-        return []
     tol = cs.tol
     sl = cs.slices[k]
+    theta = (sl.lo, sl.hi)
+    if not ids:
+        return _empty_batch("lateral", theta)
     cells = cs.cells
     sel = [cells[i] for i in ids]
     sid = np.array(ids, np.int64)
@@ -935,7 +945,7 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
     if redo.any():
         u, v, rlen, A, b, N, off, center, R = _redone(tol, redo, u, v, rlen, A, b, N, off,
                                                       center, R, worst, sl.mid)
-    return _regions("lateral", u, v, rlen, A, b, N, off, (sl.lo, sl.hi), center, R)
+    return EdgeBatch("lateral", u, v, rlen, A, b, N, off, theta, center, R)
 
 
 def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
@@ -1056,16 +1066,23 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
 
 
 def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
-                      ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
-    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1.
+                     ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
+    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1
+    (``u < v``, the cells' ``index``): ``rotational_batch(...).regions()``."""
+    return rotational_batch(cs, k, ids_k, ids_n).regions()
+
+
+def rotational_batch(cs: CellSource, k: int, ids_k: list[int],
+                     ids_n: list[int]) -> EdgeBatch:
+    """:func:`rotational_edges` as an :class:`EdgeBatch`.
 
     One call of the compiled kernel (:func:`corral.geometry.smalllp.rotational_regions`, the
     values of :func:`_rotational_found`'s NumPy path), then HiGHS for the regions it leaves
     to it."""
-    if not ids_k or not ids_n:
-        return []
-    tol = cs.tol
     theta = cs.slices[k].hi
+    if not ids_k or not ids_n:
+        return _empty_batch("rotational", (theta, theta))
+    tol = cs.tol
     cells = cs.cells
     sk, sn = [cells[i] for i in ids_k], [cells[i] for i in ids_n]
     (u, v, rlen, A, b, center, R, worst, redo) = smalllp.rotational_regions(
@@ -1076,7 +1093,100 @@ def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
     if redo.any():
         u, v, rlen, A, b, _, _, center, R = _redone(tol, redo, u, v, rlen, A, b, None, None,
                                                     center, R, worst, theta)
-    return _regions("rotational", u, v, rlen, A, b, None, None, (theta, theta), center, R)
+    return EdgeBatch("rotational", u, v, rlen, A, b, None, None, (theta, theta), center, R)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeBatch:
+    """The edges of one :func:`lateral_batch` or :func:`rotational_batch` call, as flat
+    arrays: edge t joins cells ``u[t]`` and ``v[t]`` (lateral: ``u`` the cell ``normal[t]``
+    points out of; rotational: ``u < v``); its region's rows are the ``rlen[t]`` rows of
+    ``A``, ``b`` after those of the edges before it; ``normal``/``offset`` None for
+    rotational edges; ``theta`` the slice's ``(lo, hi)`` (lateral) or ``(θ, θ)``; ``center``
+    (m, 5), ``radius`` (m,). :meth:`regions` gives the ``(u, v, ExitRegion)`` of
+    :func:`lateral_edges`/:func:`rotational_edges`; :func:`batch_table` a graph's
+    :class:`EdgeTable` of many batches, which makes an :class:`Edge` only when asked."""
+
+    kind: Literal["lateral", "rotational"]
+    u: NDArray[np.int64]
+    v: NDArray[np.int64]
+    rlen: NDArray[np.int64]
+    A: FloatArray
+    b: FloatArray
+    normal: FloatArray | None
+    offset: FloatArray | None
+    theta: tuple[float, float]
+    center: FloatArray
+    radius: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+    def regions(self) -> list[tuple[int, int, ExitRegion]]:
+        """``(u, v, ExitRegion)`` per edge (read-only views of this batch's arrays)."""
+        return _regions(self.kind, self.u, self.v, self.rlen, self.A, self.b, self.normal,
+                        self.offset, self.theta, self.center, self.radius)
+
+
+def _empty_batch(kind: Literal["lateral", "rotational"],
+                 theta: tuple[float, float]) -> EdgeBatch:
+    z = np.zeros(0, np.int64)
+    lat = kind == "lateral"
+    return EdgeBatch(kind, z, z, z, np.zeros((0, 4)), np.zeros(0),
+                     np.zeros((0, 4)) if lat else None, np.zeros(0) if lat else None, theta,
+                     np.zeros((0, 5)), np.zeros(0))
+
+
+def batch_table(batches: Sequence[EdgeBatch], remap: NDArray[np.intp]) -> EdgeTable:
+    """The edges of ``batches`` (in order) with their cells renumbered by ``remap`` (cell
+    ``c`` becomes ``remap[c]``), as a graph's :class:`EdgeTable`: ``u < v`` (a swapped
+    lateral edge's region seen from the other cell: normal and offset negated), sorted by
+    ``(u, v)``, stable (ties in batch order).
+
+    The same edges, bits and order as a tuple of :class:`Edge` made from the batches'
+    :meth:`~EdgeBatch.regions` so (a lazy build's assembly), without a Python object per
+    edge: the table makes an :class:`Edge` on first access (a plan reads a few)."""
+    bs = [bt for bt in batches if len(bt)]
+    counts = [len(bt) for bt in bs]
+    if not bs:
+        z = np.zeros(0, np.intp)
+        return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
+                         np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
+                         np.zeros((0, 5)), np.zeros(0))
+
+    def cat(arrays: list) -> NDArray:  # one batch's array as it is (no copy made)
+        return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+    remap = np.asarray(remap, np.intp)
+    u, v = remap[cat([bt.u for bt in bs])], remap[cat([bt.v for bt in bs])]
+    kinds = [bt.kind == "lateral" for bt in bs]
+    lateral = np.repeat(kinds, counts)
+    if all(kinds):
+        normal = cat([bt.normal for bt in bs]).copy()
+        offset = cat([bt.offset for bt in bs]).copy()
+    else:
+        normal = np.concatenate([bt.normal if bt.normal is not None
+                                 else np.full((len(bt), 4), np.nan) for bt in bs])
+        offset = np.concatenate([bt.offset if bt.offset is not None else np.zeros(len(bt))
+                                 for bt in bs])
+    swap = u > v
+    flip = swap & lateral
+    if flip.any():
+        normal[flip], offset[flip] = -normal[flip], -offset[flip]
+    u, v = np.where(swap, v, u), np.where(swap, u, v)
+    order = np.lexsort((v, u))
+    rlen = cat([bt.rlen for bt in bs])[order]
+    rows = np.zeros(len(order) + 1, np.intp)
+    np.cumsum(rlen, out=rows[1:])
+    start = np.cumsum(cat([bt.rlen for bt in bs])) - cat([bt.rlen for bt in bs])
+    src = ranges(start[order], rlen)
+    theta = np.repeat(np.array([bt.theta for bt in bs], float), counts, axis=0)
+    table = (u[order], v[order], lateral[order], rows, cat([bt.A for bt in bs])[src],
+             cat([bt.b for bt in bs])[src], normal[order], offset[order], theta[order],
+             cat([bt.center for bt in bs])[order], cat([bt.radius for bt in bs])[order])
+    for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
+        a.setflags(write=False)
+    return EdgeTable(*table)
 
 
 def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
