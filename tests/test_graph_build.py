@@ -305,20 +305,19 @@ def test_blocks_the_kernel_cannot_certify_go_to_highs_alone(small_cs, monkeypatc
     """An uncertified block is solved by HiGHS on its own: the same decision and radius."""
     import corral.geometry.smalllp as smalllp
 
-    real = smalllp.solve_max_last
+    real = smalllp.exit_balls
 
-    def half_certified(M, b, starts):
-        X, ok = real(M, b, starts)
-        ok = ok & (np.arange(len(ok)) % 2 == 0)
-        X[~ok] = np.nan
-        return X, ok
+    def half_certified(A, b, starts, N, off, params, X, ok, worst):
+        real(A, b, starts, N, off, params, X, ok, worst)
+        odd = np.arange(len(ok)) % 2 == 1
+        ok[odd], X[odd], worst[odd] = False, np.nan, np.nan
 
     tol = small_cs.tol
     for A, b, rlen, N, off in _candidate_blocks(small_cs)[:4]:
         if not len(rlen):
             continue
         C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
-        monkeypatch.setattr(smalllp, "solve_max_last", half_certified)
+        monkeypatch.setattr(smalllp, "exit_balls", half_certified)
         C2, R2 = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
         monkeypatch.undo()
         odd = np.arange(len(R)) % 2 == 1

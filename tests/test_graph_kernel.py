@@ -220,3 +220,116 @@ def test_a_table_of_batches_is_the_lazy_assemblys_tuple_of_edges(real_cs):
     assert _edge_state(table) == _edge_state(ref)
     assert {e.kind for e in table} == {"lateral", "rotational"}
     assert len(batch_table([], remap)) == 0 == len(batch_table(batches[2:3], remap))
+
+
+# -- the balls' arithmetic: the kernel (smalllp.exit_balls) against the NumPy code it replaced
+
+def _numpy_balls(A, b, rlen, N=None, off=None, *, decide_at, feas):
+    """graph._exit_balls_checked's arithmetic as NumPy (6f1a6db), without its HiGHS
+    re-solves: ``(C, R, worst, ok)``, ``ok`` False where HiGHS must re-solve."""
+    from corral.geometry import smalllp
+    from corral.geometry.hpoly import LP_DECISION_GUARD_REL
+
+    n = len(rlen)
+    if N is None:
+        M = np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
+        rhs = b
+        size = rlen
+    else:
+        Nr = np.repeat(N, rlen, axis=0)
+        nn = np.repeat(np.einsum("td,td->t", N, N), rlen)
+        proj = A - (np.einsum("rd,rd->r", A, Nr) / nn)[:, None] * Nr
+        size = rlen + 2
+        first = np.cumsum(size) - size
+        M = np.zeros((int(size.sum()), 5))
+        rhs = np.empty(len(M))
+        dst = np.arange(len(b)) + np.repeat(2 * np.arange(n), rlen)
+        M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
+        e = first + rlen
+        M[e, :4], rhs[e] = N, off
+        M[e + 1, :4], rhs[e + 1] = -N, -off
+    starts = np.concatenate([[0], np.cumsum(size)])
+    X, ok = smalllp.solve_max_last(M, rhs, starts)
+    C, R = X[:, :4], X[:, 4]
+    guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
+        np.abs(rhs), starts[:-1])), G.DECISION_BAND * decide_at)
+    ok &= np.abs(R - decide_at) > guard
+    worst = G._centre_violation(A, b, rlen, C, N, off)
+    ok &= ~((R > decide_at) & (worst > G.CENTER_FEAS_SHARE * feas))
+    return C, R, worst, ok
+
+
+def _kernel_balls(A, b, rlen, N=None, off=None, *, decide_at, feas):
+    from corral.geometry import smalllp
+    from corral.geometry.hpoly import LP_DECISION_GUARD_REL
+
+    n = len(rlen)
+    X, ok, worst = np.empty((n, 5)), np.empty(n, bool), np.empty(n)
+    smalllp.exit_balls(np.ascontiguousarray(A), np.ascontiguousarray(b),
+                       np.concatenate([[0], np.cumsum(rlen)]).astype(np.int64), N, off,
+                       (feas, 1.0, 0.0, decide_at, LP_DECISION_GUARD_REL,
+                        G.DECISION_BAND * decide_at, G.CENTER_FEAS_SHARE * feas), X, ok, worst)
+    return X[:, :4], X[:, 4], worst, ok
+
+
+def _blocks(cs):
+    """Every lateral candidate's and rotational box pair's region of ``cs`` (rows, rhs, rlen,
+    normals, offsets), as the full build gathers them."""
+    out = []
+    q = len(cs.slices)
+    by = [[i for i, c in enumerate(cs.cells) if getattr(c, "slice", 0) == k] for k in range(q)]
+    for k in range(q):
+        ids, nxt = by[k], by[(k + 1) % q]
+        if not ids:
+            continue
+        st = G._stack(cs, ids)
+        C4 = G._lateral_pairs(cs, ids, st)
+        ia, ib, ra, rb = C4.T
+        A, b, rlen = G._pair_rows(st, ia, ib, ra, rb)
+        out.append((A, b, rlen, st.A[st.off[ia] + ra], st.b[st.off[ia] + ra]))
+        if nxt:
+            pi, pj = G._box_pairs(*G._bboxes(cs, ids), *G._bboxes(cs, nxt), cs.tol.min_radius)
+            A, b, rlen = G._pair_rows(G._stack(cs, ids + nxt), pi, pj + len(ids))
+            out.append((A, b, rlen, None, None))
+    return out
+
+
+def _same_balls(blocks, tol, decide_ats):
+    n = 0
+    for A, b, rlen, N, off in blocks:
+        if not len(rlen):
+            continue
+        for d in decide_ats:
+            ref = _numpy_balls(A, b, rlen, N, off, decide_at=d, feas=tol.feas)
+            new = _kernel_balls(A, b, rlen, N, off, decide_at=d, feas=tol.feas)
+            for x, y in zip(ref, new, strict=True):
+                assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True)
+            # and the sign of zero (array_equal counts -0.0 == 0.0)
+            assert ref[1].tobytes() == new[1].tobytes() and ref[0].tobytes() == new[0].tobytes()
+            n += len(rlen)
+    return n
+
+
+def test_the_balls_kernel_is_the_numpy_arithmetic_on_real_regions(real_cs):
+    tol = real_cs.tol
+    assert _same_balls(_blocks(real_cs), tol, [0.0, tol.min_radius, 0.3]) > 100
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 1e-7, 1e-6]), st.sampled_from(SCALES))
+def test_the_balls_kernel_is_the_numpy_arithmetic_on_hostile_regions(seed, jitter, scale):
+    """Rotated grids (every product and sum of mixed signs and magnitudes), the decision band
+    and the centre test exercised (``decide_at`` at the regions' radii)."""
+    rng = np.random.default_rng(seed)
+    cells = _grid_cells(rng, 3, jitter, scale)
+    for c in cells:
+        c.slice = c.index % 2
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    cs = SimpleNamespace(cells=cells, tol=DEFAULT_TOL, slices=[sl, sl])
+    blocks = _blocks(cs)
+    # a region with one row dropped: rlen < 5 (not certified), a row of zeros' norm
+    A, b, rlen, N, off = blocks[0]
+    if len(rlen):
+        blocks.append((A[:3], b[:3], np.array([3]), N[:1], off[:1]))
+        blocks.append((np.zeros((6, 4)), np.ones(6), np.array([6]), None, None))
+    _same_balls(blocks, DEFAULT_TOL, [0.0, DEFAULT_TOL.min_radius, scale / 2])

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import AutoExecutor, Executor, SerialExecutor, make_executor
 from ..cspace.slices import Slice
-from ..geometry import smalllp  # the C kernel (called as smalllp.solve_max_last)
+from ..geometry import smalllp  # the C kernels (called as smalllp.<name>)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
 from ..table import ranges, split
 from ..tolerance import Tolerance
@@ -388,10 +388,6 @@ class _CellArrays:
     lo: FloatArray
     hi: FloatArray
     index: NDArray[np.intp]
-    #: ``[A | |A|]``: every row and its norm, the kernel's rows of a rotational region
-    #: (:func:`_exit_balls_checked` computes the norms so; a cell's rows recur in every
-    #: region of the cell, ~7 per cell on a cluttered scene, so they are computed once here)
-    M5: FloatArray
 
     def stack(self, ids: list[int]) -> _Stack:
         """``_stack(cs, ids)``: the same values (copied, never recomputed)."""
@@ -433,20 +429,13 @@ def _cell_arrays(cs: CellSource) -> _CellArrays:
     if n == 0:
         z = np.zeros(0, np.intp)
         return _CellArrays(_Stack(np.zeros((0, 4)), np.zeros(0), z, z), np.zeros((0, 4)),
-                           np.zeros((0, 4)), z, np.zeros((0, 5)))
+                           np.zeros((0, 4)), z)
     bs = list(map(attrgetter("b"), cells))
     nrows = np.fromiter(map(len, bs), np.intp, n)
     st = _Stack(np.concatenate(list(map(attrgetter("A"), cells))), np.concatenate(bs),
                 np.cumsum(nrows) - nrows, nrows)
     lo, hi = _vertex_boxes(list(map(attrgetter("vertices"), cells)))
-    return _CellArrays(st, lo, hi, np.fromiter(map(attrgetter("index"), cells), np.intp, n),
-                       _norm_rows(st.A))
-
-
-def _norm_rows(A: FloatArray) -> FloatArray:
-    """``[A | |A|]`` (n, 5): the rows and their Euclidean norms (the kernel's rows of a
-    rotational region, :func:`_exit_balls_checked`)."""
-    return np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
+    return _CellArrays(st, lo, hi, np.fromiter(map(attrgetter("index"), cells), np.intp, n))
 
 
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
@@ -459,16 +448,20 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
 
 def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                         N: FloatArray | None = None, off: FloatArray | None = None, *,
-                        decide_at: float = 0.0, feas: float, M: FloatArray | None = None
+                        decide_at: float = 0.0, feas: float
                         ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
     ``A``, ``b`` after those of the regions before it, inside the hyperplane
     ``N[t] . z = off[t]`` when ``N`` is given (lateral), else in R^4 (rotational).
 
-    One call of the compiled kernel :func:`corral.geometry.smalllp.solve_max_last` for all
-    regions, each an independent block: a region's ball depends on that region's rows only,
-    not on which or how many regions are solved with it, so a lazy build, a full build and
-    any executor give it the same bits. A block goes to HiGHS, alone
+    One call of the compiled kernel ``smalllp.exit_balls`` for all regions (the small-LP
+    kernel of :func:`corral.geometry.smalllp.solve_max_last` on each region's rows, built and
+    judged there: hand-written because as NumPy the set-up and the tests were a third of a
+    city map's graph build; the same operations as the NumPy code it replaced, in NumPy's
+    order, tests/test_graph_kernel.py keeps that code as its reference), each an independent
+    block: a region's ball depends on that region's rows only, not on which or how many
+    regions are solved with it, so a lazy build, a full build and any executor give it the
+    same bits. A block goes to HiGHS, alone
     (:func:`~corral.geometry.hpoly.chebyshev_ball`, again a function of the region only), when
     the kernel cannot certify it or when its radius lies within the smaller of
     :data:`~corral.geometry.hpoly.LP_DECISION_GUARD_REL` × ``max(1, max |b|)`` and
@@ -479,8 +472,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     violates one of its rows, or leaves its hyperplane, by more than
     :data:`CENTER_FEAS_SHARE` × ``feas`` (m, ``tol.feas``) goes to HiGHS too. Inside a hyperplane
     the radius is measured in it: the rows' normals projected onto it, and the hyperplane as
-    the two rows ``N . z <= off``, ``-N . z <= -off``. ``M`` (rotational only): the kernel's
-    rows ``_norm_rows(A)`` when the caller has them (gathered from :attr:`_CellArrays.M5`).
+    the two rows ``N . z <= off``, ``-N . z <= -off``.
 
     Returns
     -------
@@ -495,37 +487,17 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     n = len(rlen)
     if n == 0:
         return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
-    if N is None:
-        M = _norm_rows(A) if M is None else M
-        rhs = b
-        size = rlen
-    else:
+    rows = np.zeros(n + 1, np.int64)
+    np.cumsum(rlen, out=rows[1:])
+    X, ok, worst = np.empty((n, 5)), np.empty(n, np.bool_), np.empty(n)
+    if N is not None:
         assert off is not None  # given with N
-        # per row, by np.repeat (the same values as N[owner], ~5x faster than that gather)
-        Nr = np.repeat(N, rlen, axis=0)
-        # |N|^2 once per region, then per row (the same products, summed the same way)
-        nn = np.repeat(np.einsum("td,td->t", N, N), rlen)
-        proj = A - (np.einsum("rd,rd->r", A, Nr) / nn)[:, None] * Nr
-        # rows of region t: its rlen[t] rows, then N[t] <= off[t] and -N[t] <= -off[t]
-        size = rlen + 2
-        first = np.cumsum(size) - size
-        M = np.zeros((int(size.sum()), 5))
-        rhs = np.empty(len(M))
-        # row r of region t: after the 2 t hyperplane rows of the regions before it
-        dst = np.arange(len(b)) + np.repeat(2 * np.arange(n), rlen)
-        M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
-        e = first + rlen
-        M[e, :4], rhs[e] = N, off
-        M[e + 1, :4], rhs[e + 1] = -N, -off
-    starts = np.concatenate([[0], np.cumsum(size)])
-    X, ok = smalllp.solve_max_last(M, rhs, starts)
+        N, off = np.ascontiguousarray(N, np.float64), np.ascontiguousarray(off, np.float64)
+    smalllp.exit_balls(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(b, np.float64),
+                       rows, N, off, (feas, 1.0, 0.0, decide_at, LP_DECISION_GUARD_REL,
+                                      DECISION_BAND * decide_at, CENTER_FEAS_SHARE * feas),
+                       X, ok, worst)
     C, R = X[:, :4], X[:, 4]
-    guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
-        np.abs(rhs), starts[:-1])), DECISION_BAND * decide_at)
-    ok &= np.abs(R - decide_at) > guard
-    worst = _centre_violation(A, b, rlen, C, N, off)  # an edge's centre in its region
-    ok &= ~((R > decide_at) & (worst > CENTER_FEAS_SHARE * feas))
-    rows = np.concatenate([[0], np.cumsum(rlen)])
     redo = np.flatnonzero(~ok)
     for t in redo.tolist():
         mine = slice(int(rows[t]), int(rows[t + 1]))
@@ -1041,14 +1013,11 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     if pre is None:
         st = _stack(cs, ids_k + ids_n)
         A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
-        M = None
-    else:  # gathered from the build's rows, with their norms (_CellArrays.M5)
+    else:  # gathered from the build's rows
         gk, gn = np.asarray(ids_k, np.intp)[pi], np.asarray(ids_n, np.intp)[pj]
         src = _pair_src(pre.st, gk, gn)
-        M = pre.M5[src]
-        A, b, rlen = M[:, :4], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
-    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas,
-                                      M=M)
+        A, b, rlen = pre.st.A[src], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
+    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
     ok = _is_edge(R, worst, tol)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
@@ -1250,11 +1219,10 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
     lat_C, lat_R, lat_ok = C, R, _is_edge(R, worst, tol)
     gk, gn = cat(ra_), cat(rb_)
     src = _pair_src(st, gk, gn)
-    M = pre.M5[src]
-    C, R, worst = _exit_balls_checked(M[:, :4], st.b[src], st.nrows[gk] + st.nrows[gn],
-                                      decide_at=tol.min_radius, feas=tol.feas, M=M)
+    C, R, worst = _exit_balls_checked(st.A[src], st.b[src], st.nrows[gk] + st.nrows[gn],
+                                      decide_at=tol.min_radius, feas=tol.feas)
     rot_ok = _is_edge(R, worst, tol)
-    del M
+    del src
     out: list[_Found] = []
     l0 = r0 = 0
     for g, k in enumerate(ks):
