@@ -169,8 +169,8 @@ def test_the_kernels_refuse_bad_input():
     A = np.vstack([np.eye(4), -np.eye(4)])
     out = cs.lateral_regions([A], [np.ones(8)], [np.zeros((1, 4))], np.zeros(1, np.int64),
                              np.zeros(1, np.int64), None, 0.0, G._kernel_params(DEFAULT_TOL))
-    assert len(out) == 13 and all(len(a) == 0 for a in out)
-    assert all(not a.flags.writeable for a in out)
+    assert len(out) == 14 and all(len(a) == 0 for a in out[:13]) and out[13] == 0
+    assert all(not a.flags.writeable for a in out[:13])
 
 
 def _edge_state(edges) -> list:

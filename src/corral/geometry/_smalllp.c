@@ -383,8 +383,8 @@ static int eg_scratch(ck_buf *Mb, ck_buf *rb, int64_t m)
 }
 
 /* The result tuple of a call from o, every array read-only: lateral (u, v, ra, rb, rlen, A,
-   b, N, off, center, radius, worst, redo), rotational the same without ra, rb, N and off.
-   NULL with an error set. */
+   b, N, off, center, radius, worst, redo, nredo), rotational the same without ra, rb, N and
+   off (nredo: how many regions HiGHS must re-solve, an int). NULL with an error set. */
 static PyObject *eg_result(eg_out *o, int lateral)
 {
     npy_intp k = o->k, r = o->rows;
@@ -412,11 +412,16 @@ static PyObject *eg_result(eg_out *o, int lateral)
             memcpy(PyArray_DATA((PyArrayObject *)a[12]), o->redo.p, (size_t)k);
         for (int i = 0; i < 13; i++)
             PyArray_CLEARFLAGS((PyArrayObject *)a[i], NPY_ARRAY_WRITEABLE);
-        if (lateral)
-            res = PyTuple_Pack(13, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
-                               a[10], a[11], a[12]);
-        else
-            res = PyTuple_Pack(9, a[0], a[1], a[4], a[5], a[6], a[9], a[10], a[11], a[12]);
+        int64_t nredo = 0;
+        for (npy_intp t = 0; t < k; t++)
+            nredo += ((npy_bool *)o->redo.p)[t] != 0;
+        PyObject *nr = PyLong_FromLongLong((long long)nredo);
+        if (nr && lateral)
+            res = PyTuple_Pack(14, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
+                               a[10], a[11], a[12], nr);
+        else if (nr)
+            res = PyTuple_Pack(10, a[0], a[1], a[4], a[5], a[6], a[9], a[10], a[11], a[12], nr);
+        Py_XDECREF(nr);
     }
     for (int i = 0; i < 13; i++)
         Py_XDECREF(a[i]);
@@ -684,7 +689,7 @@ static const int64_t *eg_ids(PyObject *obj, const char *name, Py_ssize_t n)
 }
 
 /* lateral_regions(As, bs, Vs, key, sid, want, theta, params) -> (u, v, ra, rb, rlen, A, b,
-   N, off, center, radius, worst, redo): see smalllp.lateral_regions. */
+   N, off, center, radius, worst, redo, nredo): graph.lateral_batch documents them. */
 static PyObject *py_lateral_regions(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -730,8 +735,8 @@ static PyObject *py_lateral_regions(PyObject *self, PyObject *args)
 }
 
 /* rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta,
-   params) -> (u, v, rlen, A, b, center, radius, worst, redo): see
-   smalllp.rotational_regions. */
+   params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo): graph.rotational_batch
+   documents them. */
 static PyObject *py_rotational_regions(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -846,10 +851,10 @@ static PyMethodDef METHODS[] = {
     {"merge_copies", py_merge_copies, METH_VARARGS, "merge_copies(V, codes, merge_rel) -> V"},
     {"lateral_regions", py_lateral_regions, METH_VARARGS,
      "lateral_regions(As, bs, Vs, key, sid, want, theta, params) -> (u, v, ra, rb, rlen, A, b, "
-     "N, off, center, radius, worst, redo)"},
+     "N, off, center, radius, worst, redo, nredo)"},
     {"rotational_regions", py_rotational_regions, METH_VARARGS,
      "rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta, "
-     "params) -> (u, v, rlen, A, b, center, radius, worst, redo)"},
+     "params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo)"},
     {"exit_balls", py_exit_balls, METH_VARARGS,
      "exit_balls(A, b, starts, N, off, params, X, ok, worst): each region's ball in place"},
     {NULL, NULL, 0, NULL}};

@@ -910,14 +910,14 @@ def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
     sid = np.array(ids, np.int64)
     key = sid if rank is None else np.ascontiguousarray(rank, np.int64)
     want = None if only_with is None else np.array([i in only_with for i in ids], np.bool_)
-    (u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst,
-     redo) = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
-                                     [c.vertices for c in sel], key, sid, want, sl.mid,
-                                     _kernel_params(tol))
-    if redo.any():
+    (u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst, redo,
+     nredo) = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
+                                      [c.vertices for c in sel], key, sid, want, sl.mid,
+                                      _kernel_params(tol))
+    if nredo:
         u, v, rlen, A, b, N, off, center, R = _redone(tol, redo, u, v, rlen, A, b, N, off,
                                                       center, R, worst, sl.mid)
-    return EdgeBatch("lateral", u, v, rlen, A, b, N, off, theta, center, R)
+    return EdgeBatch._of("lateral", u, v, rlen, A, b, N, off, theta, center, R)
 
 
 def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
@@ -1054,15 +1054,16 @@ def rotational_batch(cs: CellSource, k: int, ids_k: list[int],
     tol = cs.tol
     cells = cs.cells
     sk, sn = [cells[i] for i in ids_k], [cells[i] for i in ids_n]
-    (u, v, rlen, A, b, center, R, worst, redo) = smalllp.rotational_regions(
+    (u, v, rlen, A, b, center, R, worst, redo, nredo) = smalllp.rotational_regions(
         [c.A for c in sk], [c.b for c in sk], [c.vertices for c in sk],
         np.array([c.index for c in sk], np.int64), [c.A for c in sn], [c.b for c in sn],
         [c.vertices for c in sn], np.array([c.index for c in sn], np.int64),
         tol.min_radius, theta, _kernel_params(tol))
-    if redo.any():
+    if nredo:
         u, v, rlen, A, b, _, _, center, R = _redone(tol, redo, u, v, rlen, A, b, None, None,
                                                     center, R, worst, theta)
-    return EdgeBatch("rotational", u, v, rlen, A, b, None, None, (theta, theta), center, R)
+    return EdgeBatch._of("rotational", u, v, rlen, A, b, None, None, (theta, theta), center,
+                         R)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1087,6 +1088,19 @@ class EdgeBatch:
     theta: tuple[float, float]
     center: FloatArray
     radius: FloatArray
+
+    @classmethod
+    def _of(cls, kind: Literal["lateral", "rotational"], u: NDArray[np.int64],
+            v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+            normal: FloatArray | None, offset: FloatArray | None, theta: tuple[float, float],
+            center: FloatArray, radius: FloatArray) -> EdgeBatch:
+        """``EdgeBatch(...)``, the fields written to the instance dict at once (as
+        :meth:`~corral.cspace.build.Cell.from_piece` makes a cell; a lazy plan makes one per
+        call)."""
+        bt = object.__new__(cls)
+        bt.__dict__.update(kind=kind, u=u, v=v, rlen=rlen, A=A, b=b, normal=normal,
+                           offset=offset, theta=theta, center=center, radius=radius)
+        return bt
 
     def __len__(self) -> int:
         return len(self.u)
