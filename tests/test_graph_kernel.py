@@ -333,3 +333,19 @@ def test_the_balls_kernel_is_the_numpy_arithmetic_on_hostile_regions(seed, jitte
         blocks.append((A[:3], b[:3], np.array([3]), N[:1], off[:1]))
         blocks.append((np.zeros((6, 4)), np.ones(6), np.array([6]), None, None))
     _same_balls(blocks, DEFAULT_TOL, [0.0, DEFAULT_TOL.min_radius, scale / 2])
+
+
+def test_cells_of_any_layout_give_the_same_edges(small_cs):
+    """A cell source whose arrays are Fortran-ordered, or strided (not
+    the kernels' C-contiguous float64) gets the same edges (the wrapper copies them)."""
+    by = _by_slice(small_cs)
+    cells = [SimpleNamespace(A=np.asfortranarray(c.A), b=np.repeat(c.b, 2)[::2],
+                             vertices=np.asfortranarray(c.vertices), index=c.index)
+             for c in small_cs.cells]
+    odd = SimpleNamespace(cells=cells, tol=small_cs.tol, slices=small_cs.slices)
+    for k in (0, 1):
+        assert _state(G.lateral_edges(odd, k, by[k])) == \
+            _state(G.lateral_edges(small_cs, k, by[k]))
+        nxt = by[(k + 1) % len(by)]
+        assert _state(G.rotational_edges(odd, k, by[k], nxt)) == \
+            _state(G.rotational_edges(small_cs, k, by[k], nxt))

@@ -383,15 +383,26 @@ def test_the_c_kernels_refuse_bad_arrays():
 def test_the_c_kernels_do_not_leak_on_bad_input():
     """10^4 calls with bad input and 10^3 good ones: the NumPy/Python memory traced does not
     grow (a result array not released would show) and the peak RSS stays within a few MiB
-    (a workspace not freed on an error path would show)."""
+    (a workspace not freed on an error path would show). The graph's kernels too."""
     import resource
     import tracemalloc
 
     import corral.cspace._fastsub as cf
+    import corral.geometry._smalllp as cs
 
     calls = _bad_calls()
     A4 = np.vstack([np.eye(4), -np.eye(4), np.ones((1, 4)) / 2.0])
     b9 = np.concatenate([np.ones(8), [1.5]])
+    # two unit boxes sharing the facet x = 1 (one lateral edge), and the graph's kernels on them
+    A8 = np.vstack([np.eye(4), -np.eye(4)])
+    box = np.array(np.meshgrid(*[[0.0, 1.0]] * 4, indexing="ij")).reshape(4, -1).T.copy()
+    shift = np.array([1.0, 0, 0, 0])
+    cells = ([A8, A8], [np.r_[np.ones(4), np.zeros(4)], np.r_[2.0, np.ones(3), -1.0,
+                                                             np.zeros(3)]],
+             [box, box + shift])
+    i2 = np.arange(2, dtype=np.int64)
+    par = (1e-9, 1.0, 1e-14, 1e-3, 1e-7, 5e-4, 1e-10)
+    assert len(cs.lateral_regions(*cells, i2, i2, None, 0.0, par)[0]) == 1
 
     def run(n):
         for i in range(n):
@@ -402,6 +413,8 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
                 pass
             if i % 10 == 0:
                 cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
+                cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
+                cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
 
     run(2000)  # warm-up: allocator pools, exception machinery
     tracemalloc.start()

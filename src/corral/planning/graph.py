@@ -910,14 +910,28 @@ def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
     sid = np.array(ids, np.int64)
     key = sid if rank is None else np.ascontiguousarray(rank, np.int64)
     want = None if only_with is None else np.array([i in only_with for i in ids], np.bool_)
-    (u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst, redo,
-     nredo) = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
-                                      [c.vertices for c in sel], key, sid, want, sl.mid,
-                                      _kernel_params(tol))
+    par = _kernel_params(tol)
+    try:
+        out = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
+                                      [c.vertices for c in sel], key, sid, want, sl.mid, par)
+    except (TypeError, ValueError):  # cells whose arrays are not C-contiguous float64
+        out = smalllp.lateral_regions(*_dense(sel), key, sid, want, sl.mid, par)
+    u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst, redo, nredo = out
     if nredo:
         u, v, rlen, A, b, N, off, center, R = _redone(tol, redo, u, v, rlen, A, b, N, off,
                                                       center, R, worst, sl.mid)
     return EdgeBatch._of("lateral", u, v, rlen, A, b, N, off, theta, center, R)
+
+
+def _dense(cells: list) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray]]:
+    """The cells' ``A``, ``b`` and ``vertices`` as C-contiguous float64 arrays (the kernels'
+    input; a :class:`~corral.cspace.build.Cell`'s are already, so only other cell sources
+    pay for the copies)."""
+    def d(x: NDArray) -> FloatArray:
+        return np.ascontiguousarray(x, np.float64)
+
+    return ([d(c.A) for c in cells], [d(c.b) for c in cells],
+            [d(c.vertices) for c in cells])
 
 
 def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
@@ -1054,11 +1068,18 @@ def rotational_batch(cs: CellSource, k: int, ids_k: list[int],
     tol = cs.tol
     cells = cs.cells
     sk, sn = [cells[i] for i in ids_k], [cells[i] for i in ids_n]
-    (u, v, rlen, A, b, center, R, worst, redo, nredo) = smalllp.rotational_regions(
-        [c.A for c in sk], [c.b for c in sk], [c.vertices for c in sk],
-        np.array([c.index for c in sk], np.int64), [c.A for c in sn], [c.b for c in sn],
-        [c.vertices for c in sn], np.array([c.index for c in sn], np.int64),
-        tol.min_radius, theta, _kernel_params(tol))
+    ik = np.array([c.index for c in sk], np.int64)
+    jn = np.array([c.index for c in sn], np.int64)
+    par = _kernel_params(tol)
+    try:
+        out = smalllp.rotational_regions(
+            [c.A for c in sk], [c.b for c in sk], [c.vertices for c in sk], ik,
+            [c.A for c in sn], [c.b for c in sn], [c.vertices for c in sn], jn,
+            tol.min_radius, theta, par)
+    except (TypeError, ValueError):  # cells whose arrays are not C-contiguous float64
+        out = smalllp.rotational_regions(*_dense(sk), ik, *_dense(sn), jn, tol.min_radius,
+                                         theta, par)
+    u, v, rlen, A, b, center, R, worst, redo, nredo = out
     if nredo:
         u, v, rlen, A, b, _, _, center, R = _redone(tol, redo, u, v, rlen, A, b, None, None,
                                                     center, R, worst, theta)
