@@ -349,3 +349,33 @@ def test_cells_of_any_layout_give_the_same_edges(small_cs):
         nxt = by[(k + 1) % len(by)]
         assert _state(G.rotational_edges(odd, k, by[k], nxt)) == \
             _state(G.rotational_edges(small_cs, k, by[k], nxt))
+
+
+def test_the_edge_table_kernel_refuses_bad_batches():
+    import corral.geometry._smalllp as cs
+
+    lat = G.lateral_batch(SimpleNamespace(cells=[], tol=DEFAULT_TOL,
+                                          slices=[SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)]),
+                          0, [])
+    z = np.zeros(0, np.int64)
+    one = np.zeros(1, np.int64)
+    good = (True, one, one, one + 1, np.zeros((1, 4)), np.zeros(1), np.zeros((1, 4)),
+            np.zeros(1), 0.0, 0.5, np.zeros((1, 5)), np.zeros(1))
+    assert len(cs.edge_table([good], one)[0]) == 1
+    assert len(G.batch_table([lat], z)) == 0
+
+    def bad(i, x):
+        return [tuple(x if j == i else a for j, a in enumerate(good))]
+
+    for exc, batches, remap in [
+            (TypeError, (good,), one), (TypeError, [list(good)], one),
+            (TypeError, [good], one.astype(np.int32)),
+            (ValueError, bad(1, np.array([5], np.int64)), one),  # a cell outside remap
+            (ValueError, bad(3, np.array([-1], np.int64)), one),
+            (ValueError, bad(3, np.array([2], np.int64)), one),  # rows do not add up
+            (TypeError, bad(6, None), one),  # a lateral batch without normals
+            (ValueError, [(False, *good[1:])], one),  # a rotational batch with them
+            (ValueError, bad(10, np.zeros((1, 4))), one),
+            (TypeError, bad(8, "x"), one)]:
+        with pytest.raises(exc):
+            cs.edge_table(batches, remap)

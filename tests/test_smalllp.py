@@ -364,6 +364,10 @@ def _graph_bad_calls():
         (ValueError, cs.exit_balls, (A, b, st1, None, None, par, np.zeros((1, 4)), ok, w)),
         (ValueError, cs.exit_balls, (A[:, :3].copy(), b, st1, None, None, par, X, ok, w)),
         (TypeError, cs.exit_balls, (A, b, st1, None, None, par, X, ok, w.astype(np.float32))),
+        (ValueError, cs.edge_table, ([(False, i1, i1, np.array([8], np.int64), A, b, None, None,
+                                       0.0, 0.0, np.zeros((1, 4)), np.zeros(1))], i1)),
+        (ValueError, cs.edge_table, ([(False, i1 + 1, i1, np.array([8], np.int64), A, b, None,
+                                       None, 0.0, 0.0, np.zeros((1, 5)), np.zeros(1))], i1)),
     ]
 
 
@@ -402,7 +406,10 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
              [box, box + shift])
     i2 = np.arange(2, dtype=np.int64)
     par = (1e-9, 1.0, 1e-14, 1e-3, 1e-7, 5e-4, 1e-10)
-    assert len(cs.lateral_regions(*cells, i2, i2, None, 0.0, par)[0]) == 1
+    lat = cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
+    assert len(lat[0]) == 1
+    tab = (True, lat[0], lat[1], lat[4], lat[5], lat[6], lat[7], lat[8], 0.0, 0.5, lat[9],
+           lat[10])
 
     def run(n):
         for i in range(n):
@@ -415,6 +422,7 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
                 cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
                 cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
                 cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
+                cs.edge_table([tab, tab], i2[::-1].copy())
 
     run(2000)  # warm-up: allocator pools, exception machinery
     tracemalloc.start()

@@ -9,7 +9,8 @@
  *   solve_blocks(M, b, starts, X, ok) -> None          (X, ok written in place)
  *   enumerate_bases(A, b, x0) -> (V, codes, ok)
  *   merge_copies(V, codes, merge_rel) -> V merged
- *   lateral_regions(...), rotational_regions(...), exit_balls(...)  (corral.planning.graph's
+ *   lateral_regions(...), rotational_regions(...), exit_balls(...), edge_table(...)
+ *   (corral.planning.graph's
  *   exit regions; see the block comment above their code)
  * The loops run without the GIL.
  */
@@ -840,6 +841,201 @@ static PyObject *py_exit_balls(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ---- edge_table: many calls' edges as one graph table (graph.batch_table) ----
+ * Why hand-written: a lazy plan's graph is a few batches of a few dozen edges; renumbering,
+ * orienting, sorting and gathering them as NumPy was ~50 array operations (~50-90 us), more
+ * than its data. Only copies, negations and comparisons: the values are the batches' bits. */
+
+typedef struct {
+    int lat;
+    const int64_t *u, *v, *rlen;
+    const double *A, *b, *N, *off, *ctr, *rad;
+    double th0, th1;
+    int64_t m, r0; /* edges; the first row's place in the batch's A */
+} eg_batch;
+
+typedef struct {
+    int64_t u, v, at; /* renumbered cells (u < v) and the edge's place in batch order */
+} eg_key;
+
+static int eg_key_cmp(const void *x, const void *y)
+{
+    const eg_key *p = x, *q = y;
+    if (p->u != q->u)
+        return p->u < q->u ? -1 : 1;
+    if (p->v != q->v)
+        return p->v < q->v ? -1 : 1;
+    return p->at < q->at ? -1 : p->at > q->at; /* stable: ties in batch order */
+}
+
+/* An (n,) or (n, cols) array of the given type, or NULL with an error set. */
+static PyArrayObject *eg_sized(PyObject *o, const char *name, int typenum, npy_intp n,
+                               npy_intp cols)
+{
+    PyArrayObject *a = ck_array(o, name, typenum, cols ? 2 : 1, 0);
+    if (a && (PyArray_DIM(a, 0) != n || (cols && PyArray_DIM(a, 1) != cols))) {
+        PyErr_Format(PyExc_ValueError, "%s has the wrong shape", name);
+        return NULL;
+    }
+    return a;
+}
+
+/* edge_table(batches, remap) -> (u, v, lateral, rows, A, b, normal, offset, theta, center,
+   radius): graph.batch_table's arrays, read-only. batches: a list of tuples (lateral, u, v,
+   rlen, A, b, normal, offset, theta_lo, theta_hi, center, radius), normal and offset None for
+   rotational batches. */
+static PyObject *py_edge_table(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *ob, *orm;
+    if (!PyArg_ParseTuple(args, "OO", &ob, &orm))
+        return NULL;
+    if (!PyList_Check(ob)) {
+        PyErr_SetString(PyExc_TypeError, "batches must be a list of tuples");
+        return NULL;
+    }
+    PyArrayObject *rm = ck_array(orm, "remap", NPY_INT64, 1, 0);
+    if (!rm)
+        return NULL;
+    npy_intp ncell = PyArray_DIM(rm, 0);
+    const int64_t *remap = PyArray_DATA(rm);
+    Py_ssize_t nb = PyList_GET_SIZE(ob);
+    eg_batch *B = malloc(sizeof(eg_batch) * (size_t)(nb ? nb : 1));
+    if (!B)
+        return PyErr_NoMemory();
+    PyObject *res = NULL, *out[11] = {NULL};
+    eg_key *K = NULL;
+    int64_t *loc = NULL, m = 0, R = 0;
+    for (Py_ssize_t i = 0; i < nb; i++) {
+        PyObject *t = PyList_GET_ITEM(ob, i), *ou, *ov, *orl, *oA, *obb, *oN, *oo, *oc, *orad;
+        int lat;
+        if (!PyTuple_Check(t)) {
+            PyErr_SetString(PyExc_TypeError, "each batch must be a tuple");
+            goto done;
+        }
+        if (!PyArg_ParseTuple(t, "pOOOOOOOddOO", &lat, &ou, &ov, &orl, &oA, &obb, &oN, &oo,
+                              &B[i].th0, &B[i].th1, &oc, &orad))
+            goto done;
+        PyArrayObject *u = ck_array(ou, "u", NPY_INT64, 1, 0);
+        if (!u)
+            goto done;
+        npy_intp k = PyArray_DIM(u, 0);
+        PyArrayObject *v, *rl, *A, *bb, *c, *rad, *N = NULL, *off = NULL;
+        if (!(v = eg_sized(ov, "v", NPY_INT64, k, 0)) || !(rl = eg_sized(orl, "rlen", NPY_INT64, k, 0))
+            || !(c = eg_sized(oc, "center", NPY_FLOAT64, k, 5))
+            || !(rad = eg_sized(orad, "radius", NPY_FLOAT64, k, 0)))
+            goto done;
+        if (lat && (!(N = eg_sized(oN, "normal", NPY_FLOAT64, k, 4))
+                    || !(off = eg_sized(oo, "offset", NPY_FLOAT64, k, 0))))
+            goto done;
+        if (!lat && (oN != Py_None || oo != Py_None)) {
+            ck_value_error("a rotational batch has no normal and offset (None)");
+            goto done;
+        }
+        const int64_t *rlen = PyArray_DATA(rl), *ud = PyArray_DATA(u), *vd = PyArray_DATA(v);
+        int64_t rows = 0;
+        for (npy_intp e = 0; e < k; e++) {
+            if (rlen[e] < 0 || ud[e] < 0 || ud[e] >= ncell || vd[e] < 0 || vd[e] >= ncell) {
+                ck_value_error("rlen must be >= 0 and u, v cells of remap");
+                goto done;
+            }
+            rows += rlen[e];
+        }
+        if (!(A = eg_sized(oA, "A", NPY_FLOAT64, rows, 4))
+            || !(bb = eg_sized(obb, "b", NPY_FLOAT64, rows, 0)))
+            goto done;
+        B[i] = (eg_batch){lat, ud, vd, rlen, PyArray_DATA(A), PyArray_DATA(bb),
+                          N ? PyArray_DATA(N) : NULL, off ? PyArray_DATA(off) : NULL,
+                          PyArray_DATA(c), PyArray_DATA(rad), B[i].th0, B[i].th1, k, 0};
+        m += k;
+        R += rows;
+    }
+    npy_intp d1[1] = {m}, d1r[1] = {m + 1}, dR[1] = {R}, dA[2] = {R, 4}, dN[2] = {m, 4},
+             dT[2] = {m, 2}, dC[2] = {m, 5};
+    out[0] = PyArray_SimpleNew(1, d1, NPY_INT64);
+    out[1] = PyArray_SimpleNew(1, d1, NPY_INT64);
+    out[2] = PyArray_SimpleNew(1, d1, NPY_BOOL);
+    out[3] = PyArray_SimpleNew(1, d1r, NPY_INT64);
+    out[4] = PyArray_SimpleNew(2, dA, NPY_FLOAT64);
+    out[5] = PyArray_SimpleNew(1, dR, NPY_FLOAT64);
+    out[6] = PyArray_SimpleNew(2, dN, NPY_FLOAT64);
+    out[7] = PyArray_SimpleNew(1, d1, NPY_FLOAT64);
+    out[8] = PyArray_SimpleNew(2, dT, NPY_FLOAT64);
+    out[9] = PyArray_SimpleNew(2, dC, NPY_FLOAT64);
+    out[10] = PyArray_SimpleNew(1, d1, NPY_FLOAT64);
+    for (int i = 0; i < 11; i++)
+        if (!out[i])
+            goto done;
+    K = malloc(sizeof(eg_key) * (size_t)(m ? m : 1));
+    /* edge g (in batch order) -> its batch, its place there and its first row */
+    loc = malloc(sizeof(int64_t) * 3 * (size_t)(m ? m : 1));
+    if (!K || !loc) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    int64_t at = 0;
+    for (Py_ssize_t i = 0; i < nb; i++)
+        for (int64_t e = 0; e < B[i].m; e++, at++) {
+            int64_t a = remap[B[i].u[e]], b = remap[B[i].v[e]];
+            K[at] = (eg_key){a < b ? a : b, a < b ? b : a, at};
+        }
+    qsort(K, (size_t)m, sizeof(eg_key), eg_key_cmp);
+    /* where each edge (in batch order) starts: its batch and its rows */
+    int64_t *ou = PyArray_DATA((PyArrayObject *)out[0]), *ov = PyArray_DATA((PyArrayObject *)out[1]);
+    npy_bool *olat = PyArray_DATA((PyArrayObject *)out[2]);
+    int64_t *orows = PyArray_DATA((PyArrayObject *)out[3]);
+    double *oA = PyArray_DATA((PyArrayObject *)out[4]), *obv = PyArray_DATA((PyArrayObject *)out[5]);
+    double *oN = PyArray_DATA((PyArrayObject *)out[6]), *ooff = PyArray_DATA((PyArrayObject *)out[7]);
+    double *oth = PyArray_DATA((PyArrayObject *)out[8]), *octr = PyArray_DATA((PyArrayObject *)out[9]);
+    double *orad = PyArray_DATA((PyArrayObject *)out[10]);
+    {
+        int64_t g = 0;
+        for (Py_ssize_t i = 0; i < nb; i++) {
+            int64_t r = 0;
+            for (int64_t e = 0; e < B[i].m; e++, g++) {
+                loc[3 * g] = i;
+                loc[3 * g + 1] = e;
+                loc[3 * g + 2] = r;
+                r += B[i].rlen[e];
+            }
+        }
+        int64_t row = 0;
+        orows[0] = 0;
+        for (int64_t t = 0; t < m; t++) {
+            const eg_batch *bt = B + loc[3 * K[t].at];
+            int64_t e = loc[3 * K[t].at + 1], r = loc[3 * K[t].at + 2], n = bt->rlen[e];
+            int flip = remap[bt->u[e]] > remap[bt->v[e]];
+            ou[t] = K[t].u;
+            ov[t] = K[t].v;
+            olat[t] = (npy_bool)bt->lat;
+            memcpy(oA + 4 * row, bt->A + 4 * r, (size_t)(4 * n) * sizeof(double));
+            memcpy(obv + row, bt->b + r, (size_t)n * sizeof(double));
+            row += n;
+            orows[t + 1] = row;
+            for (int d = 0; d < 4; d++)
+                oN[4 * t + d] = bt->lat ? (flip ? -bt->N[4 * e + d] : bt->N[4 * e + d]) : NAN;
+            ooff[t] = bt->lat ? (flip ? -bt->off[e] : bt->off[e]) : 0.0;
+            oth[2 * t] = bt->th0;
+            oth[2 * t + 1] = bt->th1;
+            memcpy(octr + 5 * t, bt->ctr + 5 * e, 5 * sizeof(double));
+            orad[t] = bt->rad[e];
+        }
+    }
+    Py_END_ALLOW_THREADS
+    for (int i = 0; i < 11; i++)
+        PyArray_CLEARFLAGS((PyArrayObject *)out[i], NPY_ARRAY_WRITEABLE);
+    res = PyTuple_Pack(11, out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7],
+                       out[8], out[9], out[10]);
+done:
+    for (int i = 0; i < 11; i++)
+        Py_XDECREF(out[i]);
+    free(K);
+    free(loc);
+    free(B);
+    return res;
+}
+
 static PyMethodDef METHODS[] = {
     {"set_params", py_set_params, METH_VARARGS,
      "set_params(pivot_eps, ratio_tie, cert_feas_rel, cert_gap_rel, generic_step, "
@@ -855,6 +1051,9 @@ static PyMethodDef METHODS[] = {
     {"rotational_regions", py_rotational_regions, METH_VARARGS,
      "rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta, "
      "params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo)"},
+    {"edge_table", py_edge_table, METH_VARARGS,
+     "edge_table(batches, remap) -> (u, v, lateral, rows, A, b, normal, offset, theta, center, "
+     "radius)"},
     {"exit_balls", py_exit_balls, METH_VARARGS,
      "exit_balls(A, b, starts, N, off, params, X, ok, worst): each region's ball in place"},
     {NULL, NULL, 0, NULL}};

@@ -27,13 +27,14 @@ API (stable, for the cell and the graph builds):
   variable; ``ok[i]`` says whether it was certified.
 * :func:`enumerate_vertices` -- every feasible basis of a bounded polytope and its vertex
   (used by :func:`corral.geometry.hpoly.vertices` with ``method="bases"``).
-* ``lateral_regions``, ``rotational_regions`` and ``exit_balls`` -- the exit regions of
-  :mod:`corral.planning.graph` (a lazy build's ``lateral_edges``/``rotational_edges`` in one
-  call each: candidate pairs, their regions' rows, Chebyshev balls and the edge test), compiled
-  because that path was ~100 NumPy calls on arrays of a few rows per call. Their arithmetic is
-  graph.py's NumPy path's, operation for operation (NumPy's einsum order over 4 and 5 terms
-  included), so the two give the same bits; graph.py documents the arguments and
-  tests/test_graph_kernel.py compares the two paths.
+* ``lateral_regions``, ``rotational_regions``, ``exit_balls`` and ``edge_table`` -- the exit
+  regions of :mod:`corral.planning.graph` (a lazy build's ``lateral_edges``/``rotational_edges``
+  in one call each: candidate pairs, their regions' rows, Chebyshev balls and the edge test;
+  every region's ball in a full build; a lazy graph's edge table), compiled because that path
+  was ~100 NumPy calls on arrays of a few rows per call. Their arithmetic is graph.py's former
+  NumPy path's, operation for operation (NumPy's einsum order over 4 and 5 terms included), so
+  the two give the same bits; graph.py documents the arguments and tests/test_graph_kernel.py
+  compares the two paths.
 
 If the extension module does not load (corral installed without building it, or a failed
 build), importing this module raises an :class:`ImportError` that names the fix (reinstall with
@@ -57,12 +58,13 @@ def kernel_import_error(module: str, exc: ImportError) -> ImportError:
 
 
 try:  # the compiled kernels (C, built by pip install: setup.py)
-    from ._smalllp import enumerate_bases as _c_enumerate_bases
     from ._smalllp import (  # noqa: F401 - the graph's kernels, called as smalllp.<name>
+        edge_table,
         exit_balls,
         lateral_regions,
         rotational_regions,
     )
+    from ._smalllp import enumerate_bases as _c_enumerate_bases
     from ._smalllp import merge_copies as _c_merge_copies
     from ._smalllp import set_params as _c_set_params
     from ._smalllp import solve_blocks as _c_solve_blocks

@@ -1150,47 +1150,12 @@ def batch_table(batches: Sequence[EdgeBatch], remap: NDArray[np.intp]) -> EdgeTa
     The same edges, bits and order as a tuple of :class:`Edge` made from the batches'
     :meth:`~EdgeBatch.regions` so (a lazy build's assembly), without a Python object per
     edge: the table makes an :class:`Edge` on first access (a plan reads a few)."""
-    bs = [bt for bt in batches if len(bt)]
-    counts = [len(bt) for bt in bs]
-    if not bs:
-        z = np.zeros(0, np.intp)
-        return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
-                         np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
-                         np.zeros((0, 5)), np.zeros(0))
-
-    def cat(arrays: list) -> NDArray:  # one batch's array as it is (no copy made)
-        return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-
-    remap = np.asarray(remap, np.intp)
-    u, v = remap[cat([bt.u for bt in bs])], remap[cat([bt.v for bt in bs])]
-    kinds = [bt.kind == "lateral" for bt in bs]
-    lateral = np.repeat(kinds, counts)
-    if all(kinds):
-        normal = cat([bt.normal for bt in bs]).copy()
-        offset = cat([bt.offset for bt in bs]).copy()
-    else:
-        normal = np.concatenate([bt.normal if bt.normal is not None
-                                 else np.full((len(bt), 4), np.nan) for bt in bs])
-        offset = np.concatenate([bt.offset if bt.offset is not None else np.zeros(len(bt))
-                                 for bt in bs])
-    swap = u > v
-    flip = swap & lateral
-    if flip.any():
-        normal[flip], offset[flip] = -normal[flip], -offset[flip]
-    u, v = np.where(swap, v, u), np.where(swap, u, v)
-    order = np.lexsort((v, u))
-    rlen = cat([bt.rlen for bt in bs])[order]
-    rows = np.zeros(len(order) + 1, np.intp)
-    np.cumsum(rlen, out=rows[1:])
-    start = np.cumsum(cat([bt.rlen for bt in bs])) - cat([bt.rlen for bt in bs])
-    src = ranges(start[order], rlen)
-    theta = np.repeat(np.array([bt.theta for bt in bs], float), counts, axis=0)
-    table = (u[order], v[order], lateral[order], rows, cat([bt.A for bt in bs])[src],
-             cat([bt.b for bt in bs])[src], normal[order], offset[order], theta[order],
-             cat([bt.center for bt in bs])[order], cat([bt.radius for bt in bs])[order])
-    for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
-        a.setflags(write=False)
-    return EdgeTable(*table)
+    # one compiled call (smalllp.edge_table): the renumbering, orientation, stable sort and
+    # gathers were ~50 NumPy calls on a few hundred values
+    return EdgeTable(*smalllp.edge_table(
+        [(bt.kind == "lateral", bt.u, bt.v, bt.rlen, bt.A, bt.b, bt.normal, bt.offset,
+          bt.theta[0], bt.theta[1], bt.center, bt.radius) for bt in batches],
+        np.ascontiguousarray(remap, np.int64)))
 
 
 def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
