@@ -29,7 +29,14 @@ A lazy build's calls (:func:`lateral_edges`, :func:`rotational_edges`, a few doz
 each) run one compiled kernel call each instead (``smalllp.lateral_regions``,
 ``rotational_regions``: the same candidates, rows, balls and edge test, operation for
 operation, so the same bits as the NumPy path; tests/test_graph_kernel.py compares them):
-as NumPy, each call was ~100 array operations on a few rows, ~0.5 ms whatever its size.
+as NumPy, each call was ~100 array operations on a few rows, ~0.5 ms whatever its size. There
+a lateral pair that two opposite row pairs prove thinner than ``min_radius / 4`` skips its LP
+(no edge either way: most non-edges of a lazy task touch along a 2-D face). Every region's
+ball, in both builds, is set up, solved and judged by one kernel (``smalllp.exit_balls``'s
+arithmetic), so the two share every bit on any machine. :func:`lateral_batch` and
+:func:`rotational_batch` give a call's edges as flat arrays (:class:`EdgeBatch`), and
+:func:`batch_table` a lazy graph's :class:`EdgeTable` of them, without a Python object per
+edge.
 """
 
 from __future__ import annotations
