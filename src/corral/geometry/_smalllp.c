@@ -466,20 +466,22 @@ static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
 
 /* Whether the lateral region of cells a, b on a's row ra (= -b's row rb) is proven thinner
    than a quarter of E->decide_at without its LP (a cheap test first, as the decomposition's):
-   every point z of the region with a ball of radius r around it inside the hyperplane meets
+   every point z of the region with a ball of radius r > 0 around it inside the hyperplane lies
+   in a (whose box, grown to 2 max(|lo|, |hi|) + length per coordinate, bounds |z|) and meets
    rows i of a and j of b as a_i.z + r |p_i| <= b_i, a_j.z + r |p_j| <= b_j (p the rows
-   projected onto the hyperplane), so r (|p_i| + |p_j|) <= b_i + b_j - (a_i + a_j).z, and z
-   lies in a (whose box, grown to 2 max(|lo|, |hi|) + length per coordinate, bounds |z|).
-   Cells touching along a 2-D face (two pairs of opposite rows) are so: ~70 % of a lazy
-   task's non-edges. A pair it proves thin is no edge whatever the LP (the kernel's radius,
-   certified to ~1e-10 x max |b|, or HiGHS', to ~1e-7, then lies below decide_at outside its
-   decision band), so dropping it leaves every edge and every bit as they were; the test
-   never decides an edge. */
+   projected onto the hyperplane), so r (|p_i| + |p_j|) <= b_i + b_j - (a_i + a_j).z. With
+   |p_i| + |p_j| >= 1 and the kernel's certificate slack (each row met within
+   cert_feas_rel x max(1, max |b|)) added, a certified radius of this region is below
+   decide_at / 4: far outside the decision band, so the kernel would decide "no edge" itself
+   (HiGHS, asked only for a block the kernel cannot certify, would have to be off by
+   3/4 decide_at). Cells touching along a 2-D face (two pairs of opposite rows) are so: ~3/4
+   of a lazy task's non-edges. A pair proven thin is dropped, which leaves every edge and
+   every bit as they were; the test never decides an edge. */
 static int eg_thin(const eg_cell *a, int64_t ra, const eg_cell *b, int64_t rb,
                    const eg_params *E, double *pa, double *pb)
 {
     const double *N = a->A + 4 * ra;
-    double cap = 0.25 * E->decide_at, zmax[4];
+    double cap = 0.25 * E->decide_at, zmax[4], slack = 0.0;
     int projected = 0;
     for (int64_t i = 0; i < a->m; i++) {
         if (i == ra)
@@ -505,13 +507,19 @@ static int eg_thin(const eg_cell *a, int64_t ra, const eg_cell *b, int64_t rb,
                 }
                 for (int d = 0; d < 4; d++)
                     zmax[d] = 2.0 * eg_max(fabs(a->lo[d]), fabs(a->hi[d])) + E->length;
+                double big = 1.0; /* >= max(1, max |b|) of the region's block */
+                for (int64_t r = 0; r < a->m; r++)
+                    big = eg_max(big, fabs(a->b[r]));
+                for (int64_t r = 0; r < b->m; r++)
+                    big = eg_max(big, fabs(b->b[r]));
+                slack = 4.0 * PARAMS.cert_feas_rel * big;
                 projected = 1;
             }
             const double *y = b->A + 4 * j;
             double s = pa[i] + pb[j];
-            if (!(s >= 1e-3))
-                continue; /* rows (nearly) along the normal bound nothing here */
-            double num = a->b[i] + b->b[j];
+            if (!(s >= 1.0))
+                continue; /* rows (nearly) along the normal bound little here */
+            double num = a->b[i] + b->b[j] + slack;
             for (int d = 0; d < 4; d++)
                 num += fabs(x[d] + y[d]) * zmax[d];
             if (num <= cap * s)
