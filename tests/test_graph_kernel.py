@@ -379,3 +379,16 @@ def test_the_edge_table_kernel_refuses_bad_batches():
             (TypeError, bad(8, "x"), one)]:
         with pytest.raises(exc):
             cs.edge_table(batches, remap)
+
+
+def test_any_rank_in_the_same_order_gives_the_same_edges(small_cs):
+    """``rank`` only orients pairs: a list of other integers in the same order (a lazy
+    build's ``district * n + id``) gives the same edges as its argsort ranks."""
+    by = _by_slice(small_cs)
+    n = len(small_cs.cells)
+    for k in (0, 1):
+        ids = by[k]
+        key = [small_cs.cells[i].district * n + i for i in ids]
+        rank = np.argsort(np.lexsort((ids, [small_cs.cells[i].district for i in ids])))
+        a = G.lateral_batch(small_cs, k, ids, rank=key).regions()
+        assert _state(a) == _state(G.lateral_edges(small_cs, k, ids, rank=rank))

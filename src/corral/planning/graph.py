@@ -899,9 +899,11 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
 
 def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
                   only_with: set[int] | None = None,
-                  rank: NDArray[np.intp] | None = None) -> EdgeBatch:
+                  rank: NDArray[np.intp] | Sequence[int] | None = None) -> EdgeBatch:
     """:func:`lateral_edges` as an :class:`EdgeBatch` (flat arrays, no Python object per
-    edge; :func:`batch_table` makes a graph's table of them).
+    edge; :func:`batch_table` makes a graph's table of them). ``rank`` only orients the
+    pairs (the lower rank is ``u``), so any integers in the same order give the same edges
+    (e.g. ``district * n + id`` for the order of ``(district, id)``).
 
     One call of the compiled kernel (:func:`corral.geometry.smalllp.lateral_regions`: the
     candidates, their regions' rows and balls and the edge test, the same values as
