@@ -316,6 +316,58 @@ def _bad_calls():
         (ValueError, cf.subtract, (A4, b8, ra, V, va, C, R, np.zeros((8, 3)), b8) + tol),
         (ValueError, cf.make_piece, (A4, b8[:5]) + tol),
         (TypeError, cf.make_piece, (A4.astype(np.int64), b8) + tol),
+    ] + _graph_bad_calls()
+
+
+def _graph_bad_calls():
+    """Bad calls of the graph's kernels (lateral_regions, rotational_regions, exit_balls)."""
+    import corral.geometry._smalllp as cs
+
+    A = np.vstack([np.eye(4), -np.eye(4)])
+    b = np.ones(8)
+    V = np.zeros((2, 4))
+    i1 = np.zeros(1, np.int64)
+    par = (1e-9, 1.0, 1e-14, 1e-3, 1e-7, 5e-4, 1e-10)
+    lat = ([A], [b], [V], i1, i1, None, 0.0, par)
+    rot = ([A], [b], [V], i1, [A], [b], [V], i1, 1e-3, 0.0, par)
+    X, ok, w = np.zeros((1, 5)), np.zeros(1, bool), np.zeros(1)
+    st1 = np.array([0, 8], np.int64)
+
+    def lat_with(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(lat))
+
+    def rot_with(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(rot))
+
+    return [
+        (TypeError, cs.lateral_regions, lat_with(0, (A,))),
+        (ValueError, cs.lateral_regions, lat_with(1, [b, b])),
+        (TypeError, cs.lateral_regions, lat_with(0, [A.astype(np.float32)])),
+        (ValueError, cs.lateral_regions, lat_with(0, [np.asfortranarray(np.ones((8, 4)))])),
+        (ValueError, cs.lateral_regions, lat_with(0, [np.ones((8, 3))])),
+        (ValueError, cs.lateral_regions, lat_with(1, [b[:7]])),
+        (ValueError, cs.lateral_regions, lat_with(2, [np.zeros((0, 4))])),
+        (TypeError, cs.lateral_regions, lat_with(2, [None])),
+        (ValueError, cs.lateral_regions, lat_with(3, np.zeros(2, np.int64))),
+        (TypeError, cs.lateral_regions, lat_with(4, i1.astype(np.int32))),
+        (ValueError, cs.lateral_regions, lat_with(5, np.zeros(3, bool))),
+        (TypeError, cs.lateral_regions, lat_with(5, np.zeros(1, np.int64))),
+        (TypeError, cs.lateral_regions, lat_with(7, list(par))),
+        (TypeError, cs.lateral_regions, lat_with(7, par[:6])),
+        (ValueError, cs.rotational_regions, rot_with(7, np.zeros(3, np.int64))),
+        (ValueError, cs.rotational_regions, rot_with(5, [b, b])),
+        (TypeError, cs.rotational_regions, rot_with(4, [A.tolist()])),
+        (ValueError, cs.exit_balls, (A, b, np.array([0, 9], np.int64), None, None, par, X, ok,
+                                     w)),
+        (ValueError, cs.exit_balls, (A, b, st1, np.zeros((1, 4)), None, par, X, ok, w)),
+        (ValueError, cs.exit_balls, (A, b, st1, np.zeros((2, 4)), np.zeros(2), par, X, ok, w)),
+        (ValueError, cs.exit_balls, (A, b, st1, None, None, par, np.zeros((1, 4)), ok, w)),
+        (ValueError, cs.exit_balls, (A[:, :3].copy(), b, st1, None, None, par, X, ok, w)),
+        (TypeError, cs.exit_balls, (A, b, st1, None, None, par, X, ok, w.astype(np.float32))),
+        (ValueError, cs.edge_table, ([(False, i1, i1, np.array([8], np.int64), A, b, None, None,
+                                       0.0, 0.0, np.zeros((1, 4)), np.zeros(1))], i1)),
+        (ValueError, cs.edge_table, ([(False, i1 + 1, i1, np.array([8], np.int64), A, b, None,
+                                       None, 0.0, 0.0, np.zeros((1, 5)), np.zeros(1))], i1)),
     ]
 
 
@@ -335,15 +387,29 @@ def test_the_c_kernels_refuse_bad_arrays():
 def test_the_c_kernels_do_not_leak_on_bad_input():
     """10^4 calls with bad input and 10^3 good ones: the NumPy/Python memory traced does not
     grow (a result array not released would show) and the peak RSS stays within a few MiB
-    (a workspace not freed on an error path would show)."""
+    (a workspace not freed on an error path would show). The graph's kernels too."""
     import resource
     import tracemalloc
 
     import corral.cspace._fastsub as cf
+    import corral.geometry._smalllp as cs
 
     calls = _bad_calls()
     A4 = np.vstack([np.eye(4), -np.eye(4), np.ones((1, 4)) / 2.0])
     b9 = np.concatenate([np.ones(8), [1.5]])
+    # two unit boxes sharing the facet x = 1 (one lateral edge), and the graph's kernels on them
+    A8 = np.vstack([np.eye(4), -np.eye(4)])
+    box = np.array(np.meshgrid(*[[0.0, 1.0]] * 4, indexing="ij")).reshape(4, -1).T.copy()
+    shift = np.array([1.0, 0, 0, 0])
+    cells = ([A8, A8], [np.r_[np.ones(4), np.zeros(4)], np.r_[2.0, np.ones(3), -1.0,
+                                                             np.zeros(3)]],
+             [box, box + shift])
+    i2 = np.arange(2, dtype=np.int64)
+    par = (1e-9, 1.0, 1e-14, 1e-3, 1e-7, 5e-4, 1e-10)
+    lat = cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
+    assert len(lat[0]) == 1
+    tab = (True, lat[0], lat[1], lat[4], lat[5], lat[6], lat[7], lat[8], 0.0, 0.5, lat[9],
+           lat[10])
 
     def run(n):
         for i in range(n):
@@ -354,6 +420,9 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
                 pass
             if i % 10 == 0:
                 cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
+                cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
+                cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
+                cs.edge_table([tab, tab], i2[::-1].copy())
 
     run(2000)  # warm-up: allocator pools, exception machinery
     tracemalloc.start()

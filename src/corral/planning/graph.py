@@ -24,6 +24,19 @@ more than the LPs, and a test of the two cells' boxes against each other's rows,
 rejecting under a third of the non-edges, cost more than the LPs it spared). Each LP is its
 own block, so a region's centre depends on that region alone: every executor, a lazy build
 and a full build give it the same bits.
+
+A lazy build's calls (:func:`lateral_edges`, :func:`rotational_edges`, a few dozen cells
+each) run one compiled kernel call each instead (``smalllp.lateral_regions``,
+``rotational_regions``: the same candidates, rows, balls and edge test, operation for
+operation, so the same bits as the NumPy path; tests/test_graph_kernel.py compares them):
+as NumPy, each call was ~100 array operations on a few rows, ~0.5 ms whatever its size. There
+a lateral pair that two opposite row pairs prove thinner than ``min_radius / 4`` skips its LP
+(no edge either way: most non-edges of a lazy task touch along a 2-D face). Every region's
+ball, in both builds, is set up, solved and judged by one kernel (``smalllp.exit_balls``'s
+arithmetic), so the two share every bit on any machine. :func:`lateral_batch` and
+:func:`rotational_batch` give a call's edges as flat arrays (:class:`EdgeBatch`), and
+:func:`batch_table` a lazy graph's :class:`EdgeTable` of them, without a Python object per
+edge.
 """
 
 from __future__ import annotations
@@ -45,13 +58,14 @@ from numpy.typing import NDArray
 from ..cspace.build import Cell, CSpace
 from ..cspace.parallel import AutoExecutor, Executor, SerialExecutor, make_executor
 from ..cspace.slices import Slice
-from ..geometry import smalllp  # the C kernel (called as smalllp.solve_max_last)
+from ..geometry import smalllp  # the C kernels (called as smalllp.<name>)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
 from ..table import ranges, split
 from ..tolerance import Tolerance
 
-__all__ = ["ExitRegion", "Edge", "EdgeTable", "CellGraph", "CellSource", "build_graph",
-           "edge_arrays", "lateral_edges", "rotational_edges"]
+__all__ = ["ExitRegion", "Edge", "EdgeTable", "EdgeBatch", "CellGraph", "CellSource",
+           "build_graph", "edge_arrays", "lateral_edges", "rotational_edges", "lateral_batch",
+           "rotational_batch", "batch_table"]
 
 log = logging.getLogger(__name__)
 
@@ -381,10 +395,6 @@ class _CellArrays:
     lo: FloatArray
     hi: FloatArray
     index: NDArray[np.intp]
-    #: ``[A | |A|]``: every row and its norm, the kernel's rows of a rotational region
-    #: (:func:`_exit_balls_checked` computes the norms so; a cell's rows recur in every
-    #: region of the cell, ~7 per cell on a cluttered scene, so they are computed once here)
-    M5: FloatArray
 
     def stack(self, ids: list[int]) -> _Stack:
         """``_stack(cs, ids)``: the same values (copied, never recomputed)."""
@@ -426,20 +436,13 @@ def _cell_arrays(cs: CellSource) -> _CellArrays:
     if n == 0:
         z = np.zeros(0, np.intp)
         return _CellArrays(_Stack(np.zeros((0, 4)), np.zeros(0), z, z), np.zeros((0, 4)),
-                           np.zeros((0, 4)), z, np.zeros((0, 5)))
+                           np.zeros((0, 4)), z)
     bs = list(map(attrgetter("b"), cells))
     nrows = np.fromiter(map(len, bs), np.intp, n)
     st = _Stack(np.concatenate(list(map(attrgetter("A"), cells))), np.concatenate(bs),
                 np.cumsum(nrows) - nrows, nrows)
     lo, hi = _vertex_boxes(list(map(attrgetter("vertices"), cells)))
-    return _CellArrays(st, lo, hi, np.fromiter(map(attrgetter("index"), cells), np.intp, n),
-                       _norm_rows(st.A))
-
-
-def _norm_rows(A: FloatArray) -> FloatArray:
-    """``[A | |A|]`` (n, 5): the rows and their Euclidean norms (the kernel's rows of a
-    rotational region, :func:`_exit_balls_checked`)."""
-    return np.column_stack([A, np.sqrt(np.einsum("rd,rd->r", A, A))])
+    return _CellArrays(st, lo, hi, np.fromiter(map(attrgetter("index"), cells), np.intp, n))
 
 
 def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
@@ -452,16 +455,20 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
 
 def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                         N: FloatArray | None = None, off: FloatArray | None = None, *,
-                        decide_at: float = 0.0, feas: float, M: FloatArray | None = None
+                        decide_at: float = 0.0, feas: float
                         ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Chebyshev balls of many exit regions at once: region t is the ``rlen[t]`` rows of
     ``A``, ``b`` after those of the regions before it, inside the hyperplane
     ``N[t] . z = off[t]`` when ``N`` is given (lateral), else in R^4 (rotational).
 
-    One call of the compiled kernel :func:`corral.geometry.smalllp.solve_max_last` for all
-    regions, each an independent block: a region's ball depends on that region's rows only,
-    not on which or how many regions are solved with it, so a lazy build, a full build and
-    any executor give it the same bits. A block goes to HiGHS, alone
+    One call of the compiled kernel ``smalllp.exit_balls`` for all regions (the small-LP
+    kernel of :func:`corral.geometry.smalllp.solve_max_last` on each region's rows, built and
+    judged there: hand-written because as NumPy the set-up and the tests were a third of a
+    city map's graph build; the same operations as the NumPy code it replaced, in NumPy's
+    order, tests/test_graph_kernel.py keeps that code as its reference), each an independent
+    block: a region's ball depends on that region's rows only, not on which or how many
+    regions are solved with it, so a lazy build, a full build and any executor give it the
+    same bits. A block goes to HiGHS, alone
     (:func:`~corral.geometry.hpoly.chebyshev_ball`, again a function of the region only), when
     the kernel cannot certify it or when its radius lies within the smaller of
     :data:`~corral.geometry.hpoly.LP_DECISION_GUARD_REL` × ``max(1, max |b|)`` and
@@ -472,8 +479,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     violates one of its rows, or leaves its hyperplane, by more than
     :data:`CENTER_FEAS_SHARE` × ``feas`` (m, ``tol.feas``) goes to HiGHS too. Inside a hyperplane
     the radius is measured in it: the rows' normals projected onto it, and the hyperplane as
-    the two rows ``N . z <= off``, ``-N . z <= -off``. ``M`` (rotational only): the kernel's
-    rows ``_norm_rows(A)`` when the caller has them (gathered from :attr:`_CellArrays.M5`).
+    the two rows ``N . z <= off``, ``-N . z <= -off``.
 
     Returns
     -------
@@ -488,37 +494,17 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     n = len(rlen)
     if n == 0:
         return np.zeros((0, 4)), np.zeros(0), np.zeros(0)
-    if N is None:
-        M = _norm_rows(A) if M is None else M
-        rhs = b
-        size = rlen
-    else:
+    rows = np.zeros(n + 1, np.int64)
+    np.cumsum(rlen, out=rows[1:])
+    X, ok, worst = np.empty((n, 5)), np.empty(n, np.bool_), np.empty(n)
+    if N is not None:
         assert off is not None  # given with N
-        # per row, by np.repeat (the same values as N[owner], ~5x faster than that gather)
-        Nr = np.repeat(N, rlen, axis=0)
-        # |N|^2 once per region, then per row (the same products, summed the same way)
-        nn = np.repeat(np.einsum("td,td->t", N, N), rlen)
-        proj = A - (np.einsum("rd,rd->r", A, Nr) / nn)[:, None] * Nr
-        # rows of region t: its rlen[t] rows, then N[t] <= off[t] and -N[t] <= -off[t]
-        size = rlen + 2
-        first = np.cumsum(size) - size
-        M = np.zeros((int(size.sum()), 5))
-        rhs = np.empty(len(M))
-        # row r of region t: after the 2 t hyperplane rows of the regions before it
-        dst = np.arange(len(b)) + np.repeat(2 * np.arange(n), rlen)
-        M[dst, :4], M[dst, 4], rhs[dst] = A, np.sqrt(np.einsum("rd,rd->r", proj, proj)), b
-        e = first + rlen
-        M[e, :4], rhs[e] = N, off
-        M[e + 1, :4], rhs[e + 1] = -N, -off
-    starts = np.concatenate([[0], np.cumsum(size)])
-    X, ok = smalllp.solve_max_last(M, rhs, starts)
+        N, off = np.ascontiguousarray(N, np.float64), np.ascontiguousarray(off, np.float64)
+    smalllp.exit_balls(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(b, np.float64),
+                       rows, N, off, (feas, 1.0, 0.0, decide_at, LP_DECISION_GUARD_REL,
+                                      DECISION_BAND * decide_at, CENTER_FEAS_SHARE * feas),
+                       X, ok, worst)
     C, R = X[:, :4], X[:, 4]
-    guard = np.minimum(LP_DECISION_GUARD_REL * np.maximum(1.0, np.maximum.reduceat(
-        np.abs(rhs), starts[:-1])), DECISION_BAND * decide_at)
-    ok &= np.abs(R - decide_at) > guard
-    worst = _centre_violation(A, b, rlen, C, N, off)  # an edge's centre in its region
-    ok &= ~((R > decide_at) & (worst > CENTER_FEAS_SHARE * feas))
-    rows = np.concatenate([[0], np.cumsum(rlen)])
     redo = np.flatnonzero(~ok)
     for t in redo.tolist():
         mine = slice(int(rows[t]), int(rows[t + 1]))
@@ -907,8 +893,129 @@ def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
 
     The region of a pair is a function of the two cells in that order, so a lazy build that
     passes as ``rank`` the full build's order of its cells gets the full build's regions, bit
-    for bit."""
-    return _lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
+    for bit. ``lateral_batch(...).regions()``."""
+    return lateral_batch(cs, k, ids, only_with=only_with, rank=rank).regions()
+
+
+def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
+                  only_with: set[int] | None = None,
+                  rank: NDArray[np.intp] | Sequence[int] | None = None) -> EdgeBatch:
+    """:func:`lateral_edges` as an :class:`EdgeBatch` (flat arrays, no Python object per
+    edge; :func:`batch_table` makes a graph's table of them). ``rank`` only orients the
+    pairs (the lower rank is ``u``), so any integers in the same order give the same edges
+    (e.g. ``district * n + id`` for the order of ``(district, id)``).
+
+    One call of the compiled kernel (:func:`corral.geometry.smalllp.lateral_regions`: the
+    candidates, their regions' rows and balls and the edge test, the same values as
+    :func:`_lateral_found`'s NumPy path, which the full build runs), then HiGHS for the
+    regions the kernel leaves to it (:func:`_exit_balls_checked`'s rule)."""
+    tol = cs.tol
+    sl = cs.slices[k]
+    theta = (sl.lo, sl.hi)
+    if not ids:
+        return _empty_batch("lateral", theta)
+    cells = cs.cells
+    sel = [cells[i] for i in ids]
+    sid = np.array(ids, np.int64)
+    key = sid if rank is None else np.ascontiguousarray(rank, np.int64)
+    want = None if only_with is None else np.array([i in only_with for i in ids], np.bool_)
+    par = _kernel_params(tol)
+    try:
+        out = smalllp.lateral_regions([c.A for c in sel], [c.b for c in sel],
+                                      [c.vertices for c in sel], key, sid, want, sl.mid, par)
+    except (TypeError, ValueError):  # cells whose arrays are not C-contiguous float64
+        out = smalllp.lateral_regions(*_dense(sel), key, sid, want, sl.mid, par)
+    u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst, redo, nredo = out
+    if nredo:
+        u, v, rlen, A, b, N, off, center, R = _redone(tol, redo, u, v, rlen, A, b, N, off,
+                                                      center, R, worst, sl.mid)
+    return EdgeBatch._of("lateral", u, v, rlen, A, b, N, off, theta, center, R)
+
+
+def _dense(cells: list) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray]]:
+    """The cells' ``A``, ``b`` and ``vertices`` as C-contiguous float64 arrays (the kernels'
+    input; a :class:`~corral.cspace.build.Cell`'s are already, so only other cell sources
+    pay for the copies)."""
+    def d(x: NDArray) -> FloatArray:
+        return np.ascontiguousarray(x, np.float64)
+
+    return ([d(c.A) for c in cells], [d(c.b) for c in cells],
+            [d(c.vertices) for c in cells])
+
+
+def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
+    """The decision constants of the graph's kernels (``smalllp.lateral_regions``,
+    ``rotational_regions``, ``exit_balls``) for regions decided at ``tol.min_radius``: the
+    values :func:`_exit_balls_checked`, :func:`_lateral_pairs` and :func:`_is_edge` use."""
+    d = tol.min_radius
+    return (tol.feas, tol.length, OPPOSITE_ROWS ** 2, d, LP_DECISION_GUARD_REL,
+            DECISION_BAND * d, CENTER_FEAS_SHARE * tol.feas)
+
+
+def _redone(tol: Tolerance, redo: NDArray[np.bool_], u: NDArray[np.int64],
+            v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+            N: FloatArray | None, off: FloatArray | None, center: FloatArray, R: FloatArray,
+            worst: FloatArray, theta: float) -> tuple:
+    """The kernel's regions (:func:`smalllp.lateral_regions`, ``rotational_regions``: edges,
+    and the regions marked ``redo``) with the ``redo`` ones solved by HiGHS as
+    :func:`_exit_balls_checked` does, and kept when they make an edge (:func:`_is_edge`):
+    ``(u, v, rlen, A, b, N, off, center, R)`` of the edges, ``N``/``off`` None for
+    rotational ones."""
+    center, R, worst = center.copy(), R.copy(), worst.copy()
+    rows = np.concatenate([[0], np.cumsum(rlen)])
+    at = np.flatnonzero(redo)
+    C = np.full((len(at), 4), np.nan)
+    for s, t in enumerate(at.tolist()):
+        mine = slice(int(rows[t]), int(rows[t + 1]))
+        if N is None:
+            c, r = chebyshev_ball(A[mine], b[mine])
+        else:
+            assert off is not None  # given with N
+            c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
+        C[s], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
+    src = ranges(rows[at], rlen[at])
+    worst[at] = _centre_violation(A[src], b[src], rlen[at], C, None if N is None else N[at],
+                                  None if off is None else off[at])
+    center[at] = _centres5(C, theta)
+    ok = ~redo | _is_edge(R, worst, tol)
+    rows_ok = np.repeat(ok, rlen)
+    return (u[ok], v[ok], rlen[ok], A[rows_ok], b[rows_ok], None if N is None else N[ok],
+            None if off is None else off[ok], center[ok], R[ok])
+
+
+def _regions(kind: Literal["lateral", "rotational"], u: NDArray[np.int64],
+             v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+             N: FloatArray | None, off: FloatArray | None, theta: tuple[float, float],
+             center: FloatArray, R: FloatArray) -> list[tuple[int, int, ExitRegion]]:
+    """``(u, v, ExitRegion)`` per edge, the regions' arrays read-only views of the given
+    arrays (:meth:`_Found.regions`' values). Each region is made as
+    :meth:`~corral.cspace.build.Cell.from_piece` makes a cell: its fields written to the
+    instance dict at once (the frozen dataclass' ``__init__`` sets them one by one through
+    ``object.__setattr__``, ~1 µs of a lazy task's ~100 edges each)."""
+    if not len(u):
+        return []
+    A, b, center = readonly(A), readonly(b), readonly(center)
+    cut = np.cumsum(rlen).tolist()
+    lo = [0, *cut[:-1]]
+    new = object.__new__
+    out = []
+    if kind == "lateral":
+        assert N is not None and off is not None  # given for lateral edges
+        normal = readonly(N)
+        for t, (p, q, a, z, o, r) in enumerate(zip(u.tolist(), v.tolist(), lo, cut,
+                                                   off.tolist(), R.tolist(), strict=True)):
+            reg = new(ExitRegion)
+            reg.__dict__.update(kind=kind, A=A[a:z], b=b[a:z], normal=normal[t], offset=o,
+                                theta=theta, center=center[t], radius=r)
+            out.append((p, q, reg))
+        return out
+    for t, (p, q, a, z, r) in enumerate(zip(u.tolist(), v.tolist(), lo, cut, R.tolist(),
+                                            strict=True)):
+        reg = new(ExitRegion)
+        reg.__dict__.update(kind=kind, A=A[a:z], b=b[a:z], normal=None, offset=0.0,
+                            theta=theta, center=center[t], radius=r)
+        out.append((p, q, reg))
+    return out
 
 
 def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int], *,
@@ -929,14 +1036,11 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     if pre is None:
         st = _stack(cs, ids_k + ids_n)
         A, b, rlen = _pair_rows(st, pi, pj + len(ids_k))
-        M = None
-    else:  # gathered from the build's rows, with their norms (_CellArrays.M5)
+    else:  # gathered from the build's rows
         gk, gn = np.asarray(ids_k, np.intp)[pi], np.asarray(ids_n, np.intp)[pj]
         src = _pair_src(pre.st, gk, gn)
-        M = pre.M5[src]
-        A, b, rlen = M[:, :4], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
-    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas,
-                                      M=M)
+        A, b, rlen = pre.st.A[src], pre.st.b[src], pre.st.nrows[gk] + pre.st.nrows[gn]
+    C, R, worst = _exit_balls_checked(A, b, rlen, decide_at=tol.min_radius, feas=tol.feas)
     ok = _is_edge(R, worst, tol)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
@@ -954,9 +1058,113 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
 
 
 def rotational_edges(cs: CellSource, k: int, ids_k: list[int],
-                      ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
-    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1."""
-    return _rotational_found(cs, k, ids_k, ids_n).regions()
+                     ids_n: list[int]) -> list[tuple[int, int, ExitRegion]]:
+    """Rotational edges between cells ``ids_k`` of slice k and ``ids_n`` of slice k + 1
+    (``u < v``, the cells' ``index``): ``rotational_batch(...).regions()``."""
+    return rotational_batch(cs, k, ids_k, ids_n).regions()
+
+
+def rotational_batch(cs: CellSource, k: int, ids_k: list[int],
+                     ids_n: list[int]) -> EdgeBatch:
+    """:func:`rotational_edges` as an :class:`EdgeBatch`.
+
+    One call of the compiled kernel (:func:`corral.geometry.smalllp.rotational_regions`, the
+    values of :func:`_rotational_found`'s NumPy path), then HiGHS for the regions it leaves
+    to it."""
+    theta = cs.slices[k].hi
+    if not ids_k or not ids_n:
+        return _empty_batch("rotational", (theta, theta))
+    tol = cs.tol
+    cells = cs.cells
+    sk, sn = [cells[i] for i in ids_k], [cells[i] for i in ids_n]
+    ik = np.array([c.index for c in sk], np.int64)
+    jn = np.array([c.index for c in sn], np.int64)
+    par = _kernel_params(tol)
+    try:
+        out = smalllp.rotational_regions(
+            [c.A for c in sk], [c.b for c in sk], [c.vertices for c in sk], ik,
+            [c.A for c in sn], [c.b for c in sn], [c.vertices for c in sn], jn,
+            tol.min_radius, theta, par)
+    except (TypeError, ValueError):  # cells whose arrays are not C-contiguous float64
+        out = smalllp.rotational_regions(*_dense(sk), ik, *_dense(sn), jn, tol.min_radius,
+                                         theta, par)
+    u, v, rlen, A, b, center, R, worst, redo, nredo = out
+    if nredo:
+        u, v, rlen, A, b, _, _, center, R = _redone(tol, redo, u, v, rlen, A, b, None, None,
+                                                    center, R, worst, theta)
+    return EdgeBatch._of("rotational", u, v, rlen, A, b, None, None, (theta, theta), center,
+                         R)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeBatch:
+    """The edges of one :func:`lateral_batch` or :func:`rotational_batch` call, as flat
+    arrays: edge t joins cells ``u[t]`` and ``v[t]`` (lateral: ``u`` the cell ``normal[t]``
+    points out of; rotational: ``u < v``); its region's rows are the ``rlen[t]`` rows of
+    ``A``, ``b`` after those of the edges before it; ``normal``/``offset`` None for
+    rotational edges; ``theta`` the slice's ``(lo, hi)`` (lateral) or ``(θ, θ)``; ``center``
+    (m, 5), ``radius`` (m,). :meth:`regions` gives the ``(u, v, ExitRegion)`` of
+    :func:`lateral_edges`/:func:`rotational_edges`; :func:`batch_table` a graph's
+    :class:`EdgeTable` of many batches, which makes an :class:`Edge` only when asked."""
+
+    kind: Literal["lateral", "rotational"]
+    u: NDArray[np.int64]
+    v: NDArray[np.int64]
+    rlen: NDArray[np.int64]
+    A: FloatArray
+    b: FloatArray
+    normal: FloatArray | None
+    offset: FloatArray | None
+    theta: tuple[float, float]
+    center: FloatArray
+    radius: FloatArray
+
+    @classmethod
+    def _of(cls, kind: Literal["lateral", "rotational"], u: NDArray[np.int64],
+            v: NDArray[np.int64], rlen: NDArray[np.int64], A: FloatArray, b: FloatArray,
+            normal: FloatArray | None, offset: FloatArray | None, theta: tuple[float, float],
+            center: FloatArray, radius: FloatArray) -> EdgeBatch:
+        """``EdgeBatch(...)``, the fields written to the instance dict at once (as
+        :meth:`~corral.cspace.build.Cell.from_piece` makes a cell; a lazy plan makes one per
+        call)."""
+        bt = object.__new__(cls)
+        bt.__dict__.update(kind=kind, u=u, v=v, rlen=rlen, A=A, b=b, normal=normal,
+                           offset=offset, theta=theta, center=center, radius=radius)
+        return bt
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+    def regions(self) -> list[tuple[int, int, ExitRegion]]:
+        """``(u, v, ExitRegion)`` per edge (read-only views of this batch's arrays)."""
+        return _regions(self.kind, self.u, self.v, self.rlen, self.A, self.b, self.normal,
+                        self.offset, self.theta, self.center, self.radius)
+
+
+def _empty_batch(kind: Literal["lateral", "rotational"],
+                 theta: tuple[float, float]) -> EdgeBatch:
+    z = np.zeros(0, np.int64)
+    lat = kind == "lateral"
+    return EdgeBatch(kind, z, z, z, np.zeros((0, 4)), np.zeros(0),
+                     np.zeros((0, 4)) if lat else None, np.zeros(0) if lat else None, theta,
+                     np.zeros((0, 5)), np.zeros(0))
+
+
+def batch_table(batches: Sequence[EdgeBatch], remap: NDArray[np.intp]) -> EdgeTable:
+    """The edges of ``batches`` (in order) with their cells renumbered by ``remap`` (cell
+    ``c`` becomes ``remap[c]``), as a graph's :class:`EdgeTable`: ``u < v`` (a swapped
+    lateral edge's region seen from the other cell: normal and offset negated), sorted by
+    ``(u, v)``, stable (ties in batch order).
+
+    The same edges, bits and order as a tuple of :class:`Edge` made from the batches'
+    :meth:`~EdgeBatch.regions` so (a lazy build's assembly), without a Python object per
+    edge: the table makes an :class:`Edge` on first access (a plan reads a few)."""
+    # one compiled call (smalllp.edge_table): the renumbering, orientation, stable sort and
+    # gathers were ~50 NumPy calls on a few hundred values
+    return EdgeTable(*smalllp.edge_table(
+        [(bt.kind == "lateral", bt.u, bt.v, bt.rlen, bt.A, bt.b, bt.normal, bt.offset,
+          bt.theta[0], bt.theta[1], bt.center, bt.radius) for bt in batches],
+        np.ascontiguousarray(remap, np.int64)))
 
 
 def _slice_task(shared: tuple[CSpace, _CellArrays], item: tuple) -> _Found:
@@ -1020,11 +1228,10 @@ def _all_slices(cs: CSpace, pre: _CellArrays, by_slice: list[list[int]],
     lat_C, lat_R, lat_ok = C, R, _is_edge(R, worst, tol)
     gk, gn = cat(ra_), cat(rb_)
     src = _pair_src(st, gk, gn)
-    M = pre.M5[src]
-    C, R, worst = _exit_balls_checked(M[:, :4], st.b[src], st.nrows[gk] + st.nrows[gn],
-                                      decide_at=tol.min_radius, feas=tol.feas, M=M)
+    C, R, worst = _exit_balls_checked(st.A[src], st.b[src], st.nrows[gk] + st.nrows[gn],
+                                      decide_at=tol.min_radius, feas=tol.feas)
     rot_ok = _is_edge(R, worst, tol)
-    del M
+    del src
     out: list[_Found] = []
     l0 = r0 = 0
     for g, k in enumerate(ks):
