@@ -111,31 +111,41 @@ static int fs_subtract(const double *A, const double *b, const int64_t *ra, cons
     for (int64_t i = 0; i < n; i++) {
         int64_t lo = ra[i], hi = ra[i + 1], mp = hi - lo;
         int64_t vlo = va[i], vhi = va[i + 1], k = vhi - vlo;
-        /* s[v, j] = V_v . g_j - f_j: > 0 outside row j */
-        for (int64_t j = 0; j < r; j++) {
-            smin[j] = INFINITY;
-            smax[j] = -INFINITY;
-        }
-        for (int64_t v = vlo; v < vhi; v++) {
-            for (int64_t j = 0; j < r; j++) {
-                double t = ck_dot(V + v * d, G + j * d, d) - f[j];
-                if (t < smin[j])
-                    smin[j] = t;
-                if (t > smax[j])
-                    smax[j] = t;
-            }
-        }
+        /* s[v, j] = V_v . g_j - f_j: > 0 outside row j. First whether some row has every
+           vertex on its outer side (min_v s[v, j] >= -feas: the piece stays whole), row by
+           row, leaving a row at its first vertex inside it (most pieces of a task are far
+           from most obstacles: their separating row is found after a few dot products);
+           then, for a piece that is not kept whole, min and max of every row as before. The
+           same values s[v, j] and the same decisions as the full table. */
         int keep_whole = 0;
-        for (int64_t j = 0; j < r; j++) {
-            if (smin[j] >= -feas) {
-                keep_whole = 1;
-                break;
+        for (int64_t j = 0; j < r && !keep_whole; j++) {
+            keep_whole = 1;
+            for (int64_t v = vlo; v < vhi; v++) {
+                if (ck_dot(V + v * d, G + j * d, d) - f[j] < -feas) { /* (a NaN: as min) */
+                    keep_whole = 0;
+                    break;
+                }
             }
         }
         int64_t ncut = 0;
-        for (int64_t j = 0; j < r; j++)
-            if (smax[j] > feas)
-                ncut += 1;
+        if (!keep_whole) {
+            for (int64_t j = 0; j < r; j++) {
+                smin[j] = INFINITY;
+                smax[j] = -INFINITY;
+            }
+            for (int64_t v = vlo; v < vhi; v++) {
+                for (int64_t j = 0; j < r; j++) {
+                    double t = ck_dot(V + v * d, G + j * d, d) - f[j];
+                    if (t < smin[j])
+                        smin[j] = t;
+                    if (t > smax[j])
+                        smax[j] = t;
+                }
+            }
+            for (int64_t j = 0; j < r; j++)
+                if (smax[j] > feas)
+                    ncut += 1;
+        }
         if (!keep_whole && ncut == 0)
             continue; /* inside O */
         if (!keep_whole) {

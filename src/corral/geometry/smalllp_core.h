@@ -87,8 +87,8 @@ typedef struct {
     /* solve_block */
     ck_buf T, cost, basis, B, x, res, isb, cB;
     /* enumerate_bases */
-    ck_buf ex, eB0, eQ, eisact, edv, eg, estack, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
-        ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt;
+    ck_buf ex, eB0, eQ, eisact, edv, eg, estack, estc, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
+        ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt, etms;
     size_t estack_rows, eV_rows, etable_len; /* logical sizes (len() of the former arrays) */
     /* merge_copies */
     ck_buf mkey, morder, mfirst, mout;
@@ -99,10 +99,10 @@ typedef struct {
 static void ck_ws_free(ck_ws *ws)
 {
     ck_buf *all[] = {&ws->T, &ws->cost, &ws->cB, &ws->basis, &ws->B, &ws->x, &ws->res, &ws->isb, &ws->ex,
-                     &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->eV,
+                     &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->estc, &ws->eV,
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
                      &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
-                     &ws->ecrow, &ws->ecnt,
+                     &ws->ecrow, &ws->ecnt, &ws->etms,
                      &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
         free(all[i]->p);
@@ -401,6 +401,58 @@ static inline int ck_inverse_into(const double *A, int64_t n, double *T, double 
     return 1;
 }
 
+/* ck_inverse_into for n = 4 (every basis of the C-space's vertex searches): the same
+   operations on [A | I] (4 x 8, local), the rows swapped by pointer, except those whose result
+   nobody reads: at pivot column c the left-half columns <= c, which partial pivoting and the
+   later pivots never read again. Every value read later is the same bits as
+   ck_inverse_into's. */
+static inline __attribute__((always_inline)) int ck_inverse4(const double *A, double *out,
+                                                             const ck_params *P)
+{
+    double S[4][8];
+    double *T[4];
+    for (int r = 0; r < 4; r++) {
+        for (int c = 0; c < 4; c++) {
+            S[r][c] = A[r * 4 + c];
+            S[r][4 + c] = r == c ? 1.0 : 0.0;
+        }
+        T[r] = S[r];
+    }
+#define CK_INV_STEP(c)                                                                        \
+    {                                                                                         \
+        int p = c;                                                                            \
+        for (int r = c + 1; r < 4; r++)                                                       \
+            if (fabs(T[r][c]) > fabs(T[p][c]))                                                \
+                p = r;                                                                        \
+        if (fabs(T[p][c]) <= P->pivot_eps)                                                    \
+            return 0;                                                                         \
+        double *tr = T[c];                                                                    \
+        T[c] = T[p];                                                                          \
+        T[p] = tr;                                                                            \
+        double *Tc = T[c];                                                                    \
+        double piv = Tc[c];                                                                   \
+        for (int k = c + 1; k < 8; k++)                                                       \
+            Tc[k] /= piv;                                                                     \
+        for (int q = 0; q < 4; q++) {                                                         \
+            double *Tq = T[q];                                                                \
+            if (q != c && Tq[c] != 0.0) {                                                     \
+                double f = Tq[c];                                                             \
+                for (int k = c + 1; k < 8; k++)                                               \
+                    Tq[k] -= f * Tc[k];                                                       \
+            }                                                                                 \
+        }                                                                                     \
+    }
+    CK_INV_STEP(0)
+    CK_INV_STEP(1)
+    CK_INV_STEP(2)
+    CK_INV_STEP(3)
+#undef CK_INV_STEP
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++)
+            out[r * 4 + c] = T[r][4 + c];
+    return 1;
+}
+
 /* Row indices a (length d) sorted ascending in place (insertion sort: a basis has d rows, 4 in
    the C-space, all distinct). */
 static inline void ck_sort_rows(int64_t *a, int64_t d)
@@ -431,7 +483,7 @@ static inline int64_t ck_basis_code(const int64_t *B, int64_t d, int64_t skip, i
 }
 
 /* B (length d) sorted ascending into out. */
-static inline void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
+static inline __attribute__((always_inline)) void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
 {
     for (int64_t i = 0; i < d; i++)
         out[i] = B[i];
@@ -440,7 +492,7 @@ static inline void ck_sorted(const int64_t *B, int64_t d, int64_t *out)
 
 /* ck_basis_code of the basis whose sorted rows are sB with row `leave` replaced by row
    `enter` (not in the basis): the same integer, by one pass over sB instead of a sort. */
-static inline int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, int64_t enter,
+static inline __attribute__((always_inline)) int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, int64_t enter,
                             int64_t m)
 {
     int64_t code = 0;
@@ -462,7 +514,8 @@ static inline int64_t ck_swap_code(const int64_t *sB, int64_t d, int64_t leave, 
 
 /* Insert the non-negative key into the open-addressing set table (-1 = empty, len a power of
    two); 0 when it was there already. Knuth's multiplicative hash, wrapping (unsigned). */
-static int ck_hash_add(int64_t *table, size_t len, int64_t key)
+static inline __attribute__((always_inline)) int ck_hash_add(int64_t *table, size_t len,
+                                                             int64_t key)
 {
     uint64_t mask = (uint64_t)len - 1;
     uint64_t h = (((uint64_t)(key ^ (key >> 13))) * 2654435761ULL) & mask;
@@ -504,7 +557,7 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
         || !ck_reserve(&ws->es, um * ud, 8) || !ck_reserve(&ws->eaes, um * ud, 8)
         || !ck_reserve(&ws->esB, ud, 8) || !ck_reserve(&ws->ecrow, um * ud, 8)
         || !ck_reserve(&ws->ecnt, ud, 8)
-        || !ck_reserve(&ws->einb, um, 1))
+        || !ck_reserve(&ws->etms, ud, 8) || !ck_reserve(&ws->einb, um, 1))
         return CK_NOMEM;
     double *x = CK_D(ws->ex);
     int64_t *B0 = CK_I(ws->eB0);
@@ -573,7 +626,8 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     size_t cap = 64;
     ws->estack_rows = 64;
     ws->etable_len = 256;
-    if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8) || !ck_reserve(&ws->eV, cap * ud, 8)
+    if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8)
+        || !ck_reserve(&ws->estc, ws->estack_rows, 8) || !ck_reserve(&ws->eV, cap * ud, 8)
         || !ck_reserve(&ws->ecodes, cap, 8) || !ck_reserve(&ws->etable, ws->etable_len, 8))
         return CK_NOMEM;
     int64_t *tmp = CK_I(ws->etmp);
@@ -581,19 +635,36 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     for (size_t i = 0; i < ws->etable_len; i++)
         table[i] = -1;
     int64_t nseen = 1;
-    ck_hash_add(table, ws->etable_len, ck_basis_code(B0, d, -1, 0, m, tmp));
+    /* each basis on the stack with its code (pushed with the code its push computed: the
+       same integer as ck_basis_code of the rows) */
+    int64_t code0 = ck_basis_code(B0, d, -1, 0, m, tmp);
+    ck_hash_add(table, ws->etable_len, code0);
     memcpy(CK_I(ws->estack), B0, sizeof(int64_t) * ud);
+    CK_I(ws->estc)[0] = code0;
     size_t top = 1;
     int64_t nout = 0;
     double *AB = CK_D(ws->eAB), *bB = CK_D(ws->ebB), *Binv = CK_D(ws->eBinv);
     double *work = CK_D(ws->ework), *xv = CK_D(ws->exv), *e = CK_D(ws->ee);
     /* per edge r (row r of d x m): the rows it approaches, max(s_i, 0), a_i . e_r */
     double *cp = CK_D(ws->es), *cae = CK_D(ws->eaes);
-    int64_t *crow = CK_I(ws->ecrow), *nc = CK_I(ws->ecnt);
+    int64_t *crow = CK_I(ws->ecrow);
+    /* per edge: the count of rows it approaches and its ratio test's minimum (locals for
+       d <= 8, which the compiler keeps apart from the heap buffers) */
+    int64_t ncl[8];
+    double tml[8];
+    int64_t *nc = d <= 8 ? ncl : CK_I(ws->ecnt);
+    double *tms = d <= 8 ? tml : CK_D(ws->etms);
     int64_t *B = CK_I(ws->eB), *sB = CK_I(ws->esB);
     char *inb = (char *)ws->einb.p; /* the rows of the basis: set, read, cleared per basis */
     memset(inb, 0, um);
     const double pivot_eps = P->pivot_eps;
+    int64_t pw[5] = {0, 0, 0, 0, 0}; /* d = 4: pw[p] = m^(3 - p), the basis code's digits */
+    if (d == 4) {
+        pw[3] = 1;
+        pw[2] = m;
+        pw[1] = m * m;
+        pw[0] = m * m * m;
+    }
     while (top > 0) {
         top -= 1;
         int64_t *stack = CK_I(ws->estack);
@@ -603,7 +674,7 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                 AB[r * d + j] = A[B[r] * d + j];
             bB[r] = b[B[r]];
         }
-        if (!ck_inverse_into(AB, d, work, Binv, P))
+        if (!(d == 4 ? ck_inverse4(AB, Binv, P) : ck_inverse_into(AB, d, work, Binv, P)))
             return CK_GIVEUP;
         for (int64_t r = 0; r < d; r++) {
             xv[r] = 0.0;
@@ -618,7 +689,7 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                 return CK_NOMEM;
         }
         memcpy(CK_D(ws->eV) + (size_t)nout * ud, xv, sizeof(double) * ud);
-        CK_I(ws->ecodes)[nout] = ck_basis_code(B, d, -1, 0, m, tmp);
+        CK_I(ws->ecodes)[nout] = CK_I(ws->estc)[top];
         nout += 1;
         /* the edge directions e_r = -Binv[:, r] (off row B[r], along the other d - 1 rows) as
            rows of e; for every row i off the basis its slack s_i = b_i - a_i . xv and
@@ -650,22 +721,54 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
         }
         for (int64_t r = 0; r < d; r++)
             inb[B[r]] = 0;
-        /* the basis sorted once: the codes of its neighbours by one removal and insertion */
-        ck_sorted(B, d, sB);
+        /* the ratio test of every edge first (the divisions of all edges back to back, not
+           each waiting for the previous edge's entering rows); each edge's minimum over its
+           rows in row order as before, and an unbounded edge still reported in edge order */
         for (int64_t r = 0; r < d; r++) {
             double tmin = INFINITY;
             const int64_t k0 = r * m, k1 = r * m + nc[r];
             for (int64_t k = k0; k < k1; k++) {
                 double t = cp[k] / cae[k];
-                if (t < tmin)
-                    tmin = t;
+                tmin = t < tmin ? t : tmin;
             }
+            tms[r] = tmin;
+        }
+        /* the basis sorted once: the codes of its neighbours by one removal and insertion.
+           d = 4: by rank (sB[rank r] = B[r]; the rows are distinct), and per edge the other
+           three rows sorted (rem), so that a neighbour's code (ck_swap_code's integer) is a
+           sum without branches */
+        int64_t rank[4] = {0, 0, 0, 0};
+        if (d == 4) {
+            for (int r = 0; r < 4; r++) {
+                rank[r] = (B[0] < B[r]) + (B[1] < B[r]) + (B[2] < B[r]) + (B[3] < B[r]);
+                sB[rank[r]] = B[r];
+            }
+        } else {
+            ck_sorted(B, d, sB);
+        }
+        for (int64_t r = 0; r < d; r++) {
+            int64_t rem[3] = {0, 0, 0};
+            if (d == 4) {
+                for (int t = 0; t < 3; t++)
+                    rem[t] = sB[t + (t >= rank[r])];
+            }
+            const int64_t k0 = r * m, k1 = r * m + nc[r];
+            const double tmin = tms[r];
             if (tmin == INFINITY)
                 return CK_GIVEUP; /* unbounded edge */
             for (int64_t k = k0; k < k1; k++) {
                 int64_t i = crow[k];
                 if (cp[k] - tmin * cae[k] <= eps) {
-                    int64_t c = ck_swap_code(sB, d, B[r], i, m);
+                    int64_t c;
+                    if (d == 4) {
+                        /* the digits in sorted order: rem[t] at position t + (rem[t] > i),
+                           i after the rem[t] below it (all distinct: i is off the basis) */
+                        int64_t g0 = rem[0] > i, g1 = rem[1] > i, g2 = rem[2] > i;
+                        c = rem[0] * pw[g0] + rem[1] * pw[1 + g1] + rem[2] * pw[2 + g2]
+                            + i * pw[3 - g0 - g1 - g2];
+                    } else {
+                        c = ck_swap_code(sB, d, B[r], i, m);
+                    }
                     if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
                         /* grow the seen-set: a new table of twice the length, old keys in
                            slot order (as before) */
@@ -690,13 +793,15 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                             if ((int64_t)ws->estack_rows >= P->max_bases)
                                 return CK_GIVEUP;
                             ws->estack_rows *= 2;
-                            if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8))
+                            if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8)
+                                || !ck_reserve(&ws->estc, ws->estack_rows, 8))
                                 return CK_NOMEM;
                         }
                         int64_t *st = CK_I(ws->estack);
                         for (int64_t j = 0; j < d; j++)
                             st[top * ud + (size_t)j] = B[j];
                         st[top * ud + (size_t)r] = i;
+                        CK_I(ws->estc)[top] = c;
                         top += 1;
                     }
                 }
