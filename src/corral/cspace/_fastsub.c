@@ -60,6 +60,7 @@ static void fs_ws_free(fs_ws *w)
 }
 
 static _Thread_local fs_ws TLS_FS;
+static _Thread_local fs_ws TLS_FS2[2]; /* decompose's two generations of flat pieces */
 
 typedef struct {
     int64_t na, nv, npc, nra, nlp;
@@ -281,6 +282,181 @@ static int fs_subtract(const double *A, const double *b, const int64_t *ra, cons
     return CK_OK;
 }
 
+/* The 7 arrays of the flat pieces in w (o's counts), new; NULL with an exception set. */
+static PyObject *fs_flat_tuple(const fs_ws *w, const fs_counts *o, npy_intp d)
+{
+    PyObject *arr[7] = {ck_new_f64_2d(o->na, d, CK_D(w->A)),
+                        ck_new_1d(o->na, CK_D(w->b), NPY_FLOAT64),
+                        ck_new_1d(o->nra, CK_I(w->ra), NPY_INT64),
+                        ck_new_f64_2d(o->nv, d, CK_D(w->V)),
+                        ck_new_1d(o->nra, CK_I(w->va), NPY_INT64),
+                        ck_new_f64_2d(o->npc, d, CK_D(w->C)),
+                        ck_new_1d(o->npc, CK_D(w->R), NPY_FLOAT64)};
+    PyObject *res = NULL;
+    int good = 1;
+    for (int i = 0; i < 7; i++)
+        good = good && arr[i] != NULL;
+    if (good)
+        res = PyTuple_Pack(7, arr[0], arr[1], arr[2], arr[3], arr[4], arr[5], arr[6]);
+    for (int i = 0; i < 7; i++)
+        Py_XDECREF(arr[i]);
+    return res;
+}
+
+/* One obstacle of decompose: its rows. */
+typedef struct {
+    const double *G, *f;
+    int64_t r;
+} fs_obstacle;
+
+/* decompose's loop: the steps of obstacles ob[s0:nob] in turn, each on the previous one's
+   pieces (the first on the input's), the pieces in the two workspaces w[0], w[1] by turns.
+   Stops after a step that leaves no piece, or at a step that gives up (*stop = that step;
+   its input is the last finished step's output, *cur, or the caller's input when *done is
+   0). *stop = nob when every step ran. */
+static int fs_decompose(const double *A, const double *b, const int64_t *ra, const double *V,
+                        const int64_t *va, const double *C, const double *R, int64_t n,
+                        int64_t d, int64_t NA, const fs_obstacle *ob, int64_t s0, int64_t nob,
+                        double feas, double min_radius, double rel_feas, double guard_rel,
+                        double merge_rel, fs_ws *w, ck_ws *ws, fs_counts *o, int *cur,
+                        int64_t *done, int64_t *stop, int64_t *n_lp)
+{
+    *done = 0;
+    *n_lp = 0;
+    *cur = 1;
+    for (int64_t s = s0; s < nob; s++) {
+        int nxt = 1 - *cur;
+        fs_counts oc;
+        int rc = fs_subtract(A, b, ra, V, va, C, R, n, d, NA, ob[s].G, ob[s].f, ob[s].r, feas,
+                             min_radius, rel_feas, guard_rel, merge_rel, &w[nxt], ws, &oc);
+        *n_lp += oc.nlp;
+        if (rc == CK_NOMEM)
+            return rc;
+        if (rc == CK_GIVEUP) {
+            *stop = s;
+            return CK_OK;
+        }
+        *cur = nxt;
+        *o = oc;
+        *done += 1;
+        if (oc.npc == 0) {
+            *stop = nob;
+            return CK_OK;
+        }
+        /* the next step reads this one's pieces */
+        A = CK_D(w[nxt].A);
+        b = CK_D(w[nxt].b);
+        ra = CK_I(w[nxt].ra);
+        V = CK_D(w[nxt].V);
+        va = CK_I(w[nxt].va);
+        C = CK_D(w[nxt].C);
+        R = CK_D(w[nxt].R);
+        n = oc.npc;
+        NA = oc.na;
+    }
+    *stop = nob;
+    return CK_OK;
+}
+
+/* decompose(A, b, ra, V, va, C, R, obstacles, start, feas, min_radius, rel_feas, guard_rel,
+   merge_rel) -> (flat or None, stop, n_lp): fs_decompose on obstacles[start:] (a sequence of
+   (G, f) pairs); flat: the pieces after the last step that ran (None when none did: the
+   input's), stop: the step that gave up, len(obstacles) when none did. */
+static PyObject *py_decompose(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *oA, *ob, *ora, *oV, *ova, *oC, *oR, *oobs;
+    Py_ssize_t start;
+    double feas, min_radius, rel_feas, guard_rel, merge_rel;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOnddddd", &oA, &ob, &ora, &oV, &ova, &oC, &oR, &oobs,
+                          &start, &feas, &min_radius, &rel_feas, &guard_rel, &merge_rel))
+        return NULL;
+    if (!ck_params_ready(&PARAMS))
+        return NULL;
+    PyArrayObject *A, *b, *ra, *V, *va, *C, *R;
+    if (!(A = ck_array(oA, "A", NPY_FLOAT64, 2, 0)) || !(b = ck_array(ob, "b", NPY_FLOAT64, 1, 0))
+        || !(ra = ck_array(ora, "ra", NPY_INT64, 1, 0))
+        || !(V = ck_array(oV, "V", NPY_FLOAT64, 2, 0))
+        || !(va = ck_array(ova, "va", NPY_INT64, 1, 0))
+        || !(C = ck_array(oC, "C", NPY_FLOAT64, 2, 0))
+        || !(R = ck_array(oR, "R", NPY_FLOAT64, 1, 0)))
+        return NULL;
+    npy_intp NA = PyArray_DIM(A, 0), d = PyArray_DIM(A, 1), NV = PyArray_DIM(V, 0);
+    npy_intp n = PyArray_DIM(ra, 0) - 1;
+    if (n < 0 || PyArray_DIM(va, 0) != n + 1)
+        return ck_value_error("ra and va must both hold len(pieces) + 1 offsets");
+    if (PyArray_DIM(b, 0) != NA || PyArray_DIM(V, 1) != d || PyArray_DIM(C, 0) != n
+        || PyArray_DIM(C, 1) != d || PyArray_DIM(R, 0) != n || d < 1)
+        return ck_value_error("flat pieces (A (N, d), b (N,), V (K, d), C (n, d), R (n,)) "
+                              "do not match");
+    const int64_t *rad = PyArray_DATA(ra), *vad = PyArray_DATA(va);
+    if (!ck_check_starts(rad, n, NA, "ra") || !ck_check_starts(vad, n, NV, "va"))
+        return NULL;
+    PyObject *seq = PySequence_Fast(oobs, "obstacles must be a sequence of (G, f) pairs");
+    if (!seq)
+        return NULL;
+    Py_ssize_t nob = PySequence_Fast_GET_SIZE(seq);
+    if (start < 0 || start > nob) {
+        Py_DECREF(seq);
+        return ck_value_error("start must lie within [0, len(obstacles)]");
+    }
+    fs_obstacle *obs = malloc(sizeof(fs_obstacle) * (size_t)(nob + 1));
+    if (!obs) {
+        Py_DECREF(seq);
+        return PyErr_NoMemory();
+    }
+    /* the obstacles' arrays, checked (borrowed: seq holds the pairs, the pairs the arrays) */
+    for (Py_ssize_t s = 0; s < nob; s++) {
+        PyObject *pair = PySequence_Fast_GET_ITEM(seq, s);
+        PyArrayObject *G, *f;
+        if (!PyTuple_Check(pair) || PyTuple_GET_SIZE(pair) != 2) {
+            PyErr_SetString(PyExc_TypeError, "each obstacle must be a (G, f) tuple");
+            goto fail;
+        }
+        if (!(G = ck_array(PyTuple_GET_ITEM(pair, 0), "G", NPY_FLOAT64, 2, 0))
+            || !(f = ck_array(PyTuple_GET_ITEM(pair, 1), "f", NPY_FLOAT64, 1, 0)))
+            goto fail;
+        if (PyArray_DIM(G, 1) != d || PyArray_DIM(f, 0) != PyArray_DIM(G, 0)) {
+            ck_value_error("an obstacle (G (r, d), f (r,)) does not match the pieces");
+            goto fail;
+        }
+        obs[s].G = PyArray_DATA(G);
+        obs[s].f = PyArray_DATA(f);
+        obs[s].r = PyArray_DIM(G, 0);
+    }
+    fs_ws w[2] = {TLS_FS2[0], TLS_FS2[1]};
+    ck_ws ws = TLS_WS;
+    fs_counts o;
+    memset(&o, 0, sizeof(o));
+    int rc, cur = 1;
+    int64_t done = 0, stop = nob, n_lp = 0;
+    Py_BEGIN_ALLOW_THREADS
+    rc = fs_decompose(PyArray_DATA(A), PyArray_DATA(b), rad, PyArray_DATA(V), vad,
+                      PyArray_DATA(C), PyArray_DATA(R), n, d, NA, obs, start, nob, feas,
+                      min_radius, rel_feas, guard_rel, merge_rel, w, &ws, &o, &cur, &done,
+                      &stop, &n_lp);
+    Py_END_ALLOW_THREADS
+    TLS_WS = ws;
+    TLS_FS2[0] = w[0];
+    TLS_FS2[1] = w[1];
+    free(obs);
+    Py_DECREF(seq);
+    if (rc == CK_NOMEM)
+        return PyErr_NoMemory();
+    if (done == 0)
+        return Py_BuildValue("(OLL)", Py_None, (long long)stop, (long long)n_lp);
+    PyObject *flat = fs_flat_tuple(&w[cur], &o, d);
+    if (!flat)
+        return NULL;
+    PyObject *res = Py_BuildValue("(OLL)", flat, (long long)stop, (long long)n_lp);
+    Py_DECREF(flat);
+    return res;
+fail:
+    free(obs);
+    Py_DECREF(seq);
+    return NULL;
+}
+
 static PyObject *py_subtract(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -465,6 +641,9 @@ static PyMethodDef METHODS[] = {
     {"subtract", py_subtract, METH_VARARGS,
      "subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel, merge_rel)"
      " -> (flat or None, n_lp)"},
+    {"decompose", py_decompose, METH_VARARGS,
+     "decompose(A, b, ra, V, va, C, R, obstacles, start, feas, min_radius, rel_feas, guard_rel,"
+     " merge_rel) -> (flat or None, stop, n_lp)"},
     {"make_piece", py_make_piece, METH_VARARGS,
      "make_piece(A, b, min_radius, feas, rel_feas, guard_rel, merge_rel)"
      " -> (keep, V, x, status)"},

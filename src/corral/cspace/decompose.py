@@ -226,26 +226,35 @@ def decompose_flat(base: Piece, obstacles: Sequence[tuple[FloatArray, FloatArray
     obstacles : sequence of (G, f)
         Convex C-obstacles as rows.
 
-    Each obstacle's step runs compiled (:func:`corral.cspace.fastsub.subtract_flat`, the same
-    steps as :func:`subtract_all`); a step it gives up (an LP the kernel cannot certify, a
-    radius near 0 or ``tol.min_radius``, a vertex search that fails) is redone by
-    :func:`subtract_all`, which asks HiGHS or Qhull there, so the decisions are the same.
+    The steps run compiled, one obstacle after the other in one call
+    (:func:`corral.cspace.fastsub.decompose_steps`: each step as
+    :func:`corral.cspace.fastsub.subtract_flat`, the same steps as :func:`subtract_all`); a
+    step it gives up (an LP the kernel cannot certify, a radius near 0 or ``tol.min_radius``,
+    a vertex search that fails) is redone by :func:`subtract_all`, which asks HiGHS or Qhull
+    there, so the decisions are the same; the compiled call then goes on with the next step.
     """
-    from .fastsub import subtract_flat  # the C kernel loads on the first build, not on import
+    from . import fastsub  # the C kernel loads on the first build, not on import
 
     flat = first = _to_flat([base])
-    for G, f in obstacles:
-        res, n_lp = subtract_flat(flat, G, f, feas=tol.feas, min_radius=tol.min_radius,
-                                  rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL,
-                                  merge_rel=VERTEX_MERGE_REL)
+    obstacles = obstacles if isinstance(obstacles, (list, tuple)) else list(obstacles)
+    n = len(obstacles)
+    start = 0
+    while start < n:
+        res, stop, n_lp = fastsub.decompose_steps(
+            flat, obstacles, start, feas=tol.feas, min_radius=tol.min_radius,
+            rel_feas=REL_FEAS, guard_rel=LP_DECISION_GUARD_REL, merge_rel=VERTEX_MERGE_REL)
         count_lps("smalllp", n_lp)
-        if res is None:  # the compiled step gave up where HiGHS or Qhull must decide
-            count_lps("compiled_steps_redone", 1)
-            flat = _to_flat(subtract_all(_from_flat(flat), G, f, tol=tol))
-        else:
+        if res is not None:
             flat = res
+        if stop == n or len(flat[6]) == 0:
+            break
+        # the compiled step `stop` gave up where HiGHS or Qhull must decide
+        count_lps("compiled_steps_redone", 1)
+        G, f = obstacles[stop]
+        flat = _to_flat(subtract_all(_from_flat(flat), G, f, tol=tol))
         if len(flat[6]) == 0:
             break
+        start = stop + 1
     # the result is frozen (the cells keep it); never the base's arrays, which are the
     # caller's (no step ran, or a kernel handing its input back)
     if any(np.may_share_memory(flat[i], first[i]) for i in (0, 1, 3, 5)):
