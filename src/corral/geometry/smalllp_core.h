@@ -168,17 +168,41 @@ static inline double ck_orthogonalise(const double *Q, int64_t k, double *g, int
     return nrm;
 }
 
-/* Pivot the tableau T (n rows, W columns) on T[r, col]. */
+/* Two doubles (a GCC/Clang vector extension: SSE2 on x86-64, NEON or scalar code elsewhere):
+   element-wise IEEE operations, each lane the scalar expression's bits (no FMA contraction
+   under setup.py's flags). */
+typedef double ck_v2d __attribute__((vector_size(16)));
+
+/* Pivot the tableau T (n rows, W columns) on T[r, col]: two columns at a time (the same
+   operation on each entry as one at a time: T[r, k] / piv, T[q, k] - f T[r, k]). */
 static void ck_pivot(double *T, int64_t n, int64_t W, int64_t r, int64_t col)
 {
     double piv = T[r * W + col];
-    for (int64_t k = 0; k < W; k++)
-        T[r * W + k] /= piv;
+    double *Tr = T + r * W;
+    const ck_v2d pv = {piv, piv};
+    int64_t k2 = W & ~(int64_t)1;
+    for (int64_t k = 0; k < k2; k += 2) {
+        ck_v2d v;
+        memcpy(&v, Tr + k, sizeof(v));
+        v /= pv;
+        memcpy(Tr + k, &v, sizeof(v));
+    }
+    if (k2 < W)
+        Tr[k2] /= piv;
     for (int64_t q = 0; q < n; q++) {
-        if (q != r && T[q * W + col] != 0.0) {
-            double f = T[q * W + col];
-            for (int64_t k = 0; k < W; k++)
-                T[q * W + k] -= f * T[r * W + k];
+        double *Tq = T + q * W;
+        if (q != r && Tq[col] != 0.0) {
+            double f = Tq[col];
+            const ck_v2d fv = {f, f};
+            for (int64_t k = 0; k < k2; k += 2) {
+                ck_v2d a, c;
+                memcpy(&a, Tq + k, sizeof(a));
+                memcpy(&c, Tr + k, sizeof(c));
+                a -= fv * c;
+                memcpy(Tq + k, &a, sizeof(a));
+            }
+            if (k2 < W)
+                Tq[k2] -= f * Tr[k2];
         }
     }
 }
