@@ -848,8 +848,8 @@ static int ck_enumerate_bases(const double *A, int64_t m, int64_t d, const doubl
 }
 
 /* Whether row a of (key, codes) sorts before row b (key rows of d). */
-static int ck_key_less(const int64_t *key, int64_t d, const int64_t *codes, int64_t a,
-                       int64_t b)
+static inline __attribute__((always_inline)) int
+ck_key_less(const int64_t *key, int64_t d, const int64_t *codes, int64_t a, int64_t b)
 {
     for (int64_t j = 0; j < d; j++)
         if (key[a * d + j] != key[b * d + j])
@@ -857,11 +857,10 @@ static int ck_key_less(const int64_t *key, int64_t d, const int64_t *codes, int6
     return codes[a] < codes[b];
 }
 
-/* The vertices V (k, d; one per basis) merged on the grid merge_rel x max(1, max |V|) and
-   sorted by grid key; of each group the copy of the lowest basis code. The result into
-   ws->mout (*n_p rows of d). V must not alias ws->mout. */
-static int ck_merge_copies(const double *V, int64_t k, int64_t d, const int64_t *codes,
-                           double merge_rel, ck_ws *ws, int64_t *n_p)
+/* The body of ck_merge_copies (below), inlined into it for d = 4 and for any d. */
+static inline __attribute__((always_inline)) int
+ck_merge_copies_d(const double *V, int64_t k, int64_t d, const int64_t *codes, double merge_rel,
+                  ck_ws *ws, int64_t *n_p)
 {
     size_t uk = (size_t)k, ud = (size_t)d;
     *n_p = 0;
@@ -869,9 +868,10 @@ static int ck_merge_copies(const double *V, int64_t k, int64_t d, const int64_t 
         || !ck_reserve(&ws->mfirst, uk + 1, 1) || !ck_reserve(&ws->mout, uk * ud + 1, 8))
         return CK_NOMEM;
     double scale = 1.0;
-    for (size_t i = 0; i < uk * ud; i++)
-        if (fabs(V[i]) > scale)
-            scale = fabs(V[i]);
+    for (size_t i = 0; i < uk * ud; i++) {
+        double a = fabs(V[i]);
+        scale = a > scale ? a : scale;
+    }
     double unit = scale * merge_rel;
     int64_t *key = CK_I(ws->mkey);
     for (size_t i = 0; i < uk * ud; i++)
@@ -909,6 +909,18 @@ static int ck_merge_copies(const double *V, int64_t k, int64_t d, const int64_t 
     }
     *n_p = n;
     return CK_OK;
+}
+
+/* The vertices V (k, d; one per basis) merged on the grid merge_rel x max(1, max |V|) and
+   sorted by grid key; of each group the copy of the lowest basis code. The result into
+   ws->mout (*n_p rows of d). V must not alias ws->mout. (d = 4, every merge of the C-space
+   build, inlined with the loops over d unrolled; the same operations.) */
+static int ck_merge_copies(const double *V, int64_t k, int64_t d, const int64_t *codes,
+                           double merge_rel, ck_ws *ws, int64_t *n_p)
+{
+    if (d == 4)
+        return ck_merge_copies_d(V, k, 4, codes, merge_rel, ws, n_p);
+    return ck_merge_copies_d(V, k, d, codes, merge_rel, ws, n_p);
 }
 
 #endif /* CORRAL_SMALLLP_CORE_H */
