@@ -18,6 +18,10 @@
  *   set_params(...)  -- as corral.geometry._smalllp.set_params
  *   subtract(A, b, ra, V, va, C, R, G, f, feas, min_radius, rel_feas, guard_rel, merge_rel)
  *       -> ((A, b, ra, V, va, C, R) or None, n_lp)
+ *   decompose(A, b, ra, V, va, C, R, obstacles, start, feas, min_radius, rel_feas, guard_rel,
+ *             merge_rel) -> ((A, b, ra, V, va, C, R) or None, stop, n_lp)
+ *       -- subtract's step for obstacles[start:] in turn (a task's whole decomposition in one
+ *          call), up to the first step that gives up (stop) or leaves no piece
  *   make_piece(A, b, min_radius, feas, rel_feas, guard_rel, merge_rel)
  *       -> (keep, V, x, status)
  */

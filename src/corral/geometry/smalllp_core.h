@@ -24,7 +24,12 @@
  *
  * Exactness: the operations are the ones of the former numba kernels (ea53f10), in the same order
  * (every sum accumulated left to right). Build with -ffp-contract=off (no FMA contraction) and
- * without -ffast-math (setup.py), so the answers are the same bit for bit.
+ * without -ffast-math (setup.py), so the answers are the same bit for bit. Where a loop runs
+ * two entries at a time (ck_v2d) each entry still gets the scalar operations; where a value is
+ * no longer computed (ck_inverse4's finished columns) nothing reads it; where a test moved
+ * (every edge's ratio test before any edge's entering rows) it reads the same values and
+ * decides in the same order (tests/test_smalllp.py holds the plain-Python statement of the
+ * vertex search and compares visit order and vertices bit for bit).
  *
  * The tolerances are parameters (ck_params, set once from the Python constants of
  * corral.geometry.smalllp), not literals here.
