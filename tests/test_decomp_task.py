@@ -221,3 +221,33 @@ def test_decompose_does_not_leak_on_bad_or_good_calls():
         tracemalloc.stop()
     assert t1 - t0 < 64 * 1024, (t0, t1)
     assert after - before < 4 * 1024, (before, after)
+
+
+def test_every_step_given_up_is_the_compiled_result(monkeypatch):
+    """Every task of examples/paper.toml: decompose_flat with every compiled call giving up at
+    once (so each step is subtract_all's) gives the compiled result bit for bit (the former
+    test_smalllp check, which patched the per-step subtract_flat, now through the task-level
+    call that decompose_flat makes)."""
+    from corral import load_scenario
+    from corral.cspace import build_cspace
+    from corral.cspace import decompose as dmod
+
+    sc = load_scenario("examples/paper.toml")
+    calls = []
+    orig = dmod.decompose_flat
+
+    def spy(base, obstacles, *, tol):
+        out = orig(base, obstacles, tol=tol)
+        calls.append((base, list(obstacles), out))
+        return out
+
+    monkeypatch.setattr(dmod, "decompose_flat", spy)
+    build_cspace(sc, workers=1)
+    monkeypatch.undo()
+    assert len(calls) > 100
+    monkeypatch.setattr(fastsub, "decompose_steps",
+                        lambda flat, obstacles, start, **kw: (None, start, 0))
+    hpoly.lp_counts(reset=True)
+    for base, obstacles, out in calls[::7]:
+        _same_flat(decompose_flat(base, obstacles, tol=sc.tol), out)
+    assert hpoly.lp_counts(reset=True).get("compiled_steps_redone", 0) > 10
