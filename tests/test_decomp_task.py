@@ -251,3 +251,39 @@ def test_every_step_given_up_is_the_compiled_result(monkeypatch):
     for base, obstacles, out in calls[::7]:
         _same_flat(decompose_flat(base, obstacles, tol=sc.tol), out)
     assert hpoly.lp_counts(reset=True).get("compiled_steps_redone", 0) > 10
+
+
+def _reference_merge(V, codes, merge_rel):
+    """ck_merge_copies as stated: grid keys rint(v / (merge_rel max(1, max |V|))), a stable
+    sort by (key, code), of each run of equal keys the first copy."""
+    scale = max([1.0] + [abs(float(x)) for x in V.ravel()])
+    unit = scale * merge_rel
+    keys = [tuple(int(np.rint(float(x) / unit)) for x in row) for row in V]
+    order = sorted(range(len(V)), key=lambda i: (keys[i], int(codes[i])))  # stable
+    out, last = [], None
+    for i in order:
+        if keys[i] != last:
+            out.append(V[i])
+        last = keys[i]
+    return np.array(out).reshape(-1, V.shape[1])
+
+
+@pytest.mark.parametrize("d", [3, 4, 5])
+def test_merge_copies_is_its_statement_bit_for_bit(d):
+    """The compiled merge (d = 4 has its own record sort) against its plain statement: copies
+    of one vertex that differ in the last bits (one grid point, the lowest code kept), equal
+    grid keys under different codes, repeated codes (the stable order decides), negative and
+    large coordinates."""
+    from corral.geometry.smalllp import merge_copies
+
+    rng = np.random.default_rng(90 + d)
+    for trial in range(60):
+        k = int(rng.integers(1, 40))
+        base = rng.choice([-3.0, -1.0, 0.0, 0.5, 1.0, 250.0], size=(max(1, k // 3), d))
+        V = base[rng.integers(0, len(base), k)].copy()
+        V += rng.choice([0.0, 1e-15, -1e-15, 1e-13], size=V.shape) * (trial % 3 != 0)
+        V[rng.random(k) < 0.2] += rng.normal(size=d)  # some distinct vertices
+        codes = rng.integers(0, 5 if trial % 2 else 10**6, k).astype(np.int64)
+        got = merge_copies(np.ascontiguousarray(V), codes, VERTEX_MERGE_REL)
+        ref = _reference_merge(V, codes, VERTEX_MERGE_REL)
+        assert got.shape == ref.shape and got.tobytes() == ref.tobytes()

@@ -96,7 +96,7 @@ typedef struct {
         ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt, etms;
     size_t estack_rows, eV_rows, etable_len; /* logical sizes (len() of the former arrays) */
     /* merge_copies */
-    ck_buf mkey, morder, mfirst, mout;
+    ck_buf mkey, morder, mfirst, mout, mrec;
 } ck_ws;
 
 #define CK_NBUF(ws) (sizeof(ck_ws) / sizeof(ck_buf))
@@ -108,7 +108,7 @@ static void ck_ws_free(ck_ws *ws)
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
                      &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
                      &ws->ecrow, &ws->ecnt, &ws->etms,
-                     &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout};
+                     &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout, &ws->mrec};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
         free(all[i]->p);
         all[i]->p = NULL;
@@ -881,6 +881,45 @@ ck_merge_copies_d(const double *V, int64_t k, int64_t d, const int64_t *codes, d
     int64_t *key = CK_I(ws->mkey);
     for (size_t i = 0; i < uk * ud; i++)
         key[i] = (int64_t)rint(V[i] / unit);
+    if (d == 4) {
+        /* the same insertion sort on records (key, code, index) moved by value: no index
+           indirection in the comparisons; the same order (the same comparisons, stable) */
+        typedef struct {
+            int64_t k0, k1, k2, k3, code, idx;
+        } rec;
+        if (!ck_reserve(&ws->mrec, uk + 1, sizeof(rec)))
+            return CK_NOMEM;
+        rec *R = (rec *)ws->mrec.p;
+        for (int64_t i = 0; i < k; i++)
+            R[i] = (rec){key[4 * i], key[4 * i + 1], key[4 * i + 2], key[4 * i + 3], codes[i], i};
+        for (int64_t i = 1; i < k; i++) {
+            rec o = R[i];
+            int64_t p = i - 1;
+            for (; p >= 0; p--) {
+                const rec *q = &R[p];
+                int less = o.k0 != q->k0   ? o.k0 < q->k0
+                           : o.k1 != q->k1 ? o.k1 < q->k1
+                           : o.k2 != q->k2 ? o.k2 < q->k2
+                           : o.k3 != q->k3 ? o.k3 < q->k3
+                                           : o.code < q->code;
+                if (!less)
+                    break;
+                R[p + 1] = R[p];
+            }
+            R[p + 1] = o;
+        }
+        double *out = CK_D(ws->mout);
+        int64_t n = 0;
+        for (int64_t i = 0; i < k; i++) {
+            if (i == 0 || R[i].k0 != R[i - 1].k0 || R[i].k1 != R[i - 1].k1
+                || R[i].k2 != R[i - 1].k2 || R[i].k3 != R[i - 1].k3) {
+                memcpy(out + (size_t)n * 4, V + (size_t)R[i].idx * 4, sizeof(double) * 4);
+                n += 1;
+            }
+        }
+        *n_p = n;
+        return CK_OK;
+    }
     /* insertion sort by (key, code): lexicographic on the grid key, the lowest basis code
        first among equal keys; stable and short (tens of vertices) */
     int64_t *order = CK_I(ws->morder);
