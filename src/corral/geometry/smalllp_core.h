@@ -212,10 +212,10 @@ static void ck_pivot(double *T, int64_t n, int64_t W, int64_t r, int64_t col)
     }
 }
 
-/* One block: rows lo:hi of M (row stride n = number of variables) and b; the certified point
-   into X (length n). CK_OK when certified, CK_GIVEUP when not, CK_NOMEM. */
-static int ck_solve_block(const double *M, int64_t n, const double *b, double *X, int64_t lo,
-                          int64_t hi, ck_ws *ws, const ck_params *P)
+/* The body of ck_solve_block (below), inlined into it for n = 5 and for any n. */
+static inline __attribute__((always_inline)) int
+ck_solve_block_n(const double *M, int64_t n, const double *b, double *X, int64_t lo, int64_t hi,
+                 ck_ws *ws, const ck_params *P)
 {
     int64_t m = hi - lo;
     if (m < n)
@@ -302,8 +302,16 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
                 if (isb[k])
                     continue;
                 double dk = cost[k];
-                for (int64_t r = 0; r < n; r++)
-                    dk -= cB[r] * T[r * W + k];
+                if (n == 5) { /* every LP of the C-space build: the same terms in order */
+                    dk -= cB[0] * T[k];
+                    dk -= cB[1] * T[W + k];
+                    dk -= cB[2] * T[2 * W + k];
+                    dk -= cB[3] * T[3 * W + k];
+                    dk -= cB[4] * T[4 * W + k];
+                } else {
+                    for (int64_t r = 0; r < n; r++)
+                        dk -= cB[r] * T[r * W + k];
+                }
                 if (it >= P->bland_after) {
                     if (dk < -P->pivot_eps * cmax) {
                         enter = k;
@@ -405,6 +413,16 @@ static int ck_solve_block(const double *M, int64_t n, const double *b, double *X
     for (int64_t j = 0; j < n; j++)
         X[j] = x[j];
     return CK_OK;
+}
+
+/* One block: rows lo:hi of M (row stride n = number of variables) and b; the certified point
+   into X (length n). CK_OK when certified, CK_GIVEUP when not, CK_NOMEM. */
+static int ck_solve_block(const double *M, int64_t n, const double *b, double *X, int64_t lo,
+                          int64_t hi, ck_ws *ws, const ck_params *P)
+{
+    if (n == 5)
+        return ck_solve_block_n(M, 5, b, X, lo, hi, ws, P);
+    return ck_solve_block_n(M, n, b, X, lo, hi, ws, P);
 }
 
 /* Gauss-Jordan inverse of A (n, n) with partial pivoting into out, workspace T (n, 2n). */
