@@ -690,8 +690,13 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     CK_I(ws->estc)[0] = code0;
     size_t top = 1;
     int64_t nout = 0;
-    double *AB = CK_D(ws->eAB), *bB = CK_D(ws->ebB), *Binv = CK_D(ws->eBinv);
-    double *work = CK_D(ws->ework), *xv = CK_D(ws->exv), *e = CK_D(ws->ee);
+    /* d = 4: the basis' small arrays as locals (kept in registers or on the stack, apart from
+       the heap buffers the compiler must otherwise assume they alias) */
+    double l_AB[16], l_bB[4], l_Binv[16], l_xv[4], l_e[16];
+    double *AB = d == 4 ? l_AB : CK_D(ws->eAB), *bB = d == 4 ? l_bB : CK_D(ws->ebB);
+    double *Binv = d == 4 ? l_Binv : CK_D(ws->eBinv);
+    double *work = CK_D(ws->ework), *xv = d == 4 ? l_xv : CK_D(ws->exv);
+    double *e = d == 4 ? l_e : CK_D(ws->ee);
     /* per edge r (row r of d x m): the rows it approaches, max(s_i, 0), a_i . e_r */
     double *cp = CK_D(ws->es), *cae = CK_D(ws->eaes);
     int64_t *crow = CK_I(ws->ecrow);
