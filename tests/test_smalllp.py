@@ -212,6 +212,10 @@ def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
     assert len(calls) > 100
     for base, obstacles, out in calls:
         _same_pieces(out, _python_decompose(base, obstacles, sc.tol))
+    # every compiled step gives up: the task's one-call loop at its first step, and the
+    # single-step kernel subtract_all tries before the Python path
+    monkeypatch.setattr(fastsub, "decompose_steps",
+                        lambda flat, obstacles, start, **k: (None, start, 0))
     monkeypatch.setattr(fastsub, "subtract_flat", lambda *a, **k: (None, 0))
     for base, obstacles, out in calls[::10]:
         _same_pieces(out, orig(base, obstacles, tol=sc.tol))
