@@ -39,7 +39,6 @@ import shapely
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
-from shapely.geometry import Point
 from shapely.strtree import STRtree
 
 from ..cspace.build import (
@@ -52,10 +51,11 @@ from ..cspace.build import (
 )
 from ..cspace.decompose import Pieces
 from ..cspace.slices import Slice
-from ..geometry.hpoly import readonly
+from ..geometry.angles import TWO_PI, offset_from
 from ..scenario import Scenario, State
+from ..table import ranges
 from ..tolerance import Tolerance
-from .graph import CellGraph, Edge, ExitRegion, lateral_edges, rotational_edges
+from .graph import CellGraph, EdgeTable, _Found, _lateral_found, _rotational_found
 from .plan import plan_route
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
@@ -149,27 +149,48 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
 def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     """Tasks whose cells may hold ``state``: the slices containing θ, the districts within
     ``10 tol.feas`` of (x, y) (generous: a task too many only costs time)."""
-    z = state.as_array()
-    ks = [sl.index for sl in inputs.slices if bool(sl.contains_angle(float(z[2]), tol=inputs.tol))]
-    p = Point(float(z[0]), float(z[1]))
-    dist = shapely.distance(np.array(inputs.district_polygons, dtype=object), p)
-    ds = np.flatnonzero(dist <= 10 * inputs.tol.feas).tolist()
-    return [(k, di) for k in ks for di in ds]
+    return _end_tasks(inputs, [state])[0]
 
 
-def _holding(part: _Partial, ids: list[int], sl: Slice, z5: FloatArray,
+def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
+    """:func:`_state_tasks` of several states at once: one slice test and one distance query
+    for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
+    GEOS' point-polygon distance)."""
+    tol = inputs.tol
+    Z = np.array([s.as_array() for s in states])
+    lo = np.array([sl.lo for sl in inputs.slices])
+    hi = np.array([sl.hi for sl in inputs.slices])
+    t = offset_from(Z[:, 2:3], lo[None, :])
+    in_slice = (t <= (hi - lo) + tol.angle) | (t >= TWO_PI - tol.angle)
+    pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
+    polys = np.array(inputs.district_polygons, dtype=object)
+    near = shapely.distance(polys[None, :], pts[:, None]) <= 10 * tol.feas
+    index = [sl.index for sl in inputs.slices]
+    out = []
+    for j in range(len(states)):
+        ks = [index[k] for k in np.flatnonzero(in_slice[j]).tolist()]
+        ds = np.flatnonzero(near[j]).tolist()
+        out.append([(k, di) for k in ks for di in ds])
+    return out
+
+
+def _holding(pieces: Pieces, first: int, sl: Slice, z5: FloatArray,
              tol: Tolerance) -> list[int]:
-    """The cells ``ids`` (all of slice ``sl``) that hold the state ``z5``: θ in the slice,
-    (x, y, w, h) in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once."""
-    if not ids or not bool(sl.contains_angle(float(z5[2]), tol=tol)):
+    """The cells of one task (its ``pieces``, numbered from ``first``; all of slice ``sl``)
+    that hold the state ``z5``: θ in the slice, (x, y, w, h) in the cell within ``tol.feas``
+    (as ``Cell.contains``), for all at once.
+
+    The product runs on the task's flat rows, which are its cells' rows concatenated in
+    piece order: the same matrix as a concatenation of the cells' own rows, so the same
+    bits (a BLAS product's bits may depend on a row's place in the matrix)."""
+    A, b, ra = pieces.flat[:3]
+    n = len(ra) - 1
+    if n <= 0 or not bool(sl.contains_angle(float(z5[2]), tol=tol)):
         return []
-    cells = [part.cells[i] for i in ids]
-    A = np.concatenate([c.A for c in cells])
-    b = np.concatenate([c.b for c in cells])
-    n = np.array([len(c.b) for c in cells])
-    inside = A @ z5[[0, 1, 3, 4]] <= b + tol.feas
-    ok = np.logical_and.reduceat(inside, np.cumsum(n) - n)
-    return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
+    r1 = int(ra[-1])
+    inside = A[:r1] @ z5[[0, 1, 3, 4]] <= b[:r1] + tol.feas
+    ok = np.logical_and.reduceat(inside, ra[:-1])
+    return (np.flatnonzero(ok) + first).tolist()
 
 
 class _UnionFind:
@@ -225,17 +246,16 @@ class _UnionFind:
         a_list.extend(b_list)
         self.members[keep], self.members[gone] = a_list, []
 
+    def union_all(self, us: list[int], vs: list[int]) -> None:
+        """:meth:`union` of every pair ``(us[t], vs[t])``, in order."""
+        union = self.union
+        for a, b in zip(us, vs, strict=True):
+            union(a, b)
+
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
         out, self.joined = self.joined, ([], [])
         return out
-
-
-def _flip(region: ExitRegion) -> ExitRegion:
-    """The same lateral region seen from the other cell (normal and offset negated)."""
-    assert region.normal is not None  # a lateral region has a normal
-    return ExitRegion(region.kind, region.A, region.b, readonly(-region.normal), -region.offset,
-                      region.theta, region.center, region.radius)
 
 
 class _Search:
@@ -254,11 +274,13 @@ class _Search:
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
-        self.raw: list[tuple[int, int, ExitRegion]] = []
+        self.found: list[_Found] = []  # every built task's edges (build ids), in build order
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
-        self.means: list[FloatArray] = []  # per cell: the (x, y) mean of its vertices, m
+        # per cell: the (x, y) mean of its vertices (m) and its task
+        self.means: list[FloatArray] = []
+        self.cell_task: list[Task] = []
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
         # the goal (start), then by f, then (k, di)
@@ -284,10 +306,12 @@ class _Search:
         that ends with the start and goal tasks never needs it)."""
         if self._f is None:
             M = task_graph(self.inputs, self.adj)
-            nd = self.nd
-            d_s = dijkstra(M, indices=[k * nd + d for k, d in self.start_tasks], min_only=True)
-            d_g = dijkstra(M, indices=[k * nd + d for k, d in self.goal_tasks], min_only=True)
-            self._f = d_s + d_g
+            nd, ns = self.nd, len(self.start_tasks)
+            # one call from every start and goal task; the least over the start's (goal's)
+            # rows is the multi-source distance exactly (each is the least over paths of
+            # their rounded sums, and rounding is monotone)
+            D = dijkstra(M, indices=[k * nd + d for k, d in self.start_tasks + self.goal_tasks])
+            self._f = D[:ns].min(axis=0) + D[ns:].min(axis=0)
         return float(self._f[t[0] * self.nd + t[1]])
 
     def neighbours(self, t: Task) -> list[Task]:
@@ -302,8 +326,12 @@ class _Search:
         t0 = time.perf_counter()
         new = _build_task(self.part, self.inputs, k, di)
         self.decompose_seconds += time.perf_counter() - t0
+        pieces = self.part.pieces[t]
         # each cell's (x, y) vertex mean, made once (update reads it for both sides)
+        # (one mean per cell: NumPy's mean of a (k, 2) view sums pairwise, which a
+        # reduction over the task's flat vertices would not reproduce bit for bit)
         self.means += [self.part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
+        self.cell_task += [t] * len(new)
         self.uf.add(len(new))
         self.built[t] = new
         self.frontier[0].discard(t)
@@ -311,15 +339,16 @@ class _Search:
         sl = self.inputs.slices[k]
         for z, cells, bit in ((self.z_start, self.start_cells, 1),
                               (self.z_goal, self.goal_cells, 2)):
-            for i in _holding(self.part, new, sl, z, self.tol):
+            for i in _holding(pieces, new[0] if new else 0, sl, z, self.tol):
                 cells.append(i)
                 self.uf.mark(i, bit)
         t0 = time.perf_counter()
-        found = _new_edges(self.part, self.built, self.adj, self.q, k, di, new)
+        found = _new_edges(self.part, self.built, self.cell_task, self.adj, self.q, k, di,
+                           new)
         self.edges_seconds += time.perf_counter() - t0
-        for a, b, reg in found:
-            self.raw.append((a, b, reg))
-            self.uf.union(a, b)
+        for f in found:
+            self.found.append(f)
+            self.uf.union_all(f.u.tolist(), f.v.tolist())
         return new
 
     def joined(self) -> bool:
@@ -340,10 +369,13 @@ class _Search:
         changed: set[Task] = set()
         for cells, dist, target, side in ((js, self.hs, self.z_goal, 0),
                                           (jg, self.hg, self.z_start, 1)):
-            for i in cells:
-                c = self.part.cells[i]
-                t = (c.slice, c.district - 1)
-                d = float(np.hypot(*(self.means[i] - target[:2])))
+            if not cells:
+                continue
+            # one hypot for all (elementwise, the same bits as one call per cell)
+            M = np.array([self.means[i] for i in cells])
+            dd = np.hypot(M[:, 0] - target[0], M[:, 1] - target[1]).tolist()
+            for i, d in zip(cells, dd, strict=True):
+                t = self.cell_task[i]
                 if t not in dist:
                     self.frontier[side].update(nb for nb in self.neighbours(t)
                                                if nb not in self.built)
@@ -430,8 +462,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
     t_inputs = time.perf_counter() - t0
     q, nd = len(inputs.slices), len(inputs.districts)
-    start_tasks = _state_tasks(inputs, scenario.start)
-    goal_tasks = _state_tasks(inputs, scenario.goal)
+    start_tasks, goal_tasks = _end_tasks(inputs, [scenario.start, scenario.goal])
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(q * nd, (), time.perf_counter() - t0, False, t_inputs)
     search = _Search(scenario, inputs, start_tasks, goal_tasks)
@@ -488,10 +519,11 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     return list(range(start, len(part.cells)))
 
 
-def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
-               k: int, di: int, new: list[int]) -> list[tuple[int, int, ExitRegion]]:
+def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Task],
+               adj: list[list[int]], q: int, k: int, di: int, new: list[int]) -> list[_Found]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them."""
+    themselves), as the full graph has them: per kind and neighbouring slice, the graph's
+    flat arrays (:class:`corral.planning.graph._Found`, cells numbered in build order)."""
     if not new:
         return []
     out = []
@@ -501,14 +533,57 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
-    rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
-    out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
+    rank = np.argsort(np.lexsort((ids, [cell_task[i][1] for i in ids])))
+    out.append(_lateral_found(part, k, ids, only_with=set(new), rank=rank))
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
-        out += rotational_edges(part, k, new, built[(up, di)])
+        out.append(_rotational_found(part, k, new, built[(up, di)]))
     if built.get((down, di)):
-        out += rotational_edges(part, down, built[(down, di)], new)
-    return out
+        out.append(_rotational_found(part, down, built[(down, di)], new))
+    return [f for f in out if len(f.u)]
+
+
+def _edge_table(found: list[_Found], remap: NDArray[np.intp]) -> EdgeTable:
+    """The found edges as one :class:`EdgeTable` in the cells' final numbering ``remap``,
+    sorted by ``(u, v)`` (stable: ties keep the build order).
+
+    A lateral edge whose ends swap is the same region seen from the other cell: its normal
+    and offset are negated (exactly). The regions' rows are the found rows, moved, not
+    recomputed: the same bits as the per-edge regions made before."""
+    cat = np.concatenate
+    if not found:
+        z = np.zeros(0, np.intp)
+        return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
+                         np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
+                         np.zeros((0, 5)), np.zeros(0))
+    m_of = [len(f.u) for f in found]
+    u0 = remap[cat([f.u for f in found])]
+    v0 = remap[cat([f.v for f in found])]
+    lat = cat([np.full(m, f.kind == "lateral") for f, m in zip(found, m_of, strict=True)])
+    rlen = cat([f.rlen for f in found])
+    A = cat([f.A for f in found])
+    b = cat([f.b for f in found])
+    normal = cat([f.normal if f.normal is not None else np.full((m, 4), np.nan)
+                  for f, m in zip(found, m_of, strict=True)])
+    offset = cat([f.offset if f.offset is not None else np.zeros(m)
+                  for f, m in zip(found, m_of, strict=True)])
+    theta = cat([np.tile(np.asarray(f.theta, float), (m, 1))
+                 for f, m in zip(found, m_of, strict=True)])
+    center = cat([f.center for f in found])
+    radius = cat([f.radius for f in found])
+    flip = lat & (u0 > v0)
+    normal[flip] = -normal[flip]
+    offset[flip] = -offset[flip]
+    u, v = np.minimum(u0, v0), np.maximum(u0, v0)
+    order = np.lexsort((v, u))
+    rl = rlen[order]
+    src = ranges((np.cumsum(rlen) - rlen)[order], rl)
+    table = (u[order], v[order], lat[order], cat([[0], np.cumsum(rl)]).astype(np.intp),
+             A[src], b[src], normal[order], offset[order], theta[order], center[order],
+             radius[order])
+    for a in table:  # fresh arrays, frozen here so that EdgeTable keeps them
+        a.setflags(write=False)
+    return EdgeTable(*table)
 
 
 def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
@@ -524,15 +599,4 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
         seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})
-    edges = []
-    for a, b, reg in search.raw:
-        u, v = int(remap[a]), int(remap[b])
-        if u > v:
-            u, v = v, u
-            if reg.kind == "lateral":
-                reg = _flip(reg)
-        edges.append((u, v, reg))
-    edges.sort(key=lambda e: (e[0], e[1]))
-    return CellGraph(cspace=cs, edges=tuple(Edge(i, u, v, reg.kind, reg)
-                                            for i, (u, v, reg) in enumerate(edges)),
-                     build_seconds=0.0)
+    return CellGraph(cspace=cs, edges=_edge_table(search.found, remap), build_seconds=0.0)
