@@ -67,7 +67,8 @@ from .errors import ControlError
 from .geometry.angles import TWO_PI, offset_from, wrap_near
 
 __all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "outer_boxes",
-           "cell_table", "locate", "locate_one", "containing", "slice_membership",
+           "cell_table", "locate", "locate_one", "containing", "containing_cells",
+           "slice_membership",
            "slices_holding", "outside", "field", "sigma", "speed_limited", "cell_field",
            "cell_velocity", "velocity_one", "to_local", "as_states", "KIND_NONE", "KIND_EXIT",
            "KIND_GOAL",
@@ -808,6 +809,57 @@ def containing(tab: CellTable, states: ArrayLike) -> NDArray[np.bool_]:
         if len(sub) == 0:
             continue
         inside, ids = slice_membership(tab, Z4[sub], k)
+        out[np.ix_(sub, ids)] = inside
+    return out
+
+
+def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayLike,
+                     states: ArrayLike, *, tol_feas: float, tol_angle: float
+                     ) -> NDArray[np.bool_]:
+    """:func:`containing` on ``cell_table(cells, slice_lo, slice_hi, tol_feas=, tol_angle=)``
+    (every cost 0), without making the table: the rows of only the slices that hold a state.
+
+    The same answer bit for bit: the same slice test (:func:`slices_holding`, on a table of
+    the slices alone) and, per slice, the same containment test on the same arrays (the
+    slice's rows in index order, transposed, ``b + tol_feas``, the same states), which is
+    what :func:`slice_membership` evaluates. For a first query on a C-space whose table is
+    not made yet (a lazy plan): the table's boxes and every slice's rows cost more than the
+    two states' test (tests/test_table.py compares the two on random states)."""
+    S = as_states(states)
+    n = len(cells)
+    out = np.zeros((len(S), n), bool)
+    if len(S) == 0 or n == 0:
+        return out
+    z = np.zeros(0, np.int64)
+    slices = CellTable(slice_lo=np.asarray(slice_lo, float), slice_hi=np.asarray(slice_hi, float),
+                       cell_slice=z, cell_row_start=np.zeros(1, np.int64),
+                       cell_A=np.zeros((0, 4)), cell_b=np.zeros(0), cell_box=np.zeros((0, 2, 4)),
+                       cost_to_go=np.zeros(0), tol_feas=float(tol_feas),
+                       tol_angle=float(tol_angle))
+    finite = np.isfinite(S).all(axis=1)
+    M = slices_holding(slices, np.where(finite, S[:, THETA], 0.0))
+    M[~finite] = False
+    Z4 = S[:, [0, 1, 3, 4]]
+    need = np.flatnonzero(M.any(axis=0)).tolist()
+    if not need:
+        return out
+    cell_slice = np.fromiter((c.slice for c in cells), np.int64, n)
+    for k in need:
+        sub = np.flatnonzero(M[:, k])
+        ids = np.flatnonzero(cell_slice == k)
+        if len(ids) == 0:
+            continue
+        A, start = pack([cells[i].A for i in ids.tolist()], 4)
+        b, _ = pack([cells[i].b for i in ids.tolist()])
+        AT = np.ascontiguousarray(A.T)
+        bf = b + tol_feas
+        starts = start[:-1].astype(np.intp)
+        P = Z4[sub]
+        chunk = max(1, _CHUNK // len(bf))
+        inside = np.empty((len(P), len(ids)), bool)
+        for i in range(0, len(P), chunk):
+            inside[i:i + chunk] = ~np.logical_or.reduceat(outside(P[i:i + chunk], AT, bf),
+                                                          starts, axis=1)
         out[np.ix_(sub, ids)] = inside
     return out
 

@@ -22,12 +22,19 @@ from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
-from ..table import containing
+from ..table import containing, containing_cells
 from .graph import CellGraph, Edge, EdgeTable, edge_arrays
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 
 FloatArray = NDArray[np.float64]
+
+#: Graphs of at most this many edges are planned by :func:`_heap_dijkstra` (plain Python
+#: lists), larger ones by SciPy's Dijkstra and the NumPy successor rule: below it, SciPy's
+#: fixed cost (~0.11 ms: a CSR matrix, the validation, the successor arrays) exceeds the
+#: heap's (~0.35 us per edge; 2026-12-16: 144 edges 0.06 against 0.13 ms, 1164 edges 0.49
+#: against 0.26 ms).
+HEAP_MAX_EDGES = 400
 
 #: Relative and absolute slack (dimensionless, cost units) when a route's summed edge
 #: weights are compared with the stored cost-to-go: the same sum, up to rounding.
@@ -173,7 +180,9 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
 
     Notes
     -----
-    The costs are :func:`scipy.sparse.csgraph.dijkstra`'s (``min_only=True`` from all goal
+    A graph of at most :data:`HEAP_MAX_EDGES` edges is searched by :func:`_heap_dijkstra`
+    instead, with the same results bit for bit (below). The costs are
+    :func:`scipy.sparse.csgraph.dijkstra`'s (``min_only=True`` from all goal
     cells at once, on a CSR matrix holding both directions of every edge: SciPy keeps the
     explicit zeros of sparse input as edges, tests/test_dijkstra.py checks it). They are
     exactly those of a hand-written heap Dijkstra (tests/dijkstra_oracle.py): both compute, in
@@ -203,6 +212,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
         return dist, succ, sedge
     a, b, idx, simple = _topology(graph)
     w = np.asarray(weights, dtype=float)[idx]
+    if len(a) <= HEAP_MAX_EDGES:
+        return _heap_dijkstra(n, a, b, idx, w, goals)
     if len(a):
         M = _cost_matrix(n, a, b, w, simple)
         dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
@@ -234,6 +245,52 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     succ[dst[first]] = src[first]
     sedge[dst[first]] = ei[first]
     return dist, succ, sedge
+
+
+def _heap_dijkstra(n: int, a: NDArray[np.intp], b: NDArray[np.intp], idx: NDArray[np.intp],
+                   w: FloatArray, goals: NDArray[np.intp]
+                   ) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp]]:
+    """:func:`dijkstra_to_goal` on a small graph: a binary heap of ``(cost, cell, from)``
+    entries on plain lists (the hand-written Dijkstra that the SciPy version replaced,
+    tests/dijkstra_oracle.py), hand-written because SciPy's fixed costs per call exceed the
+    whole search up to :data:`HEAP_MAX_EDGES` edges.
+
+    The same results bit for bit: the costs are those of any Dijkstra (each is the least
+    rounded sum ``cost_to_go[u] + w`` over the neighbours, as SciPy's), and the successor
+    rule is the one :func:`dijkstra_to_goal` derives from the costs (an equal-cost
+    relaxation replaces the successor only by a lower index, among cells not yet settled;
+    of parallel edges the first tight one; tests/test_dijkstra.py compares both paths on
+    random graphs with zero-cost edges and ties). ``a``, ``b``, ``idx``, ``w``: the edges
+    of :func:`_topology` (in ``graph.edges`` order, self-loops left out) and their costs."""
+    adj: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]
+    for x, y, e, c in zip(a.tolist(), b.tolist(), idx.tolist(), w.tolist(), strict=True):
+        adj[x].append((y, e, c))
+        adj[y].append((x, e, c))
+    inf = math.inf
+    dist = [inf] * n
+    succ = [-1] * n
+    sedge = [-1] * n
+    done = [False] * n
+    heap: list[tuple[float, int, int]] = []
+    for g in goals.tolist():  # ascending, unique
+        dist[g] = 0.0
+        heap.append((0.0, g, -1))
+    heapq.heapify(heap)
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        d, u, _ = pop(heap)
+        if done[u]:
+            continue
+        done[u] = True
+        for v, e, c in adj[u]:
+            nd = d + c
+            dv = dist[v]
+            if nd < dv or (nd == dv and not done[v] and u < succ[v]):
+                dist[v] = nd
+                succ[v] = u
+                sedge[v] = e
+                push(heap, (nd, v, u))
+    return (np.array(dist, float), np.array(succ, np.intp), np.array(sedge, np.intp))
 
 
 @dataclass(frozen=True, eq=False)
@@ -356,7 +413,13 @@ def plan_route(graph: CellGraph, start: State, goal: State, costs: Costs) -> Pla
     cs = graph.cspace
     # Both states in one containment test (rows are independent, so each row is what
     # ``cs.cells_of_state`` gives): one pass over the slices' rows instead of two.
-    held = containing(cs.table, np.stack([start.as_array(), goal.as_array()]))
+    S = np.stack([start.as_array(), goal.as_array()])
+    if "table" in cs.__dict__:  # made already (cached_property)
+        held = containing(cs.table, S)
+    else:  # the same test without making the table (a first query, e.g. a lazy plan)
+        held = containing_cells(cs.cells, [sl.lo for sl in cs.slices],
+                                [sl.hi for sl in cs.slices], S, tol_feas=cs.tol.feas,
+                                tol_angle=cs.tol.angle)
     start_cells = np.flatnonzero(held[0]).tolist()
     goal_cells = np.flatnonzero(held[1]).tolist()
     if not goal_cells or not start_cells:

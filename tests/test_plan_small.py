@@ -1,0 +1,132 @@
+"""The first query's fast paths of ``plan_route`` against the paths they stand in for, bit for
+bit: the small graph's heap Dijkstra (``plan._heap_dijkstra``) against SciPy's Dijkstra with
+the NumPy successor rule (and the oracle), and the containment test without a table
+(``table.containing_cells``) against ``table.containing`` on the C-space's table."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import corral.planning.plan as plan_mod
+from corral.cspace import build_cspace
+from corral.planning import build_graph, dijkstra_to_goal, edge_costs, plan_route
+from corral.planning.lazy import lazy_graph
+from corral.scenario import Costs, load_scenario
+from corral.table import cell_table, containing, containing_cells
+
+from .conftest import EXAMPLES
+from .dijkstra_oracle import oracle_dijkstra_to_goal
+from .test_dijkstra import _check_rule, _Edge, _Graph, _same, graphs
+from .test_table import TOL_ANGLE, TOL_FEAS, _boxes, _case, _slices
+
+
+def _both_paths(g, goals, w, monkeypatch):
+    """dijkstra_to_goal by the heap (small graph) and by SciPy (threshold lowered to -1)."""
+    heap = dijkstra_to_goal(g, goals, w)
+    with monkeypatch.context() as m:
+        m.setattr(plan_mod, "HEAP_MAX_EDGES", -1)
+        scipy = dijkstra_to_goal(g, goals, w)
+    return heap, scipy
+
+
+def test_small_graphs_take_the_heap(monkeypatch):
+    """The threshold decides the path (so the comparisons below compare two paths)."""
+    calls = []
+    real = plan_mod._heap_dijkstra
+    monkeypatch.setattr(plan_mod, "_heap_dijkstra", lambda *a: calls.append(1) or real(*a))
+    g = _Graph(3, (_Edge(0, 0, 1), _Edge(1, 1, 2)))
+    dijkstra_to_goal(g, [0], np.array([1.0, 1.0]))
+    assert calls == [1]
+    monkeypatch.setattr(plan_mod, "HEAP_MAX_EDGES", 1)
+    dijkstra_to_goal(g, [0], np.array([1.0, 1.0]))
+    assert calls == [1]
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.function_scoped_fixture])
+@given(graphs())
+def test_heap_equals_scipy_on_hostile_graphs(monkeypatch, case):
+    """Zero-cost edges, ties, parallel edges, self-loops, several goals: costs, successors
+    and successor edges identical on both paths (and the oracle's); the rule holds."""
+    g, goals, w = case
+    heap, scipy = _both_paths(g, goals, w, monkeypatch)
+    _same(heap, scipy)
+    _same(heap, oracle_dijkstra_to_goal(g, goals, w))
+    _check_rule(g, goals, w, *heap)
+
+
+@pytest.mark.parametrize("name, kind", [("paper", "unit"), ("room_32_32_4", "metric"),
+                                        ("doorway", "unit")])
+def test_heap_equals_scipy_on_example_graphs(name, kind, monkeypatch):
+    """Full and lazy graphs of the examples, unit and metric costs (the heap path is forced
+    on graphs above the threshold too)."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    full = build_graph(build_cspace(sc, workers=1))
+    lazy, _ = lazy_graph(sc)
+    costs = Costs(kind=kind, lateral=1.0, rotation=2.0, theta_scale=0.5)
+    for g in (full, lazy):
+        w = edge_costs(g, costs)
+        goals = g.cspace.cells_of_state(sc.goal.as_array())
+        with monkeypatch.context() as m:
+            m.setattr(plan_mod, "HEAP_MAX_EDGES", 10**9)
+            heap = dijkstra_to_goal(g, goals, w)
+        with monkeypatch.context() as m:
+            m.setattr(plan_mod, "HEAP_MAX_EDGES", -1)
+            scipy = dijkstra_to_goal(g, goals, w)
+        _same(heap, scipy)
+
+
+@pytest.mark.parametrize("q, uniform", [(4, True), (3, False), (8, True)])
+def test_containing_cells_equals_the_table(q, uniform):
+    """Hand-made boxes sharing facets, states on facets, tolerance edges, slice borders and
+    NaN: the same mask as ``containing`` on the table."""
+    lo, hi = _slices(q, uniform)
+    cells = _boxes(q)
+    tab = cell_table(cells, lo, hi, tol_feas=TOL_FEAS, tol_angle=TOL_ANGLE)
+
+    @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(_case(q, uniform), st.booleans())
+    def check(case, nan):
+        _, states = case
+        S = np.array(states, float)
+        if nan:
+            S[0, len(S) % 5] = math.nan
+        got = containing_cells(cells, lo, hi, S, tol_feas=TOL_FEAS, tol_angle=TOL_ANGLE)
+        assert np.array_equal(got, containing(tab, S))
+
+    check()
+
+
+@pytest.mark.parametrize("name", ["paper", "doorway", "room_32_32_4"])
+def test_containing_cells_equals_the_table_on_a_build(name):
+    """Every cell's vertices and centre (states on facets and corners), at θ on each slice's
+    borders and middle: the same mask without and with the C-space's table; and plan_route
+    gives the same plan whether the table was made before or not."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    cs = build_cspace(sc, workers=1)
+    rng = np.random.default_rng(5)
+    S = []
+    for c in cs.cells[::3]:
+        sl = cs.slices[c.slice]
+        for z in list(c.vertices[:4]) + [c.center]:
+            th = float(rng.choice([sl.lo, sl.hi, sl.mid, sl.lo + 2 * math.pi]))
+            S.append([z[0], z[1], th, z[2], z[3]])
+    S = np.array(S)
+    lo, hi = [s.lo for s in cs.slices], [s.hi for s in cs.slices]
+    got = containing_cells(cs.cells, lo, hi, S, tol_feas=cs.tol.feas, tol_angle=cs.tol.angle)
+    assert got.any(axis=1).all()
+    assert np.array_equal(got, containing(cs.table, S))
+    g1 = build_graph(build_cspace(sc, workers=1))  # its table not made yet
+    assert "table" not in g1.cspace.__dict__
+    p1 = plan_route(g1, sc.start, sc.goal, sc.costs)
+    assert "table" not in g1.cspace.__dict__
+    g1.cspace.table  # noqa: B018 - made now: plan_route takes the table's path
+    p2 = plan_route(g1, sc.start, sc.goal, sc.costs)
+    assert p1.start_cells == p2.start_cells and p1.goal_cells == p2.goal_cells
+    _same((p1.cost_to_go, p1.successor, p1.successor_edge),
+          (p2.cost_to_go, p2.successor, p2.successor_edge))
