@@ -15,6 +15,9 @@ One process, one run. For every scene:
   medians see the machine in the same states) and re-checked the same way. Every corral run
   starts with an empty memo of C-obstacle rows. ``10x`` tests the lazy time: it is corral's
   time to a first valid plan; the full build is what a feedback plan over every cell costs.
+  ``lazy_prep_s``: the same lazy plan once more right after each cold one, on the same
+  scenario object without emptying the memos (a further query on a known map: the
+  query-independent inputs are memoised), checked to give the same build and plan.
 * OMPL: RRTConnect on the compound space SE(2) x R^2 (x, y, θ; w, h), one fresh ``SimpleSetup``
   per seed, ``ompl.util.RNG.setSeed(seed)`` before it (seeds 1..N: OMPL ignores 0),
   ``solve(time_limit)``; a timeout or an approximate solution is a failure. Its validity
@@ -32,7 +35,8 @@ round runs one fresh process per version (alternating, so a change of the machin
 both), each timing ``--runs`` lazy plans after one warm-up; the table gives the median over
 the rounds of each process's median, the ratio, whether both versions built the same tasks in
 the same order, the same number of cells and edges, and whether their plans have the same
-waypoints (start, exit-region centres, goal: bit for bit) and cost.
+waypoints (start, exit-region centres, goal: bit for bit) and cost; ``prepared_s`` the same
+for ``--runs`` further plans per process without emptying the memos.
 
 Times are wall-clock seconds. The OMPL median counts a failure as the time limit (a lower
 bound), so it is never flattered by dropping hard seeds. Peak memory is the process's maximum
@@ -159,13 +163,28 @@ class CorralResult:
     parts: tuple[float, float, float] = (math.nan,) * 3  # lazy: inputs, decompose, edges s
 
 
-def time_plan(sc: Scenario, lazy: bool) -> tuple[float, float, Planned]:
+def time_plan(sc: Scenario, lazy: bool, *, prepared: bool = False
+              ) -> tuple[float, float, Planned]:
     """One timed ``plan_scenario``: wall s, CPU s, the result. The memo of C-obstacle rows is
-    emptied first, so no run profits from an earlier one."""
-    clear_row_cache()
+    emptied first (``clear_row_cache()``, which also clears the per-scenario memos of
+    query-independent inputs), so no run profits from an earlier one; ``prepared``: not
+    emptied, a further query on the same scenario object (what a robot asking again on a
+    known map pays)."""
+    if not prepared:
+        clear_row_cache()
     c0, t0 = cpu_seconds(), time.perf_counter()
     planned = plan_scenario(sc, lazy=lazy)
     return time.perf_counter() - t0, cpu_seconds() - c0, planned
+
+
+def _same_plan(a: Planned, b: Planned) -> bool:
+    """The same lazy build (tasks in order, cells, edges) and plan (waypoints bit for bit,
+    cost): a prepared query must answer as a cold one."""
+    if a.plan is None or b.plan is None or a.lazy is None or b.lazy is None:
+        return a.plan is None and b.plan is None
+    return (a.lazy.order == b.lazy.order and len(a.cspace.cells) == len(b.cspace.cells)
+            and len(a.graph.edges) == len(b.graph.edges) and a.plan.cost == b.plan.cost
+            and np.array_equal(a.plan.waypoints(), b.plan.waypoints()))
 
 
 def run_corral(sc: Scenario, checker: ExactChecker, repeat: int, *, lazy: bool = False,
@@ -313,12 +332,17 @@ def lazy_worker(names: Sequence[str], runs: int) -> dict:
     for name in names:
         sc = load_scene(name)
         plan_scenario(sc, lazy=True)
-        times = []
+        times, prep = [], []
         for _ in range(runs):
             t, _, p = time_plan(sc, lazy=True)
             times.append(t)
+        for _ in range(runs):
+            t, _, q = time_plan(sc, lazy=True, prepared=True)
+            prep.append(t)
+            assert _same_plan(q, p), name
         assert p.plan is not None and p.lazy is not None
         out[name] = {"median_s": statistics.median(times), "min_s": min(times),
+                     "prepared_s": statistics.median(prep),
                      "build": [[list(t) for t in p.lazy.order], len(p.cspace.cells),
                                len(p.graph.edges)],
                      "plan": [p.plan.waypoints().tolist(), p.plan.cost]}
@@ -348,18 +372,24 @@ def side_by_side(names: Sequence[str], rev: str, rounds: int, runs: int) -> int:
             if res.returncode != 0:
                 raise RuntimeError(f"{v}: worker failed:\n{res.stderr[-2000:]}")
             got[v].append(json.loads(res.stdout.strip().splitlines()[-1]))
-    print(f"| scene | lazy_s now | lazy_s {rev} | {rev} / now | same tasks (in order), "
-          "cells, edges | same route (waypoints) and cost |")
-    print("|---|---|---|---|---|---|")
+    print(f"| scene | lazy_s now | lazy_s {rev} | {rev} / now | prepared_s now | "
+          f"prepared_s {rev} | {rev} / now | same tasks (in order), cells, edges | "
+          "same route (waypoints) and cost |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in names:
         now = statistics.median(r[name]["median_s"] for r in got["now"])
         old = statistics.median(r[name]["median_s"] for r in got[rev])
+        # a revision from before the prepared figure has none: NaN
+        pn, po = (statistics.median(r[name].get("prepared_s", math.nan) for r in got[v])
+                  for v in ("now", rev))
         same = [got["now"][0][name].get(k) == got[rev][0][name].get(k) for k in ("build", "plan")]
-        print(f"| {name} | {now:.4f} | {old:.4f} | {old / now:.2f} | "
-              + " | ".join("yes" if x else "no" for x in same) + " |")
+        print(f"| {name} | {now:.4f} | {old:.4f} | {old / now:.2f} | {pn:.4f} | {po:.4f} | "
+              f"{po / pn:.2f} | " + " | ".join("yes" if x else "no" for x in same) + " |")
     print(f"\nlazy_s: plan_scenario(lazy=True) with an empty row memo, median of {runs} runs "
-          f"per process after one warm-up, median over {rounds} processes per version "
-          f"(alternating); sources: {got['now'][0]['src']} and {got[rev][0]['src']}")
+          f"per process after one warm-up; prepared_s: {runs} more on the same scenario object "
+          f"without emptying the memos (each plan checked equal to the cold one); median over "
+          f"{rounds} processes per version (alternating); sources: {got['now'][0]['src']} and "
+          f"{got[rev][0]['src']}")
     return 0
 
 
@@ -413,10 +443,15 @@ def main(argv=None) -> int:
         # the lazy plan takes milliseconds: it is timed once after every OMPL seed, so that
         # both medians see the machine in the same states
         seeds, lazy_runs = [], []
+        prep_runs = []
         for s in range(1, args.seeds + 1):
             seeds.append(om.solve(s, args.time_limit))
             lazy_runs.append(time_plan(sc, lazy=True))
+            # a second query on the same scenario object, its memos kept: "prepared"
+            prep_runs.append(time_plan(sc, lazy=True, prepared=True))
         lz = run_corral(sc, checker, 0, lazy=True, timed=lazy_runs)
+        prep_s = statistics.median(r[0] for r in prep_runs)
+        same_prep = all(_same_plan(r[2], lazy_runs[-1][2]) for r in prep_runs)
         settings[name] = om.settings
         per_seed += [(name, r) for r in seeds]
         solved = [r for r in seeds if r.solved]
@@ -440,6 +475,7 @@ def main(argv=None) -> int:
             "sim_viol": c.sim_violations if c.ok else "-",
             "goal": "yes" if c.reached_goal else "no",
             "lazy_s": lz.seconds if lz.ok else math.nan,
+            "lazy_prep_s": prep_s if same_prep else math.nan,
             "lazy_tasks": lz.tasks,
             "lazy_route_tasks": lz.route_tasks,
             "lazy_inputs_s": lz.parts[0],
@@ -462,6 +498,7 @@ def main(argv=None) -> int:
             "ompl_nochk_s": core,
             "speedup": med / c.seconds if c.ok else math.nan,
             "speedup_lazy": med / lz.seconds if lz.ok else math.nan,
+            "speedup_prep": med / prep_s if lz.ok and same_prep else math.nan,
         })
         rows[-1]["10x"] = "yes" if rows[-1]["speedup_lazy"] >= 10 else "no"
         print(f"[{name}] corral {c.seconds:.3f} s (lazy {lz.seconds:.4f} s), "
@@ -499,7 +536,9 @@ def main(argv=None) -> int:
           "time making the districts, decomposing the tasks and finding their edges), re-checked "
           "the same way; "
           "speedup_lazy = ompl_med_s / lazy_s, and 10x tests it; both start with an empty row "
-          "memo")
+          "memo; lazy_prep_s = the same lazy plan again right after each cold one, on the same "
+          "scenario object with its memos kept (a further query on a known map; NaN if any "
+          "such plan differed from the cold one), speedup_prep = ompl_med_s / lazy_prep_s")
     print("columns: collide = solved OMPL paths closer than the clearance somewhere under the "
           "dense exact re-check, touch = of those, overlapping an obstacle or leaving the "
           "boundary; checks = median validity checks per seed; us_check = µs per check inside "
