@@ -258,6 +258,29 @@ class _UnionFind:
         return out
 
 
+class _TieKey:
+    """The queue's tie-break ``f`` of a task (:meth:`_Search.f_of`), computed only when two
+    entries of equal rank and ``h`` are compared: the heap orders as with the float itself,
+    but a search without such a tie never makes the task graph's distances (two Dijkstra
+    runs, the largest part of a short search's bookkeeping)."""
+
+    __slots__ = ("search", "task")
+
+    def __init__(self, search: _Search, task: Task) -> None:
+        self.search, self.task = search, task
+
+    def value(self) -> float:
+        return self.search.f_of(self.task)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _TieKey) and self.value() == other.value()
+
+    def __lt__(self, other: _TieKey) -> bool:
+        return self.value() < other.value()
+
+    __hash__ = None  # type: ignore[assignment]
+
+
 class _Search:
     """The state of one lazy search: the cells and edges built so far, their components, and
     the queue of tasks to build next (the module docstring's "Search").
@@ -284,7 +307,7 @@ class _Search:
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
         # the goal (start), then by f, then (k, di)
-        self.heap: list[tuple[int, float, float, int, int]] = []
+        self.heap: list[tuple[int, float, float | _TieKey, int, int]] = []
         self.queued: dict[Task, float] = {}
         for t in dict.fromkeys(start_tasks + goal_tasks):
             heapq.heappush(self.heap, (0, 0.0, 0.0, *t))
@@ -393,7 +416,7 @@ class _Search:
                         hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
                 if nb not in self.built and h < self.queued.get(nb, np.inf):
                     self.queued[nb] = h
-                    heapq.heappush(self.heap, (1, h, self.f_of(nb), *nb))
+                    heapq.heappush(self.heap, (1, h, _TieKey(self, nb), *nb))
 
     def closed(self) -> bool:
         """One side's component has no unbuilt neighbouring task left (nor unbuilt own
