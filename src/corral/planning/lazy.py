@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -38,7 +39,6 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 from shapely.strtree import STRtree
 
 from ..cspace.build import (
@@ -112,6 +112,22 @@ def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     return [sorted(x) for x in out]
 
 
+def _task_weights(inputs: BuildInputs, adj: list[list[int]]
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
+    """``(src, dst, w_lat, w_rot)``: the task graph's lateral arcs ``src[t] -> dst[t]``
+    between districts (the same in every slice) and their weights (m, centroid distance),
+    and per slice k the weight (m, ``reach × Δ_k``) of its arcs to k ± 1."""
+    nd = len(inputs.districts)
+    cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
+    C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
+    src = np.repeat(np.arange(nd), [len(a) for a in adj])
+    dst = np.array([dj for a in adj for dj in a], np.intp)
+    w_lat = np.maximum(np.hypot(*(C[src] - C[dst]).T), inputs.tol.feas)
+    width = np.array([sl.hi - sl.lo for sl in inputs.slices])
+    w_rot = np.maximum(inputs.reach * width, inputs.tol.feas)
+    return src, dst, w_lat, w_rot
+
+
 def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_matrix:
     """The weighted task graph (nodes ``k * n_districts + di``) over the district adjacency
     ``adj`` (:func:`_district_adjacency` when not given).
@@ -121,19 +137,13 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     """
     nd, q = len(inputs.districts), len(inputs.slices)
     adj = adj if adj is not None else _district_adjacency(inputs)
-    cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
-    C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
     # the same entries as a loop over (k, di, neighbour), as arrays: a Python loop over every
     # task was most of a small lazy search's bookkeeping
-    src = np.repeat(np.arange(nd), [len(a) for a in adj])
-    dst = np.array([dj for a in adj for dj in a], np.intp)
-    w_lat = np.maximum(np.hypot(*(C[src] - C[dst]).T), inputs.tol.feas)
+    src, dst, w_lat, w_rot = _task_weights(inputs, adj)
     base = np.arange(q, dtype=np.intp)[:, None] * nd
     rows = [(base + src).ravel()]
     cols = [(base + dst).ravel()]
     w = [np.tile(w_lat, q)]
-    width = np.array([sl.hi - sl.lo for sl in inputs.slices])
-    w_rot = np.maximum(inputs.reach * width, inputs.tol.feas)
     k = np.arange(q, dtype=np.intp)
     # the neighbouring slices k ± 1 (θ wraps): two with q >= 3, one with q = 2, none with 1
     for step in (1, -1)[:max(0, min(2, q - 1))]:
@@ -144,6 +154,48 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     M = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
                    shape=(q * nd, q * nd))
     return M
+
+
+class _TaskDistance:
+    """Distances (m) on :func:`task_graph` from a set of source tasks, settled on demand: a
+    Dijkstra on plain lists that runs only until the asked task is settled (a search asks
+    for a few tasks near its ends; hand-written since SciPy's call costs more than that).
+
+    The same values as ``scipy.sparse.csgraph.dijkstra(task_graph(...), indices=sources,
+    min_only=True)``, bit for bit: the same arcs and weights (:func:`_task_weights`), and a
+    Dijkstra's distances do not depend on its order (each is the least, over paths, of the
+    path's rounded sum: rounding is monotone and the weights are positive);
+    tests/test_lazy_search.py compares them on every task of three scenes."""
+
+    def __init__(self, q: int, nd: int, lateral: list[list[tuple[int, float]]],
+                 w_rot: list[float], sources: list[int]) -> None:
+        self.q, self.nd, self.lateral, self.w_rot = q, nd, lateral, w_rot
+        self.done: dict[int, float] = {}
+        self.tent: dict[int, float] = {s: 0.0 for s in sources}
+        self.heap = [(0.0, s) for s in sorted(set(sources))]
+
+    def __call__(self, x: int) -> float:
+        done, tent, heap = self.done, self.tent, self.heap
+        q, nd = self.q, self.nd
+        inf = math.inf
+        while x not in done and heap:
+            d, u = heapq.heappop(heap)
+            if u in done:
+                continue
+            done[u] = d
+            k, di = divmod(u, nd)
+            base = k * nd
+            wr = self.w_rot[k]
+            arcs = [(base + dj, w) for dj, w in self.lateral[di]]
+            arcs += [(((k + 1) % q) * nd + di, wr), (((k - 1) % q) * nd + di, wr)]
+            for y, w in arcs:
+                if y in done:
+                    continue
+                nd_ = d + w
+                if nd_ < tent.get(y, inf):
+                    tent[y] = nd_
+                    heapq.heappush(heap, (nd_, y))
+        return done.get(x, inf)
 
 
 def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
@@ -321,21 +373,25 @@ class _Search:
         # unbuilt tasks next to a task holding a cell of the start's / goal's component: a
         # side with none left (and its own tasks built) is closed
         self.frontier: tuple[set[Task], set[Task]] = (set(), set())
-        self._f: FloatArray | None = None
+        self._f: tuple[_TaskDistance, _TaskDistance] | None = None
         self.decompose_seconds = self.edges_seconds = 0.0  # s, summed over the built tasks
 
     def f_of(self, t: Task) -> float:
         """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
         that ends with the start and goal tasks never needs it)."""
         if self._f is None:
-            M = task_graph(self.inputs, self.adj)
-            nd, ns = self.nd, len(self.start_tasks)
-            # one call from every start and goal task; the least over the start's (goal's)
-            # rows is the multi-source distance exactly (each is the least over paths of
-            # their rounded sums, and rounding is monotone)
-            D = dijkstra(M, indices=[k * nd + d for k, d in self.start_tasks + self.goal_tasks])
-            self._f = D[:ns].min(axis=0) + D[ns:].min(axis=0)
-        return float(self._f[t[0] * self.nd + t[1]])
+            src, dst, w_lat, w_rot = _task_weights(self.inputs, self.adj)
+            lateral: list[list[tuple[int, float]]] = [[] for _ in range(self.nd)]
+            for a, b, w in zip(src.tolist(), dst.tolist(), w_lat.tolist(), strict=True):
+                lateral[a].append((b, w))
+            nd, wr = self.nd, w_rot.tolist()
+            self._f = (_TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.start_tasks]),
+                       _TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.goal_tasks]))
+        x = t[0] * self.nd + t[1]
+        d_s, d_g = self._f
+        return d_s(x) + d_g(x)
 
     def neighbours(self, t: Task) -> list[Task]:
         tk, td = t

@@ -1,0 +1,99 @@
+"""The lazy search's bookkeeping against the computations it replaced, bit for bit: the
+task-graph distances settled on demand (``lazy._TaskDistance``) against SciPy's Dijkstra on
+``task_graph``; the queue's lazily computed tie-break (``lazy._TieKey``) against the float;
+the lazy graph's EdgeTable against regions made edge by edge from the graph's functions."""
+
+from __future__ import annotations
+
+import heapq
+import random
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import dijkstra
+
+from corral.cspace import build_cspace
+from corral.cspace.build import build_inputs
+from corral.planning import build_graph
+from corral.planning import lazy as lz
+from corral.scenario import load_scenario
+
+from .conftest import EXAMPLES
+
+
+@pytest.mark.parametrize("name", ["paper", "room_32_32_4", "doorway"])
+def test_task_distances_equal_scipy(name):
+    """Every task's distance from one and from several source tasks (asked in a random
+    order, so the on-demand Dijkstra stops at many different places)."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    inputs = build_inputs(sc)
+    adj = lz._district_adjacency(inputs)
+    M = lz.task_graph(inputs, adj)
+    nd, q = len(inputs.districts), len(inputs.slices)
+    src, dst, w_lat, w_rot = lz._task_weights(inputs, adj)
+    lateral = [[] for _ in range(nd)]
+    for a, b, w in zip(src.tolist(), dst.tolist(), w_lat.tolist(), strict=True):
+        lateral[a].append((b, w))
+    rng = random.Random(3)
+    for sources in ([0], [q * nd - 1], rng.sample(range(q * nd), 3)):
+        want = dijkstra(M, indices=sources, min_only=True)
+        dist = lz._TaskDistance(q, nd, lateral, w_rot.tolist(), sources)
+        order = list(range(q * nd))
+        rng.shuffle(order)
+        got = {x: dist(x) for x in order}
+        assert [got[x] for x in range(q * nd)] == want.tolist()
+
+
+def test_tie_key_orders_as_the_float():
+    """Heap entries (rank, h, f, k, di) with many equal h (and equal f): the pop order with
+    lazily computed keys is the order with the floats themselves."""
+    rng = np.random.default_rng(0)
+
+    class _S:
+        calls = 0
+
+        def __init__(self, f):
+            self.f = f
+
+        def f_of(self, t):
+            _S.calls += 1
+            return self.f[t]
+
+    for _ in range(50):
+        n = int(rng.integers(2, 40))
+        tasks = [(int(rng.integers(0, 5)), int(rng.integers(0, 9))) for _ in range(n)]
+        tasks = list(dict.fromkeys(tasks))
+        f = {t: float(rng.choice([1.0, 2.0, np.inf, rng.random()])) for t in tasks}
+        h = {t: float(rng.choice([0.5, 1.5, rng.random()])) for t in tasks}
+        s = _S(f)
+        a = [(1, h[t], f[t], *t) for t in tasks]
+        b = [(1, h[t], lz._TieKey(s, t), *t) for t in tasks]
+        heapq.heapify(a)
+        heapq.heapify(b)
+        assert [heapq.heappop(a)[3:] for _ in tasks] == [heapq.heappop(b)[3:] for _ in tasks]
+
+
+@pytest.mark.parametrize("name", ["paper", "room_32_32_4"])
+def test_lazy_edge_table_equals_the_full_graphs_regions(name):
+    """Every edge of a lazy graph (an EdgeTable assembled from the tasks' flat arrays, with
+    flipped lateral regions where the ends swap) has the full graph's region, bit for bit."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    lazy, _ = lz.lazy_graph(sc)
+    full = build_graph(build_cspace(sc, workers=1))
+    m = lz.cell_correspondence(lazy.cspace, full.cspace)
+    assert len(lazy.edges)
+    for e in lazy.edges:
+        a, b = m[e.u], m[e.v]
+        f = full.edge(a, b)
+        assert e.kind == f.kind and (f.u, f.v) == (min(a, b), max(a, b))
+        flip = (a > b) and e.kind == "lateral"  # the full edge's u is the lazy edge's v
+        r, s = e.region, f.region
+        for x, y in ((r.A, s.A), (r.b, s.b), (r.center, s.center)):
+            assert x.tobytes() == y.tobytes()
+        assert r.radius == s.radius and r.theta == s.theta
+        if e.kind == "lateral":
+            sign = -1.0 if flip else 1.0
+            assert (sign * r.normal).tobytes() == s.normal.tobytes()
+            assert sign * r.offset == s.offset
+        else:
+            assert r.normal is None and s.normal is None
