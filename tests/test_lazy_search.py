@@ -97,3 +97,33 @@ def test_lazy_edge_table_equals_the_full_graphs_regions(name):
             assert sign * r.offset == s.offset
         else:
             assert r.normal is None and s.normal is None
+
+
+@pytest.mark.parametrize("name", ["paper", "doorway", "room_32_32_4"])
+def test_mean_filter_gives_the_exact_least_distance(name):
+    """Every task of a full build, random subsets of its cells, targets at cell means (ties
+    at distance 0), on vertices, nearby and far away: the filtered least equals the least of
+    the per-cell NumPy means, bit for bit."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    inputs = build_inputs(sc)
+    rng = np.random.default_rng(7)
+    part = lz._Partial(inputs.slices, inputs.tol)
+    checked = 0
+    for k, di in inputs.tasks:
+        new = lz._build_task(part, inputs, k, di)
+        if not new:
+            continue
+        mb = lz._MeanBounds(part, part.pieces[(k, di)], new)
+        means = [part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
+        for _ in range(6):
+            ids = sorted(rng.choice(new, size=int(rng.integers(1, len(new) + 1)),
+                                    replace=False).tolist())
+            c = part.cells[int(rng.choice(ids))]
+            target = rng.choice([0, 1, 2, 3])
+            T = [means[ids[0] - new[0]], c.vertices[0, :2],
+                 c.vertices[0, :2] + rng.normal(size=2), rng.normal(size=2) * 1e4][target]
+            T = np.array([T[0], T[1], 0.3, 1.0, 1.0])
+            want = min(float(np.hypot(*(means[i - new[0]] - T[:2]))) for i in ids)
+            assert mb.least_distance(ids, T) == want
+            checked += 1
+    assert checked > 20

@@ -849,11 +849,14 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
         ids = np.flatnonzero(cell_slice == k)
         if len(ids) == 0:
             continue
-        A, start = pack([cells[i].A for i in ids.tolist()], 4)
-        b, _ = pack([cells[i].b for i in ids.tolist()])
+        sel = [cells[i] for i in ids.tolist()]
+        # the values of pack()'s flat rows (a copy of each cell's rows, in index order)
+        A = np.concatenate([c.A for c in sel]).astype(np.float64, copy=False)
+        b = np.concatenate([c.b for c in sel]).astype(np.float64, copy=False)
+        lens = np.array([len(c.b) for c in sel], np.intp)
         AT = np.ascontiguousarray(A.T)
         bf = b + tol_feas
-        starts = start[:-1].astype(np.intp)
+        starts = np.cumsum(lens) - lens
         P = Z4[sub]
         chunk = max(1, _CHUNK // len(bf))
         inside = np.empty((len(P), len(ids)), bool)

@@ -310,6 +310,59 @@ class _UnionFind:
         return out
 
 
+#: Relative slack (dimensionless) of :class:`_MeanBounds`' filter: a generous multiple of
+#: the unit roundoff 2⁻⁵² bounding, per vertex summed, how far two summation orders of a
+#: vertex mean (and the subtraction and hypot after it) can differ.
+MEAN_FILTER_SLACK = 64 * 2.0**-52
+
+
+class _MeanBounds:
+    """The distance (m) from a target to the nearest vertex mean of some cells of one task,
+    as the search defines it: ``np.hypot(*(cell.vertices[:, :2].mean(axis=0) - target))``
+    per cell, the least of them; with one NumPy mean per cell only for the cells that can
+    be the least.
+
+    All of the task's means are first made at once from its flat vertices (one reduction:
+    sums in another order than ``mean``'s pairwise sums, so they may differ in the last
+    bits). Of the asked cells, those whose such distance lies within ``margin`` of the least
+    are the candidates; ``margin`` = ``MEAN_FILTER_SLACK`` × (vertices per cell) × (the
+    task's largest |x|, |y| + |target| + distance + 1 m) exceeds twice any difference
+    between the two orders' distances, so the exact least is a candidate's. The exact
+    distances of the candidates (usually one) are then made as the search always made them:
+    the same value, bit for bit (tests/test_lazy_search.py)."""
+
+    def __init__(self, part: _Partial, pieces: Pieces, ids: list[int]) -> None:
+        self.part = part
+        self.first = ids[0] if ids else 0
+        V, va = pieces.flat[3], pieces.flat[4]
+        self.exact: dict[int, FloatArray] = {}
+        if not ids:
+            self.S, self.span, self.nv = np.zeros((0, 2)), 0.0, 1
+            return
+        XY = V[:int(va[-1]), :2]
+        counts = np.diff(va)
+        self.S = np.add.reduceat(XY, va[:-1], axis=0) / counts[:, None]
+        self.span = float(np.abs(XY).max())
+        self.nv = int(counts.max())
+
+    def mean(self, i: int) -> FloatArray:
+        """Cell i's (x, y) vertex mean as ``mean`` gives it (m)."""
+        m = self.exact.get(i)
+        if m is None:
+            m = self.exact[i] = self.part.cells[i].vertices[:, :2].mean(axis=0)
+        return m
+
+    def least_distance(self, ids: list[int], target: FloatArray) -> float:
+        """min over ``ids`` of ``float(np.hypot(*(mean(i) - target[:2])))`` (m)."""
+        loc = np.asarray(ids, np.intp) - self.first
+        tx, ty = float(target[0]), float(target[1])
+        da = np.hypot(self.S[loc, 0] - tx, self.S[loc, 1] - ty)
+        lo = float(da.min())
+        margin = MEAN_FILTER_SLACK * self.nv * (self.span + abs(tx) + abs(ty) + lo + 1.0)
+        cand = np.flatnonzero(da <= lo + margin).tolist()
+        return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
+
+
 class _TieKey:
     """The queue's tie-break ``f`` of a task (:meth:`_Search.f_of`), computed only when two
     entries of equal rank and ``h`` are compared: the heap orders as with the float itself,
@@ -353,9 +406,9 @@ class _Search:
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
-        # per cell: the (x, y) mean of its vertices (m) and its task
-        self.means: list[FloatArray] = []
+        # per cell: its task; per task: its _MeanBounds (update reads them for both sides)
         self.cell_task: list[Task] = []
+        self.means: dict[Task, _MeanBounds] = {}
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
         # the goal (start), then by f, then (k, di)
@@ -407,9 +460,7 @@ class _Search:
         self.decompose_seconds += time.perf_counter() - t0
         pieces = self.part.pieces[t]
         # each cell's (x, y) vertex mean, made once (update reads it for both sides)
-        # (one mean per cell: NumPy's mean of a (k, 2) view sums pairwise, which a
-        # reduction over the task's flat vertices would not reproduce bit for bit)
-        self.means += [self.part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
+        self.means[t] = _MeanBounds(self.part, pieces, new)
         self.cell_task += [t] * len(new)
         self.uf.add(len(new))
         self.built[t] = new
@@ -448,16 +499,15 @@ class _Search:
         changed: set[Task] = set()
         for cells, dist, target, side in ((js, self.hs, self.z_goal, 0),
                                           (jg, self.hg, self.z_start, 1)):
-            if not cells:
-                continue
-            # one hypot for all (elementwise, the same bits as one call per cell)
-            M = np.array([self.means[i] for i in cells])
-            dd = np.hypot(M[:, 0] - target[0], M[:, 1] - target[1]).tolist()
-            for i, d in zip(cells, dd, strict=True):
-                t = self.cell_task[i]
+            by_task: dict[Task, list[int]] = {}
+            for i in cells:
+                by_task.setdefault(self.cell_task[i], []).append(i)
+            for t, ids in by_task.items():
                 if t not in dist:
                     self.frontier[side].update(nb for nb in self.neighbours(t)
                                                if nb not in self.built)
+                # the least over the cells, as a loop of one distance per cell keeps it
+                d = self.means[t].least_distance(ids, target)
                 if d < dist.get(t, np.inf):
                     dist[t] = d
                     changed.add(t)
