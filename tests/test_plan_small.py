@@ -130,3 +130,32 @@ def test_containing_cells_equals_the_table_on_a_build(name):
     assert p1.start_cells == p2.start_cells and p1.goal_cells == p2.goal_cells
     _same((p1.cost_to_go, p1.successor, p1.successor_edge),
           (p2.cost_to_go, p2.successor, p2.successor_edge))
+
+
+def _edge_costs_per_edge(graph, costs):
+    """The metric edge costs as computed before, one norm of two fresh means per edge."""
+    from corral.planning.graph import edge_arrays
+
+    u, v, lateral = edge_arrays(graph)
+    out = np.empty(len(u))
+    cells = graph.cspace.cells
+    dth = graph.cspace.abstraction.slice_width
+    for i, (a, b, lat) in enumerate(zip(u.tolist(), v.tolist(), lateral.tolist(), strict=True)):
+        d = np.linalg.norm(cells[a].vertices.mean(axis=0) - cells[b].vertices.mean(axis=0))
+        out[i] = costs.lateral * d
+        if not lat:
+            out[i] += costs.rotation * costs.theta_scale * dth
+    return out
+
+
+@pytest.mark.parametrize("name", ["room_32_32_4", "paper", "doorway"])
+def test_metric_edge_costs_equal_the_per_edge_formula(name):
+    """Each cell's mean once and the differences at once: the same costs, bit for bit, as a
+    norm per edge of two fresh means (full and lazy graphs, odd weights)."""
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    full = build_graph(build_cspace(sc, workers=1))
+    lazy, _ = lazy_graph(sc)
+    for costs in (Costs(kind="metric"), Costs(kind="metric", lateral=0.7, rotation=3.3,
+                                             theta_scale=0.37)):
+        for g in (full, lazy):
+            assert edge_costs(g, costs).tobytes() == _edge_costs_per_edge(g, costs).tobytes()

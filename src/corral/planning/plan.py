@@ -60,14 +60,24 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     u, v, lateral = edge_arrays(graph)
     if costs.kind == "unit":
         return np.where(lateral, float(costs.lateral), float(costs.rotation))
-    out = np.empty(len(u))
     cells = graph.cspace.cells
     dth = graph.cspace.abstraction.slice_width
-    for i, (a, b, lat) in enumerate(zip(u.tolist(), v.tolist(), lateral.tolist(), strict=True)):
-        d = np.linalg.norm(_vertex_mean(cells[a]) - _vertex_mean(cells[b]))
-        out[i] = costs.lateral * d
-        if not lat:
-            out[i] += costs.rotation * costs.theta_scale * dth
+    if len(u) == 0:
+        return np.empty(0)
+    # Each cell's mean once (the same call on the same array: the same bits as one per edge
+    # end; a city map's 84 173 edges made 168 346 of them, most of a metric plan's time),
+    # the differences at once (elementwise), and per edge the norm as np.linalg.norm
+    # computes it for a vector, sqrt(d.dot(d)): the dot stays one call per edge, since a
+    # batched product may sum in another order.
+    used = np.unique(np.concatenate([u, v]))
+    M = np.zeros((len(cells), 4))
+    for i in used.tolist():
+        M[i] = _vertex_mean(cells[i])
+    D = M[u] - M[v]
+    sq = np.array([d.dot(d) for d in D])
+    out = costs.lateral * np.sqrt(sq)
+    rot = ~np.asarray(lateral, bool)
+    out[rot] += costs.rotation * costs.theta_scale * dth
     return out
 
 
