@@ -127,3 +127,27 @@ def test_mean_filter_gives_the_exact_least_distance(name):
             assert mb.least_distance(ids, T) == want
             checked += 1
     assert checked > 20
+
+
+def test_static_memo_is_per_inputs_and_answers_as_cold():
+    """A second search on the same inputs object reuses their query-independent part and
+    builds the same tasks, cells and edges as a first one; the memo lets the inputs go."""
+    import gc
+
+    sc = load_scenario(EXAMPLES / "paper.toml")
+    inputs = build_inputs(sc)
+    g1, s1 = lz.lazy_graph(sc, inputs=inputs)
+    st = lz._STATIC[inputs]
+    g2, s2 = lz.lazy_graph(sc, inputs=inputs)
+    assert lz._STATIC[inputs] is st
+    g3, s3 = lz.lazy_graph(sc)  # fresh inputs: made again
+    for g, s in ((g2, s2), (g3, s3)):
+        assert s.order == s1.order and len(g.edges) == len(g1.edges)
+        assert all(a.A.tobytes() == b.A.tobytes() for a, b in zip(g.cspace.cells,
+                                                                 g1.cspace.cells, strict=True))
+        assert all(e.region.center.tobytes() == f.region.center.tobytes()
+                   for e, f in zip(g.edges, g1.edges, strict=True))
+    n = len(lz._STATIC)
+    del inputs, st, g1, g2
+    gc.collect()
+    assert len(lz._STATIC) < n

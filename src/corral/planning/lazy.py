@@ -33,6 +33,7 @@ import heapq
 import logging
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +46,7 @@ from ..cspace.build import (
     BuildInputs,
     Cell,
     CSpace,
+    _cells_of_flat,
     build_inputs,
     cspace_from_tasks,
     task_pieces,
@@ -198,6 +200,45 @@ class _TaskDistance:
         return done.get(x, inf)
 
 
+class _Static:
+    """What a search needs of the scenario's inputs whatever the query: the districts as a
+    shapely array, the slices' bounds, the district adjacency, and (made on first use) the
+    task graph's arcs as plain lists. Kept per :class:`BuildInputs` object while it lives
+    (:func:`_static`), so that a further query on the same inputs (a prepared scenario,
+    whose inputs are memoised) does not make them again; a new inputs object starts empty."""
+
+    def __init__(self, inputs: BuildInputs) -> None:
+        # (no reference to inputs: the memo's values must not keep their keys alive)
+        self.polys = np.array(inputs.district_polygons, dtype=object)
+        self.lo = np.array([sl.lo for sl in inputs.slices])
+        self.hi = np.array([sl.hi for sl in inputs.slices])
+        self.index = [sl.index for sl in inputs.slices]
+        self.adj = _district_adjacency(inputs)
+        self._arcs: tuple[list[list[tuple[int, float]]], list[float]] | None = None
+
+    def arcs(self, inputs: BuildInputs) -> tuple[list[list[tuple[int, float]]], list[float]]:
+        """Per district its lateral arcs ``(dj, w)`` and per slice the rotational weight (m),
+        those of :func:`task_graph` (:func:`_task_weights`) of ``inputs`` (these ones')."""
+        if self._arcs is None:
+            src, dst, w_lat, w_rot = _task_weights(inputs, self.adj)
+            lateral: list[list[tuple[int, float]]] = [[] for _ in inputs.districts]
+            for a, b, w in zip(src.tolist(), dst.tolist(), w_lat.tolist(), strict=True):
+                lateral[a].append((b, w))
+            self._arcs = (lateral, w_rot.tolist())
+        return self._arcs
+
+
+_STATIC: weakref.WeakKeyDictionary[BuildInputs, _Static] = weakref.WeakKeyDictionary()
+
+
+def _static(inputs: BuildInputs) -> _Static:
+    """The :class:`_Static` of ``inputs`` (made on first use, kept while they live)."""
+    st = _STATIC.get(inputs)
+    if st is None:
+        st = _STATIC[inputs] = _Static(inputs)
+    return st
+
+
 def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     """Tasks whose cells may hold ``state``: the slices containing θ, the districts within
     ``10 tol.feas`` of (x, y) (generous: a task too many only costs time)."""
@@ -209,15 +250,14 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
     GEOS' point-polygon distance)."""
     tol = inputs.tol
+    st = _static(inputs)
     Z = np.array([s.as_array() for s in states])
-    lo = np.array([sl.lo for sl in inputs.slices])
-    hi = np.array([sl.hi for sl in inputs.slices])
+    lo, hi = st.lo, st.hi
     t = offset_from(Z[:, 2:3], lo[None, :])
     in_slice = (t <= (hi - lo) + tol.angle) | (t >= TWO_PI - tol.angle)
     pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
-    polys = np.array(inputs.district_polygons, dtype=object)
-    near = shapely.distance(polys[None, :], pts[:, None]) <= 10 * tol.feas
-    index = [sl.index for sl in inputs.slices]
+    near = shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas
+    index = st.index
     out = []
     for j in range(len(states)):
         ks = [index[k] for k in np.flatnonzero(in_slice[j]).tolist()]
@@ -398,7 +438,8 @@ class _Search:
         self.inputs, self.tol = inputs, inputs.tol
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
-        self.adj = _district_adjacency(inputs)
+        self.static = _static(inputs)
+        self.adj = self.static.adj
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
@@ -433,11 +474,8 @@ class _Search:
         """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
         that ends with the start and goal tasks never needs it)."""
         if self._f is None:
-            src, dst, w_lat, w_rot = _task_weights(self.inputs, self.adj)
-            lateral: list[list[tuple[int, float]]] = [[] for _ in range(self.nd)]
-            for a, b, w in zip(src.tolist(), dst.tolist(), w_lat.tolist(), strict=True):
-                lateral[a].append((b, w))
-            nd, wr = self.nd, w_rot.tolist()
+            lateral, wr = self.static.arcs(self.inputs)
+            nd = self.nd
             self._f = (_TaskDistance(self.q, nd, lateral, wr,
                                      [k * nd + d for k, d in self.start_tasks]),
                        _TaskDistance(self.q, nd, lateral, wr,
@@ -642,8 +680,9 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
     pieces = task_pieces(inputs, k, di)
     start = len(part.cells)
-    part.cells += [Cell.from_piece(p, index=start + j, slice=k, district=di + 1)
-                   for j, p in enumerate(pieces)]
+    # the cells as views of the task's flat arrays (as cspace_from_tasks makes them; the
+    # values of Cell.from_piece of each piece, without a Piece object per cell)
+    part.cells += _cells_of_flat(pieces.flat, start, k, di + 1)
     part.pieces[(k, di)] = pieces  # _assemble makes the final cells from their flat arrays
     return list(range(start, len(part.cells)))
 
