@@ -46,7 +46,6 @@ from ..cspace.build import (
     BuildInputs,
     Cell,
     CSpace,
-    _cells_of_flat,
     build_inputs,
     cspace_from_tasks,
     task_pieces,
@@ -57,7 +56,7 @@ from ..geometry.angles import TWO_PI, offset_from
 from ..scenario import Scenario, State
 from ..table import ranges
 from ..tolerance import Tolerance
-from .graph import CellGraph, EdgeTable, _Found, _lateral_found, _rotational_found
+from .graph import CellGraph, EdgeTable, ExitRegion, lateral_edges, rotational_edges
 from .plan import plan_route
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
@@ -172,32 +171,37 @@ class _TaskDistance:
     def __init__(self, q: int, nd: int, lateral: list[list[tuple[int, float]]],
                  w_rot: list[float], sources: list[int]) -> None:
         self.q, self.nd, self.lateral, self.w_rot = q, nd, lateral, w_rot
-        self.done: dict[int, float] = {}
-        self.tent: dict[int, float] = {s: 0.0 for s in sources}
+        n = q * nd
+        self.done: list[float | None] = [None] * n  # settled distances
+        self.tent = [math.inf] * n
+        for s in sources:
+            self.tent[s] = 0.0
         self.heap = [(0.0, s) for s in sorted(set(sources))]
 
     def __call__(self, x: int) -> float:
         done, tent, heap = self.done, self.tent, self.heap
-        q, nd = self.q, self.nd
-        inf = math.inf
-        while x not in done and heap:
-            d, u = heapq.heappop(heap)
-            if u in done:
+        q, nd, lateral, w_rot = self.q, self.nd, self.lateral, self.w_rot
+        pop, push = heapq.heappop, heapq.heappush
+        while done[x] is None and heap:
+            d, u = pop(heap)
+            if done[u] is not None:
                 continue
             done[u] = d
             k, di = divmod(u, nd)
             base = k * nd
-            wr = self.w_rot[k]
-            arcs = [(base + dj, w) for dj, w in self.lateral[di]]
-            arcs += [(((k + 1) % q) * nd + di, wr), (((k - 1) % q) * nd + di, wr)]
-            for y, w in arcs:
-                if y in done:
-                    continue
-                nd_ = d + w
-                if nd_ < tent.get(y, inf):
-                    tent[y] = nd_
-                    heapq.heappush(heap, (nd_, y))
-        return done.get(x, inf)
+            for dj, w in lateral[di]:
+                y = base + dj
+                t = d + w
+                if done[y] is None and t < tent[y]:
+                    tent[y] = t
+                    push(heap, (t, y))
+            t = d + w_rot[k]
+            for y in (((k + 1) % q) * nd + di, ((k - 1) % q) * nd + di):
+                if done[y] is None and t < tent[y]:
+                    tent[y] = t
+                    push(heap, (t, y))
+        dx = done[x]
+        return math.inf if dx is None else dx
 
 
 class _Static:
@@ -443,7 +447,8 @@ class _Search:
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
-        self.found: list[_Found] = []  # every built task's edges (build ids), in build order
+        # every built task's edges (u, v, region) (cells in build order), in build order
+        self.found: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
@@ -514,9 +519,8 @@ class _Search:
         found = _new_edges(self.part, self.built, self.cell_task, self.adj, self.q, k, di,
                            new)
         self.edges_seconds += time.perf_counter() - t0
-        for f in found:
-            self.found.append(f)
-            self.uf.union_all(f.u.tolist(), f.v.tolist())
+        self.found += found
+        self.uf.union_all([e[0] for e in found], [e[1] for e in found])
         return new
 
     def joined(self) -> bool:
@@ -680,18 +684,17 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
     pieces = task_pieces(inputs, k, di)
     start = len(part.cells)
-    # the cells as views of the task's flat arrays (as cspace_from_tasks makes them; the
-    # values of Cell.from_piece of each piece, without a Piece object per cell)
-    part.cells += _cells_of_flat(pieces.flat, start, k, di + 1)
+    part.cells += [Cell.from_piece(p, index=start + j, slice=k, district=di + 1)
+                   for j, p in enumerate(pieces)]
     part.pieces[(k, di)] = pieces  # _assemble makes the final cells from their flat arrays
     return list(range(start, len(part.cells)))
 
 
 def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Task],
-               adj: list[list[int]], q: int, k: int, di: int, new: list[int]) -> list[_Found]:
+               adj: list[list[int]], q: int, k: int, di: int, new: list[int]
+               ) -> list[tuple[int, int, ExitRegion]]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them: per kind and neighbouring slice, the graph's
-    flat arrays (:class:`corral.planning.graph._Found`, cells numbered in build order)."""
+    themselves), as the full graph has them (cells numbered in build order)."""
     if not new:
         return []
     out = []
@@ -702,43 +705,44 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Tas
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
     rank = np.argsort(np.lexsort((ids, [cell_task[i][1] for i in ids])))
-    out.append(_lateral_found(part, k, ids, only_with=set(new), rank=rank))
+    out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
-        out.append(_rotational_found(part, k, new, built[(up, di)]))
+        out += rotational_edges(part, k, new, built[(up, di)])
     if built.get((down, di)):
-        out.append(_rotational_found(part, down, built[(down, di)], new))
-    return [f for f in out if len(f.u)]
+        out += rotational_edges(part, down, built[(down, di)], new)
+    return out
 
 
-def _edge_table(found: list[_Found], remap: NDArray[np.intp]) -> EdgeTable:
+def _edge_table(found: list[tuple[int, int, ExitRegion]], remap: NDArray[np.intp]
+                ) -> EdgeTable:
     """The found edges as one :class:`EdgeTable` in the cells' final numbering ``remap``,
     sorted by ``(u, v)`` (stable: ties keep the build order).
 
     A lateral edge whose ends swap is the same region seen from the other cell: its normal
-    and offset are negated (exactly). The regions' rows are the found rows, moved, not
-    recomputed: the same bits as the per-edge regions made before."""
+    and offset are negated (exactly). The regions' values are moved, not recomputed: the
+    table's regions are the found ones bit for bit (an Edge and ExitRegion per edge is
+    made only when asked for, e.g. the route's)."""
     cat = np.concatenate
     if not found:
         z = np.zeros(0, np.intp)
         return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
                          np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
                          np.zeros((0, 5)), np.zeros(0))
-    m_of = [len(f.u) for f in found]
-    u0 = remap[cat([f.u for f in found])]
-    v0 = remap[cat([f.v for f in found])]
-    lat = cat([np.full(m, f.kind == "lateral") for f, m in zip(found, m_of, strict=True)])
-    rlen = cat([f.rlen for f in found])
-    A = cat([f.A for f in found])
-    b = cat([f.b for f in found])
-    normal = cat([f.normal if f.normal is not None else np.full((m, 4), np.nan)
-                  for f, m in zip(found, m_of, strict=True)])
-    offset = cat([f.offset if f.offset is not None else np.zeros(m)
-                  for f, m in zip(found, m_of, strict=True)])
-    theta = cat([np.tile(np.asarray(f.theta, float), (m, 1))
-                 for f, m in zip(found, m_of, strict=True)])
-    center = cat([f.center for f in found])
-    radius = cat([f.radius for f in found])
+    m = len(found)
+    regs = [e[2] for e in found]
+    u0 = remap[np.fromiter((e[0] for e in found), np.intp, m)]
+    v0 = remap[np.fromiter((e[1] for e in found), np.intp, m)]
+    lat = np.fromiter((r.kind == "lateral" for r in regs), bool, m)
+    rlen = np.fromiter((len(r.b) for r in regs), np.intp, m)
+    A = cat([r.A for r in regs])
+    b = cat([r.b for r in regs])
+    nan4 = np.full(4, np.nan)
+    normal = np.array([nan4 if r.normal is None else r.normal for r in regs], float)
+    offset = np.fromiter((r.offset for r in regs), float, m)
+    theta = np.array([r.theta for r in regs], float).reshape(m, 2)
+    center = np.array([r.center for r in regs], float).reshape(m, 5)
+    radius = np.fromiter((r.radius for r in regs), float, m)
     flip = lat & (u0 > v0)
     normal[flip] = -normal[flip]
     offset[flip] = -offset[flip]
