@@ -343,10 +343,18 @@ class _UnionFind:
         self.members[keep], self.members[gone] = a_list, []
 
     def union_all(self, us: list[int], vs: list[int]) -> None:
-        """:meth:`union` of every pair ``(us[t], vs[t])``, in order."""
-        union = self.union
+        """:meth:`union` of every pair ``(us[t], vs[t])``, in order (the roots found inline,
+        by :meth:`find`'s path halving: most pairs are already joined)."""
+        p, union = self.parent, self.union
         for a, b in zip(us, vs, strict=True):
-            union(a, b)
+            while p[a] != a:
+                p[a] = p[p[a]]
+                a = p[a]
+            while p[b] != b:
+                p[b] = p[p[b]]
+                b = p[b]
+            if a != b:
+                union(a, b)
 
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
