@@ -55,7 +55,7 @@ def test_tie_key_orders_as_the_float():
         def __init__(self, f):
             self.f = f
 
-        def f_of(self, t):
+        def __call__(self, t):
             _S.calls += 1
             return self.f[t]
 
@@ -151,3 +151,24 @@ def test_static_memo_is_per_inputs_and_answers_as_cold():
     del inputs, st, g1, g2
     gc.collect()
     assert len(lz._STATIC) < n
+
+
+@pytest.mark.parametrize("name", ["paper", "room_32_32_4"])
+def test_a_lazy_plan_leaves_no_reference_cycle(name):
+    """A search's queue keys must not refer back to the search: a cycle keeps every built
+    cell alive until the cyclic collector runs (and its runs cost milliseconds)."""
+    import gc
+
+    from corral.pipeline import plan_scenario
+
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    plan_scenario(sc, lazy=True)
+    gc.collect()
+    gc.disable()
+    try:
+        p = plan_scenario(sc, lazy=True)
+        assert p.plan is not None
+        del p
+        assert gc.collect() == 0
+    finally:
+        gc.enable()

@@ -415,19 +415,44 @@ class _MeanBounds:
         return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
 
 
+class _TieBreak:
+    """The queue's tie-break of a task, ``d(start tasks, t) + d(t, goal tasks)`` on the task
+    graph (m), its distances made on first use (:class:`_TaskDistance`). Apart from the
+    search, so that the queue's keys referring to it make no reference cycle (a cycle
+    would keep each search's cells alive until the cyclic garbage collector runs)."""
+
+    def __init__(self, inputs: BuildInputs, static: _Static, start_tasks: list[Task],
+                 goal_tasks: list[Task]) -> None:
+        self.inputs, self.static = inputs, static
+        self.q, self.nd = len(inputs.slices), len(inputs.districts)
+        self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
+        self._f: tuple[_TaskDistance, _TaskDistance] | None = None
+
+    def __call__(self, t: Task) -> float:
+        if self._f is None:
+            lateral, wr = self.static.arcs(self.inputs)
+            nd = self.nd
+            self._f = (_TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.start_tasks]),
+                       _TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.goal_tasks]))
+        x = t[0] * self.nd + t[1]
+        d_s, d_g = self._f
+        return d_s(x) + d_g(x)
+
+
 class _TieKey:
-    """The queue's tie-break ``f`` of a task (:meth:`_Search.f_of`), computed only when two
+    """The queue's tie-break ``f`` of a task (:class:`_TieBreak`), computed only when two
     entries of equal rank and ``h`` are compared: the heap orders as with the float itself,
-    but a search without such a tie never makes the task graph's distances (two Dijkstra
-    runs, the largest part of a short search's bookkeeping)."""
+    but a search without such a tie never makes the task graph's distances."""
 
-    __slots__ = ("search", "task")
+    __slots__ = ("f", "task")
 
-    def __init__(self, search: _Search, task: Task) -> None:
-        self.search, self.task = search, task
+    def __init__(self, f: _TieBreak, task: Task) -> None:
+        self.f, self.task = f, task
 
     def value(self) -> float:
-        return self.search.f_of(self.task)
+        return self.f(self.task)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, _TieKey) and self.value() == other.value()
@@ -480,22 +505,13 @@ class _Search:
         # unbuilt tasks next to a task holding a cell of the start's / goal's component: a
         # side with none left (and its own tasks built) is closed
         self.frontier: tuple[set[Task], set[Task]] = (set(), set())
-        self._f: tuple[_TaskDistance, _TaskDistance] | None = None
+        self.tie = _TieBreak(inputs, self.static, start_tasks, goal_tasks)
         self.decompose_seconds = self.edges_seconds = 0.0  # s, summed over the built tasks
 
     def f_of(self, t: Task) -> float:
         """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
         that ends with the start and goal tasks never needs it)."""
-        if self._f is None:
-            lateral, wr = self.static.arcs(self.inputs)
-            nd = self.nd
-            self._f = (_TaskDistance(self.q, nd, lateral, wr,
-                                     [k * nd + d for k, d in self.start_tasks]),
-                       _TaskDistance(self.q, nd, lateral, wr,
-                                     [k * nd + d for k, d in self.goal_tasks]))
-        x = t[0] * self.nd + t[1]
-        d_s, d_g = self._f
-        return d_s(x) + d_g(x)
+        return self.tie(t)
 
     def neighbours(self, t: Task) -> list[Task]:
         tk, td = t
@@ -572,7 +588,7 @@ class _Search:
                         hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
                 if nb not in self.built and h < self.queued.get(nb, np.inf):
                     self.queued[nb] = h
-                    heapq.heappush(self.heap, (1, h, _TieKey(self, nb), *nb))
+                    heapq.heappush(self.heap, (1, h, _TieKey(self.tie, nb), *nb))
 
     def closed(self) -> bool:
         """One side's component has no unbuilt neighbouring task left (nor unbuilt own
