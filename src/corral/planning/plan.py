@@ -23,7 +23,7 @@ from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
 from ..table import containing, containing_cells
-from .graph import CellGraph, Edge, EdgeTable, edge_arrays
+from .graph import CellGraph, Edge, EdgeTable
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 
@@ -57,7 +57,7 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     (not Chebyshev or exit centres, LP optima that need not be unique) make the metric
     costs follow a translated, rotated or scaled scene (tests/test_invariance.py).
     """
-    u, v, lateral = edge_arrays(graph)
+    u, v, lateral = _field(graph, "u"), _field(graph, "v"), _field(graph, "lateral")
     if costs.kind == "unit":
         return np.where(lateral, float(costs.lateral), float(costs.rotation))
     cells = graph.cspace.cells
@@ -111,15 +111,39 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
     return out
 
 
-def _ends(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """The edges' ``u``, ``v`` and ``index`` in ``graph.edges`` order: a table's arrays (its
-    indices are its positions), or read off the edge objects (anything with those fields)."""
+#: The edges' fields of a graph whose edges are objects (a loaded or hand-made graph), read
+#: once and kept while the graph lives (:func:`_field`): edge_costs and _topology both need
+#: ``u`` and ``v``, and on a city map's 84 173 Edge objects each pass costs ~0.03 s.
+_FIELDS: weakref.WeakKeyDictionary[CellGraph, dict[str, NDArray]] = weakref.WeakKeyDictionary()
+
+
+def _field(graph: CellGraph, name: str) -> NDArray:
+    """The edges' ``u``, ``v``, ``index`` (intp) or ``lateral`` (bool) in ``graph.edges``
+    order: a table's arrays (its indices are its positions), or read off the edge objects
+    once (anything with those fields; ``lateral`` from ``kind``: the values of
+    :func:`~corral.planning.graph.edge_arrays`)."""
     E = graph.edges
     if isinstance(E, EdgeTable):
-        return E.u, E.v, np.arange(len(E), dtype=np.intp)
-    m = len(E)
-    u, v, idx = (np.fromiter((getattr(e, k) for e in E), np.intp, m) for k in ("u", "v", "index"))
-    return u, v, idx
+        return np.arange(len(E), dtype=np.intp) if name == "index" else getattr(E, name)
+    try:
+        memo = _FIELDS.setdefault(graph, {})
+    except TypeError:  # not weak-referable
+        memo = {}
+    out = memo.get(name)
+    if out is None:
+        m = len(E)
+        if name == "lateral":
+            out = np.fromiter((e.kind == "lateral" for e in E), bool, m)
+        else:
+            out = np.fromiter((getattr(e, name) for e in E), np.intp, m)
+        out.setflags(write=False)
+        memo[name] = out
+    return out
+
+
+def _ends(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The edges' ``u``, ``v`` and ``index`` in ``graph.edges`` order (:func:`_field`)."""
+    return _field(graph, "u"), _field(graph, "v"), _field(graph, "index")
 
 
 def _cost_matrix(n: int, a: NDArray[np.intp], b: NDArray[np.intp], w: FloatArray,
