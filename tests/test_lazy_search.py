@@ -100,10 +100,13 @@ def test_lazy_edge_table_equals_the_full_graphs_regions(name):
 
 
 @pytest.mark.parametrize("name", ["paper", "doorway", "room_32_32_4"])
-def test_mean_filter_gives_the_exact_least_distance(name):
+@pytest.mark.parametrize("always_filter", [True, False])
+def test_mean_filter_gives_the_exact_least_distance(name, always_filter, monkeypatch):
     """Every task of a full build, random subsets of its cells, targets at cell means (ties
     at distance 0), on vertices, nearby and far away: the filtered least equals the least of
-    the per-cell NumPy means, bit for bit."""
+    the per-cell NumPy means, bit for bit (the filter forced on every subset, or not)."""
+    if always_filter:
+        monkeypatch.setattr(lz, "MEAN_FILTER_MIN", 0)
     sc = load_scenario(EXAMPLES / f"{name}.toml")
     inputs = build_inputs(sc)
     rng = np.random.default_rng(7)

@@ -249,6 +249,14 @@ def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     return _end_tasks(inputs, [state])[0]
 
 
+def _in_slices(inputs: BuildInputs, Z: FloatArray) -> NDArray[np.bool_]:
+    """(n, q): state ``Z[j]``'s θ lies in slice k (``Slice.contains_angle``'s formula,
+    elementwise: the same answers)."""
+    st, tol = _static(inputs), inputs.tol
+    t = offset_from(Z[:, 2:3], st.lo[None, :])
+    return (t <= (st.hi - st.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
+
+
 def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     """:func:`_state_tasks` of several states at once: one slice test and one distance query
     for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
@@ -256,9 +264,7 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     tol = inputs.tol
     st = _static(inputs)
     Z = np.array([s.as_array() for s in states])
-    lo, hi = st.lo, st.hi
-    t = offset_from(Z[:, 2:3], lo[None, :])
-    in_slice = (t <= (hi - lo) + tol.angle) | (t >= TWO_PI - tol.angle)
+    in_slice = _in_slices(inputs, Z)
     pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
     near = shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas
     index = st.index
@@ -270,18 +276,17 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     return out
 
 
-def _holding(pieces: Pieces, first: int, sl: Slice, z5: FloatArray,
-             tol: Tolerance) -> list[int]:
-    """The cells of one task (its ``pieces``, numbered from ``first``; all of slice ``sl``)
-    that hold the state ``z5``: θ in the slice, (x, y, w, h) in the cell within ``tol.feas``
-    (as ``Cell.contains``), for all at once.
+def _holding(pieces: Pieces, first: int, z5: FloatArray, tol: Tolerance) -> list[int]:
+    """The cells of one task (its ``pieces``, numbered from ``first``) that hold the state
+    ``z5`` whose θ lies in their slice (the caller's test, :func:`_in_slices`): (x, y, w, h)
+    in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
 
     The product runs on the task's flat rows, which are its cells' rows concatenated in
     piece order: the same matrix as a concatenation of the cells' own rows, so the same
     bits (a BLAS product's bits may depend on a row's place in the matrix)."""
     A, b, ra = pieces.flat[:3]
     n = len(ra) - 1
-    if n <= 0 or not bool(sl.contains_angle(float(z5[2]), tol=tol)):
+    if n <= 0:
         return []
     r1 = int(ra[-1])
     inside = A[:r1] @ z5[[0, 1, 3, 4]] <= b[:r1] + tol.feas
@@ -367,6 +372,10 @@ class _UnionFind:
 #: vertex mean (and the subtraction and hypot after it) can differ.
 MEAN_FILTER_SLACK = 64 * 2.0**-52
 
+#: At most this many cells asked: :class:`_MeanBounds` takes each one's own mean (the
+#: filter's fixed cost, ~6 NumPy calls, exceeds a few means).
+MEAN_FILTER_MIN = 6
+
 
 class _MeanBounds:
     """The distance (m) from a target to the nearest vertex mean of some cells of one task,
@@ -384,18 +393,20 @@ class _MeanBounds:
     the same value, bit for bit (tests/test_lazy_search.py)."""
 
     def __init__(self, part: _Partial, pieces: Pieces, ids: list[int]) -> None:
-        self.part = part
+        self.part, self.pieces = part, pieces
         self.first = ids[0] if ids else 0
-        V, va = pieces.flat[3], pieces.flat[4]
         self.exact: dict[int, FloatArray] = {}
-        if not ids:
-            self.S, self.span, self.nv = np.zeros((0, 2)), 0.0, 1
-            return
-        XY = V[:int(va[-1]), :2]
-        counts = np.diff(va)
-        self.S = np.add.reduceat(XY, va[:-1], axis=0) / counts[:, None]
-        self.span = float(np.abs(XY).max())
-        self.nv = int(counts.max())
+        self._S: tuple[FloatArray, float, int] | None = None
+
+    def _approx(self) -> tuple[FloatArray, float, int]:
+        """The reduction's means (n, 2), the largest |x|, |y| and vertices per cell."""
+        if self._S is None:
+            V, va = self.pieces.flat[3], self.pieces.flat[4]
+            XY = V[:int(va[-1]), :2]
+            counts = np.diff(va)
+            self._S = (np.add.reduceat(XY, va[:-1], axis=0) / counts[:, None],
+                       float(np.abs(XY).max()), int(counts.max()))
+        return self._S
 
     def mean(self, i: int) -> FloatArray:
         """Cell i's (x, y) vertex mean as ``mean`` gives it (m)."""
@@ -406,11 +417,14 @@ class _MeanBounds:
 
     def least_distance(self, ids: list[int], target: FloatArray) -> float:
         """min over ``ids`` of ``float(np.hypot(*(mean(i) - target[:2])))`` (m)."""
+        if len(ids) <= MEAN_FILTER_MIN:  # a few cells: each one's own mean is cheaper
+            return min(float(np.hypot(*(self.mean(i) - target[:2]))) for i in ids)
+        S, span, nv = self._approx()
         loc = np.asarray(ids, np.intp) - self.first
         tx, ty = float(target[0]), float(target[1])
-        da = np.hypot(self.S[loc, 0] - tx, self.S[loc, 1] - ty)
+        da = np.hypot(S[loc, 0] - tx, S[loc, 1] - ty)
         lo = float(da.min())
-        margin = MEAN_FILTER_SLACK * self.nv * (self.span + abs(tx) + abs(ty) + lo + 1.0)
+        margin = MEAN_FILTER_SLACK * nv * (span + abs(tx) + abs(ty) + lo + 1.0)
         cand = np.flatnonzero(da <= lo + margin).tolist()
         return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
 
@@ -483,6 +497,8 @@ class _Search:
         # every built task's edges (u, v, region) (cells in build order), in build order
         self.found: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
+        # per slice: it holds the start's (goal's) θ
+        self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
         # per cell: its task; per task: its _MeanBounds (update reads them for both sides)
@@ -533,10 +549,11 @@ class _Search:
         self.built[t] = new
         self.frontier[0].discard(t)
         self.frontier[1].discard(t)
-        sl = self.inputs.slices[k]
-        for z, cells, bit in ((self.z_start, self.start_cells, 1),
-                              (self.z_goal, self.goal_cells, 2)):
-            for i in _holding(pieces, new[0] if new else 0, sl, z, self.tol):
+        for z, cells, bit, holds in ((self.z_start, self.start_cells, 1, self.holds[0]),
+                                     (self.z_goal, self.goal_cells, 2, self.holds[1])):
+            if not holds[k]:
+                continue
+            for i in _holding(pieces, new[0] if new else 0, z, self.tol):
                 cells.append(i)
                 self.uf.mark(i, bit)
         t0 = time.perf_counter()
