@@ -35,6 +35,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 import shapely
@@ -779,10 +780,10 @@ def _edge_table(found: list[tuple[int, int, ExitRegion]], remap: NDArray[np.intp
     A = cat([r.A for r in regs])
     b = cat([r.b for r in regs])
     nan4 = np.full(4, np.nan)
-    normal = np.array([nan4 if r.normal is None else r.normal for r in regs], float)
+    normal = cat([nan4 if r.normal is None else r.normal for r in regs]).reshape(m, 4)
     offset = np.fromiter((r.offset for r in regs), float, m)
-    theta = np.array([r.theta for r in regs], float).reshape(m, 2)
-    center = np.array([r.center for r in regs], float).reshape(m, 5)
+    theta = np.fromiter(chain.from_iterable(r.theta for r in regs), float, 2 * m).reshape(m, 2)
+    center = cat([r.center for r in regs]).reshape(m, 5)
     radius = np.fromiter((r.radius for r in regs), float, m)
     flip = lat & (u0 > v0)
     normal[flip] = -normal[flip]
