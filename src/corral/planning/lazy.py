@@ -31,15 +31,16 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import time
+import weakref
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
-from shapely.geometry import Point
 from shapely.strtree import STRtree
 
 from ..cspace.build import (
@@ -52,10 +53,11 @@ from ..cspace.build import (
 )
 from ..cspace.decompose import Pieces
 from ..cspace.slices import Slice
-from ..geometry.hpoly import readonly
+from ..geometry.angles import TWO_PI, offset_from
 from ..scenario import Scenario, State
+from ..table import ranges
 from ..tolerance import Tolerance
-from .graph import CellGraph, Edge, ExitRegion, lateral_edges, rotational_edges
+from .graph import CellGraph, EdgeTable, ExitRegion, lateral_edges, rotational_edges
 from .plan import plan_route
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
@@ -112,6 +114,22 @@ def _district_adjacency(inputs: BuildInputs) -> list[list[int]]:
     return [sorted(x) for x in out]
 
 
+def _task_weights(inputs: BuildInputs, adj: list[list[int]]
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
+    """``(src, dst, w_lat, w_rot)``: the task graph's lateral arcs ``src[t] -> dst[t]``
+    between districts (the same in every slice) and their weights (m, centroid distance),
+    and per slice k the weight (m, ``reach × Δ_k``) of its arcs to k ± 1."""
+    nd = len(inputs.districts)
+    cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
+    C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
+    src = np.repeat(np.arange(nd), [len(a) for a in adj])
+    dst = np.array([dj for a in adj for dj in a], np.intp)
+    w_lat = np.maximum(np.hypot(*(C[src] - C[dst]).T), inputs.tol.feas)
+    width = np.array([sl.hi - sl.lo for sl in inputs.slices])
+    w_rot = np.maximum(inputs.reach * width, inputs.tol.feas)
+    return src, dst, w_lat, w_rot
+
+
 def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_matrix:
     """The weighted task graph (nodes ``k * n_districts + di``) over the district adjacency
     ``adj`` (:func:`_district_adjacency` when not given).
@@ -121,19 +139,13 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     """
     nd, q = len(inputs.districts), len(inputs.slices)
     adj = adj if adj is not None else _district_adjacency(inputs)
-    cen = shapely.centroid(np.array(inputs.district_polygons, dtype=object))
-    C = np.column_stack([shapely.get_x(cen), shapely.get_y(cen)])
     # the same entries as a loop over (k, di, neighbour), as arrays: a Python loop over every
     # task was most of a small lazy search's bookkeeping
-    src = np.repeat(np.arange(nd), [len(a) for a in adj])
-    dst = np.array([dj for a in adj for dj in a], np.intp)
-    w_lat = np.maximum(np.hypot(*(C[src] - C[dst]).T), inputs.tol.feas)
+    src, dst, w_lat, w_rot = _task_weights(inputs, adj)
     base = np.arange(q, dtype=np.intp)[:, None] * nd
     rows = [(base + src).ravel()]
     cols = [(base + dst).ravel()]
     w = [np.tile(w_lat, q)]
-    width = np.array([sl.hi - sl.lo for sl in inputs.slices])
-    w_rot = np.maximum(inputs.reach * width, inputs.tol.feas)
     k = np.arange(q, dtype=np.intp)
     # the neighbouring slices k ± 1 (θ wraps): two with q >= 3, one with q = 2, none with 1
     for step in (1, -1)[:max(0, min(2, q - 1))]:
@@ -146,30 +158,141 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     return M
 
 
+class _TaskDistance:
+    """Distances (m) on :func:`task_graph` from a set of source tasks, settled on demand: a
+    Dijkstra on plain lists that runs only until the asked task is settled (a search asks
+    for a few tasks near its ends; hand-written since SciPy's call costs more than that).
+
+    The same values as ``scipy.sparse.csgraph.dijkstra(task_graph(...), indices=sources,
+    min_only=True)``, bit for bit: the same arcs and weights (:func:`_task_weights`), and a
+    Dijkstra's distances do not depend on its order (each is the least, over paths, of the
+    path's rounded sum: rounding is monotone and the weights are positive);
+    tests/test_lazy_search.py compares them on every task of three scenes."""
+
+    def __init__(self, q: int, nd: int, lateral: list[list[tuple[int, float]]],
+                 w_rot: list[float], sources: list[int]) -> None:
+        self.q, self.nd, self.lateral, self.w_rot = q, nd, lateral, w_rot
+        n = q * nd
+        self.done: list[float | None] = [None] * n  # settled distances
+        self.tent = [math.inf] * n
+        for s in sources:
+            self.tent[s] = 0.0
+        self.heap = [(0.0, s) for s in sorted(set(sources))]
+
+    def __call__(self, x: int) -> float:
+        done, tent, heap = self.done, self.tent, self.heap
+        q, nd, lateral, w_rot = self.q, self.nd, self.lateral, self.w_rot
+        pop, push = heapq.heappop, heapq.heappush
+        while done[x] is None and heap:
+            d, u = pop(heap)
+            if done[u] is not None:
+                continue
+            done[u] = d
+            k, di = divmod(u, nd)
+            base = k * nd
+            for dj, w in lateral[di]:
+                y = base + dj
+                t = d + w
+                if done[y] is None and t < tent[y]:
+                    tent[y] = t
+                    push(heap, (t, y))
+            t = d + w_rot[k]
+            for y in (((k + 1) % q) * nd + di, ((k - 1) % q) * nd + di):
+                if done[y] is None and t < tent[y]:
+                    tent[y] = t
+                    push(heap, (t, y))
+        dx = done[x]
+        return math.inf if dx is None else dx
+
+
+class _Static:
+    """What a search needs of the scenario's inputs whatever the query: the districts as a
+    shapely array, the slices' bounds, the district adjacency, and (made on first use) the
+    task graph's arcs as plain lists. Kept per :class:`BuildInputs` object while it lives
+    (:func:`_static`), so that a further query on the same inputs (a prepared scenario,
+    whose inputs are memoised) does not make them again; a new inputs object starts empty."""
+
+    def __init__(self, inputs: BuildInputs) -> None:
+        # (no reference to inputs: the memo's values must not keep their keys alive)
+        self.polys = np.array(inputs.district_polygons, dtype=object)
+        self.lo = np.array([sl.lo for sl in inputs.slices])
+        self.hi = np.array([sl.hi for sl in inputs.slices])
+        self.index = [sl.index for sl in inputs.slices]
+        self.adj = _district_adjacency(inputs)
+        self._arcs: tuple[list[list[tuple[int, float]]], list[float]] | None = None
+
+    def arcs(self, inputs: BuildInputs) -> tuple[list[list[tuple[int, float]]], list[float]]:
+        """Per district its lateral arcs ``(dj, w)`` and per slice the rotational weight (m),
+        those of :func:`task_graph` (:func:`_task_weights`) of ``inputs`` (these ones')."""
+        if self._arcs is None:
+            src, dst, w_lat, w_rot = _task_weights(inputs, self.adj)
+            lateral: list[list[tuple[int, float]]] = [[] for _ in inputs.districts]
+            for a, b, w in zip(src.tolist(), dst.tolist(), w_lat.tolist(), strict=True):
+                lateral[a].append((b, w))
+            self._arcs = (lateral, w_rot.tolist())
+        return self._arcs
+
+
+_STATIC: weakref.WeakKeyDictionary[BuildInputs, _Static] = weakref.WeakKeyDictionary()
+
+
+def _static(inputs: BuildInputs) -> _Static:
+    """The :class:`_Static` of ``inputs`` (made on first use, kept while they live)."""
+    st = _STATIC.get(inputs)
+    if st is None:
+        st = _STATIC[inputs] = _Static(inputs)
+    return st
+
+
 def _state_tasks(inputs: BuildInputs, state: State) -> list[Task]:
     """Tasks whose cells may hold ``state``: the slices containing θ, the districts within
     ``10 tol.feas`` of (x, y) (generous: a task too many only costs time)."""
-    z = state.as_array()
-    ks = [sl.index for sl in inputs.slices if bool(sl.contains_angle(float(z[2]), tol=inputs.tol))]
-    p = Point(float(z[0]), float(z[1]))
-    dist = shapely.distance(np.array(inputs.district_polygons, dtype=object), p)
-    ds = np.flatnonzero(dist <= 10 * inputs.tol.feas).tolist()
-    return [(k, di) for k in ks for di in ds]
+    return _end_tasks(inputs, [state])[0]
 
 
-def _holding(part: _Partial, ids: list[int], sl: Slice, z5: FloatArray,
-             tol: Tolerance) -> list[int]:
-    """The cells ``ids`` (all of slice ``sl``) that hold the state ``z5``: θ in the slice,
-    (x, y, w, h) in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once."""
-    if not ids or not bool(sl.contains_angle(float(z5[2]), tol=tol)):
+def _in_slices(inputs: BuildInputs, Z: FloatArray) -> NDArray[np.bool_]:
+    """(n, q): state ``Z[j]``'s θ lies in slice k (``Slice.contains_angle``'s formula,
+    elementwise: the same answers)."""
+    st, tol = _static(inputs), inputs.tol
+    t = offset_from(Z[:, 2:3], st.lo[None, :])
+    return (t <= (st.hi - st.lo) + tol.angle) | (t >= TWO_PI - tol.angle)
+
+
+def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
+    """:func:`_state_tasks` of several states at once: one slice test and one distance query
+    for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
+    GEOS' point-polygon distance)."""
+    tol = inputs.tol
+    st = _static(inputs)
+    Z = np.array([s.as_array() for s in states])
+    in_slice = _in_slices(inputs, Z)
+    pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
+    near = shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas
+    index = st.index
+    out = []
+    for j in range(len(states)):
+        ks = [index[k] for k in np.flatnonzero(in_slice[j]).tolist()]
+        ds = np.flatnonzero(near[j]).tolist()
+        out.append([(k, di) for k in ks for di in ds])
+    return out
+
+
+def _holding(pieces: Pieces, first: int, z5: FloatArray, tol: Tolerance) -> list[int]:
+    """The cells of one task (its ``pieces``, numbered from ``first``) that hold the state
+    ``z5`` whose θ lies in their slice (the caller's test, :func:`_in_slices`): (x, y, w, h)
+    in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
+
+    The product runs on the task's flat rows, which are its cells' rows concatenated in
+    piece order: the same matrix as a concatenation of the cells' own rows, so the same
+    bits (a BLAS product's bits may depend on a row's place in the matrix)."""
+    A, b, ra = pieces.flat[:3]
+    n = len(ra) - 1
+    if n <= 0:
         return []
-    cells = [part.cells[i] for i in ids]
-    A = np.concatenate([c.A for c in cells])
-    b = np.concatenate([c.b for c in cells])
-    n = np.array([len(c.b) for c in cells])
-    inside = A @ z5[[0, 1, 3, 4]] <= b + tol.feas
-    ok = np.logical_and.reduceat(inside, np.cumsum(n) - n)
-    return [i for i, o in zip(ids, ok.tolist(), strict=True) if o]
+    r1 = int(ra[-1])
+    inside = A[:r1] @ z5[[0, 1, 3, 4]] <= b[:r1] + tol.feas
+    ok = np.logical_and.reduceat(inside, ra[:-1])
+    return (np.flatnonzero(ok) + first).tolist()
 
 
 class _UnionFind:
@@ -225,17 +348,134 @@ class _UnionFind:
         a_list.extend(b_list)
         self.members[keep], self.members[gone] = a_list, []
 
+    def union_all(self, us: list[int], vs: list[int]) -> None:
+        """:meth:`union` of every pair ``(us[t], vs[t])``, in order (the roots found inline,
+        by :meth:`find`'s path halving: most pairs are already joined)."""
+        p, union = self.parent, self.union
+        for a, b in zip(us, vs, strict=True):
+            while p[a] != a:
+                p[a] = p[p[a]]
+                a = p[a]
+            while p[b] != b:
+                p[b] = p[p[b]]
+                b = p[b]
+            if a != b:
+                union(a, b)
+
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
         out, self.joined = self.joined, ([], [])
         return out
 
 
-def _flip(region: ExitRegion) -> ExitRegion:
-    """The same lateral region seen from the other cell (normal and offset negated)."""
-    assert region.normal is not None  # a lateral region has a normal
-    return ExitRegion(region.kind, region.A, region.b, readonly(-region.normal), -region.offset,
-                      region.theta, region.center, region.radius)
+#: Relative slack (dimensionless) of :class:`_MeanBounds`' filter: a generous multiple of
+#: the unit roundoff 2⁻⁵² bounding, per vertex summed, how far two summation orders of a
+#: vertex mean (and the subtraction and hypot after it) can differ.
+MEAN_FILTER_SLACK = 64 * 2.0**-52
+
+#: At most this many cells asked: :class:`_MeanBounds` takes each one's own mean (the
+#: filter's fixed cost, ~6 NumPy calls, exceeds a few means).
+MEAN_FILTER_MIN = 6
+
+
+class _MeanBounds:
+    """The distance (m) from a target to the nearest vertex mean of some cells of one task,
+    as the search defines it: ``np.hypot(*(cell.vertices[:, :2].mean(axis=0) - target))``
+    per cell, the least of them; with one NumPy mean per cell only for the cells that can
+    be the least.
+
+    All of the task's means are first made at once from its flat vertices (one reduction:
+    sums in another order than ``mean``'s pairwise sums, so they may differ in the last
+    bits). Of the asked cells, those whose such distance lies within ``margin`` of the least
+    are the candidates; ``margin`` = ``MEAN_FILTER_SLACK`` × (vertices per cell) × (the
+    task's largest |x|, |y| + |target| + distance + 1 m) exceeds twice any difference
+    between the two orders' distances, so the exact least is a candidate's. The exact
+    distances of the candidates (usually one) are then made as the search always made them:
+    the same value, bit for bit (tests/test_lazy_search.py)."""
+
+    def __init__(self, part: _Partial, pieces: Pieces, ids: list[int]) -> None:
+        self.part, self.pieces = part, pieces
+        self.first = ids[0] if ids else 0
+        self.exact: dict[int, FloatArray] = {}
+        self._S: tuple[FloatArray, float, int] | None = None
+
+    def _approx(self) -> tuple[FloatArray, float, int]:
+        """The reduction's means (n, 2), the largest |x|, |y| and vertices per cell."""
+        if self._S is None:
+            V, va = self.pieces.flat[3], self.pieces.flat[4]
+            XY = V[:int(va[-1]), :2]
+            counts = np.diff(va)
+            self._S = (np.add.reduceat(XY, va[:-1], axis=0) / counts[:, None],
+                       float(np.abs(XY).max()), int(counts.max()))
+        return self._S
+
+    def mean(self, i: int) -> FloatArray:
+        """Cell i's (x, y) vertex mean as ``mean`` gives it (m)."""
+        m = self.exact.get(i)
+        if m is None:
+            m = self.exact[i] = self.part.cells[i].vertices[:, :2].mean(axis=0)
+        return m
+
+    def least_distance(self, ids: list[int], target: FloatArray) -> float:
+        """min over ``ids`` of ``float(np.hypot(*(mean(i) - target[:2])))`` (m)."""
+        if len(ids) <= MEAN_FILTER_MIN:  # a few cells: each one's own mean is cheaper
+            return min(float(np.hypot(*(self.mean(i) - target[:2]))) for i in ids)
+        S, span, nv = self._approx()
+        loc = np.asarray(ids, np.intp) - self.first
+        tx, ty = float(target[0]), float(target[1])
+        da = np.hypot(S[loc, 0] - tx, S[loc, 1] - ty)
+        lo = float(da.min())
+        margin = MEAN_FILTER_SLACK * nv * (span + abs(tx) + abs(ty) + lo + 1.0)
+        cand = np.flatnonzero(da <= lo + margin).tolist()
+        return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
+
+
+class _TieBreak:
+    """The queue's tie-break of a task, ``d(start tasks, t) + d(t, goal tasks)`` on the task
+    graph (m), its distances made on first use (:class:`_TaskDistance`). Apart from the
+    search, so that the queue's keys referring to it make no reference cycle (a cycle
+    would keep each search's cells alive until the cyclic garbage collector runs)."""
+
+    def __init__(self, inputs: BuildInputs, static: _Static, start_tasks: list[Task],
+                 goal_tasks: list[Task]) -> None:
+        self.inputs, self.static = inputs, static
+        self.q, self.nd = len(inputs.slices), len(inputs.districts)
+        self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
+        self._f: tuple[_TaskDistance, _TaskDistance] | None = None
+
+    def __call__(self, t: Task) -> float:
+        if self._f is None:
+            lateral, wr = self.static.arcs(self.inputs)
+            nd = self.nd
+            self._f = (_TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.start_tasks]),
+                       _TaskDistance(self.q, nd, lateral, wr,
+                                     [k * nd + d for k, d in self.goal_tasks]))
+        x = t[0] * self.nd + t[1]
+        d_s, d_g = self._f
+        return d_s(x) + d_g(x)
+
+
+class _TieKey:
+    """The queue's tie-break ``f`` of a task (:class:`_TieBreak`), computed only when two
+    entries of equal rank and ``h`` are compared: the heap orders as with the float itself,
+    but a search without such a tie never makes the task graph's distances."""
+
+    __slots__ = ("f", "task")
+
+    def __init__(self, f: _TieBreak, task: Task) -> None:
+        self.f, self.task = f, task
+
+    def value(self) -> float:
+        return self.f(self.task)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _TieKey) and self.value() == other.value()
+
+    def __lt__(self, other: _TieKey) -> bool:
+        return self.value() < other.value()
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 class _Search:
@@ -250,19 +490,25 @@ class _Search:
         self.inputs, self.tol = inputs, inputs.tol
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
-        self.adj = _district_adjacency(inputs)
+        self.static = _static(inputs)
+        self.adj = self.static.adj
         self.part = _Partial(inputs.slices, inputs.tol)
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
-        self.raw: list[tuple[int, int, ExitRegion]] = []
+        # every built task's edges (u, v, region) (cells in build order), in build order
+        self.found: list[tuple[int, int, ExitRegion]] = []
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
+        # per slice: it holds the start's (goal's) θ
+        self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
-        self.means: list[FloatArray] = []  # per cell: the (x, y) mean of its vertices, m
+        # per cell: its task; per task: its _MeanBounds (update reads them for both sides)
+        self.cell_task: list[Task] = []
+        self.means: dict[Task, _MeanBounds] = {}
         # (rank, h, f, k, di): the start and goal tasks first (rank 0), then by h, how close
         # the nearest cell of the start's (goal's) component in a built neighbour comes to
         # the goal (start), then by f, then (k, di)
-        self.heap: list[tuple[int, float, float, int, int]] = []
+        self.heap: list[tuple[int, float, float | _TieKey, int, int]] = []
         self.queued: dict[Task, float] = {}
         for t in dict.fromkeys(start_tasks + goal_tasks):
             heapq.heappush(self.heap, (0, 0.0, 0.0, *t))
@@ -276,19 +522,13 @@ class _Search:
         # unbuilt tasks next to a task holding a cell of the start's / goal's component: a
         # side with none left (and its own tasks built) is closed
         self.frontier: tuple[set[Task], set[Task]] = (set(), set())
-        self._f: FloatArray | None = None
+        self.tie = _TieBreak(inputs, self.static, start_tasks, goal_tasks)
         self.decompose_seconds = self.edges_seconds = 0.0  # s, summed over the built tasks
 
     def f_of(self, t: Task) -> float:
         """d(start tasks, t) + d(t, goal tasks) on the task graph (made on first use: a search
         that ends with the start and goal tasks never needs it)."""
-        if self._f is None:
-            M = task_graph(self.inputs, self.adj)
-            nd = self.nd
-            d_s = dijkstra(M, indices=[k * nd + d for k, d in self.start_tasks], min_only=True)
-            d_g = dijkstra(M, indices=[k * nd + d for k, d in self.goal_tasks], min_only=True)
-            self._f = d_s + d_g
-        return float(self._f[t[0] * self.nd + t[1]])
+        return self.tie(t)
 
     def neighbours(self, t: Task) -> list[Task]:
         tk, td = t
@@ -302,24 +542,27 @@ class _Search:
         t0 = time.perf_counter()
         new = _build_task(self.part, self.inputs, k, di)
         self.decompose_seconds += time.perf_counter() - t0
+        pieces = self.part.pieces[t]
         # each cell's (x, y) vertex mean, made once (update reads it for both sides)
-        self.means += [self.part.cells[i].vertices[:, :2].mean(axis=0) for i in new]
+        self.means[t] = _MeanBounds(self.part, pieces, new)
+        self.cell_task += [t] * len(new)
         self.uf.add(len(new))
         self.built[t] = new
         self.frontier[0].discard(t)
         self.frontier[1].discard(t)
-        sl = self.inputs.slices[k]
-        for z, cells, bit in ((self.z_start, self.start_cells, 1),
-                              (self.z_goal, self.goal_cells, 2)):
-            for i in _holding(self.part, new, sl, z, self.tol):
+        for z, cells, bit, holds in ((self.z_start, self.start_cells, 1, self.holds[0]),
+                                     (self.z_goal, self.goal_cells, 2, self.holds[1])):
+            if not holds[k]:
+                continue
+            for i in _holding(pieces, new[0] if new else 0, z, self.tol):
                 cells.append(i)
                 self.uf.mark(i, bit)
         t0 = time.perf_counter()
-        found = _new_edges(self.part, self.built, self.adj, self.q, k, di, new)
+        found = _new_edges(self.part, self.built, self.cell_task, self.adj, self.q, k, di,
+                           new)
         self.edges_seconds += time.perf_counter() - t0
-        for a, b, reg in found:
-            self.raw.append((a, b, reg))
-            self.uf.union(a, b)
+        self.found += found
+        self.uf.union_all([e[0] for e in found], [e[1] for e in found])
         return new
 
     def joined(self) -> bool:
@@ -340,13 +583,15 @@ class _Search:
         changed: set[Task] = set()
         for cells, dist, target, side in ((js, self.hs, self.z_goal, 0),
                                           (jg, self.hg, self.z_start, 1)):
+            by_task: dict[Task, list[int]] = {}
             for i in cells:
-                c = self.part.cells[i]
-                t = (c.slice, c.district - 1)
-                d = float(np.hypot(*(self.means[i] - target[:2])))
+                by_task.setdefault(self.cell_task[i], []).append(i)
+            for t, ids in by_task.items():
                 if t not in dist:
                     self.frontier[side].update(nb for nb in self.neighbours(t)
                                                if nb not in self.built)
+                # the least over the cells, as a loop of one distance per cell keeps it
+                d = self.means[t].least_distance(ids, target)
                 if d < dist.get(t, np.inf):
                     dist[t] = d
                     changed.add(t)
@@ -361,7 +606,7 @@ class _Search:
                         hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
                 if nb not in self.built and h < self.queued.get(nb, np.inf):
                     self.queued[nb] = h
-                    heapq.heappush(self.heap, (1, h, self.f_of(nb), *nb))
+                    heapq.heappush(self.heap, (1, h, _TieKey(self.tie, nb), *nb))
 
     def closed(self) -> bool:
         """One side's component has no unbuilt neighbouring task left (nor unbuilt own
@@ -430,8 +675,7 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
     t_inputs = time.perf_counter() - t0
     q, nd = len(inputs.slices), len(inputs.districts)
-    start_tasks = _state_tasks(inputs, scenario.start)
-    goal_tasks = _state_tasks(inputs, scenario.goal)
+    start_tasks, goal_tasks = _end_tasks(inputs, [scenario.start, scenario.goal])
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(q * nd, (), time.perf_counter() - t0, False, t_inputs)
     search = _Search(scenario, inputs, start_tasks, goal_tasks)
@@ -488,10 +732,11 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     return list(range(start, len(part.cells)))
 
 
-def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]], q: int,
-               k: int, di: int, new: list[int]) -> list[tuple[int, int, ExitRegion]]:
+def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Task],
+               adj: list[list[int]], q: int, k: int, di: int, new: list[int]
+               ) -> list[tuple[int, int, ExitRegion]]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them."""
+    themselves), as the full graph has them (cells numbered in build order)."""
     if not new:
         return []
     out = []
@@ -501,7 +746,7 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
     # numbering; a task's cells are numbered in piece order here too): the same regions
-    rank = np.argsort(np.lexsort((ids, [part.cells[i].district for i in ids])))
+    rank = np.argsort(np.lexsort((ids, [cell_task[i][1] for i in ids])))
     out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
@@ -509,6 +754,50 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], adj: list[list[int]
     if built.get((down, di)):
         out += rotational_edges(part, down, built[(down, di)], new)
     return out
+
+
+def _edge_table(found: list[tuple[int, int, ExitRegion]], remap: NDArray[np.intp]
+                ) -> EdgeTable:
+    """The found edges as one :class:`EdgeTable` in the cells' final numbering ``remap``,
+    sorted by ``(u, v)`` (stable: ties keep the build order).
+
+    A lateral edge whose ends swap is the same region seen from the other cell: its normal
+    and offset are negated (exactly). The regions' values are moved, not recomputed: the
+    table's regions are the found ones bit for bit (an Edge and ExitRegion per edge is
+    made only when asked for, e.g. the route's)."""
+    cat = np.concatenate
+    if not found:
+        z = np.zeros(0, np.intp)
+        return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
+                         np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
+                         np.zeros((0, 5)), np.zeros(0))
+    m = len(found)
+    regs = [e[2] for e in found]
+    u0 = remap[np.fromiter((e[0] for e in found), np.intp, m)]
+    v0 = remap[np.fromiter((e[1] for e in found), np.intp, m)]
+    lat = np.fromiter((r.kind == "lateral" for r in regs), bool, m)
+    rlen = np.fromiter((len(r.b) for r in regs), np.intp, m)
+    A = cat([r.A for r in regs])
+    b = cat([r.b for r in regs])
+    nan4 = np.full(4, np.nan)
+    normal = cat([nan4 if r.normal is None else r.normal for r in regs]).reshape(m, 4)
+    offset = np.fromiter((r.offset for r in regs), float, m)
+    theta = np.fromiter(chain.from_iterable(r.theta for r in regs), float, 2 * m).reshape(m, 2)
+    center = cat([r.center for r in regs]).reshape(m, 5)
+    radius = np.fromiter((r.radius for r in regs), float, m)
+    flip = lat & (u0 > v0)
+    normal[flip] = -normal[flip]
+    offset[flip] = -offset[flip]
+    u, v = np.minimum(u0, v0), np.maximum(u0, v0)
+    order = np.lexsort((v, u))
+    rl = rlen[order]
+    src = ranges((np.cumsum(rlen) - rlen)[order], rl)
+    table = (u[order], v[order], lat[order], cat([[0], np.cumsum(rl)]).astype(np.intp),
+             A[src], b[src], normal[order], offset[order], theta[order], center[order],
+             radius[order])
+    for a in table:  # fresh arrays, frozen here so that EdgeTable keeps them
+        a.setflags(write=False)
+    return EdgeTable(*table)
 
 
 def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
@@ -524,15 +813,4 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
         seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})
-    edges = []
-    for a, b, reg in search.raw:
-        u, v = int(remap[a]), int(remap[b])
-        if u > v:
-            u, v = v, u
-            if reg.kind == "lateral":
-                reg = _flip(reg)
-        edges.append((u, v, reg))
-    edges.sort(key=lambda e: (e[0], e[1]))
-    return CellGraph(cspace=cs, edges=tuple(Edge(i, u, v, reg.kind, reg)
-                                            for i, (u, v, reg) in enumerate(edges)),
-                     build_seconds=0.0)
+    return CellGraph(cspace=cs, edges=_edge_table(search.found, remap), build_seconds=0.0)

@@ -22,12 +22,19 @@ from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
-from ..table import containing
-from .graph import CellGraph, Edge, EdgeTable, edge_arrays
+from ..table import containing, containing_cells
+from .graph import CellGraph, Edge, EdgeTable
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
 
 FloatArray = NDArray[np.float64]
+
+#: Graphs of at most this many edges are planned by :func:`_heap_dijkstra` (plain Python
+#: lists), larger ones by SciPy's Dijkstra and the NumPy successor rule: below it, SciPy's
+#: fixed cost (~0.11 ms: a CSR matrix, the validation, the successor arrays) exceeds the
+#: heap's (~0.35 us per edge; 2026-12-16: 144 edges 0.06 against 0.13 ms, 1164 edges 0.49
+#: against 0.26 ms).
+HEAP_MAX_EDGES = 400
 
 #: Relative and absolute slack (dimensionless, cost units) when a route's summed edge
 #: weights are compared with the stored cost-to-go: the same sum, up to rounding.
@@ -50,17 +57,27 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
     (not Chebyshev or exit centres, LP optima that need not be unique) make the metric
     costs follow a translated, rotated or scaled scene (tests/test_invariance.py).
     """
-    u, v, lateral = edge_arrays(graph)
+    u, v, lateral = _field(graph, "u"), _field(graph, "v"), _field(graph, "lateral")
     if costs.kind == "unit":
         return np.where(lateral, float(costs.lateral), float(costs.rotation))
-    out = np.empty(len(u))
     cells = graph.cspace.cells
     dth = graph.cspace.abstraction.slice_width
-    for i, (a, b, lat) in enumerate(zip(u.tolist(), v.tolist(), lateral.tolist(), strict=True)):
-        d = np.linalg.norm(_vertex_mean(cells[a]) - _vertex_mean(cells[b]))
-        out[i] = costs.lateral * d
-        if not lat:
-            out[i] += costs.rotation * costs.theta_scale * dth
+    if len(u) == 0:
+        return np.empty(0)
+    # Each cell's mean once (the same call on the same array: the same bits as one per edge
+    # end; a city map's 84 173 edges made 168 346 of them, most of a metric plan's time),
+    # the differences at once (elementwise), and per edge the norm as np.linalg.norm
+    # computes it for a vector, sqrt(d.dot(d)): the dot stays one call per edge, since a
+    # batched product may sum in another order.
+    used = np.unique(np.concatenate([u, v]))
+    M = np.zeros((len(cells), 4))
+    for i in used.tolist():
+        M[i] = _vertex_mean(cells[i])
+    D = M[u] - M[v]
+    sq = np.array([d.dot(d) for d in D])
+    out = costs.lateral * np.sqrt(sq)
+    rot = ~np.asarray(lateral, bool)
+    out[rot] += costs.rotation * costs.theta_scale * dth
     return out
 
 
@@ -94,15 +111,39 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
     return out
 
 
-def _ends(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """The edges' ``u``, ``v`` and ``index`` in ``graph.edges`` order: a table's arrays (its
-    indices are its positions), or read off the edge objects (anything with those fields)."""
+#: The edges' fields of a graph whose edges are objects (a loaded or hand-made graph), read
+#: once and kept while the graph lives (:func:`_field`): edge_costs and _topology both need
+#: ``u`` and ``v``, and on a city map's 84 173 Edge objects each pass costs ~0.03 s.
+_FIELDS: weakref.WeakKeyDictionary[CellGraph, dict[str, NDArray]] = weakref.WeakKeyDictionary()
+
+
+def _field(graph: CellGraph, name: str) -> NDArray:
+    """The edges' ``u``, ``v``, ``index`` (intp) or ``lateral`` (bool) in ``graph.edges``
+    order: a table's arrays (its indices are its positions), or read off the edge objects
+    once (anything with those fields; ``lateral`` from ``kind``: the values of
+    :func:`~corral.planning.graph.edge_arrays`)."""
     E = graph.edges
     if isinstance(E, EdgeTable):
-        return E.u, E.v, np.arange(len(E), dtype=np.intp)
-    m = len(E)
-    u, v, idx = (np.fromiter((getattr(e, k) for e in E), np.intp, m) for k in ("u", "v", "index"))
-    return u, v, idx
+        return np.arange(len(E), dtype=np.intp) if name == "index" else getattr(E, name)
+    try:
+        memo = _FIELDS.setdefault(graph, {})
+    except TypeError:  # not weak-referable
+        memo = {}
+    out = memo.get(name)
+    if out is None:
+        m = len(E)
+        if name == "lateral":
+            out = np.fromiter((e.kind == "lateral" for e in E), bool, m)
+        else:
+            out = np.fromiter((getattr(e, name) for e in E), np.intp, m)
+        out.setflags(write=False)
+        memo[name] = out
+    return out
+
+
+def _ends(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The edges' ``u``, ``v`` and ``index`` in ``graph.edges`` order (:func:`_field`)."""
+    return _field(graph, "u"), _field(graph, "v"), _field(graph, "index")
 
 
 def _cost_matrix(n: int, a: NDArray[np.intp], b: NDArray[np.intp], w: FloatArray,
@@ -173,7 +214,9 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
 
     Notes
     -----
-    The costs are :func:`scipy.sparse.csgraph.dijkstra`'s (``min_only=True`` from all goal
+    A graph of at most :data:`HEAP_MAX_EDGES` edges is searched by :func:`_heap_dijkstra`
+    instead, with the same results bit for bit (below). The costs are
+    :func:`scipy.sparse.csgraph.dijkstra`'s (``min_only=True`` from all goal
     cells at once, on a CSR matrix holding both directions of every edge: SciPy keeps the
     explicit zeros of sparse input as edges, tests/test_dijkstra.py checks it). They are
     exactly those of a hand-written heap Dijkstra (tests/dijkstra_oracle.py): both compute, in
@@ -203,6 +246,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
         return dist, succ, sedge
     a, b, idx, simple = _topology(graph)
     w = np.asarray(weights, dtype=float)[idx]
+    if len(a) <= HEAP_MAX_EDGES:
+        return _heap_dijkstra(n, a, b, idx, w, goals)
     if len(a):
         M = _cost_matrix(n, a, b, w, simple)
         dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
@@ -234,6 +279,52 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     succ[dst[first]] = src[first]
     sedge[dst[first]] = ei[first]
     return dist, succ, sedge
+
+
+def _heap_dijkstra(n: int, a: NDArray[np.intp], b: NDArray[np.intp], idx: NDArray[np.intp],
+                   w: FloatArray, goals: NDArray[np.intp]
+                   ) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp]]:
+    """:func:`dijkstra_to_goal` on a small graph: a binary heap of ``(cost, cell, from)``
+    entries on plain lists (the hand-written Dijkstra that the SciPy version replaced,
+    tests/dijkstra_oracle.py), hand-written because SciPy's fixed costs per call exceed the
+    whole search up to :data:`HEAP_MAX_EDGES` edges.
+
+    The same results bit for bit: the costs are those of any Dijkstra (each is the least
+    rounded sum ``cost_to_go[u] + w`` over the neighbours, as SciPy's), and the successor
+    rule is the one :func:`dijkstra_to_goal` derives from the costs (an equal-cost
+    relaxation replaces the successor only by a lower index, among cells not yet settled;
+    of parallel edges the first tight one; tests/test_dijkstra.py compares both paths on
+    random graphs with zero-cost edges and ties). ``a``, ``b``, ``idx``, ``w``: the edges
+    of :func:`_topology` (in ``graph.edges`` order, self-loops left out) and their costs."""
+    adj: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]
+    for x, y, e, c in zip(a.tolist(), b.tolist(), idx.tolist(), w.tolist(), strict=True):
+        adj[x].append((y, e, c))
+        adj[y].append((x, e, c))
+    inf = math.inf
+    dist = [inf] * n
+    succ = [-1] * n
+    sedge = [-1] * n
+    done = [False] * n
+    heap: list[tuple[float, int, int]] = []
+    for g in goals.tolist():  # ascending, unique
+        dist[g] = 0.0
+        heap.append((0.0, g, -1))
+    heapq.heapify(heap)
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        d, u, _ = pop(heap)
+        if done[u]:
+            continue
+        done[u] = True
+        for v, e, c in adj[u]:
+            nd = d + c
+            dv = dist[v]
+            if nd < dv or (nd == dv and not done[v] and u < succ[v]):
+                dist[v] = nd
+                succ[v] = u
+                sedge[v] = e
+                push(heap, (nd, v, u))
+    return (np.array(dist, float), np.array(succ, np.intp), np.array(sedge, np.intp))
 
 
 @dataclass(frozen=True, eq=False)
@@ -356,7 +447,13 @@ def plan_route(graph: CellGraph, start: State, goal: State, costs: Costs) -> Pla
     cs = graph.cspace
     # Both states in one containment test (rows are independent, so each row is what
     # ``cs.cells_of_state`` gives): one pass over the slices' rows instead of two.
-    held = containing(cs.table, np.stack([start.as_array(), goal.as_array()]))
+    S = np.stack([start.as_array(), goal.as_array()])
+    if "table" in cs.__dict__:  # made already (cached_property)
+        held = containing(cs.table, S)
+    else:  # the same test without making the table (a first query, e.g. a lazy plan)
+        held = containing_cells(cs.cells, [sl.lo for sl in cs.slices],
+                                [sl.hi for sl in cs.slices], S, tol_feas=cs.tol.feas,
+                                tol_angle=cs.tol.angle)
     start_cells = np.flatnonzero(held[0]).tolist()
     goal_cells = np.flatnonzero(held[1]).tolist()
     if not goal_cells or not start_cells:
