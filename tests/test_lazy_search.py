@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from corral.cspace import build_cspace
 from corral.cspace.build import build_inputs
+from corral.cspace.rows import clear_row_cache
 from corral.planning import build_graph
 from corral.planning import lazy as lz
 from corral.scenario import load_scenario
@@ -143,7 +144,9 @@ def test_static_memo_is_per_inputs_and_answers_as_cold():
     st = lz._STATIC[inputs]
     g2, s2 = lz.lazy_graph(sc, inputs=inputs)
     assert lz._STATIC[inputs] is st
+    clear_row_cache()  # build_inputs' own memo forgets ``inputs``: the next are fresh
     g3, s3 = lz.lazy_graph(sc)  # fresh inputs: made again
+    assert lz._STATIC.get(inputs) is st and len(lz._STATIC) >= 2
     for g, s in ((g2, s2), (g3, s3)):
         assert s.order == s1.order and len(g.edges) == len(g1.edges)
         assert all(a.A.tobytes() == b.A.tobytes() for a, b in zip(g.cspace.cells,

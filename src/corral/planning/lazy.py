@@ -35,7 +35,6 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, field
-from itertools import chain
 
 import numpy as np
 import shapely
@@ -55,9 +54,8 @@ from ..cspace.decompose import Pieces
 from ..cspace.slices import Slice
 from ..geometry.angles import TWO_PI, offset_from
 from ..scenario import Scenario, State
-from ..table import ranges
 from ..tolerance import Tolerance
-from .graph import CellGraph, EdgeTable, ExitRegion, lateral_edges, rotational_edges
+from .graph import CellGraph, EdgeBatch, batch_table, lateral_batch, rotational_batch
 from .plan import plan_route
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
@@ -496,7 +494,7 @@ class _Search:
         self.uf = _UnionFind()
         self.built: dict[Task, list[int]] = {}  # in build order
         # every built task's edges (u, v, region) (cells in build order), in build order
-        self.found: list[tuple[int, int, ExitRegion]] = []
+        self.found: list[EdgeBatch] = []  # every built task's edges, in build order
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         # per slice: it holds the start's (goal's) θ
         self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
@@ -562,7 +560,8 @@ class _Search:
                            new)
         self.edges_seconds += time.perf_counter() - t0
         self.found += found
-        self.uf.union_all([e[0] for e in found], [e[1] for e in found])
+        for f in found:
+            self.uf.union_all(f.u.tolist(), f.v.tolist())
         return new
 
     def joined(self) -> bool:
@@ -734,9 +733,11 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
 
 def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Task],
                adj: list[list[int]], q: int, k: int, di: int, new: list[int]
-               ) -> list[tuple[int, int, ExitRegion]]:
+               ) -> list[EdgeBatch]:
     """Edges between the new cells of task (k, di) and every built cell (and among
-    themselves), as the full graph has them (cells numbered in build order)."""
+    themselves), as the full graph has them (cells numbered in build order): one
+    :class:`~corral.planning.graph.EdgeBatch` per compiled call (lateral, then rotational
+    up and down)."""
     if not new:
         return []
     out = []
@@ -745,59 +746,17 @@ def _new_edges(part: _Partial, built: dict[Task, list[int]], cell_task: list[Tas
         ids += built.get((k, dj), [])
     ids.sort()
     # pairs oriented as the full build orients them (by (district, piece), the full build's
-    # numbering; a task's cells are numbered in piece order here too): the same regions
-    rank = np.argsort(np.lexsort((ids, [cell_task[i][1] for i in ids])))
-    out += lateral_edges(part, k, ids, only_with=set(new), rank=rank)
+    # numbering; a task's cells are numbered in piece order here too): the same regions.
+    # district * n + id orders as (district, id) does (ids < n)
+    n = len(part.cells)
+    rank = [cell_task[i][1] * n + i for i in ids]
+    out.append(lateral_batch(part, k, ids, only_with=set(new), rank=rank))
     up, down = (k + 1) % q, (k - 1) % q
     if built.get((up, di)):
-        out += rotational_edges(part, k, new, built[(up, di)])
+        out.append(rotational_batch(part, k, new, built[(up, di)]))
     if built.get((down, di)):
-        out += rotational_edges(part, down, built[(down, di)], new)
+        out.append(rotational_batch(part, down, built[(down, di)], new))
     return out
-
-
-def _edge_table(found: list[tuple[int, int, ExitRegion]], remap: NDArray[np.intp]
-                ) -> EdgeTable:
-    """The found edges as one :class:`EdgeTable` in the cells' final numbering ``remap``,
-    sorted by ``(u, v)`` (stable: ties keep the build order).
-
-    A lateral edge whose ends swap is the same region seen from the other cell: its normal
-    and offset are negated (exactly). The regions' values are moved, not recomputed: the
-    table's regions are the found ones bit for bit (an Edge and ExitRegion per edge is
-    made only when asked for, e.g. the route's)."""
-    cat = np.concatenate
-    if not found:
-        z = np.zeros(0, np.intp)
-        return EdgeTable(z, z, np.zeros(0, bool), np.zeros(1, np.intp), np.zeros((0, 4)),
-                         np.zeros(0), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 2)),
-                         np.zeros((0, 5)), np.zeros(0))
-    m = len(found)
-    regs = [e[2] for e in found]
-    u0 = remap[np.fromiter((e[0] for e in found), np.intp, m)]
-    v0 = remap[np.fromiter((e[1] for e in found), np.intp, m)]
-    lat = np.fromiter((r.kind == "lateral" for r in regs), bool, m)
-    rlen = np.fromiter((len(r.b) for r in regs), np.intp, m)
-    A = cat([r.A for r in regs])
-    b = cat([r.b for r in regs])
-    nan4 = np.full(4, np.nan)
-    normal = cat([nan4 if r.normal is None else r.normal for r in regs]).reshape(m, 4)
-    offset = np.fromiter((r.offset for r in regs), float, m)
-    theta = np.fromiter(chain.from_iterable(r.theta for r in regs), float, 2 * m).reshape(m, 2)
-    center = cat([r.center for r in regs]).reshape(m, 5)
-    radius = np.fromiter((r.radius for r in regs), float, m)
-    flip = lat & (u0 > v0)
-    normal[flip] = -normal[flip]
-    offset[flip] = -offset[flip]
-    u, v = np.minimum(u0, v0), np.maximum(u0, v0)
-    order = np.lexsort((v, u))
-    rl = rlen[order]
-    src = ranges((np.cumsum(rlen) - rlen)[order], rl)
-    table = (u[order], v[order], lat[order], cat([[0], np.cumsum(rl)]).astype(np.intp),
-             A[src], b[src], normal[order], offset[order], theta[order], center[order],
-             radius[order])
-    for a in table:  # fresh arrays, frozen here so that EdgeTable keeps them
-        a.setflags(write=False)
-    return EdgeTable(*table)
 
 
 def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete: bool,
@@ -813,4 +772,4 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
         seconds=seconds, complete=complete,
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})
-    return CellGraph(cspace=cs, edges=_edge_table(search.found, remap), build_seconds=0.0)
+    return CellGraph(cspace=cs, edges=batch_table(search.found, remap), build_seconds=0.0)
