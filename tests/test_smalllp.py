@@ -190,8 +190,7 @@ def _same_pieces(P, Q):
 
 def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
     """decompose (compiled steps) gives the same pieces, array for array and bit for bit, as
-    the Python subtract_all loop, on every task of examples/paper.toml; and when every
-    compiled step gives up, the fallback gives the same again."""
+    the Python subtract_all loop, on every task of examples/paper.toml."""
     from corral import load_scenario
     from corral.cspace import build_cspace, decompose
 
@@ -212,13 +211,7 @@ def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
     assert len(calls) > 100
     for base, obstacles, out in calls:
         _same_pieces(out, _python_decompose(base, obstacles, sc.tol))
-    # every compiled step gives up: the task's one-call loop at its first step, and the
-    # single-step kernel subtract_all tries before the Python path
-    monkeypatch.setattr(fastsub, "decompose_steps",
-                        lambda flat, obstacles, start, **k: (None, start, 0))
-    monkeypatch.setattr(fastsub, "subtract_flat", lambda *a, **k: (None, 0))
-    for base, obstacles, out in calls[::10]:
-        _same_pieces(out, orig(base, obstacles, tol=sc.tol))
+    # every compiled step given up (the Python fallback): tests/test_decomp_task.py
 
 
 def test_compiled_step_leaves_a_decision_at_min_radius_to_highs():

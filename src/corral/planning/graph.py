@@ -453,6 +453,20 @@ def _exit_balls(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     return C, R
 
 
+def _highs_ball(A: FloatArray, b: FloatArray, rows: NDArray[np.intp], N: FloatArray | None,
+               off: FloatArray | None, t: int) -> tuple[FloatArray | float, float]:
+    """Region t's Chebyshev ball by HiGHS (rows ``rows[t]:rows[t + 1]`` of ``A``, ``b``; in
+    the hyperplane ``N[t] z = off[t]`` when ``N`` is given): ``(centre, radius)``, or
+    ``(nan, -inf)`` when it has none (the compiled kernels leave these regions to it)."""
+    mine = slice(int(rows[t]), int(rows[t + 1]))
+    if N is None:
+        c, r = chebyshev_ball(A[mine], b[mine])
+    else:
+        assert off is not None  # given with N
+        c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
+    return (c, r) if c is not None else (np.nan, -np.inf)
+
+
 def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
                         N: FloatArray | None = None, off: FloatArray | None = None, *,
                         decide_at: float = 0.0, feas: float
@@ -507,13 +521,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     C, R = X[:, :4], X[:, 4]
     redo = np.flatnonzero(~ok)
     for t in redo.tolist():
-        mine = slice(int(rows[t]), int(rows[t + 1]))
-        if N is None:
-            c, r = chebyshev_ball(A[mine], b[mine])
-        else:
-            assert off is not None  # given with N
-            c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
-        C[t], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
+        C[t], R[t] = _highs_ball(A, b, rows, N, off, t)
     if len(redo):  # the new centres' violations (a region's value depends on it alone)
         src = ranges(rows[redo], rlen[redo])
         worst[redo] = _centre_violation(A[src], b[src], rlen[redo], C[redo],
@@ -966,13 +974,7 @@ def _redone(tol: Tolerance, redo: NDArray[np.bool_], u: NDArray[np.int64],
     at = np.flatnonzero(redo)
     C = np.full((len(at), 4), np.nan)
     for s, t in enumerate(at.tolist()):
-        mine = slice(int(rows[t]), int(rows[t + 1]))
-        if N is None:
-            c, r = chebyshev_ball(A[mine], b[mine])
-        else:
-            assert off is not None  # given with N
-            c, r = chebyshev_ball(A[mine], b[mine], A_eq=N[t][None, :], b_eq=[float(off[t])])
-        C[s], R[t] = (c, r) if c is not None else (np.nan, -np.inf)
+        C[s], R[t] = _highs_ball(A, b, rows, N, off, t)
     src = ranges(rows[at], rlen[at])
     worst[at] = _centre_violation(A[src], b[src], rlen[at], C, None if N is None else N[at],
                                   None if off is None else off[at])
