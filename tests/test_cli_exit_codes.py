@@ -227,3 +227,16 @@ def test_corral_help_imports_no_command_and_build_no_scipy():
     build_mods = _modules_after("import corral.cli.cmd_build, corral.cli.cmd_plan")
     assert not {m for m in build_mods if m.split(".")[0] == "scipy"}, sorted(
         m for m in build_mods if m.startswith("scipy"))
+
+
+def test_a_small_lazy_plan_imports_no_scipy_sparse():
+    """A first lazy plan of the paper example in a fresh process loads no scipy.sparse: the lazy
+    search and a small graph's Dijkstra (the heap path) need none, and importing it (~0.2 s)
+    was most of a fresh process's first plan."""
+    mods = _modules_after("from corral.scenario import load_scenario\n"
+                          "from corral.pipeline import plan_scenario\n"
+                          "p = plan_scenario(load_scenario('examples/paper.toml'), lazy=True)\n"
+                          "assert p.plan is not None and p.lazy is not None")
+    assert "corral.planning.lazy" in mods
+    assert not {m for m in mods if m.startswith("scipy.sparse")}, sorted(
+        m for m in mods if m.startswith("scipy.sparse"))

@@ -35,11 +35,11 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
 from shapely.strtree import STRtree
 
 from ..cspace.build import (
@@ -57,6 +57,9 @@ from ..scenario import Scenario, State
 from ..tolerance import Tolerance
 from .graph import CellGraph, EdgeBatch, batch_table, lateral_batch, rotational_batch
 from .plan import plan_route
+
+if TYPE_CHECKING:  # SciPy is imported where task_graph runs: a lazy search does not need it
+    from scipy.sparse import coo_matrix
 
 __all__ = ["LazyStats", "cell_correspondence", "lazy_graph", "task_graph"]
 
@@ -135,6 +138,8 @@ def task_graph(inputs: BuildInputs, adj: list[list[int]] | None = None) -> coo_m
     Weights (m): centroid distance between touching districts of one slice; ``reach × Δ``
     between the same district in neighbouring slices.
     """
+    from scipy.sparse import coo_matrix
+
     nd, q = len(inputs.districts), len(inputs.slices)
     adj = adj if adj is not None else _district_adjacency(inputs)
     # the same entries as a loop over (k, di, neighbour), as arrays: a Python loop over every

@@ -235,8 +235,6 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     follow strictly earlier-settled cells, so they never form a cycle. Of parallel edges
     to the successor, the successor edge is the first tight one in ``graph.edges``.
     """
-    from scipy.sparse.csgraph import dijkstra
-
     n = graph.num_cells
     dist = np.full(n, np.inf)
     succ = np.full(n, -1, np.intp)
@@ -249,6 +247,9 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     if len(a) <= HEAP_MAX_EDGES:
         return _heap_dijkstra(n, a, b, idx, w, goals)
     if len(a):
+        # imported here: a small graph (the heap above) never needs SciPy (0.2 s to import)
+        from scipy.sparse.csgraph import dijkstra
+
         M = _cost_matrix(n, a, b, w, simple)
         dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
     # both directions of every edge, parallel ones too: arc i runs src[i] -> dst[i], from the
