@@ -67,3 +67,28 @@ def paper_planned():
     from corral import load_scenario
 
     return plan_scenario(load_scenario(EXAMPLES / "paper.toml"))
+
+
+def record_paper_tasks(monkeypatch, *where: tuple[Any, str]) -> tuple[Any, list[tuple]]:
+    """``(scenario, calls)``: examples/paper.toml built serially with the decomposition function
+    named by ``where`` (``(module, attribute)`` pairs, all bound to the same function: a module
+    that imported it by name needs its own pair) recorded, one ``(base, obstacles, result)`` per
+    task; the spies are removed before returning."""
+    from corral import load_scenario
+    from corral.cspace import build_cspace
+
+    sc = load_scenario(EXAMPLES / "paper.toml")
+    orig = getattr(*where[0])
+    calls: list[tuple] = []
+
+    def spy(base, obstacles, *, tol):
+        out = orig(base, obstacles, tol=tol)
+        calls.append((base, list(obstacles), out))
+        return out
+
+    for mod, name in where:
+        monkeypatch.setattr(mod, name, spy)
+    build_cspace(sc, workers=1)
+    monkeypatch.undo()
+    assert len(calls) > 100
+    return sc, calls

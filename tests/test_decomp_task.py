@@ -20,6 +20,8 @@ from corral.geometry.hpoly import LP_DECISION_GUARD_REL, VERTEX_MERGE_REL
 from corral.tolerance import DEFAULT_TOL as TOL
 from corral.tolerance import REL_FEAS
 
+from .conftest import record_paper_tasks
+
 KW = dict(feas=TOL.feas, min_radius=TOL.min_radius, rel_feas=REL_FEAS,
           guard_rel=LP_DECISION_GUARD_REL, merge_rel=VERTEX_MERGE_REL)
 I4 = np.eye(4)
@@ -228,23 +230,9 @@ def test_every_step_given_up_is_the_compiled_result(monkeypatch):
     once (so each step is subtract_all's) gives the compiled result bit for bit (the former
     test_smalllp check, which patched the per-step subtract_flat, now through the task-level
     call that decompose_flat makes)."""
-    from corral import load_scenario
-    from corral.cspace import build_cspace
     from corral.cspace import decompose as dmod
 
-    sc = load_scenario("examples/paper.toml")
-    calls = []
-    orig = dmod.decompose_flat
-
-    def spy(base, obstacles, *, tol):
-        out = orig(base, obstacles, tol=tol)
-        calls.append((base, list(obstacles), out))
-        return out
-
-    monkeypatch.setattr(dmod, "decompose_flat", spy)
-    build_cspace(sc, workers=1)
-    monkeypatch.undo()
-    assert len(calls) > 100
+    sc, calls = record_paper_tasks(monkeypatch, (dmod, "decompose_flat"))
     monkeypatch.setattr(fastsub, "decompose_steps",
                         lambda flat, obstacles, start, **kw: (None, start, 0))
     hpoly.lp_counts(reset=True)

@@ -17,6 +17,8 @@ from corral.geometry.smalllp import (
     solve_max_last,
 )
 
+from .conftest import record_paper_tasks
+
 
 def _random_blocks(seed: int, n: int = 150):
     """Random bounded 4-D polytopes (a box plus random unit rows), many of them empty."""
@@ -191,24 +193,10 @@ def _same_pieces(P, Q):
 def test_compiled_decompose_is_the_python_path_bit_for_bit(monkeypatch):
     """decompose (compiled steps) gives the same pieces, array for array and bit for bit, as
     the Python subtract_all loop, on every task of examples/paper.toml."""
-    from corral import load_scenario
-    from corral.cspace import build_cspace, decompose
-
-    sc = load_scenario("examples/paper.toml")
-    calls = []
-    orig = decompose.decompose
-
-    def spy(base, obstacles, *, tol):
-        out = orig(base, obstacles, tol=tol)
-        calls.append((base, list(obstacles), out))
-        return out
-
-    monkeypatch.setattr(decompose, "decompose", spy)
     import corral.cspace.build as build_mod
+    from corral.cspace import decompose
 
-    monkeypatch.setattr(build_mod, "decompose", spy)
-    build_cspace(sc, workers=1)
-    assert len(calls) > 100
+    sc, calls = record_paper_tasks(monkeypatch, (decompose, "decompose"), (build_mod, "decompose"))
     for base, obstacles, out in calls:
         _same_pieces(out, _python_decompose(base, obstacles, sc.tol))
     # every compiled step given up (the Python fallback): tests/test_decomp_task.py
