@@ -92,3 +92,24 @@ def record_paper_tasks(monkeypatch, *where: tuple[Any, str]) -> tuple[Any, list[
     monkeypatch.undo()
     assert len(calls) > 100
     return sc, calls
+
+
+def assert_bounded_memory(run, *, warm: int = 2000, n: int = 10000) -> None:
+    """``run(warm)`` (allocator pools, exception machinery), then ``run(n)``: neither the traced
+    Python memory (< 64 kB: a leaked result per good call is ~100 kB) nor the peak RSS
+    (< 4 MiB: a buffer the C code never frees) may grow; ``run(k)`` makes k calls."""
+    import resource
+    import tracemalloc
+
+    run(warm)
+    tracemalloc.start()
+    try:
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t0 = tracemalloc.get_traced_memory()[0]
+        run(n)
+        t1 = tracemalloc.get_traced_memory()[0]
+        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    finally:
+        tracemalloc.stop()
+    assert t1 - t0 < 64 * 1024, (t0, t1)  # bytes
+    assert after - before < 4 * 1024, (before, after)  # KiB

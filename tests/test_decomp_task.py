@@ -20,7 +20,7 @@ from corral.geometry.hpoly import LP_DECISION_GUARD_REL, VERTEX_MERGE_REL
 from corral.tolerance import DEFAULT_TOL as TOL
 from corral.tolerance import REL_FEAS
 
-from .conftest import record_paper_tasks
+from .conftest import assert_bounded_memory, record_paper_tasks
 
 KW = dict(feas=TOL.feas, min_radius=TOL.min_radius, rel_feas=REL_FEAS,
           guard_rel=LP_DECISION_GUARD_REL, merge_rel=VERTEX_MERGE_REL)
@@ -193,8 +193,6 @@ def test_decompose_does_not_leak_on_bad_or_good_calls():
     """10^4 bad calls and 10^3 good ones (a real cut): the traced memory does not grow and the
     peak RSS stays within a few MiB (a result, a reference or a buffer not released on a path
     would show)."""
-    import resource
-    import tracemalloc
 
     calls = _bad_decompose_calls()
     base = make_piece(*_box(-np.ones(4), np.ones(4)), tol=TOL)
@@ -211,18 +209,7 @@ def test_decompose_does_not_leak_on_bad_or_good_calls():
             if i % 10 == 0:
                 fastsub.decompose_steps(flat, obs, 0, **KW)
 
-    run(2000)
-    tracemalloc.start()
-    try:
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        t0 = tracemalloc.get_traced_memory()[0]
-        run(10000)
-        t1 = tracemalloc.get_traced_memory()[0]
-        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    finally:
-        tracemalloc.stop()
-    assert t1 - t0 < 64 * 1024, (t0, t1)
-    assert after - before < 4 * 1024, (before, after)
+    assert_bounded_memory(run)
 
 
 def test_every_step_given_up_is_the_compiled_result(monkeypatch):

@@ -17,7 +17,7 @@ from corral.geometry.smalllp import (
     solve_max_last,
 )
 
-from .conftest import record_paper_tasks
+from .conftest import assert_bounded_memory, record_paper_tasks
 
 
 def _random_blocks(seed: int, n: int = 150):
@@ -373,8 +373,6 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
     """10^4 calls with bad input and 10^3 good ones: the NumPy/Python memory traced does not
     grow (a result array not released would show) and the peak RSS stays within a few MiB
     (a workspace not freed on an error path would show). The graph's kernels too."""
-    import resource
-    import tracemalloc
 
     import corral.cspace._fastsub as cf
     import corral.geometry._smalllp as cs
@@ -409,18 +407,7 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
                 cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
                 cs.edge_table([tab, tab], i2[::-1].copy())
 
-    run(2000)  # warm-up: allocator pools, exception machinery
-    tracemalloc.start()
-    try:
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        t0 = tracemalloc.get_traced_memory()[0]
-        run(10000)
-        t1 = tracemalloc.get_traced_memory()[0]
-        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    finally:
-        tracemalloc.stop()
-    assert t1 - t0 < 64 * 1024, (t0, t1)  # bytes: a leaked result per good call is ~100 kB
-    assert after - before < 4 * 1024, (before, after)  # KiB
+    assert_bounded_memory(run)
 
 
 def test_the_c_extension_modules_are_built_from_the_current_sources():
