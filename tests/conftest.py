@@ -94,12 +94,23 @@ def record_paper_tasks(monkeypatch, *where: tuple[Any, str]) -> tuple[Any, list[
     return sc, calls
 
 
-def assert_bounded_memory(run, *, warm: int = 2000, n: int = 10000) -> None:
-    """``run(warm)`` (allocator pools, exception machinery), then ``run(n)``: neither the traced
-    Python memory (< 64 kB: a leaked result per good call is ~100 kB) nor the peak RSS
-    (< 4 MiB: a buffer the C code never frees) may grow; ``run(k)`` makes k calls."""
+def assert_bounded_memory(bad_calls: list[tuple], good, *, warm: int = 2000,
+                          n: int = 10000) -> None:
+    """Bad calls ``(exception, function, args)`` in turn, each expected to raise, and
+    ``good()`` every tenth: ``warm`` of them (allocator pools, exception machinery), then ``n``,
+    during which neither the traced Python memory (< 64 kB: a leaked result per good call is
+    ~100 kB) nor the peak RSS (< 4 MiB: a buffer the C code never frees) may grow."""
+    import contextlib
     import resource
     import tracemalloc
+
+    def run(k: int) -> None:
+        for i in range(k):
+            exc, fn, args = bad_calls[i % len(bad_calls)]
+            with contextlib.suppress(exc):
+                fn(*args)
+            if i % 10 == 0:
+                good()
 
     run(warm)
     tracemalloc.start()

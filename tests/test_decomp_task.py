@@ -199,17 +199,10 @@ def test_decompose_does_not_leak_on_bad_or_good_calls():
     flat = _to_flat([base])
     obs = [_box(-0.5 * np.ones(4), 0.5 * np.ones(4)), _box(np.zeros(4), 2 * np.ones(4))]
 
-    def run(n):
-        for i in range(n):
-            exc, fn, args = calls[i % len(calls)]
-            try:
-                fn(*args)
-            except exc:
-                pass
-            if i % 10 == 0:
-                fastsub.decompose_steps(flat, obs, 0, **KW)
+    def good():
+        fastsub.decompose_steps(flat, obs, 0, **KW)
 
-    assert_bounded_memory(run)
+    assert_bounded_memory(calls, good)
 
 
 def test_every_step_given_up_is_the_compiled_result(monkeypatch):

@@ -394,20 +394,13 @@ def test_the_c_kernels_do_not_leak_on_bad_input():
     tab = (True, lat[0], lat[1], lat[4], lat[5], lat[6], lat[7], lat[8], 0.0, 0.5, lat[9],
            lat[10])
 
-    def run(n):
-        for i in range(n):
-            exc, fn, args = calls[i % len(calls)]
-            try:
-                fn(*args)
-            except exc:
-                pass
-            if i % 10 == 0:
-                cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
-                cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
-                cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
-                cs.edge_table([tab, tab], i2[::-1].copy())
+    def good():
+        cf.make_piece(A4, b9, 0.01, 1e-9, 1e-9, 1e-9, 1e-10)
+        cs.lateral_regions(*cells, i2, i2, None, 0.0, par)
+        cs.rotational_regions(*cells, i2, *cells, i2, 1e-3, 0.0, par)
+        cs.edge_table([tab, tab], i2[::-1].copy())
 
-    assert_bounded_memory(run)
+    assert_bounded_memory(calls, good)
 
 
 def test_the_c_extension_modules_are_built_from_the_current_sources():
