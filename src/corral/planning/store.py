@@ -54,7 +54,7 @@ from ..limits import DEFAULT_LIMITS, Limits
 from ..scenario import Scenario
 from ..table import pack, split
 from ..tolerance import Tolerance
-from .graph import CellGraph, Edge, EdgeTable, ExitRegion
+from .graph import CellGraph, EdgeTable
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "save_graph", "load_graph", "read_graph", "read_meta"]
 
@@ -390,8 +390,26 @@ def read_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT
     return graph, meta, lohi
 
 
+def _owning(x: NDArray) -> NDArray:
+    """``x``'s data as the array that owns it (``base`` None), reshaped in place to ``x``'s
+    shape, when ``x`` is a view of all of an owning C-contiguous array of its dtype (what
+    ``np.lib.format.read_array`` returns from a zip member: ``array.reshape(shape)``); else
+    ``x``. :class:`EdgeTable` keeps an array as it is only when it owns its data, and would
+    otherwise copy it: a city map's 40 MB of region rows again, ~0.1 s of a load."""
+    o = x.base
+    if not (isinstance(o, np.ndarray) and o.base is None and o.flags.owndata
+            and o.flags.c_contiguous and x.flags.c_contiguous and o.dtype == x.dtype
+            and o.size == x.size and o.ctypes.data == x.ctypes.data):
+        return x
+    if o.shape != x.shape:
+        # the same number of elements: numpy reshapes in place, without reallocating (x, the
+        # only other view, stays valid); refcheck off because x refers to o
+        o.resize(x.shape, refcheck=False)
+    return o
+
+
 def _ro(x: NDArray, dtype=np.float64) -> NDArray:
-    x = np.ascontiguousarray(x, dtype=dtype)
+    x = _owning(np.ascontiguousarray(x, dtype=dtype))
     x.setflags(write=False)
     return x
 
@@ -401,9 +419,46 @@ _INT_ARRAYS = ("districts_off", "obstacles_off", "cell_slice", "cell_district",
                "edge_rows_off")
 
 
+def _check_offsets(flat: NDArray, off: NDArray) -> None:
+    """What :func:`corral.table.split` checks of ``off`` (a partition of ``flat``: starts at
+    0, ends at ``len(flat)``, never decreases), without making its list of views."""
+    if (off.ndim != 1 or len(off) == 0 or off[0] != 0 or off[-1] != len(flat)
+            or np.any(off[1:] < off[:-1])):
+        raise ValueError("bad offsets")
+
+
+def _cells(f: dict[str, NDArray], sl: list[int], di: list[int]) -> tuple[Cell, ...]:
+    """The cells, read-only views of the stored arrays (:func:`_rebuild` checked them).
+
+    The fields go to each cell's dict at once, as :func:`corral.cspace.build.cells_of_pieces`
+    makes a task's cells: the frozen dataclass' ``__init__`` sets them one by one through
+    ``object.__setattr__`` (a city map's 18 596 cells: ~0.07 s of a 0.9 s load)."""
+    A, b, V = f["cell_A"], f["cell_b"], f["cell_V"]
+    rl, vl = f["cell_rows_off"].tolist(), f["cell_vert_off"].tolist()
+    rad = f["cell_radius"].tolist()
+    new = object.__new__
+    cells = []
+    # zip rather than indexing six lists per cell: 0.032 s instead of 0.042 on a city map
+    for i, (s, d, r, c, lo, hi, vlo, vhi) in enumerate(zip(
+            sl, di, rad, f["cell_center"], rl, rl[1:], vl, vl[1:], strict=False)):
+        cell = new(Cell)
+        cell.__dict__.update(index=i, slice=s, district=d, A=A[lo:hi], b=b[lo:hi],
+                             vertices=V[vlo:vhi], center=c, radius=r)
+        cells.append(cell)
+    return tuple(cells)
+
+
 def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Tolerance, *,
              check_slices: bool = True) -> tuple[CellGraph, NDArray]:
-    # read-only base arrays: the per-cell / per-edge slices below are read-only views
+    """The graph of a file's arrays ``a``, checked for consistency (ValueError, else).
+
+    The edges are an :class:`EdgeTable` of the stored arrays themselves (read-only; an
+    :class:`Edge` is made on first access): one :class:`ExitRegion` and one :class:`Edge` per
+    stored edge were most of a city map's 0.9 s load (84 173 edges), while Dijkstra reads
+    ``u``, ``v`` and ``lateral`` only. What a per-edge loop would give is what the table's
+    edges are, bit for bit (tests/test_store_table.py compares the two)."""
+    # read-only base arrays: the per-cell / per-edge slices below are read-only views (no
+    # copy: read_npz's arrays own their data, so the EdgeTable keeps them as they are)
     f = {k: _ro(v, np.int64 if k in _INT_ARRAYS else np.float64) for k, v in a.items()}
     for k in _INT_ARRAYS:
         if a[k].dtype.kind not in "iu":
@@ -418,38 +473,43 @@ def _rebuild(meta: dict, a: dict[str, NDArray], scenario: Scenario, tol: Toleran
     districts = tuple(split(f["districts_xy"], f["districts_off"]))
     obstacles = tuple(split(f["obstacles_xy"], f["obstacles_off"]))
     n = len(f["cell_slice"])
-    As = split(f["cell_A"], f["cell_rows_off"])
-    bs = split(f["cell_b"], f["cell_rows_off"])
-    Vs = split(f["cell_V"], f["cell_vert_off"])
-    sl, di = f["cell_slice"].tolist(), f["cell_district"].tolist()
-    if not (len(As) == len(Vs) == len(f["cell_center"]) == len(f["cell_radius"]) == n
-            == len(di)) or (n and (min(sl) < 0 or max(sl) >= len(slices))):
+    _check_offsets(f["cell_A"], f["cell_rows_off"])
+    _check_offsets(f["cell_b"], f["cell_rows_off"])
+    _check_offsets(f["cell_V"], f["cell_vert_off"])
+    slice_ = f["cell_slice"]
+    if not (len(f["cell_rows_off"]) - 1 == len(f["cell_vert_off"]) - 1 == len(f["cell_center"])
+            == len(f["cell_radius"]) == n == len(f["cell_district"])) or (
+            n and (slice_.min() < 0 or slice_.max() >= len(slices))):
         raise ValueError("cell arrays of different lengths or slices out of range")
-    rad = f["cell_radius"].tolist()
-    cells = tuple(Cell(index=i, slice=sl[i], district=di[i], A=As[i], b=bs[i], vertices=Vs[i],
-                       center=f["cell_center"][i], radius=rad[i]) for i in range(n))
+    cells = _cells(f, slice_.tolist(), f["cell_district"].tolist())
     cs = CSpace(slices=slices, districts=districts, obstacles=obstacles, cells=cells,
                 clearance=float(meta["clearance"]), abstraction=scenario.abstraction, tol=tol,
                 build_seconds=float(meta.get("cspace_seconds", 0.0)),
                 cspace_hash=str(meta["cspace_hash"]), stats=dict(meta.get("stats", {})))
-    m = len(f["edge_u"])
-    u, v, kind = f["edge_u"].tolist(), f["edge_v"].tolist(), f["edge_kind"].tolist()
-    EA = split(f["edge_A"], f["edge_rows_off"])
-    Eb = split(f["edge_b"], f["edge_rows_off"])
-    if not (len(EA) == len(v) == len(kind) == len(f["edge_center"]) == m) or (
-            m and (min(u) < 0 or max(v) >= n or any(x >= y for x, y in zip(u, v, strict=True))
-                   or not set(kind) <= {0, 1})):
+    u, v, kind = f["edge_u"], f["edge_v"], f["edge_kind"]
+    m = len(u)
+    _check_offsets(f["edge_A"], f["edge_rows_off"])
+    _check_offsets(f["edge_b"], f["edge_rows_off"])
+    if not (len(f["edge_rows_off"]) - 1 == len(v) == len(kind) == len(f["edge_center"]) == m) or (
+            m and (u.min() < 0 or v.max() >= n or bool(np.any(u >= v))
+                   or not bool(np.all((kind == 0) | (kind == 1))))):
         raise ValueError("edge arrays of different lengths or cells out of range")
-    lateral = f["edge_kind"] == 0
-    if not np.all(np.isfinite(f["edge_normal"][lateral])):
+    # the table reads these by edge: a length the layout check let through would fail later
+    if not (len(f["edge_normal"]) == len(f["edge_offset"]) == len(f["edge_theta"])
+            == len(f["edge_radius"]) == m):
+        raise ValueError("edge arrays of different lengths")
+    lateral = kind == 0
+    lateral.setflags(write=False)
+    normal, offset = f["edge_normal"], f["edge_offset"]
+    if not np.all(np.isfinite(normal[lateral])):
         raise ValueError("a lateral edge has a non-finite normal")
-    normal, off = f["edge_normal"], f["edge_offset"].tolist()
-    theta, erad = f["edge_theta"].tolist(), f["edge_radius"].tolist()
-    edges = []
-    for i in range(m):
-        k = _KINDS[kind[i]]
-        region = ExitRegion(k, EA[i], Eb[i], normal[i] if k == "lateral" else None, off[i],
-                            (theta[i][0], theta[i][1]), f["edge_center"][i], erad[i])
-        edges.append(Edge(i, u[i], v[i], k, region))
-    return CellGraph(cspace=cs, edges=tuple(edges),
+    # A rotational region has no hyperplane: every writer stores NaN normals and offset 0.0
+    # (+0.0) for it, and the table's edges say normal None, offset 0.0. Anything else would
+    # be a table array that differs from its edges: refused.
+    rot = ~lateral
+    if not np.all(np.isnan(normal[rot])) or np.any(offset[rot].view(np.int64) != 0):
+        raise ValueError("a rotational edge has a hyperplane (a normal or an offset)")
+    edges = EdgeTable(u, v, lateral, f["edge_rows_off"], f["edge_A"], f["edge_b"], normal,
+                      offset, f["edge_theta"], f["edge_center"], f["edge_radius"])
+    return CellGraph(cspace=cs, edges=edges,
                      build_seconds=float(meta.get("graph_seconds", 0.0))), f["slice_lohi"]
