@@ -328,3 +328,14 @@ def test_no_edges(stored, tmp_path, monkeypatch):
     assert not isinstance(new, str), new
     assert len(new.edges) == 0
     assert_same_graph(old, new)
+
+
+def test_ro_freezes_the_view_and_its_owner():
+    own = np.arange(8.0)
+    view = own.reshape(2, 4)
+    got = store._ro(view)
+    assert got is own and got.shape == (2, 4)
+    assert not view.flags.writeable and not own.flags.writeable
+    ints = np.arange(4, dtype=np.int32).reshape(2, 2)
+    got = store._ro(ints, np.int64)  # converted: a new array, frozen
+    assert got.dtype == np.int64 and not got.flags.writeable and ints.flags.writeable

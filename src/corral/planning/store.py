@@ -320,7 +320,10 @@ def load_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT
     Returns
     -------
     CellGraph
-        With its :class:`CSpace`; arrays are read-only views into the loaded data.
+        With its :class:`CSpace`; arrays are read-only views into the loaded data, and the
+        edges an :class:`EdgeTable` of the stored arrays (an :class:`Edge` is made on first
+        access: iterating all of a city map's 84 173 edges costs ~0.5 s, counting kinds from
+        :func:`~corral.planning.graph.edge_arrays` nothing).
 
     Raises
     ------
@@ -370,6 +373,7 @@ def read_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT
     Returns
     -------
     graph : CellGraph
+        As :func:`load_graph` returns it (its edges an :class:`EdgeTable`).
     meta : dict
         The file's ``meta`` entry, as stored.
     slice_lohi : (q, 2) ndarray
@@ -409,9 +413,13 @@ def _owning(x: NDArray) -> NDArray:
 
 
 def _ro(x: NDArray, dtype=np.float64) -> NDArray:
-    x = _owning(np.ascontiguousarray(x, dtype=dtype))
+    """``x`` as a read-only C-contiguous array of ``dtype``: the data's owner when ``x`` is a
+    view of all of it (:func:`_owning`), so that both are frozen."""
+    x = np.ascontiguousarray(x, dtype=dtype)
     x.setflags(write=False)
-    return x
+    o = _owning(x)
+    o.setflags(write=False)
+    return o
 
 
 _INT_ARRAYS = ("districts_off", "obstacles_off", "cell_slice", "cell_district",
