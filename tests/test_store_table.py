@@ -4,6 +4,7 @@ refusals, on stored examples and on tampered files whose digest was recomputed."
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -173,6 +174,12 @@ def test_loaded_table_keeps_the_files_arrays_without_copies(stored):
     cells = g.cspace.cells
     assert all(c.A.base is cells[0].A.base for c in cells)  # views of one stored array
     assert cells[0].A.base is not None and not cells[0].A.base.flags.writeable
+    # a cell whose dict was given whole is still a frozen Cell with its cached bbox
+    c = cells[-1]
+    assert np.array_equal(c.bbox, planned.graph.cspace.cells[-1].bbox) and "bbox" in vars(c)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.radius = 1.0  # type: ignore[misc]
+    assert c.contains(c.center[None], tol=planned.scenario.tol).all()
     # an edge made on access views the table's rows
     e = E[len(E) - 1]
     assert np.shares_memory(e.region.A, E.A) or e.region.A.size == 0

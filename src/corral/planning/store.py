@@ -444,14 +444,17 @@ def _cells(f: dict[str, NDArray], sl: list[int], di: list[int]) -> tuple[Cell, .
     A, b, V = f["cell_A"], f["cell_b"], f["cell_V"]
     rl, vl = f["cell_rows_off"].tolist(), f["cell_vert_off"].tolist()
     rad = f["cell_radius"].tolist()
-    new = object.__new__
+    new, put = object.__new__, object.__setattr__
     cells = []
-    # zip rather than indexing six lists per cell: 0.032 s instead of 0.042 on a city map
+    # zip rather than indexing six lists per cell, and the instance dict given whole (a dict
+    # display, set past the frozen dataclass' __setattr__) rather than updated from keyword
+    # arguments: 0.035 s instead of 0.05 on a city map
     for i, (s, d, r, c, lo, hi, vlo, vhi) in enumerate(zip(
             sl, di, rad, f["cell_center"], rl, rl[1:], vl, vl[1:], strict=False)):
         cell = new(Cell)
-        cell.__dict__.update(index=i, slice=s, district=d, A=A[lo:hi], b=b[lo:hi],
-                             vertices=V[vlo:vhi], center=c, radius=r)
+        put(cell, "__dict__", {"index": i, "slice": s, "district": d, "A": A[lo:hi],
+                               "b": b[lo:hi], "vertices": V[vlo:vhi], "center": c,
+                               "radius": r})
         cells.append(cell)
     return tuple(cells)
 
