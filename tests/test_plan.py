@@ -116,3 +116,22 @@ def test_graph_edges_sorted_and_unique(small_planned):
     pairs = [(e.u, e.v) for e in small_planned.graph.edges]
     assert pairs == sorted(pairs) and len(set(pairs)) == len(pairs)
     assert all(u < v for u, v in pairs)
+
+
+def test_plan_summary_counts_edge_kinds_without_making_edges(paper_planned):
+    """plan.json's lateral/rotational counts are those of the edges' kinds, read off the
+    table's array: summarising makes an Edge object for the route's edges only (a city map
+    has 84,173 edges)."""
+    from corral.pipeline import plan_summary
+    from corral.planning.graph import EdgeTable
+
+    E = paper_planned.graph.edges
+    assert isinstance(E, EdgeTable)
+    made = sum(e is not None for e in E._made)
+    s = plan_summary(paper_planned)
+    after = sum(e is not None for e in E._made)
+    assert after - made <= len(paper_planned.plan.route) < len(E) // 10
+    kinds = [e.kind for e in E]
+    assert s["lateral_edges"] == kinds.count("lateral") > 0
+    assert s["rotational_edges"] == kinds.count("rotational") > 0
+    assert s["lateral_edges"] + s["rotational_edges"] == s["edges"] == len(E)

@@ -15,6 +15,7 @@ from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
+from .planning.graph import edge_arrays
 from .robots.constraints import GroupLayout, describes_group, group_layout
 from .robots.frame import RobotError
 from .scenario import Scenario
@@ -167,14 +168,16 @@ def plan_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | 
 def plan_summary(p: Planned) -> dict[str, Any]:
     """The content of ``plan.json`` (see docs/outputs.md)."""
     cs, g = p.cspace, p.graph
+    # from the edges' kind array: iterating an EdgeTable would make an Edge object per edge
+    n_lateral = int(np.count_nonzero(edge_arrays(g)[2]))
     out: dict[str, Any] = {
         "name": p.scenario.name,
         "status": "ok" if p.plan is not None else "no_path",
         "cells": len(cs.cells),
         "cells_per_slice": list(cs.cells_per_slice),
         "edges": len(g.edges),
-        "lateral_edges": sum(e.kind == "lateral" for e in g.edges),
-        "rotational_edges": sum(e.kind == "rotational" for e in g.edges),
+        "lateral_edges": n_lateral,
+        "rotational_edges": len(g.edges) - n_lateral,
         "slices": len(cs.slices),
         "districts": len(cs.districts),
         "obstacle_pieces": len(cs.obstacles),
