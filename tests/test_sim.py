@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 
 from corral import scenario_from_dict
 from corral.control import build_feedback, control_config
+from corral.errors import ControlError, GeometryError
 from corral.pipeline import plan_scenario
 from corral.sim import simulate
 from corral.verify import check_trajectory
@@ -208,3 +209,32 @@ def test_a_run_stopped_between_samples_records_its_final_state(small_feedback, t
                "--max-time", "3.333", "--workers", "1"])
     assert rc == 1  # ended before the goal
     assert verify_run(scen, out).ok
+
+
+#: Two scenes Hypothesis found (2026-12-16) with scenes() above: one triangle whose vertices sit
+#: ~1e-8 m off a 30°-aligned equilateral triangle. Planning succeeds; building the fields
+#: refuses an exit hyperplane that is not a facet of its cell (GeometryError), or the
+#: simulation leaves a cell into a neighbour that is not its successor (ControlError). Both
+#: fail loudly (no unsafe trajectory is returned) and both fail the same way at 359361c, before
+#: issue 15: a known bug of near-degenerate obstacle vertices, kept here so that it is seen.
+_NEAR_DEGENERATE = [
+    [[7.0, 2.00000001], [5.499999991339746, 2.866025398784439],
+     [5.500000008660254, 1.1339745912155617]],
+    [[5.0, 3.00000001], [3.499999991339746, 3.866025398784439],
+     [3.500000008660254, 2.1339745912155617]],
+]
+
+
+@pytest.mark.xfail(strict=True, raises=(ControlError, GeometryError),
+                   reason="known: near-degenerate obstacle vertices (~1e-8 m) break an exit "
+                          "facet match or a crossing; see the comment above")
+@pytest.mark.parametrize("tri", _NEAR_DEGENERATE)
+def test_near_degenerate_triangle_plans_and_runs(tri):
+    d = {"name": "near-degenerate",
+         "workspace": {"boundary": [[0, 0], [11.0, 0], [11.0, 7.0], [0, 7.0]],
+                       "obstacles": [tri], "clearance": 0.05},
+         "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [1.5, 3.0],
+                         "height": [1.5, 3.0], "w_plus_h": [3.0, 5.5]},
+         "start": {"x": 1.8, "y": 1.8, "theta_deg": 0, "width": 2.0, "height": 2.0},
+         "goal": {"x": 9.2, "y": 5.2, "theta_deg": 0, "width": 2.0, "height": 2.0}}
+    assert _run_random_scene(d)
