@@ -58,7 +58,7 @@ from .geometry.angles import TWO_PI, offset_from, offset_near, remainder_near
 from .geometry.rect import clearance as true_clearance
 from .limits import DEFAULT_LIMITS, Limits
 from .planning import store
-from .planning.graph import CellGraph
+from .planning.graph import CellGraph, Edge, EdgeTable
 from .policy import KIND_EXIT, KIND_GOAL, KIND_NONE, Policy, read_policy
 from .policy import load_policy as read_checked_policy
 from .scenario import Scenario
@@ -981,70 +981,243 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
     """(d) for a C-space file: each edge's region lies in both cells, a lateral edge's
     hyperplane is a facet of both, the θ range is the slice (lateral) or the shared border
     (rotational), and the region's centre and ball (used by the field built on load) lie in
-    it."""
+    it.
+
+    Each edge is decided by :func:`_graph_edge`. For an :class:`EdgeTable` the edges that
+    :func:`_edges_pre_accepted` shows pass every one of its tests (with no LP) are skipped:
+    they add no violation there and solve no LP, so the report, the LP count and the order
+    of the LPs are the same; every other edge goes through :func:`_graph_edge` itself."""
+    edges = graph.edges
+    if isinstance(edges, EdgeTable):
+        todo = np.flatnonzero(~_edges_pre_accepted(work, graph, edges)).tolist()
+        for t in todo:
+            _graph_edge(work, graph, edges[t])
+        log.debug("certify: %d of %d edges pre-accepted", len(edges) - len(todo), len(edges))
+        return
+    for ed in edges:
+        _graph_edge(work, graph, ed)
+
+
+#: Edges per block of :func:`_edges_pre_accepted`'s exact-match test, and the most rows a
+#: cell or region may have there (the blocks are padded to their largest; an edge with more
+#: rows goes to :func:`_graph_edge`): bounds its temporaries to ~30 MB.
+_EDGE_BLOCK = 1024
+_PAD_ROWS = 48
+#: Relative margin (dimensionless) by which a vectorised dot product must clear a test to
+#: pre-accept it: two evaluations of a 4-term dot product in any order differ by at most
+#: ~1e-15 of the sum of the terms' magnitudes (γ₄ ≈ 4.4e-16 each), so 1e-13 is a 100-fold
+#: safety factor. Numerical, not a scene tolerance.
+_PRE_REL = 1e-13
+
+
+def _edges_pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[np.bool_]:
+    """(m,) bool: the edges :func:`_graph_edge` is shown, from the table's arrays, to accept
+    without an LP (so with no violation and no LP solved). False says only "not shown":
+    such an edge goes to :func:`_graph_edge`.
+
+    Hand-written because it must mirror :func:`_graph_edge`'s tests one for one, on all
+    edges at once (a Python loop over a city map's 84 173 edges took ~14 s). The tests that
+    are elementwise (θ ranges, the facet match, the exact-match containment of
+    :func:`_contained`, ``radius > 0``) use the same arithmetic in the same order, so they
+    give the same answer bit for bit (NaN included: a comparison with NaN is False
+    here as there). The tests through a dot product or a norm (the normal's length, the
+    centre on the hyperplane and in the region, its ball in the region) and the rotational
+    border (a remainder by 2π) are computed otherwise (einsum, np.remainder) and so
+    pre-accept only with a margin (:data:`_PRE_REL`, ``1e-3 * tol.match``, ``1e-3 *
+    tol.angle``) far above the rounding by which the two evaluations can differ."""
+    sc, tol = work.scene, work.scene.tol
+    m = len(E)
+    acc = np.zeros(m, bool)
+    cells = graph.cspace.cells
+    n, q = len(cells), len(sc.slices)
+    if m == 0 or n == 0 or q == 0:
+        return acc
+    As = [np.asarray(c.A, float) for c in cells]
+    bs = [np.asarray(c.b, float) for c in cells]
+    if any(A.ndim != 2 or A.shape[1] != 4 or b.shape != (len(A),)
+           for A, b in zip(As, bs, strict=True)):
+        return acc
+    cnt = np.array([len(b) for b in bs], np.int64)
+    coff = np.concatenate([[0], np.cumsum(cnt)])
+    CA = np.concatenate(As) if coff[-1] else np.zeros((0, 4))
+    Cb = np.concatenate(bs) if coff[-1] else np.zeros(0)
+    cslice = np.array([c.slice for c in cells], np.int64)
+    u, v = np.asarray(E.u, np.int64), np.asarray(E.v, np.int64)
+    rows = np.asarray(E.rows, np.int64)
+    RA, Rb = np.asarray(E.A, float), np.asarray(E.b, float)
+    lat = np.asarray(E.lateral, bool)
+    nrm, off = np.asarray(E.normal, float), np.asarray(E.offset, float)
+    th, cen, rad = np.asarray(E.theta, float), np.asarray(E.center, float), \
+        np.asarray(E.radius, float)
+    if not (u.shape == v.shape == lat.shape == off.shape == rad.shape == (m,)
+            and rows.shape == (m + 1,) and nrm.shape == (m, 4) and th.shape == (m, 2)
+            and cen.shape == (m, 5) and RA.ndim == 2 and RA.shape[1] == 4
+            and Rb.shape == (len(RA),) and rows[0] == 0 and rows[-1] == len(RA)
+            and np.all(np.diff(rows) >= 0)):
+        return acc
+    inr = (u >= 0) & (u < n) & (v >= 0) & (v < n)
+    uu, vv = np.where(inr, u, 0), np.where(inr, v, 0)
+    ku, kv = cslice[uu], cslice[vv]
+    ok = inr & (ku >= 0) & (ku < q) & (kv >= 0) & (kv < q)
+    ku, kv = np.where(ok, ku, 0), np.where(ok, kv, 0)
+    slo = np.array([s.lo for s in sc.slices])
+    shi = np.array([s.hi for s in sc.slices])
+    # lateral: one slice, its θ range (as _graph_edge: rejected when a difference > angle)
+    ok_lat = (kv == ku) & ~(np.abs(th[:, 0] - slo[ku]) > tol.angle) \
+        & ~(np.abs(th[:, 1] - shi[ku]) > tol.angle)
+    # rotational: neighbouring slices, one angle, at a border of both
+    marg = 1e-3 * tol.angle
+    border = np.ones(m, bool)
+    for kk in (ku, kv):
+        t = np.remainder(th[:, 0] - slo[kk], TWO_PI)
+        w = shi[kk] - slo[kk]
+        border &= (np.minimum(t, TWO_PI - t) <= tol.angle - marg) \
+            | (np.abs(t - w) <= tol.angle - marg)
+    dk = np.remainder(kv - ku, q)
+    ok_rot = ((dk == 1) | (dk == q - 1)) & (th[:, 0] == th[:, 1]) & border
+    ok &= np.where(lat, ok_lat, ok_rot)
+    # lateral: the hyperplane is a row of u and (negated) of v: the same elementwise tests
+    lim = (10 * tol.feas) * np.where(np.abs(off) > 1.0, np.abs(off), 1.0)
+    for c, sg in ((uu, 1.0), (vv, -1.0)):
+        k = cnt[c] * lat
+        t_of = np.repeat(np.arange(m), k)
+        row = coff[c][t_of] + (np.arange(len(t_of)) - np.repeat(np.cumsum(k) - k, k))
+        dev = np.max(np.abs(CA[row] - sg * nrm[t_of]), axis=1)
+        hit = (dev <= 10 * tol.match) & (np.abs(Cb[row] - sg * off[t_of]) <= lim[t_of])
+        ok &= ~lat | (np.bincount(t_of[hit], minlength=m) > 0)
+    nn = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
+    ok &= ~lat | (np.abs(nn - 1.0) <= 10 * tol.match - 1e-3 * tol.match)
+    # the centre: on the hyperplane (lateral), in the region, its ball in the region
+    c4 = cen[:, [0, 1, 3, 4]]
+    an = np.abs(nrm)
+    s_on = np.einsum("ij,ij->i", an, np.abs(c4))
+    on = np.abs(np.einsum("ij,ij->i", nrm, c4) - off) + _PRE_REL * (1.0 + s_on + np.abs(off)) \
+        <= tol.feas
+    ok &= ~lat | on
+    ok &= rad > 0
+    nr = np.diff(rows)
+    t_of = np.repeat(np.arange(m), nr)
+    Ac = np.einsum("ij,ij->i", RA, c4[t_of])
+    aA = np.abs(RA)
+    s_c = np.einsum("ij,ij->i", aA, np.abs(c4[t_of]))
+    n_l = np.where(lat, np.sum(an, axis=1), 0.0)[t_of]
+    nt = np.where(lat[:, None], nrm, 0.0)[t_of]
+    proj = np.sqrt(np.sum((RA - np.einsum("ij,ij->i", RA, nt)[:, None] * nt) ** 2, axis=1))
+    r_t = rad[t_of]
+    scale = 1.0 + np.abs(Rb) + s_c + r_t * (1.0 + np.sum(aA, axis=1)) * (1.0 + n_l) ** 2
+    mrg = _PRE_REL * scale
+    good = (Ac + mrg <= Rb + tol.feas) & ((Rb - Ac) - mrg >= r_t * proj - tol.feas)
+    ok &= np.bincount(t_of[~good], minlength=m) == 0
+    # the exact match of _contained: every row of both cells matched by a region row (or
+    # the hyperplane, either sign), by the same arithmetic as there
+    zmax = float(np.max(np.abs(np.concatenate([sc.lo, sc.up]))))
+    small = (nr + 2 <= _PAD_ROWS) & (cnt[uu] <= _PAD_ROWS) & (cnt[vv] <= _PAD_ROWS)
+    ok &= small
+    # blocks of edges of like sizes (less padding); the tests per component, 4 of them, as
+    # np.max(axis=...) over a short last axis is slow: max is exact and NaN-propagating
+    # either way, so dev is the same number
+    order = np.flatnonzero(ok)
+    order = order[np.lexsort((cnt[uu[order]] + cnt[vv[order]], nr[order]))]
+    for s0 in range(0, len(order), _EDGE_BLOCK):
+        ts = order[s0:s0 + _EDGE_BLOCK]
+        # candidate rows, NaN-padded (a NaN row matches nothing)
+        nrt = nr[ts]
+        W = int(nrt.max()) + 2
+        j = np.arange(W)
+        ridx = rows[ts][:, None] + j[None, :]
+        inreg = j[None, :] < nrt[:, None]
+        KA = np.full((len(ts), W, 4), np.nan)
+        Kb = np.full((len(ts), W), np.nan)
+        KA[inreg] = RA[ridx[inreg]]
+        Kb[inreg] = Rb[ridx[inreg]]
+        sel = np.flatnonzero(lat[ts])
+        for sg, col in ((1.0, nrt), (-1.0, nrt + 1)):
+            KA[sel, col[sel]] = sg * nrm[ts[sel]]
+            Kb[sel, col[sel]] = sg * off[ts[sel]]
+        KAc = [np.ascontiguousarray(KA[:, None, :, d]) for d in range(4)]
+        fits = np.ones(len(ts), bool)
+        for c in (uu[ts], vv[ts]):
+            ct = cnt[c]
+            H = max(int(ct.max()), 1)
+            i = np.arange(H)
+            incell = i[None, :] < ct[:, None]
+            cidx = np.where(incell, coff[c][:, None] + i[None, :], 0)
+            XA = CA[cidx] if len(CA) else np.zeros((len(ts), H, 4))
+            Xb = Cb[cidx] if len(Cb) else np.zeros((len(ts), H))
+            dev = np.abs(KAc[0] - XA[:, :, None, 0])
+            for d in range(1, 4):
+                np.maximum(dev, np.abs(KAc[d] - XA[:, :, None, d]), out=dev)
+            hit = (dev <= tol.match) & (Kb[:, None, :] + dev * 4 * zmax
+                                        <= Xb[:, :, None] + tol.feas)
+            fits &= np.all(hit.any(axis=2) | ~incell, axis=1)
+        ok[ts] = fits
+    return ok
+
+
+def _graph_edge(work: _Work, graph: CellGraph, ed: Edge) -> None:
+    """(d) for one edge (see :func:`_graph_edges`): at most one violation."""
     sc, tol = work.scene, work.scene.tol
     cells = graph.cspace.cells
     q = len(sc.slices)
     lo, up = sc.lo, sc.up
-    for ed in graph.edges:
-        u, v = cells[ed.u], cells[ed.v]
-        reg = ed.region
-        ku, kv = u.slice, v.slice
-        A, b = np.asarray(reg.A, float), np.asarray(reg.b, float)
-        c4 = np.asarray(reg.center, float)[[0, 1, 3, 4]]
-        if ed.kind == "lateral":
-            sl = sc.slices[ku]
-            nrm = np.asarray(reg.normal, float)
-            off = float(reg.offset)
-            if kv != ku or abs(reg.theta[0] - sl.lo) > tol.angle or \
-                    abs(reg.theta[1] - sl.hi) > tol.angle:
-                work.add("exit", ed.u, ku, f"lateral edge to cell {ed.v} (slice {kv}) with θ "
-                         f"range {reg.theta} is not within one slice", edge=ed.index)
-                continue
-            facet = True
-            for C, sg in ((u, 1.0), (v, -1.0)):
-                dev = np.max(np.abs(C.A - sg * nrm), axis=1)
-                hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
-                                                 <= 10 * tol.feas * max(1.0, abs(off)))
-                facet &= bool(np.any(hit))
-            if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
-                work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
-                         "a facet of both cells", edge=ed.index)
-                continue
-            region: tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None] = (
-                A, b, nrm[None, :], np.array([off]))
-            proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
-            on = abs(float(nrm @ c4) - off) <= tol.feas
-        else:
-            tb = float(reg.theta[0])
-            inside = [offset_from(tb, sc.slices[kk].lo) for kk in (ku, kv)]
-            width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
-            border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
-                         for t, w in zip(inside, width, strict=True))
-            if (kv - ku) % q not in (1, q - 1) or reg.theta[0] != reg.theta[1] or not border:
-                work.add("exit", ed.u, ku, f"rotational edge to cell {ed.v} (slice {kv}) is "
-                         "not at a border the two slices share", edge=ed.index)
-                continue
-            region = (A, b, None, None)
-            proj = np.linalg.norm(A, axis=1)
-            on = True
-        if not (on and np.all(A @ c4 <= b + tol.feas)
-                and np.all(b - A @ c4 >= float(reg.radius) * proj - tol.feas)
-                and float(reg.radius) > 0):
-            work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v}: its centre "
-                     f"and radius {float(reg.radius):.3g} m are not inside it", edge=ed.index)
-            continue
-        for C in (u, v):
-            bad = _contained(work, region, (np.asarray(C.A, float), np.asarray(C.b, float)),
-                             lo, up)
-            if bad:
-                j, sol = bad[0]
-                wit = None
-                if sol is not None and sol.x is not None and sol.feasible:
-                    wit, _ = _witness(sc, sol.x, C.slice)
-                work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v} leaves "
-                         f"cell {C.index} (its row {j})", witness=wit, edge=ed.index)
-                break
+    u, v = cells[ed.u], cells[ed.v]
+    reg = ed.region
+    ku, kv = u.slice, v.slice
+    A, b = np.asarray(reg.A, float), np.asarray(reg.b, float)
+    c4 = np.asarray(reg.center, float)[[0, 1, 3, 4]]
+    if ed.kind == "lateral":
+        sl = sc.slices[ku]
+        nrm = np.asarray(reg.normal, float)
+        off = float(reg.offset)
+        if kv != ku or abs(reg.theta[0] - sl.lo) > tol.angle or \
+                abs(reg.theta[1] - sl.hi) > tol.angle:
+            work.add("exit", ed.u, ku, f"lateral edge to cell {ed.v} (slice {kv}) with θ "
+                     f"range {reg.theta} is not within one slice", edge=ed.index)
+            return
+        facet = True
+        for C, sg in ((u, 1.0), (v, -1.0)):
+            dev = np.max(np.abs(C.A - sg * nrm), axis=1)
+            hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
+                                             <= 10 * tol.feas * max(1.0, abs(off)))
+            facet &= bool(np.any(hit))
+        if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
+            work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
+                     "a facet of both cells", edge=ed.index)
+            return
+        region: tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None] = (
+            A, b, nrm[None, :], np.array([off]))
+        proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
+        on = abs(float(nrm @ c4) - off) <= tol.feas
+    else:
+        tb = float(reg.theta[0])
+        inside = [offset_from(tb, sc.slices[kk].lo) for kk in (ku, kv)]
+        width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
+        border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
+                     for t, w in zip(inside, width, strict=True))
+        if (kv - ku) % q not in (1, q - 1) or reg.theta[0] != reg.theta[1] or not border:
+            work.add("exit", ed.u, ku, f"rotational edge to cell {ed.v} (slice {kv}) is "
+                     "not at a border the two slices share", edge=ed.index)
+            return
+        region = (A, b, None, None)
+        proj = np.linalg.norm(A, axis=1)
+        on = True
+    if not (on and np.all(A @ c4 <= b + tol.feas)
+            and np.all(b - A @ c4 >= float(reg.radius) * proj - tol.feas)
+            and float(reg.radius) > 0):
+        work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v}: its centre "
+                 f"and radius {float(reg.radius):.3g} m are not inside it", edge=ed.index)
+        return
+    for C in (u, v):
+        bad = _contained(work, region, (np.asarray(C.A, float), np.asarray(C.b, float)),
+                         lo, up)
+        if bad:
+            j, sol = bad[0]
+            wit = None
+            if sol is not None and sol.x is not None and sol.feasible:
+                wit, _ = _witness(sc, sol.x, C.slice)
+            work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v} leaves "
+                     f"cell {C.index} (its row {j})", witness=wit, edge=ed.index)
+            return
 
 
 # ------------------------------------------------------------------------------ entry points

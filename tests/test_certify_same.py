@@ -1,0 +1,125 @@
+"""The fast paths of :mod:`corral.certify` decide as the per-edge code does: an edge that
+``_edges_pre_accepted`` skips is one ``_graph_edge`` (the loop body as it was) accepts with
+no LP, and the whole report is the same with and without the skip, on genuine and on
+hostile files (rows, centres, radii, normals, offsets, θ ranges pushed to and past the
+tolerances, cells swapped, rows dropped; the digest recomputed so that the loader reads
+them)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import corral.certify as C
+from corral.planning.store import _digest, load_graph, read_meta, save_graph
+
+# deltas at and around the tolerances the edge checks use (feas 1e-9, match 1e-8, angle 1e-9,
+# and 10 times those), on both sides, and plainly wrong ones
+_DELTAS = (0.0, 4e-10, -9e-10, 1e-9, 1.1e-9, -2e-9, 9e-9, 1e-8, -1.1e-8, 9.9e-8, 1e-7,
+           1.2e-7, -5e-7, 1e-6, 1e-3, -0.3, 2.0)
+
+
+def _tampered(f, dst, change):
+    with np.load(f, allow_pickle=False) as z:
+        data = {k: z[k].copy() for k in z.files if k != "meta"}
+    meta = read_meta(f)
+    change(data)
+    meta["digest"] = _digest(data, meta)
+    with open(dst, "wb") as fh:
+        np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
+    return dst
+
+
+def _hostile(seed):
+    """A change of many edges (and a few cells) at once, each by a delta of _DELTAS."""
+    def change(d):
+        rng = np.random.default_rng(seed)
+        m = len(d["edge_u"])
+        for t in rng.choice(m, size=max(1, m // 4), replace=False):
+            dl = _DELTAS[int(rng.integers(len(_DELTAS)))]
+            what = int(rng.integers(9))
+            lo, hi = d["edge_rows_off"][t], d["edge_rows_off"][t + 1]
+            if what == 0 and hi > lo:
+                r = int(rng.integers(lo, hi))
+                d["edge_A"][r, int(rng.integers(4))] += dl
+            elif what == 1 and hi > lo:
+                d["edge_b"][int(rng.integers(lo, hi))] += dl
+            elif what == 2:
+                d["edge_center"][t, int(rng.integers(5))] += dl
+            elif what == 3:
+                d["edge_radius"][t] = d["edge_radius"][t] * (1 + dl) + dl
+            elif what == 4 and d["edge_kind"][t] == 0:
+                d["edge_normal"][t, int(rng.integers(4))] += dl
+            elif what == 5 and d["edge_kind"][t] == 0:
+                d["edge_offset"][t] += dl
+            elif what == 6:
+                d["edge_theta"][t, int(rng.integers(2))] += dl
+            elif what == 7:
+                u = int(d["edge_u"][t])
+                r0, r1 = d["cell_rows_off"][u], d["cell_rows_off"][u + 1]
+                d["cell_b"][int(rng.integers(r0, r1))] += dl
+            else:
+                u = int(d["edge_v"][t])
+                r0, r1 = d["cell_rows_off"][u], d["cell_rows_off"][u + 1]
+                d["cell_A"][int(rng.integers(r0, r1)), int(rng.integers(4))] += dl
+    return change
+
+
+@pytest.fixture(scope="module")
+def graphs(small_planned, tmp_path_factory):
+    """(scenario, [graph]): the genuine file and hostile ones, loaded (EdgeTable edges)."""
+    sc = small_planned.scenario
+    d = tmp_path_factory.mktemp("same")
+    good = save_graph(d / "good.npz", small_planned.graph)
+    out = [load_graph(good, sc)]
+    for seed in range(6):
+        out.append(load_graph(_tampered(good, d / f"h{seed}.npz", _hostile(seed)), sc))
+    return sc, out
+
+
+def _work(sc):
+    return C._Work(C._Scene.of(sc), C._Solver(sc.tol.feas))
+
+
+def test_a_pre_accepted_edge_is_one_the_per_edge_check_accepts_without_an_lp(graphs):
+    sc, gs = graphs
+    seen = refused = 0
+    for g in gs:
+        acc = C._edges_pre_accepted(_work(sc), g, g.edges)
+        for t in range(len(g.edges)):
+            w = _work(sc)
+            C._graph_edge(w, g, g.edges[t])
+            if acc[t]:
+                assert not w.violations and w.solver.count == 0, t
+                seen += 1
+            refused += bool(w.violations)
+    assert seen > 0 and refused > 20  # both sides of the test were exercised
+
+
+def test_the_report_is_the_per_edge_report(graphs, monkeypatch):
+    sc, gs = graphs
+    fast = [C.certify_graph(sc, g, samples=2).to_dict() for g in gs]
+    monkeypatch.setattr(C, "_edges_pre_accepted",
+                        lambda work, graph, E: np.zeros(len(E), bool))
+    slow = [C.certify_graph(sc, g, samples=2).to_dict() for g in gs]
+    for a, b in zip(fast, slow, strict=True):
+        a.pop("seconds")
+        b.pop("seconds")
+        assert a == b
+    assert fast[0]["ok"] and sum(not r["ok"] for r in fast) >= 4
+
+
+def test_a_graph_of_edge_objects_takes_the_per_edge_path(small_planned):
+    """Edges as a tuple of Edge objects (not a table): every edge by _graph_edge."""
+    from corral.planning.graph import CellGraph
+
+    sc = small_planned.scenario
+    g = small_planned.graph
+    tup = CellGraph(g.cspace, tuple(g.edges))
+    a, b = C.certify_graph(sc, tup, samples=0).to_dict(), C.certify_graph(
+        sc, g, samples=0).to_dict()
+    a.pop("seconds")
+    b.pop("seconds")
+    assert a == b and a["ok"]
