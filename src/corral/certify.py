@@ -480,7 +480,7 @@ class _Solver:
         d = len(part[0].c)
         k = len(part)
         Ms, lo_r, up_r, eq = [], [], [], []
-        for lp in part:
+        for lp in part if any(lp.E is not None for lp in part) else ():
             if lp.E is None or lp.e is None or not len(lp.E):
                 Ms.append(lp.M)
                 lo_r.append(np.full(len(lp.M), -inf))
@@ -492,6 +492,11 @@ class _Solver:
             lo_r.append(np.concatenate([np.full(len(lp.M), -inf), lp.e]))
             up_r.append(np.concatenate([lp.u, lp.e]))
             eq.append(np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
+        if not Ms:  # no equality rows: the same arrays, made at once
+            Ms = [lp.M for lp in part]
+            lo_r = [np.full(sum(len(x) for x in Ms), -inf)]
+            up_r = [lp.u for lp in part]
+            eq = [np.zeros(len(lo_r[0]), bool)]
         M = np.vstack(Ms)
         nrows = np.array([len(x) for x in Ms])
         owner = np.repeat(np.arange(k), nrows)
@@ -524,8 +529,12 @@ class _Solver:
         feasible = (np.maximum.reduceat(viol, first) <= self.feas) & np.all(
             (X >= LO - self.feas) & (X <= UP + self.feas), axis=1)
         value = np.einsum("ij,ij->i", C, X)
-        return [_Sol(float(bound[t]) if math.isfinite(bound[t]) else math.inf,
-                     float(value[t]), X[t], bool(feasible[t])) for t in range(k)]
+        # the same numbers as float(bound[t]) (+inf unless finite), float(value[t]) and
+        # bool(feasible[t]) per block, converted at once
+        bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
+        vl = value.tolist()
+        fl = feasible.tolist()
+        return [_Sol(bl[t], vl[t], X[t], fl[t]) for t in range(k)]
 
 
 # ------------------------------------------------------------------------------ cells
@@ -595,22 +604,32 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lps: list[_LP] = []
     tags: list[tuple[int, str, float]] = []
     axis: list[tuple[int, str, float, FloatArray]] = []
+    # the rows of a slice, and which are ±e_j (a function of the row alone), once per slice
+    rows_of: dict[int, list[tuple[str, float, FloatArray, bool]]] = {}
+    units = []
+    for j in range(4):
+        for sgn in (1.0, -1.0):
+            c = np.zeros(4)
+            c[j] = sgn
+            units.append(c)
     for i in ids.tolist():
         A, b, k = As[i], bs[i], int(cell_slice[i])
-        Aw, bw = sc.ws_rows(k)
-        for what, (R, f) in (("workspace", (Aw, bw)), ("shape", (sc.shape_A, sc.shape_b))):
-            for g, e in zip(R, f, strict=True):
-                if np.count_nonzero(g) == 1 and abs(np.sum(g)) == 1.0:
-                    axis.append((int(i), what, float(e), g))  # answered by the box's LPs
-                    continue
-                lps.append(_LP(A, b, g, lo, up))
-                tags.append((int(i), what, float(e)))
-        for j in range(4):
-            for sgn in (1.0, -1.0):
-                c = np.zeros(4)
-                c[j] = sgn
-                lps.append(_LP(A, b, c, lo, up))
-                tags.append((int(i), "box", 0.0))
+        if k not in rows_of:
+            Aw, bw = sc.ws_rows(k)
+            rows_of[k] = [(what, float(e), g, bool(np.count_nonzero(g) == 1
+                                                   and abs(np.sum(g)) == 1.0))
+                          for what, (R, f) in (("workspace", (Aw, bw)),
+                                               ("shape", (sc.shape_A, sc.shape_b)))
+                          for g, e in zip(R, f, strict=True)]
+        for what, e, g, on_axis in rows_of[k]:
+            if on_axis:
+                axis.append((int(i), what, e, g))  # answered by the box's LPs
+                continue
+            lps.append(_LP(A, b, g, lo, up))
+            tags.append((int(i), what, e))
+        for c in units:
+            lps.append(_LP(A, b, c, lo, up))
+            tags.append((int(i), "box", 0.0))
     sols = solver.solve(lps)
     box = {int(i): np.vstack([lo, up]).copy() for i in ids}
     bad_rows: set[int] = set()
@@ -668,6 +687,7 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     T = sc.T
     lps: list[_LP] = []
     tags2: list[tuple[int, int]] = []
+    stacked: dict[int, tuple[FloatArray, FloatArray, NDArray, NDArray, list[FloatArray]]] = {}
     for i in ids.tolist():
         k = int(cell_slice[i])
         bx = box[int(i)]
@@ -681,17 +701,34 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
                                   + reach + tol.feas)
         else:
             near = np.zeros(0, np.intp)
+        if not len(near):
+            continue
         A, b = As[i], bs[i]
         A0 = np.column_stack([A, np.zeros(len(A))])
-        for j in near.tolist():
-            G, f = sc.co_rows(k, int(j))
-            # a row of the C-obstacle with the cell's whole box on its outer side separates
-            # them (the box's least value of g·z is a sum of per-coordinate minima)
-            low = np.sum(np.minimum(G * bx[0], G * bx[1]), axis=1)
-            if np.any(low >= f):
+        # a row of the C-obstacle with the cell's whole box on its outer side separates
+        # them (the box's least value of g·z is a sum of per-coordinate minima): the rows of
+        # all near pieces at once (the same products, minima and 4-term row sums as piece
+        # by piece)
+        if k not in stacked:
+            parts = [sc.co_rows(k, j) for j in range(len(sc.pieces))]
+            cnt = np.array([len(f) for _, f in parts], np.int64)
+            stacked[k] = (np.vstack([G for G, _ in parts]), np.concatenate([f for _, f in parts]),
+                          np.cumsum(cnt) - cnt, cnt,
+                          [np.column_stack([G, np.ones(len(G))]) for G, _ in parts])
+        SG, Sf, start, cnt, G1 = stacked[k]
+        cn = cnt[near]
+        first = np.cumsum(cn) - cn
+        idx = np.repeat(start[near] - first, cn) + np.arange(int(cn.sum()))
+        Gn = SG[idx]
+        low = np.sum(np.minimum(Gn * bx[0], Gn * bx[1]), axis=1)
+        sep = np.bincount(np.repeat(np.arange(len(near)), cn)[low >= Sf[idx]],
+                          minlength=len(near)) > 0
+        for j, away in zip(near.tolist(), sep.tolist(), strict=True):
+            if away:
                 work.pruned += 1
                 continue
-            M = np.vstack([A0, np.column_stack([G, np.ones(len(G))])])
+            f = Sf[start[j]:start[j] + cnt[j]]
+            M = np.vstack([A0, G1[j]])
             # the variables' box: the cell's proved box (it holds the whole cell), which
             # keeps the duality bound's box term small
             lps.append(_LP(M, np.concatenate([b, f]), np.array([0, 0, 0, 0, 1.0]),
