@@ -123,3 +123,49 @@ def test_a_graph_of_edge_objects_takes_the_per_edge_path(small_planned):
     a.pop("seconds")
     b.pop("seconds")
     assert a == b and a["ok"]
+
+
+def test_non_finite_numbers_pre_accept_nothing_the_per_edge_check_refuses(small_planned):
+    """NaN and ±inf in a table made in memory (the loader refuses some of them): the skip
+    raises no warning and takes only edges the per-edge check accepts with no LP."""
+    import warnings
+
+    from corral.planning.graph import CellGraph, EdgeTable
+
+    sc = small_planned.scenario
+    g = small_planned.graph
+    E = g.edges
+    arr = {k: np.array(getattr(E, k)) for k in ("u", "v", "lateral", "rows", "A", "b",
+                                                 "normal", "offset", "theta", "center",
+                                                 "radius")}
+    rng = np.random.default_rng(7)
+    m = len(E)
+    for t in rng.choice(m, size=m // 3, replace=False):
+        bad = (np.nan, np.inf, -np.inf)[int(rng.integers(3))]
+        key = ("A", "b", "normal", "offset", "theta", "center", "radius")[int(rng.integers(7))]
+        a = arr[key]
+        if key in ("A", "b"):
+            lo, hi = arr["rows"][t], arr["rows"][t + 1]
+            if hi > lo:
+                i = int(rng.integers(lo, hi))
+                if a.ndim == 2:
+                    a[i, int(rng.integers(4))] = bad
+                else:
+                    a[i] = bad
+        elif a.ndim == 2:
+            a[t, int(rng.integers(a.shape[1]))] = bad
+        else:
+            a[t] = bad
+    h = CellGraph(g.cspace, EdgeTable(**arr))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        acc = C._edges_pre_accepted(_work(sc), h, h.edges)
+    refused = 0
+    with np.errstate(all="ignore"):
+        for t in range(m):
+            w = _work(sc)
+            C._graph_edge(w, h, h.edges[t])
+            if acc[t]:
+                assert not w.violations and w.solver.count == 0, t
+            refused += bool(w.violations)
+    assert refused >= m // 4 and acc.sum() >= m // 2

@@ -688,6 +688,7 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lps: list[_LP] = []
     tags2: list[tuple[int, int]] = []
     stacked: dict[int, tuple[FloatArray, FloatArray, NDArray, NDArray, list[FloatArray]]] = {}
+    c_t = np.array([0, 0, 0, 0, 1.0])
     for i in ids.tolist():
         k = int(cell_slice[i])
         bx = box[int(i)]
@@ -723,6 +724,9 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
         low = np.sum(np.minimum(Gn * bx[0], Gn * bx[1]), axis=1)
         sep = np.bincount(np.repeat(np.arange(len(near)), cn)[low >= Sf[idx]],
                           minlength=len(near)) > 0
+        # (the objective and the variables' box are the cell's: one array each, shared by
+        # its LPs, which only read them)
+        lo_t, up_t = np.append(bx[0], -T), np.append(bx[1], T)
         for j, away in zip(near.tolist(), sep.tolist(), strict=True):
             if away:
                 work.pruned += 1
@@ -731,8 +735,7 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
             M = np.vstack([A0, G1[j]])
             # the variables' box: the cell's proved box (it holds the whole cell), which
             # keeps the duality bound's box term small
-            lps.append(_LP(M, np.concatenate([b, f]), np.array([0, 0, 0, 0, 1.0]),
-                           np.append(bx[0], -T), np.append(bx[1], T)))
+            lps.append(_LP(M, np.concatenate([b, f]), c_t, lo_t, up_t))
             tags2.append((int(i), int(j)))
     work.pairs += len(lps)
     sols = solver.solve(lps)
@@ -1059,9 +1062,19 @@ def _edges_pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[
     give the same answer bit for bit (NaN included: a comparison with NaN is False
     here as there). The tests through a dot product or a norm (the normal's length, the
     centre on the hyperplane and in the region, its ball in the region) and the rotational
-    border (a remainder by 2π) are computed otherwise (einsum, np.remainder) and so
+    border (an array offset_from) are computed otherwise (einsum, array arithmetic) and so
     pre-accept only with a margin (:data:`_PRE_REL`, ``1e-3 * tol.match``, ``1e-3 *
-    tol.angle``) far above the rounding by which the two evaluations can differ."""
+    tol.angle``) far above the rounding by which the two evaluations can differ.
+
+    A file's NaN or infinite numbers give NaN here, which pre-accepts nothing but what
+    :func:`_graph_edge` accepts too (its rejections are ``x > lim`` tests, mirrored as
+    ``~(x > lim)``); their floating-point warnings are silenced, not raised."""
+    with np.errstate(all="ignore"):
+        return _pre_accepted(work, graph, E)
+
+
+def _pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[np.bool_]:
+    """:func:`_edges_pre_accepted` (its warnings not yet silenced)."""
     sc, tol = work.scene, work.scene.tol
     m = len(E)
     acc = np.zeros(m, bool)
@@ -1106,11 +1119,11 @@ def _edges_pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[
     marg = 1e-3 * tol.angle
     border = np.ones(m, bool)
     for kk in (ku, kv):
-        t = np.remainder(th[:, 0] - slo[kk], TWO_PI)
+        t = np.asarray(offset_from(th[:, 0], slo[kk]), float)
         w = shi[kk] - slo[kk]
         border &= (np.minimum(t, TWO_PI - t) <= tol.angle - marg) \
             | (np.abs(t - w) <= tol.angle - marg)
-    dk = np.remainder(kv - ku, q)
+    dk = (kv - ku) % q  # slice indices (as Python ints: the sign of q)
     ok_rot = ((dk == 1) | (dk == q - 1)) & (th[:, 0] == th[:, 1]) & border
     ok &= np.where(lat, ok_lat, ok_rot)
     # lateral: the hyperplane is a row of u and (negated) of v: the same elementwise tests
