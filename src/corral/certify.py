@@ -1040,8 +1040,8 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
 
 #: Edges per block of :func:`_edges_pre_accepted`'s exact-match test, and the most rows a
 #: cell or region may have there (the blocks are padded to their largest; an edge with more
-#: rows goes to :func:`_graph_edge`): bounds its temporaries to ~30 MB.
-_EDGE_BLOCK = 1024
+#: rows goes to :func:`_graph_edge`): bounds its temporaries to a few MB.
+_EDGE_BLOCK = 256
 _PAD_ROWS = 48
 #: Relative margin (dimensionless) by which a vectorised dot product must clear a test to
 #: pre-accept it: two evaluations of a 4-term dot product in any order differ by at most
