@@ -8,6 +8,7 @@ them)."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -169,3 +170,106 @@ def test_non_finite_numbers_pre_accept_nothing_the_per_edge_check_refuses(small_
                 assert not w.violations and w.solver.count == 0, t
             refused += bool(w.violations)
     assert refused >= m // 4 and acc.sum() >= m // 2
+
+
+# -- the C-obstacle prune: the per-piece loop as it was (a copy), the same LPs -------------
+
+def _old_cobstacles(work, cell_slice, As, bs, ids, box):
+    """(a): prune the (cell, piece) pairs by a proved distance bound, then one LP per pair
+    left: ``max t`` with ``z`` in the cell and ``t`` of slack inside every C-obstacle row.
+
+    The prune: a state of C-obstacle ``CO_k(B)`` has ``|r_i·(c − o)| <= ρ + m + W`` (or H)
+    along both box axes (o, ρ: a centre and radius of B), so
+    ``|c − o| <= √2 (ρ + m) + hypot(W, H)``; W, H grow with (w, h), so the cell's largest
+    (w, h) (its proved box) bounds them."""
+    sc, tol, solver = work.scene, work.scene.tol, work.solver
+    T = sc.T
+    lps = []
+    tags2 = []
+    for i in ids.tolist():
+        k = int(cell_slice[i])
+        bx = box[int(i)]
+        wh = np.maximum(bx[1, 2:], 0.0)
+        reach = float(np.hypot(*(sc.slices[k].M @ wh)))
+        if len(sc.pieces):
+            gap = np.maximum(np.maximum(bx[0, :2] - sc.piece_center,
+                                        sc.piece_center - bx[1, :2]), 0.0)
+            dist = np.hypot(gap[:, 0], gap[:, 1])
+            near = np.flatnonzero(dist <= math.sqrt(2.0) * (sc.piece_radius + sc.margin)
+                                  + reach + tol.feas)
+        else:
+            near = np.zeros(0, np.intp)
+        A, b = As[i], bs[i]
+        A0 = np.column_stack([A, np.zeros(len(A))])
+        for j in near.tolist():
+            G, f = sc.co_rows(k, int(j))
+            # a row of the C-obstacle with the cell's whole box on its outer side separates
+            # them (the box's least value of g·z is a sum of per-coordinate minima)
+            low = np.sum(np.minimum(G * bx[0], G * bx[1]), axis=1)
+            if np.any(low >= f):
+                work.pruned += 1
+                continue
+            M = np.vstack([A0, np.column_stack([G, np.ones(len(G))])])
+            # the variables' box: the cell's proved box (it holds the whole cell), which
+            # keeps the duality bound's box term small
+            lps.append(C._LP(M, np.concatenate([b, f]), np.array([0, 0, 0, 0, 1.0]),
+                           np.append(bx[0], -T), np.append(bx[1], T)))
+            tags2.append((int(i), int(j)))
+    work.pairs += len(lps)
+    sols = solver.solve(lps)
+    hit = set()
+    for (i, j), s, lp in zip(tags2, sols, lps, strict=True):
+        if s.bound <= tol.feas:
+            continue
+        s = solver.tighten(lp, s)
+        if s.bound <= tol.feas:
+            continue
+        k = int(cell_slice[i])
+        if i in hit:
+            continue
+        hit.add(i)
+        if s.x is not None and s.feasible:
+            G, f = sc.co_rows(k, j)
+            z = s.x[:4]
+            depth = float(np.min(f - G @ z))
+            if depth > tol.feas:
+                wit, d = C._witness(sc, z, k)
+                real = ((f"its true rectangle at the witness is {d:.4g} m from the blocked "
+                         f"region (clearance {sc.margin:g} m)" if d > 0 else
+                         "its true rectangle at the witness overlaps the blocked region")
+                        if d < sc.margin - tol.feas
+                        else "the true rectangle at the witness clears it, but the slice's "
+                        "over-approximating box does not: the cell is not proved safe")
+                work.add("cobstacle", i, k, f"meets the C-obstacle of convex obstacle piece "
+                         f"{j} (workspace.convex_obstacles[{j}]) "
+                         f"({depth:.3g} m deep); {real}", witness=wit, value=depth)
+                continue
+        work.add("uncertified", i, k, f"the C-obstacle of obstacle piece {j} could not be "
+                 "proved disjoint from the cell")
+
+
+
+def test_the_cobstacle_lps_are_those_of_the_per_piece_prune(graphs, monkeypatch):
+    """The prune over all near pieces' rows at once keeps exactly the pairs the per-piece
+    loop (copied above from the code before it) kept: the same LP arrays, in order, and the
+    same report."""
+    sc, gs = graphs
+    seen = []
+    real = C._Solver.solve
+
+    def recording(self, lps):
+        seen[-1].append([(lp.M.tobytes(), lp.u.tobytes(), lp.c.tobytes(), lp.lo.tobytes(),
+                          lp.up.tobytes()) for lp in lps])
+        return real(self, lps)
+
+    monkeypatch.setattr(C._Solver, "solve", recording)
+    reports = []
+    for cob in (C._cobstacles, _old_cobstacles):
+        monkeypatch.setattr(C, "_cobstacles", cob)
+        seen.append([])
+        reports.append([C.certify_graph(sc, g, samples=0).to_dict() for g in gs[:4]])
+    for a, b in zip(*reports, strict=True):
+        a.pop("seconds")
+        b.pop("seconds")
+        assert a == b
+    assert seen[0] == seen[1] and sum(r["pairs"] for r in reports[0]) > 0
