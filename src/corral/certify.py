@@ -612,6 +612,8 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
             c = np.zeros(4)
             c[j] = sgn
             units.append(c)
+    axis_of = {id(c): (int(np.flatnonzero(c)[0]), bool(c[np.flatnonzero(c)[0]] > 0))
+               for c in units}
     for i in ids.tolist():
         A, b, k = As[i], bs[i], int(cell_slice[i])
         if k not in rows_of:
@@ -634,15 +636,14 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     box = {int(i): np.vstack([lo, up]).copy() for i in ids}
     bad_rows: set[int] = set()
     for (i, what, e), s, lp in zip(tags, sols, lps, strict=True):
-        k = int(cell_slice[i])
         if what == "box":
-            j = int(np.flatnonzero(lp.c)[0])
-            if lp.c[j] > 0:
+            j, pos = axis_of[id(lp.c)]  # (its nonzero coordinate, its sign > 0)
+            if pos:
                 box[i][1, j] = min(box[i][1, j], s.bound)
             else:
                 box[i][0, j] = max(box[i][0, j], -s.bound)
             continue
-        _row_verdict(work, i, k, what, e, s, lp, bad_rows)
+        _row_verdict(work, i, int(cell_slice[i]), what, e, s, lp, bad_rows)
     for i, what, e, g in axis:  # ±e_j rows: max g·z over P is the box's proved bound
         j = int(np.flatnonzero(g)[0])
         got = box[i][1, j] if g[j] > 0 else -box[i][0, j]
