@@ -58,7 +58,7 @@ from .geometry.angles import TWO_PI, offset_from, offset_near, remainder_near
 from .geometry.rect import clearance as true_clearance
 from .limits import DEFAULT_LIMITS, Limits
 from .planning import store
-from .planning.graph import CellGraph
+from .planning.graph import CellGraph, Edge, EdgeTable
 from .policy import KIND_EXIT, KIND_GOAL, KIND_NONE, Policy, read_policy
 from .policy import load_policy as read_checked_policy
 from .scenario import Scenario
@@ -480,7 +480,7 @@ class _Solver:
         d = len(part[0].c)
         k = len(part)
         Ms, lo_r, up_r, eq = [], [], [], []
-        for lp in part:
+        for lp in part if any(lp.E is not None for lp in part) else ():
             if lp.E is None or lp.e is None or not len(lp.E):
                 Ms.append(lp.M)
                 lo_r.append(np.full(len(lp.M), -inf))
@@ -492,6 +492,11 @@ class _Solver:
             lo_r.append(np.concatenate([np.full(len(lp.M), -inf), lp.e]))
             up_r.append(np.concatenate([lp.u, lp.e]))
             eq.append(np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
+        if not Ms:  # no equality rows: the same arrays, made at once
+            Ms = [lp.M for lp in part]
+            lo_r = [np.full(sum(len(x) for x in Ms), -inf)]
+            up_r = [lp.u for lp in part]
+            eq = [np.zeros(len(lo_r[0]), bool)]
         M = np.vstack(Ms)
         nrows = np.array([len(x) for x in Ms])
         owner = np.repeat(np.arange(k), nrows)
@@ -524,8 +529,12 @@ class _Solver:
         feasible = (np.maximum.reduceat(viol, first) <= self.feas) & np.all(
             (X >= LO - self.feas) & (X <= UP + self.feas), axis=1)
         value = np.einsum("ij,ij->i", C, X)
-        return [_Sol(float(bound[t]) if math.isfinite(bound[t]) else math.inf,
-                     float(value[t]), X[t], bool(feasible[t])) for t in range(k)]
+        # the same numbers as float(bound[t]) (+inf unless finite), float(value[t]) and
+        # bool(feasible[t]) per block, converted at once
+        bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
+        vl = value.tolist()
+        fl = feasible.tolist()
+        return [_Sol(bl[t], vl[t], X[t], fl[t]) for t in range(k)]
 
 
 # ------------------------------------------------------------------------------ cells
@@ -595,35 +604,46 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lps: list[_LP] = []
     tags: list[tuple[int, str, float]] = []
     axis: list[tuple[int, str, float, FloatArray]] = []
+    # the rows of a slice, and which are ±e_j (a function of the row alone), once per slice
+    rows_of: dict[int, list[tuple[str, float, FloatArray, bool]]] = {}
+    units = []
+    for j in range(4):
+        for sgn in (1.0, -1.0):
+            c = np.zeros(4)
+            c[j] = sgn
+            units.append(c)
+    axis_of = {id(c): (int(np.flatnonzero(c)[0]), bool(c[np.flatnonzero(c)[0]] > 0))
+               for c in units}
     for i in ids.tolist():
         A, b, k = As[i], bs[i], int(cell_slice[i])
-        Aw, bw = sc.ws_rows(k)
-        for what, (R, f) in (("workspace", (Aw, bw)), ("shape", (sc.shape_A, sc.shape_b))):
-            for g, e in zip(R, f, strict=True):
-                if np.count_nonzero(g) == 1 and abs(np.sum(g)) == 1.0:
-                    axis.append((int(i), what, float(e), g))  # answered by the box's LPs
-                    continue
-                lps.append(_LP(A, b, g, lo, up))
-                tags.append((int(i), what, float(e)))
-        for j in range(4):
-            for sgn in (1.0, -1.0):
-                c = np.zeros(4)
-                c[j] = sgn
-                lps.append(_LP(A, b, c, lo, up))
-                tags.append((int(i), "box", 0.0))
+        if k not in rows_of:
+            Aw, bw = sc.ws_rows(k)
+            rows_of[k] = [(what, float(e), g, bool(np.count_nonzero(g) == 1
+                                                   and abs(np.sum(g)) == 1.0))
+                          for what, (R, f) in (("workspace", (Aw, bw)),
+                                               ("shape", (sc.shape_A, sc.shape_b)))
+                          for g, e in zip(R, f, strict=True)]
+        for what, e, g, on_axis in rows_of[k]:
+            if on_axis:
+                axis.append((int(i), what, e, g))  # answered by the box's LPs
+                continue
+            lps.append(_LP(A, b, g, lo, up))
+            tags.append((int(i), what, e))
+        for c in units:
+            lps.append(_LP(A, b, c, lo, up))
+            tags.append((int(i), "box", 0.0))
     sols = solver.solve(lps)
     box = {int(i): np.vstack([lo, up]).copy() for i in ids}
     bad_rows: set[int] = set()
     for (i, what, e), s, lp in zip(tags, sols, lps, strict=True):
-        k = int(cell_slice[i])
         if what == "box":
-            j = int(np.flatnonzero(lp.c)[0])
-            if lp.c[j] > 0:
+            j, pos = axis_of[id(lp.c)]  # (its nonzero coordinate, its sign > 0)
+            if pos:
                 box[i][1, j] = min(box[i][1, j], s.bound)
             else:
                 box[i][0, j] = max(box[i][0, j], -s.bound)
             continue
-        _row_verdict(work, i, k, what, e, s, lp, bad_rows)
+        _row_verdict(work, i, int(cell_slice[i]), what, e, s, lp, bad_rows)
     for i, what, e, g in axis:  # ±e_j rows: max g·z over P is the box's proved bound
         j = int(np.flatnonzero(g)[0])
         got = box[i][1, j] if g[j] > 0 else -box[i][0, j]
@@ -668,6 +688,8 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     T = sc.T
     lps: list[_LP] = []
     tags2: list[tuple[int, int]] = []
+    stacked: dict[int, tuple[FloatArray, FloatArray, NDArray, NDArray, list[FloatArray]]] = {}
+    c_t = np.array([0, 0, 0, 0, 1.0])
     for i in ids.tolist():
         k = int(cell_slice[i])
         bx = box[int(i)]
@@ -681,21 +703,40 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
                                   + reach + tol.feas)
         else:
             near = np.zeros(0, np.intp)
+        if not len(near):
+            continue
         A, b = As[i], bs[i]
         A0 = np.column_stack([A, np.zeros(len(A))])
-        for j in near.tolist():
-            G, f = sc.co_rows(k, int(j))
-            # a row of the C-obstacle with the cell's whole box on its outer side separates
-            # them (the box's least value of g·z is a sum of per-coordinate minima)
-            low = np.sum(np.minimum(G * bx[0], G * bx[1]), axis=1)
-            if np.any(low >= f):
+        # a row of the C-obstacle with the cell's whole box on its outer side separates
+        # them (the box's least value of g·z is a sum of per-coordinate minima): the rows of
+        # all near pieces at once (the same products, minima and 4-term row sums as piece
+        # by piece)
+        if k not in stacked:
+            parts = [sc.co_rows(k, j) for j in range(len(sc.pieces))]
+            cnt = np.array([len(f) for _, f in parts], np.int64)
+            stacked[k] = (np.vstack([G for G, _ in parts]), np.concatenate([f for _, f in parts]),
+                          np.cumsum(cnt) - cnt, cnt,
+                          [np.column_stack([G, np.ones(len(G))]) for G, _ in parts])
+        SG, Sf, start, cnt, G1 = stacked[k]
+        cn = cnt[near]
+        first = np.cumsum(cn) - cn
+        idx = np.repeat(start[near] - first, cn) + np.arange(int(cn.sum()))
+        Gn = SG[idx]
+        low = np.sum(np.minimum(Gn * bx[0], Gn * bx[1]), axis=1)
+        sep = np.bincount(np.repeat(np.arange(len(near)), cn)[low >= Sf[idx]],
+                          minlength=len(near)) > 0
+        # (the objective and the variables' box are the cell's: one array each, shared by
+        # its LPs, which only read them)
+        lo_t, up_t = np.append(bx[0], -T), np.append(bx[1], T)
+        for j, away in zip(near.tolist(), sep.tolist(), strict=True):
+            if away:
                 work.pruned += 1
                 continue
-            M = np.vstack([A0, np.column_stack([G, np.ones(len(G))])])
+            f = Sf[start[j]:start[j] + cnt[j]]
+            M = np.vstack([A0, G1[j]])
             # the variables' box: the cell's proved box (it holds the whole cell), which
             # keeps the duality bound's box term small
-            lps.append(_LP(M, np.concatenate([b, f]), np.array([0, 0, 0, 0, 1.0]),
-                           np.append(bx[0], -T), np.append(bx[1], T)))
+            lps.append(_LP(M, np.concatenate([b, f]), c_t, lo_t, up_t))
             tags2.append((int(i), int(j)))
     work.pairs += len(lps)
     sols = solver.solve(lps)
@@ -981,70 +1022,253 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
     """(d) for a C-space file: each edge's region lies in both cells, a lateral edge's
     hyperplane is a facet of both, the θ range is the slice (lateral) or the shared border
     (rotational), and the region's centre and ball (used by the field built on load) lie in
-    it."""
+    it.
+
+    Each edge is decided by :func:`_graph_edge`. For an :class:`EdgeTable` the edges that
+    :func:`_edges_pre_accepted` shows pass every one of its tests (with no LP) are skipped:
+    they add no violation there and solve no LP, so the report, the LP count and the order
+    of the LPs are the same; every other edge goes through :func:`_graph_edge` itself."""
+    edges = graph.edges
+    if isinstance(edges, EdgeTable):
+        todo = np.flatnonzero(~_edges_pre_accepted(work, graph, edges)).tolist()
+        for t in todo:
+            _graph_edge(work, graph, edges[t])
+        log.debug("certify: %d of %d edges pre-accepted", len(edges) - len(todo), len(edges))
+        return
+    for ed in edges:
+        _graph_edge(work, graph, ed)
+
+
+#: Edges per block of :func:`_edges_pre_accepted`'s exact-match test, and the most rows a
+#: cell or region may have there (the blocks are padded to their largest; an edge with more
+#: rows goes to :func:`_graph_edge`): bounds its temporaries to a few MB.
+_EDGE_BLOCK = 256
+_PAD_ROWS = 48
+#: Relative margin (dimensionless) by which a vectorised dot product must clear a test to
+#: pre-accept it: two evaluations of a 4-term dot product in any order differ by at most
+#: ~1e-15 of the sum of the terms' magnitudes (γ₄ ≈ 4.4e-16 each), so 1e-13 is a 100-fold
+#: safety factor. Numerical, not a scene tolerance.
+_PRE_REL = 1e-13
+
+
+def _edges_pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[np.bool_]:
+    """(m,) bool: the edges :func:`_graph_edge` is shown, from the table's arrays, to accept
+    without an LP (so with no violation and no LP solved). False says only "not shown":
+    such an edge goes to :func:`_graph_edge`.
+
+    Hand-written because it must mirror :func:`_graph_edge`'s tests one for one, on all
+    edges at once (a Python loop over a city map's 84 173 edges took ~14 s). The tests that
+    are elementwise (θ ranges, the facet match, the exact-match containment of
+    :func:`_contained`, ``radius > 0``) use the same arithmetic in the same order, so they
+    give the same answer bit for bit (NaN included: a comparison with NaN is False
+    here as there). The tests through a dot product or a norm (the normal's length, the
+    centre on the hyperplane and in the region, its ball in the region) and the rotational
+    border (an array offset_from) are computed otherwise (einsum, array arithmetic) and so
+    pre-accept only with a margin (:data:`_PRE_REL`, ``1e-3 * tol.match``, ``1e-3 *
+    tol.angle``) far above the rounding by which the two evaluations can differ.
+
+    A file's NaN or infinite numbers give NaN here, which pre-accepts nothing but what
+    :func:`_graph_edge` accepts too (its rejections are ``x > lim`` tests, mirrored as
+    ``~(x > lim)``); their floating-point warnings are silenced, not raised."""
+    with np.errstate(all="ignore"):
+        return _pre_accepted(work, graph, E)
+
+
+def _pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[np.bool_]:
+    """:func:`_edges_pre_accepted` (its warnings not yet silenced)."""
+    sc, tol = work.scene, work.scene.tol
+    m = len(E)
+    acc = np.zeros(m, bool)
+    cells = graph.cspace.cells
+    n, q = len(cells), len(sc.slices)
+    if m == 0 or n == 0 or q == 0:
+        return acc
+    As = [np.asarray(c.A, float) for c in cells]
+    bs = [np.asarray(c.b, float) for c in cells]
+    if any(A.ndim != 2 or A.shape[1] != 4 or b.shape != (len(A),)
+           for A, b in zip(As, bs, strict=True)):
+        return acc
+    cnt = np.array([len(b) for b in bs], np.int64)
+    coff = np.concatenate([[0], np.cumsum(cnt)])
+    CA = np.concatenate(As) if coff[-1] else np.zeros((0, 4))
+    Cb = np.concatenate(bs) if coff[-1] else np.zeros(0)
+    cslice = np.array([c.slice for c in cells], np.int64)
+    u, v = np.asarray(E.u, np.int64), np.asarray(E.v, np.int64)
+    rows = np.asarray(E.rows, np.int64)
+    RA, Rb = np.asarray(E.A, float), np.asarray(E.b, float)
+    lat = np.asarray(E.lateral, bool)
+    nrm, off = np.asarray(E.normal, float), np.asarray(E.offset, float)
+    th, cen, rad = np.asarray(E.theta, float), np.asarray(E.center, float), \
+        np.asarray(E.radius, float)
+    if not (u.shape == v.shape == lat.shape == off.shape == rad.shape == (m,)
+            and rows.shape == (m + 1,) and nrm.shape == (m, 4) and th.shape == (m, 2)
+            and cen.shape == (m, 5) and RA.ndim == 2 and RA.shape[1] == 4
+            and Rb.shape == (len(RA),) and rows[0] == 0 and rows[-1] == len(RA)
+            and np.all(np.diff(rows) >= 0)):
+        return acc
+    inr = (u >= 0) & (u < n) & (v >= 0) & (v < n)
+    uu, vv = np.where(inr, u, 0), np.where(inr, v, 0)
+    ku, kv = cslice[uu], cslice[vv]
+    ok = inr & (ku >= 0) & (ku < q) & (kv >= 0) & (kv < q)
+    ku, kv = np.where(ok, ku, 0), np.where(ok, kv, 0)
+    slo = np.array([s.lo for s in sc.slices])
+    shi = np.array([s.hi for s in sc.slices])
+    # lateral: one slice, its θ range (as _graph_edge: rejected when a difference > angle)
+    ok_lat = (kv == ku) & ~(np.abs(th[:, 0] - slo[ku]) > tol.angle) \
+        & ~(np.abs(th[:, 1] - shi[ku]) > tol.angle)
+    # rotational: neighbouring slices, one angle, at a border of both
+    marg = 1e-3 * tol.angle
+    border = np.ones(m, bool)
+    for kk in (ku, kv):
+        t = np.asarray(offset_from(th[:, 0], slo[kk]), float)
+        w = shi[kk] - slo[kk]
+        border &= (np.minimum(t, TWO_PI - t) <= tol.angle - marg) \
+            | (np.abs(t - w) <= tol.angle - marg)
+    dk = (kv - ku) % q  # slice indices (as Python ints: the sign of q)
+    ok_rot = ((dk == 1) | (dk == q - 1)) & (th[:, 0] == th[:, 1]) & border
+    ok &= np.where(lat, ok_lat, ok_rot)
+    # lateral: the hyperplane is a row of u and (negated) of v: the same elementwise tests
+    lim = (10 * tol.feas) * np.where(np.abs(off) > 1.0, np.abs(off), 1.0)
+    for c, sg in ((uu, 1.0), (vv, -1.0)):
+        k = cnt[c] * lat
+        t_of = np.repeat(np.arange(m), k)
+        row = coff[c][t_of] + (np.arange(len(t_of)) - np.repeat(np.cumsum(k) - k, k))
+        dev = np.max(np.abs(CA[row] - sg * nrm[t_of]), axis=1)
+        hit = (dev <= 10 * tol.match) & (np.abs(Cb[row] - sg * off[t_of]) <= lim[t_of])
+        ok &= ~lat | (np.bincount(t_of[hit], minlength=m) > 0)
+    nn = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
+    ok &= ~lat | (np.abs(nn - 1.0) <= 10 * tol.match - 1e-3 * tol.match)
+    # the centre: on the hyperplane (lateral), in the region, its ball in the region
+    c4 = cen[:, [0, 1, 3, 4]]
+    an = np.abs(nrm)
+    s_on = np.einsum("ij,ij->i", an, np.abs(c4))
+    on = np.abs(np.einsum("ij,ij->i", nrm, c4) - off) + _PRE_REL * (1.0 + s_on + np.abs(off)) \
+        <= tol.feas
+    ok &= ~lat | on
+    ok &= rad > 0
+    nr = np.diff(rows)
+    t_of = np.repeat(np.arange(m), nr)
+    Ac = np.einsum("ij,ij->i", RA, c4[t_of])
+    aA = np.abs(RA)
+    s_c = np.einsum("ij,ij->i", aA, np.abs(c4[t_of]))
+    n_l = np.where(lat, np.sum(an, axis=1), 0.0)[t_of]
+    nt = np.where(lat[:, None], nrm, 0.0)[t_of]
+    proj = np.sqrt(np.sum((RA - np.einsum("ij,ij->i", RA, nt)[:, None] * nt) ** 2, axis=1))
+    r_t = rad[t_of]
+    scale = 1.0 + np.abs(Rb) + s_c + r_t * (1.0 + np.sum(aA, axis=1)) * (1.0 + n_l) ** 2
+    mrg = _PRE_REL * scale
+    good = (Ac + mrg <= Rb + tol.feas) & ((Rb - Ac) - mrg >= r_t * proj - tol.feas)
+    ok &= np.bincount(t_of[~good], minlength=m) == 0
+    # the exact match of _contained: every row of both cells matched by a region row (or
+    # the hyperplane, either sign), by the same arithmetic as there
+    zmax = float(np.max(np.abs(np.concatenate([sc.lo, sc.up]))))
+    small = (nr + 2 <= _PAD_ROWS) & (cnt[uu] <= _PAD_ROWS) & (cnt[vv] <= _PAD_ROWS)
+    ok &= small
+    # blocks of edges of like sizes (less padding); the tests per component, 4 of them, as
+    # np.max(axis=...) over a short last axis is slow: max is exact and NaN-propagating
+    # either way, so dev is the same number
+    order = np.flatnonzero(ok)
+    order = order[np.lexsort((cnt[uu[order]] + cnt[vv[order]], nr[order]))]
+    for s0 in range(0, len(order), _EDGE_BLOCK):
+        ts = order[s0:s0 + _EDGE_BLOCK]
+        # candidate rows, NaN-padded (a NaN row matches nothing)
+        nrt = nr[ts]
+        W = int(nrt.max()) + 2
+        j = np.arange(W)
+        ridx = rows[ts][:, None] + j[None, :]
+        inreg = j[None, :] < nrt[:, None]
+        KA = np.full((len(ts), W, 4), np.nan)
+        Kb = np.full((len(ts), W), np.nan)
+        KA[inreg] = RA[ridx[inreg]]
+        Kb[inreg] = Rb[ridx[inreg]]
+        sel = np.flatnonzero(lat[ts])
+        for sg, col in ((1.0, nrt), (-1.0, nrt + 1)):
+            KA[sel, col[sel]] = sg * nrm[ts[sel]]
+            Kb[sel, col[sel]] = sg * off[ts[sel]]
+        KAc = [np.ascontiguousarray(KA[:, None, :, d]) for d in range(4)]
+        fits = np.ones(len(ts), bool)
+        for c in (uu[ts], vv[ts]):
+            ct = cnt[c]
+            H = max(int(ct.max()), 1)
+            i = np.arange(H)
+            incell = i[None, :] < ct[:, None]
+            cidx = np.where(incell, coff[c][:, None] + i[None, :], 0)
+            XA = CA[cidx] if len(CA) else np.zeros((len(ts), H, 4))
+            Xb = Cb[cidx] if len(Cb) else np.zeros((len(ts), H))
+            dev = np.abs(KAc[0] - XA[:, :, None, 0])
+            for d in range(1, 4):
+                np.maximum(dev, np.abs(KAc[d] - XA[:, :, None, d]), out=dev)
+            hit = (dev <= tol.match) & (Kb[:, None, :] + dev * 4 * zmax
+                                        <= Xb[:, :, None] + tol.feas)
+            fits &= np.all(hit.any(axis=2) | ~incell, axis=1)
+        ok[ts] = fits
+    return ok
+
+
+def _graph_edge(work: _Work, graph: CellGraph, ed: Edge) -> None:
+    """(d) for one edge (see :func:`_graph_edges`): at most one violation."""
     sc, tol = work.scene, work.scene.tol
     cells = graph.cspace.cells
     q = len(sc.slices)
     lo, up = sc.lo, sc.up
-    for ed in graph.edges:
-        u, v = cells[ed.u], cells[ed.v]
-        reg = ed.region
-        ku, kv = u.slice, v.slice
-        A, b = np.asarray(reg.A, float), np.asarray(reg.b, float)
-        c4 = np.asarray(reg.center, float)[[0, 1, 3, 4]]
-        if ed.kind == "lateral":
-            sl = sc.slices[ku]
-            nrm = np.asarray(reg.normal, float)
-            off = float(reg.offset)
-            if kv != ku or abs(reg.theta[0] - sl.lo) > tol.angle or \
-                    abs(reg.theta[1] - sl.hi) > tol.angle:
-                work.add("exit", ed.u, ku, f"lateral edge to cell {ed.v} (slice {kv}) with θ "
-                         f"range {reg.theta} is not within one slice", edge=ed.index)
-                continue
-            facet = True
-            for C, sg in ((u, 1.0), (v, -1.0)):
-                dev = np.max(np.abs(C.A - sg * nrm), axis=1)
-                hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
-                                                 <= 10 * tol.feas * max(1.0, abs(off)))
-                facet &= bool(np.any(hit))
-            if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
-                work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
-                         "a facet of both cells", edge=ed.index)
-                continue
-            region: tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None] = (
-                A, b, nrm[None, :], np.array([off]))
-            proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
-            on = abs(float(nrm @ c4) - off) <= tol.feas
-        else:
-            tb = float(reg.theta[0])
-            inside = [offset_from(tb, sc.slices[kk].lo) for kk in (ku, kv)]
-            width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
-            border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
-                         for t, w in zip(inside, width, strict=True))
-            if (kv - ku) % q not in (1, q - 1) or reg.theta[0] != reg.theta[1] or not border:
-                work.add("exit", ed.u, ku, f"rotational edge to cell {ed.v} (slice {kv}) is "
-                         "not at a border the two slices share", edge=ed.index)
-                continue
-            region = (A, b, None, None)
-            proj = np.linalg.norm(A, axis=1)
-            on = True
-        if not (on and np.all(A @ c4 <= b + tol.feas)
-                and np.all(b - A @ c4 >= float(reg.radius) * proj - tol.feas)
-                and float(reg.radius) > 0):
-            work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v}: its centre "
-                     f"and radius {float(reg.radius):.3g} m are not inside it", edge=ed.index)
-            continue
-        for C in (u, v):
-            bad = _contained(work, region, (np.asarray(C.A, float), np.asarray(C.b, float)),
-                             lo, up)
-            if bad:
-                j, sol = bad[0]
-                wit = None
-                if sol is not None and sol.x is not None and sol.feasible:
-                    wit, _ = _witness(sc, sol.x, C.slice)
-                work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v} leaves "
-                         f"cell {C.index} (its row {j})", witness=wit, edge=ed.index)
-                break
+    u, v = cells[ed.u], cells[ed.v]
+    reg = ed.region
+    ku, kv = u.slice, v.slice
+    A, b = np.asarray(reg.A, float), np.asarray(reg.b, float)
+    c4 = np.asarray(reg.center, float)[[0, 1, 3, 4]]
+    if ed.kind == "lateral":
+        sl = sc.slices[ku]
+        nrm = np.asarray(reg.normal, float)
+        off = float(reg.offset)
+        if kv != ku or abs(reg.theta[0] - sl.lo) > tol.angle or \
+                abs(reg.theta[1] - sl.hi) > tol.angle:
+            work.add("exit", ed.u, ku, f"lateral edge to cell {ed.v} (slice {kv}) with θ "
+                     f"range {reg.theta} is not within one slice", edge=ed.index)
+            return
+        facet = True
+        for C, sg in ((u, 1.0), (v, -1.0)):
+            dev = np.max(np.abs(C.A - sg * nrm), axis=1)
+            hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
+                                             <= 10 * tol.feas * max(1.0, abs(off)))
+            facet &= bool(np.any(hit))
+        if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
+            work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
+                     "a facet of both cells", edge=ed.index)
+            return
+        region: tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None] = (
+            A, b, nrm[None, :], np.array([off]))
+        proj = np.linalg.norm(A - np.outer(A @ nrm, nrm), axis=1)
+        on = abs(float(nrm @ c4) - off) <= tol.feas
+    else:
+        tb = float(reg.theta[0])
+        inside = [offset_from(tb, sc.slices[kk].lo) for kk in (ku, kv)]
+        width = [sc.slices[kk].hi - sc.slices[kk].lo for kk in (ku, kv)]
+        border = all(min(t, TWO_PI - t) <= tol.angle or abs(t - w) <= tol.angle
+                     for t, w in zip(inside, width, strict=True))
+        if (kv - ku) % q not in (1, q - 1) or reg.theta[0] != reg.theta[1] or not border:
+            work.add("exit", ed.u, ku, f"rotational edge to cell {ed.v} (slice {kv}) is "
+                     "not at a border the two slices share", edge=ed.index)
+            return
+        region = (A, b, None, None)
+        proj = np.linalg.norm(A, axis=1)
+        on = True
+    if not (on and np.all(A @ c4 <= b + tol.feas)
+            and np.all(b - A @ c4 >= float(reg.radius) * proj - tol.feas)
+            and float(reg.radius) > 0):
+        work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v}: its centre "
+                 f"and radius {float(reg.radius):.3g} m are not inside it", edge=ed.index)
+        return
+    for C in (u, v):
+        bad = _contained(work, region, (np.asarray(C.A, float), np.asarray(C.b, float)),
+                         lo, up)
+        if bad:
+            j, sol = bad[0]
+            wit = None
+            if sol is not None and sol.x is not None and sol.feasible:
+                wit, _ = _witness(sc, sol.x, C.slice)
+            work.add("exit", ed.u, ku, f"the region of the edge to cell {ed.v} leaves "
+                     f"cell {C.index} (its row {j})", witness=wit, edge=ed.index)
+            return
 
 
 # ------------------------------------------------------------------------------ entry points
