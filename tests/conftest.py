@@ -124,3 +124,23 @@ def assert_bounded_memory(bad_calls: list[tuple], good, *, warm: int = 2000,
         tracemalloc.stop()
     assert t1 - t0 < 64 * 1024, (t0, t1)  # bytes
     assert after - before < 4 * 1024, (before, after)  # KiB
+
+
+def forge_stored(f, dst, change):
+    """A forged copy of the stored C-space ``f`` at ``dst``: ``change(arrays)`` applied to its
+    members and the digest recomputed, as an attacker would (only the structural checks and
+    certify can refuse it). Returns ``dst``."""
+    import json
+
+    import numpy as np
+
+    from corral.planning.store import _digest, read_meta
+
+    with np.load(f, allow_pickle=False) as z:
+        data = {k: z[k].copy() for k in z.files if k != "meta"}
+    meta = read_meta(f)
+    change(data)
+    meta["digest"] = _digest(data, meta)
+    with open(dst, "wb") as fh:
+        np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
+    return dst

@@ -7,14 +7,15 @@ them)."""
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 import pytest
 
 import corral.certify as C
-from corral.planning.store import _digest, load_graph, read_meta, save_graph
+from corral.planning.store import load_graph, save_graph
+
+from .conftest import forge_stored
 
 # deltas at and around the tolerances the edge checks use (feas 1e-9, match 1e-8, angle 1e-9,
 # and 10 times those), on both sides, and plainly wrong ones
@@ -22,15 +23,7 @@ _DELTAS = (0.0, 4e-10, -9e-10, 1e-9, 1.1e-9, -2e-9, 9e-9, 1e-8, -1.1e-8, 9.9e-8,
            1.2e-7, -5e-7, 1e-6, 1e-3, -0.3, 2.0)
 
 
-def _tampered(f, dst, change):
-    with np.load(f, allow_pickle=False) as z:
-        data = {k: z[k].copy() for k in z.files if k != "meta"}
-    meta = read_meta(f)
-    change(data)
-    meta["digest"] = _digest(data, meta)
-    with open(dst, "wb") as fh:
-        np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
-    return dst
+_tampered = forge_stored
 
 
 def _hostile(seed):

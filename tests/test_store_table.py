@@ -5,7 +5,6 @@ refusals, on stored examples and on tampered files whose digest was recomputed."
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -15,8 +14,10 @@ from corral.cspace.build import Cell, CSpace
 from corral.cspace.slices import make_slices
 from corral.planning import store
 from corral.planning.graph import CellGraph, Edge, EdgeTable, ExitRegion
-from corral.planning.store import _digest, load_graph, read_graph, read_meta, save_graph
+from corral.planning.store import _digest, load_graph, read_graph, save_graph
 from corral.table import split
+
+from .conftest import forge_stored
 
 
 def _old_rebuild(meta, a, scenario, tol, *, check_slices=True):
@@ -203,17 +204,7 @@ def test_owning_reshapes_a_readers_array_in_place_and_leaves_others_alone():
     assert store._owning(buf) is buf  # base a bytes object
 
 
-def _tampered(f, dst, change):
-    """``f`` with ``change(arrays)`` applied and the digest recomputed (a forged file: only
-    the structural checks can refuse it)."""
-    with np.load(f, allow_pickle=False) as z:
-        data = {k: z[k].copy() for k in z.files if k != "meta"}
-    meta = read_meta(f)
-    change(data)
-    meta["digest"] = _digest(data, meta)
-    with open(dst, "wb") as fh:
-        np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
-    return dst
+_tampered = forge_stored
 
 
 def _rot(d):
