@@ -11,7 +11,6 @@ from hypothesis import HealthCheck, given, settings
 
 from corral import scenario_from_dict
 from corral.control import build_feedback, control_config
-from corral.errors import ControlError, GeometryError
 from corral.pipeline import plan_scenario
 from corral.sim import simulate
 from corral.verify import check_trajectory
@@ -212,11 +211,12 @@ def test_a_run_stopped_between_samples_records_its_final_state(small_feedback, t
 
 
 #: Two scenes Hypothesis found (2026-12-16) with scenes() above: one triangle whose vertices sit
-#: ~1e-8 m off a 30°-aligned equilateral triangle. Planning succeeds; building the fields
-#: refuses an exit hyperplane that is not a facet of its cell (GeometryError), or the
-#: simulation leaves a cell into a neighbour that is not its successor (ControlError). Both
-#: fail loudly (no unsafe trajectory is returned) and both fail the same way at 359361c, before
-#: issue 15: a known bug of near-degenerate obstacle vertices, kept here so that it is seen.
+#: ~1e-8 m off a 30°-aligned equilateral triangle. Before planning.graph.OPPOSITE_ROWS went from
+#: 1e-7 to 1e-8, two cells 3e-8 m apart along near-coincident C-obstacle facets were joined by
+#: an edge whose hyperplane was a facet of one cell only: building the fields refused it
+#: (GeometryError: "exit hyperplane ... is not a facet of the cell"), or the simulation left a
+#: cell into a neighbour that was not its successor (ControlError). Both failed the same way
+#: at 359361c, before issue 15.
 _NEAR_DEGENERATE = [
     [[7.0, 2.00000001], [5.499999991339746, 2.866025398784439],
      [5.500000008660254, 1.1339745912155617]],
@@ -225,9 +225,6 @@ _NEAR_DEGENERATE = [
 ]
 
 
-@pytest.mark.xfail(strict=True, raises=(ControlError, GeometryError),
-                   reason="known: near-degenerate obstacle vertices (~1e-8 m) break an exit "
-                          "facet match or a crossing; see the comment above")
 @pytest.mark.parametrize("tri", _NEAR_DEGENERATE)
 def test_near_degenerate_triangle_plans_and_runs(tri):
     d = {"name": "near-degenerate",

@@ -73,8 +73,13 @@ log = logging.getLogger(__name__)
 #: row of another (Euclidean, ``<=``) within which two touching cells count as sharing a
 #: hyperplane with opposite normals (a candidate search; the LP decides). Numerical: rows
 #: are unit normals and offsets are in units of the scene length, so it does not scale with
-#: the scene.
-OPPOSITE_ROWS = 1e-7
+#: the scene. It must not exceed what the controller accepts as the exit hyperplane being a
+#: facet of *both* cells (corral.control.feedback: normals within 10 ``tol.match``, offsets
+#: within 10 ``tol.feas``, i.e. 1e-7 and 1e-8 ``tol.length`` at the default tolerances):
+#: at 1e-7, two cells 3e-8 m apart along near-coincident C-obstacle facets (an obstacle's
+#: vertices ~1e-8 m off an aligned triangle, tests/test_sim.py) were joined by an edge whose
+#: hyperplane was not a facet of the second cell, and building the fields refused the plan.
+OPPOSITE_ROWS = 1e-8
 
 #: Half-width (× ``tol.min_radius``, dimensionless) of the band around ``tol.min_radius`` in
 #: which an exit region's radius is HiGHS's and not the small-LP kernel's (capped by
