@@ -784,12 +784,31 @@ def slice_membership(tab: CellTable, Z4: ArrayLike, k: int
     sr = tab._slice_rows[k]
     if sr is None:
         return np.zeros((len(P), 0), bool), np.zeros(0, np.intp)
-    out = np.empty((len(P), len(sr.ids)), bool)
-    chunk = max(1, _CHUNK // len(sr.bf))
+    return _inside_rows(P, sr.AT, sr.bf, sr.starts), sr.ids
+
+
+def _inside_rows(P: FloatArray, AT: FloatArray, bf: FloatArray, starts: NDArray[np.intp]
+                 ) -> NDArray[np.bool_]:
+    """(n, m): points ``P`` (n, 4) inside each of m cells whose rows are the columns of
+    ``AT`` (4, R) with offsets ``bf`` (``b + tol_feas``), cell j's from ``starts[j]`` on (in
+    chunks of :data:`_CHUNK` products)."""
+    out = np.empty((len(P), len(starts)), bool)
+    chunk = max(1, _CHUNK // len(bf))
     for i in range(0, len(P), chunk):
-        out[i:i + chunk] = ~np.logical_or.reduceat(outside(P[i:i + chunk], sr.AT, sr.bf),
-                                                   sr.starts, axis=1)
-    return out, sr.ids
+        out[i:i + chunk] = ~np.logical_or.reduceat(outside(P[i:i + chunk], AT, bf), starts,
+                                                   axis=1)
+    return out
+
+
+def _states_in_slices(tab: CellTable, S: FloatArray
+                      ) -> tuple[NDArray[np.bool_], FloatArray]:
+    """``(M, Z4)`` of the query states ``S`` (n, 5, from :func:`as_states`): which of
+    ``tab``'s slices hold each (n, q; a state with a NaN or inf entry none) and their
+    ``(x, y, w, h)``."""
+    finite = np.isfinite(S).all(axis=1)
+    M = slices_holding(tab, np.where(finite, S[:, THETA], 0.0))
+    M[~finite] = False
+    return M, S[:, [0, 1, 3, 4]]
 
 
 def containing(tab: CellTable, states: ArrayLike) -> NDArray[np.bool_]:
@@ -800,10 +819,7 @@ def containing(tab: CellTable, states: ArrayLike) -> NDArray[np.bool_]:
     out = np.zeros((len(S), tab.num_cells), bool)
     if len(S) == 0:
         return out
-    finite = np.isfinite(S).all(axis=1)
-    M = slices_holding(tab, np.where(finite, S[:, THETA], 0.0))
-    M[~finite] = False
-    Z4 = S[:, [0, 1, 3, 4]]
+    M, Z4 = _states_in_slices(tab, S)
     for k in range(tab.num_slices):
         sub = np.flatnonzero(M[:, k])
         if len(sub) == 0:
@@ -836,10 +852,7 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
                        cell_A=np.zeros((0, 4)), cell_b=np.zeros(0), cell_box=np.zeros((0, 2, 4)),
                        cost_to_go=np.zeros(0), tol_feas=float(tol_feas),
                        tol_angle=float(tol_angle))
-    finite = np.isfinite(S).all(axis=1)
-    M = slices_holding(slices, np.where(finite, S[:, THETA], 0.0))
-    M[~finite] = False
-    Z4 = S[:, [0, 1, 3, 4]]
+    M, Z4 = _states_in_slices(slices, S)
     need = np.flatnonzero(M.any(axis=0)).tolist()
     if not need:
         return out
@@ -854,16 +867,8 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
         A = np.concatenate([c.A for c in sel]).astype(np.float64, copy=False)
         b = np.concatenate([c.b for c in sel]).astype(np.float64, copy=False)
         lens = np.array([len(c.b) for c in sel], np.intp)
-        AT = np.ascontiguousarray(A.T)
-        bf = b + tol_feas
-        starts = np.cumsum(lens) - lens
-        P = Z4[sub]
-        chunk = max(1, _CHUNK // len(bf))
-        inside = np.empty((len(P), len(ids)), bool)
-        for i in range(0, len(P), chunk):
-            inside[i:i + chunk] = ~np.logical_or.reduceat(outside(P[i:i + chunk], AT, bf),
-                                                          starts, axis=1)
-        out[np.ix_(sub, ids)] = inside
+        out[np.ix_(sub, ids)] = _inside_rows(Z4[sub], np.ascontiguousarray(A.T),
+                                             b + tol_feas, np.cumsum(lens) - lens)
     return out
 
 
