@@ -840,7 +840,7 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
     slice's rows in index order, transposed, ``b + tol_feas``, the same states), which is
     what :func:`slice_membership` evaluates. For a first query on a C-space whose table is
     not made yet (a lazy plan): the table's boxes and every slice's rows cost more than the
-    two states' test (tests/test_table.py compares the two on random states)."""
+    two states' test (tests/test_plan_small.py compares the two on random states)."""
     S = as_states(states)
     n = len(cells)
     out = np.zeros((len(S), n), bool)
