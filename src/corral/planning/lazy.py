@@ -47,6 +47,7 @@ from ..cspace.build import (
     Cell,
     CSpace,
     build_inputs,
+    cells_of_pieces,
     cspace_from_tasks,
     task_pieces,
 )
@@ -730,8 +731,7 @@ def _build_task(part: _Partial, inputs: BuildInputs, k: int, di: int) -> list[in
     """Decompose task (k, di); its cells are appended to ``part`` (ids returned)."""
     pieces = task_pieces(inputs, k, di)
     start = len(part.cells)
-    part.cells += [Cell.from_piece(p, index=start + j, slice=k, district=di + 1)
-                   for j, p in enumerate(pieces)]
+    part.cells += cells_of_pieces(pieces, start, k, di + 1)
     part.pieces[(k, di)] = pieces  # _assemble makes the final cells from their flat arrays
     return list(range(start, len(part.cells)))
 
