@@ -32,6 +32,12 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
+#: Relative margin around tol.feas inside which a vertex distance is retaken with
+#: ``np.linalg.norm`` (a BLAS dot product whose rounding may differ from ``sqrt(dx² + dy²)``
+#: in the last bits): outside it both agree on the comparison.
+_NEAR = 1e-6
+
+
 def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray:
     """Counter-clockwise vertices with the closing, repeated and collinear vertices removed.
 
@@ -65,7 +71,7 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
     if len(P) > 1:
         D = P[1:] - P[:-1]
         dist = np.sqrt(D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1])
-        near = np.flatnonzero(np.abs(dist - tol.feas) <= 1e-6 * tol.feas)
+        near = np.flatnonzero(np.abs(dist - tol.feas) <= _NEAR * tol.feas)
         for q in near:
             dist[q] = np.linalg.norm(D[q])
         keep[1:] = ~(dist <= tol.feas)
@@ -115,12 +121,6 @@ def clean_ring(coords: ArrayLike, *, tol: Tolerance = DEFAULT_TOL) -> FloatArray
 _SMALL_RING = 32
 #: ... and coordinates of at most this magnitude (m): no product of differences overflows.
 _SMALL_COORD = 1e150
-
-#: Relative margin around tol.feas inside which a vertex distance is retaken with
-#: ``np.linalg.norm`` (a BLAS dot product whose rounding may differ from ``sqrt(dx² + dy²)``
-#: in the last bits): outside it both agree on the comparison.
-_NEAR = 1e-6
-
 
 def _norm_le(dx: float, dy: float, feas: float) -> bool:
     """``np.linalg.norm([dx, dy]) <= feas``, from ``sqrt(dx*dx + dy*dy)`` unless that lies
