@@ -144,3 +144,15 @@ def forge_stored(f, dst, change):
     with open(dst, "wb") as fh:
         np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
     return dst
+
+
+def box_flat_args():
+    """``(A, b, ra, V, va, C, R, tol)``: the flat-piece arguments of the compiled subtraction
+    kernels for one piece, the box [-1, 1]^4 (8 rows; vertex and centre arrays of the right
+    shapes), and their five tolerance arguments, for the kernels' bad-argument tests."""
+    import numpy as np
+
+    A = np.vstack([np.eye(4), -np.eye(4)])
+    return (A, np.ones(8), np.array([0, 8], np.int64), np.zeros((16, 4)),
+            np.array([0, 16], np.int64), np.zeros((1, 4)), np.ones(1),
+            (1e-9, 0.01, 1e-9, 1e-9, 1e-10))

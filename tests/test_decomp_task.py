@@ -20,7 +20,7 @@ from corral.geometry.hpoly import LP_DECISION_GUARD_REL, VERTEX_MERGE_REL
 from corral.tolerance import DEFAULT_TOL as TOL
 from corral.tolerance import REL_FEAS
 
-from .conftest import assert_bounded_memory, record_paper_tasks
+from .conftest import assert_bounded_memory, box_flat_args, record_paper_tasks
 
 KW = dict(feas=TOL.feas, min_radius=TOL.min_radius, rel_feas=REL_FEAS,
           guard_rel=LP_DECISION_GUARD_REL, merge_rel=VERTEX_MERGE_REL)
@@ -155,13 +155,7 @@ def test_no_obstacle_and_start_at_the_end_run_no_step():
 def _bad_decompose_calls():
     import corral.cspace._fastsub as cf
 
-    A4, b8 = _box(-np.ones(4), np.ones(4))
-    ra = np.array([0, 8], np.int64)
-    V = np.zeros((16, 4))
-    va = np.array([0, 16], np.int64)
-    C = np.zeros((1, 4))
-    R = np.ones(1)
-    tol = (1e-9, 0.01, 1e-9, 1e-9, 1e-10)
+    A4, b8, ra, V, va, C, R, tol = box_flat_args()
     good = (A4, b8)
     return [
         (TypeError, cf.decompose, (A4, b8, ra, V, va, C, R, [good, [A4, b8]], 0) + tol),

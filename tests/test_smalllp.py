@@ -17,7 +17,7 @@ from corral.geometry.smalllp import (
     solve_max_last,
 )
 
-from .conftest import assert_bounded_memory, record_paper_tasks
+from .conftest import assert_bounded_memory, box_flat_args, record_paper_tasks
 
 
 def _random_blocks(seed: int, n: int = 150):
@@ -271,14 +271,7 @@ def _bad_calls():
     st = np.array([0, 6], np.int64)
     X = np.zeros((1, 5))
     ok = np.zeros(1, bool)
-    A4 = np.vstack([np.eye(4), -np.eye(4)])
-    b8 = np.ones(8)
-    ra = np.array([0, 8], np.int64)
-    V = np.zeros((16, 4))
-    va = np.array([0, 16], np.int64)
-    C = np.zeros((1, 4))
-    R = np.ones(1)
-    tol = (1e-9, 0.01, 1e-9, 1e-9, 1e-10)
+    A4, b8, ra, V, va, C, R, tol = box_flat_args()
     return [
         (TypeError, cs.solve_blocks, (M.astype(np.float32), b, st, X, ok)),
         (TypeError, cs.solve_blocks, (M.tolist(), b, st, X, ok)),
