@@ -24,7 +24,7 @@ from corral.geometry.hpoly import chebyshev_ball, chebyshev_balls
 from corral.planning import build_graph
 from corral.planning import graph as G
 from corral.table import ranges
-from corral.tolerance import DEFAULT_TOL
+from corral.tolerance import DEFAULT_TOL, opposite_rows
 
 from .conftest import small_dict
 
@@ -526,15 +526,16 @@ def test_opposite_rows_by_the_rows_join_are_those_of_every_pairs_rows(scene, pap
         F5 = np.column_stack([st_.A, st_.b / tol.length])
         S = F5 @ G._PROJECTION
         order = np.argsort(S, kind="stable")
-        first = np.searchsorted(S[order], -S - 2.0 * G.OPPOSITE_ROWS, "left")
-        cnt = np.searchsorted(S[order], -S + 2.0 * G.OPPOSITE_ROWS, "right") - first
-        by_rows = G._opposite_by_rows(st_, F5, order, first, cnt, ia, ib)
+        margin = opposite_rows(tol)
+        first = np.searchsorted(S[order], -S - 2.0 * margin, "left")
+        cnt = np.searchsorted(S[order], -S + 2.0 * margin, "right") - first
+        by_rows = G._opposite_by_rows(st_, F5, order, first, cnt, ia, ib, margin)
         by_pairs = np.concatenate(G._opposite_by_pairs(st_, F5, S, ia, ib,
-                                                       int(st_.nrows.max())))
+                                                       int(st_.nrows.max()), margin))
         assert np.array_equal(by_rows, by_pairs)
-        # each hit is a pair's rows opposite within OPPOSITE_ROWS, from a touching pair
+        # each hit is a pair's rows opposite within the margin, from a touching pair
         a, b, ra, rb = by_rows.T
         d = F5[st_.off[a] + ra] + F5[st_.off[b] + rb]
-        assert np.all(np.einsum("pd,pd->p", d, d) <= G.OPPOSITE_ROWS ** 2)
+        assert np.all(np.einsum("pd,pd->p", d, d) <= margin ** 2)
         found += len(by_rows)
     assert found > 0.5 * sum(1 for c in cs.cells)

@@ -107,7 +107,7 @@ def test_regions_left_to_highs_are_the_numpy_paths(small_cs, monkeypatch):
 def _grid_cells(rng, n_side, jitter, scale):
     """Boxes of a 2 x n_side x n_side x 1 grid in (x, y, w, h), rotated by a random
     orthogonal map, with facet offsets jittered by ``jitter`` (relative to ``scale``): some
-    facet pairs opposite within, at or beyond OPPOSITE_ROWS, some cells only touching at a
+    facet pairs opposite within, at or beyond tolerance.opposite_rows, some cells only touching at a
     corner (no edge), some a gap apart."""
     Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
     cells = []
@@ -392,3 +392,45 @@ def test_any_rank_in_the_same_order_gives_the_same_edges(small_cs):
         rank = np.argsort(np.lexsort((ids, [small_cs.cells[i].district for i in ids])))
         a = G.lateral_batch(small_cs, k, ids, rank=key).regions()
         assert _state(a) == _state(G.lateral_edges(small_cs, k, ids, rank=rank))
+
+
+def _two_boxes(gap):
+    """Two unit boxes side by side, ``gap`` (m) apart, in a rotated frame (so that their
+    bounding boxes overlap and only the opposite-rows margin decides): in box coordinates
+    ``y``, cell 0's facet ``y_0 <= 1`` and cell 1's ``-y_0 <= -(1 + gap)``; ``z = Q y``."""
+    Q, _ = np.linalg.qr(np.random.default_rng(7).standard_normal((4, 4)))
+    A = np.vstack([np.eye(4), -np.eye(4)]) @ Q.T
+    corners = np.array(np.meshgrid(*[[0, 1]] * 4, indexing="ij")).reshape(4, -1).T
+    cells = []
+    for x0 in (0.0, 1.0 + gap):
+        lo = np.array([x0, 0.0, 0.0, 0.0])
+        cells.append(SimpleNamespace(A=np.ascontiguousarray(A), b=np.concatenate([lo + 1.0, -lo]),
+                                     vertices=(lo + corners) @ Q.T, index=len(cells)))
+    return cells
+
+
+@pytest.mark.parametrize("feas", [1e-9, 1e-12, 1e-7])
+@pytest.mark.parametrize("gap", [0.0, 3e-12, 3e-10, 9e-9, 3e-8, 3e-7])
+def test_every_lateral_edge_is_a_facet_of_both_cells_as_the_controller_tests_it(feas, gap):
+    """The candidate margin is derived from the tolerances (``tolerance.opposite_rows``): with
+    any ``feas``, an edge is made only where the controller (``control.feedback``) accepts its
+    hyperplane as a facet of both cells (normals within ``FACET_MATCH * match``, offsets within
+    ``FACET_MATCH * feas``), and a gap within that margin still makes the edge. With the
+    former constant 1e-8, ``feas = 1e-12`` and a gap of 3e-10 m made an edge the controller
+    refused (as the near-degenerate scenes of tests/test_sim.py did at the defaults)."""
+    from corral.tolerance import FACET_MATCH, Tolerance, opposite_rows
+
+    tol = Tolerance(feas=feas)
+    cells = _two_boxes(gap)
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    cs = SimpleNamespace(cells=cells, tol=tol, slices=[sl, sl])
+    new, ref = _lateral_both(cs, 0, [0, 1])
+    assert new == ref
+    edges = G.lateral_edges(cs, 0, [0, 1])
+    for u, v, reg in edges:
+        for c, sg in ((cells[u], 1.0), (cells[v], -1.0)):
+            dev = np.max(np.abs(c.A - sg * reg.normal), axis=1)
+            assert np.any((dev <= FACET_MATCH * tol.match)
+                          & (np.abs(c.b - sg * reg.offset) <= FACET_MATCH * tol.feas))
+    # the margin decides: within it the pair is an edge (the boxes overlap in y, w, h)
+    assert bool(edges) == (gap <= opposite_rows(tol) * tol.length)

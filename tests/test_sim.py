@@ -211,12 +211,12 @@ def test_a_run_stopped_between_samples_records_its_final_state(small_feedback, t
 
 
 #: Two scenes Hypothesis found (2026-12-16) with scenes() above: one triangle whose vertices sit
-#: ~1e-8 m off a 30°-aligned equilateral triangle. Before planning.graph.OPPOSITE_ROWS went from
-#: 1e-7 to 1e-8, two cells 3e-8 m apart along near-coincident C-obstacle facets were joined by
-#: an edge whose hyperplane was a facet of one cell only: building the fields refused it
-#: (GeometryError: "exit hyperplane ... is not a facet of the cell"), or the simulation left a
-#: cell into a neighbour that was not its successor (ControlError). Both failed the same way
-#: at 359361c, before issue 15.
+#: ~1e-8 m off a 30°-aligned equilateral triangle. Before the graph's opposite-rows margin
+#: (tolerance.opposite_rows) went from 1e-7 to 1e-8, two cells 3e-8 m apart along
+#: near-coincident C-obstacle facets were joined by an edge whose hyperplane was a facet of
+#: one cell only: building the fields refused it (GeometryError: "exit hyperplane ... is not
+#: a facet of the cell"), or the simulation left a cell into a neighbour that was not its
+#: successor (ControlError). Both failed the same way at 359361c, before issue 15.
 _NEAR_DEGENERATE = [
     [[7.0, 2.00000001], [5.499999991339746, 2.866025398784439],
      [5.500000008660254, 1.1339745912155617]],

@@ -62,7 +62,7 @@ from .planning.graph import CellGraph, Edge, EdgeTable
 from .policy import KIND_EXIT, KIND_GOAL, KIND_NONE, Policy, read_policy
 from .policy import load_policy as read_checked_policy
 from .scenario import Scenario
-from .tolerance import Tolerance
+from .tolerance import FACET_MATCH, Tolerance
 
 __all__ = ["Violation", "CertifyReport", "certify_file", "certify_policy", "certify_graph",
            "raise_if_unsafe", "cobstacle_rows", "workspace_rows", "slice_geometry",
@@ -929,9 +929,9 @@ def _policy_exits(work: _Work, pol: Policy) -> int:
         a = np.asarray(pol.exit_normal[i], float)
         beta = float(pol.exit_offset[i])
         r = int(pol.exit_row[i])
-        if not (0 <= r < len(b5) and np.max(np.abs(A5[r] - a)) <= 10 * tol.match
-                and abs(b5[r] - beta) <= 10 * tol.feas * max(1.0, abs(beta))
-                and abs(float(np.linalg.norm(a)) - 1.0) <= 10 * tol.match):
+        if not (0 <= r < len(b5) and np.max(np.abs(A5[r] - a)) <= FACET_MATCH * tol.match
+                and abs(b5[r] - beta) <= FACET_MATCH * tol.feas * max(1.0, abs(beta))
+                and abs(float(np.linalg.norm(a)) - 1.0) <= FACET_MATCH * tol.match):
             work.add("exit", i, k, "the exit hyperplane is not a facet of the cell")
             continue
         EA, Eb = pol.exit_region_rows(i)
@@ -1128,16 +1128,17 @@ def _pre_accepted(work: _Work, graph: CellGraph, E: EdgeTable) -> NDArray[np.boo
     ok_rot = ((dk == 1) | (dk == q - 1)) & (th[:, 0] == th[:, 1]) & border
     ok &= np.where(lat, ok_lat, ok_rot)
     # lateral: the hyperplane is a row of u and (negated) of v: the same elementwise tests
-    lim = (10 * tol.feas) * np.where(np.abs(off) > 1.0, np.abs(off), 1.0)
+    lim = (FACET_MATCH * tol.feas) * np.where(np.abs(off) > 1.0, np.abs(off), 1.0)
     for c, sg in ((uu, 1.0), (vv, -1.0)):
         k = cnt[c] * lat
         t_of = np.repeat(np.arange(m), k)
         row = coff[c][t_of] + (np.arange(len(t_of)) - np.repeat(np.cumsum(k) - k, k))
         dev = np.max(np.abs(CA[row] - sg * nrm[t_of]), axis=1)
-        hit = (dev <= 10 * tol.match) & (np.abs(Cb[row] - sg * off[t_of]) <= lim[t_of])
+        hit = ((dev <= FACET_MATCH * tol.match)
+               & (np.abs(Cb[row] - sg * off[t_of]) <= lim[t_of]))
         ok &= ~lat | (np.bincount(t_of[hit], minlength=m) > 0)
     nn = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
-    ok &= ~lat | (np.abs(nn - 1.0) <= 10 * tol.match - 1e-3 * tol.match)
+    ok &= ~lat | (np.abs(nn - 1.0) <= FACET_MATCH * tol.match - 1e-3 * tol.match)
     # the centre: on the hyperplane (lateral), in the region, its ball in the region
     c4 = cen[:, [0, 1, 3, 4]]
     an = np.abs(nrm)
@@ -1228,10 +1229,10 @@ def _graph_edge(work: _Work, graph: CellGraph, ed: Edge) -> None:
         facet = True
         for C, sg in ((u, 1.0), (v, -1.0)):
             dev = np.max(np.abs(C.A - sg * nrm), axis=1)
-            hit = (dev <= 10 * tol.match) & (np.abs(C.b - sg * off)
-                                             <= 10 * tol.feas * max(1.0, abs(off)))
+            hit = (dev <= FACET_MATCH * tol.match) & (np.abs(C.b - sg * off)
+                                             <= FACET_MATCH * tol.feas * max(1.0, abs(off)))
             facet &= bool(np.any(hit))
-        if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > 10 * tol.match:
+        if not facet or abs(float(np.linalg.norm(nrm)) - 1.0) > FACET_MATCH * tol.match:
             work.add("exit", ed.u, ku, f"the hyperplane of the edge to cell {ed.v} is not "
                      "a facet of both cells", edge=ed.index)
             return

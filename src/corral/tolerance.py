@@ -69,3 +69,27 @@ DEFAULT_TOL = Tolerance()
 #: not scale with the scene (``tol.feas`` does). Used by the cell construction
 #: (corral.cspace.decompose) and the adjacency test (corral.planning.graph) alike.
 REL_FEAS = 1e-9
+
+#: How far (dimensionless factor) a cell's row may lie from an exit hyperplane and still be
+#: that cell's facet: the normals within ``FACET_MATCH * tol.match``, the offsets within
+#: ``FACET_MATCH * tol.feas`` (m). The controller (corral.control.feedback) accepts an exit
+#: hyperplane only as a facet of both cells of the edge by this test, the verifier
+#: (corral.certify) checks stored edges by it, and the graph's candidate search
+#: (corral.planning.graph.opposite_rows) must stay within it.
+FACET_MATCH = 10.0
+
+
+def opposite_rows(tol: Tolerance) -> float:
+    """The Euclidean distance (dimensionless) within which a row ``(a, b / tol.length)`` of one
+    cell and the negated row of another count as one hyperplane with opposite normals (the
+    graph's lateral candidate test; the exit region's LP then decides).
+
+    ``min(FACET_MATCH * tol.match, FACET_MATCH * tol.feas / tol.length)``: a distance of at most
+    this bounds every normal component by ``FACET_MATCH * tol.match`` and the offset by
+    ``FACET_MATCH * tol.feas``, so the hyperplane of every edge the graph makes is a facet of
+    both its cells as the controller tests it, for any tolerances. At the defaults (and any
+    ``Tolerance().scaled(L)``) it is 1e-8. A larger margin once joined two cells 3e-8 m apart
+    along near-coincident C-obstacle facets (tests/test_sim.py's near-degenerate triangle),
+    and building the fields refused the plan.
+    """
+    return min(FACET_MATCH * tol.match, FACET_MATCH * tol.feas / tol.length)

@@ -65,7 +65,7 @@ from ..table import (
     sigma,
     speed_limited,
 )
-from ..tolerance import Tolerance
+from ..tolerance import FACET_MATCH, Tolerance
 from .config import ControlConfig
 
 __all__ = ["CellField", "FeedbackPlan", "build_feedback", "policy_from_feedback", "sigma",
@@ -322,8 +322,9 @@ def _exit_geometry(plan: Plan, cell: int, cfg: ControlConfig, tol: Tolerance):
         beta = sign * reg.offset
         dev = np.abs(A5 @ a - 1.0) + np.abs(b5 - beta) / max(1.0, abs(beta))
         row = int(np.argmin(dev))
-        if not (np.max(np.abs(A5[row] - a)) <= tol.match * 10
-                and abs(b5[row] - beta) <= tol.feas * 10):
+        # the graph made the edge only within this match (tolerance.opposite_rows)
+        if not (np.max(np.abs(A5[row] - a)) <= FACET_MATCH * tol.match
+                and abs(b5[row] - beta) <= FACET_MATCH * tol.feas):
             raise GeometryError(f"cell {cell}: exit hyperplane of edge {edge.index} is not a "
                                 "facet of the cell")
         EA = np.vstack([_lift(reg.A), A5[-2:]])

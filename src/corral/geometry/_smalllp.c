@@ -155,7 +155,7 @@ static PyObject *py_merge_copies(PyObject *self, PyObject *args)
 typedef struct {
     double feas;        /* tol.feas: lateral boxes' margin; an edge's centre within it */
     double length;      /* tol.length: offsets / length in the opposite-rows test */
-    double opposite_sq; /* OPPOSITE_ROWS ** 2 */
+    double opposite_sq; /* tolerance.opposite_rows(tol) ** 2 */
     double decide_at;   /* the radius compared with (tol.min_radius), m */
     double guard_rel;   /* hpoly.LP_DECISION_GUARD_REL */
     double band_at;     /* DECISION_BAND * decide_at */
@@ -553,7 +553,7 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
         goto done;
     /* every row as (a, b / length) (graph._lateral_pairs' F5, the same division) and its
        projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so testing
-       it first against twice OPPOSITE_ROWS (far beyond the rounding of s) keeps every hit
+       it first against twice that margin (far beyond the rounding of s) keeps every hit
        of the full test and skips most row pairs */
     double proj[5], pn = sqrt(28.0), smargin = 2.0 * sqrt(E->opposite_sq);
     const double primes[5] = {2.0, 3.0, 5.0, 7.0, 11.0};

@@ -61,7 +61,7 @@ from ..cspace.slices import Slice
 from ..geometry import smalllp  # the C kernels (called as smalllp.<name>)
 from ..geometry.hpoly import LP_DECISION_GUARD_REL, chebyshev_ball, readonly
 from ..table import ranges, split
-from ..tolerance import Tolerance
+from ..tolerance import Tolerance, opposite_rows
 
 __all__ = ["ExitRegion", "Edge", "EdgeTable", "EdgeBatch", "CellGraph", "CellSource",
            "build_graph", "edge_arrays", "lateral_edges", "rotational_edges", "lateral_batch",
@@ -69,17 +69,6 @@ __all__ = ["ExitRegion", "Edge", "EdgeTable", "EdgeBatch", "CellGraph", "CellSou
 
 log = logging.getLogger(__name__)
 
-#: Distance (dimensionless) between a row ``(a, b / tol.length)`` of one cell and the negated
-#: row of another (Euclidean, ``<=``) within which two touching cells count as sharing a
-#: hyperplane with opposite normals (a candidate search; the LP decides). Numerical: rows
-#: are unit normals and offsets are in units of the scene length, so it does not scale with
-#: the scene. It must not exceed what the controller accepts as the exit hyperplane being a
-#: facet of *both* cells (corral.control.feedback: normals within 10 ``tol.match``, offsets
-#: within 10 ``tol.feas``, i.e. 1e-7 and 1e-8 ``tol.length`` at the default tolerances):
-#: at 1e-7, two cells 3e-8 m apart along near-coincident C-obstacle facets (an obstacle's
-#: vertices ~1e-8 m off an aligned triangle, tests/test_sim.py) were joined by an edge whose
-#: hyperplane was not a facet of the second cell, and building the fields refused the plan.
-OPPOSITE_ROWS = 1e-8
 
 #: Half-width (× ``tol.min_radius``, dimensionless) of the band around ``tol.min_radius`` in
 #: which an exit region's radius is HiGHS's and not the small-LP kernel's (capped by
@@ -577,10 +566,10 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
                    pre: _CellArrays | None = None) -> NDArray[np.intp]:
     """Pairs of cells ``a, b`` of one slice whose bounding boxes touch (within ``tol.feas``)
     and with a facet row of a opposite a facet row of b (same hyperplane, opposite normals:
-    ``(n, o / L)`` and ``(-n, -o / L)`` within :data:`OPPOSITE_ROWS`), with the first such rows
-    ``(ra, rb)`` of each pair (lowest ``ra``, then ``rb``): an (n, 4) array of
-    ``(a, b, ra, rb)``, ``a`` and ``b`` positions in ``ids``, ``ids[a] < ids[b]``, sorted by
-    ``(ids[a], ids[b])``. ``st``: ``_stack(cs, ids)``.
+    ``(n, o / L)`` and ``(-n, -o / L)`` within :func:`~corral.tolerance.opposite_rows` of
+    ``cs.tol``), with the first such rows ``(ra, rb)`` of each pair (lowest ``ra``, then
+    ``rb``): an (n, 4) array of ``(a, b, ra, rb)``, ``a`` and ``b`` positions in ``ids``,
+    ``ids[a] < ids[b]``, sorted by ``(ids[a], ids[b])``. ``st``: ``_stack(cs, ids)``.
 
     ``rank`` (one per id, distinct), when given, orders the two cells of a pair instead of
     their ids: ``a`` is the one of lower rank. With ``only_with``, only the pairs with a cell
@@ -608,7 +597,7 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
         return np.zeros((0, 4), np.intp)
     # A necessary condition first, on one number per row: ``|s_a + s_b| <= |d|`` for the
     # projections ``s = (a, b / L) . PROJECTION`` (a unit vector; Cauchy-Schwarz), tested
-    # against twice OPPOSITE_ROWS (the rounding of s, ~1e-15, is far inside the margin).
+    # against twice the margin (the rounding of s, ~1e-15, is far inside it).
     # Generic directions make it selective where a single coordinate is not (on a grid map
     # the normals and the offsets of touching cells coincide). Only the (pair, ra, rb) it
     # keeps take the full test, the same sum of squares as before.
@@ -620,13 +609,14 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
     # rb) of the touching pairs on the four benchmark scenes. Where a slice has more (many
     # cells' facets on one hyperplane), every pair's rows are compared instead; the full test
     # and the first hit make the two ways give the same rows.
+    margin = opposite_rows(tol)
     order = np.argsort(S, kind="stable")
-    lo = np.searchsorted(S[order], -S - 2.0 * OPPOSITE_ROWS, "left")
-    cnt = np.searchsorted(S[order], -S + 2.0 * OPPOSITE_ROWS, "right") - lo
+    lo = np.searchsorted(S[order], -S - 2.0 * margin, "left")
+    cnt = np.searchsorted(S[order], -S + 2.0 * margin, "right") - lo
     if int(cnt.sum()) > len(ia) * width * width:
-        out = _opposite_by_pairs(st, F5, S, ia, ib, width)
+        out = _opposite_by_pairs(st, F5, S, ia, ib, width, margin)
     else:
-        out = [_opposite_by_rows(st, F5, order, lo, cnt, ia, ib)]
+        out = [_opposite_by_rows(st, F5, order, lo, cnt, ia, ib, margin)]
     if not out:
         return np.zeros((0, 4), np.intp)
     C = np.concatenate(out)
@@ -635,12 +625,12 @@ def _lateral_pairs(cs: CellSource, ids: list[int], st: _Stack | None = None,
 
 def _opposite_by_rows(st: _Stack, F5: FloatArray, order: NDArray[np.intp],
                       lo: NDArray[np.intp], cnt: NDArray[np.intp], ia: NDArray[np.intp],
-                      ib: NDArray[np.intp]) -> NDArray[np.intp]:
+                      ib: NDArray[np.intp], margin: float) -> NDArray[np.intp]:
     """:func:`_lateral_pairs`' opposite rows from the rows' matches: row r's candidates are the
     rows ``order[lo[r]:lo[r] + cnt[r]]`` (those with ``s`` near ``-s_r``); kept where the two
     cells are a pair ``(ia, ib)`` (sorted, positions in the stack ``st``), then the full
-    test; ``(a, b, ra, rb)`` per pair with a hit, the first (lowest ``ra``, then ``rb``), in
-    pair order."""
+    test (distance at most ``margin``, :func:`~corral.tolerance.opposite_rows`); ``(a, b, ra,
+    rb)`` per pair with a hit, the first (lowest ``ra``, then ``rb``), in pair order."""
     n = len(st.nrows)
     cell = np.repeat(np.arange(n), st.nrows)  # the cell (position) of every row
     pos = np.arange(len(cell)) - st.off[cell]  # the row's number in its cell
@@ -652,7 +642,7 @@ def _opposite_by_rows(st: _Stack, F5: FloatArray, order: NDArray[np.intp],
     mine = pk[t] == key
     t, r, q = t[mine], r[mine], q[mine]
     d = (F5[r] + F5[q])[:, None, None, :]
-    hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= OPPOSITE_ROWS ** 2
+    hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= margin ** 2
     t, i, j = t[hit], pos[r[hit]], pos[q[hit]]
     first = np.lexsort((j, i, t))
     t, i, j = t[first], i[first], j[first]
@@ -663,7 +653,8 @@ def _opposite_by_rows(st: _Stack, F5: FloatArray, order: NDArray[np.intp],
 
 
 def _opposite_by_pairs(st: _Stack, F5: FloatArray, S: FloatArray, ia: NDArray[np.intp],
-                       ib: NDArray[np.intp], width: int) -> list[NDArray[np.intp]]:
+                       ib: NDArray[np.intp], width: int, margin: float
+                       ) -> list[NDArray[np.intp]]:
     """:func:`_opposite_by_rows` by comparing every row of ``ia[t]`` with every row of
     ``ib[t]`` (chunks of pairs; rows padded with NaN, which match nothing, to ``width``)."""
     n = len(st.nrows)
@@ -676,10 +667,10 @@ def _opposite_by_pairs(st: _Stack, F5: FloatArray, S: FloatArray, ia: NDArray[np
     step = max(1, OPPOSITE_CHUNK // (width * width))
     for c0 in range(0, len(ia), step):
         a, b = ia[c0:c0 + step], ib[c0:c0 + step]
-        near = np.abs(P[a][:, :, None] + P[b][:, None, :]) <= 2.0 * OPPOSITE_ROWS
+        near = np.abs(P[a][:, :, None] + P[b][:, None, :]) <= 2.0 * margin
         p, i, j = np.nonzero(near)  # row-major: per pair by ra, then rb
         d = (F[a[p], i] + F[b[p], j])[:, None, None, :]
-        hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= OPPOSITE_ROWS ** 2
+        hit = np.einsum("pijd,pijd->pij", d, d)[:, 0, 0] <= margin ** 2
         p, i, j = p[hit], i[hit], j[hit]
         t, first = np.unique(p, return_index=True)  # the first hit: lowest ra, then rb
         out.append(np.column_stack([a[t], b[t], i[first], j[first]]))
@@ -961,7 +952,7 @@ def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, f
     ``rotational_regions``, ``exit_balls``) for regions decided at ``tol.min_radius``: the
     values :func:`_exit_balls_checked`, :func:`_lateral_pairs` and :func:`_is_edge` use."""
     d = tol.min_radius
-    return (tol.feas, tol.length, OPPOSITE_ROWS ** 2, d, LP_DECISION_GUARD_REL,
+    return (tol.feas, tol.length, opposite_rows(tol) ** 2, d, LP_DECISION_GUARD_REL,
             DECISION_BAND * d, CENTER_FEAS_SHARE * tol.feas)
 
 
