@@ -222,6 +222,14 @@ _NEAR_DEGENERATE = [
      [5.500000008660254, 1.1339745912155617]],
     [[5.0, 3.00000001], [3.499999991339746, 3.866025398784439],
      [3.500000008660254, 2.1339745912155617]],
+    # ~1e-5 m off (Hypothesis, 2026-12-16, a later session): a cell of the route a sliver
+    # ~3e-5 m thick between near-parallel facets, so its blending window was a few µs; an
+    # RK4 step of max_step across the window carried the entry velocity straight through the
+    # sliver and over its exit hyperplane outside the exit region ("exit ... is outside the
+    # exit region (controller bug)"). The simulator now takes at least sim.hybrid.BLEND_STEPS
+    # steps per window.
+    [[6.99999999995, 2.0000099999999996], [5.499991339770962, 2.8660204037411376],
+     [5.500008660279037, 1.1339695962588632]],
 ]
 
 

@@ -2,7 +2,8 @@
 
 The discrete state is the active cell; the continuous state is z (scaled local coordinates,
 see :mod:`corral.control.feedback`). Inside a cell the field is smooth, so the flow is
-integrated with classical RK4 steps of at most ``max_step``; a step that ends beyond the exit
+integrated with classical RK4 steps of at most ``max_step`` (and, during a blending window, at
+most 1/:data:`BLEND_STEPS` of the window); a step that ends beyond the exit
 hyperplane is cut back to the crossing by Brent's method on ``a·z(τ) − β`` (each evaluation is
 one RK4 step of length τ from the step's start), the crossing point is put exactly on the
 hyperplane and checked to lie in the exit region, and the successor becomes active (its field
@@ -38,6 +39,14 @@ __all__ = ["Transition", "Run", "simulate"]
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 _HALVINGS = 30  # step halvings before a non-exit facet crossing is declared a controller bug
+#: Steps per blending window at least (dimensionless): the blended field changes on the
+#: window's time scale T_b (a bump in time), and RK4 is accurate only for steps well below it.
+#: A step longer than the window weighs its first stage, the entry velocity, by 1/6 over the
+#: whole step: in a cell a few µm thick (T_b of µs) that carried the state straight through
+#: the cell and across its exit hyperplane outside the exit region (ControlError), although
+#: the continuous trajectory stays within D/2 of the entry point during the window
+#: (corral.control.blend). Windows longer than BLEND_STEPS * max_step are not affected.
+BLEND_STEPS = 8
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,7 @@ class _Integrator:
         self.t = 0.0
         self.turns = round((s0[THETA] - self.z[THETA] / self.L) / TWO_PI)
         self.F = self._field_fn(f, None)
+        self.window: Blend | None = None  # the blending window of the active cell, if any
         self.ts: list[float] = []
         self.zs: list[FloatArray] = []
         self.cl: list[int] = []
@@ -244,6 +254,10 @@ class _Integrator:
             self.k_sample += 1
             self.next_sample = self.k_sample * cfg.sample_dt
         h = min(cfg.max_step, self.next_sample - self.t, self.max_time - self.t)
+        bw = self.window
+        if bw is not None and self.t < bw.t0 + bw.duration:
+            # resolve the window (BLEND_STEPS); never below the time to move by tol.feas
+            h = min(h, max(bw.duration / BLEND_STEPS, self.xtol))
         h_try = h
         f = self.f
         for _ in range(_HALVINGS + 1):
@@ -320,6 +334,7 @@ class _Integrator:
             bl = blend_window(f_new, z_new, u_minus, t_c, entry_row(f_new, f.a),
                               blend_time=cfg.blend_time, speed_bound=cfg.speed_bound)
         self.F = self._field_fn(f_new, bl)
+        self.window = bl
         u_plus = self.F(t_c, z_new)
         self.trans.append(Transition(
             t=t_c, from_cell=c, to_cell=c_new, state=tuple(float(x) for x in self.zs[-1]),
