@@ -553,3 +553,77 @@ def test_compiled_vertex_search_is_its_reference_statement_bit_for_bit(d):
         assert V.tobytes() == ref[0].tobytes()
         n_bases += len(codes)
     assert n_bases > 10 * len(cases)  # the searches walked real polytopes
+
+
+def _hostile_d4_cases(m_total: int, seed: int):
+    """4-D polytopes with m_total rows: a box cut by a few random rows, padded with far
+    (redundant) random rows, repeated rows and rows whose coefficients are 0.0 and -0.0."""
+    rng = np.random.default_rng(seed)
+    I = np.eye(4)
+    cases = []
+    for _ in range(3):
+        k = int(rng.integers(2, 6))
+        R = rng.normal(size=(k, 4))
+        R /= np.linalg.norm(R, axis=1)[:, None]
+        far = rng.normal(size=(m_total - 8 - k - 2, 4))
+        far[rng.random(far.shape) < 0.3] = 0.0  # zero entries: the inverse's skipped rows
+        far[rng.random(far.shape) < 0.1] = -0.0
+        far[np.all(far == 0.0, axis=1), 0] = 1.0
+        A = np.vstack([I, -I, R, R[:1], -I[1:2], far])
+        b = np.concatenate([rng.uniform(0.5, 2.0, 8), rng.uniform(0.2, 1.0, k),
+                            [0.0, 0.0], 4.0 + 10.0 * rng.random(len(far))])
+        b[8 + k] = b[8]  # R[:1] repeated: a degenerate vertex
+        b[8 + k + 1] = b[5]  # -e_1 repeated
+        cases.append((A, b))
+    return cases
+
+
+def _signed_zero_cone(extra: int):
+    """The cone x >= 0 under sum(x) <= 1 and `extra` rows through the origin vertex, half of
+    them with b = -0.0: the origin's slacks are +0.0 and -0.0, so the ratio tests tie at
+    zeros of both signs."""
+    rng = np.random.default_rng(7)
+    rows, rhs = [-np.eye(4)], [np.array([0.0, -0.0, 0.0, -0.0])]
+    for q in range(extra):
+        w = rng.uniform(0.1, 1.0, 4)
+        rows.append(-w[None, :] / np.linalg.norm(w))
+        rhs.append(np.array([-0.0 if q % 2 else 0.0]))
+    rows.append(np.ones((1, 4)) / 2.0)
+    rhs.append(np.array([0.5]))
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+@pytest.mark.parametrize("m_total", [20, 24, 25, 40, 64, 65, 90])
+def test_compiled_d4_vertex_search_is_its_reference_on_hostile_inputs(m_total):
+    """d = 4 runs the rows' pass in SIMD lanes over A transposed (m <= 64, the rows that enter
+    as bits), the seen-set as a bitmap (m <= 24) or a hash set, and the former compacted pass
+    beyond m = 64: every combination visits the bases of the plain-Python statement in its
+    order with the same vertices bit for bit, on degenerate polytopes with zero and -0.0
+    coefficients, redundant rows and repeated rows."""
+    n_bases = 0
+    for A, b in _hostile_d4_cases(m_total, seed=m_total):
+        assert len(b) == m_total
+        c, _ = chebyshev_ball(A, b)
+        ref = _reference_search(A, b, c)
+        V, codes, ok = enumerate_bases(np.ascontiguousarray(A), np.ascontiguousarray(b),
+                                       np.ascontiguousarray(c))
+        assert ref is not None and ok
+        assert np.array_equal(codes, ref[1])
+        assert V.tobytes() == ref[0].tobytes()
+        n_bases += len(codes)
+    assert n_bases > 30
+
+
+@pytest.mark.parametrize("extra", [3, 6, 9])
+def test_compiled_d4_vertex_search_on_signed_zero_ties(extra):
+    """At a vertex whose slacks are +0.0 and -0.0 (b = -0.0 rows through it) the ratio
+    tests' minimum is a zero of either sign: the compiled search (lanes, then across lanes)
+    still visits the reference's bases in its order with its vertices bit for bit."""
+    A, b = _signed_zero_cone(extra)
+    x0 = np.full(4, 0.05)
+    ref = _reference_search(A, b, x0)
+    V, codes, ok = enumerate_bases(np.ascontiguousarray(A), np.ascontiguousarray(b), x0)
+    assert ref is not None and ok
+    assert np.array_equal(codes, ref[1])
+    assert V.tobytes() == ref[0].tobytes()
+    assert len(codes) > 4

@@ -28,8 +28,12 @@
  * two entries at a time (ck_v2d) each entry still gets the scalar operations; where a value is
  * no longer computed (ck_inverse4's finished columns) nothing reads it; where a test moved
  * (every edge's ratio test before any edge's entering rows) it reads the same values and
- * decides in the same order (tests/test_smalllp.py holds the plain-Python statement of the
- * vertex search and compares visit order and vertices bit for bit).
+ * decides in the same order; where d = 4 runs CK_LANES rows at a time (ck_dense_edges, A
+ * transposed) each lane gets the scalar operations of its row, and the one value taken in
+ * another order (an edge's ratio-test minimum, per lane then across lanes) can differ only in
+ * the sign of a zero, which no decision reads (tests/test_smalllp.py holds the plain-Python
+ * statement of the vertex search and compares visit order and vertices bit for bit, also on
+ * hostile d = 4 inputs for each of the paths).
  *
  * The tolerances are parameters (ck_params, set once from the Python constants of
  * corral.geometry.smalllp), not literals here.
@@ -48,6 +52,16 @@
 #define CK_OK 1
 #define CK_GIVEUP 0
 #define CK_NOMEM (-1)
+
+/* The vertex search for d = 4 (every search of the C-space build, m <= 20 rows there):
+   its rows' pass in SIMD lanes with the rows that enter as the bits of one uint64 per edge
+   for m <= CK_DENSE_M (the former compacted pass beyond), and its seen-set a bitmap over the
+   basis codes (m^4 bits: 41 KiB at m = 24, cleared per search) for m <= CK_BITMAP_M (the
+   hash set beyond). */
+#define CK_DENSE_M 64
+#ifndef CK_BITMAP_M
+#define CK_BITMAP_M 24
+#endif
 
 typedef struct {
     double pivot_eps;          /* PIVOT_EPS */
@@ -93,7 +107,8 @@ typedef struct {
     ck_buf T, cost, basis, B, x, res, isb, cB;
     /* enumerate_bases */
     ck_buf ex, eB0, eQ, eisact, edv, eg, estack, estc, eV, ecodes, etmp, etable, eAB, ebB, eBinv,
-        ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt, etms;
+        ework, eB, exv, ee, es, eaes, einb, esB, ecrow, ecnt, etms, eoff, ebits, edAT, edb, edP,
+        edAE, edoff, edK;
     size_t estack_rows, eV_rows, etable_len; /* logical sizes (len() of the former arrays) */
     /* merge_copies */
     ck_buf mkey, morder, mfirst, mout, mrec;
@@ -107,7 +122,8 @@ static void ck_ws_free(ck_ws *ws)
                      &ws->eB0, &ws->eQ, &ws->eisact, &ws->edv, &ws->eg, &ws->estack, &ws->estc, &ws->eV,
                      &ws->ecodes, &ws->etmp, &ws->etable, &ws->eAB, &ws->ebB, &ws->eBinv,
                      &ws->ework, &ws->eB, &ws->exv, &ws->ee, &ws->es, &ws->eaes, &ws->einb, &ws->esB,
-                     &ws->ecrow, &ws->ecnt, &ws->etms,
+                     &ws->ecrow, &ws->ecnt, &ws->etms, &ws->eoff, &ws->ebits, &ws->edAT,
+                     &ws->edb, &ws->edP, &ws->edAE, &ws->edoff, &ws->edK,
                      &ws->mkey, &ws->morder, &ws->mfirst, &ws->mout, &ws->mrec};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) {
         free(all[i]->p);
@@ -177,6 +193,10 @@ static inline double ck_orthogonalise(const double *Q, int64_t k, double *g, int
    element-wise IEEE operations, each lane the scalar expression's bits (no FMA contraction
    under setup.py's flags). */
 typedef double ck_v2d __attribute__((vector_size(16)));
+typedef int64_t ck_vi2 __attribute__((vector_size(16))); /* ck_v2d's lane masks */
+
+/* v in both lanes (its bits: not 0.0 + v, which turns -0.0 into 0.0). */
+static inline __attribute__((always_inline)) ck_v2d ck_v2set(double v) { return (ck_v2d){v, v}; }
 
 /* Pivot the tableau T (n rows, W columns) on T[r, col]: two columns at a time (the same
    operation on each entry as one at a time: T[r, k] / piv, T[q, k] - f T[r, k]). */
@@ -449,44 +469,54 @@ static inline int ck_inverse_into(const double *A, int64_t n, double *T, double 
 }
 
 /* ck_inverse_into for n = 4 (every basis of the C-space's vertex searches): the same
-   operations on [A | I] (4 x 8, local), the rows swapped by pointer, except those whose result
-   nobody reads: at pivot column c the left-half columns <= c, which partial pivoting and the
-   later pivots never read again. Every value read later is the same bits as
-   ck_inverse_into's. */
+   operations on [A | I] (4 x 8, local, two columns to a ck_v2d), the rows swapped by pointer,
+   except those whose result nobody reads: at pivot column c, the column pairs wholly <= c are
+   skipped, and the columns <= c in the pairs kept (which partial pivoting and the later pivots
+   never read again) get values nobody reads. A row whose entry at column c is 0.0 keeps its
+   bits (the former code skipped it: a lane select, not a branch). Every value read later is
+   the same bits as ck_inverse_into's. */
 static inline __attribute__((always_inline)) int ck_inverse4(const double *A, double *out,
                                                              const ck_params *P)
 {
-    double S[4][8];
-    double *T[4];
+    ck_v2d S[4][4];
+    ck_v2d *T[4];
     for (int r = 0; r < 4; r++) {
-        for (int c = 0; c < 4; c++) {
-            S[r][c] = A[r * 4 + c];
-            S[r][4 + c] = r == c ? 1.0 : 0.0;
-        }
+        S[r][0] = (ck_v2d){A[r * 4 + 0], A[r * 4 + 1]};
+        S[r][1] = (ck_v2d){A[r * 4 + 2], A[r * 4 + 3]};
+        S[r][2] = (ck_v2d){r == 0 ? 1.0 : 0.0, r == 1 ? 1.0 : 0.0};
+        S[r][3] = (ck_v2d){r == 2 ? 1.0 : 0.0, r == 3 ? 1.0 : 0.0};
         T[r] = S[r];
     }
+    const ck_v2d zero = ck_v2set(0.0);
 #define CK_INV_STEP(c)                                                                        \
     {                                                                                         \
+        const int h = (c) >> 1, l = (c) & 1, k0 = ((c) + 1) >> 1;                             \
         int p = c;                                                                            \
-        for (int r = c + 1; r < 4; r++)                                                       \
-            if (fabs(T[r][c]) > fabs(T[p][c]))                                                \
-                p = r;                                                                        \
-        if (fabs(T[p][c]) <= P->pivot_eps)                                                    \
+        double best = fabs(T[c][h][l]);                                                      \
+        for (int r = c + 1; r < 4; r++) {                                                     \
+            const double v = fabs(T[r][h][l]);                                                \
+            const int gt = v > best; /* the first largest: a select, not a branch */          \
+            p = gt ? r : p;                                                                   \
+            best = gt ? v : best;                                                             \
+        }                                                                                     \
+        if (best <= P->pivot_eps)                                                             \
             return 0;                                                                         \
-        double *tr = T[c];                                                                    \
+        ck_v2d *tr = T[c];                                                                    \
         T[c] = T[p];                                                                          \
         T[p] = tr;                                                                            \
-        double *Tc = T[c];                                                                    \
-        double piv = Tc[c];                                                                   \
-        for (int k = c + 1; k < 8; k++)                                                       \
-            Tc[k] /= piv;                                                                     \
+        ck_v2d *Tc = T[c];                                                                    \
+        const double piv = Tc[h][l];                                                          \
+        const ck_v2d pv = ck_v2set(piv);                                                      \
+        for (int k = k0; k < 4; k++)                                                          \
+            Tc[k] /= pv;                                                                      \
         for (int q = 0; q < 4; q++) {                                                         \
-            double *Tq = T[q];                                                                \
-            if (q != c && Tq[c] != 0.0) {                                                     \
-                double f = Tq[c];                                                             \
-                for (int k = c + 1; k < 8; k++)                                               \
-                    Tq[k] -= f * Tc[k];                                                       \
-            }                                                                                 \
+            if (q == c)                                                                       \
+                continue;                                                                     \
+            ck_v2d *Tq = T[q];                                                                \
+            const ck_v2d fv = ck_v2set(Tq[h][l]);                                             \
+            const ck_vi2 nz = fv != zero;                                                     \
+            for (int k = k0; k < 4; k++)                                                      \
+                Tq[k] = (ck_v2d)(((ck_vi2)(Tq[k] - fv * Tc[k]) & nz) | ((ck_vi2)Tq[k] & ~nz)); \
         }                                                                                     \
     }
     CK_INV_STEP(0)
@@ -495,8 +525,7 @@ static inline __attribute__((always_inline)) int ck_inverse4(const double *A, do
     CK_INV_STEP(3)
 #undef CK_INV_STEP
     for (int r = 0; r < 4; r++)
-        for (int c = 0; c < 4; c++)
-            out[r * 4 + c] = T[r][4 + c];
+        memcpy(out + r * 4, &T[r][2], 4 * sizeof(double));
     return 1;
 }
 
@@ -578,6 +607,127 @@ static inline __attribute__((always_inline)) int ck_hash_add(int64_t *table, siz
     }
 }
 
+/* CK_LANES doubles (GCC/Clang vector extensions; SSE2 on x86-64 at 2) and the same-width
+   lane masks (all bits set where a comparison holds). */
+#ifndef CK_LANES
+#define CK_LANES 2
+#endif
+typedef double ck_vd __attribute__((vector_size(8 * CK_LANES)));
+typedef int64_t ck_vi __attribute__((vector_size(8 * CK_LANES)));
+
+static inline __attribute__((always_inline)) ck_vd ck_vload(const double *p)
+{
+    ck_vd v;
+    memcpy(&v, p, sizeof(v));
+    return v;
+}
+
+static inline __attribute__((always_inline)) ck_vi ck_viload(const int64_t *p)
+{
+    ck_vi v;
+    memcpy(&v, p, sizeof(v));
+    return v;
+}
+
+/* v in every lane (its bits). */
+static inline __attribute__((always_inline)) ck_vd ck_vset(double v)
+{
+    ck_vd r;
+    for (int l = 0; l < CK_LANES; l++)
+        r[l] = v;
+    return r;
+}
+
+/* t where k, else f (bitwise: the bits of one of the two). */
+static inline __attribute__((always_inline)) ck_vd ck_vsel(ck_vi k, ck_vd t, ck_vd f)
+{
+    return (ck_vd)(((ck_vi)t & k) | ((ck_vi)f & ~k));
+}
+
+/* The vertex search's per-basis pass over the rows for d = 4 (ck_enumerate_bases_d), CK_LANES
+   rows at a time. AT (4 x mp) is A transposed, zero-padded to mp rows (a multiple of CK_LANES),
+   bp b zero-padded, offm -1 on the rows off the basis (0 on the basis' and the padding's), xv
+   the vertex, e the edge directions (rows). Per row i: p_i = max(b_i - a_i . xv, 0) and
+   a_i . e_r (each dot product accumulated from 0.0 in the order of ck_dot, so every lane gets
+   the bits of the scalar code); the edge r approaches row i (dK) when a_i . e_r > pivot_eps
+   and i is off the basis. Out: tms[r], the minimum over the approached rows of
+   p_i / (a_i . e_r) (INFINITY if none), and hitm[r], the approached rows (bit i) with
+   p_i - tms[r] (a_i . e_r) <= eps (the rows that may enter).
+
+   The minimum is taken per lane and then across lanes, not in row order: the same value,
+   except that a tie of +0.0 and -0.0 may give the other zero. Nothing reads that sign: tms[r]
+   is compared with INFINITY and enters only p_i - tms[r] (a_i . e_r) <= eps, where a zero
+   tms[r] of either sign gives p_i itself for p_i != 0 (or NaN for a non-finite product) and a
+   zero for p_i = +-0, the same decision. */
+static inline __attribute__((always_inline)) void
+ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t mp,
+               const double *xv, const double *e, double pivot_eps, double eps,
+               double *dP, double *dAE, int64_t *dK, double *tms, uint64_t *hitm)
+{
+    const ck_vd zero = ck_vset(0.0), one = ck_vset(1.0), pe = ck_vset(pivot_eps);
+    const ck_vd ev = ck_vset(eps);
+    const ck_vd x0 = ck_vset(xv[0]), x1 = ck_vset(xv[1]), x2 = ck_vset(xv[2]), x3 = ck_vset(xv[3]);
+    ck_vd er[4][4];
+    for (int r = 0; r < 4; r++)
+        for (int j = 0; j < 4; j++)
+            er[r][j] = ck_vset(e[r * 4 + j]);
+    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
+        const ck_vd a0 = ck_vload(AT + i0), a1 = ck_vload(AT + mp + i0);
+        const ck_vd a2 = ck_vload(AT + 2 * mp + i0), a3 = ck_vload(AT + 3 * mp + i0);
+        ck_vd sx = zero;
+        sx += a0 * x0;
+        sx += a1 * x1;
+        sx += a2 * x2;
+        sx += a3 * x3;
+        ck_vd p = ck_vload(bp + i0) - sx;
+        p = ck_vsel(zero > p, zero, p); /* ck_pymax(p, 0.0) */
+        memcpy(dP + i0, &p, sizeof(p));
+        const ck_vi off = ck_viload(offm + i0);
+        for (int r = 0; r < 4; r++) {
+            ck_vd ae = zero;
+            ae += a0 * er[r][0];
+            ae += a1 * er[r][1];
+            ae += a2 * er[r][2];
+            ae += a3 * er[r][3];
+            ck_vi k = (ae > pe) & off;
+            memcpy(dAE + (size_t)r * mp + i0, &ae, sizeof(ae));
+            memcpy(dK + (size_t)r * mp + i0, &k, sizeof(k));
+        }
+    }
+    /* the ratio tests (the denominators 1.0 where the edge does not approach: no spurious
+       division by zero) */
+    const ck_vd inf = ck_vset(INFINITY);
+    ck_vd tm[4] = {inf, inf, inf, inf};
+    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
+        const ck_vd p = ck_vload(dP + i0);
+        for (int r = 0; r < 4; r++) {
+            const ck_vi k = ck_viload(dK + (size_t)r * mp + i0);
+            const ck_vd t = p / ck_vsel(k, ck_vload(dAE + (size_t)r * mp + i0), one);
+            tm[r] = ck_vsel(k & (t < tm[r]), t, tm[r]);
+        }
+    }
+    ck_vd tv[4];
+    for (int r = 0; r < 4; r++) {
+        double t = tm[r][0];
+        for (int l = 1; l < CK_LANES; l++)
+            t = tm[r][l] < t ? tm[r][l] : t;
+        tms[r] = t;
+        tv[r] = ck_vset(t);
+    }
+    /* the entering rows */
+    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
+        const ck_vd p = ck_vload(dP + i0);
+        for (int r = 0; r < 4; r++) {
+            const ck_vi k = ck_viload(dK + (size_t)r * mp + i0);
+            const ck_vi hit = k & (p - tv[r] * ck_vload(dAE + (size_t)r * mp + i0) <= ev);
+            uint64_t bitsr = 0;
+            for (int l = 0; l < CK_LANES; l++)
+                bitsr |= (uint64_t)(hit[l] & 1) << l;
+            hitm[r] |= bitsr << i0;
+        }
+    }
+}
+
 /* The body of ck_enumerate_bases (below), inlined into it twice: once with d = 4 (every
    search of the C-space build, so that the compiler unrolls the loops over d), once for any d.
    The same operations in the same order either way (no FP reassociation: setup.py's flags). */
@@ -604,7 +754,8 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
         || !ck_reserve(&ws->es, um * ud, 8) || !ck_reserve(&ws->eaes, um * ud, 8)
         || !ck_reserve(&ws->esB, ud, 8) || !ck_reserve(&ws->ecrow, um * ud, 8)
         || !ck_reserve(&ws->ecnt, ud, 8)
-        || !ck_reserve(&ws->etms, ud, 8) || !ck_reserve(&ws->einb, um, 1))
+        || !ck_reserve(&ws->etms, ud, 8) || !ck_reserve(&ws->einb, um, 1)
+        || !ck_reserve(&ws->eoff, um, 8))
         return CK_NOMEM;
     double *x = CK_D(ws->ex);
     int64_t *B0 = CK_I(ws->eB0);
@@ -682,10 +833,23 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     for (size_t i = 0; i < ws->etable_len; i++)
         table[i] = -1;
     int64_t nseen = 1;
+    /* d = 4 and m <= CK_BITMAP_M: the seen-set as a bitmap over the codes (< m^4), cleared
+       per search */
+    uint64_t *bits = NULL;
+    if (d == 4 && m <= CK_BITMAP_M) {
+        size_t nw = ((size_t)(m * m * m * m) + 63) / 64;
+        if (!ck_reserve(&ws->ebits, nw, 8))
+            return CK_NOMEM;
+        bits = (uint64_t *)ws->ebits.p;
+        memset(bits, 0, nw * 8);
+    }
     /* each basis on the stack with its code (pushed with the code its push computed: the
        same integer as ck_basis_code of the rows) */
     int64_t code0 = ck_basis_code(B0, d, -1, 0, m, tmp);
-    ck_hash_add(table, ws->etable_len, code0);
+    if (bits)
+        bits[code0 >> 6] |= (uint64_t)1 << (code0 & 63);
+    else
+        ck_hash_add(table, ws->etable_len, code0);
     memcpy(CK_I(ws->estack), B0, sizeof(int64_t) * ud);
     CK_I(ws->estc)[0] = code0;
     size_t top = 1;
@@ -708,8 +872,33 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     double *tms = d <= 8 ? tml : CK_D(ws->etms);
     int64_t *B = CK_I(ws->eB), *sB = CK_I(ws->esB);
     char *inb = (char *)ws->einb.p; /* the rows of the basis: set, read, cleared per basis */
+    int64_t *offr = CK_I(ws->eoff); /* the rows off the basis, ascending */
     memset(inb, 0, um);
     const double pivot_eps = P->pivot_eps;
+    /* d = 4 and m <= CK_DENSE_M (the bits of one row set per edge): the rows' pass in lanes
+       (ck_dense_edges) over A transposed once here */
+    const int dense = d == 4 && m <= CK_DENSE_M;
+    const size_t mp = (um + CK_LANES - 1) / CK_LANES * CK_LANES;
+    double *AT = NULL, *bp = NULL, *dP = NULL, *dAE = NULL;
+    int64_t *offm = NULL, *dK = NULL;
+    if (dense) {
+        if (!ck_reserve(&ws->edAT, 4 * mp, 8) || !ck_reserve(&ws->edb, mp, 8)
+            || !ck_reserve(&ws->edP, mp, 8) || !ck_reserve(&ws->edAE, 4 * mp, 8)
+            || !ck_reserve(&ws->edoff, mp, 8) || !ck_reserve(&ws->edK, 4 * mp, 8))
+            return CK_NOMEM;
+        AT = CK_D(ws->edAT);
+        bp = CK_D(ws->edb);
+        dP = CK_D(ws->edP);
+        dAE = CK_D(ws->edAE);
+        offm = CK_I(ws->edoff);
+        dK = CK_I(ws->edK);
+        for (size_t i = 0; i < mp; i++) {
+            for (size_t j = 0; j < 4; j++)
+                AT[j * mp + i] = i < um ? A[i * 4 + j] : 0.0;
+            bp[i] = i < um ? b[i] : 0.0;
+            offm[i] = i < um ? -1 : 0;
+        }
+    }
     int64_t pw[5] = {0, 0, 0, 0, 0}; /* d = 4: pw[p] = m^(3 - p), the basis code's digits */
     if (d == 4) {
         pw[3] = 1;
@@ -752,38 +941,53 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
         for (int64_t r = 0; r < d; r++)
             for (int64_t j = 0; j < d; j++)
                 e[r * d + j] = -Binv[j * d + r];
-        for (int64_t r = 0; r < d; r++) {
-            inb[B[r]] = 1;
-            nc[r] = 0;
-        }
-        for (int64_t i = 0; i < m; i++) {
-            if (inb[i])
-                continue;
-            double pi = ck_pymax(b[i] - ck_dot(A + i * d, xv, d), 0.0);
+        uint64_t hitm[4] = {0, 0, 0, 0}; /* dense: per edge, the rows that enter (bit i) */
+        if (dense) {
+            for (int64_t r = 0; r < 4; r++)
+                offm[B[r]] = 0;
+            for (int64_t r = 0; r < 4; r++)
+                nc[r] = 0;
+            ck_dense_edges(AT, bp, offm, mp, xv, e, pivot_eps, eps, dP, dAE, dK, tms, hitm);
+            for (int64_t r = 0; r < 4; r++)
+                offm[B[r]] = -1;
+        } else {
             for (int64_t r = 0; r < d; r++) {
-                /* written at the next free slot always, kept (the count advanced) only when
-                   the edge approaches row i: no branch to mispredict */
-                double ae = ck_dot(A + i * d, e + r * d, d);
-                int64_t k = r * m + nc[r];
-                crow[k] = i;
-                cae[k] = ae;
-                cp[k] = pi;
-                nc[r] += ae > pivot_eps;
+                inb[B[r]] = 1;
+                nc[r] = 0;
             }
-        }
-        for (int64_t r = 0; r < d; r++)
-            inb[B[r]] = 0;
-        /* the ratio test of every edge first (the divisions of all edges back to back, not
-           each waiting for the previous edge's entering rows); each edge's minimum over its
-           rows in row order as before, and an unbounded edge still reported in edge order */
-        for (int64_t r = 0; r < d; r++) {
-            double tmin = INFINITY;
-            const int64_t k0 = r * m, k1 = r * m + nc[r];
-            for (int64_t k = k0; k < k1; k++) {
-                double t = cp[k] / cae[k];
-                tmin = t < tmin ? t : tmin;
+            int64_t noff = 0;
+            for (int64_t i = 0; i < m; i++) {
+                offr[noff] = i;
+                noff += !inb[i];
             }
-            tms[r] = tmin;
+            for (int64_t q = 0; q < noff; q++) {
+                const int64_t i = offr[q];
+                double pi = ck_pymax(b[i] - ck_dot(A + i * d, xv, d), 0.0);
+                for (int64_t r = 0; r < d; r++) {
+                    /* written at the next free slot always, kept (the count advanced) only when
+                       the edge approaches row i: no branch to mispredict */
+                    double ae = ck_dot(A + i * d, e + r * d, d);
+                    int64_t k = r * m + nc[r];
+                    crow[k] = i;
+                    cae[k] = ae;
+                    cp[k] = pi;
+                    nc[r] += ae > pivot_eps;
+                }
+            }
+            for (int64_t r = 0; r < d; r++)
+                inb[B[r]] = 0;
+            /* the ratio test of every edge first (the divisions of all edges back to back, not
+               each waiting for the previous edge's entering rows); each edge's minimum over its
+               rows in row order as before, and an unbounded edge still reported in edge order */
+            for (int64_t r = 0; r < d; r++) {
+                double tmin = INFINITY;
+                const int64_t k0 = r * m, k1 = r * m + nc[r];
+                for (int64_t k = k0; k < k1; k++) {
+                    double t = cp[k] / cae[k];
+                    tmin = t < tmin ? t : tmin;
+                }
+                tms[r] = tmin;
+            }
         }
         /* the basis sorted once: the codes of its neighbours by one removal and insertion.
            d = 4: by rank (sB[rank r] = B[r]; the rows are distinct), and per edge the other
@@ -808,9 +1012,25 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
             const double tmin = tms[r];
             if (tmin == INFINITY)
                 return CK_GIVEUP; /* unbounded edge */
-            for (int64_t k = k0; k < k1; k++) {
-                int64_t i = crow[k];
-                if (cp[k] - tmin * cae[k] <= eps) {
+            uint64_t hm = hitm[r];
+            int64_t k = k0;
+            for (;;) {
+                int64_t i;
+                if (dense) {
+                    if (!hm)
+                        break;
+                    i = (int64_t)__builtin_ctzll(hm); /* the rows in ascending order */
+                    hm &= hm - 1;
+                } else {
+                    if (k >= k1)
+                        break;
+                    i = crow[k];
+                    int tight = cp[k] - tmin * cae[k] <= eps;
+                    k += 1;
+                    if (!tight)
+                        continue;
+                }
+                {
                     int64_t c;
                     if (d == 4) {
                         /* the digits in sorted order: rem[t] at position t + (rem[t] > i),
@@ -821,41 +1041,53 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                     } else {
                         c = ck_swap_code(sB, d, B[r], i, m);
                     }
-                    if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
-                        /* grow the seen-set: a new table of twice the length, old keys in
-                           slot order (as before) */
-                        size_t nl = 2 * ws->etable_len;
-                        int64_t *grown = malloc(sizeof(int64_t) * nl);
-                        if (!grown)
-                            return CK_NOMEM;
-                        for (size_t q = 0; q < nl; q++)
-                            grown[q] = -1;
-                        for (size_t q = 0; q < ws->etable_len; q++)
-                            if (table[q] >= 0)
-                                ck_hash_add(grown, nl, table[q]);
-                        free(ws->etable.p);
-                        ws->etable.p = grown;
-                        ws->etable.cap = nl;
-                        ws->etable_len = nl;
-                        table = grown;
-                    }
-                    if (ck_hash_add(table, ws->etable_len, c)) {
-                        nseen += 1;
-                        if (top >= ws->estack_rows) {
-                            if ((int64_t)ws->estack_rows >= P->max_bases)
-                                return CK_GIVEUP;
-                            ws->estack_rows *= 2;
-                            if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8)
-                                || !ck_reserve(&ws->estc, ws->estack_rows, 8))
+                    int isnew;
+                    if (bits) {
+                        /* d = 4, m^4 small: the seen-set as a bitmap over the codes (the same
+                           membership as the hash set) */
+                        uint64_t w = bits[c >> 6], bit = (uint64_t)1 << (c & 63);
+                        isnew = !(w & bit);
+                        bits[c >> 6] = w | bit;
+                    } else {
+                        if ((size_t)(2 * (nseen + 1)) > ws->etable_len) {
+                            /* grow the seen-set: a new table of twice the length, old keys in
+                               slot order (as before) */
+                            size_t nl = 2 * ws->etable_len;
+                            int64_t *grown = malloc(sizeof(int64_t) * nl);
+                            if (!grown)
                                 return CK_NOMEM;
+                            for (size_t q = 0; q < nl; q++)
+                                grown[q] = -1;
+                            for (size_t q = 0; q < ws->etable_len; q++)
+                                if (table[q] >= 0)
+                                    ck_hash_add(grown, nl, table[q]);
+                            free(ws->etable.p);
+                            ws->etable.p = grown;
+                            ws->etable.cap = nl;
+                            ws->etable_len = nl;
+                            table = grown;
                         }
-                        int64_t *st = CK_I(ws->estack);
-                        for (int64_t j = 0; j < d; j++)
-                            st[top * ud + (size_t)j] = B[j];
-                        st[top * ud + (size_t)r] = i;
-                        CK_I(ws->estc)[top] = c;
-                        top += 1;
+                        isnew = ck_hash_add(table, ws->etable_len, c);
                     }
+                    if (top >= ws->estack_rows) {
+                        if (!isnew)
+                            continue; /* no push, no room to write one */
+                        if ((int64_t)ws->estack_rows >= P->max_bases)
+                            return CK_GIVEUP;
+                        ws->estack_rows *= 2;
+                        if (!ck_reserve(&ws->estack, ws->estack_rows * ud, 8)
+                            || !ck_reserve(&ws->estc, ws->estack_rows, 8))
+                            return CK_NOMEM;
+                    }
+                    /* the neighbour written at the top always, pushed (top advanced) only when
+                       new: no branch to mispredict */
+                    int64_t *st = CK_I(ws->estack);
+                    for (int64_t j = 0; j < d; j++)
+                        st[top * ud + (size_t)j] = B[j];
+                    st[top * ud + (size_t)r] = i;
+                    CK_I(ws->estc)[top] = c;
+                    nseen += isnew;
+                    top += (size_t)isnew;
                 }
             }
         }
