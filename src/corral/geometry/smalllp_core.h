@@ -48,6 +48,9 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #define CK_OK 1
 #define CK_GIVEUP 0
@@ -671,6 +674,10 @@ ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t m
     for (int r = 0; r < 4; r++)
         for (int j = 0; j < 4; j++)
             er[r][j] = ck_vset(e[r * 4 + j]);
+    /* the ratio tests in the same pass (the denominators 1.0 where the edge does not
+       approach: no spurious division by zero) */
+    const ck_vd inf = ck_vset(INFINITY);
+    ck_vd tm[4] = {inf, inf, inf, inf};
     for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
         const ck_vd a0 = ck_vload(AT + i0), a1 = ck_vload(AT + mp + i0);
         const ck_vd a2 = ck_vload(AT + 2 * mp + i0), a3 = ck_vload(AT + 3 * mp + i0);
@@ -689,20 +696,10 @@ ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t m
             ae += a1 * er[r][1];
             ae += a2 * er[r][2];
             ae += a3 * er[r][3];
-            ck_vi k = (ae > pe) & off;
+            const ck_vi k = (ae > pe) & off;
             memcpy(dAE + (size_t)r * mp + i0, &ae, sizeof(ae));
             memcpy(dK + (size_t)r * mp + i0, &k, sizeof(k));
-        }
-    }
-    /* the ratio tests (the denominators 1.0 where the edge does not approach: no spurious
-       division by zero) */
-    const ck_vd inf = ck_vset(INFINITY);
-    ck_vd tm[4] = {inf, inf, inf, inf};
-    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
-        const ck_vd p = ck_vload(dP + i0);
-        for (int r = 0; r < 4; r++) {
-            const ck_vi k = ck_viload(dK + (size_t)r * mp + i0);
-            const ck_vd t = p / ck_vsel(k, ck_vload(dAE + (size_t)r * mp + i0), one);
+            const ck_vd t = p / ck_vsel(k, ae, one);
             tm[r] = ck_vsel(k & (t < tm[r]), t, tm[r]);
         }
     }
@@ -721,8 +718,12 @@ ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t m
             const ck_vi k = ck_viload(dK + (size_t)r * mp + i0);
             const ck_vi hit = k & (p - tv[r] * ck_vload(dAE + (size_t)r * mp + i0) <= ev);
             uint64_t bitsr = 0;
+#if defined(__SSE2__) && CK_LANES == 2
+            bitsr = (uint64_t)_mm_movemask_pd((__m128d)hit); /* the lanes' sign bits */
+#else
             for (int l = 0; l < CK_LANES; l++)
                 bitsr |= (uint64_t)(hit[l] & 1) << l;
+#endif
             hitm[r] |= bitsr << i0;
         }
     }
