@@ -699,8 +699,14 @@ ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t m
             const ck_vi k = (ae > pe) & off;
             memcpy(dAE + (size_t)r * mp + i0, &ae, sizeof(ae));
             memcpy(dK + (size_t)r * mp + i0, &k, sizeof(k));
-            const ck_vd t = p / ck_vsel(k, ae, one);
-            tm[r] = ck_vsel(k & (t < tm[r]), t, tm[r]);
+            /* the quotient where the edge approaches, else INFINITY, which never replaces
+               tm: tm = t < tm ? t : tm as the scalar loop (minpd is that expression) */
+            const ck_vd t = ck_vsel(k, p / ck_vsel(k, ae, one), inf);
+#if defined(__SSE2__) && CK_LANES == 2
+            tm[r] = (ck_vd)_mm_min_pd((__m128d)t, (__m128d)tm[r]);
+#else
+            tm[r] = ck_vsel(t < tm[r], t, tm[r]);
+#endif
         }
     }
     ck_vd tv[4];
@@ -831,8 +837,6 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
         return CK_NOMEM;
     int64_t *tmp = CK_I(ws->etmp);
     int64_t *table = CK_I(ws->etable);
-    for (size_t i = 0; i < ws->etable_len; i++)
-        table[i] = -1;
     int64_t nseen = 1;
     /* d = 4 and m <= CK_BITMAP_M: the seen-set as a bitmap over the codes (< m^4), cleared
        per search */
@@ -843,6 +847,9 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
             return CK_NOMEM;
         bits = (uint64_t *)ws->ebits.p;
         memset(bits, 0, nw * 8);
+    } else {
+        for (size_t i = 0; i < ws->etable_len; i++)
+            table[i] = -1;
     }
     /* each basis on the stack with its code (pushed with the code its push computed: the
        same integer as ck_basis_code of the rows) */
