@@ -627,3 +627,48 @@ def test_compiled_d4_vertex_search_on_signed_zero_ties(extra):
     assert np.array_equal(codes, ref[1])
     assert V.tobytes() == ref[0].tobytes()
     assert len(codes) > 4
+
+
+_SSE2_CHILD = """
+import sys
+import numpy as np
+from corral.geometry.smalllp import enumerate_bases
+cases = np.load(sys.argv[1])
+out = {}
+for q in range(len(cases.files) // 3):
+    V, codes, ok = enumerate_bases(cases[f"A{q}"], cases[f"b{q}"], cases[f"x{q}"])
+    out[f"V{q}"], out[f"c{q}"], out[f"ok{q}"] = V, codes, np.array(ok)
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_d4_vertex_search_two_lane_path_is_the_four_lane_path_bit_for_bit(tmp_path):
+    """On x86-64 CPUs with AVX2 the d = 4 rows' pass runs four lanes (ck_dense_edges4), else two
+    (ck_dense_edges2, also under CORRAL_NO_AVX2): a fresh process with CORRAL_NO_AVX2 set gives
+    the same bases, codes and vertices bit for bit on the hostile inputs and the real cells
+    (this process' answers are the reference statement's: the tests above)."""
+    import os
+    import subprocess
+    import sys
+
+    cases = [c for m_total in (20, 25, 40, 64, 65) for c in _hostile_d4_cases(m_total, m_total)]
+    cases += [_signed_zero_cone(extra) for extra in (3, 6, 9)]
+    arrays = {}
+    for q, (A, b) in enumerate(cases):
+        c, _ = chebyshev_ball(A, b)
+        arrays[f"A{q}"] = np.ascontiguousarray(A)
+        arrays[f"b{q}"] = np.ascontiguousarray(b)
+        arrays[f"x{q}"] = np.ascontiguousarray(c)
+    np.savez(tmp_path / "cases.npz", **arrays)
+    env = dict(os.environ, CORRAL_NO_AVX2="1")
+    subprocess.run([sys.executable, "-c", _SSE2_CHILD, str(tmp_path / "cases.npz"),
+                    str(tmp_path / "out.npz")], env=env, check=True)
+    out = np.load(tmp_path / "out.npz")
+    n_bases = 0
+    for q in range(len(cases)):
+        V, codes, ok = enumerate_bases(arrays[f"A{q}"], arrays[f"b{q}"], arrays[f"x{q}"])
+        assert ok and bool(out[f"ok{q}"])
+        assert np.array_equal(codes, out[f"c{q}"])
+        assert V.tobytes() == out[f"V{q}"].tobytes()
+        n_bases += len(codes)
+    assert n_bases > 100

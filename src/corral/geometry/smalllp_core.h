@@ -28,12 +28,13 @@
  * two entries at a time (ck_v2d) each entry still gets the scalar operations; where a value is
  * no longer computed (ck_inverse4's finished columns) nothing reads it; where a test moved
  * (every edge's ratio test before any edge's entering rows) it reads the same values and
- * decides in the same order; where d = 4 runs CK_LANES rows at a time (ck_dense_edges, A
- * transposed) each lane gets the scalar operations of its row, and the one value taken in
- * another order (an edge's ratio-test minimum, per lane then across lanes) can differ only in
- * the sign of a zero, which no decision reads (tests/test_smalllp.py holds the plain-Python
- * statement of the vertex search and compares visit order and vertices bit for bit, also on
- * hostile d = 4 inputs for each of the paths).
+ * decides in the same order; where d = 4 runs two or four rows at a time (ck_dense_edges2,
+ * ck_dense_edges4 for AVX2 without FMA; A transposed) each lane gets the scalar operations of
+ * its row, and the one value taken in another order (an edge's ratio-test minimum, per lane
+ * then across lanes) can differ only in the sign of a zero, which no decision reads
+ * (tests/test_smalllp.py holds the plain-Python statement of the vertex search and compares
+ * visit order and vertices bit for bit, also on hostile d = 4 inputs for each of the paths,
+ * and the two-lane path with the four-lane one).
  *
  * The tolerances are parameters (ck_params, set once from the Python constants of
  * corral.geometry.smalllp), not literals here.
@@ -49,7 +50,7 @@
 #include <stdlib.h>
 #include <string.h>
 #if defined(__SSE2__)
-#include <emmintrin.h>
+#include <immintrin.h>
 #endif
 
 #define CK_OK 1
@@ -476,8 +477,9 @@ static inline int ck_inverse_into(const double *A, int64_t n, double *T, double 
    except those whose result nobody reads: at pivot column c, the column pairs wholly <= c are
    skipped, and the columns <= c in the pairs kept (which partial pivoting and the later pivots
    never read again) get values nobody reads. A row whose entry at column c is 0.0 keeps its
-   bits (the former code skipped it: a lane select, not a branch). Every value read later is
-   the same bits as ck_inverse_into's. */
+   bits, as the former code that skipped it: it subtracts +0.0 (the product masked to zero
+   bits), and x - (+0.0) is x bit for bit for every x (-0.0 included). Every value read later
+   is the same bits as ck_inverse_into's. */
 static inline __attribute__((always_inline)) int ck_inverse4(const double *A, double *out,
                                                              const ck_params *P)
 {
@@ -519,7 +521,7 @@ static inline __attribute__((always_inline)) int ck_inverse4(const double *A, do
             const ck_v2d fv = ck_v2set(Tq[h][l]);                                             \
             const ck_vi2 nz = fv != zero;                                                     \
             for (int k = k0; k < 4; k++)                                                      \
-                Tq[k] = (ck_v2d)(((ck_vi2)(Tq[k] - fv * Tc[k]) & nz) | ((ck_vi2)Tq[k] & ~nz)); \
+                Tq[k] -= (ck_v2d)((ck_vi2)(fv * Tc[k]) & nz);                                 \
         }                                                                                     \
     }
     CK_INV_STEP(0)
@@ -610,130 +612,144 @@ static inline __attribute__((always_inline)) int ck_hash_add(int64_t *table, siz
     }
 }
 
-/* CK_LANES doubles (GCC/Clang vector extensions; SSE2 on x86-64 at 2) and the same-width
-   lane masks (all bits set where a comparison holds). */
-#ifndef CK_LANES
-#define CK_LANES 2
-#endif
-typedef double ck_vd __attribute__((vector_size(8 * CK_LANES)));
-typedef int64_t ck_vi __attribute__((vector_size(8 * CK_LANES)));
-
-static inline __attribute__((always_inline)) ck_vd ck_vload(const double *p)
-{
-    ck_vd v;
-    memcpy(&v, p, sizeof(v));
-    return v;
-}
-
-static inline __attribute__((always_inline)) ck_vi ck_viload(const int64_t *p)
-{
-    ck_vi v;
-    memcpy(&v, p, sizeof(v));
-    return v;
-}
-
-/* v in every lane (its bits). */
-static inline __attribute__((always_inline)) ck_vd ck_vset(double v)
-{
-    ck_vd r;
-    for (int l = 0; l < CK_LANES; l++)
-        r[l] = v;
-    return r;
-}
-
-/* t where k, else f (bitwise: the bits of one of the two). */
-static inline __attribute__((always_inline)) ck_vd ck_vsel(ck_vi k, ck_vd t, ck_vd f)
-{
-    return (ck_vd)(((ck_vi)t & k) | ((ck_vi)f & ~k));
-}
-
-/* The vertex search's per-basis pass over the rows for d = 4 (ck_enumerate_bases_d), CK_LANES
-   rows at a time. AT (4 x mp) is A transposed, zero-padded to mp rows (a multiple of CK_LANES),
-   bp b zero-padded, offm -1 on the rows off the basis (0 on the basis' and the padding's), xv
-   the vertex, e the edge directions (rows). Per row i: p_i = max(b_i - a_i . xv, 0) and
-   a_i . e_r (each dot product accumulated from 0.0 in the order of ck_dot, so every lane gets
-   the bits of the scalar code); the edge r approaches row i (dK) when a_i . e_r > pivot_eps
-   and i is off the basis. Out: tms[r], the minimum over the approached rows of
-   p_i / (a_i . e_r) (INFINITY if none), and hitm[r], the approached rows (bit i) with
-   p_i - tms[r] (a_i . e_r) <= eps (the rows that may enter).
+/* The vertex search's per-basis pass over the rows for d = 4 (ck_enumerate_bases_d), L rows
+   at a time in the lanes of VD (GCC/Clang vector extensions, VI its lane masks: all bits set
+   where a comparison holds): ck_dense_edges2 (two lanes, SSE2 on x86-64) and, on x86-64 CPUs
+   with AVX2, ck_dense_edges4 (four lanes, a separate function compiled for AVX2 but not FMA:
+   every lane the same IEEE additions, multiplications and divisions as the scalar code, so the
+   same bits; tests/test_smalllp.py compares both paths). AT (4 x mp) is A transposed,
+   zero-padded to mp rows (a multiple of L), bp b zero-padded, offm -1 on the rows off the
+   basis (0 on the basis' and the padding's), xv the vertex, e the edge directions (rows). Per
+   row i: p_i = max(b_i - a_i . xv, 0) and a_i . e_r (each dot product accumulated from 0.0 in
+   the order of ck_dot, so every lane gets the bits of the scalar code); the edge r approaches
+   row i (dK) when a_i . e_r > pivot_eps and i is off the basis. Out: tms[r], the minimum over
+   the approached rows of p_i / (a_i . e_r) (INFINITY if none), and hitm[r], the approached
+   rows (bit i) with p_i - tms[r] (a_i . e_r) <= eps (the rows that may enter).
 
    The minimum is taken per lane and then across lanes, not in row order: the same value,
    except that a tie of +0.0 and -0.0 may give the other zero. Nothing reads that sign: tms[r]
    is compared with INFINITY and enters only p_i - tms[r] (a_i . e_r) <= eps, where a zero
    tms[r] of either sign gives p_i itself for p_i != 0 (or NaN for a non-finite product) and a
-   zero for p_i = +-0, the same decision. */
-static inline __attribute__((always_inline)) void
-ck_dense_edges(const double *AT, const double *bp, const int64_t *offm, size_t mp,
-               const double *xv, const double *e, double pivot_eps, double eps,
-               double *dP, double *dAE, int64_t *dK, double *tms, uint64_t *hitm)
+   zero for p_i = +-0, the same decision.
+
+   MIN(t, tm) is t < tm ? t : tm per lane (minpd's definition), MASK the lanes' sign bits
+   (movmskpd); a macro, so that the two widths share one text. */
+#define CK_VLD(VT, p)                                                                         \
+    __extension__({                                                                           \
+        VT v_;                                                                                \
+        memcpy(&v_, (p), sizeof(v_));                                                         \
+        v_;                                                                                   \
+    })
+#define CK_VSET(VT, L, x)                                                                     \
+    __extension__({                                                                           \
+        VT r_;                                                                                \
+        const double x_ = (x);                                                                \
+        for (int l_ = 0; l_ < (L); l_++)                                                      \
+            r_[l_] = x_; /* its bits (not 0.0 + x, which turns -0.0 into 0.0) */              \
+        r_;                                                                                   \
+    })
+#define CK_VSEL(VD, VI, k, t, f) ((VD)(((VI)(t) & (k)) | ((VI)(f) & ~(k)))) /* t where k */
+#define CK_DENSE_EDGES_BODY(VD, VI, L, MIN, MASK)                                             \
+    {                                                                                         \
+        const VD zero = CK_VSET(VD, L, 0.0), one = CK_VSET(VD, L, 1.0);                       \
+        const VD pe = CK_VSET(VD, L, pivot_eps), ev = CK_VSET(VD, L, eps);                    \
+        const VD inf = CK_VSET(VD, L, INFINITY);                                              \
+        const VD x0 = CK_VSET(VD, L, xv[0]), x1 = CK_VSET(VD, L, xv[1]);                      \
+        const VD x2 = CK_VSET(VD, L, xv[2]), x3 = CK_VSET(VD, L, xv[3]);                      \
+        VD er[4][4];                                                                          \
+        for (int r = 0; r < 4; r++)                                                           \
+            for (int j = 0; j < 4; j++)                                                       \
+                er[r][j] = CK_VSET(VD, L, e[r * 4 + j]);                                      \
+        /* the ratio tests in the same pass: the quotient where the edge approaches (the      \
+           denominator 1.0 elsewhere: no spurious division by zero), else INFINITY, which     \
+           never replaces tm */                                                               \
+        VD tm[4] = {inf, inf, inf, inf};                                                      \
+        for (size_t i0 = 0; i0 < mp; i0 += (L)) {                                             \
+            const VD a0 = CK_VLD(VD, AT + i0), a1 = CK_VLD(VD, AT + mp + i0);                 \
+            const VD a2 = CK_VLD(VD, AT + 2 * mp + i0), a3 = CK_VLD(VD, AT + 3 * mp + i0);    \
+            VD sx = zero;                                                                     \
+            sx += a0 * x0;                                                                    \
+            sx += a1 * x1;                                                                    \
+            sx += a2 * x2;                                                                    \
+            sx += a3 * x3;                                                                    \
+            VD p = CK_VLD(VD, bp + i0) - sx;                                                  \
+            p = CK_VSEL(VD, VI, zero > p, zero, p); /* ck_pymax(p, 0.0) */                    \
+            memcpy(dP + i0, &p, sizeof(p));                                                   \
+            const VI off = CK_VLD(VI, offm + i0);                                             \
+            for (int r = 0; r < 4; r++) {                                                     \
+                VD ae = zero;                                                                 \
+                ae += a0 * er[r][0];                                                          \
+                ae += a1 * er[r][1];                                                          \
+                ae += a2 * er[r][2];                                                          \
+                ae += a3 * er[r][3];                                                          \
+                const VI k = (ae > pe) & off;                                                 \
+                memcpy(dAE + (size_t)r * mp + i0, &ae, sizeof(ae));                           \
+                memcpy(dK + (size_t)r * mp + i0, &k, sizeof(k));                              \
+                const VD t = CK_VSEL(VD, VI, k, p / CK_VSEL(VD, VI, k, ae, one), inf);        \
+                tm[r] = MIN(t, tm[r]);                                                        \
+            }                                                                                 \
+        }                                                                                     \
+        VD tv[4];                                                                             \
+        for (int r = 0; r < 4; r++) {                                                         \
+            double t = tm[r][0];                                                              \
+            for (int l = 1; l < (L); l++)                                                     \
+                t = tm[r][l] < t ? tm[r][l] : t;                                              \
+            tms[r] = t;                                                                       \
+            tv[r] = CK_VSET(VD, L, t);                                                        \
+        }                                                                                     \
+        /* the entering rows */                                                               \
+        for (size_t i0 = 0; i0 < mp; i0 += (L)) {                                             \
+            const VD p = CK_VLD(VD, dP + i0);                                                 \
+            for (int r = 0; r < 4; r++) {                                                     \
+                const VI k = CK_VLD(VI, dK + (size_t)r * mp + i0);                            \
+                const VD ae = CK_VLD(VD, dAE + (size_t)r * mp + i0);                          \
+                const VI hit = k & (p - tv[r] * ae <= ev);                                    \
+                hitm[r] |= (uint64_t)MASK(hit) << i0;                                         \
+            }                                                                                 \
+        }                                                                                     \
+    }
+#define CK_DENSE_EDGES_ARGS                                                                   \
+    (const double *AT, const double *bp, const int64_t *offm, size_t mp, const double *xv,    \
+     const double *e, double pivot_eps, double eps, double *dP, double *dAE, int64_t *dK,     \
+     double *tms, uint64_t *hitm)
+
+#if defined(__SSE2__)
+#define CK_MIN2(t, tm) ((ck_v2d)_mm_min_pd((__m128d)(t), (__m128d)(tm)))
+#define CK_MASK2(h) ((unsigned)_mm_movemask_pd((__m128d)(h)))
+#else
+#define CK_MIN2(t, tm) CK_VSEL(ck_v2d, ck_vi2, (t) < (tm), t, tm)
+#define CK_MASK2(h) ((unsigned)(((h)[0] & 1) | (((h)[1] & 1) << 1)))
+#endif
+static inline __attribute__((always_inline)) void ck_dense_edges2 CK_DENSE_EDGES_ARGS
+CK_DENSE_EDGES_BODY(ck_v2d, ck_vi2, 2, CK_MIN2, CK_MASK2)
+
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#define CK_HAVE_AVX2_PATH 1
+typedef double ck_v4d __attribute__((vector_size(32)));
+typedef int64_t ck_vi4 __attribute__((vector_size(32)));
+#define CK_MIN4(t, tm) ((ck_v4d)_mm256_min_pd((__m256d)(t), (__m256d)(tm)))
+#define CK_MASK4(h) ((unsigned)_mm256_movemask_pd((__m256d)(h)))
+/* not inlined: called from the default-target search (the AVX2 code stays in here) */
+static __attribute__((target("avx2"), noinline)) void ck_dense_edges4 CK_DENSE_EDGES_ARGS
+CK_DENSE_EDGES_BODY(ck_v4d, ck_vi4, 4, CK_MIN4, CK_MASK4)
+
+/* Whether to run ck_dense_edges4: the CPU has AVX2 (and the OS its registers), unless the
+   environment sets CORRAL_NO_AVX2 (the tests' way to compare the two paths). Decided once
+   (threads that race to decide store the same value: relaxed atomics). */
+static int ck_use_avx2(void)
 {
-    const ck_vd zero = ck_vset(0.0), one = ck_vset(1.0), pe = ck_vset(pivot_eps);
-    const ck_vd ev = ck_vset(eps);
-    const ck_vd x0 = ck_vset(xv[0]), x1 = ck_vset(xv[1]), x2 = ck_vset(xv[2]), x3 = ck_vset(xv[3]);
-    ck_vd er[4][4];
-    for (int r = 0; r < 4; r++)
-        for (int j = 0; j < 4; j++)
-            er[r][j] = ck_vset(e[r * 4 + j]);
-    /* the ratio tests in the same pass (the denominators 1.0 where the edge does not
-       approach: no spurious division by zero) */
-    const ck_vd inf = ck_vset(INFINITY);
-    ck_vd tm[4] = {inf, inf, inf, inf};
-    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
-        const ck_vd a0 = ck_vload(AT + i0), a1 = ck_vload(AT + mp + i0);
-        const ck_vd a2 = ck_vload(AT + 2 * mp + i0), a3 = ck_vload(AT + 3 * mp + i0);
-        ck_vd sx = zero;
-        sx += a0 * x0;
-        sx += a1 * x1;
-        sx += a2 * x2;
-        sx += a3 * x3;
-        ck_vd p = ck_vload(bp + i0) - sx;
-        p = ck_vsel(zero > p, zero, p); /* ck_pymax(p, 0.0) */
-        memcpy(dP + i0, &p, sizeof(p));
-        const ck_vi off = ck_viload(offm + i0);
-        for (int r = 0; r < 4; r++) {
-            ck_vd ae = zero;
-            ae += a0 * er[r][0];
-            ae += a1 * er[r][1];
-            ae += a2 * er[r][2];
-            ae += a3 * er[r][3];
-            const ck_vi k = (ae > pe) & off;
-            memcpy(dAE + (size_t)r * mp + i0, &ae, sizeof(ae));
-            memcpy(dK + (size_t)r * mp + i0, &k, sizeof(k));
-            /* the quotient where the edge approaches, else INFINITY, which never replaces
-               tm: tm = t < tm ? t : tm as the scalar loop (minpd is that expression) */
-            const ck_vd t = ck_vsel(k, p / ck_vsel(k, ae, one), inf);
-#if defined(__SSE2__) && CK_LANES == 2
-            tm[r] = (ck_vd)_mm_min_pd((__m128d)t, (__m128d)tm[r]);
-#else
-            tm[r] = ck_vsel(t < tm[r], t, tm[r]);
-#endif
-        }
+    static int use = -1;
+    int u = __atomic_load_n(&use, __ATOMIC_RELAXED);
+    if (u < 0) {
+        __builtin_cpu_init();
+        u = __builtin_cpu_supports("avx2") && !getenv("CORRAL_NO_AVX2");
+        __atomic_store_n(&use, u, __ATOMIC_RELAXED);
     }
-    ck_vd tv[4];
-    for (int r = 0; r < 4; r++) {
-        double t = tm[r][0];
-        for (int l = 1; l < CK_LANES; l++)
-            t = tm[r][l] < t ? tm[r][l] : t;
-        tms[r] = t;
-        tv[r] = ck_vset(t);
-    }
-    /* the entering rows */
-    for (size_t i0 = 0; i0 < mp; i0 += CK_LANES) {
-        const ck_vd p = ck_vload(dP + i0);
-        for (int r = 0; r < 4; r++) {
-            const ck_vi k = ck_viload(dK + (size_t)r * mp + i0);
-            const ck_vi hit = k & (p - tv[r] * ck_vload(dAE + (size_t)r * mp + i0) <= ev);
-            uint64_t bitsr = 0;
-#if defined(__SSE2__) && CK_LANES == 2
-            bitsr = (uint64_t)_mm_movemask_pd((__m128d)hit); /* the lanes' sign bits */
-#else
-            for (int l = 0; l < CK_LANES; l++)
-                bitsr |= (uint64_t)(hit[l] & 1) << l;
-#endif
-            hitm[r] |= bitsr << i0;
-        }
-    }
+    return u;
 }
+#else
+#define CK_HAVE_AVX2_PATH 0
+#endif
 
 /* The body of ck_enumerate_bases (below), inlined into it twice: once with d = 4 (every
    search of the C-space build, so that the compiler unrolls the loops over d), once for any d.
@@ -886,7 +902,13 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
     /* d = 4 and m <= CK_DENSE_M (the bits of one row set per edge): the rows' pass in lanes
        (ck_dense_edges) over A transposed once here */
     const int dense = d == 4 && m <= CK_DENSE_M;
-    const size_t mp = (um + CK_LANES - 1) / CK_LANES * CK_LANES;
+#if CK_HAVE_AVX2_PATH
+    const int lanes4 = dense && ck_use_avx2();
+#else
+    const int lanes4 = 0;
+#endif
+    const size_t lanes = lanes4 ? 4 : 2;
+    const size_t mp = (um + lanes - 1) / lanes * lanes;
     double *AT = NULL, *bp = NULL, *dP = NULL, *dAE = NULL;
     int64_t *offm = NULL, *dK = NULL;
     if (dense) {
@@ -955,7 +977,12 @@ ck_enumerate_bases_d(const double *A, int64_t m, int64_t d, const double *b, con
                 offm[B[r]] = 0;
             for (int64_t r = 0; r < 4; r++)
                 nc[r] = 0;
-            ck_dense_edges(AT, bp, offm, mp, xv, e, pivot_eps, eps, dP, dAE, dK, tms, hitm);
+#if CK_HAVE_AVX2_PATH
+            if (lanes4)
+                ck_dense_edges4(AT, bp, offm, mp, xv, e, pivot_eps, eps, dP, dAE, dK, tms, hitm);
+            else
+#endif
+                ck_dense_edges2(AT, bp, offm, mp, xv, e, pivot_eps, eps, dP, dAE, dK, tms, hitm);
             for (int64_t r = 0; r < 4; r++)
                 offm[B[r]] = -1;
         } else {
