@@ -49,8 +49,8 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#if defined(__SSE2__)
-#include <immintrin.h>
+#if defined(__SSE2__) || defined(__x86_64__)
+#include <immintrin.h> /* SSE2 (the x86-64 baseline) and, per function, AVX2 intrinsics */
 #endif
 
 #define CK_OK 1
@@ -723,7 +723,7 @@ static inline __attribute__((always_inline)) int ck_hash_add(int64_t *table, siz
 static inline __attribute__((always_inline)) void ck_dense_edges2 CK_DENSE_EDGES_ARGS
 CK_DENSE_EDGES_BODY(ck_v2d, ck_vi2, 2, CK_MIN2, CK_MASK2)
 
-#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#if defined(__GNUC__) && defined(__x86_64__)
 #define CK_HAVE_AVX2_PATH 1
 typedef double ck_v4d __attribute__((vector_size(32)));
 typedef int64_t ck_vi4 __attribute__((vector_size(32)));
