@@ -1,8 +1,11 @@
-"""The cell graph build: vectorised per-slice tasks, any executor, bit-identical results.
+"""The cell graph build: one compiled kernel call per slice and kind, any executor,
+bit-identical results.
 
 The reference is a plain loop over the slices and over the candidate pairs (no gathers, no
-R-tree), each pair's LP solved alone: the kernel solves every region as its own block, so the
-batched build gives the same Chebyshev centres to the last bit.
+sweep, no R-tree), each pair's LP solved alone: the kernel solves every region as its own
+block, so the build gives the same Chebyshev centres to the last bit. The former NumPy path
+(tests/graph_oracle.py, the kernels' oracle) is checked here too: its candidates against a
+kd-tree, its balls against HiGHS.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from corral.planning import graph as G
 from corral.table import ranges
 from corral.tolerance import DEFAULT_TOL, opposite_rows
 
+from . import graph_oracle as O
 from .conftest import small_dict
 
 #: the rows' feasibility slack the graph passes (tol.feas of a unit-scale scene)
@@ -73,9 +77,9 @@ def _ref_candidates(cs, ids):
 def _ref_ball(A, b, n=None, o=None):
     """One region's ball, solved alone (a batch of one)."""
     if n is None:
-        C, R = G._exit_balls(A, b, np.array([len(b)]), feas=FEAS)
+        C, R = O._exit_balls(A, b, np.array([len(b)]), feas=FEAS)
     else:
-        C, R = G._exit_balls(A, b, np.array([len(b)]), n[None, :], np.array([o]), feas=FEAS)
+        C, R = O._exit_balls(A, b, np.array([len(b)]), n[None, :], np.array([o]), feas=FEAS)
     return C[0], float(R[0])
 
 
@@ -232,15 +236,15 @@ def _candidate_blocks(cs):
     for k in range(q):
         ids = [c.index for c in cs.cells if c.slice == k]
         nxt = [c.index for c in cs.cells if c.slice == (k + 1) % q]
-        st = G._stack(cs, ids)
-        C4 = G._lateral_candidates(cs, ids, st)
+        st = O._stack(cs, ids)
+        C4 = O._lateral_candidates(cs, ids, st)
         pos = {i: t for t, i in enumerate(ids)}
         ia = np.array([pos[a] for a in C4[:, 0]], np.intp)
         ib = np.array([pos[b] for b in C4[:, 1]], np.intp)
-        A, b, rlen = G._pair_rows(st, ia, ib, C4[:, 2], C4[:, 3])
+        A, b, rlen = O._pair_rows(st, ia, ib, C4[:, 2], C4[:, 3])
         out.append((A, b, rlen, st.A[st.off[ia] + C4[:, 2]], st.b[st.off[ia] + C4[:, 2]]))
-        pi, pj = G._box_pairs(*G._bboxes(cs, ids), *G._bboxes(cs, nxt), cs.tol.min_radius)
-        A, b, rlen = G._pair_rows(G._stack(cs, ids + nxt), pi, pj + len(ids))
+        pi, pj = O._box_pairs(*O._bboxes(cs, ids), *O._bboxes(cs, nxt), cs.tol.min_radius)
+        A, b, rlen = O._pair_rows(O._stack(cs, ids + nxt), pi, pj + len(ids))
         out.append((A, b, rlen, None, None))
     return out
 
@@ -262,7 +266,7 @@ def test_the_kernel_decides_every_candidate_as_highs_does(which, small_cs, paper
     for A, b, rlen, N, off in _candidate_blocks(cs):
         if not len(rlen):
             continue
-        _, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
+        _, R = O._exit_balls(A, b, rlen, N, off, feas=FEAS)
         _, Rh = _highs(A, b, rlen, N, off)
         assert np.array_equal(R > tol.min_radius, Rh > tol.min_radius)
         yes = Rh > tol.min_radius
@@ -283,21 +287,21 @@ def test_lateral_candidates_are_the_kd_tree_pairs_of_touching_cells(which, small
         want = [(a, b, ra, rb) for a, b, ra, rb in _ref_candidates(cs, ids)
                 if not (np.any(cs.cells[a].bbox[1] < cs.cells[b].bbox[0] - tol.feas)
                         or np.any(cs.cells[b].bbox[1] < cs.cells[a].bbox[0] - tol.feas))]
-        assert [tuple(r) for r in G._lateral_candidates(cs, ids).tolist()] == want
+        assert [tuple(r) for r in O._lateral_candidates(cs, ids).tolist()] == want
 
 
 def test_a_regions_ball_does_not_depend_on_the_others_solved_with_it(small_cs):
     """Bit for bit: all regions at once, in reverse order, one by one."""
     A, b, rlen, N, off = next(x for x in _candidate_blocks(small_cs) if len(x[2]) > 3)
-    C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
+    C, R = O._exit_balls(A, b, rlen, N, off, feas=FEAS)
     starts = np.concatenate([[0], np.cumsum(rlen)])
     rev = np.arange(len(rlen))[::-1]
     src = ranges(starts[rev], rlen[rev])
-    Cr, Rr = G._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev], feas=FEAS)
+    Cr, Rr = O._exit_balls(A[src], b[src], rlen[rev], N[rev], off[rev], feas=FEAS)
     assert np.array_equal(Cr[::-1], C, equal_nan=True) and np.array_equal(Rr[::-1], R)
     for t in range(len(rlen)):
         s, e = starts[t], starts[t + 1]
-        c1, r1 = G._exit_balls(A[s:e], b[s:e], rlen[t:t + 1], N[t:t + 1], off[t:t + 1], feas=FEAS)
+        c1, r1 = O._exit_balls(A[s:e], b[s:e], rlen[t:t + 1], N[t:t + 1], off[t:t + 1], feas=FEAS)
         assert np.array_equal(c1[0], C[t], equal_nan=True) and r1[0] == R[t]
 
 
@@ -316,9 +320,9 @@ def test_blocks_the_kernel_cannot_certify_go_to_highs_alone(small_cs, monkeypatc
     for A, b, rlen, N, off in _candidate_blocks(small_cs)[:4]:
         if not len(rlen):
             continue
-        C, R = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
+        C, R = O._exit_balls(A, b, rlen, N, off, feas=FEAS)
         monkeypatch.setattr(smalllp, "exit_balls", half_certified)
-        C2, R2 = G._exit_balls(A, b, rlen, N, off, feas=FEAS)
+        C2, R2 = O._exit_balls(A, b, rlen, N, off, feas=FEAS)
         monkeypatch.undo()
         odd = np.arange(len(R)) % 2 == 1
         assert np.array_equal(C2[~odd], C[~odd], equal_nan=True)
@@ -344,13 +348,13 @@ def test_box_pairs_with_the_rtree_are_the_all_pairs_answer(seed, na, nb):
 
     a, b = boxes(na), boxes(nb)
     for touching in (False, True):
-        want = G._box_pairs(*a, *b, 0.05, touching=touching)
-        old = G.ALL_PAIRS_MAX
+        want = O._box_pairs(*a, *b, 0.05, touching=touching)
+        old = O.ALL_PAIRS_MAX
         try:
-            G.ALL_PAIRS_MAX = 0
-            got = G._box_pairs(*a, *b, 0.05, touching=touching)
+            O.ALL_PAIRS_MAX = 0
+            got = O._box_pairs(*a, *b, 0.05, touching=touching)
         finally:
-            G.ALL_PAIRS_MAX = old
+            O.ALL_PAIRS_MAX = old
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         if touching:  # the lateral test: nowhere apart by more than the margin
             brute = [(i, j) for i in range(na) for j in range(nb)
@@ -483,54 +487,44 @@ def test_the_city_graph_with_two_processes_is_the_serial_graph():
         assert getattr(ref, name).tobytes() == getattr(two, name).tobytes(), name
 
 
-@pytest.mark.parametrize("group_cells", [G.GROUP_CELLS, 60])
-def test_the_serial_build_in_one_go_is_the_task_by_task_build(paper_planned, group_cells,
-                                                              monkeypatch):
-    """A serial build solves a group of slices' LPs in two kernel calls
-    (:func:`G._all_slices`; the paper's 422 cells: one group, or with 60 cells a group,
-    several); the tasks one by one (as a pool runs them) give the same table, bit for bit, on
-    the paper's scene (18 slices, lateral and rotational edges in every one)."""
+def test_the_serial_build_is_the_task_by_task_build_through_pickle(paper_planned):
+    """A serial build runs the same tasks (one kernel call per slice and kind) as a pool; the
+    tasks through pickle, in reverse order, give the same table, bit for bit, on the paper's
+    scene (18 slices, lateral and rotational edges in every one)."""
     cs = paper_planned.graph.cspace
-    monkeypatch.setattr(G, "GROUP_CELLS", group_cells)
-    groups = []
-    real = G._all_slices
-    monkeypatch.setattr(G, "_all_slices", lambda *a: groups.append(list(a[3])) or real(*a))
-    one_go = build_graph(cs).edges
-    assert sum(groups, []) == list(range(len(cs.slices)))
-    assert (len(groups) == 1) == (group_cells >= len(cs.cells))
+    serial = build_graph(cs).edges
     ex = _PicklingExecutor()
     by_task = build_graph(cs, executor=ex).edges
-    assert ex.calls == 2 * len(cs.slices) and len(one_go) > 1000
+    assert ex.calls == 2 * len(cs.slices) and len(serial) > 1000
     for name in ("u", "v", "lateral", "rows", "A", "b", "normal", "offset", "theta",
                  "center", "radius"):
-        a, b = getattr(one_go, name), getattr(by_task, name)
+        a, b = getattr(serial, name), getattr(by_task, name)
         assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
 
 
 @pytest.mark.parametrize("scene", ["paper", "small"])
 def test_opposite_rows_by_the_rows_join_are_those_of_every_pairs_rows(scene, paper_planned,
                                                                       small_cs):
-    """The two ways of :func:`G._lateral_pairs` to find a touching pair's first opposite rows
-    (the sort-and-search join of the slice's rows; all rows of every pair) agree, slice by
-    slice, and find most pairs' rows."""
+    """The two ways of the oracle's ``_lateral_pairs`` (tests/graph_oracle.py) to find a
+    touching pair's first opposite rows (the sort-and-search join of the slice's rows; all
+    rows of every pair) agree, slice by slice, and find most pairs' rows."""
     cs = paper_planned.graph.cspace if scene == "paper" else small_cs
-    pre = G._cell_arrays(cs)
     tol = cs.tol
     found = 0
     for k in range(len(cs.slices)):
         ids = [c.index for c in cs.cells if c.slice == k]
-        st_ = pre.stack(ids)
-        lo, hi = pre.bboxes(ids)
-        ia, ib = G._box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
+        st_ = O._stack(cs, ids)
+        lo, hi = O._bboxes(cs, ids)
+        ia, ib = O._box_pairs(lo, hi, lo, hi, tol.feas, touching=True)
         ia, ib = ia[ia < ib], ib[ia < ib]  # ids ascend with the position
         F5 = np.column_stack([st_.A, st_.b / tol.length])
-        S = F5 @ G._PROJECTION
+        S = F5 @ O._PROJECTION
         order = np.argsort(S, kind="stable")
         margin = opposite_rows(tol)
         first = np.searchsorted(S[order], -S - 2.0 * margin, "left")
         cnt = np.searchsorted(S[order], -S + 2.0 * margin, "right") - first
-        by_rows = G._opposite_by_rows(st_, F5, order, first, cnt, ia, ib, margin)
-        by_pairs = np.concatenate(G._opposite_by_pairs(st_, F5, S, ia, ib,
+        by_rows = O._opposite_by_rows(st_, F5, order, first, cnt, ia, ib, margin)
+        by_pairs = np.concatenate(O._opposite_by_pairs(st_, F5, S, ia, ib,
                                                        int(st_.nrows.max()), margin))
         assert np.array_equal(by_rows, by_pairs)
         # each hit is a pair's rows opposite within the margin, from a touching pair

@@ -1,12 +1,14 @@
 """The graph's compiled exit-region kernels (``smalllp.lateral_regions``,
-``rotational_regions``) against graph.py's NumPy path, bit for bit.
+``rotational_regions``) against the former NumPy path (tests/graph_oracle.py), bit for bit.
 
-``lateral_edges`` and ``rotational_edges`` (a lazy build's calls) run the kernel; the full
-build runs the NumPy path (``_lateral_found``, ``_rotational_found``). Both must give the
-same edges with the same bits: here on real cells (every slice of two scenes, random ranks and
-``only_with`` sets) and on hostile ones (rotated grids of boxes whose facets match within, at
-and just beyond the opposite-rows threshold, touching only at corners, or a gap apart; offsets
-of mixed magnitudes), and with every region sent to HiGHS.
+Every build runs the kernels: a lazy build's ``lateral_edges``/``rotational_edges`` and the
+full build's tasks (``build_graph``) alike. They must give the oracle's edges with the same
+bits: here on real cells (every slice of two scenes, random ranks and ``only_with`` sets, the
+whole graph) and on hostile ones (rotated and axis-aligned grids of boxes whose facets match
+within, at and just beyond the opposite-rows threshold, touching only at corners, or a gap
+apart; offsets of mixed magnitudes; grids large enough for the kernels' sweep over the boxes,
+ties in it, and a box with a NaN coordinate, which makes the kernel compare all pairs), and
+with every region sent to HiGHS.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from corral.cspace import build_cspace
 from corral.planning import graph as G
 from corral.tolerance import DEFAULT_TOL
 
+from . import graph_oracle as O
 from .conftest import small_dict
 
 
@@ -37,13 +40,13 @@ def _state(edges) -> list:
 
 def _lateral_both(cs, k, ids, only_with=None, rank=None):
     new = G.lateral_edges(cs, k, ids, only_with=only_with, rank=rank)
-    ref = G._lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
+    ref = O._lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
     return _state(new), _state(ref)
 
 
 def _rotational_both(cs, k, ids_k, ids_n):
     new = G.rotational_edges(cs, k, ids_k, ids_n)
-    ref = G._rotational_found(cs, k, ids_k, ids_n).regions()
+    ref = O._rotational_found(cs, k, ids_k, ids_n).regions()
     return _state(new), _state(ref)
 
 
@@ -104,12 +107,13 @@ def test_regions_left_to_highs_are_the_numpy_paths(small_cs, monkeypatch):
         assert new == ref and new
 
 
-def _grid_cells(rng, n_side, jitter, scale):
+def _grid_cells(rng, n_side, jitter, scale, rotate=True):
     """Boxes of a 2 x n_side x n_side x 1 grid in (x, y, w, h), rotated by a random
-    orthogonal map, with facet offsets jittered by ``jitter`` (relative to ``scale``): some
-    facet pairs opposite within, at or beyond tolerance.opposite_rows, some cells only touching at a
+    orthogonal map (or not: then many boxes share their lower x, ties in the kernels' sweep),
+    with facet offsets jittered by ``jitter`` (relative to ``scale``): some facet pairs
+    opposite within, at or beyond tolerance.opposite_rows, some cells only touching at a
     corner (no edge), some a gap apart."""
-    Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    Q = np.linalg.qr(rng.standard_normal((4, 4)))[0] if rotate else np.eye(4)
     cells = []
     corners = np.array(np.meshgrid(*[[0, 1]] * 4, indexing="ij")).reshape(4, -1).T
     for i in range(2):
@@ -155,6 +159,74 @@ def test_hostile_grids_give_the_numpy_paths_edges(seed, jitter, scale):
     half = len(ids) // 2
     new, ref = _rotational_both(cs, 0, ids[:half], ids[half - 3:])
     assert new == ref
+
+
+def _oracle_graph(cs) -> list:
+    """The whole graph of ``cs`` by the oracle: every slice's lateral edges and rotational
+    edges to the next slice, sorted stably by ``(u, v)`` (``build_graph``'s order)."""
+    by = _by_slice(cs)
+    q = len(by)
+    edges = []
+    for k in range(q):
+        edges += O._lateral_found(cs, k, by[k]).regions()
+        edges += O._rotational_found(cs, k, by[k], by[(k + 1) % q]).regions()
+    edges.sort(key=lambda e: (e[0], e[1]))
+    return edges
+
+
+def _full_build(cs, **kw) -> list:
+    return [(e.u, e.v, e.region) for e in G.build_graph(cs, **kw).edges]
+
+
+def test_the_full_build_is_the_oracles_graph(real_cs):
+    """``build_graph`` (the kernel per slice and kind, the rows gathered from the cells
+    again) against the oracle's slices assembled: the same edges, order and bits."""
+    ref = _oracle_graph(real_cs)
+    assert len(ref) > 100
+    assert _state(_full_build(real_cs)) == _state(ref)
+
+
+def test_the_full_build_with_every_region_left_to_highs_is_the_oracles(small_cs, monkeypatch):
+    """Every region in the decision band: the full build's HiGHS re-solves (serial and
+    through pickle, as a pool sends them) keep the oracle's edges."""
+    from .test_graph_build import _PicklingExecutor
+
+    monkeypatch.setattr(G, "LP_DECISION_GUARD_REL", 1e9)
+    monkeypatch.setattr(G, "DECISION_BAND", 1e9)
+    ref = _state(_oracle_graph(small_cs))
+    assert ref
+    assert _state(_full_build(small_cs)) == ref
+    assert _state(_full_build(small_cs, executor=_PicklingExecutor())) == ref
+
+
+def _hostile_cspace(rng, n_side, jitter, scale, rotate=True):
+    cells = _grid_cells(rng, n_side, jitter, scale, rotate)
+    for c in cells:
+        c.slice = c.index % 2
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    return SimpleNamespace(cells=cells, tol=DEFAULT_TOL, slices=[sl, sl])
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 1e-7, 1e-6]),
+       st.sampled_from(SCALES), st.booleans())
+def test_large_hostile_grids_give_the_oracles_edges(seed, jitter, scale, rotate):
+    """A 2 x 8 x 8 grid (128 cells, thousands of box pairs; axis-aligned ones with ties in
+    the sweep's order): the lateral and rotational calls and the full build give the
+    oracle's edges, also with one box's x NaN (the kernels then compare all pairs)."""
+    rng = np.random.default_rng(seed)
+    cs = _hostile_cspace(rng, 8, jitter, scale, rotate)
+    ids = list(range(len(cs.cells)))
+    half = len(ids) // 2
+    for nan in (False, True):
+        if nan:
+            cs.cells[5].vertices[0, 0] = np.nan
+        thick = scale > 3.0 * DEFAULT_TOL.min_radius  # regions thicker than min_radius
+        new, ref = _lateral_both(cs, 0, ids)
+        assert new == ref and (bool(new) or not thick)
+        new, ref = _rotational_both(cs, 0, ids[:half], ids[half - 9:])
+        assert new == ref and (bool(new) or not thick)
+        assert _state(_full_build(cs)) == _state(_oracle_graph(cs))
 
 
 def test_the_kernels_refuse_bad_input():
@@ -282,14 +354,14 @@ def _blocks(cs):
         ids, nxt = by[k], by[(k + 1) % q]
         if not ids:
             continue
-        st = G._stack(cs, ids)
-        C4 = G._lateral_pairs(cs, ids, st)
+        st = O._stack(cs, ids)
+        C4 = O._lateral_pairs(cs, ids, st)
         ia, ib, ra, rb = C4.T
-        A, b, rlen = G._pair_rows(st, ia, ib, ra, rb)
+        A, b, rlen = O._pair_rows(st, ia, ib, ra, rb)
         out.append((A, b, rlen, st.A[st.off[ia] + ra], st.b[st.off[ia] + ra]))
         if nxt:
-            pi, pj = G._box_pairs(*G._bboxes(cs, ids), *G._bboxes(cs, nxt), cs.tol.min_radius)
-            A, b, rlen = G._pair_rows(G._stack(cs, ids + nxt), pi, pj + len(ids))
+            pi, pj = O._box_pairs(*O._bboxes(cs, ids), *O._bboxes(cs, nxt), cs.tol.min_radius)
+            A, b, rlen = O._pair_rows(O._stack(cs, ids + nxt), pi, pj + len(ids))
             out.append((A, b, rlen, None, None))
     return out
 

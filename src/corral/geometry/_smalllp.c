@@ -134,21 +134,24 @@ static PyObject *py_merge_copies(PyObject *self, PyObject *args)
 
 
 /* ---------------------------------------------------------------------------------------
- * The exit regions of corral.planning.graph: one call per lateral_edges / rotational_edges
- * call of a lazy build (candidate pairs, the pairs' region rows, their Chebyshev LPs and the
- * edge decision), and exit_balls, the arithmetic of graph._exit_balls_checked for the full
- * build's stacked regions.
+ * The exit regions of corral.planning.graph: one call per task of a full build and per
+ * lateral_edges / rotational_edges call of a lazy build (candidate pairs, the pairs' region
+ * rows, their Chebyshev LPs and the edge decision), and exit_balls, one region's ball
+ * (eg_ball) for stacked regions, which the tests' oracle of the former NumPy path
+ * (tests/graph_oracle.py) calls.
  *
  * Why hand-written: a lazy plan calls the graph once per new task on a few dozen cells; as
  * NumPy the call was ~100 array operations on arrays of a few rows (~0.5 ms whatever its
- * size), a tenth of the plan. No library fuses box tests, row matching and thousands of
- * 5-variable LPs at that size.
+ * size), a tenth of the plan; a city map's full build spent most of its graph time on the
+ * candidates, row gathers and the balls' set-up. No library fuses box sweeps, row matching
+ * and thousands of 5-variable LPs.
  *
- * Exactness: every value is the one graph.py's NumPy path computes, bit for bit: the same
- * operations in the same order. NumPy's einsum over a contiguous axis of 4 or 5 doubles
- * sums in two accumulators (even and odd terms, each from 0.0, then added); eg_dot4/eg_sq5
- * do the same (tests/test_graph_kernel.py compares both paths on hostile inputs). Maxima
- * propagate NaN as np.maximum does. Compiled without FMA contraction (setup.py).
+ * Exactness: every value is the one the former NumPy path (tests/graph_oracle.py) computes,
+ * bit for bit: the same operations in the same order. NumPy's einsum over a contiguous axis
+ * of 4 or 5 doubles sums in two accumulators (even and odd terms, each from 0.0, then added);
+ * eg_dot4/eg_sq5 do the same (tests/test_graph_kernel.py compares both paths on hostile
+ * inputs). Maxima propagate NaN as np.maximum does. Compiled without FMA contraction
+ * (setup.py).
  * --------------------------------------------------------------------------------------- */
 
 /* The decision constants of graph.py (named there), passed by each call. */
@@ -190,7 +193,8 @@ static inline double eg_max(double a, double b) { return (a >= b || a != a) ? a 
 /* np.minimum(a, b) (NaN wins). */
 static inline double eg_min(double a, double b) { return (a <= b || a != a) ? a : b; }
 
-/* One exit region's ball as graph._exit_balls_checked computes it before its HiGHS re-solves:
+/* One exit region's ball as the oracle's _exit_balls_checked computes it before its HiGHS
+   re-solves (graph._redone does those):
    the m rows (Ar, stride 4; br), inside the hyperplane N.z = off when N != NULL. X[5] gets the
    certified (centre, radius), NaN when not certified; *worst the centre's largest violation
    (graph._centre_violation). Returns 1 when the kernel's answer stands, 0 when HiGHS must
@@ -384,8 +388,9 @@ static int eg_scratch(ck_buf *Mb, ck_buf *rb, int64_t m)
 }
 
 /* The result tuple of a call from o, every array read-only: lateral (u, v, ra, rb, rlen, A,
-   b, N, off, center, radius, worst, redo, nredo), rotational the same without ra, rb, N and
-   off (nredo: how many regions HiGHS must re-solve, an int). NULL with an error set. */
+   b, N, off, center, radius, worst, redo, nredo), rotational the same without N and off, its
+   ra and rb the pair's cells in slice order (nredo: how many regions HiGHS must re-solve, an
+   int). NULL with an error set. */
 static PyObject *eg_result(eg_out *o, int lateral)
 {
     npy_intp k = o->k, r = o->rows;
@@ -421,7 +426,8 @@ static PyObject *eg_result(eg_out *o, int lateral)
             res = PyTuple_Pack(14, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
                                a[10], a[11], a[12], nr);
         else if (nr)
-            res = PyTuple_Pack(10, a[0], a[1], a[4], a[5], a[6], a[9], a[10], a[11], a[12], nr);
+            res = PyTuple_Pack(12, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[9], a[10],
+                               a[11], a[12], nr);
         Py_XDECREF(nr);
     }
     for (int i = 0; i < 13; i++)
@@ -461,6 +467,49 @@ static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
         P->cap = cap;
     }
     P->p[P->n++] = (eg_pair){a, b, sid};
+    return 1;
+}
+
+/* One cell of a sweep over x: its box's lower x and its place (in the call's cells, and
+   which of two sets it belongs to). */
+typedef struct {
+    double lo;
+    int64_t at;
+    int set;
+} eg_sweep;
+
+static int eg_sweep_cmp(const void *x, const void *y)
+{
+    const eg_sweep *p = x, *q = y;
+    if (p->lo != q->lo)
+        return p->lo < q->lo ? -1 : 1;
+    if (p->set != q->set) /* ties by set and place: one order on any libc */
+        return p->set < q->set ? -1 : 1;
+    return p->at < q->at ? -1 : p->at > q->at;
+}
+
+/* The cells c[0..n-1] of set 0 and c[n..n+nn-1] of set 1 sorted by their boxes' lower x, in
+   s (n + nn entries); 0 when a box has a NaN x (then the caller compares all pairs) or out of
+   memory (*nomem set). A sweep in this order meets every pair whose boxes can meet in x
+   without comparing all pairs (a city map's slice has ~2000 cells: 2 million box pairs), and
+   each pair once, the cell of the lower lo first. */
+static int eg_sorted(const eg_cell *c, int64_t n, int64_t nn, eg_sweep **s, int *nomem)
+{
+    *nomem = 0;
+    *s = NULL;
+    for (int64_t i = 0; i < n + nn; i++)
+        if (c[i].lo[0] != c[i].lo[0] || c[i].hi[0] != c[i].hi[0])
+            return 0;
+    eg_sweep *e = malloc(sizeof(eg_sweep) * (size_t)(n + nn ? n + nn : 1));
+    if (!e) {
+        *nomem = 1;
+        return 0;
+    }
+    for (int64_t i = 0; i < n + nn; i++)
+        e[i] = (eg_sweep){c[i].lo[0], i < n ? i : i - n, i >= n};
+    if (n + nn > 1)
+        qsort(e, (size_t)(n + nn), sizeof(eg_sweep), eg_sweep_cmp);
+    *s = e;
     return 1;
 }
 
@@ -529,11 +578,11 @@ static int eg_thin(const eg_cell *a, int64_t ra, const eg_cell *b, int64_t rb,
     return 0;
 }
 
-/* The lateral regions of the candidate pairs (graph._lateral_found without HiGHS): pairs of
-   touching boxes (within feas), oriented by key, with a cell in want (when given), sorted by
-   (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); unless eg_thin proves it no
-   edge, the region and its ball. (All pairs of boxes compared: a lazy call has a few dozen
-   cells; the full build's big slices take graph.py's R-tree path.) */
+/* The lateral regions of the candidate pairs (the oracle's _lateral_found without HiGHS):
+   pairs of touching boxes (within feas), oriented by key, with a cell in want (when given),
+   sorted by (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); unless eg_thin
+   proves it no edge, the region and its ball. (The box pairs by a sweep, eg_sorted: the
+   oracle's R-tree gives the same pairs on big slices, all pairs on small ones.) */
 static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *sid,
                       const npy_bool *want, double theta, const eg_params *E, eg_out *o,
                       ck_ws *ws)
@@ -551,10 +600,10 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
     if (!eg_scratch(&Mb, &rb, 2 * maxm) || !ck_reserve(&pq, (size_t)(2 * maxm + 1), 8)
         || !ck_reserve(&F5, (size_t)(5 * nrows + 1), 8) || !ck_reserve(&S, (size_t)(nrows + 1), 8))
         goto done;
-    /* every row as (a, b / length) (graph._lateral_pairs' F5, the same division) and its
-       projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so testing
-       it first against twice that margin (far beyond the rounding of s) keeps every hit
-       of the full test and skips most row pairs */
+    /* every row as (a, b / length) (the oracle's _lateral_pairs' F5, the same division) and
+       its projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so
+       testing it first against twice that margin (far beyond the rounding of s) keeps every
+       hit of the full test and skips most row pairs */
     double proj[5], pn = sqrt(28.0), smargin = 2.0 * sqrt(E->opposite_sq);
     const double primes[5] = {2.0, 3.0, 5.0, 7.0, 11.0};
     for (int e = 0; e < 5; e++)
@@ -572,8 +621,21 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
             CK_D(S)[r0 + r] = v;
         }
     }
-    for (int64_t i = 0; i < n; i++)
-        for (int64_t j = i + 1; j < n; j++) {
+    /* the pairs of touching boxes: a sweep over the boxes sorted by lower x, which stops at
+       the first box starting beyond hi + mg (x - mg rounds monotonically in x, so every
+       later box fails the same clause of the test); all pairs when a box has a NaN x. The
+       same set of pairs either way, sorted below. */
+    int nomem;
+    eg_sweep *sw = NULL;
+    int swept = eg_sorted(c, n, 0, &sw, &nomem);
+    if (nomem)
+        goto done;
+    for (int64_t p = 0; p < n; p++) {
+        int64_t i = swept ? sw[p].at : p;
+        for (int64_t q = p + 1; q < n; q++) {
+            int64_t j = swept ? sw[q].at : q;
+            if (swept && c[i].hi[0] < c[j].lo[0] - mg)
+                break;
             if (want && !want[i] && !want[j])
                 continue;
             int touch = 1;
@@ -581,9 +643,13 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
                 touch = !(c[i].hi[d] < c[j].lo[d] - mg || c[j].hi[d] < c[i].lo[d] - mg);
             /* the pair oriented by key (a pair of equal keys is none, as in graph.py) */
             if (touch && key[i] != key[j]
-                && !eg_push(&P, key[i] < key[j] ? i : j, key[i] < key[j] ? j : i, sid))
+                && !eg_push(&P, key[i] < key[j] ? i : j, key[i] < key[j] ? j : i, sid)) {
+                free(sw);
                 goto done;
+            }
         }
+    }
+    free(sw);
     if (P.n > 1)
         qsort(P.p, P.n, sizeof(eg_pair), eg_pair_cmp);
     for (size_t t = 0; t < P.n; t++) {
@@ -640,14 +706,27 @@ done:
     return rc;
 }
 
-/* The rotational regions (graph._rotational_found without HiGHS): pairs (i, j), in row-major
-   order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every coordinate;
-   the rows of ck[i] then those of cn[j]; the ball. u, v: the lower and the higher index. */
+/* (i, j) pairs in row-major order. */
+static int eg_ij_cmp(const void *x, const void *y)
+{
+    const int64_t *p = x, *q = y;
+    if (p[0] != q[0])
+        return p[0] < q[0] ? -1 : 1;
+    return p[1] < q[1] ? -1 : p[1] > q[1];
+}
+
+/* The rotational regions (the oracle's _rotational_found without HiGHS): pairs (i, j), in
+   row-major order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every
+   coordinate (by a sweep, eg_sorted); the rows of ck[i] then those of cn[j]; the ball. u, v:
+   the lower and the higher index; ra, rb: ik[i] and in[j]. ck and cn are consecutive
+   (cn = ck + nk). */
 static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const eg_cell *cn,
                          int64_t nn, const int64_t *in, double margin, double theta,
                          const eg_params *E, eg_out *o, ck_ws *ws)
 {
-    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0}, ij = {NULL, 0};
+    eg_sweep *sw = NULL;
+    size_t np = 0;
     int rc = CK_NOMEM;
     int64_t mk = 0, mn = 0;
     for (int64_t i = 0; i < nk; i++)
@@ -656,31 +735,70 @@ static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const
         mn = cn[j].m > mn ? cn[j].m : mn;
     if (!eg_scratch(&Mb, &rb, mk + mn))
         goto done;
-    for (int64_t i = 0; i < nk; i++)
-        for (int64_t j = 0; j < nn; j++) {
+    /* the pairs of overlapping boxes: a sweep over both sets' boxes sorted by lower x, which
+       stops at the first box whose lower x is not below hi - margin of the box it pairs
+       (every later one fails the same clause of the test); all pairs when a box has a NaN x.
+       The same set of pairs either way, sorted row-major below. */
+    int nomem;
+    int swept = eg_sorted(ck, nk, nn, &sw, &nomem);
+    if (nomem)
+        goto done;
+    int64_t ntot = swept ? nk + nn : nk;
+    for (int64_t p = 0; p < ntot; p++) {
+        for (int64_t q = swept ? p + 1 : 0; q < (swept ? ntot : nn); q++) {
+            int64_t i, j;
+            if (swept) {
+                const eg_cell *x = sw[p].set ? cn + sw[p].at : ck + sw[p].at;
+                const eg_cell *y = sw[q].set ? cn + sw[q].at : ck + sw[q].at;
+                if (!(y->lo[0] < x->hi[0] - margin))
+                    break;
+                if (sw[p].set == sw[q].set)
+                    continue;
+                i = sw[p].set ? sw[q].at : sw[p].at;
+                j = sw[p].set ? sw[p].at : sw[q].at;
+            } else {
+                i = p;
+                j = q;
+            }
             const eg_cell *a = ck + i, *b = cn + j;
             int over = 1;
             for (int d = 0; d < 4 && over; d++)
                 over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
             if (!over)
                 continue;
-            int64_t m = a->m + b->m;
-            if (!eg_out_grow(o, m))
+            if (!ck_reserve(&ij, 2 * (np + 1), 8))
                 goto done;
-            double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
-            memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
-            memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
-            memcpy(bb, a->b, (size_t)a->m * sizeof(double));
-            memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
-            CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
-            CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
-            if (eg_decide(o, m, NULL, 0.0, theta, CK_D(Mb), CK_D(rb), ws, E) == CK_NOMEM)
-                goto done;
+            CK_I(ij)[2 * np] = i;
+            CK_I(ij)[2 * np + 1] = j;
+            np++;
         }
+    }
+    if (swept && np > 1)
+        qsort(ij.p, np, 2 * sizeof(int64_t), eg_ij_cmp);
+    for (size_t t = 0; t < np; t++) {
+        int64_t i = CK_I(ij)[2 * t], j = CK_I(ij)[2 * t + 1];
+        const eg_cell *a = ck + i, *b = cn + j;
+        int64_t m = a->m + b->m;
+        if (!eg_out_grow(o, m))
+            goto done;
+        double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
+        memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
+        memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
+        memcpy(bb, a->b, (size_t)a->m * sizeof(double));
+        memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
+        CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
+        CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
+        CK_I(o->ra)[o->k] = ik[i];
+        CK_I(o->rb)[o->k] = in[j];
+        if (eg_decide(o, m, NULL, 0.0, theta, CK_D(Mb), CK_D(rb), ws, E) == CK_NOMEM)
+            goto done;
+    }
     rc = CK_OK;
 done:
+    free(sw);
     free(Mb.p);
     free(rb.p);
+    free(ij.p);
     return rc;
 }
 
@@ -744,8 +862,8 @@ static PyObject *py_lateral_regions(PyObject *self, PyObject *args)
 }
 
 /* rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta,
-   params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo): graph.rotational_batch
-   documents them. */
+   params) -> (u, v, ik, jn, rlen, A, b, center, radius, worst, redo, nredo):
+   graph.rotational_batch documents them. */
 static PyObject *py_rotational_regions(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -1058,7 +1176,7 @@ static PyMethodDef METHODS[] = {
      "N, off, center, radius, worst, redo, nredo)"},
     {"rotational_regions", py_rotational_regions, METH_VARARGS,
      "rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta, "
-     "params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo)"},
+     "params) -> (u, v, ik, jn, rlen, A, b, center, radius, worst, redo, nredo)"},
     {"edge_table", py_edge_table, METH_VARARGS,
      "edge_table(batches, remap) -> (u, v, lateral, rows, A, b, normal, offset, theta, center, "
      "radius)"},

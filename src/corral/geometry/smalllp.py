@@ -28,13 +28,14 @@ API (stable, for the cell and the graph builds):
 * :func:`enumerate_vertices` -- every feasible basis of a bounded polytope and its vertex
   (used by :func:`corral.geometry.hpoly.vertices` with ``method="bases"``).
 * ``lateral_regions``, ``rotational_regions``, ``exit_balls`` and ``edge_table`` -- the exit
-  regions of :mod:`corral.planning.graph` (a lazy build's ``lateral_edges``/``rotational_edges``
-  in one call each: candidate pairs, their regions' rows, Chebyshev balls and the edge test;
-  every region's ball in a full build; a lazy graph's edge table), compiled because that path
-  was ~100 NumPy calls on arrays of a few rows per call. Their arithmetic is graph.py's former
-  NumPy path's, operation for operation (NumPy's einsum order over 4 and 5 terms included), so
-  the two give the same bits; graph.py documents the arguments and tests/test_graph_kernel.py
-  compares the two paths.
+  regions of :mod:`corral.planning.graph` (each task of a full build and each of a lazy
+  build's ``lateral_edges``/``rotational_edges`` in one call: candidate pairs by a sweep over
+  the cells' boxes, their regions' rows, Chebyshev balls and the edge test; stacked regions'
+  balls, for the tests' oracle; a lazy graph's edge table), compiled because that path was
+  ~100 NumPy calls on arrays of a few rows per call, and most of a city map's graph time.
+  Their arithmetic is the former NumPy path's (tests/graph_oracle.py), operation for
+  operation (NumPy's einsum order over 4 and 5 terms included), so the two give the same
+  bits; graph.py documents the arguments and tests/test_graph_kernel.py compares the two.
 
 If the extension module does not load (corral installed without building it, or a failed
 build), importing this module raises an :class:`ImportError` that names the fix (reinstall with
