@@ -31,7 +31,6 @@ from corral.planning.graph import (
     _centres5,
     _highs_ball,
     _is_edge,
-    _rows_but,
 )
 from corral.table import ranges, split
 from corral.tolerance import opposite_rows
@@ -480,3 +479,17 @@ def _rotational_found(cs: CellSource, k: int, ids_k: list[int], ids_n: list[int]
     jn = np.array([cells[i].index for i in ids_n], np.intp)[pj[ok]]
     return _Found("rotational", np.minimum(ik, jn), np.maximum(ik, jn), A, b, rlen[ok], None,
                   None, (theta, theta), center, R, ik, jn, np.full((len(ik), 2), -1, np.intp))
+
+
+def _rows_but(off_a: NDArray[np.intp], na: NDArray[np.intp], off_b: NDArray[np.intp],
+              nb: NDArray[np.intp], sa: NDArray[np.intp], sb: NDArray[np.intp]
+              ) -> NDArray[np.intp]:
+    """Row indices, pair after pair, of rows ``off_a[t] .. off_a[t] + na[t]`` but the
+    ``sa[t]``-th, then ``off_b[t] .. off_b[t] + nb[t]`` but the ``sb[t]``-th (``-1``: none
+    left out): four runs per pair for one :func:`~corral.table.ranges`, instead of masks
+    over every row."""
+    ca, cb = np.where(sa < 0, na, sa), np.where(sb < 0, nb, sb)  # rows before the left-out
+    starts = np.column_stack([off_a, off_a + ca + 1, off_b, off_b + cb + 1]).ravel()
+    lens = np.column_stack([ca, np.maximum(na - ca - 1, 0), cb,
+                            np.maximum(nb - cb - 1, 0)]).ravel()
+    return ranges(starts, lens)

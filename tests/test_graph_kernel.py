@@ -506,3 +506,86 @@ def test_every_lateral_edge_is_a_facet_of_both_cells_as_the_controller_tests_it(
                           & (np.abs(c.b - sg * reg.offset) <= FACET_MATCH * tol.feas))
     # the margin decides: within it the pair is an edge (the boxes overlap in y, w, h)
     assert bool(edges) == (gap <= opposite_rows(tol) * tol.length)
+
+
+def _numpy_region_rows(cs, first, second, skip, lateral):
+    """The former ``graph._table``'s gather (6f1a6db..bc238a1): every cell's rows stacked,
+    the runs of :func:`O._rows_but` as one index array, the hyperplanes' rows."""
+    st = O._stack(cs, list(range(len(cs.cells))))
+    na, nb = st.nrows[first], st.nrows[second]
+    src = O._rows_but(st.off[first], na, st.off[second], nb, skip[:, 0], skip[:, 1])
+    rows = np.concatenate([[0], np.cumsum(na + nb - (skip[:, 0] >= 0) - (skip[:, 1] >= 0))])
+    normal, offset = np.full((len(first), 4), np.nan), np.zeros(len(first))
+    hyper = st.off[first[lateral]] + skip[lateral, 0]
+    normal[lateral], offset[lateral] = st.A[hyper], st.b[hyper]
+    return st.A[src], st.b[src], rows.astype(np.int64), normal, offset
+
+
+def test_region_rows_are_the_numpy_gather(real_cs):
+    """``smalllp.region_rows`` (the full build's table rows) against the NumPy gather it
+    replaced, on random regions of real cells: a row left out of either cell or none, the
+    first and the last row of a cell included; the same arrays, dtypes and bytes, read-only."""
+    from corral.geometry import smalllp
+
+    cs = real_cs
+    rng = np.random.default_rng(3)
+    n, m = len(cs.cells), 500
+    first, second = rng.integers(0, n, m), rng.integers(0, n, m)
+    nr = np.array([len(c.b) for c in cs.cells])
+    skip = np.column_stack([rng.integers(-1, nr[first]), rng.integers(-1, nr[second])])
+    skip[:5, 0], skip[5:10, 1] = nr[first[:5]] - 1, 0
+    lateral = skip[:, 0] >= 0
+    lateral[::7] = False
+    got = smalllp.region_rows([c.A for c in cs.cells], [c.b for c in cs.cells], first, second,
+                              skip, lateral)
+    want = _numpy_region_rows(cs, first, second, skip, lateral)
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
+        assert not g.flags.writeable
+    z = np.zeros(0, np.int64)
+    empty = smalllp.region_rows([], [], z, z, np.zeros((0, 2), np.int64), np.zeros(0, bool))
+    assert [a.shape for a in empty] == [(0, 4), (0,), (1,), (0, 4), (0,)]
+
+
+def _region_rows_bad_calls():
+    from corral.geometry import smalllp
+
+    A, b = np.vstack([np.eye(4), -np.eye(4)]), np.ones(8)
+    one, sk = np.zeros(1, np.int64), np.array([[0, -1]], np.int64)
+    lat = np.ones(1, bool)
+    good = ([A], [b], one, one, sk, lat)
+
+    def w(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(good))
+
+    f = smalllp.region_rows
+    return [
+        (TypeError, f, w(0, (A,))), (ValueError, f, w(1, [b, b])),
+        (TypeError, f, w(0, [A.astype(np.float32)])), (ValueError, f, w(0, [A[:, :3].copy()])),
+        (ValueError, f, w(1, [b[:7]])), (TypeError, f, w(1, [None])),
+        (ValueError, f, w(2, one + 1)), (ValueError, f, w(3, one - 1)),  # not a cell
+        (ValueError, f, w(4, np.array([[8, -1]], np.int64))),  # not one of its rows
+        (ValueError, f, w(4, np.array([[0, -2]], np.int64))),
+        (ValueError, f, w(4, np.array([[-1, 0]], np.int64))),  # a lateral region's row
+        (ValueError, f, w(4, np.zeros((1, 3), np.int64))),
+        (ValueError, f, w(3, np.zeros(2, np.int64))),  # not one per region
+        (TypeError, f, w(5, one)), (TypeError, f, w(2, one.astype(np.int32))),
+        (TypeError, f, w(3, [0])),
+        (ValueError, f, w(4, np.asfortranarray(np.zeros((2, 2), np.int64))[:1])),
+    ], good
+
+
+def test_region_rows_refuses_bad_input_without_leaking():
+    """Wrong types, shapes, cells or rows raise TypeError/ValueError (the kernel indexes raw
+    buffers), and 10^4 bad calls with good ones between them do not grow the memory."""
+    from corral.geometry import smalllp
+
+    from .conftest import assert_bounded_memory
+
+    calls, good = _region_rows_bad_calls()
+    for exc, fn, args in calls:
+        with pytest.raises(exc):
+            fn(*args)
+    A, b, rows, N, off = smalllp.region_rows(*good)
+    assert rows.tolist() == [0, 15] and N.tobytes() == good[0][0][0].tobytes() and off[0] == 1
+    assert_bounded_memory(calls, lambda: smalllp.region_rows(*good))

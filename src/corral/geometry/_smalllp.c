@@ -9,7 +9,8 @@
  *   solve_blocks(M, b, starts, X, ok) -> None          (X, ok written in place)
  *   enumerate_bases(A, b, x0) -> (V, codes, ok)
  *   merge_copies(V, codes, merge_rel) -> V merged
- *   lateral_regions(...), rotational_regions(...), exit_balls(...), edge_table(...)
+ *   lateral_regions(...), rotational_regions(...), exit_balls(...), edge_table(...),
+ *   region_rows(...)
  *   (corral.planning.graph's
  *   exit regions; see the block comment above their code)
  * The loops run without the GIL.
@@ -1162,6 +1163,124 @@ done:
     return res;
 }
 
+/* ---- region_rows: a full build's region rows gathered from the cells (graph._table) ----
+ * Why hand-written: the rows of a city map's 84 173 regions are 2.4 million cell rows, four
+ * runs per region (a cell's rows but one, twice); as NumPy that was the cells' rows stacked,
+ * an index array of every row built from the runs and two fancy-indexed gathers, a quarter of
+ * the graph build's time and ~30 MB of temporaries. Only copies: the values are the cells'
+ * bits. */
+
+/* region_rows(As, bs, first, second, skip, lateral) -> (A, b, rows, normal, offset): region t
+   is the rows of cell first[t] but its row skip[t, 0], then those of cell second[t] but its
+   row skip[t, 1] (-1: none left out), rows[t]:rows[t + 1] of A (R, 4) and b; normal[t] and
+   offset[t] first[t]'s row skip[t, 0] when lateral[t] (which needs skip[t, 0] >= 0), else
+   NaN and 0. Cells: As[c] (m, 4) and bs[c] (m,). Every array read-only. */
+static PyObject *py_region_rows(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *As, *bs, *of, *os, *osk, *olat;
+    if (!PyArg_ParseTuple(args, "OOOOOO", &As, &bs, &of, &os, &osk, &olat))
+        return NULL;
+    if (!PyList_Check(As) || !PyList_Check(bs)) {
+        PyErr_SetString(PyExc_TypeError, "the cells' A and b must be lists");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(As);
+    if (PyList_GET_SIZE(bs) != n)
+        return ck_value_error("A and b must be lists of the same length");
+    PyArrayObject *f = ck_array(of, "first", NPY_INT64, 1, 0);
+    if (!f)
+        return NULL;
+    npy_intp m = PyArray_DIM(f, 0);
+    PyArrayObject *sc, *sk, *lt;
+    if (!(sc = eg_sized(os, "second", NPY_INT64, m, 0)) || !(sk = eg_sized(osk, "skip", NPY_INT64, m, 2))
+        || !(lt = eg_sized(olat, "lateral", NPY_BOOL, m, 0)))
+        return NULL;
+    const double **cA = malloc(sizeof(double *) * 2 * (size_t)(n ? n : 1));
+    int64_t *cm = malloc(sizeof(int64_t) * (size_t)(n ? n : 1));
+    PyObject *res = NULL, *out[5] = {NULL};
+    if (!cA || !cm) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t c = 0; c < n; c++) {
+        PyArrayObject *A, *b;
+        if (!(A = ck_array(PyList_GET_ITEM(As, c), "A", NPY_FLOAT64, 2, 0))
+            || !(b = ck_array(PyList_GET_ITEM(bs, c), "b", NPY_FLOAT64, 1, 0)))
+            goto done;
+        if (PyArray_DIM(A, 1) != 4 || PyArray_DIM(b, 0) != PyArray_DIM(A, 0)) {
+            ck_value_error("a cell needs rows A (m, 4) and b (m,)");
+            goto done;
+        }
+        cA[2 * c] = PyArray_DATA(A);
+        cA[2 * c + 1] = PyArray_DATA(b);
+        cm[c] = PyArray_DIM(A, 0);
+    }
+    const int64_t *fd = PyArray_DATA(f), *sd = PyArray_DATA(sc), *kd = PyArray_DATA(sk);
+    const npy_bool *ld = PyArray_DATA(lt);
+    int64_t R = 0;
+    for (npy_intp t = 0; t < m; t++) {
+        int64_t a = fd[t], b = sd[t], ka = kd[2 * t], kb = kd[2 * t + 1];
+        if (a < 0 || a >= n || b < 0 || b >= n || ka < -1 || ka >= cm[a] || kb < -1
+            || kb >= cm[b] || (ld[t] && ka < 0)) {
+            ck_value_error("first, second must be cells and skip -1 or one of their rows "
+                           "(a lateral region's first row given)");
+            goto done;
+        }
+        R += cm[a] - (ka >= 0) + cm[b] - (kb >= 0);
+    }
+    npy_intp dR[1] = {R}, dA[2] = {R, 4}, dr[1] = {m + 1}, dN[2] = {m, 4}, dm[1] = {m};
+    out[0] = PyArray_SimpleNew(2, dA, NPY_FLOAT64);
+    out[1] = PyArray_SimpleNew(1, dR, NPY_FLOAT64);
+    out[2] = PyArray_SimpleNew(1, dr, NPY_INT64);
+    out[3] = PyArray_SimpleNew(2, dN, NPY_FLOAT64);
+    out[4] = PyArray_SimpleNew(1, dm, NPY_FLOAT64);
+    for (int i = 0; i < 5; i++)
+        if (!out[i])
+            goto done;
+    double *oA = PyArray_DATA((PyArrayObject *)out[0]), *ob = PyArray_DATA((PyArrayObject *)out[1]);
+    int64_t *orow = PyArray_DATA((PyArrayObject *)out[2]);
+    double *oN = PyArray_DATA((PyArrayObject *)out[3]), *ooff = PyArray_DATA((PyArrayObject *)out[4]);
+    Py_BEGIN_ALLOW_THREADS
+    int64_t r = 0;
+    orow[0] = 0;
+    for (npy_intp t = 0; t < m; t++) {
+        for (int side = 0; side < 2; side++) {
+            int64_t c = side ? sd[t] : fd[t], k = kd[2 * t + side], mc = cm[c];
+            const double *A = cA[2 * c], *b = cA[2 * c + 1];
+            /* the rows before the left-out one, then those after it */
+            int64_t before = k < 0 ? mc : k;
+            memcpy(oA + 4 * r, A, (size_t)(4 * before) * sizeof(double));
+            memcpy(ob + r, b, (size_t)before * sizeof(double));
+            r += before;
+            if (k >= 0 && mc - k - 1 > 0) {
+                memcpy(oA + 4 * r, A + 4 * (k + 1), (size_t)(4 * (mc - k - 1)) * sizeof(double));
+                memcpy(ob + r, b + k + 1, (size_t)(mc - k - 1) * sizeof(double));
+                r += mc - k - 1;
+            }
+        }
+        orow[t + 1] = r;
+        if (ld[t]) {
+            memcpy(oN + 4 * t, cA[2 * fd[t]] + 4 * kd[2 * t], 4 * sizeof(double));
+            ooff[t] = cA[2 * fd[t] + 1][kd[2 * t]];
+        } else {
+            for (int d = 0; d < 4; d++)
+                oN[4 * t + d] = NAN;
+            ooff[t] = 0.0;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    for (int i = 0; i < 5; i++)
+        PyArray_CLEARFLAGS((PyArrayObject *)out[i], NPY_ARRAY_WRITEABLE);
+    res = PyTuple_Pack(5, out[0], out[1], out[2], out[3], out[4]);
+done:
+    for (int i = 0; i < 5; i++)
+        Py_XDECREF(out[i]);
+    free(cA);
+    free(cm);
+    return res;
+}
+
 static PyMethodDef METHODS[] = {
     {"set_params", py_set_params, METH_VARARGS,
      "set_params(pivot_eps, ratio_tie, cert_feas_rel, cert_gap_rel, generic_step, "
@@ -1180,6 +1299,8 @@ static PyMethodDef METHODS[] = {
     {"edge_table", py_edge_table, METH_VARARGS,
      "edge_table(batches, remap) -> (u, v, lateral, rows, A, b, normal, offset, theta, center, "
      "radius)"},
+    {"region_rows", py_region_rows, METH_VARARGS,
+     "region_rows(As, bs, first, second, skip, lateral) -> (A, b, rows, normal, offset)"},
     {"exit_balls", py_exit_balls, METH_VARARGS,
      "exit_balls(A, b, starts, N, off, params, X, ok, worst): each region's ball in place"},
     {NULL, NULL, 0, NULL}};

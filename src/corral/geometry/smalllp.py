@@ -27,11 +27,12 @@ API (stable, for the cell and the graph builds):
   variable; ``ok[i]`` says whether it was certified.
 * :func:`enumerate_vertices` -- every feasible basis of a bounded polytope and its vertex
   (used by :func:`corral.geometry.hpoly.vertices` with ``method="bases"``).
-* ``lateral_regions``, ``rotational_regions``, ``exit_balls`` and ``edge_table`` -- the exit
-  regions of :mod:`corral.planning.graph` (each task of a full build and each of a lazy
-  build's ``lateral_edges``/``rotational_edges`` in one call: candidate pairs by a sweep over
-  the cells' boxes, their regions' rows, Chebyshev balls and the edge test; stacked regions'
-  balls, for the tests' oracle; a lazy graph's edge table), compiled because that path was
+* ``lateral_regions``, ``rotational_regions``, ``exit_balls``, ``edge_table`` and
+  ``region_rows`` -- the exit regions of :mod:`corral.planning.graph` (each task of a full
+  build and each of a lazy build's ``lateral_edges``/``rotational_edges`` in one call:
+  candidate pairs by a sweep over the cells' boxes, their regions' rows, Chebyshev balls and
+  the edge test; stacked regions' balls, for the tests' oracle; a lazy graph's edge table; a
+  full graph's region rows gathered from the cells), compiled because that path was
   ~100 NumPy calls on arrays of a few rows per call, and most of a city map's graph time.
   Their arithmetic is the former NumPy path's (tests/graph_oracle.py), operation for
   operation (NumPy's einsum order over 4 and 5 terms included), so the two give the same
@@ -63,6 +64,7 @@ try:  # the compiled kernels (C, built by pip install: setup.py)
         edge_table,
         exit_balls,
         lateral_regions,
+        region_rows,
         rotational_regions,
     )
     from ._smalllp import enumerate_bases as _c_enumerate_bases

@@ -336,36 +336,6 @@ class CellSource(Protocol):
     def tol(self) -> Tolerance: ...
 
 
-@dataclass(frozen=True, eq=False)
-class _Stack:
-    """Every cell's rows stacked into flat arrays (:func:`_all_rows`).
-
-    ``A[off[t]:off[t] + nrows[t]]`` are the rows of cell t, likewise ``b``. :func:`_table`
-    gathers the regions' rows from these flat arrays with one index array (the values are
-    copied, never recomputed, so they are the bits the kernels read from the cells).
-    """
-
-    A: FloatArray
-    b: FloatArray
-    off: NDArray[np.intp]
-    nrows: NDArray[np.intp]
-
-
-def _all_rows(cs: CellSource) -> _Stack:
-    """The :class:`_Stack` of all cells of ``cs`` (cell ``t`` is ``cs.cells[t]``), the cells'
-    fields read with ``map`` (a city map's 18 596 cells: a fifth faster than a generator
-    loop)."""
-    cells = cs.cells
-    n = len(cells)
-    if n == 0:
-        z = np.zeros(0, np.intp)
-        return _Stack(np.zeros((0, 4)), np.zeros(0), z, z)
-    bs = list(map(attrgetter("b"), cells))
-    nrows = np.fromiter(map(len, bs), np.intp, n)
-    return _Stack(np.concatenate(list(map(attrgetter("A"), cells))), np.concatenate(bs),
-                  np.cumsum(nrows) - nrows, nrows)
-
-
 def _highs_ball(A: FloatArray, b: FloatArray, rows: NDArray[np.intp], N: FloatArray | None,
                off: FloatArray | None, t: int) -> tuple[FloatArray | float, float]:
     """Region t's Chebyshev ball by HiGHS (rows ``rows[t]:rows[t + 1]`` of ``A``, ``b``; in
@@ -440,20 +410,6 @@ class _Found:
     first: NDArray[np.int64]
     second: NDArray[np.int64]
     skip: NDArray[np.int64]
-
-
-def _rows_but(off_a: NDArray[np.intp], na: NDArray[np.intp], off_b: NDArray[np.intp],
-              nb: NDArray[np.intp], sa: NDArray[np.intp], sb: NDArray[np.intp]
-              ) -> NDArray[np.intp]:
-    """Row indices, pair after pair, of rows ``off_a[t] .. off_a[t] + na[t]`` but the
-    ``sa[t]``-th, then ``off_b[t] .. off_b[t] + nb[t]`` but the ``sb[t]``-th (``-1``: none
-    left out): four runs per pair for one :func:`~corral.table.ranges`, instead of masks
-    over every row."""
-    ca, cb = np.where(sa < 0, na, sa), np.where(sb < 0, nb, sb)  # rows before the left-out
-    starts = np.column_stack([off_a, off_a + ca + 1, off_b, off_b + cb + 1]).ravel()
-    lens = np.column_stack([ca, np.maximum(na - ca - 1, 0), cb,
-                            np.maximum(nb - cb - 1, 0)]).ravel()
-    return ranges(starts, lens)
 
 
 def lateral_edges(cs: CellSource, k: int, ids: list[int], *,
@@ -784,19 +740,19 @@ def _slice_task(shared: tuple[CSpace, list[_SliceCells]], item: tuple[str, int])
                   np.full((len(u), 2), -1, np.int64))
 
 
-def _table(st: _Stack, found: list[_Found]) -> EdgeTable:
+def _table(rows_of: tuple[list[FloatArray], list[FloatArray]], found: list[_Found]
+           ) -> EdgeTable:
     """The tasks' edges in one :class:`EdgeTable`, sorted by ``(u, v)`` (stable: the order of
     a sort of the tasks' edges, in task order, by ``(u, v)``).
 
-    The regions' rows (and the lateral edges' hyperplanes) are gathered, in table order,
-    from the rows of all cells (``st``, :func:`_all_rows`) with one index array (``first``,
-    ``second`` and ``skip`` of the tasks, :class:`_Found`): copies of the same values the
-    kernel gathered, so the same bits, without the tasks' copies (which a pool's workers
-    would have to send)."""
+    The regions' rows (and the lateral edges' hyperplanes) are gathered, in table order, from
+    the rows of all cells (``rows_of``: every cell's ``A`` and ``b``, cell ``t`` at ``t``) by
+    one compiled call (``smalllp.region_rows``; ``first``, ``second`` and ``skip`` of the
+    tasks, :class:`_Found`): copies of the same values the kernel gathered, so the same bits,
+    without the tasks' copies (which a pool's workers would have to send)."""
     cat = np.concatenate
     u, v = cat([f.u for f in found]), cat([f.v for f in found])
     order = np.lexsort((v, u))
-    m = len(u)
     lateral = cat([np.full(len(f.u), f.kind == "lateral") for f in found])[order]
     first, second = cat([f.first for f in found])[order], cat([f.second for f in found])[order]
     skip = cat([f.skip for f in found])[order]
@@ -804,18 +760,9 @@ def _table(st: _Stack, found: list[_Found]) -> EdgeTable:
     center = cat([f.center for f in found])[order]
     radius = cat([f.radius for f in found])[order]
     found.clear()
-    if not m:
-        A, b, rows = np.zeros((0, 4)), np.zeros(0), np.zeros(1, np.intp)
-    else:
-        # rows of `first` but skip[:, 0], then rows of `second` but skip[:, 1] (-1: none)
-        na, nb = st.nrows[first], st.nrows[second]
-        src = _rows_but(st.off[first], na, st.off[second], nb, skip[:, 0], skip[:, 1])
-        A, b = st.A[src], st.b[src]
-        rows = np.concatenate([[0], np.cumsum(na + nb - 2 * lateral)]).astype(np.intp)
-    normal, offset = np.full((m, 4), np.nan), np.zeros(m)
-    if m and lateral.any():
-        hyper = st.off[first[lateral]] + skip[lateral, 0]
-        normal[lateral], offset[lateral] = st.A[hyper], st.b[hyper]
+    A, b, rows, normal, offset = smalllp.region_rows(
+        *rows_of, np.ascontiguousarray(first, np.int64), np.ascontiguousarray(second, np.int64),
+        np.ascontiguousarray(skip, np.int64), lateral)
     table = (u[order], v[order], lateral, rows, A, b, normal, offset, theta, center, radius)
     for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
         a.setflags(write=False)
@@ -856,7 +803,8 @@ def build_graph(cspace: CSpace, *, workers: int | str = 1,
         for sel in by_slice]
     items = [(kind, k) for k in range(len(cells)) for kind in ("lateral", "rotational")]
     found = executor.map(_slice_task, (cspace, cells), items)
-    edges = _table(_all_rows(cspace), list(found))
+    edges = _table((list(map(attrgetter("A"), cspace.cells)),
+                    list(map(attrgetter("b"), cspace.cells))), list(found))
     dt = time.perf_counter() - t0
     log.info("graph: %d edges in %.2f s (%s)", len(edges), dt, executor.description)
     return CellGraph(cspace=cspace, edges=edges, build_seconds=dt)
