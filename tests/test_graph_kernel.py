@@ -589,3 +589,14 @@ def test_region_rows_refuses_bad_input_without_leaking():
     A, b, rows, N, off = smalllp.region_rows(*good)
     assert rows.tolist() == [0, 15] and N.tobytes() == good[0][0][0].tobytes() and off[0] == 1
     assert_bounded_memory(calls, lambda: smalllp.region_rows(*good))
+
+
+def test_a_full_build_of_cells_of_any_layout_is_the_same_graph(small_cs):
+    """``build_graph`` on cells whose arrays are Fortran-ordered or strided (the kernels and
+    the rows' gather copy them): the same table as on the C-space's own cells."""
+    cells = [SimpleNamespace(A=np.asfortranarray(c.A), b=np.repeat(c.b, 2)[::2],
+                             vertices=np.asfortranarray(c.vertices), index=c.index,
+                             slice=c.slice)
+             for c in small_cs.cells]
+    odd = SimpleNamespace(cells=cells, tol=small_cs.tol, slices=small_cs.slices)
+    assert _state(_full_build(odd)) == _state(_full_build(small_cs))
