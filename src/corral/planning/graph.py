@@ -760,14 +760,13 @@ def _table(rows_of: tuple[list[FloatArray], list[FloatArray]], found: list[_Foun
     center = cat([f.center for f in found])[order]
     radius = cat([f.radius for f in found])[order]
     found.clear()
-    idx = (np.ascontiguousarray(first, np.int64), np.ascontiguousarray(second, np.int64),
-           np.ascontiguousarray(skip, np.int64), lateral)
+    first, second = np.ascontiguousarray(first, np.int64), np.ascontiguousarray(second, np.int64)
+    skip = np.ascontiguousarray(skip, np.int64)
     try:
-        A, b, rows, normal, offset = smalllp.region_rows(*rows_of, *idx)
+        A, b, rows, normal, offset = smalllp.region_rows(*rows_of, first, second, skip, lateral)
     except (TypeError, ValueError):  # cells whose arrays are not C-contiguous float64
-        dense = [np.ascontiguousarray(x, np.float64) for x in rows_of[0]]
-        A, b, rows, normal, offset = smalllp.region_rows(
-            dense, [np.ascontiguousarray(x, np.float64) for x in rows_of[1]], *idx)
+        As, bs = ([np.ascontiguousarray(x, np.float64) for x in xs] for xs in rows_of)
+        A, b, rows, normal, offset = smalllp.region_rows(As, bs, first, second, skip, lateral)
     table = (u[order], v[order], lateral, rows, A, b, normal, offset, theta, center, radius)
     for a in table:  # the table's own arrays, frozen here so that EdgeTable keeps them
         a.setflags(write=False)
