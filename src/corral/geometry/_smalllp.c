@@ -471,6 +471,11 @@ static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
     return 1;
 }
 
+/* Box pairs of a call above which its candidates come from a sweep (eg_sorted), below which
+   from comparing all pairs (a lazy call's few dozen cells: no sort, and the sweep of large
+   boxes would meet most pairs anyway). The same pairs either way: work, not geometry. */
+#define EG_SWEEP_MIN_PAIRS 2048
+
 /* One cell of a sweep over x: its box's lower x and its place (in the call's cells, and
    which of two sets it belongs to). */
 typedef struct {
@@ -624,11 +629,11 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
     }
     /* the pairs of touching boxes: a sweep over the boxes sorted by lower x, which stops at
        the first box starting beyond hi + mg (x - mg rounds monotonically in x, so every
-       later box fails the same clause of the test); all pairs when a box has a NaN x. The
-       same set of pairs either way, sorted below. */
-    int nomem;
+       later box fails the same clause of the test); all pairs when a box has a NaN x or the
+       call is small. The same set of pairs either way, sorted below. */
+    int nomem = 0;
     eg_sweep *sw = NULL;
-    int swept = eg_sorted(c, n, 0, &sw, &nomem);
+    int swept = n * (n - 1) / 2 > EG_SWEEP_MIN_PAIRS && eg_sorted(c, n, 0, &sw, &nomem);
     if (nomem)
         goto done;
     for (int64_t p = 0; p < n; p++) {
@@ -716,11 +721,41 @@ static int eg_ij_cmp(const void *x, const void *y)
     return p[1] < q[1] ? -1 : p[1] > q[1];
 }
 
+/* Whether the boxes of a and b overlap by more than margin in every coordinate. */
+static inline int eg_overlap(const eg_cell *a, const eg_cell *b, double margin)
+{
+    int over = 1;
+    for (int d = 0; d < 4 && over; d++)
+        over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
+    return over;
+}
+
+/* The rotational region of cells ck[i], cn[j] (rows of ck[i] then those of cn[j]) decided
+   and kept at the end of o when an edge (eg_decide). CK_OK or CK_NOMEM. */
+static inline int eg_rot_pair(const eg_cell *ck, int64_t i, const int64_t *ik, const eg_cell *cn,
+                              int64_t j, const int64_t *in, double theta, const eg_params *E,
+                              eg_out *o, ck_buf *Mb, ck_buf *rb, ck_ws *ws)
+{
+    const eg_cell *a = ck + i, *b = cn + j;
+    int64_t m = a->m + b->m;
+    if (!eg_out_grow(o, m))
+        return CK_NOMEM;
+    double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
+    memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
+    memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
+    memcpy(bb, a->b, (size_t)a->m * sizeof(double));
+    memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
+    CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
+    CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
+    CK_I(o->ra)[o->k] = ik[i];
+    CK_I(o->rb)[o->k] = in[j];
+    return eg_decide(o, m, NULL, 0.0, theta, CK_D(*Mb), CK_D(*rb), ws, E);
+}
+
 /* The rotational regions (the oracle's _rotational_found without HiGHS): pairs (i, j), in
    row-major order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every
-   coordinate (by a sweep, eg_sorted); the rows of ck[i] then those of cn[j]; the ball. u, v:
-   the lower and the higher index; ra, rb: ik[i] and in[j]. ck and cn are consecutive
-   (cn = ck + nk). */
+   coordinate; the rows of ck[i] then those of cn[j]; the ball. u, v: the lower and the
+   higher index; ra, rb: ik[i] and in[j]. ck and cn are consecutive (cn = ck + nk). */
 static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const eg_cell *cn,
                          int64_t nn, const int64_t *in, double margin, double theta,
                          const eg_params *E, eg_out *o, ck_ws *ws)
@@ -736,36 +771,34 @@ static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const
         mn = cn[j].m > mn ? cn[j].m : mn;
     if (!eg_scratch(&Mb, &rb, mk + mn))
         goto done;
-    /* the pairs of overlapping boxes: a sweep over both sets' boxes sorted by lower x, which
-       stops at the first box whose lower x is not below hi - margin of the box it pairs
-       (every later one fails the same clause of the test); all pairs when a box has a NaN x.
-       The same set of pairs either way, sorted row-major below. */
-    int nomem;
-    int swept = eg_sorted(ck, nk, nn, &sw, &nomem);
+    /* the pairs of overlapping boxes: all pairs in row-major order when the call is small or
+       a box has a NaN x; else a sweep over both sets' boxes sorted by lower x, which stops at
+       the first box whose lower x is not below hi - margin of the box it pairs (every later
+       one fails the same clause of the test), its pairs then sorted row-major. The same
+       pairs in the same order either way. */
+    int nomem = 0;
+    int swept = nk * nn > EG_SWEEP_MIN_PAIRS && eg_sorted(ck, nk, nn, &sw, &nomem);
     if (nomem)
         goto done;
-    int64_t ntot = swept ? nk + nn : nk;
-    for (int64_t p = 0; p < ntot; p++) {
-        for (int64_t q = swept ? p + 1 : 0; q < (swept ? ntot : nn); q++) {
-            int64_t i, j;
-            if (swept) {
-                const eg_cell *x = sw[p].set ? cn + sw[p].at : ck + sw[p].at;
-                const eg_cell *y = sw[q].set ? cn + sw[q].at : ck + sw[q].at;
-                if (!(y->lo[0] < x->hi[0] - margin))
-                    break;
-                if (sw[p].set == sw[q].set)
-                    continue;
-                i = sw[p].set ? sw[q].at : sw[p].at;
-                j = sw[p].set ? sw[p].at : sw[q].at;
-            } else {
-                i = p;
-                j = q;
-            }
-            const eg_cell *a = ck + i, *b = cn + j;
-            int over = 1;
-            for (int d = 0; d < 4 && over; d++)
-                over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
-            if (!over)
+    if (!swept) {
+        for (int64_t i = 0; i < nk; i++)
+            for (int64_t j = 0; j < nn; j++)
+                if (eg_overlap(ck + i, cn + j, margin)
+                    && eg_rot_pair(ck, i, ik, cn, j, in, theta, E, o, &Mb, &rb, ws) == CK_NOMEM)
+                    goto done;
+        rc = CK_OK;
+        goto done;
+    }
+    for (int64_t p = 0; p < nk + nn; p++)
+        for (int64_t q = p + 1; q < nk + nn; q++) {
+            const eg_cell *x = sw[p].set ? cn + sw[p].at : ck + sw[p].at;
+            const eg_cell *y = sw[q].set ? cn + sw[q].at : ck + sw[q].at;
+            if (!(y->lo[0] < x->hi[0] - margin))
+                break;
+            if (sw[p].set == sw[q].set)
+                continue;
+            int64_t i = sw[p].set ? sw[q].at : sw[p].at, j = sw[p].set ? sw[p].at : sw[q].at;
+            if (!eg_overlap(ck + i, cn + j, margin))
                 continue;
             if (!ck_reserve(&ij, 2 * (np + 1), 8))
                 goto done;
@@ -773,27 +806,12 @@ static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const
             CK_I(ij)[2 * np + 1] = j;
             np++;
         }
-    }
-    if (swept && np > 1)
+    if (np > 1)
         qsort(ij.p, np, 2 * sizeof(int64_t), eg_ij_cmp);
-    for (size_t t = 0; t < np; t++) {
-        int64_t i = CK_I(ij)[2 * t], j = CK_I(ij)[2 * t + 1];
-        const eg_cell *a = ck + i, *b = cn + j;
-        int64_t m = a->m + b->m;
-        if (!eg_out_grow(o, m))
+    for (size_t t = 0; t < np; t++)
+        if (eg_rot_pair(ck, CK_I(ij)[2 * t], ik, cn, CK_I(ij)[2 * t + 1], in, theta, E, o, &Mb,
+                        &rb, ws) == CK_NOMEM)
             goto done;
-        double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
-        memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
-        memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
-        memcpy(bb, a->b, (size_t)a->m * sizeof(double));
-        memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
-        CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
-        CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
-        CK_I(o->ra)[o->k] = ik[i];
-        CK_I(o->rb)[o->k] = in[j];
-        if (eg_decide(o, m, NULL, 0.0, theta, CK_D(Mb), CK_D(rb), ws, E) == CK_NOMEM)
-            goto done;
-    }
     rc = CK_OK;
 done:
     free(sw);
@@ -1193,7 +1211,8 @@ static PyObject *py_region_rows(PyObject *self, PyObject *args)
         return NULL;
     npy_intp m = PyArray_DIM(f, 0);
     PyArrayObject *sc, *sk, *lt;
-    if (!(sc = eg_sized(os, "second", NPY_INT64, m, 0)) || !(sk = eg_sized(osk, "skip", NPY_INT64, m, 2))
+    if (!(sc = eg_sized(os, "second", NPY_INT64, m, 0))
+        || !(sk = eg_sized(osk, "skip", NPY_INT64, m, 2))
         || !(lt = eg_sized(olat, "lateral", NPY_BOOL, m, 0)))
         return NULL;
     const double **cA = malloc(sizeof(double *) * 2 * (size_t)(n ? n : 1));
@@ -1238,9 +1257,11 @@ static PyObject *py_region_rows(PyObject *self, PyObject *args)
     for (int i = 0; i < 5; i++)
         if (!out[i])
             goto done;
-    double *oA = PyArray_DATA((PyArrayObject *)out[0]), *ob = PyArray_DATA((PyArrayObject *)out[1]);
+    double *oA = PyArray_DATA((PyArrayObject *)out[0]);
+    double *ob = PyArray_DATA((PyArrayObject *)out[1]);
     int64_t *orow = PyArray_DATA((PyArrayObject *)out[2]);
-    double *oN = PyArray_DATA((PyArrayObject *)out[3]), *ooff = PyArray_DATA((PyArrayObject *)out[4]);
+    double *oN = PyArray_DATA((PyArrayObject *)out[3]);
+    double *ooff = PyArray_DATA((PyArrayObject *)out[4]);
     Py_BEGIN_ALLOW_THREADS
     int64_t r = 0;
     orow[0] = 0;
