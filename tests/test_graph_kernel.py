@@ -1,12 +1,14 @@
 """The graph's compiled exit-region kernels (``smalllp.lateral_regions``,
-``rotational_regions``) against graph.py's NumPy path, bit for bit.
+``rotational_regions``) against the former NumPy path (tests/graph_oracle.py), bit for bit.
 
-``lateral_edges`` and ``rotational_edges`` (a lazy build's calls) run the kernel; the full
-build runs the NumPy path (``_lateral_found``, ``_rotational_found``). Both must give the
-same edges with the same bits: here on real cells (every slice of two scenes, random ranks and
-``only_with`` sets) and on hostile ones (rotated grids of boxes whose facets match within, at
-and just beyond the opposite-rows threshold, touching only at corners, or a gap apart; offsets
-of mixed magnitudes), and with every region sent to HiGHS.
+Every build runs the kernels: a lazy build's ``lateral_edges``/``rotational_edges`` and the
+full build's tasks (``build_graph``) alike. They must give the oracle's edges with the same
+bits: here on real cells (every slice of two scenes, random ranks and ``only_with`` sets, the
+whole graph) and on hostile ones (rotated and axis-aligned grids of boxes whose facets match
+within, at and just beyond the opposite-rows threshold, touching only at corners, or a gap
+apart; offsets of mixed magnitudes; grids large enough for the kernels' sweep over the boxes,
+ties in it, and a box with a NaN coordinate, which makes the kernel compare all pairs), and
+with every region sent to HiGHS.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from corral.cspace import build_cspace
 from corral.planning import graph as G
 from corral.tolerance import DEFAULT_TOL
 
+from . import graph_oracle as O
 from .conftest import small_dict
 
 
@@ -37,13 +40,13 @@ def _state(edges) -> list:
 
 def _lateral_both(cs, k, ids, only_with=None, rank=None):
     new = G.lateral_edges(cs, k, ids, only_with=only_with, rank=rank)
-    ref = G._lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
+    ref = O._lateral_found(cs, k, ids, only_with=only_with, rank=rank).regions()
     return _state(new), _state(ref)
 
 
 def _rotational_both(cs, k, ids_k, ids_n):
     new = G.rotational_edges(cs, k, ids_k, ids_n)
-    ref = G._rotational_found(cs, k, ids_k, ids_n).regions()
+    ref = O._rotational_found(cs, k, ids_k, ids_n).regions()
     return _state(new), _state(ref)
 
 
@@ -104,12 +107,13 @@ def test_regions_left_to_highs_are_the_numpy_paths(small_cs, monkeypatch):
         assert new == ref and new
 
 
-def _grid_cells(rng, n_side, jitter, scale):
+def _grid_cells(rng, n_side, jitter, scale, rotate=True):
     """Boxes of a 2 x n_side x n_side x 1 grid in (x, y, w, h), rotated by a random
-    orthogonal map, with facet offsets jittered by ``jitter`` (relative to ``scale``): some
-    facet pairs opposite within, at or beyond tolerance.opposite_rows, some cells only touching at a
+    orthogonal map (or not: then many boxes share their lower x, ties in the kernels' sweep),
+    with facet offsets jittered by ``jitter`` (relative to ``scale``): some facet pairs
+    opposite within, at or beyond tolerance.opposite_rows, some cells only touching at a
     corner (no edge), some a gap apart."""
-    Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    Q = np.linalg.qr(rng.standard_normal((4, 4)))[0] if rotate else np.eye(4)
     cells = []
     corners = np.array(np.meshgrid(*[[0, 1]] * 4, indexing="ij")).reshape(4, -1).T
     for i in range(2):
@@ -155,6 +159,74 @@ def test_hostile_grids_give_the_numpy_paths_edges(seed, jitter, scale):
     half = len(ids) // 2
     new, ref = _rotational_both(cs, 0, ids[:half], ids[half - 3:])
     assert new == ref
+
+
+def _oracle_graph(cs) -> list:
+    """The whole graph of ``cs`` by the oracle: every slice's lateral edges and rotational
+    edges to the next slice, sorted stably by ``(u, v)`` (``build_graph``'s order)."""
+    by = _by_slice(cs)
+    q = len(by)
+    edges = []
+    for k in range(q):
+        edges += O._lateral_found(cs, k, by[k]).regions()
+        edges += O._rotational_found(cs, k, by[k], by[(k + 1) % q]).regions()
+    edges.sort(key=lambda e: (e[0], e[1]))
+    return edges
+
+
+def _full_build(cs, **kw) -> list:
+    return [(e.u, e.v, e.region) for e in G.build_graph(cs, **kw).edges]
+
+
+def test_the_full_build_is_the_oracles_graph(real_cs):
+    """``build_graph`` (the kernel per slice and kind, the rows gathered from the cells
+    again) against the oracle's slices assembled: the same edges, order and bits."""
+    ref = _oracle_graph(real_cs)
+    assert len(ref) > 100
+    assert _state(_full_build(real_cs)) == _state(ref)
+
+
+def test_the_full_build_with_every_region_left_to_highs_is_the_oracles(small_cs, monkeypatch):
+    """Every region in the decision band: the full build's HiGHS re-solves (serial and
+    through pickle, as a pool sends them) keep the oracle's edges."""
+    from .test_graph_build import _PicklingExecutor
+
+    monkeypatch.setattr(G, "LP_DECISION_GUARD_REL", 1e9)
+    monkeypatch.setattr(G, "DECISION_BAND", 1e9)
+    ref = _state(_oracle_graph(small_cs))
+    assert ref
+    assert _state(_full_build(small_cs)) == ref
+    assert _state(_full_build(small_cs, executor=_PicklingExecutor())) == ref
+
+
+def _hostile_cspace(rng, n_side, jitter, scale, rotate=True):
+    cells = _grid_cells(rng, n_side, jitter, scale, rotate)
+    for c in cells:
+        c.slice = c.index % 2
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    return SimpleNamespace(cells=cells, tol=DEFAULT_TOL, slices=[sl, sl])
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 1e-7, 1e-6]),
+       st.sampled_from(SCALES), st.booleans())
+def test_large_hostile_grids_give_the_oracles_edges(seed, jitter, scale, rotate):
+    """A 2 x 8 x 8 grid (128 cells, thousands of box pairs; axis-aligned ones with ties in
+    the sweep's order): the lateral and rotational calls and the full build give the
+    oracle's edges, also with one box's x NaN (the kernels then compare all pairs)."""
+    rng = np.random.default_rng(seed)
+    cs = _hostile_cspace(rng, 8, jitter, scale, rotate)
+    ids = list(range(len(cs.cells)))
+    half = len(ids) // 2
+    for nan in (False, True):
+        if nan:
+            cs.cells[5].vertices[0, 0] = np.nan
+        thick = scale > 3.0 * DEFAULT_TOL.min_radius  # regions thicker than min_radius
+        new, ref = _lateral_both(cs, 0, ids)
+        assert new == ref and (bool(new) or not thick)
+        new, ref = _rotational_both(cs, 0, ids[:half], ids[half - 9:])
+        assert new == ref and (bool(new) or not thick)
+        assert _state(_full_build(cs)) == _state(_oracle_graph(cs))
 
 
 def test_the_kernels_refuse_bad_input():
@@ -282,14 +354,14 @@ def _blocks(cs):
         ids, nxt = by[k], by[(k + 1) % q]
         if not ids:
             continue
-        st = G._stack(cs, ids)
-        C4 = G._lateral_pairs(cs, ids, st)
+        st = O._stack(cs, ids)
+        C4 = O._lateral_pairs(cs, ids, st)
         ia, ib, ra, rb = C4.T
-        A, b, rlen = G._pair_rows(st, ia, ib, ra, rb)
+        A, b, rlen = O._pair_rows(st, ia, ib, ra, rb)
         out.append((A, b, rlen, st.A[st.off[ia] + ra], st.b[st.off[ia] + ra]))
         if nxt:
-            pi, pj = G._box_pairs(*G._bboxes(cs, ids), *G._bboxes(cs, nxt), cs.tol.min_radius)
-            A, b, rlen = G._pair_rows(G._stack(cs, ids + nxt), pi, pj + len(ids))
+            pi, pj = O._box_pairs(*O._bboxes(cs, ids), *O._bboxes(cs, nxt), cs.tol.min_radius)
+            A, b, rlen = O._pair_rows(O._stack(cs, ids + nxt), pi, pj + len(ids))
             out.append((A, b, rlen, None, None))
     return out
 
@@ -434,3 +506,97 @@ def test_every_lateral_edge_is_a_facet_of_both_cells_as_the_controller_tests_it(
                           & (np.abs(c.b - sg * reg.offset) <= FACET_MATCH * tol.feas))
     # the margin decides: within it the pair is an edge (the boxes overlap in y, w, h)
     assert bool(edges) == (gap <= opposite_rows(tol) * tol.length)
+
+
+def _numpy_region_rows(cs, first, second, skip, lateral):
+    """The former ``graph._table``'s gather (6f1a6db..bc238a1): every cell's rows stacked,
+    the runs of :func:`O._rows_but` as one index array, the hyperplanes' rows."""
+    st = O._stack(cs, list(range(len(cs.cells))))
+    na, nb = st.nrows[first], st.nrows[second]
+    src = O._rows_but(st.off[first], na, st.off[second], nb, skip[:, 0], skip[:, 1])
+    rows = np.concatenate([[0], np.cumsum(na + nb - (skip[:, 0] >= 0) - (skip[:, 1] >= 0))])
+    normal, offset = np.full((len(first), 4), np.nan), np.zeros(len(first))
+    hyper = st.off[first[lateral]] + skip[lateral, 0]
+    normal[lateral], offset[lateral] = st.A[hyper], st.b[hyper]
+    return st.A[src], st.b[src], rows.astype(np.int64), normal, offset
+
+
+def test_region_rows_are_the_numpy_gather(real_cs):
+    """``smalllp.region_rows`` (the full build's table rows) against the NumPy gather it
+    replaced, on random regions of real cells: a row left out of either cell or none, the
+    first and the last row of a cell included; the same arrays, dtypes and bytes, read-only."""
+    from corral.geometry import smalllp
+
+    cs = real_cs
+    rng = np.random.default_rng(3)
+    n, m = len(cs.cells), 500
+    first, second = rng.integers(0, n, m), rng.integers(0, n, m)
+    nr = np.array([len(c.b) for c in cs.cells])
+    skip = np.column_stack([rng.integers(-1, nr[first]), rng.integers(-1, nr[second])])
+    skip[:5, 0], skip[5:10, 1] = nr[first[:5]] - 1, 0
+    lateral = skip[:, 0] >= 0
+    lateral[::7] = False
+    got = smalllp.region_rows([c.A for c in cs.cells], [c.b for c in cs.cells], first, second,
+                              skip, lateral)
+    want = _numpy_region_rows(cs, first, second, skip, lateral)
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
+        assert not g.flags.writeable
+    z = np.zeros(0, np.int64)
+    empty = smalllp.region_rows([], [], z, z, np.zeros((0, 2), np.int64), np.zeros(0, bool))
+    assert [a.shape for a in empty] == [(0, 4), (0,), (1,), (0, 4), (0,)]
+
+
+def _region_rows_bad_calls():
+    from corral.geometry import smalllp
+
+    A, b = np.vstack([np.eye(4), -np.eye(4)]), np.ones(8)
+    one, sk = np.zeros(1, np.int64), np.array([[0, -1]], np.int64)
+    lat = np.ones(1, bool)
+    good = ([A], [b], one, one, sk, lat)
+
+    def w(i, x):
+        return tuple(x if j == i else a for j, a in enumerate(good))
+
+    f = smalllp.region_rows
+    return [
+        (TypeError, f, w(0, (A,))), (ValueError, f, w(1, [b, b])),
+        (TypeError, f, w(0, [A.astype(np.float32)])), (ValueError, f, w(0, [A[:, :3].copy()])),
+        (ValueError, f, w(1, [b[:7]])), (TypeError, f, w(1, [None])),
+        (ValueError, f, w(2, one + 1)), (ValueError, f, w(3, one - 1)),  # not a cell
+        (ValueError, f, w(4, np.array([[8, -1]], np.int64))),  # not one of its rows
+        (ValueError, f, w(4, np.array([[0, -2]], np.int64))),
+        (ValueError, f, w(4, np.array([[-1, 0]], np.int64))),  # a lateral region's row
+        (ValueError, f, w(4, np.zeros((1, 3), np.int64))),
+        (ValueError, f, w(3, np.zeros(2, np.int64))),  # not one per region
+        (TypeError, f, w(5, one)), (TypeError, f, w(2, one.astype(np.int32))),
+        (TypeError, f, w(3, [0])),
+        (ValueError, f, w(4, np.asfortranarray(np.zeros((2, 2), np.int64))[:1])),
+    ], good
+
+
+def test_region_rows_refuses_bad_input_without_leaking():
+    """Wrong types, shapes, cells or rows raise TypeError/ValueError (the kernel indexes raw
+    buffers), and 10^4 bad calls with good ones between them do not grow the memory."""
+    from corral.geometry import smalllp
+
+    from .conftest import assert_bounded_memory
+
+    calls, good = _region_rows_bad_calls()
+    for exc, fn, args in calls:
+        with pytest.raises(exc):
+            fn(*args)
+    A, b, rows, N, off = smalllp.region_rows(*good)
+    assert rows.tolist() == [0, 15] and N.tobytes() == good[0][0][0].tobytes() and off[0] == 1
+    assert_bounded_memory(calls, lambda: smalllp.region_rows(*good))
+
+
+def test_a_full_build_of_cells_of_any_layout_is_the_same_graph(small_cs):
+    """``build_graph`` on cells whose arrays are Fortran-ordered or strided (the kernels and
+    the rows' gather copy them): the same table as on the C-space's own cells."""
+    cells = [SimpleNamespace(A=np.asfortranarray(c.A), b=np.repeat(c.b, 2)[::2],
+                             vertices=np.asfortranarray(c.vertices), index=c.index,
+                             slice=c.slice)
+             for c in small_cs.cells]
+    odd = SimpleNamespace(cells=cells, tol=small_cs.tol, slices=small_cs.slices)
+    assert _state(_full_build(odd)) == _state(_full_build(small_cs))

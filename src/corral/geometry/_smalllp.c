@@ -9,7 +9,8 @@
  *   solve_blocks(M, b, starts, X, ok) -> None          (X, ok written in place)
  *   enumerate_bases(A, b, x0) -> (V, codes, ok)
  *   merge_copies(V, codes, merge_rel) -> V merged
- *   lateral_regions(...), rotational_regions(...), exit_balls(...), edge_table(...)
+ *   lateral_regions(...), rotational_regions(...), exit_balls(...), edge_table(...),
+ *   region_rows(...)
  *   (corral.planning.graph's
  *   exit regions; see the block comment above their code)
  * The loops run without the GIL.
@@ -134,21 +135,24 @@ static PyObject *py_merge_copies(PyObject *self, PyObject *args)
 
 
 /* ---------------------------------------------------------------------------------------
- * The exit regions of corral.planning.graph: one call per lateral_edges / rotational_edges
- * call of a lazy build (candidate pairs, the pairs' region rows, their Chebyshev LPs and the
- * edge decision), and exit_balls, the arithmetic of graph._exit_balls_checked for the full
- * build's stacked regions.
+ * The exit regions of corral.planning.graph: one call per task of a full build and per
+ * lateral_edges / rotational_edges call of a lazy build (candidate pairs, the pairs' region
+ * rows, their Chebyshev LPs and the edge decision), and exit_balls, one region's ball
+ * (eg_ball) for stacked regions, which the tests' oracle of the former NumPy path
+ * (tests/graph_oracle.py) calls.
  *
  * Why hand-written: a lazy plan calls the graph once per new task on a few dozen cells; as
  * NumPy the call was ~100 array operations on arrays of a few rows (~0.5 ms whatever its
- * size), a tenth of the plan. No library fuses box tests, row matching and thousands of
- * 5-variable LPs at that size.
+ * size), a tenth of the plan; a city map's full build spent most of its graph time on the
+ * candidates, row gathers and the balls' set-up. No library fuses box sweeps, row matching
+ * and thousands of 5-variable LPs.
  *
- * Exactness: every value is the one graph.py's NumPy path computes, bit for bit: the same
- * operations in the same order. NumPy's einsum over a contiguous axis of 4 or 5 doubles
- * sums in two accumulators (even and odd terms, each from 0.0, then added); eg_dot4/eg_sq5
- * do the same (tests/test_graph_kernel.py compares both paths on hostile inputs). Maxima
- * propagate NaN as np.maximum does. Compiled without FMA contraction (setup.py).
+ * Exactness: every value is the one the former NumPy path (tests/graph_oracle.py) computes,
+ * bit for bit: the same operations in the same order. NumPy's einsum over a contiguous axis
+ * of 4 or 5 doubles sums in two accumulators (even and odd terms, each from 0.0, then added);
+ * eg_dot4/eg_sq5 do the same (tests/test_graph_kernel.py compares both paths on hostile
+ * inputs). Maxima propagate NaN as np.maximum does. Compiled without FMA contraction
+ * (setup.py).
  * --------------------------------------------------------------------------------------- */
 
 /* The decision constants of graph.py (named there), passed by each call. */
@@ -190,7 +194,8 @@ static inline double eg_max(double a, double b) { return (a >= b || a != a) ? a 
 /* np.minimum(a, b) (NaN wins). */
 static inline double eg_min(double a, double b) { return (a <= b || a != a) ? a : b; }
 
-/* One exit region's ball as graph._exit_balls_checked computes it before its HiGHS re-solves:
+/* One exit region's ball as the oracle's _exit_balls_checked computes it before its HiGHS
+   re-solves (graph._redone does those):
    the m rows (Ar, stride 4; br), inside the hyperplane N.z = off when N != NULL. X[5] gets the
    certified (centre, radius), NaN when not certified; *worst the centre's largest violation
    (graph._centre_violation). Returns 1 when the kernel's answer stands, 0 when HiGHS must
@@ -384,8 +389,9 @@ static int eg_scratch(ck_buf *Mb, ck_buf *rb, int64_t m)
 }
 
 /* The result tuple of a call from o, every array read-only: lateral (u, v, ra, rb, rlen, A,
-   b, N, off, center, radius, worst, redo, nredo), rotational the same without ra, rb, N and
-   off (nredo: how many regions HiGHS must re-solve, an int). NULL with an error set. */
+   b, N, off, center, radius, worst, redo, nredo), rotational the same without N and off, its
+   ra and rb the pair's cells in slice order (nredo: how many regions HiGHS must re-solve, an
+   int). NULL with an error set. */
 static PyObject *eg_result(eg_out *o, int lateral)
 {
     npy_intp k = o->k, r = o->rows;
@@ -421,7 +427,8 @@ static PyObject *eg_result(eg_out *o, int lateral)
             res = PyTuple_Pack(14, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
                                a[10], a[11], a[12], nr);
         else if (nr)
-            res = PyTuple_Pack(10, a[0], a[1], a[4], a[5], a[6], a[9], a[10], a[11], a[12], nr);
+            res = PyTuple_Pack(12, a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[9], a[10],
+                               a[11], a[12], nr);
         Py_XDECREF(nr);
     }
     for (int i = 0; i < 13; i++)
@@ -461,6 +468,54 @@ static int eg_push(eg_pairs *P, int64_t a, int64_t b, const int64_t *sid)
         P->cap = cap;
     }
     P->p[P->n++] = (eg_pair){a, b, sid};
+    return 1;
+}
+
+/* Box pairs of a call above which its candidates come from a sweep (eg_sorted), below which
+   from comparing all pairs (a lazy call's few dozen cells: no sort, and the sweep of large
+   boxes would meet most pairs anyway). The same pairs either way: work, not geometry. */
+#define EG_SWEEP_MIN_PAIRS 2048
+
+/* One cell of a sweep over x: its box's lower x and its place (in the call's cells, and
+   which of two sets it belongs to). */
+typedef struct {
+    double lo;
+    int64_t at;
+    int set;
+} eg_sweep;
+
+static int eg_sweep_cmp(const void *x, const void *y)
+{
+    const eg_sweep *p = x, *q = y;
+    if (p->lo != q->lo)
+        return p->lo < q->lo ? -1 : 1;
+    if (p->set != q->set) /* ties by set and place: one order on any libc */
+        return p->set < q->set ? -1 : 1;
+    return p->at < q->at ? -1 : p->at > q->at;
+}
+
+/* The cells c[0..n-1] of set 0 and c[n..n+nn-1] of set 1 sorted by their boxes' lower x, in
+   s (n + nn entries); 0 when a box has a NaN x (then the caller compares all pairs) or out of
+   memory (*nomem set). A sweep in this order meets every pair whose boxes can meet in x
+   without comparing all pairs (a city map's slice has ~2000 cells: 2 million box pairs), and
+   each pair once, the cell of the lower lo first. */
+static int eg_sorted(const eg_cell *c, int64_t n, int64_t nn, eg_sweep **s, int *nomem)
+{
+    *nomem = 0;
+    *s = NULL;
+    for (int64_t i = 0; i < n + nn; i++)
+        if (c[i].lo[0] != c[i].lo[0] || c[i].hi[0] != c[i].hi[0])
+            return 0;
+    eg_sweep *e = malloc(sizeof(eg_sweep) * (size_t)(n + nn ? n + nn : 1));
+    if (!e) {
+        *nomem = 1;
+        return 0;
+    }
+    for (int64_t i = 0; i < n + nn; i++)
+        e[i] = (eg_sweep){c[i].lo[0], i < n ? i : i - n, i >= n};
+    if (n + nn > 1)
+        qsort(e, (size_t)(n + nn), sizeof(eg_sweep), eg_sweep_cmp);
+    *s = e;
     return 1;
 }
 
@@ -529,11 +584,11 @@ static int eg_thin(const eg_cell *a, int64_t ra, const eg_cell *b, int64_t rb,
     return 0;
 }
 
-/* The lateral regions of the candidate pairs (graph._lateral_found without HiGHS): pairs of
-   touching boxes (within feas), oriented by key, with a cell in want (when given), sorted by
-   (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); unless eg_thin proves it no
-   edge, the region and its ball. (All pairs of boxes compared: a lazy call has a few dozen
-   cells; the full build's big slices take graph.py's R-tree path.) */
+/* The lateral regions of the candidate pairs (the oracle's _lateral_found without HiGHS):
+   pairs of touching boxes (within feas), oriented by key, with a cell in want (when given),
+   sorted by (sid[a], sid[b]); the first opposite rows (lowest ra, then rb); unless eg_thin
+   proves it no edge, the region and its ball. (The box pairs by a sweep, eg_sorted: the
+   oracle's R-tree gives the same pairs on big slices, all pairs on small ones.) */
 static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *sid,
                       const npy_bool *want, double theta, const eg_params *E, eg_out *o,
                       ck_ws *ws)
@@ -551,10 +606,10 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
     if (!eg_scratch(&Mb, &rb, 2 * maxm) || !ck_reserve(&pq, (size_t)(2 * maxm + 1), 8)
         || !ck_reserve(&F5, (size_t)(5 * nrows + 1), 8) || !ck_reserve(&S, (size_t)(nrows + 1), 8))
         goto done;
-    /* every row as (a, b / length) (graph._lateral_pairs' F5, the same division) and its
-       projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so testing
-       it first against twice that margin (far beyond the rounding of s) keeps every hit
-       of the full test and skips most row pairs */
+    /* every row as (a, b / length) (the oracle's _lateral_pairs' F5, the same division) and
+       its projection on a generic unit vector: |s_a + s_b| <= |d| (Cauchy-Schwarz), so
+       testing it first against twice that margin (far beyond the rounding of s) keeps every
+       hit of the full test and skips most row pairs */
     double proj[5], pn = sqrt(28.0), smargin = 2.0 * sqrt(E->opposite_sq);
     const double primes[5] = {2.0, 3.0, 5.0, 7.0, 11.0};
     for (int e = 0; e < 5; e++)
@@ -572,8 +627,21 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
             CK_D(S)[r0 + r] = v;
         }
     }
-    for (int64_t i = 0; i < n; i++)
-        for (int64_t j = i + 1; j < n; j++) {
+    /* the pairs of touching boxes: a sweep over the boxes sorted by lower x, which stops at
+       the first box starting beyond hi + mg (x - mg rounds monotonically in x, so every
+       later box fails the same clause of the test); all pairs when a box has a NaN x or the
+       call is small. The same set of pairs either way, sorted below. */
+    int nomem = 0;
+    eg_sweep *sw = NULL;
+    int swept = n * (n - 1) / 2 > EG_SWEEP_MIN_PAIRS && eg_sorted(c, n, 0, &sw, &nomem);
+    if (nomem)
+        goto done;
+    for (int64_t p = 0; p < n; p++) {
+        int64_t i = swept ? sw[p].at : p;
+        for (int64_t q = p + 1; q < n; q++) {
+            int64_t j = swept ? sw[q].at : q;
+            if (swept && c[i].hi[0] < c[j].lo[0] - mg)
+                break;
             if (want && !want[i] && !want[j])
                 continue;
             int touch = 1;
@@ -581,9 +649,13 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
                 touch = !(c[i].hi[d] < c[j].lo[d] - mg || c[j].hi[d] < c[i].lo[d] - mg);
             /* the pair oriented by key (a pair of equal keys is none, as in graph.py) */
             if (touch && key[i] != key[j]
-                && !eg_push(&P, key[i] < key[j] ? i : j, key[i] < key[j] ? j : i, sid))
+                && !eg_push(&P, key[i] < key[j] ? i : j, key[i] < key[j] ? j : i, sid)) {
+                free(sw);
                 goto done;
+            }
         }
+    }
+    free(sw);
     if (P.n > 1)
         qsort(P.p, P.n, sizeof(eg_pair), eg_pair_cmp);
     for (size_t t = 0; t < P.n; t++) {
@@ -640,14 +712,57 @@ done:
     return rc;
 }
 
-/* The rotational regions (graph._rotational_found without HiGHS): pairs (i, j), in row-major
-   order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every coordinate;
-   the rows of ck[i] then those of cn[j]; the ball. u, v: the lower and the higher index. */
+/* (i, j) pairs in row-major order. */
+static int eg_ij_cmp(const void *x, const void *y)
+{
+    const int64_t *p = x, *q = y;
+    if (p[0] != q[0])
+        return p[0] < q[0] ? -1 : 1;
+    return p[1] < q[1] ? -1 : p[1] > q[1];
+}
+
+/* Whether the boxes of a and b overlap by more than margin in every coordinate. */
+static inline int eg_overlap(const eg_cell *a, const eg_cell *b, double margin)
+{
+    int over = 1;
+    for (int d = 0; d < 4 && over; d++)
+        over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
+    return over;
+}
+
+/* The rotational region of cells ck[i], cn[j] (rows of ck[i] then those of cn[j]) decided
+   and kept at the end of o when an edge (eg_decide). CK_OK or CK_NOMEM. */
+static inline int eg_rot_pair(const eg_cell *ck, int64_t i, const int64_t *ik, const eg_cell *cn,
+                              int64_t j, const int64_t *in, double theta, const eg_params *E,
+                              eg_out *o, ck_buf *Mb, ck_buf *rb, ck_ws *ws)
+{
+    const eg_cell *a = ck + i, *b = cn + j;
+    int64_t m = a->m + b->m;
+    if (!eg_out_grow(o, m))
+        return CK_NOMEM;
+    double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
+    memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
+    memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
+    memcpy(bb, a->b, (size_t)a->m * sizeof(double));
+    memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
+    CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
+    CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
+    CK_I(o->ra)[o->k] = ik[i];
+    CK_I(o->rb)[o->k] = in[j];
+    return eg_decide(o, m, NULL, 0.0, theta, CK_D(*Mb), CK_D(*rb), ws, E);
+}
+
+/* The rotational regions (the oracle's _rotational_found without HiGHS): pairs (i, j), in
+   row-major order, of cells ck[i], cn[j] whose boxes overlap by more than margin in every
+   coordinate; the rows of ck[i] then those of cn[j]; the ball. u, v: the lower and the
+   higher index; ra, rb: ik[i] and in[j]. ck and cn are consecutive (cn = ck + nk). */
 static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const eg_cell *cn,
                          int64_t nn, const int64_t *in, double margin, double theta,
                          const eg_params *E, eg_out *o, ck_ws *ws)
 {
-    ck_buf Mb = {NULL, 0}, rb = {NULL, 0};
+    ck_buf Mb = {NULL, 0}, rb = {NULL, 0}, ij = {NULL, 0};
+    eg_sweep *sw = NULL;
+    size_t np = 0;
     int rc = CK_NOMEM;
     int64_t mk = 0, mn = 0;
     for (int64_t i = 0; i < nk; i++)
@@ -656,31 +771,53 @@ static int eg_rotational(const eg_cell *ck, int64_t nk, const int64_t *ik, const
         mn = cn[j].m > mn ? cn[j].m : mn;
     if (!eg_scratch(&Mb, &rb, mk + mn))
         goto done;
-    for (int64_t i = 0; i < nk; i++)
-        for (int64_t j = 0; j < nn; j++) {
-            const eg_cell *a = ck + i, *b = cn + j;
-            int over = 1;
-            for (int d = 0; d < 4 && over; d++)
-                over = a->lo[d] < b->hi[d] - margin && b->lo[d] < a->hi[d] - margin;
-            if (!over)
+    /* the pairs of overlapping boxes: all pairs in row-major order when the call is small or
+       a box has a NaN x; else a sweep over both sets' boxes sorted by lower x, which stops at
+       the first box whose lower x is not below hi - margin of the box it pairs (every later
+       one fails the same clause of the test), its pairs then sorted row-major. The same
+       pairs in the same order either way. */
+    int nomem = 0;
+    int swept = nk * nn > EG_SWEEP_MIN_PAIRS && eg_sorted(ck, nk, nn, &sw, &nomem);
+    if (nomem)
+        goto done;
+    if (!swept) {
+        for (int64_t i = 0; i < nk; i++)
+            for (int64_t j = 0; j < nn; j++)
+                if (eg_overlap(ck + i, cn + j, margin)
+                    && eg_rot_pair(ck, i, ik, cn, j, in, theta, E, o, &Mb, &rb, ws) == CK_NOMEM)
+                    goto done;
+        rc = CK_OK;
+        goto done;
+    }
+    for (int64_t p = 0; p < nk + nn; p++)
+        for (int64_t q = p + 1; q < nk + nn; q++) {
+            const eg_cell *x = sw[p].set ? cn + sw[p].at : ck + sw[p].at;
+            const eg_cell *y = sw[q].set ? cn + sw[q].at : ck + sw[q].at;
+            if (!(y->lo[0] < x->hi[0] - margin))
+                break;
+            if (sw[p].set == sw[q].set)
                 continue;
-            int64_t m = a->m + b->m;
-            if (!eg_out_grow(o, m))
+            int64_t i = sw[p].set ? sw[q].at : sw[p].at, j = sw[p].set ? sw[p].at : sw[q].at;
+            if (!eg_overlap(ck + i, cn + j, margin))
+                continue;
+            if (!ck_reserve(&ij, 2 * (np + 1), 8))
                 goto done;
-            double *A = CK_D(o->A) + 4 * o->rows, *bb = CK_D(o->b) + o->rows;
-            memcpy(A, a->A, (size_t)(4 * a->m) * sizeof(double));
-            memcpy(A + 4 * a->m, b->A, (size_t)(4 * b->m) * sizeof(double));
-            memcpy(bb, a->b, (size_t)a->m * sizeof(double));
-            memcpy(bb + a->m, b->b, (size_t)b->m * sizeof(double));
-            CK_I(o->u)[o->k] = ik[i] < in[j] ? ik[i] : in[j];
-            CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
-            if (eg_decide(o, m, NULL, 0.0, theta, CK_D(Mb), CK_D(rb), ws, E) == CK_NOMEM)
-                goto done;
+            CK_I(ij)[2 * np] = i;
+            CK_I(ij)[2 * np + 1] = j;
+            np++;
         }
+    if (np > 1)
+        qsort(ij.p, np, 2 * sizeof(int64_t), eg_ij_cmp);
+    for (size_t t = 0; t < np; t++)
+        if (eg_rot_pair(ck, CK_I(ij)[2 * t], ik, cn, CK_I(ij)[2 * t + 1], in, theta, E, o, &Mb,
+                        &rb, ws) == CK_NOMEM)
+            goto done;
     rc = CK_OK;
 done:
+    free(sw);
     free(Mb.p);
     free(rb.p);
+    free(ij.p);
     return rc;
 }
 
@@ -744,8 +881,8 @@ static PyObject *py_lateral_regions(PyObject *self, PyObject *args)
 }
 
 /* rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta,
-   params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo): graph.rotational_batch
-   documents them. */
+   params) -> (u, v, ik, jn, rlen, A, b, center, radius, worst, redo, nredo):
+   graph.rotational_batch documents them. */
 static PyObject *py_rotational_regions(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -1044,6 +1181,127 @@ done:
     return res;
 }
 
+/* ---- region_rows: a full build's region rows gathered from the cells (graph._table) ----
+ * Why hand-written: the rows of a city map's 84 173 regions are 2.4 million cell rows, four
+ * runs per region (a cell's rows but one, twice); as NumPy that was the cells' rows stacked,
+ * an index array of every row built from the runs and two fancy-indexed gathers, a quarter of
+ * the graph build's time and ~30 MB of temporaries. Only copies: the values are the cells'
+ * bits. */
+
+/* region_rows(As, bs, first, second, skip, lateral) -> (A, b, rows, normal, offset): region t
+   is the rows of cell first[t] but its row skip[t, 0], then those of cell second[t] but its
+   row skip[t, 1] (-1: none left out), rows[t]:rows[t + 1] of A (R, 4) and b; normal[t] and
+   offset[t] first[t]'s row skip[t, 0] when lateral[t] (which needs skip[t, 0] >= 0), else
+   NaN and 0. Cells: As[c] (m, 4) and bs[c] (m,). Every array read-only. */
+static PyObject *py_region_rows(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *As, *bs, *of, *os, *osk, *olat;
+    if (!PyArg_ParseTuple(args, "OOOOOO", &As, &bs, &of, &os, &osk, &olat))
+        return NULL;
+    if (!PyList_Check(As) || !PyList_Check(bs)) {
+        PyErr_SetString(PyExc_TypeError, "the cells' A and b must be lists");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(As);
+    if (PyList_GET_SIZE(bs) != n)
+        return ck_value_error("A and b must be lists of the same length");
+    PyArrayObject *f = ck_array(of, "first", NPY_INT64, 1, 0);
+    if (!f)
+        return NULL;
+    npy_intp m = PyArray_DIM(f, 0);
+    PyArrayObject *sc, *sk, *lt;
+    if (!(sc = eg_sized(os, "second", NPY_INT64, m, 0))
+        || !(sk = eg_sized(osk, "skip", NPY_INT64, m, 2))
+        || !(lt = eg_sized(olat, "lateral", NPY_BOOL, m, 0)))
+        return NULL;
+    const double **cA = malloc(sizeof(double *) * 2 * (size_t)(n ? n : 1));
+    int64_t *cm = malloc(sizeof(int64_t) * (size_t)(n ? n : 1));
+    PyObject *res = NULL, *out[5] = {NULL};
+    if (!cA || !cm) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t c = 0; c < n; c++) {
+        PyArrayObject *A, *b;
+        if (!(A = ck_array(PyList_GET_ITEM(As, c), "A", NPY_FLOAT64, 2, 0))
+            || !(b = ck_array(PyList_GET_ITEM(bs, c), "b", NPY_FLOAT64, 1, 0)))
+            goto done;
+        if (PyArray_DIM(A, 1) != 4 || PyArray_DIM(b, 0) != PyArray_DIM(A, 0)) {
+            ck_value_error("a cell needs rows A (m, 4) and b (m,)");
+            goto done;
+        }
+        cA[2 * c] = PyArray_DATA(A);
+        cA[2 * c + 1] = PyArray_DATA(b);
+        cm[c] = PyArray_DIM(A, 0);
+    }
+    const int64_t *fd = PyArray_DATA(f), *sd = PyArray_DATA(sc), *kd = PyArray_DATA(sk);
+    const npy_bool *ld = PyArray_DATA(lt);
+    int64_t R = 0;
+    for (npy_intp t = 0; t < m; t++) {
+        int64_t a = fd[t], b = sd[t], ka = kd[2 * t], kb = kd[2 * t + 1];
+        if (a < 0 || a >= n || b < 0 || b >= n || ka < -1 || ka >= cm[a] || kb < -1
+            || kb >= cm[b] || (ld[t] && ka < 0)) {
+            ck_value_error("first, second must be cells and skip -1 or one of their rows "
+                           "(a lateral region's first row given)");
+            goto done;
+        }
+        R += cm[a] - (ka >= 0) + cm[b] - (kb >= 0);
+    }
+    npy_intp dR[1] = {R}, dA[2] = {R, 4}, dr[1] = {m + 1}, dN[2] = {m, 4}, dm[1] = {m};
+    out[0] = PyArray_SimpleNew(2, dA, NPY_FLOAT64);
+    out[1] = PyArray_SimpleNew(1, dR, NPY_FLOAT64);
+    out[2] = PyArray_SimpleNew(1, dr, NPY_INT64);
+    out[3] = PyArray_SimpleNew(2, dN, NPY_FLOAT64);
+    out[4] = PyArray_SimpleNew(1, dm, NPY_FLOAT64);
+    for (int i = 0; i < 5; i++)
+        if (!out[i])
+            goto done;
+    double *oA = PyArray_DATA((PyArrayObject *)out[0]);
+    double *ob = PyArray_DATA((PyArrayObject *)out[1]);
+    int64_t *orow = PyArray_DATA((PyArrayObject *)out[2]);
+    double *oN = PyArray_DATA((PyArrayObject *)out[3]);
+    double *ooff = PyArray_DATA((PyArrayObject *)out[4]);
+    Py_BEGIN_ALLOW_THREADS
+    int64_t r = 0;
+    orow[0] = 0;
+    for (npy_intp t = 0; t < m; t++) {
+        for (int side = 0; side < 2; side++) {
+            int64_t c = side ? sd[t] : fd[t], k = kd[2 * t + side], mc = cm[c];
+            const double *A = cA[2 * c], *b = cA[2 * c + 1];
+            /* the rows before the left-out one, then those after it */
+            int64_t before = k < 0 ? mc : k;
+            memcpy(oA + 4 * r, A, (size_t)(4 * before) * sizeof(double));
+            memcpy(ob + r, b, (size_t)before * sizeof(double));
+            r += before;
+            if (k >= 0 && mc - k - 1 > 0) {
+                memcpy(oA + 4 * r, A + 4 * (k + 1), (size_t)(4 * (mc - k - 1)) * sizeof(double));
+                memcpy(ob + r, b + k + 1, (size_t)(mc - k - 1) * sizeof(double));
+                r += mc - k - 1;
+            }
+        }
+        orow[t + 1] = r;
+        if (ld[t]) {
+            memcpy(oN + 4 * t, cA[2 * fd[t]] + 4 * kd[2 * t], 4 * sizeof(double));
+            ooff[t] = cA[2 * fd[t] + 1][kd[2 * t]];
+        } else {
+            for (int d = 0; d < 4; d++)
+                oN[4 * t + d] = NAN;
+            ooff[t] = 0.0;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    for (int i = 0; i < 5; i++)
+        PyArray_CLEARFLAGS((PyArrayObject *)out[i], NPY_ARRAY_WRITEABLE);
+    res = PyTuple_Pack(5, out[0], out[1], out[2], out[3], out[4]);
+done:
+    for (int i = 0; i < 5; i++)
+        Py_XDECREF(out[i]);
+    free(cA);
+    free(cm);
+    return res;
+}
+
 static PyMethodDef METHODS[] = {
     {"set_params", py_set_params, METH_VARARGS,
      "set_params(pivot_eps, ratio_tie, cert_feas_rel, cert_gap_rel, generic_step, "
@@ -1058,10 +1316,12 @@ static PyMethodDef METHODS[] = {
      "N, off, center, radius, worst, redo, nredo)"},
     {"rotational_regions", py_rotational_regions, METH_VARARGS,
      "rotational_regions(As_k, bs_k, Vs_k, index_k, As_n, bs_n, Vs_n, index_n, margin, theta, "
-     "params) -> (u, v, rlen, A, b, center, radius, worst, redo, nredo)"},
+     "params) -> (u, v, ik, jn, rlen, A, b, center, radius, worst, redo, nredo)"},
     {"edge_table", py_edge_table, METH_VARARGS,
      "edge_table(batches, remap) -> (u, v, lateral, rows, A, b, normal, offset, theta, center, "
      "radius)"},
+    {"region_rows", py_region_rows, METH_VARARGS,
+     "region_rows(As, bs, first, second, skip, lateral) -> (A, b, rows, normal, offset)"},
     {"exit_balls", py_exit_balls, METH_VARARGS,
      "exit_balls(A, b, starts, N, off, params, X, ok, worst): each region's ball in place"},
     {NULL, NULL, 0, NULL}};
