@@ -159,3 +159,33 @@ def test_metric_edge_costs_equal_the_per_edge_formula(name):
                                              theta_scale=0.37)):
         for g in (full, lazy):
             assert edge_costs(g, costs).tobytes() == _edge_costs_per_edge(g, costs).tobytes()
+
+
+@pytest.mark.parametrize("name, lazy", [("paper", True), ("paper", False), ("doorway", True),
+                                        ("room_32_32_4", True)])
+def test_cells_holding_equals_the_table(name, lazy):
+    """``cspace.build.cells_holding`` (the rows of the tasks' flat arrays, per slice) against
+    ``containing`` on the C-space's table: every third cell's vertices and centre at θ on its
+    slice's borders and middle, a NaN state and states outside every slice's cells; the same
+    mask bit for bit, on a lazy C-space and a full one."""
+    from corral.cspace.build import _FLATS, cells_holding
+
+    sc = load_scenario(EXAMPLES / f"{name}.toml")
+    cs = lazy_graph(sc)[0].cspace if lazy else build_cspace(sc, workers=1)
+    assert cs in _FLATS  # the flat path is the one tested
+    rng = np.random.default_rng(7)
+    S = []
+    for c in cs.cells[::3]:
+        sl = cs.slices[c.slice]
+        for z in list(c.vertices[:4]) + [c.center]:
+            th = float(rng.choice([sl.lo, sl.hi, sl.mid, sl.lo - 2 * math.pi]))
+            S.append([z[0], z[1], th, z[2], z[3]])
+    S.append([math.nan, 0.0, 0.0, 1.0, 1.0])
+    S.append([-1e3, -1e3, 0.5, 1.0, 1.0])
+    S = np.array(S)
+    got = cells_holding(cs, S)
+    assert got.any(axis=1).sum() >= len(S) - 2
+    assert np.array_equal(got, containing(cs.table, S))
+    assert np.array_equal(got, containing_cells(cs.cells, [s.lo for s in cs.slices],
+                                                [s.hi for s in cs.slices], S,
+                                                tol_feas=cs.tol.feas, tol_angle=cs.tol.angle))

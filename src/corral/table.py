@@ -55,7 +55,7 @@ below :mod:`corral.cspace` (README, "Layers").
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, overload
@@ -68,6 +68,7 @@ from .geometry.angles import TWO_PI, offset_from, wrap_near
 
 __all__ = ["CellTable", "PlanTable", "pack", "split", "ranges", "outer_box", "outer_boxes",
            "cell_table", "locate", "locate_one", "containing", "containing_cells",
+           "containing_rows", "slice_table", "clear_slice_tables",
            "slice_membership",
            "slices_holding", "outside", "field", "sigma", "speed_limited", "cell_field",
            "cell_velocity", "velocity_one", "to_local", "as_states", "KIND_NONE", "KIND_EXIT",
@@ -841,35 +842,98 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
     what :func:`slice_membership` evaluates. For a first query on a C-space whose table is
     not made yet (a lazy plan): the table's boxes and every slice's rows cost more than the
     two states' test (tests/test_plan_small.py compares the two on random states)."""
-    S = as_states(states)
     n = len(cells)
+
+    def rows_of(need: list[int]) -> list[SliceCells]:
+        cell_slice = np.fromiter((c.slice for c in cells), np.int64, n)
+        out = []
+        for k in need:
+            ids = np.flatnonzero(cell_slice == k)
+            if len(ids) == 0:
+                out.append(None)
+                continue
+            sel = [cells[i] for i in ids.tolist()]
+            # the values of pack()'s flat rows (a copy of each cell's rows, in index order)
+            A = np.concatenate([c.A for c in sel]).astype(np.float64, copy=False)
+            b = np.concatenate([c.b for c in sel]).astype(np.float64, copy=False)
+            lens = np.array([len(c.b) for c in sel], np.intp)
+            out.append((A, b, np.cumsum(lens) - lens, ids))
+        return out
+
+    return containing_rows(n, rows_of, slice_lo, slice_hi, states, tol_feas=tol_feas,
+                           tol_angle=tol_angle)
+
+
+#: One slice's cells for :func:`containing_rows`: ``(A, b, starts, ids)``, their rows
+#: concatenated in index order ((R, 4) and (R,), m), each cell's first row, and the cells'
+#: indices (ascending); None when the slice has no cell.
+SliceCells = tuple[FloatArray, FloatArray, NDArray[np.intp], NDArray[np.intp]] | None
+
+
+def containing_rows(n: int, rows_of: Callable[[list[int]], list[SliceCells]],
+                    slice_lo: ArrayLike, slice_hi: ArrayLike, states: ArrayLike, *,
+                    tol_feas: float, tol_angle: float) -> NDArray[np.bool_]:
+    """:func:`containing_cells` of ``n`` cells whose rows ``rows_of(need)`` gives (called
+    once, with ``need`` the slices, ascending, that hold a state; one :data:`SliceCells`
+    per slice of ``need``): whoever holds the cells' rows concatenated
+    already (a lazy plan's tasks, :func:`corral.cspace.build.cells_holding`) hands them
+    without a part per cell. The same test on the same arrays, so the same answer."""
+    S = as_states(states)
     out = np.zeros((len(S), n), bool)
     if len(S) == 0 or n == 0:
         return out
-    z = np.zeros(0, np.int64)
-    slices = CellTable(slice_lo=np.asarray(slice_lo, float), slice_hi=np.asarray(slice_hi, float),
-                       cell_slice=z, cell_row_start=np.zeros(1, np.int64),
-                       cell_A=np.zeros((0, 4)), cell_b=np.zeros(0), cell_box=np.zeros((0, 2, 4)),
-                       cost_to_go=np.zeros(0), tol_feas=float(tol_feas),
-                       tol_angle=float(tol_angle))
-    M, Z4 = _states_in_slices(slices, S)
-    need = np.flatnonzero(M.any(axis=0)).tolist()
+    slices = slice_table(slice_lo, slice_hi, tol_feas=tol_feas, tol_angle=tol_angle)
+    # per state the slices holding it, in plain floats (:func:`_slices_one`: the formula of
+    # :func:`slices_holding` with the same bits; a few states, so no (n, q) arrays)
+    finite = np.isfinite(S).all(axis=1).tolist()
+    holds = [_slices_one(slices, th) if ok else []
+             for th, ok in zip(S[:, THETA].tolist(), finite, strict=True)]
+    need = sorted({k for h in holds for k in h})
     if not need:
         return out
-    cell_slice = np.fromiter((c.slice for c in cells), np.int64, n)
-    for k in need:
-        sub = np.flatnonzero(M[:, k])
-        ids = np.flatnonzero(cell_slice == k)
-        if len(ids) == 0:
+    Z4 = S[:, [0, 1, 3, 4]]
+    for k, got in zip(need, rows_of(need), strict=True):
+        if got is None:
             continue
-        sel = [cells[i] for i in ids.tolist()]
-        # the values of pack()'s flat rows (a copy of each cell's rows, in index order)
-        A = np.concatenate([c.A for c in sel]).astype(np.float64, copy=False)
-        b = np.concatenate([c.b for c in sel]).astype(np.float64, copy=False)
-        lens = np.array([len(c.b) for c in sel], np.intp)
+        A, b, starts, ids = got
+        sub = np.array([j for j, h in enumerate(holds) if k in h], np.intp)
         out[np.ix_(sub, ids)] = _inside_rows(Z4[sub], np.ascontiguousarray(A.T),
-                                             b + tol_feas, np.cumsum(lens) - lens)
+                                             b + tol_feas, starts)
     return out
+
+
+#: :func:`slice_table`'s memo: the last few slice sets' tables (a scenario's queries share
+#: theirs), keyed on the bounds (rad) and tolerances; emptied by
+#: ``corral.cspace.rows.clear_row_cache`` (registered by ``corral.cspace.build``).
+_SLICE_TABLES: dict[tuple, CellTable] = {}
+_SLICE_TABLES_MAX = 8
+
+
+def clear_slice_tables() -> None:
+    """Forget :func:`slice_table`'s memo."""
+    _SLICE_TABLES.clear()
+
+
+def slice_table(slice_lo: ArrayLike, slice_hi: ArrayLike, *, tol_feas: float,
+                tol_angle: float) -> CellTable:
+    """A :class:`CellTable` of the slices alone (no cells), for their tests
+    (:func:`slices_holding`, :func:`_slices_one`), memoised: its cached parts (the widths,
+    the uniform-slices test) are made once per slice set, not once per query."""
+    lo = np.asarray(slice_lo, float)
+    hi = np.asarray(slice_hi, float)
+    key = (lo.tobytes(), hi.tobytes(), float(tol_feas), float(tol_angle))
+    tab = _SLICE_TABLES.get(key)
+    if tab is None:
+        z = np.zeros(0, np.int64)
+        tab = CellTable(slice_lo=lo, slice_hi=hi, cell_slice=z,
+                        cell_row_start=np.zeros(1, np.int64), cell_A=np.zeros((0, 4)),
+                        cell_b=np.zeros(0), cell_box=np.zeros((0, 2, 4)),
+                        cost_to_go=np.zeros(0), tol_feas=float(tol_feas),
+                        tol_angle=float(tol_angle))
+        if len(_SLICE_TABLES) >= _SLICE_TABLES_MAX:
+            _SLICE_TABLES.pop(next(iter(_SLICE_TABLES)))
+        _SLICE_TABLES[key] = tab
+    return tab
 
 
 # -------------------------------------------------------------------- the field law

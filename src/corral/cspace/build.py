@@ -19,7 +19,18 @@ from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
 from ..geometry.polygon import to_shapely_many
 from ..scenario import Abstraction, Scenario
-from ..table import CellTable, cell_table, containing, locate, outer_boxes, slice_membership
+from ..table import (
+    CellTable,
+    SliceCells,
+    cell_table,
+    clear_slice_tables,
+    containing,
+    containing_cells,
+    containing_rows,
+    locate,
+    outer_boxes,
+    slice_membership,
+)
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
@@ -238,6 +249,52 @@ def _table_of_flats(cs: CSpace, flats: Sequence[tuple[int, Flat]]) -> CellTable:
                      tol_angle=float(cs.tol.angle))
 
 
+def cells_holding(cs: CSpace, states: ArrayLike) -> NDArray[np.bool_]:
+    """(n, num_cells): every cell of ``cs`` holding each state, the answer of
+    :func:`corral.table.containing_cells` (and of ``containing(cs.table, states)``) bit for
+    bit, without the table. When the cells are views of their tasks' flat arrays
+    (:func:`cspace_from_tasks`), a slice's rows are those arrays' rows concatenated (the
+    same values in the same order as the cells' own rows, so the same test): a few
+    concatenations per slice instead of one part per cell (~0.1 ms of a lazy plan)."""
+    flats = _FLATS.get(cs)
+    lo, hi = [s.lo for s in cs.slices], [s.hi for s in cs.slices]
+    tol = cs.tol
+    if flats is None:
+        return containing_cells(cs.cells, lo, hi, states, tol_feas=tol.feas,
+                                tol_angle=tol.angle)
+
+    def rows_of(need: list[int]) -> list[SliceCells]:
+        parts: dict[int, list[tuple[int, Flat]]] = {k: [] for k in need}
+        first = 0  # the task's first cell
+        for k, flat in flats:
+            if k in parts:
+                parts[k].append((first, flat))
+            first += len(flat[6])
+        out: list[SliceCells] = []
+        for k in need:
+            As, bs, starts, ids = [], [], [], []
+            rows = 0
+            for c0, (A, b, ra, _V, _va, _C, R) in parts[k]:
+                n = len(R)
+                if not n:
+                    continue
+                rl = ra.tolist()
+                As.append(A[rl[0]:rl[n]])
+                bs.append(b[rl[0]:rl[n]])
+                starts += [r - rl[0] + rows for r in rl[:n]]
+                rows += rl[n] - rl[0]
+                ids.append(np.arange(c0, c0 + n, dtype=np.intp))
+            if not ids:
+                out.append(None)
+                continue
+            out.append((np.concatenate(As), np.concatenate(bs), np.array(starts, np.intp),
+                        np.concatenate(ids)))
+        return out
+
+    return containing_rows(len(cs.cells), rows_of, lo, hi, states, tol_feas=tol.feas,
+                           tol_angle=tol.angle)
+
+
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
                        tol: Tolerance | None = None,
                        tree: STRtree | None = None) -> tuple[FloatArray, ...]:
@@ -364,6 +421,7 @@ class BuildInputs:
 _INPUTS: dict[tuple[str, Tolerance], BuildInputs] = {}
 _INPUTS_MAX = 8
 on_clear(_INPUTS.clear)
+on_clear(clear_slice_tables)  # the table's memo of slices-only tables (cells_holding)
 
 
 def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildInputs:

@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cspace.build import cells_holding
 from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
-from ..table import containing, containing_cells
+from ..table import containing
 from .graph import CellGraph, Edge, EdgeTable
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
@@ -452,9 +453,7 @@ def plan_route(graph: CellGraph, start: State, goal: State, costs: Costs) -> Pla
     if "table" in cs.__dict__:  # made already (cached_property)
         held = containing(cs.table, S)
     else:  # the same test without making the table (a first query, e.g. a lazy plan)
-        held = containing_cells(cs.cells, [sl.lo for sl in cs.slices],
-                                [sl.hi for sl in cs.slices], S, tol_feas=cs.tol.feas,
-                                tol_angle=cs.tol.angle)
+        held = cells_holding(cs, S)
     start_cells = np.flatnonzero(held[0]).tolist()
     goal_cells = np.flatnonzero(held[1]).tolist()
     if not goal_cells or not start_cells:
