@@ -72,9 +72,12 @@ def test_cells_are_the_full_builds_cells_of_the_built_tasks(both):
         a, b = lazy.cspace.cells[i], full.cspace.cells[j]
         assert np.array_equal(a.A, b.A) and np.array_equal(a.b, b.b)
         assert np.array_equal(a.vertices, b.vertices)
-    # numbered in (slice, district, piece) order, like a full build
+        assert a.center.tobytes() == b.center.tobytes() and a.radius == b.radius
+    # numbered in (slice, district, piece) order, like a full build, each cell's index its
+    # place (the search's cells, numbered in build order, are renumbered or kept)
     keys = [(c.slice, c.district) for c in lazy.cspace.cells]
     assert keys == sorted(keys)
+    assert [c.index for c in lazy.cspace.cells] == list(range(len(lazy.cspace.cells)))
 
 
 def test_edges_are_the_full_graphs_edges_among_built_cells(both):

@@ -522,27 +522,49 @@ def cells_of_pieces(pieces: Pieces | Sequence[Piece], start: int, k: int,
             for j, p in enumerate(pieces)]
 
 
+def _renumbered(cells: Sequence[Cell], start: int) -> list[Cell]:
+    """``cells`` numbered from ``start`` on: themselves when they are already, else new cells
+    with the same fields (the same arrays) but the index."""
+    if all(c.index == start + i for i, c in enumerate(cells)):
+        return list(cells)
+    new = object.__new__
+    out = []
+    for i, c in enumerate(cells):
+        cell = new(Cell)
+        cell.__dict__.update(index=start + i, slice=c.slice, district=c.district, A=c.A, b=c.b,
+                             vertices=c.vertices, center=c.center, radius=c.radius)
+        out.append(cell)
+    return out
+
+
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
                       results: Sequence[tuple[tuple[int, int], Sequence[Piece]]], *,
-                      seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
+                      seconds: float, complete: bool = True, stats: dict | None = None,
+                      made: Sequence[Sequence[Cell]] | None = None) -> CSpace:
     """The :class:`CSpace` of the tasks' pieces, cells numbered in the order given.
 
     A task's :class:`~corral.cspace.decompose.Pieces` (what :func:`_cell_task` returns): the
     cells keep views of its flat arrays; any other sequence of pieces: copied read-only
-    where they are not already (:meth:`Cell.from_piece`).
+    where they are not already (:meth:`Cell.from_piece`). ``made``: per task, its cells as
+    :func:`cells_of_pieces` made them already under another numbering (a lazy search's,
+    in build order): they are kept where their index is the new one, else the same fields
+    are renumbered (the same cells, without making their views again).
 
     ``complete=False`` marks a C-space holding only some tasks (a lazy build): its cells are
     exact, but places outside the built tasks have no cells although they may be free.
     """
     cells: list[Cell] = []
     flats: list[tuple[int, Flat]] | None = []
-    for (k, di), pieces in results:
+    for t, ((k, di), pieces) in enumerate(results):
         if flats is not None:
             if isinstance(pieces, Pieces):
                 flats.append((k, pieces.flat))
             else:
                 flats = None  # some cells are not views of flat arrays
-        cells += cells_of_pieces(pieces, len(cells), k, di + 1)
+        if made is not None:
+            cells += _renumbered(made[t], len(cells))
+        else:
+            cells += cells_of_pieces(pieces, len(cells), k, di + 1)
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
     cs = CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
                 cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,

@@ -772,9 +772,11 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
     remap = np.empty(len(part.cells), np.intp)
     remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
     cs = cspace_from_tasks(
-        # a task's cells are its pieces in order (_build_task), so its Pieces make them
+        # a task's cells are its pieces in order (_build_task): the search's cells are kept
+        # (or renumbered) instead of being made again from its Pieces
         scenario, inputs, [(t, part.pieces[t]) for t in tasks],
-        seconds=seconds, complete=complete,
+        seconds=seconds, complete=complete, made=[[part.cells[i] for i in built[t]]
+                                                  for t in tasks],
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})
     return CellGraph(cspace=cs, edges=batch_table(search.found, remap), build_seconds=0.0)
