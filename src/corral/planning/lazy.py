@@ -281,10 +281,10 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     return out
 
 
-def _holding(pieces: Pieces, first: int, z5: FloatArray, tol: Tolerance) -> list[int]:
+def _holding(pieces: Pieces, first: int, z4: FloatArray, tol: Tolerance) -> list[int]:
     """The cells of one task (its ``pieces``, numbered from ``first``) that hold the state
-    ``z5`` whose θ lies in their slice (the caller's test, :func:`_in_slices`): (x, y, w, h)
-    in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
+    whose θ lies in their slice (the caller's test, :func:`_in_slices`) and whose (x, y, w, h)
+    is ``z4``: in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
 
     The product runs on the task's flat rows, which are its cells' rows concatenated in
     piece order: the same matrix as a concatenation of the cells' own rows, so the same
@@ -294,7 +294,7 @@ def _holding(pieces: Pieces, first: int, z5: FloatArray, tol: Tolerance) -> list
     if n <= 0:
         return []
     r1 = int(ra[-1])
-    inside = A[:r1] @ z5[[0, 1, 3, 4]] <= b[:r1] + tol.feas
+    inside = A[:r1] @ z4 <= b[:r1] + tol.feas
     ok = np.logical_and.reduceat(inside, ra[:-1])
     return (np.flatnonzero(ok) + first).tolist()
 
@@ -446,8 +446,15 @@ class _TieBreak:
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
         self._f: tuple[_TaskDistance, _TaskDistance] | None = None
+        self._memo: dict[Task, float] = {}  # the values given (a heap compares a key often)
 
     def __call__(self, t: Task) -> float:
+        v = self._memo.get(t)
+        if v is None:
+            v = self._memo[t] = self._value(t)
+        return v
+
+    def _value(self, t: Task) -> float:
         if self._f is None:
             lateral, wr = self.static.arcs(self.inputs)
             nd = self.nd
@@ -502,6 +509,7 @@ class _Search:
         # every built task's edges (u, v, region) (cells in build order), in build order
         self.found: list[EdgeBatch] = []  # every built task's edges, in build order
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
+        self.z4_start, self.z4_goal = self.z_start[[0, 1, 3, 4]], self.z_goal[[0, 1, 3, 4]]
         # per slice: it holds the start's (goal's) θ
         self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
         self.start_cells: list[int] = []
@@ -519,6 +527,11 @@ class _Search:
             self.queued[t] = -np.inf
         sl0 = inputs.slices[0]
         self.turn = inputs.reach * (sl0.hi - sl0.lo)  # m per slice step
+        # per slice: the fewest slice steps to a goal (start) task's slice (update's turns)
+        ks_start = [k for k, _ in start_tasks]
+        ks_goal = [k for k, _ in goal_tasks]
+        self.steps_goal = [_slice_steps(k, ks_goal, self.q) for k in range(self.q)]
+        self.steps_start = [_slice_steps(k, ks_start, self.q) for k in range(self.q)]
         # per built task: the least distance (m) from a cell of the start's component to the
         # goal (hs) and from a cell of the goal's component to the start (hg); only decrease
         self.hs: dict[Task, float] = {}
@@ -554,8 +567,8 @@ class _Search:
         self.built[t] = new
         self.frontier[0].discard(t)
         self.frontier[1].discard(t)
-        for z, cells, bit, holds in ((self.z_start, self.start_cells, 1, self.holds[0]),
-                                     (self.z_goal, self.goal_cells, 2, self.holds[1])):
+        for z, cells, bit, holds in ((self.z4_start, self.start_cells, 1, self.holds[0]),
+                                     (self.z4_goal, self.goal_cells, 2, self.holds[1])):
             if not holds[k]:
                 continue
             for i in _holding(pieces, new[0] if new else 0, z, self.tol):
@@ -600,18 +613,19 @@ class _Search:
                 if d < dist.get(t, np.inf):
                     dist[t] = d
                     changed.add(t)
-        ks_start = [k for k, _ in self.start_tasks]
-        ks_goal = [k for k, _ in self.goal_tasks]
+        turn, steps_goal, steps_start = self.turn, self.steps_goal, self.steps_start
+        built, queued, heap, tie = self.built, self.queued, self.heap, self.tie
+        inf = math.inf
         for t in sorted(changed):
-            hs, hg = self.hs.get(t, np.inf), self.hg.get(t, np.inf)
+            hs, hg = self.hs.get(t, inf), self.hg.get(t, inf)
             for nb in self.neighbours(t):
                 # the turn still to make counts from the candidate's slice (a neighbour one
                 # slice off waits behind those of t's slice that come as close)
-                h = min(hs + self.turn * _slice_steps(nb[0], ks_goal, self.q),
-                        hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
-                if nb not in self.built and h < self.queued.get(nb, np.inf):
-                    self.queued[nb] = h
-                    heapq.heappush(self.heap, (1, h, _TieKey(self.tie, nb), *nb))
+                k = nb[0]
+                h = min(hs + turn * steps_goal[k], hg + turn * steps_start[k])
+                if nb not in built and h < queued.get(nb, inf):
+                    queued[nb] = h
+                    heapq.heappush(heap, (1, h, _TieKey(tie, nb), *nb))
 
     def closed(self) -> bool:
         """One side's component has no unbuilt neighbouring task left (nor unbuilt own

@@ -86,15 +86,13 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
 #: the Edge objects is most of a Dijkstra's time (~1.5 ms of ~2.5 ms on
 #: examples/room_32_32_4.toml), and a graph's edges never change (frozen dataclasses).
 _TOPOLOGY: weakref.WeakKeyDictionary[CellGraph, tuple[NDArray[np.intp], NDArray[np.intp],
-                                                       NDArray[np.intp], bool]] = (
+                                                       NDArray[np.intp]]] = (
     weakref.WeakKeyDictionary())
 
 
-def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
-                                         NDArray[np.intp], bool]:
-    """``(a, b, index, simple)``: the edges' cells ``a < b`` and indices in ``graph.edges``
-    order, self-loops left out (they change no path); ``simple`` when no two edges join the
-    same pair."""
+def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """``(a, b, index)``: the edges' cells ``a < b`` and indices in ``graph.edges`` order,
+    self-loops left out (they change no path)."""
     try:
         return _TOPOLOGY[graph]
     except (KeyError, TypeError):  # TypeError: a graph-like object that is not weak-referable
@@ -102,9 +100,8 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
     u, v, idx = _ends(graph)
     keep = u != v
     a, b, idx = np.minimum(u, v)[keep], np.maximum(u, v)[keep], idx[keep]
-    simple = len(np.unique(a * max(graph.num_cells, 1) + b)) == len(a)
     out = (readonly(a, dtype=np.intp), readonly(b, dtype=np.intp),
-           readonly(idx, dtype=np.intp), simple)
+           readonly(idx, dtype=np.intp))
     try:
         _TOPOLOGY[graph] = out
     except TypeError:
@@ -243,7 +240,7 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     goals = np.unique(np.asarray(list(goal_cells), dtype=np.intp))
     if n == 0 or goals.size == 0:
         return dist, succ, sedge
-    a, b, idx, simple = _topology(graph)
+    a, b, idx = _topology(graph)
     w = np.asarray(weights, dtype=float)[idx]
     if len(a) <= HEAP_MAX_EDGES:
         return _heap_dijkstra(n, a, b, idx, w, goals)
@@ -251,6 +248,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
         # imported here: a small graph (the heap above) never needs SciPy (0.2 s to import)
         from scipy.sparse.csgraph import dijkstra
 
+        # no two edges join the same pair (else the matrix keeps the cheapest of them)
+        simple = len(np.unique(a * max(n, 1) + b)) == len(a)
         M = _cost_matrix(n, a, b, w, simple)
         dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
     # both directions of every edge, parallel ones too: arc i runs src[i] -> dst[i], from the
