@@ -281,22 +281,28 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     return out
 
 
-def _holding(pieces: Pieces, first: int, z4: FloatArray, tol: Tolerance) -> list[int]:
-    """The cells of one task (its ``pieces``, numbered from ``first``) that hold the state
-    whose θ lies in their slice (the caller's test, :func:`_in_slices`) and whose (x, y, w, h)
-    is ``z4``: in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
+def _holding(pieces: Pieces, first: int, zs: list[FloatArray], tol: Tolerance
+             ) -> list[list[int]]:
+    """Per state of ``zs``, the cells of one task (its ``pieces``, numbered from ``first``)
+    that hold it, for states whose θ lies in their slice (the caller's test,
+    :func:`_in_slices`) and whose (x, y, w, h) is the entry of ``zs``: in the cell within
+    ``tol.feas`` (as ``Cell.contains``), for all cells at once.
 
     The product runs on the task's flat rows, which are its cells' rows concatenated in
     piece order: the same matrix as a concatenation of the cells' own rows, so the same
-    bits (a BLAS product's bits may depend on a row's place in the matrix)."""
+    bits (a BLAS product's bits may depend on a row's place in the matrix); one product
+    per state (a matrix product of several might sum otherwise)."""
     A, b, ra = pieces.flat[:3]
     n = len(ra) - 1
     if n <= 0:
-        return []
+        return [[] for _ in zs]
     r1 = int(ra[-1])
-    inside = A[:r1] @ z4 <= b[:r1] + tol.feas
-    ok = np.logical_and.reduceat(inside, ra[:-1])
-    return (np.flatnonzero(ok) + first).tolist()
+    A1, bf, starts = A[:r1], b[:r1] + tol.feas, ra[:-1]
+    out = []
+    for z4 in zs:
+        ok = np.logical_and.reduceat(A1 @ z4 <= bf, starts)
+        out.append([i + first for i in np.flatnonzero(ok).tolist()])
+    return out
 
 
 class _UnionFind:
@@ -400,7 +406,7 @@ class _MeanBounds:
     def __init__(self, part: _Partial, pieces: Pieces, ids: list[int]) -> None:
         self.part, self.pieces = part, pieces
         self.first = ids[0] if ids else 0
-        self.exact: dict[int, FloatArray] = {}
+        self.exact: dict[int, tuple[float, float]] = {}
         self._S: tuple[FloatArray, float, int] | None = None
 
     def _approx(self) -> tuple[FloatArray, float, int]:
@@ -413,25 +419,32 @@ class _MeanBounds:
                        float(np.abs(XY).max()), int(counts.max()))
         return self._S
 
-    def mean(self, i: int) -> FloatArray:
-        """Cell i's (x, y) vertex mean as ``mean`` gives it (m)."""
+    def mean(self, i: int) -> tuple[float, float]:
+        """Cell i's (x, y) vertex mean as ``mean`` gives it (m), as Python floats."""
         m = self.exact.get(i)
         if m is None:
-            m = self.exact[i] = self.part.cells[i].vertices[:, :2].mean(axis=0)
+            mx, my = self.part.cells[i].vertices[:, :2].mean(axis=0).tolist()
+            m = self.exact[i] = (mx, my)
         return m
+
+    def _exact(self, i: int, tx: float, ty: float) -> float:
+        """``float(np.hypot(*(mean(i) - target[:2])))`` (m): the same differences in Python
+        floats (IEEE subtraction either way) and NumPy's hypot, without the 2-vectors."""
+        mx, my = self.mean(i)
+        return float(np.hypot(mx - tx, my - ty))
 
     def least_distance(self, ids: list[int], target: FloatArray) -> float:
         """min over ``ids`` of ``float(np.hypot(*(mean(i) - target[:2])))`` (m)."""
+        tx, ty = float(target[0]), float(target[1])
         if len(ids) <= MEAN_FILTER_MIN:  # a few cells: each one's own mean is cheaper
-            return min(float(np.hypot(*(self.mean(i) - target[:2]))) for i in ids)
+            return min(self._exact(i, tx, ty) for i in ids)
         S, span, nv = self._approx()
         loc = np.asarray(ids, np.intp) - self.first
-        tx, ty = float(target[0]), float(target[1])
         da = np.hypot(S[loc, 0] - tx, S[loc, 1] - ty)
         lo = float(da.min())
         margin = MEAN_FILTER_SLACK * nv * (span + abs(tx) + abs(ty) + lo + 1.0)
         cand = np.flatnonzero(da <= lo + margin).tolist()
-        return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
+        return min(self._exact(ids[j], tx, ty) for j in cand)
 
 
 class _TieBreak:
@@ -527,11 +540,10 @@ class _Search:
             self.queued[t] = -np.inf
         sl0 = inputs.slices[0]
         self.turn = inputs.reach * (sl0.hi - sl0.lo)  # m per slice step
-        # per slice: the fewest slice steps to a goal (start) task's slice (update's turns)
-        ks_start = [k for k, _ in start_tasks]
-        ks_goal = [k for k, _ in goal_tasks]
-        self.steps_goal = [_slice_steps(k, ks_goal, self.q) for k in range(self.q)]
-        self.steps_start = [_slice_steps(k, ks_start, self.q) for k in range(self.q)]
+        # the goal's (start's) task slices, each once (update's turns, per slice on first use)
+        self.ks_goal = sorted({k for k, _ in goal_tasks})
+        self.ks_start = sorted({k for k, _ in start_tasks})
+        self.steps: dict[int, tuple[int, int]] = {}  # slice -> (to the goal's, the start's)
         # per built task: the least distance (m) from a cell of the start's component to the
         # goal (hs) and from a cell of the goal's component to the start (hg); only decrease
         self.hs: dict[Task, float] = {}
@@ -567,13 +579,15 @@ class _Search:
         self.built[t] = new
         self.frontier[0].discard(t)
         self.frontier[1].discard(t)
-        for z, cells, bit, holds in ((self.z4_start, self.start_cells, 1, self.holds[0]),
-                                     (self.z4_goal, self.goal_cells, 2, self.holds[1])):
-            if not holds[k]:
-                continue
-            for i in _holding(pieces, new[0] if new else 0, z, self.tol):
-                cells.append(i)
-                self.uf.mark(i, bit)
+        sides = [(z, cells, bit) for z, cells, bit, holds in (
+            (self.z4_start, self.start_cells, 1, self.holds[0]),
+            (self.z4_goal, self.goal_cells, 2, self.holds[1])) if holds[k]]
+        if sides:
+            held = _holding(pieces, new[0] if new else 0, [z for z, _, _ in sides], self.tol)
+            for (_, cells, bit), ids in zip(sides, held, strict=True):
+                for i in ids:
+                    cells.append(i)
+                    self.uf.mark(i, bit)
         t0 = time.perf_counter()
         found = _new_edges(self.part, self.built, self.cell_task, self.adj, self.q, k, di,
                            new)
@@ -613,7 +627,7 @@ class _Search:
                 if d < dist.get(t, np.inf):
                     dist[t] = d
                     changed.add(t)
-        turn, steps_goal, steps_start = self.turn, self.steps_goal, self.steps_start
+        turn, steps, q = self.turn, self.steps, self.q
         built, queued, heap, tie = self.built, self.queued, self.heap, self.tie
         inf = math.inf
         for t in sorted(changed):
@@ -622,7 +636,11 @@ class _Search:
                 # the turn still to make counts from the candidate's slice (a neighbour one
                 # slice off waits behind those of t's slice that come as close)
                 k = nb[0]
-                h = min(hs + turn * steps_goal[k], hg + turn * steps_start[k])
+                st = steps.get(k)
+                if st is None:
+                    st = steps[k] = (_slice_steps(k, self.ks_goal, q),
+                                     _slice_steps(k, self.ks_start, q))
+                h = min(hs + turn * st[0], hg + turn * st[1])
                 if nb not in built and h < queued.get(nb, inf):
                     queued[nb] = h
                     heapq.heappush(heap, (1, h, _TieKey(tie, nb), *nb))
