@@ -301,3 +301,24 @@ def test_plan_route_end_cells_are_each_states_cells(both):
         goals = g.cspace.cells_of_state(sc.goal.as_array())
         assert starts and goals and set(starts) != set(goals)
         assert list(p.start_cells) == starts and list(p.goal_cells) == goals
+
+
+def test_a_fresh_lazy_plan_does_not_import_numpy_ma():
+    """A lazy plan in a fresh process (a scenario without a group) never calls ``np.unique``,
+    whose first call imports ``numpy.ma`` (~16 ms, the largest part of a fresh process's
+    first plan): the plan's own unique values come from sets."""
+    import subprocess
+    import sys
+
+    d = small_dict()
+    del d["group"]
+    code = ("import json, sys\n"
+            "from corral import scenario_from_dict\n"
+            "from corral.pipeline import plan_scenario\n"
+            f"p = plan_scenario(scenario_from_dict(json.loads({json.dumps(json.dumps(d))})), "
+            "lazy=True)\n"
+            "assert p.plan is not None and p.lazy is not None\n"
+            "print('numpy.ma' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

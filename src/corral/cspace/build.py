@@ -349,6 +349,13 @@ def _slice_task(
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
+def _relevant_union(relevant: Sequence[NDArray[np.intp]]) -> NDArray[np.intp]:
+    """The obstacles relevant to some district, ascending (``np.unique`` of their
+    concatenation, from a set: ``np.unique`` imports ``numpy.ma`` on its first call, ~16 ms
+    of a fresh process's first lazy plan)."""
+    return np.array(sorted({i for r in relevant for i in r.tolist()}), np.intp)
+
+
 #: A lazy build's slice computes the rows of every relevant obstacle on its first task when
 #: there are at most this many (:attr:`BuildInputs._task_rows`).
 TASK_PREFETCH_MAX = 48
@@ -381,8 +388,7 @@ class BuildInputs:
     def _slice_rows(self) -> SliceRows:
         """The rows of a full build: a slice's first task computes those of every obstacle
         relevant to some district, in one batch."""
-        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
-               else np.zeros(0, np.intp))
+        ids = _relevant_union(self.relevant)
         return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=ids)
 
     @cached_property
@@ -395,8 +401,7 @@ class BuildInputs:
         paper: 7, ~0.08 instead of ~0.7). Beyond it (a map) each task computes only its own
         missing ones. The rows of an obstacle do not depend on the batch
         (:func:`~corral.cspace.rows.cobstacle_rows_many`)."""
-        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
-               else np.zeros(0, np.intp))
+        ids = _relevant_union(self.relevant)
         prefetch = ids if len(ids) <= TASK_PREFETCH_MAX else None
         return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=prefetch)
 

@@ -71,8 +71,11 @@ def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
     t = _candidates(mid - q, mid + q, CUT_CANDIDATES)
     hits: list[int] | None = None
     if len(obs_lo) <= _SMALL_COUNT:
-        los = [a - reach for a in np.asarray(obs_lo, float).tolist()]
-        his = [b + reach for b in np.asarray(obs_hi, float).tolist()]
+        # a list of floats (auto_districts' few) as it is, else its float values
+        lo_f = obs_lo if isinstance(obs_lo, list) else np.asarray(obs_lo, float).tolist()
+        hi_f = obs_hi if isinstance(obs_hi, list) else np.asarray(obs_hi, float).tolist()
+        los = [a - reach for a in lo_f]
+        his = [b + reach for b in hi_f]
         if all(a <= b for a, b in zip(los, his, strict=True)):
             # the extents holding x: those starting at or before x less those ending before
             # it (each of which starts before it too), two bisections of the sorted ends
@@ -85,8 +88,14 @@ def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
         hi_r = np.asarray(obs_hi, float)[None, :] + reach
         hits = ((lo_r <= T[:, None]) & (T[:, None] <= hi_r)).sum(axis=1).tolist()
     # the fewest hits, then the least distance to the middle, then the first (a stable
-    # lexsort's order)
-    best = min(range(len(t)), key=lambda i: (hits[i], abs(t[i] - mid)))
+    # lexsort's order; min's with a key, written out)
+    best, bh, bd = 0, hits[0], abs(t[0] - mid)
+    for i in range(1, len(t)):
+        h = hits[i]
+        if h <= bh:
+            d = abs(t[i] - mid)
+            if h < bh or d < bd:
+                best, bh, bd = i, h, d
     return t[best]
 
 

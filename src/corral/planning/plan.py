@@ -237,7 +237,9 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     dist = np.full(n, np.inf)
     succ = np.full(n, -1, np.intp)
     sedge = np.full(n, -1, np.intp)
-    goals = np.unique(np.asarray(list(goal_cells), dtype=np.intp))
+    # np.unique's values (ascending, each once) from a set: np.unique imports numpy.ma on
+    # its first call (~16 ms of a fresh process's first plan)
+    goals = np.array(sorted({int(c) for c in goal_cells}), np.intp)
     if n == 0 or goals.size == 0:
         return dist, succ, sedge
     a, b, idx = _topology(graph)
