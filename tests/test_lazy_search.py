@@ -178,3 +178,28 @@ def test_a_lazy_plan_leaves_no_reference_cycle(name):
         assert gc.collect() == 0
     finally:
         gc.enable()
+
+
+def test_union_all_is_union_pair_by_pair():
+    """``_UnionFind.union_all`` (written inline) against :meth:`union` pair by pair on random
+    pairs with start and goal marks between batches: the same parents, sides, members and
+    joined cells, in the same order."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(2, 40))
+        a, b = lz._UnionFind(), lz._UnionFind()
+        for uf in (a, b):
+            uf.add(n)
+        for _ in range(int(rng.integers(1, 6))):
+            for _ in range(int(rng.integers(0, 3))):
+                c, bit = int(rng.integers(0, n)), int(rng.choice([1, 2]))
+                a.mark(c, bit)
+                b.mark(c, bit)
+            m = int(rng.integers(0, 2 * n))
+            us, vs = rng.integers(0, n, m).tolist(), rng.integers(0, n, m).tolist()
+            a.union_all(us, vs)
+            for u, v in zip(us, vs, strict=True):
+                b.union(u, v)
+            assert a.take_joined() == b.take_joined()
+            assert [a.find(i) for i in range(n)] == [b.find(i) for i in range(n)]
+            assert a.side == b.side and a.members == b.members

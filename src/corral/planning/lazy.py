@@ -185,7 +185,8 @@ class _TaskDistance:
 
     def __call__(self, x: int) -> float:
         done, tent, heap = self.done, self.tent, self.heap
-        q, nd, lateral, w_rot = self.q, self.nd, self.lateral, self.w_rot
+        nd, lateral, w_rot = self.nd, self.lateral, self.w_rot
+        n = self.q * nd
         pop, push = heapq.heappop, heapq.heappush
         while done[x] is None and heap:
             d, u = pop(heap)
@@ -193,18 +194,23 @@ class _TaskDistance:
                 continue
             done[u] = d
             k, di = divmod(u, nd)
-            base = k * nd
+            base = u - di  # k * nd
             for dj, w in lateral[di]:
                 y = base + dj
                 t = d + w
-                if done[y] is None and t < tent[y]:
+                if t < tent[y] and done[y] is None:
                     tent[y] = t
                     push(heap, (t, y))
             t = d + w_rot[k]
-            for y in (((k + 1) % q) * nd + di, ((k - 1) % q) * nd + di):
-                if done[y] is None and t < tent[y]:
-                    tent[y] = t
-                    push(heap, (t, y))
+            # the same district in slices k + 1 and k - 1 (θ wraps): ((k ± 1) % q) * nd + di
+            y = (base + nd) % n + di
+            if t < tent[y] and done[y] is None:
+                tent[y] = t
+                push(heap, (t, y))
+            y = (base - nd) % n + di
+            if t < tent[y] and done[y] is None:
+                tent[y] = t
+                push(heap, (t, y))
         dx = done[x]
         return math.inf if dx is None else dx
 
@@ -359,9 +365,10 @@ class _UnionFind:
         self.members[keep], self.members[gone] = a_list, []
 
     def union_all(self, us: list[int], vs: list[int]) -> None:
-        """:meth:`union` of every pair ``(us[t], vs[t])``, in order (the roots found inline,
-        by :meth:`find`'s path halving: most pairs are already joined)."""
-        p, union = self.parent, self.union
+        """:meth:`union` of every pair ``(us[t], vs[t])``, in order: the same steps written
+        inline (the roots by :meth:`find`'s path halving; most pairs are already joined)."""
+        p, side, members = self.parent, self.side, self.members
+        j1, j2 = self.joined
         for a, b in zip(us, vs, strict=True):
             while p[a] != a:
                 p[a] = p[p[a]]
@@ -369,8 +376,27 @@ class _UnionFind:
             while p[b] != b:
                 p[b] = p[p[b]]
                 b = p[b]
-            if a != b:
-                union(a, b)
+            if a == b:
+                continue
+            if b < a:  # a keeps, b goes (the lower root keeps, as in union)
+                a, b = b, a
+            sk, sg = side[a], side[b]
+            if sk != sg:
+                if sk & 1 and not sg & 1:
+                    j1.extend(members[b])
+                elif sg & 1 and not sk & 1:
+                    j1.extend(members[a])
+                if sk & 2 and not sg & 2:
+                    j2.extend(members[b])
+                elif sg & 2 and not sk & 2:
+                    j2.extend(members[a])
+                side[a] = sk | sg
+            p[b] = a
+            la, lb = members[a], members[b]
+            if len(la) < len(lb):  # the smaller list moves
+                la, lb = lb, la
+            la.extend(lb)
+            members[a], members[b] = la, []
 
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
