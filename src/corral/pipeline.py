@@ -13,6 +13,7 @@ import numpy as np
 
 from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
+from .cspace.rows import on_clear
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.graph import edge_arrays
@@ -54,6 +55,36 @@ class Planned:
     layout: GroupLayout | None = None
 
 
+#: :func:`_group_layout`'s memo: the layouts of the last few (abstraction, group, controller,
+#: tolerance) keys, least recently made first; emptied by
+#: :func:`corral.cspace.rows.clear_row_cache`.
+_LAYOUTS: dict[tuple, GroupLayout] = {}
+_LAYOUTS_MAX = 8
+on_clear(_LAYOUTS.clear)
+
+
+def _group_layout(scenario: Scenario, controller: str | None) -> GroupLayout:
+    """:func:`~corral.robots.constraints.group_layout` of the scenario's abstraction, group
+    and tolerance, memoised on them (frozen dataclasses, equal by value): it does not depend
+    on the start, the goal or the costs, and was ~90 us of every plan of a group scenario
+    (a lazy plan on examples/doorway.toml is ~0.6 ms). The layout is a frozen object, shared
+    by the plans of equal keys whose abstraction is the same object (the layout's ``user``;
+    copies of a scenario with another start or goal share it), so that an equal abstraction
+    with other bits (-0.0 for 0.0) gets its own. Not memoised when a key is unhashable or
+    the layout raises."""
+    key = (scenario.abstraction, scenario.group, controller, scenario.tol)
+    try:
+        hit = _LAYOUTS.get(key)
+    except TypeError:  # an unhashable field (a hand-made scenario)
+        return group_layout(scenario.abstraction, scenario.group, controller, tol=scenario.tol)
+    if hit is None or hit.user is not scenario.abstraction:
+        hit = group_layout(scenario.abstraction, scenario.group, controller, tol=scenario.tol)
+        while len(_LAYOUTS) >= _LAYOUTS_MAX:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+        _LAYOUTS[key] = hit
+    return hit
+
+
 def planning_scenario(scenario: Scenario, controller: str | None = None
                       ) -> tuple[Scenario, GroupLayout | None]:
     """The scenario the planner must use, and the group's layout.
@@ -75,8 +106,7 @@ def planning_scenario(scenario: Scenario, controller: str | None = None
     if not describes_group(scenario.raw):
         return scenario, None
     try:
-        layout = group_layout(scenario.abstraction, scenario.group, controller,
-                              tol=scenario.tol)
+        layout = _group_layout(scenario, controller)
     except RobotError as exc:
         raise ScenarioError(str(exc), key="group.robots", source=scenario.source) from None
     if not layout.tightened:
