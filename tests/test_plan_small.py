@@ -189,3 +189,34 @@ def test_cells_holding_equals_the_table(name, lazy):
     assert np.array_equal(got, containing_cells(cs.cells, [s.lo for s in cs.slices],
                                                 [s.hi for s in cs.slices], S,
                                                 tol_feas=cs.tol.feas, tol_angle=cs.tol.angle))
+
+
+def test_cells_holding_with_a_slice_in_several_runs():
+    """A C-space whose tasks come in an interleaved order (a slice's cells in several runs
+    of indices): ``cells_holding`` equals ``containing`` on its table, bit for bit."""
+    from corral.cspace.build import (
+        _FLATS,
+        build_inputs,
+        cells_holding,
+        cspace_from_tasks,
+        task_pieces,
+    )
+
+    sc = load_scenario(EXAMPLES / "paper.toml")
+    inputs = build_inputs(sc)
+    rng = np.random.default_rng(11)
+    tasks = [inputs.tasks[i] for i in rng.permutation(len(inputs.tasks))[:40]]
+    cs = cspace_from_tasks(sc, inputs, [(t, task_pieces(inputs, *t)) for t in tasks],
+                           seconds=0.0, complete=False)
+    assert cs in _FLATS
+    ks = [c.slice for c in cs.cells]
+    assert any(ks[i] != ks[i + 1] and ks[i] in ks[i + 1:] for i in range(len(ks) - 1))
+    S = []
+    for c in cs.cells[::2]:
+        sl = cs.slices[c.slice]
+        for z in list(c.vertices[:3]) + [c.center]:
+            S.append([z[0], z[1], float(rng.choice([sl.lo, sl.mid, sl.hi])), z[2], z[3]])
+    S = np.array(S)
+    got = cells_holding(cs, S)
+    assert got.any(axis=1).all()
+    assert np.array_equal(got, containing(cs.table, S))

@@ -272,23 +272,30 @@ def cells_holding(cs: CSpace, states: ArrayLike) -> NDArray[np.bool_]:
             first += len(flat[6])
         out: list[SliceCells] = []
         for k in need:
-            As, bs, starts, ids = [], [], [], []
-            rows = 0
-            for c0, (A, b, ra, _V, _va, _C, R) in parts[k]:
-                n = len(R)
-                if not n:
-                    continue
-                rl = ra.tolist()
-                As.append(A[rl[0]:rl[n]])
-                bs.append(b[rl[0]:rl[n]])
-                starts += [r - rl[0] + rows for r in rl[:n]]
-                rows += rl[n] - rl[0]
-                ids.append(np.arange(c0, c0 + n, dtype=np.intp))
-            if not ids:
+            got = [(c0, f) for c0, f in parts[k] if len(f[6])]
+            if not got:
                 out.append(None)
                 continue
-            out.append((np.concatenate(As), np.concatenate(bs), np.array(starts, np.intp),
-                        np.concatenate(ids)))
+            As, bs, starts = [], [], []
+            rows = 0
+            for _c0, (A, b, ra, _V, _va, _C, R) in got:
+                n = len(R)
+                r0, r1 = int(ra[0]), int(ra[n])
+                As.append(A[r0:r1])
+                bs.append(b[r0:r1])
+                starts.append(ra[:n] + (rows - r0))
+                rows += r1 - r0
+            counts = [len(f[6]) for _, f in got]
+            first = got[0][0]
+            if all(got[i + 1][0] == got[i][0] + counts[i] for i in range(len(got) - 1)):
+                ids = np.arange(first, first + sum(counts), dtype=np.intp)  # (one run)
+            else:
+                ids = np.concatenate([np.arange(c0, c0 + m, dtype=np.intp)
+                                      for (c0, _), m in zip(got, counts, strict=True)])
+            one = len(got) == 1
+            out.append((As[0] if one else np.concatenate(As), bs[0] if one else np.concatenate(bs),
+                        (starts[0] if one else np.concatenate(starts)).astype(np.intp),
+                        ids))
         return out
 
     return containing_rows(len(cs.cells), rows_of, lo, hi, states, tol_feas=tol.feas,
