@@ -272,19 +272,26 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     """:func:`_state_tasks` of several states at once: one slice test and one distance query
     for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
     GEOS' point-polygon distance)."""
+    return _end_tasks_in(inputs, states)[0]
+
+
+def _end_tasks_in(inputs: BuildInputs, states: list[State]
+                  ) -> tuple[list[list[Task]], list[list[bool]]]:
+    """:func:`_end_tasks` and, per state, which slices hold its θ (:func:`_in_slices`)."""
     tol = inputs.tol
     st = _static(inputs)
     Z = np.array([s.as_array() for s in states])
     in_slice = _in_slices(inputs, Z)
     pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
-    near = shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas
+    near = (shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas).tolist()
     index = st.index
+    holds = in_slice.tolist()
     out = []
     for j in range(len(states)):
-        ks = [index[k] for k in np.flatnonzero(in_slice[j]).tolist()]
-        ds = np.flatnonzero(near[j]).tolist()
+        ks = [index[k] for k, h in enumerate(holds[j]) if h]
+        ds = [di for di, h in enumerate(near[j]) if h]
         out.append([(k, di) for k in ks for di in ds])
-    return out
+    return out, holds
 
 
 def _holding(pieces: Pieces, first: int, zs: list[FloatArray], tol: Tolerance
@@ -536,7 +543,7 @@ class _Search:
     stop; ``ring`` builds the unbuilt neighbours of given tasks (no queue update)."""
 
     def __init__(self, scenario: Scenario, inputs: BuildInputs, start_tasks: list[Task],
-                 goal_tasks: list[Task]) -> None:
+                 goal_tasks: list[Task], holds: list[list[bool]] | None = None) -> None:
         self.inputs, self.tol = inputs, inputs.tol
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
@@ -549,8 +556,9 @@ class _Search:
         self.found: list[EdgeBatch] = []  # every built task's edges, in build order
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
         self.z4_start, self.z4_goal = self.z_start[[0, 1, 3, 4]], self.z_goal[[0, 1, 3, 4]]
-        # per slice: it holds the start's (goal's) θ
-        self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
+        # per slice: it holds the start's (goal's) θ (given: :func:`_end_tasks_in`'s)
+        self.holds = holds if holds is not None else _in_slices(
+            inputs, np.stack([self.z_start, self.z_goal])).tolist()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
         # per cell: its task; per task: its _MeanBounds (update reads them for both sides)
@@ -738,10 +746,10 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
     t_inputs = time.perf_counter() - t0
     q, nd = len(inputs.slices), len(inputs.districts)
-    start_tasks, goal_tasks = _end_tasks(inputs, [scenario.start, scenario.goal])
+    (start_tasks, goal_tasks), holds = _end_tasks_in(inputs, [scenario.start, scenario.goal])
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(q * nd, (), time.perf_counter() - t0, False, t_inputs)
-    search = _Search(scenario, inputs, start_tasks, goal_tasks)
+    search = _Search(scenario, inputs, start_tasks, goal_tasks, holds)
     joined = search.run()
     complete = len(search.built) == q * nd
     graph = None
