@@ -58,7 +58,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, overload
+from typing import Any, cast, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -846,7 +846,7 @@ def containing_cells(cells: Sequence[Any], slice_lo: ArrayLike, slice_hi: ArrayL
 
     def rows_of(need: list[int]) -> list[SliceCells]:
         cell_slice = np.fromiter((c.slice for c in cells), np.int64, n)
-        out = []
+        out: list[SliceCells] = []
         for k in need:
             ids = np.flatnonzero(cell_slice == k)
             if len(ids) == 0:
@@ -885,7 +885,7 @@ def containing_rows(n: int, rows_of: Callable[[list[int]], list[SliceCells]],
     slices = slice_table(slice_lo, slice_hi, tol_feas=tol_feas, tol_angle=tol_angle)
     # per state the slices holding it, in plain floats (:func:`_slices_one`: the formula of
     # :func:`slices_holding` with the same bits; a few states, so no (n, q) arrays)
-    finite = np.isfinite(S).all(axis=1).tolist()
+    finite = cast(list[bool], np.isfinite(S).all(axis=1).tolist())
     holds = [_slices_one(slices, th) if ok else []
              for th, ok in zip(S[:, THETA].tolist(), finite, strict=True)]
     need = sorted({k for h in holds for k in h})
