@@ -181,3 +181,32 @@ def test_districts_are_the_same_whichever_count_path(monkeypatch, seed):
         assert len(got) == len(ref) > 50
         assert all(a.shape == b.shape and a.tobytes() == b.tobytes()
                    for a, b in zip(got, ref, strict=True))
+
+
+class _ShuffledTree:
+    """An STRtree whose bulk queries answer in a shuffled order (GEOS answers piece by piece;
+    auto_districts then takes its fast path): the same pairs, another order."""
+
+    def __init__(self, tree: STRtree, seed: int) -> None:
+        self.tree, self.geometries = tree, tree.geometries
+        self.rng = np.random.default_rng(seed)
+
+    def query(self, geoms, **kw):
+        out = self.tree.query(geoms, **kw)
+        if out.ndim == 2:
+            out = out[:, self.rng.permutation(out.shape[1])]
+        return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_districts_do_not_depend_on_the_query_order(seed):
+    """The districts with the tree's answers in GEOS' order (by piece: the bisection path)
+    and shuffled (the sorting path): the same rings, bit for bit."""
+    obs = lattice_obstacles(40.0, seed=seed)
+    boundary = box(0, 0, 40, 40)
+    tree = STRtree([Polygon(o) for o in obs])
+    ref = auto_districts(boundary, obs, REACH, 4, tol=DEFAULT_TOL, tree=tree)
+    got = auto_districts(boundary, obs, REACH, 4, tol=DEFAULT_TOL,
+                         tree=_ShuffledTree(tree, seed))  # type: ignore[arg-type]
+    assert len(got) == len(ref) > 20
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(got, ref, strict=True))

@@ -165,9 +165,15 @@ def auto_districts(
         geoms[:] = [g for _, g in level]
         box_of = shapely.bounds(geoms).tolist()
         which, hit = tree.query(geoms, predicate="dwithin", distance=reach)
-        order = np.argsort(which, kind="stable")
-        hit = hit[order]
-        cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
+        wl = which.tolist()
+        if all(a <= b for a, b in zip(wl, wl[1:], strict=False)):
+            # already by piece (GEOS answers piece by piece): the stable sort below is the
+            # identity, and its searchsorted the same bisections of the list
+            cuts = [bisect_left(wl, i) for i in range(len(level) + 1)]
+        else:
+            order = np.argsort(which, kind="stable")
+            hit = hit[order]
+            cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
         owners: list[tuple[int, int]] = []
         halves: list[tuple[float, float, float, float]] = []  # the boxes' corners
         hits = hit.tolist()
@@ -204,8 +210,9 @@ def auto_districts(
         lengths = shapely.length(parts).tolist()
         nxt = []
         start = 0
-        for j, (piece, o) in enumerate(zip(parts.tolist(), of.tolist(), strict=True)):
-            if j == 0 or o != of[j - 1]:
+        ofl = of.tolist()
+        for j, (piece, o) in enumerate(zip(parts.tolist(), ofl, strict=True)):
+            if j == 0 or o != ofl[j - 1]:
                 start = j
             if isinstance(piece, Polygon) and areas[j] > tol.feas * max(1.0, lengths[j]):
                 i, h = owners[o]
