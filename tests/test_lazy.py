@@ -226,6 +226,12 @@ def test_a_ring_after_the_first_route_keeps_the_guarantees_and_never_costs_more(
     assert s1.order[:len(s0.order)] == s0.order and s1.tasks_built > s0.tasks_built
     full = build_graph(build_cspace(sc, workers=1))
     m = cell_correspondence(g1.cspace, full.cspace)
+    # the second assembly's cells (the search's, kept or renumbered): each index its place,
+    # the full build's arrays
+    assert [c.index for c in g1.cspace.cells] == list(range(len(g1.cspace.cells)))
+    for i, j in m.items():
+        a, b = g1.cspace.cells[i], full.cspace.cells[j]
+        assert a.A.tobytes() == b.A.tobytes() and a.vertices.tobytes() == b.vertices.tobytes()
     built = set(m.values())
     assert ({(min(m[e.u], m[e.v]), max(m[e.u], m[e.v])) for e in g1.edges}
             == {(e.u, e.v) for e in full.edges if e.u in built and e.v in built})
