@@ -72,9 +72,12 @@ def test_cells_are_the_full_builds_cells_of_the_built_tasks(both):
         a, b = lazy.cspace.cells[i], full.cspace.cells[j]
         assert np.array_equal(a.A, b.A) and np.array_equal(a.b, b.b)
         assert np.array_equal(a.vertices, b.vertices)
-    # numbered in (slice, district, piece) order, like a full build
+        assert a.center.tobytes() == b.center.tobytes() and a.radius == b.radius
+    # numbered in (slice, district, piece) order, like a full build, each cell's index its
+    # place (the search's cells, numbered in build order, are renumbered or kept)
     keys = [(c.slice, c.district) for c in lazy.cspace.cells]
     assert keys == sorted(keys)
+    assert [c.index for c in lazy.cspace.cells] == list(range(len(lazy.cspace.cells)))
 
 
 def test_edges_are_the_full_graphs_edges_among_built_cells(both):
@@ -223,6 +226,12 @@ def test_a_ring_after_the_first_route_keeps_the_guarantees_and_never_costs_more(
     assert s1.order[:len(s0.order)] == s0.order and s1.tasks_built > s0.tasks_built
     full = build_graph(build_cspace(sc, workers=1))
     m = cell_correspondence(g1.cspace, full.cspace)
+    # the second assembly's cells (the search's, kept or renumbered): each index its place,
+    # the full build's arrays
+    assert [c.index for c in g1.cspace.cells] == list(range(len(g1.cspace.cells)))
+    for i, j in m.items():
+        a, b = g1.cspace.cells[i], full.cspace.cells[j]
+        assert a.A.tobytes() == b.A.tobytes() and a.vertices.tobytes() == b.vertices.tobytes()
     built = set(m.values())
     assert ({(min(m[e.u], m[e.v]), max(m[e.u], m[e.v])) for e in g1.edges}
             == {(e.u, e.v) for e in full.edges if e.u in built and e.v in built})
@@ -298,3 +307,24 @@ def test_plan_route_end_cells_are_each_states_cells(both):
         goals = g.cspace.cells_of_state(sc.goal.as_array())
         assert starts and goals and set(starts) != set(goals)
         assert list(p.start_cells) == starts and list(p.goal_cells) == goals
+
+
+def test_a_fresh_lazy_plan_does_not_import_numpy_ma():
+    """A lazy plan in a fresh process (a scenario without a group) never calls ``np.unique``,
+    whose first call imports ``numpy.ma`` (~16 ms, the largest part of a fresh process's
+    first plan): the plan's own unique values come from sets."""
+    import subprocess
+    import sys
+
+    d = small_dict()
+    del d["group"]
+    code = ("import json, sys\n"
+            "from corral import scenario_from_dict\n"
+            "from corral.pipeline import plan_scenario\n"
+            f"p = plan_scenario(scenario_from_dict(json.loads({json.dumps(json.dumps(d))})), "
+            "lazy=True)\n"
+            "assert p.plan is not None and p.lazy is not None\n"
+            "print('numpy.ma' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

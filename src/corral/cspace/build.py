@@ -19,7 +19,18 @@ from ..errors import EmptyCSpaceError
 from ..geometry.hpoly import readonly
 from ..geometry.polygon import to_shapely_many
 from ..scenario import Abstraction, Scenario
-from ..table import CellTable, cell_table, containing, locate, outer_boxes, slice_membership
+from ..table import (
+    CellTable,
+    SliceCells,
+    cell_table,
+    clear_slice_tables,
+    containing,
+    containing_cells,
+    containing_rows,
+    locate,
+    outer_boxes,
+    slice_membership,
+)
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
@@ -238,6 +249,59 @@ def _table_of_flats(cs: CSpace, flats: Sequence[tuple[int, Flat]]) -> CellTable:
                      tol_angle=float(cs.tol.angle))
 
 
+def cells_holding(cs: CSpace, states: ArrayLike) -> NDArray[np.bool_]:
+    """(n, num_cells): every cell of ``cs`` holding each state, the answer of
+    :func:`corral.table.containing_cells` (and of ``containing(cs.table, states)``) bit for
+    bit, without the table. When the cells are views of their tasks' flat arrays
+    (:func:`cspace_from_tasks`), a slice's rows are those arrays' rows concatenated (the
+    same values in the same order as the cells' own rows, so the same test): a few
+    concatenations per slice instead of one part per cell (~0.1 ms of a lazy plan)."""
+    flats = _FLATS.get(cs)
+    lo, hi = [s.lo for s in cs.slices], [s.hi for s in cs.slices]
+    tol = cs.tol
+    if flats is None:
+        return containing_cells(cs.cells, lo, hi, states, tol_feas=tol.feas,
+                                tol_angle=tol.angle)
+
+    def rows_of(need: list[int]) -> list[SliceCells]:
+        parts: dict[int, list[tuple[int, Flat]]] = {k: [] for k in need}
+        first = 0  # the task's first cell
+        for k, flat in flats:
+            if k in parts:
+                parts[k].append((first, flat))
+            first += len(flat[6])
+        out: list[SliceCells] = []
+        for k in need:
+            got = [(c0, f) for c0, f in parts[k] if len(f[6])]
+            if not got:
+                out.append(None)
+                continue
+            As, bs, starts = [], [], []
+            rows = 0
+            for _c0, (A, b, ra, _V, _va, _C, R) in got:
+                n = len(R)
+                r0, r1 = int(ra[0]), int(ra[n])
+                As.append(A[r0:r1])
+                bs.append(b[r0:r1])
+                starts.append(ra[:n] + (rows - r0))
+                rows += r1 - r0
+            counts = [len(f[6]) for _, f in got]
+            first = got[0][0]
+            if all(got[i + 1][0] == got[i][0] + counts[i] for i in range(len(got) - 1)):
+                ids = np.arange(first, first + sum(counts), dtype=np.intp)  # (one run)
+            else:
+                ids = np.concatenate([np.arange(c0, c0 + m, dtype=np.intp)
+                                      for (c0, _), m in zip(got, counts, strict=True)])
+            one = len(got) == 1
+            out.append((As[0] if one else np.concatenate(As), bs[0] if one else np.concatenate(bs),
+                        (starts[0] if one else np.concatenate(starts)).astype(np.intp),
+                        ids))
+        return out
+
+    return containing_rows(len(cs.cells), rows_of, lo, hi, states, tol_feas=tol.feas,
+                           tol_angle=tol.angle)
+
+
 def scenario_districts(scenario: Scenario, slices: Sequence[Slice] | None = None, *,
                        tol: Tolerance | None = None,
                        tree: STRtree | None = None) -> tuple[FloatArray, ...]:
@@ -292,6 +356,13 @@ def _slice_task(
     return decompose(base, store.cobstacles(sl, obstacle_ids), tol=tol)
 
 
+def _relevant_union(relevant: Sequence[NDArray[np.intp]]) -> NDArray[np.intp]:
+    """The obstacles relevant to some district, ascending (``np.unique`` of their
+    concatenation, from a set: ``np.unique`` imports ``numpy.ma`` on its first call, ~16 ms
+    of a fresh process's first lazy plan)."""
+    return np.array(sorted({i for r in relevant for i in r.tolist()}), np.intp)
+
+
 #: A lazy build's slice computes the rows of every relevant obstacle on its first task when
 #: there are at most this many (:attr:`BuildInputs._task_rows`).
 TASK_PREFETCH_MAX = 48
@@ -324,8 +395,7 @@ class BuildInputs:
     def _slice_rows(self) -> SliceRows:
         """The rows of a full build: a slice's first task computes those of every obstacle
         relevant to some district, in one batch."""
-        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
-               else np.zeros(0, np.intp))
+        ids = _relevant_union(self.relevant)
         return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=ids)
 
     @cached_property
@@ -338,8 +408,7 @@ class BuildInputs:
         paper: 7, ~0.08 instead of ~0.7). Beyond it (a map) each task computes only its own
         missing ones. The rows of an obstacle do not depend on the batch
         (:func:`~corral.cspace.rows.cobstacle_rows_many`)."""
-        ids = (np.unique(np.concatenate(self.relevant)) if self.relevant
-               else np.zeros(0, np.intp))
+        ids = _relevant_union(self.relevant)
         prefetch = ids if len(ids) <= TASK_PREFETCH_MAX else None
         return SliceRows(self.obstacles, self.clearance, tol=self.tol, prefetch=prefetch)
 
@@ -364,6 +433,7 @@ class BuildInputs:
 _INPUTS: dict[tuple[str, Tolerance], BuildInputs] = {}
 _INPUTS_MAX = 8
 on_clear(_INPUTS.clear)
+on_clear(clear_slice_tables)  # the table's memo of slices-only tables (cells_holding)
 
 
 def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildInputs:
@@ -464,27 +534,49 @@ def cells_of_pieces(pieces: Pieces | Sequence[Piece], start: int, k: int,
             for j, p in enumerate(pieces)]
 
 
+def _renumbered(cells: Sequence[Cell], start: int) -> list[Cell]:
+    """``cells`` numbered from ``start`` on: themselves when they are already, else new cells
+    with the same fields (the same arrays) but the index."""
+    if all(c.index == start + i for i, c in enumerate(cells)):
+        return list(cells)
+    new = object.__new__
+    out = []
+    for i, c in enumerate(cells):
+        cell = new(Cell)
+        cell.__dict__.update(index=start + i, slice=c.slice, district=c.district, A=c.A, b=c.b,
+                             vertices=c.vertices, center=c.center, radius=c.radius)
+        out.append(cell)
+    return out
+
+
 def cspace_from_tasks(scenario: Scenario, inputs: BuildInputs,
                       results: Sequence[tuple[tuple[int, int], Sequence[Piece]]], *,
-                      seconds: float, complete: bool = True, stats: dict | None = None) -> CSpace:
+                      seconds: float, complete: bool = True, stats: dict | None = None,
+                      made: Sequence[Sequence[Cell]] | None = None) -> CSpace:
     """The :class:`CSpace` of the tasks' pieces, cells numbered in the order given.
 
     A task's :class:`~corral.cspace.decompose.Pieces` (what :func:`_cell_task` returns): the
     cells keep views of its flat arrays; any other sequence of pieces: copied read-only
-    where they are not already (:meth:`Cell.from_piece`).
+    where they are not already (:meth:`Cell.from_piece`). ``made``: per task, its cells as
+    :func:`cells_of_pieces` made them already under another numbering (a lazy search's,
+    in build order): they are kept where their index is the new one, else the same fields
+    are renumbered (the same cells, without making their views again).
 
     ``complete=False`` marks a C-space holding only some tasks (a lazy build): its cells are
     exact, but places outside the built tasks have no cells although they may be free.
     """
     cells: list[Cell] = []
     flats: list[tuple[int, Flat]] | None = []
-    for (k, di), pieces in results:
+    for t, ((k, di), pieces) in enumerate(results):
         if flats is not None:
             if isinstance(pieces, Pieces):
                 flats.append((k, pieces.flat))
             else:
                 flats = None  # some cells are not views of flat arrays
-        cells += cells_of_pieces(pieces, len(cells), k, di + 1)
+        if made is not None:
+            cells += _renumbered(made[t], len(cells))
+        else:
+            cells += cells_of_pieces(pieces, len(cells), k, di + 1)
     base = {"reach": inputs.reach, "relevant_per_district": [len(r) for r in inputs.relevant]}
     cs = CSpace(slices=inputs.slices, districts=inputs.districts, obstacles=inputs.obstacles,
                 cells=tuple(cells), clearance=inputs.clearance, abstraction=inputs.abstraction,

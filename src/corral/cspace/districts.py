@@ -71,8 +71,11 @@ def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
     t = _candidates(mid - q, mid + q, CUT_CANDIDATES)
     hits: list[int] | None = None
     if len(obs_lo) <= _SMALL_COUNT:
-        los = [a - reach for a in np.asarray(obs_lo, float).tolist()]
-        his = [b + reach for b in np.asarray(obs_hi, float).tolist()]
+        # a list of floats (auto_districts' few) as it is, else its float values
+        lo_f = obs_lo if isinstance(obs_lo, list) else np.asarray(obs_lo, float).tolist()
+        hi_f = obs_hi if isinstance(obs_hi, list) else np.asarray(obs_hi, float).tolist()
+        los = [a - reach for a in lo_f]
+        his = [b + reach for b in hi_f]
         if all(a <= b for a, b in zip(los, his, strict=True)):
             # the extents holding x: those starting at or before x less those ending before
             # it (each of which starts before it too), two bisections of the sorted ends
@@ -85,8 +88,14 @@ def _best_cut(lo: float, hi: float, obs_lo: Sequence[float] | FloatArray,
         hi_r = np.asarray(obs_hi, float)[None, :] + reach
         hits = ((lo_r <= T[:, None]) & (T[:, None] <= hi_r)).sum(axis=1).tolist()
     # the fewest hits, then the least distance to the middle, then the first (a stable
-    # lexsort's order)
-    best = min(range(len(t)), key=lambda i: (hits[i], abs(t[i] - mid)))
+    # lexsort's order; min's with a key, written out)
+    best, bh, bd = 0, hits[0], abs(t[0] - mid)
+    for i in range(1, len(t)):
+        h = hits[i]
+        if h <= bh:
+            d = abs(t[i] - mid)
+            if h < bh or d < bd:
+                best, bh, bd = i, h, d
     return t[best]
 
 
@@ -156,9 +165,15 @@ def auto_districts(
         geoms[:] = [g for _, g in level]
         box_of = shapely.bounds(geoms).tolist()
         which, hit = tree.query(geoms, predicate="dwithin", distance=reach)
-        order = np.argsort(which, kind="stable")
-        hit = hit[order]
-        cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
+        wl = which.tolist()
+        if all(a <= b for a, b in zip(wl, wl[1:], strict=False)):
+            # already by piece (GEOS answers piece by piece): the stable sort below is the
+            # identity, and its searchsorted the same bisections of the list
+            cuts = [bisect_left(wl, i) for i in range(len(level) + 1)]
+        else:
+            order = np.argsort(which, kind="stable")
+            hit = hit[order]
+            cuts = np.searchsorted(which[order], np.arange(len(level) + 1)).tolist()
         owners: list[tuple[int, int]] = []
         halves: list[tuple[float, float, float, float]] = []  # the boxes' corners
         hits = hit.tolist()
@@ -195,8 +210,9 @@ def auto_districts(
         lengths = shapely.length(parts).tolist()
         nxt = []
         start = 0
-        for j, (piece, o) in enumerate(zip(parts.tolist(), of.tolist(), strict=True)):
-            if j == 0 or o != of[j - 1]:
+        ofl = of.tolist()
+        for j, (piece, o) in enumerate(zip(parts.tolist(), ofl, strict=True)):
+            if j == 0 or o != ofl[j - 1]:
                 start = j
             if isinstance(piece, Polygon) and areas[j] > tol.feas * max(1.0, lengths[j]):
                 i, h = owners[o]

@@ -185,7 +185,8 @@ class _TaskDistance:
 
     def __call__(self, x: int) -> float:
         done, tent, heap = self.done, self.tent, self.heap
-        q, nd, lateral, w_rot = self.q, self.nd, self.lateral, self.w_rot
+        nd, lateral, w_rot = self.nd, self.lateral, self.w_rot
+        n = self.q * nd
         pop, push = heapq.heappop, heapq.heappush
         while done[x] is None and heap:
             d, u = pop(heap)
@@ -193,18 +194,23 @@ class _TaskDistance:
                 continue
             done[u] = d
             k, di = divmod(u, nd)
-            base = k * nd
+            base = u - di  # k * nd
             for dj, w in lateral[di]:
                 y = base + dj
                 t = d + w
-                if done[y] is None and t < tent[y]:
+                if t < tent[y] and done[y] is None:
                     tent[y] = t
                     push(heap, (t, y))
             t = d + w_rot[k]
-            for y in (((k + 1) % q) * nd + di, ((k - 1) % q) * nd + di):
-                if done[y] is None and t < tent[y]:
-                    tent[y] = t
-                    push(heap, (t, y))
+            # the same district in slices k + 1 and k - 1 (θ wraps): ((k ± 1) % q) * nd + di
+            y = (base + nd) % n + di
+            if t < tent[y] and done[y] is None:
+                tent[y] = t
+                push(heap, (t, y))
+            y = (base - nd) % n + di
+            if t < tent[y] and done[y] is None:
+                tent[y] = t
+                push(heap, (t, y))
         dx = done[x]
         return math.inf if dx is None else dx
 
@@ -266,37 +272,50 @@ def _end_tasks(inputs: BuildInputs, states: list[State]) -> list[list[Task]]:
     """:func:`_state_tasks` of several states at once: one slice test and one distance query
     for all (elementwise the same operations: ``Slice.contains_angle``'s formula and
     GEOS' point-polygon distance)."""
+    return _end_tasks_in(inputs, states)[0]
+
+
+def _end_tasks_in(inputs: BuildInputs, states: list[State]
+                  ) -> tuple[list[list[Task]], list[list[bool]]]:
+    """:func:`_end_tasks` and, per state, which slices hold its θ (:func:`_in_slices`)."""
     tol = inputs.tol
     st = _static(inputs)
     Z = np.array([s.as_array() for s in states])
     in_slice = _in_slices(inputs, Z)
     pts = np.asarray(shapely.points(Z[:, :2]), dtype=object)
-    near = shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas
+    near = (shapely.distance(st.polys[None, :], pts[:, None]) <= 10 * tol.feas).tolist()
     index = st.index
+    holds = in_slice.tolist()
     out = []
     for j in range(len(states)):
-        ks = [index[k] for k in np.flatnonzero(in_slice[j]).tolist()]
-        ds = np.flatnonzero(near[j]).tolist()
+        ks = [index[k] for k, h in enumerate(holds[j]) if h]
+        ds = [di for di, h in enumerate(near[j]) if h]
         out.append([(k, di) for k in ks for di in ds])
-    return out
+    return out, holds
 
 
-def _holding(pieces: Pieces, first: int, z5: FloatArray, tol: Tolerance) -> list[int]:
-    """The cells of one task (its ``pieces``, numbered from ``first``) that hold the state
-    ``z5`` whose θ lies in their slice (the caller's test, :func:`_in_slices`): (x, y, w, h)
-    in the cell within ``tol.feas`` (as ``Cell.contains``), for all at once.
+def _holding(pieces: Pieces, first: int, zs: list[FloatArray], tol: Tolerance
+             ) -> list[list[int]]:
+    """Per state of ``zs``, the cells of one task (its ``pieces``, numbered from ``first``)
+    that hold it, for states whose θ lies in their slice (the caller's test,
+    :func:`_in_slices`) and whose (x, y, w, h) is the entry of ``zs``: in the cell within
+    ``tol.feas`` (as ``Cell.contains``), for all cells at once.
 
     The product runs on the task's flat rows, which are its cells' rows concatenated in
     piece order: the same matrix as a concatenation of the cells' own rows, so the same
-    bits (a BLAS product's bits may depend on a row's place in the matrix)."""
+    bits (a BLAS product's bits may depend on a row's place in the matrix); one product
+    per state (a matrix product of several might sum otherwise)."""
     A, b, ra = pieces.flat[:3]
     n = len(ra) - 1
     if n <= 0:
-        return []
+        return [[] for _ in zs]
     r1 = int(ra[-1])
-    inside = A[:r1] @ z5[[0, 1, 3, 4]] <= b[:r1] + tol.feas
-    ok = np.logical_and.reduceat(inside, ra[:-1])
-    return (np.flatnonzero(ok) + first).tolist()
+    A1, bf, starts = A[:r1], b[:r1] + tol.feas, ra[:-1]
+    out = []
+    for z4 in zs:
+        ok = np.logical_and.reduceat(A1 @ z4 <= bf, starts)
+        out.append([i + first for i in np.flatnonzero(ok).tolist()])
+    return out
 
 
 class _UnionFind:
@@ -353,9 +372,10 @@ class _UnionFind:
         self.members[keep], self.members[gone] = a_list, []
 
     def union_all(self, us: list[int], vs: list[int]) -> None:
-        """:meth:`union` of every pair ``(us[t], vs[t])``, in order (the roots found inline,
-        by :meth:`find`'s path halving: most pairs are already joined)."""
-        p, union = self.parent, self.union
+        """:meth:`union` of every pair ``(us[t], vs[t])``, in order: the same steps written
+        inline (the roots by :meth:`find`'s path halving; most pairs are already joined)."""
+        p, side, members = self.parent, self.side, self.members
+        j1, j2 = self.joined
         for a, b in zip(us, vs, strict=True):
             while p[a] != a:
                 p[a] = p[p[a]]
@@ -363,8 +383,27 @@ class _UnionFind:
             while p[b] != b:
                 p[b] = p[p[b]]
                 b = p[b]
-            if a != b:
-                union(a, b)
+            if a == b:
+                continue
+            if b < a:  # a keeps, b goes (the lower root keeps, as in union)
+                a, b = b, a
+            sk, sg = side[a], side[b]
+            if sk != sg:
+                if sk & 1 and not sg & 1:
+                    j1.extend(members[b])
+                elif sg & 1 and not sk & 1:
+                    j1.extend(members[a])
+                if sk & 2 and not sg & 2:
+                    j2.extend(members[b])
+                elif sg & 2 and not sk & 2:
+                    j2.extend(members[a])
+                side[a] = sk | sg
+            p[b] = a
+            la, lb = members[a], members[b]
+            if len(la) < len(lb):  # the smaller list moves
+                la, lb = lb, la
+            la.extend(lb)
+            members[a], members[b] = la, []
 
     def take_joined(self) -> tuple[list[int], list[int]]:
         """The cells that joined the start's / goal's component since the last call."""
@@ -400,7 +439,7 @@ class _MeanBounds:
     def __init__(self, part: _Partial, pieces: Pieces, ids: list[int]) -> None:
         self.part, self.pieces = part, pieces
         self.first = ids[0] if ids else 0
-        self.exact: dict[int, FloatArray] = {}
+        self.exact: dict[int, tuple[float, float]] = {}
         self._S: tuple[FloatArray, float, int] | None = None
 
     def _approx(self) -> tuple[FloatArray, float, int]:
@@ -413,25 +452,32 @@ class _MeanBounds:
                        float(np.abs(XY).max()), int(counts.max()))
         return self._S
 
-    def mean(self, i: int) -> FloatArray:
-        """Cell i's (x, y) vertex mean as ``mean`` gives it (m)."""
+    def mean(self, i: int) -> tuple[float, float]:
+        """Cell i's (x, y) vertex mean as ``mean`` gives it (m), as Python floats."""
         m = self.exact.get(i)
         if m is None:
-            m = self.exact[i] = self.part.cells[i].vertices[:, :2].mean(axis=0)
+            mx, my = self.part.cells[i].vertices[:, :2].mean(axis=0).tolist()
+            m = self.exact[i] = (mx, my)
         return m
+
+    def _exact(self, i: int, tx: float, ty: float) -> float:
+        """``float(np.hypot(*(mean(i) - target[:2])))`` (m): the same differences in Python
+        floats (IEEE subtraction either way) and NumPy's hypot, without the 2-vectors."""
+        mx, my = self.mean(i)
+        return float(np.hypot(mx - tx, my - ty))
 
     def least_distance(self, ids: list[int], target: FloatArray) -> float:
         """min over ``ids`` of ``float(np.hypot(*(mean(i) - target[:2])))`` (m)."""
+        tx, ty = float(target[0]), float(target[1])
         if len(ids) <= MEAN_FILTER_MIN:  # a few cells: each one's own mean is cheaper
-            return min(float(np.hypot(*(self.mean(i) - target[:2]))) for i in ids)
+            return min(self._exact(i, tx, ty) for i in ids)
         S, span, nv = self._approx()
         loc = np.asarray(ids, np.intp) - self.first
-        tx, ty = float(target[0]), float(target[1])
         da = np.hypot(S[loc, 0] - tx, S[loc, 1] - ty)
         lo = float(da.min())
         margin = MEAN_FILTER_SLACK * nv * (span + abs(tx) + abs(ty) + lo + 1.0)
         cand = np.flatnonzero(da <= lo + margin).tolist()
-        return min(float(np.hypot(*(self.mean(ids[j]) - target[:2]))) for j in cand)
+        return min(self._exact(ids[j], tx, ty) for j in cand)
 
 
 class _TieBreak:
@@ -446,8 +492,15 @@ class _TieBreak:
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
         self._f: tuple[_TaskDistance, _TaskDistance] | None = None
+        self._memo: dict[Task, float] = {}  # the values given (a heap compares a key often)
 
     def __call__(self, t: Task) -> float:
+        v = self._memo.get(t)
+        if v is None:
+            v = self._memo[t] = self._value(t)
+        return v
+
+    def _value(self, t: Task) -> float:
         if self._f is None:
             lateral, wr = self.static.arcs(self.inputs)
             nd = self.nd
@@ -490,7 +543,7 @@ class _Search:
     stop; ``ring`` builds the unbuilt neighbours of given tasks (no queue update)."""
 
     def __init__(self, scenario: Scenario, inputs: BuildInputs, start_tasks: list[Task],
-                 goal_tasks: list[Task]) -> None:
+                 goal_tasks: list[Task], holds: list[list[bool]] | None = None) -> None:
         self.inputs, self.tol = inputs, inputs.tol
         self.q, self.nd = len(inputs.slices), len(inputs.districts)
         self.start_tasks, self.goal_tasks = start_tasks, goal_tasks
@@ -502,8 +555,10 @@ class _Search:
         # every built task's edges (u, v, region) (cells in build order), in build order
         self.found: list[EdgeBatch] = []  # every built task's edges, in build order
         self.z_start, self.z_goal = scenario.start.as_array(), scenario.goal.as_array()
-        # per slice: it holds the start's (goal's) θ
-        self.holds = _in_slices(inputs, np.stack([self.z_start, self.z_goal])).tolist()
+        self.z4_start, self.z4_goal = self.z_start[[0, 1, 3, 4]], self.z_goal[[0, 1, 3, 4]]
+        # per slice: it holds the start's (goal's) θ (given: :func:`_end_tasks_in`'s)
+        self.holds = holds if holds is not None else _in_slices(
+            inputs, np.stack([self.z_start, self.z_goal])).tolist()
         self.start_cells: list[int] = []
         self.goal_cells: list[int] = []
         # per cell: its task; per task: its _MeanBounds (update reads them for both sides)
@@ -519,6 +574,10 @@ class _Search:
             self.queued[t] = -np.inf
         sl0 = inputs.slices[0]
         self.turn = inputs.reach * (sl0.hi - sl0.lo)  # m per slice step
+        # the goal's (start's) task slices, each once (update's turns, per slice on first use)
+        self.ks_goal = sorted({k for k, _ in goal_tasks})
+        self.ks_start = sorted({k for k, _ in start_tasks})
+        self.steps: dict[int, tuple[int, int]] = {}  # slice -> (to the goal's, the start's)
         # per built task: the least distance (m) from a cell of the start's component to the
         # goal (hs) and from a cell of the goal's component to the start (hg); only decrease
         self.hs: dict[Task, float] = {}
@@ -554,13 +613,15 @@ class _Search:
         self.built[t] = new
         self.frontier[0].discard(t)
         self.frontier[1].discard(t)
-        for z, cells, bit, holds in ((self.z_start, self.start_cells, 1, self.holds[0]),
-                                     (self.z_goal, self.goal_cells, 2, self.holds[1])):
-            if not holds[k]:
-                continue
-            for i in _holding(pieces, new[0] if new else 0, z, self.tol):
-                cells.append(i)
-                self.uf.mark(i, bit)
+        sides = [(z, cells, bit) for z, cells, bit, holds in (
+            (self.z4_start, self.start_cells, 1, self.holds[0]),
+            (self.z4_goal, self.goal_cells, 2, self.holds[1])) if holds[k]]
+        if sides:
+            held = _holding(pieces, new[0] if new else 0, [z for z, _, _ in sides], self.tol)
+            for (_, cells, bit), ids in zip(sides, held, strict=True):
+                for i in ids:
+                    cells.append(i)
+                    self.uf.mark(i, bit)
         t0 = time.perf_counter()
         found = _new_edges(self.part, self.built, self.cell_task, self.adj, self.q, k, di,
                            new)
@@ -600,18 +661,23 @@ class _Search:
                 if d < dist.get(t, np.inf):
                     dist[t] = d
                     changed.add(t)
-        ks_start = [k for k, _ in self.start_tasks]
-        ks_goal = [k for k, _ in self.goal_tasks]
+        turn, steps, q = self.turn, self.steps, self.q
+        built, queued, heap, tie = self.built, self.queued, self.heap, self.tie
+        inf = math.inf
         for t in sorted(changed):
-            hs, hg = self.hs.get(t, np.inf), self.hg.get(t, np.inf)
+            hs, hg = self.hs.get(t, inf), self.hg.get(t, inf)
             for nb in self.neighbours(t):
                 # the turn still to make counts from the candidate's slice (a neighbour one
                 # slice off waits behind those of t's slice that come as close)
-                h = min(hs + self.turn * _slice_steps(nb[0], ks_goal, self.q),
-                        hg + self.turn * _slice_steps(nb[0], ks_start, self.q))
-                if nb not in self.built and h < self.queued.get(nb, np.inf):
-                    self.queued[nb] = h
-                    heapq.heappush(self.heap, (1, h, _TieKey(self.tie, nb), *nb))
+                k = nb[0]
+                st = steps.get(k)
+                if st is None:
+                    st = steps[k] = (_slice_steps(k, self.ks_goal, q),
+                                     _slice_steps(k, self.ks_start, q))
+                h = min(hs + turn * st[0], hg + turn * st[1])
+                if nb not in built and h < queued.get(nb, inf):
+                    queued[nb] = h
+                    heapq.heappush(heap, (1, h, _TieKey(tie, nb), *nb))
 
     def closed(self) -> bool:
         """One side's component has no unbuilt neighbouring task left (nor unbuilt own
@@ -680,10 +746,10 @@ def lazy_graph(scenario: Scenario, *, tol: Tolerance | None = None,
     inputs = inputs if inputs is not None else build_inputs(scenario, tol=tol)
     t_inputs = time.perf_counter() - t0
     q, nd = len(inputs.slices), len(inputs.districts)
-    start_tasks, goal_tasks = _end_tasks(inputs, [scenario.start, scenario.goal])
+    (start_tasks, goal_tasks), holds = _end_tasks_in(inputs, [scenario.start, scenario.goal])
     if q < 3 or not start_tasks or not goal_tasks:
         return None, LazyStats(q * nd, (), time.perf_counter() - t0, False, t_inputs)
-    search = _Search(scenario, inputs, start_tasks, goal_tasks)
+    search = _Search(scenario, inputs, start_tasks, goal_tasks, holds)
     joined = search.run()
     complete = len(search.built) == q * nd
     graph = None
@@ -772,9 +838,11 @@ def _assemble(scenario: Scenario, inputs: BuildInputs, search: _Search, complete
     remap = np.empty(len(part.cells), np.intp)
     remap[[i for t in tasks for i in built[t]]] = np.arange(len(part.cells))
     cs = cspace_from_tasks(
-        # a task's cells are its pieces in order (_build_task), so its Pieces make them
+        # a task's cells are its pieces in order (_build_task): the search's cells are kept
+        # (or renumbered) instead of being made again from its Pieces
         scenario, inputs, [(t, part.pieces[t]) for t in tasks],
-        seconds=seconds, complete=complete,
+        seconds=seconds, complete=complete, made=[[part.cells[i] for i in built[t]]
+                                                  for t in tasks],
         stats={"executor": "lazy", "tasks_built": len(built),
                "tasks_total": len(inputs.slices) * len(inputs.districts)})
     return CellGraph(cspace=cs, edges=batch_table(search.found, remap), build_seconds=0.0)

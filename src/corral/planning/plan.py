@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cspace.build import cells_holding
 from ..errors import NoPathCertificate, NoPathError, PlanError
 from ..geometry.angles import unwrap
 from ..geometry.hpoly import readonly
 from ..scenario import Costs, State
-from ..table import containing, containing_cells
+from ..table import containing
 from .graph import CellGraph, Edge, EdgeTable
 
 __all__ = ["Plan", "edge_costs", "plan_route", "dijkstra_to_goal"]
@@ -85,15 +86,13 @@ def edge_costs(graph: CellGraph, costs: Costs) -> FloatArray:
 #: the Edge objects is most of a Dijkstra's time (~1.5 ms of ~2.5 ms on
 #: examples/room_32_32_4.toml), and a graph's edges never change (frozen dataclasses).
 _TOPOLOGY: weakref.WeakKeyDictionary[CellGraph, tuple[NDArray[np.intp], NDArray[np.intp],
-                                                       NDArray[np.intp], bool]] = (
+                                                       NDArray[np.intp]]] = (
     weakref.WeakKeyDictionary())
 
 
-def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
-                                         NDArray[np.intp], bool]:
-    """``(a, b, index, simple)``: the edges' cells ``a < b`` and indices in ``graph.edges``
-    order, self-loops left out (they change no path); ``simple`` when no two edges join the
-    same pair."""
+def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """``(a, b, index)``: the edges' cells ``a < b`` and indices in ``graph.edges`` order,
+    self-loops left out (they change no path)."""
     try:
         return _TOPOLOGY[graph]
     except (KeyError, TypeError):  # TypeError: a graph-like object that is not weak-referable
@@ -101,9 +100,8 @@ def _topology(graph: CellGraph) -> tuple[NDArray[np.intp], NDArray[np.intp],
     u, v, idx = _ends(graph)
     keep = u != v
     a, b, idx = np.minimum(u, v)[keep], np.maximum(u, v)[keep], idx[keep]
-    simple = len(np.unique(a * max(graph.num_cells, 1) + b)) == len(a)
     out = (readonly(a, dtype=np.intp), readonly(b, dtype=np.intp),
-           readonly(idx, dtype=np.intp), simple)
+           readonly(idx, dtype=np.intp))
     try:
         _TOPOLOGY[graph] = out
     except TypeError:
@@ -239,10 +237,12 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
     dist = np.full(n, np.inf)
     succ = np.full(n, -1, np.intp)
     sedge = np.full(n, -1, np.intp)
-    goals = np.unique(np.asarray(list(goal_cells), dtype=np.intp))
+    # np.unique's values (ascending, each once) from a set: np.unique imports numpy.ma on
+    # its first call (~16 ms of a fresh process's first plan)
+    goals = np.array(sorted({int(c) for c in goal_cells}), np.intp)
     if n == 0 or goals.size == 0:
         return dist, succ, sedge
-    a, b, idx, simple = _topology(graph)
+    a, b, idx = _topology(graph)
     w = np.asarray(weights, dtype=float)[idx]
     if len(a) <= HEAP_MAX_EDGES:
         return _heap_dijkstra(n, a, b, idx, w, goals)
@@ -250,6 +250,8 @@ def dijkstra_to_goal(graph: CellGraph, goal_cells: list[int],
         # imported here: a small graph (the heap above) never needs SciPy (0.2 s to import)
         from scipy.sparse.csgraph import dijkstra
 
+        # no two edges join the same pair (else the matrix keeps the cheapest of them)
+        simple = len(np.unique(a * max(n, 1) + b)) == len(a)
         M = _cost_matrix(n, a, b, w, simple)
         dist = np.asarray(dijkstra(M, directed=True, indices=goals, min_only=True), float)
     # both directions of every edge, parallel ones too: arc i runs src[i] -> dst[i], from the
@@ -452,9 +454,7 @@ def plan_route(graph: CellGraph, start: State, goal: State, costs: Costs) -> Pla
     if "table" in cs.__dict__:  # made already (cached_property)
         held = containing(cs.table, S)
     else:  # the same test without making the table (a first query, e.g. a lazy plan)
-        held = containing_cells(cs.cells, [sl.lo for sl in cs.slices],
-                                [sl.hi for sl in cs.slices], S, tol_feas=cs.tol.feas,
-                                tol_angle=cs.tol.angle)
+        held = cells_holding(cs, S)
     start_cells = np.flatnonzero(held[0]).tolist()
     goal_cells = np.flatnonzero(held[1]).tolist()
     if not goal_cells or not start_cells:
