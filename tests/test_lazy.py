@@ -309,15 +309,18 @@ def test_plan_route_end_cells_are_each_states_cells(both):
         assert list(p.start_cells) == starts and list(p.goal_cells) == goals
 
 
-def test_a_fresh_lazy_plan_does_not_import_numpy_ma():
-    """A lazy plan in a fresh process (a scenario without a group) never calls ``np.unique``,
+@pytest.mark.parametrize("group", [False, True])
+def test_a_fresh_lazy_plan_does_not_import_numpy_ma(group):
+    """A lazy plan in a fresh process (with or without a group) never calls ``np.unique``,
     whose first call imports ``numpy.ma`` (~16 ms, the largest part of a fresh process's
-    first plan): the plan's own unique values come from sets."""
+    first plan): the plan's own unique values, and the group's candidate grids
+    (``robots.constraints._grid_rows``), come from sets."""
     import subprocess
     import sys
 
     d = small_dict()
-    del d["group"]
+    if not group:
+        del d["group"]
     code = ("import json, sys\n"
             "from corral import scenario_from_dict\n"
             "from corral.pipeline import plan_scenario\n"

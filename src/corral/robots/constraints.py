@@ -359,10 +359,11 @@ class GroupLayout:
 def _grid_rows(n: int, radius: float, controller: str
                ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
     """Candidate grids (one per row count: the fewest columns for it) and their rows."""
-    nr = np.unique(-(-n // np.arange(1, n + 1)))
-    nc = -(-n // nr)
-    nr = -(-n // nc)  # the fewest rows for those columns
-    keep = np.unique(np.column_stack([nc, nr]), axis=0)
+    # (columns, the fewest rows for them) for every row count, sorted, in plain ints: NumPy's
+    # unique would import numpy.ma (~8-16 ms of a fresh process's first plan)
+    rows = {-(-n // k) for k in range(1, n + 1)}
+    pairs = sorted({(-(-n // r), -(-n // -(-n // r))) for r in rows})
+    keep = np.array(pairs, dtype=np.int64).reshape(-1, 2)
     nc, nr = keep[:, 0], keep[:, 1]
     if controller == "navigation":  # λ = (k − 1)/k: (k − 1)/λ = k (a single line: 0)
         kx, ky = np.where(nc > 1, nc, 0), np.where(nr > 1, nr, 0)
