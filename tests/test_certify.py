@@ -328,7 +328,7 @@ def test_the_duality_bound_bounds_the_maximum():
     assert got[1].value == pytest.approx(0.5) and 0.5 <= got[1].bound <= 0.5 + 1e-9
     assert all(g.feasible for g in got)
     # a deliberately poor solution still gets a valid (tightened) bound
-    t = s.tighten(lps[0], dataclasses.replace(got[0], bound=math.inf))
+    t = s.tighten(lps[0], got[0]._replace(bound=math.inf))
     assert 2.5 <= t.bound <= 2.5 + 1e-9
 
 

@@ -47,15 +47,17 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import highspy
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
 from .errors import CertificationError, PolicyError, ScenarioError
 from .geometry.angles import TWO_PI, offset_from, offset_near, remainder_near
 from .geometry.rect import clearance as true_clearance
+from .geometry.rect import rectangles
 from .limits import DEFAULT_LIMITS, Limits
 from .planning import store
 from .planning.graph import CellGraph, Edge, EdgeTable
@@ -384,9 +386,12 @@ class _Scene:
 
 
 # ------------------------------------------------------------------------------ LPs
-@dataclass(frozen=True, eq=False)
-class _LP:
-    """maximise ``c·x`` subject to ``M x <= u``, ``E x = e``, ``lo <= x <= up``."""
+class _LP(NamedTuple):
+    """maximise ``c·x`` subject to ``M x <= u``, ``E x = e``, ``lo <= x <= up``.
+
+    A named tuple, not a frozen dataclass: a city map makes ~300,000 of these (and of
+    :class:`_Sol`), and a frozen dataclass's ``__init__`` (one ``object.__setattr__`` per
+    field) cost ~1 s of the certification there; a tuple is as immutable."""
 
     M: FloatArray
     u: FloatArray
@@ -397,11 +402,11 @@ class _LP:
     e: FloatArray | None = None
 
 
-@dataclass(frozen=True, eq=False)
-class _Sol:
+class _Sol(NamedTuple):
     """``bound``: a proved upper bound on the maximum (weak duality; +inf when none);
     ``x``/``value``: the solver's point and its objective (None when there is none);
-    ``feasible``: the point passes the constraints in NumPy within ``feas``."""
+    ``feasible``: the point passes the constraints in NumPy within ``feas``. (A named tuple
+    for the reason given at :class:`_LP`.)"""
 
     bound: float
     value: float | None
@@ -479,37 +484,40 @@ class _Solver:
         inf = highspy.kHighsInf
         d = len(part[0].c)
         k = len(part)
-        Ms, lo_r, up_r, eq = [], [], [], []
-        for lp in part if any(lp.E is not None for lp in part) else ():
-            if lp.E is None or lp.e is None or not len(lp.E):
-                Ms.append(lp.M)
-                lo_r.append(np.full(len(lp.M), -inf))
-                up_r.append(lp.u)
-                eq.append(np.zeros(len(lp.M), bool))
-                continue
-            ne = len(lp.E)
-            Ms.append(np.vstack([lp.M, lp.E]))
-            lo_r.append(np.concatenate([np.full(len(lp.M), -inf), lp.e]))
-            up_r.append(np.concatenate([lp.u, lp.e]))
-            eq.append(np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
-        if not Ms:  # no equality rows: the same arrays, made at once
+        # (np.concatenate, not np.vstack: the same arrays for these 2-D rows and 1-D vectors
+        # of length d, without vstack's per-argument atleast_2d, ~2 s on a city map)
+        if any(lp.E is not None for lp in part):
+            Ms, lo_r, up_r, eq = [], [], [], []
+            for lp in part:
+                if lp.E is None or lp.e is None or not len(lp.E):
+                    Ms.append(lp.M)
+                    lo_r.append(np.full(len(lp.M), -inf))
+                    up_r.append(lp.u)
+                    eq.append(np.zeros(len(lp.M), bool))
+                    continue
+                ne = len(lp.E)
+                Ms.append(np.concatenate([lp.M, lp.E]))
+                lo_r.append(np.concatenate([np.full(len(lp.M), -inf), lp.e]))
+                up_r.append(np.concatenate([lp.u, lp.e]))
+                eq.append(np.concatenate([np.zeros(len(lp.M), bool), np.ones(ne, bool)]))
+            rlo, rup, iseq = np.concatenate(lo_r), np.concatenate(up_r), np.concatenate(eq)
+        else:  # no equality rows
             Ms = [lp.M for lp in part]
-            lo_r = [np.full(sum(len(x) for x in Ms), -inf)]
-            up_r = [lp.u for lp in part]
-            eq = [np.zeros(len(lo_r[0]), bool)]
-        M = np.vstack(Ms)
+            rup = np.concatenate([lp.u for lp in part])
+            rlo = np.full(len(rup), -inf)
+            iseq = np.zeros(len(rup), bool)
+        M = np.concatenate(Ms)
         nrows = np.array([len(x) for x in Ms])
         owner = np.repeat(np.arange(k), nrows)
         nr = len(M)
         index = (owner[:, None] * d + np.arange(d)[None, :]).astype(np.int32).ravel()
         start = np.arange(0, nr * d + 1, d, dtype=np.int32)
-        C = np.vstack([lp.c for lp in part])
-        LO = np.vstack([lp.lo for lp in part])
-        UP = np.vstack([lp.up for lp in part])
-        rup = np.concatenate(up_r)
+        C = np.concatenate([lp.c for lp in part]).reshape(k, d)
+        LO = np.concatenate([lp.lo for lp in part]).reshape(k, d)
+        UP = np.concatenate([lp.up for lp in part]).reshape(k, d)
         h = self.h
         h.passModel(k * d, nr, nr * d, int(highspy.MatrixFormat.kRowwise), 1, 0.0,
-                    -C.ravel(), LO.ravel(), UP.ravel(), np.concatenate(lo_r), rup, start,
+                    -C.ravel(), LO.ravel(), UP.ravel(), rlo, rup, start,
                     index, np.ascontiguousarray(M).ravel(), np.zeros(k * d, np.int32))
         h.run()
         self.count += k
@@ -518,7 +526,6 @@ class _Solver:
         sol = h.getSolution()
         X = np.array(sol.col_value, float).reshape(k, d)
         y = -np.array(sol.row_dual, float)
-        iseq = np.concatenate(eq)
         y = np.where(iseq, y, np.maximum(y, 0.0))
         first = np.concatenate([[0], np.cumsum(nrows)[:-1]])
         R = C - np.add.reduceat(y[:, None] * M, first, axis=0)
@@ -534,7 +541,7 @@ class _Solver:
         bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
         vl = value.tolist()
         fl = feasible.tolist()
-        return [_Sol(bl[t], vl[t], X[t], fl[t]) for t in range(k)]
+        return list(map(_Sol, bl, vl, X, fl))  # X's rows, as X[t]
 
 
 # ------------------------------------------------------------------------------ cells
@@ -575,9 +582,11 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lo, up = sc.lo, sc.up
     cap = float(np.max(up - lo))
     # Chebyshev balls of P ∩ box: an interior point for sampling, and emptiness
-    cheb = solver.solve([_LP(np.column_stack([A, np.linalg.norm(A, axis=1)]), b,
-                             np.array([0, 0, 0, 0, 1.0]), np.append(lo, -cap),
-                             np.append(up, cap)) for A, b in zip(As, bs, strict=True)])
+    # (the objective and the variables' box are one array each, shared by the LPs, which
+    # only read them)
+    c_r, lo_r, up_r = np.array([0, 0, 0, 0, 1.0]), np.append(lo, -cap), np.append(up, cap)
+    cheb = solver.solve([_LP(np.column_stack([A, np.linalg.norm(A, axis=1)]), b, c_r, lo_r,
+                             up_r) for A, b in zip(As, bs, strict=True)])
     live = np.zeros(n, bool)
     centers = np.zeros((n, 4))
     radii = np.zeros(n)
@@ -612,7 +621,7 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
             c = np.zeros(4)
             c[j] = sgn
             units.append(c)
-    axis_of = {id(c): (int(np.flatnonzero(c)[0]), bool(c[np.flatnonzero(c)[0]] > 0))
+    axis_of = {id(c): (int(np.flatnonzero(c)[0]), int(c[np.flatnonzero(c)[0]] > 0))
                for c in units}
     for i in ids.tolist():
         A, b, k = As[i], bs[i], int(cell_slice[i])
@@ -633,26 +642,48 @@ def _cells(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
             lps.append(_LP(A, b, c, lo, up))
             tags.append((int(i), "box", 0.0))
     sols = solver.solve(lps)
-    box = {int(i): np.vstack([lo, up]).copy() for i in ids}
+    bound = np.array([s.bound for s in sols], float)
+    # the box: an LP max ±z_j lowers up_j to its bound, or raises lo_j to minus it, as
+    # Python's min(up_j, bound) and max(lo_j, -bound) (np.where in the same comparison, so
+    # equal to them bit for bit, zeros' signs and NaN included)
+    isbox = np.array([t[1] == "box" for t in tags], bool)
+    bi = np.flatnonzero(isbox)
+    b_cell = np.array([tags[t][0] for t in bi.tolist()], np.intp)
+    b_axis = np.array([axis_of[id(lps[t].c)] for t in bi.tolist()], np.intp).reshape(-1, 2)
+    boxes = np.empty((n, 2, 4))
+    boxes[:, 0], boxes[:, 1] = lo, up
+    bb = bound[bi]
+    for pos, side in ((1, 1), (0, 0)):
+        sel = b_axis[:, 1] == pos
+        cc, jj, vv = b_cell[sel], b_axis[sel, 0], bb[sel] if pos else -bb[sel]
+        cur = boxes[cc, side, jj]
+        boxes[cc, side, jj] = np.where(vv < cur, vv, cur) if pos else np.where(vv > cur, vv,
+                                                                                 cur)
+    box = {int(i): boxes[i] for i in ids}
     bad_rows: set[int] = set()
-    for (i, what, e), s, lp in zip(tags, sols, lps, strict=True):
-        if what == "box":
-            j, pos = axis_of[id(lp.c)]  # (its nonzero coordinate, its sign > 0)
-            if pos:
-                box[i][1, j] = min(box[i][1, j], s.bound)
-            else:
-                box[i][0, j] = max(box[i][0, j], -s.bound)
+    e_row = np.array([t[2] for t in tags], float)
+    # _row_verdict returns at once unless bound > e + feas (its first test, the same numbers)
+    for t in np.flatnonzero(~isbox & ~(bound <= e_row + tol.feas)).tolist():
+        i, what, e = tags[t]
+        _row_verdict(work, i, int(cell_slice[i]), what, e, sols[t], lps[t], bad_rows)
+    # ±e_j rows: max g·z over P is the box's proved bound; the rows whose bound exceeds
+    # e + feas (the same numbers, compared at once), in order, get an LP of their own
+    jsg = {id(g): (int(np.flatnonzero(g)[0]), bool(g[np.flatnonzero(g)[0]] > 0))
+           for rs in rows_of.values() for _, _, g, on in rs if on}
+    a_cell = np.array([t[0] for t in axis], np.intp)
+    a_js = np.array([jsg[id(t[3])] for t in axis], np.intp).reshape(-1, 2)
+    a_e = np.array([t[2] for t in axis], float)
+    got = np.where(a_js[:, 1] > 0, boxes[a_cell, 1, a_js[:, 0]], -boxes[a_cell, 0, a_js[:, 0]])
+    for t in np.flatnonzero(got > a_e + tol.feas).tolist():
+        i, what, e, g = axis[t]
+        if i in bad_rows:
             continue
-        _row_verdict(work, i, int(cell_slice[i]), what, e, s, lp, bad_rows)
-    for i, what, e, g in axis:  # ±e_j rows: max g·z over P is the box's proved bound
-        j = int(np.flatnonzero(g)[0])
-        got = box[i][1, j] if g[j] > 0 else -box[i][0, j]
-        if got > e + tol.feas and i not in bad_rows:
-            c = np.zeros(4)
-            c[j] = g[j]
-            lp = _LP(As[i], bs[i], c, lo, up)
-            _row_verdict(work, i, int(cell_slice[i]), what, e, solver.solve([lp])[0], lp,
-                         bad_rows)
+        j = int(a_js[t, 0])
+        c = np.zeros(4)
+        c[j] = g[j]
+        lp = _LP(As[i], bs[i], c, lo, up)
+        _row_verdict(work, i, int(cell_slice[i]), what, e, solver.solve([lp])[0], lp,
+                     bad_rows)
     _cobstacles(work, cell_slice, As, bs, ids, box)
     _samples(work, cell_slice, As, bs, ids, centers, samples, rng)
 
@@ -688,56 +719,70 @@ def _cobstacles(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     T = sc.T
     lps: list[_LP] = []
     tags2: list[tuple[int, int]] = []
-    stacked: dict[int, tuple[FloatArray, FloatArray, NDArray, NDArray, list[FloatArray]]] = {}
     c_t = np.array([0, 0, 0, 0, 1.0])
-    for i in ids.tolist():
-        k = int(cell_slice[i])
-        bx = box[int(i)]
-        wh = np.maximum(bx[1, 2:], 0.0)
-        reach = float(np.hypot(*(sc.slices[k].M @ wh)))
-        if len(sc.pieces):
-            gap = np.maximum(np.maximum(bx[0, :2] - sc.piece_center,
-                                        sc.piece_center - bx[1, :2]), 0.0)
-            dist = np.hypot(gap[:, 0], gap[:, 1])
-            near = np.flatnonzero(dist <= math.sqrt(2.0) * (sc.piece_radius + sc.margin)
-                                  + reach + tol.feas)
-        else:
-            near = np.zeros(0, np.intp)
-        if not len(near):
-            continue
-        A, b = As[i], bs[i]
-        A0 = np.column_stack([A, np.zeros(len(A))])
-        # a row of the C-obstacle with the cell's whole box on its outer side separates
-        # them (the box's least value of g·z is a sum of per-coordinate minima): the rows of
-        # all near pieces at once (the same products, minima and 4-term row sums as piece
-        # by piece)
-        if k not in stacked:
-            parts = [sc.co_rows(k, j) for j in range(len(sc.pieces))]
-            cnt = np.array([len(f) for _, f in parts], np.int64)
-            stacked[k] = (np.vstack([G for G, _ in parts]), np.concatenate([f for _, f in parts]),
-                          np.cumsum(cnt) - cnt, cnt,
-                          [np.column_stack([G, np.ones(len(G))]) for G, _ in parts])
-        SG, Sf, start, cnt, G1 = stacked[k]
-        cn = cnt[near]
-        first = np.cumsum(cn) - cn
-        idx = np.repeat(start[near] - first, cn) + np.arange(int(cn.sum()))
-        Gn = SG[idx]
-        low = np.sum(np.minimum(Gn * bx[0], Gn * bx[1]), axis=1)
-        sep = np.bincount(np.repeat(np.arange(len(near)), cn)[low >= Sf[idx]],
-                          minlength=len(near)) > 0
-        # (the objective and the variables' box are the cell's: one array each, shared by
-        # its LPs, which only read them)
-        lo_t, up_t = np.append(bx[0], -T), np.append(bx[1], T)
-        for j, away in zip(near.tolist(), sep.tolist(), strict=True):
-            if away:
-                work.pruned += 1
+    o = len(sc.pieces)
+    cells = [int(i) for i in ids.tolist()]
+    if o and cells:
+        # the prune for blocks of cells at once: the same elementwise numbers as cell by
+        # cell (the cell's reach by the same M @ wh, then gaps, hypot and the bound in the
+        # same order), in (cell, piece) order; hand-written as arrays because a loop over a
+        # city map's 18,596 cells cost ~2 s of NumPy calls
+        reach = np.array([float(np.hypot(*(sc.slices[int(cell_slice[i])].M
+                                           @ np.maximum(box[i][1, 2:], 0.0))))
+                          for i in cells])
+        BX = np.stack([box[i] for i in cells])  # (n, 2, 4)
+        ks = np.asarray(cell_slice, np.int64)[np.asarray(cells, np.intp)]
+        rho = math.sqrt(2.0) * (sc.piece_radius + sc.margin)
+        # the C-obstacle rows of every (slice, piece), stacked: start and count of (k, j)
+        used = sorted(set(ks.tolist()))
+        parts = {(k, j): sc.co_rows(k, j) for k in used for j in range(o)}
+        cnt = np.zeros((len(sc.slices), o), np.int64)
+        for (k, j), (_, f) in parts.items():
+            cnt[k, j] = len(f)
+        start = (np.cumsum(cnt.ravel()) - cnt.ravel()).reshape(cnt.shape)
+        keys = [(k, j) for k in range(len(sc.slices)) for j in range(o) if (k, j) in parts]
+        SG = np.concatenate([parts[key][0] for key in keys])
+        Sf = np.concatenate([parts[key][1] for key in keys])
+        G1 = {key: np.column_stack([G, np.ones(len(G))]) for key, (G, _) in parts.items()}
+        A0: dict[int, FloatArray] = {}
+        for s0 in range(0, len(cells), _PRUNE_BLOCK):
+            sl_ = slice(s0, s0 + _PRUNE_BLOCK)
+            bx = BX[sl_]
+            gap = np.maximum(np.maximum(bx[:, None, 0, :2] - sc.piece_center[None],
+                                        sc.piece_center[None] - bx[:, None, 1, :2]), 0.0)
+            dist = np.hypot(gap[..., 0], gap[..., 1])
+            pc, pj = np.nonzero(dist <= rho[None, :] + reach[sl_, None] + tol.feas)
+            if not len(pc):
                 continue
-            f = Sf[start[j]:start[j] + cnt[j]]
-            M = np.vstack([A0, G1[j]])
-            # the variables' box: the cell's proved box (it holds the whole cell), which
-            # keeps the duality bound's box term small
-            lps.append(_LP(M, np.concatenate([b, f]), c_t, lo_t, up_t))
-            tags2.append((int(i), int(j)))
+            # a row of the C-obstacle with the cell's whole box on its outer side separates
+            # them (the box's least value of g·z is a sum of per-coordinate minima)
+            pk = ks[sl_][pc]
+            cn = cnt[pk, pj]
+            first = np.cumsum(cn) - cn
+            idx = np.repeat(start[pk, pj] - first, cn) + np.arange(int(cn.sum()))
+            Gn = SG[idx]
+            own = np.repeat(np.arange(len(pc)), cn)
+            b0, b1 = bx[pc[own], 0], bx[pc[own], 1]
+            low = np.sum(np.minimum(Gn * b0, Gn * b1), axis=1)
+            sep = np.bincount(own[low >= Sf[idx]], minlength=len(pc)) > 0
+            work.pruned += int(np.count_nonzero(sep))
+            keep = np.flatnonzero(~sep)
+            lohi: dict[int, tuple[FloatArray, FloatArray]] = {}
+            for t in keep.tolist():
+                i = cells[s0 + int(pc[t])]
+                j, k = int(pj[t]), int(pk[t])
+                if i not in lohi:
+                    # the variables' box: the cell's proved box (it holds the whole cell),
+                    # which keeps the duality bound's box term small (one array each, shared
+                    # by the cell's LPs, which only read them)
+                    lohi[i] = (np.append(box[i][0], -T), np.append(box[i][1], T))
+                    A = As[i]
+                    A0[i] = np.column_stack([A, np.zeros(len(A))])
+                f = parts[(k, j)][1]
+                lps.append(_LP(np.concatenate([A0[i], G1[(k, j)]]), np.concatenate([bs[i], f]),
+                               c_t, *lohi[i]))
+                tags2.append((i, j))
+            A0.clear()
     work.pairs += len(lps)
     sols = solver.solve(lps)
     hit: set[int] = set()
@@ -781,35 +826,54 @@ def _samples(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
     lo, up = sc.lo, sc.up
     if samples <= 0 or not len(ids):
         return
-    chunks: list[FloatArray] = []
-    owner: list[NDArray[np.intp]] = []
-    for i in ids:
-        A, b, c, k = As[i], bs[i], centers[i], int(cell_slice[i])
-        sl = sc.slices[k]
-        D = rng.normal(size=(samples, 4))
-        D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
-        Ab = np.vstack([A, np.eye(4), -np.eye(4)])
-        bb = np.concatenate([b, up, -lo])
-        AD = D @ Ab.T  # (K, r)
-        slack = np.maximum(bb - Ab @ c, 0.0)
+    cells = [int(i) for i in ids.tolist()]
+    n, K = len(cells), samples
+    # the draws, in the order the generator has always been asked (per cell: directions,
+    # fractions, angles), then the arithmetic on blocks of cells: elementwise and row-wise
+    # the same numbers as cell by cell; the two products with the cell's rows stay per cell
+    # (BLAS, as before). Hand-written as arrays because the per-cell loop cost ~1 s of
+    # NumPy calls on a city map.
+    D = np.empty((n, K, 4))
+    U = np.empty((n, K))
+    TH = np.empty((n, K))
+    for t, i in enumerate(cells):
+        sl = sc.slices[int(cell_slice[i])]
+        D[t] = rng.normal(size=(K, 4))
+        U[t] = rng.uniform(size=K)
+        TH[t] = rng.uniform(sl.lo, sl.hi, K)
+    D /= np.maximum(np.linalg.norm(D, axis=2, keepdims=True), 1e-300)
+    eye = np.vstack([np.eye(4), -np.eye(4)])
+    ulo = np.concatenate([up, -lo])
+    frac = np.where(np.arange(K) % 2 == 0, 1.0 - 1e-9, U)
+    S3 = np.empty((n, K, 5))
+    for s0 in range(0, n, _SAMPLE_BLOCK):
+        blk = cells[s0:s0 + _SAMPLE_BLOCK]
+        r = max(len(bs[i]) for i in blk) + 8
+        AD = np.zeros((len(blk), K, r))
+        slack = np.zeros((len(blk), r))
+        for t, i in enumerate(blk):
+            Ab = np.concatenate([As[i], eye])
+            nr = len(Ab)
+            AD[t, :, :nr] = D[s0 + t] @ Ab.T  # (K, r)
+            slack[t, :nr] = np.maximum(np.concatenate([bs[i], ulo]) - Ab @ centers[i], 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(AD > 0, slack / AD, np.inf)
-        smax = np.min(ratio, axis=1)
+            ratio = np.where(AD > 0, slack[:, None, :] / AD, np.inf)  # padding: AD = 0
+        smax = np.min(ratio, axis=2)
         smax = np.where(np.isfinite(smax), smax, 0.0)
-        frac = np.where(np.arange(samples) % 2 == 0, 1.0 - 1e-9, rng.uniform(size=samples))
-        Z = c + (smax * frac)[:, None] * D
-        th = rng.uniform(sl.lo, sl.hi, samples)
-        th[0] = sl.lo
-        if samples > 1:
-            th[1] = sl.hi
-        chunks.append(np.column_stack([Z[:, :2], th, np.maximum(Z[:, 2:], 0.0)]))
-        owner.append(np.full(samples, i))
-    S = np.vstack(chunks)
-    own = np.concatenate(owner)
-    d = true_clearance(S, sc.scenario.workspace.blocked)
+        c = centers[np.asarray(blk, np.intp)]
+        Z = c[:, None, :] + (smax * frac[s0:s0 + len(blk)])[:, :, None] * D[s0:s0 + len(blk)]
+        S3[s0:s0 + len(blk), :, :2] = Z[:, :, :2]
+        S3[s0:s0 + len(blk), :, 3:] = np.maximum(Z[:, :, 2:], 0.0)
+    TH[:, 0] = [sc.slices[int(cell_slice[i])].lo for i in cells]
+    if K > 1:
+        TH[:, 1] = [sc.slices[int(cell_slice[i])].hi for i in cells]
+    S3[:, :, 2] = TH
+    S = S3.reshape(n * K, 5)
+    own = np.repeat(np.asarray(cells, np.int64), K)
+    d = _sample_clearance(sc, S)
     work.samples += len(S)
     seen: set[int] = set()
-    for t in np.flatnonzero(d < sc.margin - tol.feas):
+    for t in np.flatnonzero(d < sc.margin - tol.feas).tolist():
         i = int(own[t])
         if i in seen:
             continue
@@ -817,6 +881,50 @@ def _samples(work: _Work, cell_slice: NDArray, As: Sequence[FloatArray],
         work.add("sample", i, int(cell_slice[i]), f"a sampled state's true rectangle is "
                  f"{d[t]:.4g} m from the blocked region (clearance {sc.margin:g} m)",
                  witness=tuple(float(v) for v in S[t]), value=float(d[t]))
+
+
+#: Relative rounding margin (dimensionless, times the blocked region's coordinate scale)
+#: of :func:`_sample_clearance`'s pre-acceptance: GEOS's prepared "within distance" and its
+#: distance evaluate the same point-segment distances, each with a rounding error of a few
+#: ulps of the coordinates (~1e-15 relative); 1e-10 leaves a factor of ~10^5. Numerical, not
+#: a scene tolerance (it only sends more samples to the exact distance).
+_SAMPLE_REL = 1e-10
+#: The least side (relative to the same coordinate scale, dimensionless) of a rectangle that
+#: :func:`_sample_clearance` may pre-accept: GEOS's prepared test answers "not within" for
+#: some rectangles collapsed to a point (w = h = 0) that are within (tested in
+#: tests/test_certify_fast.py), so collapsed and near-collapsed ones get the exact distance.
+_SAMPLE_MIN_SIDE = 1e-6
+
+
+def _sample_clearance(sc: _Scene, S: FloatArray) -> FloatArray:
+    """(n,): the exact true-rectangle clearance of the states S (m) wherever it can decide
+    check (f), and +inf for the states proved to clear the blocked region by more than
+    ``margin - feas`` (a "no" of check (f), never a "yes").
+
+    :func:`corral.geometry.rect.clearance` runs GEOS's distance against the whole blocked
+    region for each state, which walks all its segments (~2.5 s for a city map's 148,768
+    samples). GEOS's prepared-geometry "within distance" answers through a spatial index
+    (~4 times faster), so it decides first: a state whose rectangle is not within
+    ``thr = margin - feas + slack`` of the region has a clearance above
+    ``margin - feas`` (``slack`` covers the two evaluations' rounding, :data:`_SAMPLE_REL`),
+    so it is accepted; every other state gets the exact distance of the same rectangle
+    polygon as :func:`~corral.geometry.rect.clearance` makes (the same GEOS call, so the
+    same number, reported as before). Non-finite states and rectangles with a side below
+    :data:`_SAMPLE_MIN_SIDE` always get the exact distance."""
+    blocked = sc.scenario.workspace.blocked
+    R = rectangles(S)
+    x0, y0, x1, y1 = shapely.bounds(blocked)
+    scale = 1.0 + max(abs(x0), abs(y0), abs(x1), abs(y1))  # m
+    thr = sc.margin - sc.tol.feas + _SAMPLE_REL * scale
+    need = ~np.all(np.isfinite(S), axis=1) | ~(np.minimum(S[:, 3], S[:, 4])
+                                                > _SAMPLE_MIN_SIDE * scale)
+    if thr > 0 and math.isfinite(thr) and shapely.is_prepared(blocked):
+        need |= shapely.dwithin(blocked, R, thr)
+    else:
+        need[:] = True
+    d = np.full(len(S), math.inf)
+    d[need] = shapely.distance(R[need], blocked)
+    return d
 
 
 def _slices(work: _Work, lohi: FloatArray) -> bool:
@@ -1039,6 +1147,11 @@ def _graph_edges(work: _Work, graph: CellGraph) -> None:
         _graph_edge(work, graph, ed)
 
 
+#: Cells per block of :func:`_samples`' chord arithmetic (its temporaries are cells x samples
+#: x rows).
+_SAMPLE_BLOCK = 1024
+#: Cells per block of :func:`_cobstacles`'s prune (its temporaries are cells x pieces).
+_PRUNE_BLOCK = 256
 #: Edges per block of :func:`_edges_pre_accepted`'s exact-match test, and the most rows a
 #: cell or region may have there (the blocks are padded to their largest; an edge with more
 #: rows goes to :func:`_graph_edge`): bounds its temporaries to a few MB.
