@@ -308,7 +308,23 @@ def test_sampling_catches_a_wrong_cobstacle_row(small_planned, cspace_files, mon
 
 def test_an_lp_the_solver_cannot_settle_is_not_safe(small_planned, monkeypatch):
     """No verdict rests on the solver's status: when no LP ends optimal, nothing is proved."""
-    monkeypatch.setattr(_Solver, "_batch", lambda self, part: None)
+    real_init = _Solver.__init__
+
+    class NoRun:  # HiGHS that never runs: every model stays "not set", never optimal
+        def __init__(self, h):
+            self._h = h
+
+        def __getattr__(self, k):
+            return getattr(self._h, k)
+
+        def run(self):
+            return None
+
+    def init(self, feas):
+        real_init(self, feas)
+        self.h = NoRun(self.h)
+
+    monkeypatch.setattr(_Solver, "__init__", init)
     rep = certify_graph(small_planned.scenario, small_planned.graph, samples=0)
     assert not rep.ok and {v.kind for v in rep.violations} == {"uncertified"}
     assert len(rep.unsafe_cells) == len(small_planned.cspace.cells)

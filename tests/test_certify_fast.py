@@ -108,43 +108,44 @@ class _Recorder:
         return self._h.passModel(*a)
 
 
-def _same(a, b):
-    if isinstance(a, np.ndarray):
-        return a.dtype == np.asarray(b).dtype and a.shape == np.shape(b) and \
-            a.tobytes() == np.asarray(b).tobytes()
-    return type(a) is type(b) and a == b
-
-
 # ----------------------------------------------------------------- the tests
+
+
+def _key(args):
+    return tuple(a.dtype.str + repr(a.shape) + a.tobytes().hex() if isinstance(a, np.ndarray)
+                 else repr(a) for a in args)
 
 
 def test_a_batch_passes_highs_the_model_the_vstack_code_made(graphs):
     """Every batch of a certification (cells, rows, boxes, C-obstacles, exit regions with
-    equality rows) reaches HiGHS as the same arrays, byte for byte."""
+    equality rows) reaches HiGHS as the arrays the former code made for it, byte for byte:
+    every chunk of every solve, and nothing else but single LPs of them."""
     sc, gs = graphs
     seen = 0
     for g in gs[:4]:
-        log, parts = [], []
+        log, calls = [], []
         w = C._Work(C._Scene.of(sc), C._Solver(sc.tol.feas))
         w.solver.h = _Recorder(w.solver.h, log)
-        real = w.solver._batch
+        real = w.solver.solve
 
-        def batch(part, real=real, parts=parts):
-            parts.append(list(part))
-            return real(part)
+        def solve(lps, real=real, calls=calls):
+            calls.append(list(lps))
+            return real(lps)
 
-        w.solver._batch = batch
+        w.solver.solve = solve
         cells = g.cspace.cells
         C._cells(w, np.array([c.slice for c in cells], np.int64),
                  [np.asarray(c.A, float) for c in cells], [np.asarray(c.b, float) for c in cells],
                  2, np.random.default_rng(0))
         for t in range(0, len(g.edges), 7):  # per-edge code: LPs with equality rows
             C._graph_edge(w, g, g.edges[t])
-        assert len(log) == len(parts)
-        for got, part in zip(log, parts, strict=True):
-            want = _old_model(part)
-            assert all(_same(x, y) for x, y in zip(got, want, strict=True))
-            seen += 1
+        chunks = {_key(_old_model(lps[i:i + C._CHUNK])) for lps in calls
+                  for i in range(0, len(lps), C._CHUNK)}
+        single = {_key(_old_model([lp])) for lps in calls for lp in lps}
+        got = [_key(a) for a in log]
+        assert chunks <= set(got) and set(got) <= chunks | single
+        assert len(got) >= sum(-(-len(lps) // C._CHUNK) for lps in calls)
+        seen += len(got)
     assert seen > 10
 
 
@@ -292,3 +293,46 @@ def test_the_report_is_the_one_with_every_sample_measured(graphs, monkeypatch):
 def test_few_samples(small_planned, K):
     rep = C.certify_graph(small_planned.scenario, small_planned.graph, samples=K)
     assert rep.ok and rep.samples == K * (len(small_planned.cspace.cells) - rep.empty_cells)
+
+
+def _old_solve(solver, lps):
+    """``_Solver.solve`` as it was: ``_batch`` chunk by chunk, LP by LP after a failure."""
+    out = []
+    for i in range(0, len(lps), C._CHUNK):
+        part = lps[i:i + C._CHUNK]
+        res = solver._batch(part)
+        if res is None:
+            res = []
+            for lp in part:
+                r = solver._batch([lp])
+                res.extend(r if r is not None else [solver._alone_failed(lp)])
+        out.extend(res)
+    return out
+
+
+def test_plain_lps_get_the_chunk_by_chunk_solutions(graphs):
+    """The LPs without equality rows (cells, rows, boxes), solved in groups, with empty and
+    contradictory cells among them (a chunk that is not optimal, then LP by LP): the same
+    bounds, values, points, flags and LP count, bit for bit, as chunk by chunk."""
+    sc, gs = graphs
+    scene = C._Scene.of(sc)
+    lps = []
+    rng = np.random.default_rng(11)
+    for g in gs:
+        for c in g.cspace.cells:
+            A, b = np.asarray(c.A, float), np.asarray(c.b, float)
+            if rng.uniform() < 0.03:  # contradictory rows: infeasible
+                A, b = np.vstack([A, [1.0, 0, 0, 0], [-1.0, 0, 0, 0]]), np.append(b, [-1.0, -1.0])
+            for cc in (np.eye(4)[int(rng.integers(4))], -np.eye(4)[int(rng.integers(4))],
+                       rng.normal(size=4)):
+                lps.append(C._LP(A, b, cc, scene.lo, scene.up))
+    lps = lps[:C._CHUNK * C._GROUP + 3 * C._CHUNK + 5]  # more than a group, a short tail
+    new, old = C._Solver(sc.tol.feas), C._Solver(sc.tol.feas)
+    a, b = new.solve(lps), _old_solve(old, lps)
+    assert new.count == old.count and len(a) == len(b) == len(lps)
+    for s, t in zip(a, b, strict=True):
+        assert (s.bound, s.value, s.feasible, s.infeasible) == (t.bound, t.value, t.feasible,
+                                                                t.infeasible) or (
+            s.value is None and t.value is None)
+        assert (s.x is None and t.x is None) or s.x.tobytes() == t.x.tobytes()
+    assert sum(s.infeasible for s in a) > 5 and sum(s.feasible for s in a) > 100

@@ -84,6 +84,7 @@ SAME_FLOAT_REL = 1e-12
 DEFAULT_SAMPLES = 8
 _THETAS = 9  # angles tried per witness state (the true rectangle's worst angle in the slice)
 _CHUNK = 64  # LP blocks per HiGHS solve
+_GROUP = 64  # HiGHS solves per group of :meth:`_Solver._plain` (bounds its temporaries)
 
 KINDS = ("cobstacle", "workspace", "shape", "slice", "tolerance", "exit", "field",
          "successor", "goal", "sample", "uncertified")
@@ -430,7 +431,16 @@ class _Solver:
         self.h = h
 
     def solve(self, lps: Sequence[_LP]) -> list[_Sol]:
-        out: list[_Sol] = []
+        """The LPs' solutions, in order: HiGHS solves them in block-diagonal batches of
+        ``_CHUNK`` (a batch that does not end optimal is solved LP by LP)."""
+        if lps and all(lp.E is None for lp in lps):
+            d = len(lps[0].c)
+            if all(len(lp.c) == d and len(lp.M) for lp in lps):
+                out: list[_Sol] = []
+                for i in range(0, len(lps), _CHUNK * _GROUP):
+                    out.extend(self._plain(lps[i:i + _CHUNK * _GROUP], d))
+                return out
+        out = []
         for i in range(0, len(lps), _CHUNK):
             part = lps[i:i + _CHUNK]
             res = self._batch(part)
@@ -440,6 +450,66 @@ class _Solver:
                     r = self._batch([lp])
                     res.extend(r if r is not None else [self._alone_failed(lp)])
             out.extend(res)
+        return out
+
+    def _plain(self, lps: Sequence[_LP], d: int) -> list[_Sol]:
+        """:meth:`solve` for LPs of dimension d without equality rows, each with a row: the
+        same HiGHS calls as :meth:`_batch` makes chunk by chunk, with the same arrays (here
+        slices of arrays made once for all the chunks), and the same bounds, points and
+        feasibility, evaluated once for all the chunks (the sums within each LP's rows, by
+        reduceat and per-row reductions, are those of a chunk: the same numbers). Written
+        so because assembling and evaluating 4,708 chunks one by one cost ~2 s of NumPy
+        calls on a city map."""
+        inf = highspy.kHighsInf
+        n = len(lps)
+        nrows = np.array([len(lp.M) for lp in lps])
+        M = np.concatenate([lp.M for lp in lps])
+        rup = np.concatenate([lp.u for lp in lps])
+        C = np.concatenate([lp.c for lp in lps]).reshape(n, d)
+        LO = np.concatenate([lp.lo for lp in lps]).reshape(n, d)
+        UP = np.concatenate([lp.up for lp in lps]).reshape(n, d)
+        rstart = np.concatenate([[0], np.cumsum(nrows)])
+        owner = np.repeat(np.arange(n), nrows)
+        cols = np.arange(d)[None, :]
+        X = np.zeros((n, d))
+        y = np.zeros(len(M))
+        alone: dict[int, _Sol] = {}
+        h = self.h
+        fmt = int(highspy.MatrixFormat.kRowwise)
+        for c0 in range(0, n, _CHUNK):
+            c1 = min(c0 + _CHUNK, n)
+            k = c1 - c0
+            r0, r1 = int(rstart[c0]), int(rstart[c1])
+            nr = r1 - r0
+            index = ((owner[r0:r1] - c0)[:, None] * d + cols).astype(np.int32).ravel()
+            start = np.arange(0, nr * d + 1, d, dtype=np.int32)
+            h.passModel(k * d, nr, nr * d, fmt, 1, 0.0, -C[c0:c1].ravel(), LO[c0:c1].ravel(),
+                        UP[c0:c1].ravel(), np.full(nr, -inf), rup[r0:r1], start, index,
+                        M[r0:r1].ravel(), np.zeros(k * d, np.int32))
+            h.run()
+            self.count += k
+            if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+                for t in range(c0, c1):  # as solve() does after a failed batch
+                    got = self._batch([lps[t]])
+                    alone[t] = got[0] if got is not None else self._alone_failed(lps[t])
+                continue
+            sol = h.getSolution()
+            X[c0:c1] = np.array(sol.col_value, float).reshape(k, d)
+            y[r0:r1] = -np.array(sol.row_dual, float)
+        # as _batch (no equality rows: its np.where(iseq, y, max(y, 0)) is max(y, 0))
+        y = np.maximum(y, 0.0)
+        first = rstart[:-1]
+        R = C - np.add.reduceat(y[:, None] * M, first, axis=0)
+        bound = (np.add.reduceat(y * rup, first)
+                 + np.sum(np.maximum(R * LO, R * UP), axis=1))
+        act = np.einsum("ij,ij->i", M, X[owner])
+        feasible = (np.maximum.reduceat(act - rup, first) <= self.feas) & np.all(
+            (X >= LO - self.feas) & (X <= UP + self.feas), axis=1)
+        value = np.einsum("ij,ij->i", C, X)
+        bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
+        out = list(map(_Sol, bl, value.tolist(), X, feasible.tolist()))
+        for t, one in alone.items():
+            out[t] = one
         return out
 
     def tighten(self, lp: _LP, sol: _Sol) -> _Sol:
