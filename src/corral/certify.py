@@ -46,6 +46,7 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import repeat
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -416,6 +417,15 @@ class _Sol(NamedTuple):
     infeasible: bool = False
 
 
+def _sols(bound: list[float], value: list[float], X: FloatArray, feasible: list[bool]
+          ) -> list[_Sol]:
+    """``[_Sol(bound[t], value[t], X[t], feasible[t]) for t ...]`` (X's rows as views), made
+    by ``tuple.__new__`` in C: a named tuple's own ``__new__`` is a Python function, ~0.4 s
+    for a city map's 301,182 solutions."""
+    return list(map(tuple.__new__, repeat(_Sol), zip(bound, value, X, feasible,
+                                                      repeat(False))))
+
+
 class _Solver:
     """Block-diagonal batches of small LPs in one HiGHS instance of its own."""
 
@@ -507,7 +517,7 @@ class _Solver:
             (X >= LO - self.feas) & (X <= UP + self.feas), axis=1)
         value = np.einsum("ij,ij->i", C, X)
         bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
-        out = list(map(_Sol, bl, value.tolist(), X, feasible.tolist()))
+        out = _sols(bl, value.tolist(), X, feasible.tolist())
         for t, one in alone.items():
             out[t] = one
         return out
@@ -611,7 +621,7 @@ class _Solver:
         bl = np.where(np.isfinite(bound), bound, math.inf).tolist()
         vl = value.tolist()
         fl = feasible.tolist()
-        return list(map(_Sol, bl, vl, X, fl))  # X's rows, as X[t]
+        return _sols(bl, vl, X, fl)
 
 
 # ------------------------------------------------------------------------------ cells
