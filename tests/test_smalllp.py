@@ -542,6 +542,13 @@ def test_compiled_vertex_search_is_its_reference_statement_bit_for_bit(d):
     cases.append((np.vstack([I, -I, I[:1]]), np.concatenate([np.ones(2 * d), [1.0]])))
     cases.append((np.vstack([I, -I, corner, tilt]),
                   np.concatenate([np.ones(2 * d), [corner.sum()], [tilt.sum()]])))
+    n_bases = _same_search_as_the_reference(cases)
+    assert n_bases > 10 * len(cases)  # the searches walked real polytopes
+
+
+def _same_search_as_the_reference(cases) -> int:
+    """Each (A, b): the kernel's search from the Chebyshev centre visits the plain-Python
+    statement's bases in its order, with the same vertices bit for bit; the bases visited."""
     n_bases = 0
     for A, b in cases:
         c, _ = chebyshev_ball(A, b)
@@ -552,7 +559,7 @@ def test_compiled_vertex_search_is_its_reference_statement_bit_for_bit(d):
         assert np.array_equal(codes, ref[1])
         assert V.tobytes() == ref[0].tobytes()
         n_bases += len(codes)
-    assert n_bases > 10 * len(cases)  # the searches walked real polytopes
+    return n_bases
 
 
 def _hostile_d4_cases(m_total: int, seed: int):
@@ -600,18 +607,9 @@ def test_compiled_d4_vertex_search_is_its_reference_on_hostile_inputs(m_total):
     beyond m = 64: every combination visits the bases of the plain-Python statement in its
     order with the same vertices bit for bit, on degenerate polytopes with zero and -0.0
     coefficients, redundant rows and repeated rows."""
-    n_bases = 0
-    for A, b in _hostile_d4_cases(m_total, seed=m_total):
-        assert len(b) == m_total
-        c, _ = chebyshev_ball(A, b)
-        ref = _reference_search(A, b, c)
-        V, codes, ok = enumerate_bases(np.ascontiguousarray(A), np.ascontiguousarray(b),
-                                       np.ascontiguousarray(c))
-        assert ref is not None and ok
-        assert np.array_equal(codes, ref[1])
-        assert V.tobytes() == ref[0].tobytes()
-        n_bases += len(codes)
-    assert n_bases > 30
+    cases = list(_hostile_d4_cases(m_total, seed=m_total))
+    assert all(len(b) == m_total for _, b in cases)
+    assert _same_search_as_the_reference(cases) > 30
 
 
 @pytest.mark.parametrize("extra", [3, 6, 9])
