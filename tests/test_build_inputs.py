@@ -247,3 +247,36 @@ def test_contains_angle_of_a_float_is_the_array_answer():
         assert [bool(sl.contains_angle(np.float64(t), tol=DEFAULT_TOL)) for t in thetas] == ref
         flips += sum(a != b for a, b in zip(ref, ref[1:], strict=False))
     assert flips > 100  # both answers, near the borders too
+
+
+def test_the_memos_evict_safely_from_many_threads():
+    """``rows.remember`` (build_inputs' and the group layouts' memo) from 8 threads with 50 keys
+    each and a tiny switch interval: no thread fails and the memo keeps its limit. The former
+    unlocked eviction (``memo.pop(next(iter(memo)))``) raised "dictionary changed size during
+    iteration" or KeyError in most threads of this test."""
+    import sys
+    import threading
+
+    from corral.cspace.rows import remember
+
+    memo: dict = {}
+    errors: list[str] = []
+
+    def work(t: int) -> None:
+        try:
+            for i in range(20000):
+                remember(memo, (t, i % 50), i, 8)
+        except Exception as exc:  # noqa: BLE001 - any failure is the test's finding
+            errors.append(repr(exc))
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=(t,)) for t in range(8)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    finally:
+        sys.setswitchinterval(old)
+    assert errors == [] and len(memo) == 8

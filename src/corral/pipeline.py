@@ -13,7 +13,7 @@ import numpy as np
 
 from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
-from .cspace.rows import on_clear
+from .cspace.rows import on_clear, remember
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.graph import edge_arrays
@@ -79,9 +79,7 @@ def _group_layout(scenario: Scenario, controller: str | None) -> GroupLayout:
         return group_layout(scenario.abstraction, scenario.group, controller, tol=scenario.tol)
     if hit is None or hit.user is not scenario.abstraction:
         hit = group_layout(scenario.abstraction, scenario.group, controller, tol=scenario.tol)
-        while len(_LAYOUTS) >= _LAYOUTS_MAX:
-            _LAYOUTS.pop(next(iter(_LAYOUTS)))
-        _LAYOUTS[key] = hit
+        remember(_LAYOUTS, key, hit, _LAYOUTS_MAX)
     return hit
 
 

@@ -35,7 +35,7 @@ from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
-from .rows import SliceRows, district_rows, on_clear
+from .rows import SliceRows, district_rows, on_clear, remember
 from .slices import Slice, make_slices
 
 if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
@@ -451,12 +451,10 @@ def build_inputs(scenario: Scenario, *, tol: Tolerance | None = None) -> BuildIn
     """
     tol = tol or scenario.tol
     key = (scenario.cspace_hash, tol)
-    hit = _INPUTS.pop(key, None)
+    hit = _INPUTS.get(key)
     if hit is None:
         hit = _make_inputs(scenario, tol)
-        while len(_INPUTS) >= _INPUTS_MAX:
-            _INPUTS.pop(next(iter(_INPUTS)))
-    _INPUTS[key] = hit  # now the most recently used
+    remember(_INPUTS, key, hit, _INPUTS_MAX)  # now the most recently used
     return hit
 
 
