@@ -86,6 +86,11 @@ def check_cells_truly_free(planned, seed=0, per_cell=20):
         assert np.all(Z[:, 2:] @ H.T <= K + cs.tol.feas)
 
 
+#: The least step (× tol.feas) across a lateral exit region in check_exit_regions: more than
+#: the containment tests' tolerance, so that a step into Q is outside P.
+EXIT_STEP_FLOOR = 2.0
+
+
 def check_exit_regions(planned, samples=5, seed=0):
     g, cs = planned.graph, planned.cspace
     tol = cs.tol
@@ -103,9 +108,12 @@ def check_exit_regions(planned, samples=5, seed=0):
             assert np.min(np.abs(Q.A @ c4 - Q.b)) <= tol.feas
             assert abs(reg.normal @ c4 - reg.offset) <= tol.feas
             # points of P just inside the exit facet, pushed across, land in Q. The step is
-            # 1e-4 r_E, or half the distance to the next facet of P (backwards) or of Q
+            # 1e-4 r_E (at least EXIT_STEP_FLOOR × tol.feas: min_radius allows regions with
+            # 1e-4 r_E below tol.feas, where the containment tests below could not tell the
+            # sides apart), or half the distance to the next facet of P (backwards) or of Q
             # (forwards) when a sliver cell is thinner than that along the normal
-            step = min(1e-4 * reg.radius, 0.5 * _reach_along(P, c4, -reg.normal, tol),
+            step = min(max(1e-4 * reg.radius, EXIT_STEP_FLOOR * tol.feas),
+                       0.5 * _reach_along(P, c4, -reg.normal, tol),
                        0.5 * _reach_along(Q, c4, reg.normal, tol))
             assert step > tol.feas, "an exit centre with no room on one side"
             assert Q.contains(c4 + step * reg.normal, tol=tol)[0]
