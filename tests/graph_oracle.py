@@ -29,6 +29,8 @@ from corral.planning.graph import (
     ExitRegion,
     _centre_violation,
     _centres5,
+    _exit_room,
+    _has_room,
     _highs_ball,
     _is_edge,
 )
@@ -136,7 +138,7 @@ def _exit_balls_checked(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp],
     smalllp.exit_balls(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(b, np.float64),
                        rows, N, off, (feas, 1.0, 0.0, decide_at, G.LP_DECISION_GUARD_REL,
                                       G.DECISION_BAND * decide_at,
-                                      G.CENTER_FEAS_SHARE * feas),
+                                      G.CENTER_FEAS_SHARE * feas, G.EXIT_ROOM * feas),
                        X, ok, worst)
     C, R = X[:, :4], X[:, 4]
     redo = np.flatnonzero(~ok)
@@ -437,13 +439,14 @@ def _lateral_found(cs: CellSource, k: int, ids: list[int], *,
     ia, ib, ra, rb = C4[:, 0], C4[:, 1], C4[:, 2], C4[:, 3]
     # the region: rows of P but r_a, then rows of Q but r_b, inside P's row r_a as equality;
     # an edge when its ball (the kernel's LP, which decides every pair) is thicker than
-    # min_radius
+    # min_radius and its centre has room along the normal on both sides
     A, bb, rlen = _pair_rows(st, ia, ib, ra, rb)
     N = st.A[st.off[ia] + ra]
     off = st.b[st.off[ia] + ra]
     C, R, worst = _exit_balls_checked(A, bb, rlen, N, off, decide_at=tol.min_radius,
                                       feas=tol.feas)
-    ok = _is_edge(R, worst, tol)
+    ok = _is_edge(R, worst, tol) & _has_room(_exit_room(A, bb, rlen, st.nrows[ia] - 1, N, C),
+                                             tol)
     if not ok.all():
         rows_ok = np.repeat(ok, rlen)
         A, bb = A[rows_ok], bb[rows_ok]

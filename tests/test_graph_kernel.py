@@ -600,3 +600,66 @@ def test_a_full_build_of_cells_of_any_layout_is_the_same_graph(small_cs):
              for c in small_cs.cells]
     odd = SimpleNamespace(cells=cells, tol=small_cs.tol, slices=small_cs.slices)
     assert _state(_full_build(odd)) == _state(_full_build(small_cs))
+
+
+def _wedge_pair(t, wedge_first, rng):
+    """Two cells across the hyperplane ``y_0 = 0`` in a random rotated frame ``z = Q y``: a
+    box ``[0, 1] x [-1, 1]^3`` on one side (``[-1, 0]``, mirrored) and a wedge on the other,
+    ``0 <= ±y_0 <= t (1 + y_1)``, ``|y_1|, |y_2|, |y_3| <= 1``: a facet at the angle
+    ``atan(t)`` to the exit hyperplane. The exit region is the cube ``|y_i| <= 1`` in the
+    hyperplane (radius 1, centre 0), where the wedge is ``t`` thick along the normal.
+    ``wedge_first``: the wedge is cell 0 (the u cell, left along -normal), else cell 1."""
+    Q = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    s = np.hypot(1.0, t)
+    # box coordinates: rows y . a <= b; the wedge on the side sg * y_0 >= 0
+    sg = -1.0 if wedge_first else 1.0
+    side = np.array([[0.0, 1, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, -1, 0],
+                     [0, 0, 0, 1], [0, 0, 0, -1]])
+    wedge_A = np.vstack([[-sg, 0, 0, 0], [sg / s, -t / s, 0, 0], side])
+    wedge_b = np.concatenate([[0.0, t / s], np.ones(6)])
+    box_A = np.vstack([[-sg, 0, 0, 0], [sg, 0, 0, 0], side])
+    box_b = np.concatenate([[1.0, 0.0], np.ones(6)])
+    cube = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T
+    on = np.column_stack([np.zeros(8), cube])
+    wedge_V = np.vstack([on, np.column_stack([sg * t * (1 + cube[:, 0]), cube])])
+    box_V = np.vstack([on, np.column_stack([np.full(8, -sg), cube])])
+    cells = []
+    for A, b, V in ((wedge_A, wedge_b, wedge_V), (box_A, box_b, box_V))[::1 if wedge_first
+                                                                          else -1]:
+        cells.append(SimpleNamespace(A=np.ascontiguousarray(A @ Q.T), b=b,
+                                     vertices=np.ascontiguousarray(V @ Q.T),
+                                     index=len(cells), slice=0))
+    return cells
+
+
+@pytest.mark.parametrize("wedge_first", [True, False])
+@pytest.mark.parametrize("room", [0.3, 1.5, 1.9, 2.1, 2.6, 10.0, 1e4])
+@pytest.mark.parametrize("highs", [False, True])
+def test_an_exit_centre_without_room_on_one_side_makes_no_edge(wedge_first, room, highs,
+                                                               monkeypatch):
+    """A wedge cell whose facet is at a tiny angle to the exit hyperplane: the region (radius
+    1) is far thicker than ``min_radius``, yet at its centre the wedge is ``room × tol.feas``
+    thick along the normal. The kernel, its HiGHS re-solves (``highs``: every region in the
+    decision band), the full build and the oracle agree, and make the edge iff the room is
+    more than ``EXIT_ROOM × tol.feas``, on either side of the hyperplane; a step of
+    ``1.5 tol.feas`` across then lands in the other cell and outside the first."""
+    if highs:
+        monkeypatch.setattr(G, "LP_DECISION_GUARD_REL", 1e9)
+        monkeypatch.setattr(G, "DECISION_BAND", 1e9)
+    tol = DEFAULT_TOL
+    rng = np.random.default_rng(int(room * 10) + 2 * wedge_first)
+    cells = _wedge_pair(room * tol.feas, wedge_first, rng)
+    sl = SimpleNamespace(lo=0.0, hi=0.5, mid=0.25)
+    cs = SimpleNamespace(cells=cells, tol=tol, slices=[sl, sl])  # slice 1 empty
+    new, ref = _lateral_both(cs, 0, [0, 1])
+    assert new == ref
+    assert len(new) == (room > G.EXIT_ROOM)
+    assert _state(_full_build(cs)) == _state(_oracle_graph(cs)) == ref
+    for u, v, reg in G.lateral_edges(cs, 0, [0, 1]):
+        assert reg.radius > 0.99
+        c4 = reg.center[[0, 1, 3, 4]]
+        for step, inside, outside in ((1.5 * tol.feas, cells[v], cells[u]),
+                                      (-1.5 * tol.feas, cells[u], cells[v])):
+            z = c4 + step * reg.normal
+            assert np.all(inside.A @ z <= inside.b + tol.feas)
+            assert np.any(outside.A @ z > outside.b + tol.feas)

@@ -164,6 +164,7 @@ typedef struct {
     double guard_rel;   /* hpoly.LP_DECISION_GUARD_REL */
     double band_at;     /* DECISION_BAND * decide_at */
     double centre_feas; /* CENTER_FEAS_SHARE * feas */
+    double room_at;     /* EXIT_ROOM * feas: a lateral centre's least room on both sides, m */
 } eg_params;
 
 /* np.einsum("rd,rd->r") of two 4-vectors: accumulators of the even and odd terms. */
@@ -312,15 +313,38 @@ static Py_ssize_t eg_lists(PyObject *As, PyObject *bs, PyObject *Vs)
     return n;
 }
 
-/* The seven doubles of eg_params from a tuple; 0 with an error set. */
+/* The doubles of eg_params from a tuple of 7 or 8 (room_at, -inf when not given: no room
+   test; exit_balls does not read it); 0 with an error set. */
 static int eg_parse_params(PyObject *o, eg_params *E)
 {
     if (!PyTuple_Check(o)) {
-        PyErr_SetString(PyExc_TypeError, "params must be a tuple of 7 floats");
+        PyErr_SetString(PyExc_TypeError, "params must be a tuple of 7 or 8 floats");
         return 0;
     }
-    return PyArg_ParseTuple(o, "ddddddd", &E->feas, &E->length, &E->opposite_sq, &E->decide_at,
-                            &E->guard_rel, &E->band_at, &E->centre_feas);
+    E->room_at = -INFINITY;
+    return PyArg_ParseTuple(o, "ddddddd|d", &E->feas, &E->length, &E->opposite_sq,
+                            &E->decide_at, &E->guard_rel, &E->band_at, &E->centre_feas,
+                            &E->room_at);
+}
+
+/* graph._exit_room of one lateral region: its m rows (Ar, stride 4; br), the first ma of
+   them the u cell's (left along -N), the others the v cell's (left along +N), the centre X
+   (4): how far the ray from X along -N stays inside the u cell's rows and the ray along +N
+   inside the v cell's, the smaller (the least slack / rate over the rows the ray
+   approaches, rate > 0; +inf when none; NaN wins, as np.minimum). */
+static double eg_room(const double *Ar, const double *br, int64_t m, int64_t ma,
+                      const double *N, const double *X)
+{
+    double room = INFINITY;
+    for (int64_t r = 0; r < m; r++) {
+        const double *a = Ar + 4 * r;
+        double rate = eg_dot4(a, N);
+        if (r < ma)
+            rate = -rate;
+        if (rate > 0.0)
+            room = eg_min(room, (br[r] - eg_dot4(a, X)) / rate);
+    }
+    return room;
 }
 
 /* A growable output of one call (doubles or int64s). */
@@ -349,10 +373,11 @@ static int eg_out_grow(eg_out *o, int64_t m)
            && ck_reserve(&o->worst, k, 8) && ck_reserve(&o->redo, k, 1);
 }
 
-/* Decide the region just written at the end of o (its rows o->A/b from o->rows, m of them)
-   and keep it (an edge, or one HiGHS must re-solve) or drop it. CK_OK or CK_NOMEM. */
-static int eg_decide(eg_out *o, int64_t m, const double *N, double off, double theta,
-                     double *Mb, double *rb, ck_ws *ws, const eg_params *E)
+/* Decide the region just written at the end of o (its rows o->A/b from o->rows, m of them;
+   lateral when N != NULL, its first ma rows the u cell's) and keep it (an edge, or one HiGHS
+   must re-solve) or drop it. CK_OK or CK_NOMEM. */
+static int eg_decide(eg_out *o, int64_t m, int64_t ma, const double *N, double off,
+                     double theta, double *Mb, double *rb, ck_ws *ws, const eg_params *E)
 {
     int64_t k = o->k;
     double X[5], w;
@@ -360,8 +385,12 @@ static int eg_decide(eg_out *o, int64_t m, const double *N, double off, double t
                      X, &w);
     if (st == CK_NOMEM)
         return CK_NOMEM;
-    /* graph._is_edge for an answer that stands */
-    if (st == 1 && !(X[4] > E->decide_at && w <= E->feas))
+    /* graph._is_edge for an answer that stands, and graph._has_room for a lateral one */
+    if (st == 1
+        && !(X[4] > E->decide_at && w <= E->feas
+             && (!N
+                 || eg_room(CK_D(o->A) + 4 * o->rows, CK_D(o->b) + o->rows, m, ma, N, X)
+                        > E->room_at)))
         return CK_OK;
     double *c = CK_D(o->ctr) + 5 * k;
     c[0] = X[0];
@@ -697,7 +726,8 @@ static int eg_lateral(eg_cell *c, int64_t n, const int64_t *key, const int64_t *
         CK_I(o->v)[o->k] = sid[P.p[t].b];
         CK_I(o->ra)[o->k] = ra;
         CK_I(o->rb)[o->k] = rbw;
-        if (eg_decide(o, m, a->A + 4 * ra, a->b[ra], theta, CK_D(Mb), CK_D(rb), ws, E)
+        if (eg_decide(o, m, a->m - 1, a->A + 4 * ra, a->b[ra], theta, CK_D(Mb), CK_D(rb), ws,
+                      E)
             == CK_NOMEM)
             goto done;
     }
@@ -749,7 +779,7 @@ static inline int eg_rot_pair(const eg_cell *ck, int64_t i, const int64_t *ik, c
     CK_I(o->v)[o->k] = ik[i] < in[j] ? in[j] : ik[i];
     CK_I(o->ra)[o->k] = ik[i];
     CK_I(o->rb)[o->k] = in[j];
-    return eg_decide(o, m, NULL, 0.0, theta, CK_D(*Mb), CK_D(*rb), ws, E);
+    return eg_decide(o, m, 0, NULL, 0.0, theta, CK_D(*Mb), CK_D(*rb), ws, E);
 }
 
 /* The rotational regions (the oracle's _rotational_found without HiGHS): pairs (i, j), in

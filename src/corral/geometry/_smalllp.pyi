@@ -12,7 +12,9 @@ def enumerate_bases(A: NDArray[np.float64], b: NDArray[np.float64], x0: NDArray[
 def merge_copies(V: NDArray[np.float64], codes: NDArray[np.int64], merge_rel: float, /
                  ) -> NDArray[np.float64]: ...
 
-_Params = tuple[float, float, float, float, float, float, float]
+# graph._kernel_params: 7 decision constants, and the lateral centres' least room (optional)
+_Params = (tuple[float, float, float, float, float, float, float]
+           | tuple[float, float, float, float, float, float, float, float])
 _F = NDArray[np.float64]
 _I = NDArray[np.int64]
 _B = NDArray[np.bool_]

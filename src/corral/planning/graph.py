@@ -20,9 +20,10 @@ same tasks, so the same bits). Every task, and every call of a lazy build
 cells' bounding boxes sorted by lower x (touching boxes for lateral pairs, then the first
 opposite facet rows per pair; overlapping boxes for rotational ones), each candidate's region
 rows and Chebyshev LP (the small-LP kernel of :mod:`corral.geometry.smalllp`, ~2 µs, so it
-decides every pair), and the edge test. A lateral pair that two opposite row pairs prove
-thinner than ``min_radius / 4`` skips its LP (no edge either way: most non-edges touch along
-a 2-D face). Each LP is its own block, so a region's centre depends on that region alone:
+decides every pair), and the edge test (a ball thicker than ``min_radius`` whose centre lies
+in its region; lateral: a centre with room along the normal on both sides, :data:`EXIT_ROOM`).
+A lateral pair that two opposite row pairs prove thinner than ``min_radius / 4`` skips its LP
+(no edge either way: most non-edges touch along a 2-D face). Each LP is its own block, so a region's centre depends on that region alone:
 every executor, a lazy build and a full build give it the same bits. A region the kernel
 cannot certify, or whose radius lies in the decision band around ``min_radius``, is solved by
 HiGHS alone (:func:`_redone`), so decisions are HiGHS's where the two solvers could differ.
@@ -81,6 +82,17 @@ DECISION_BAND = 0.5
 #: offsets exceeds ``tol.feas`` (scaled to the boundary), and the feedback plan requires the
 #: centre inside its cell and region within ``tol.feas``.
 CENTER_FEAS_SHARE = 0.1
+
+
+#: A lateral pair makes an edge only if the ray from its exit centre along the normal stays in
+#: the v cell, and the ray along minus the normal in the u cell, for more than this many
+#: ``tol.feas`` (dimensionless): a cell that is a thin wedge at the exit (a facet at a tiny
+#: angle to the exit hyperplane, e.g. 0.012° on examples/paper_voronoi.toml, where the centre
+#: has 3.5 ``tol.feas`` of room) leaves the region's Chebyshev centre, a centre inside the
+#: hyperplane, with no room on that side: a step across it that is beyond the rows' tolerance
+#: (> ``tol.feas``) would leave the cell. Such a pair is dropped, as ``min_radius`` drops thin
+#: regions. 2: the least room in which a step of more than ``tol.feas`` fits both ways.
+EXIT_ROOM = 2.0
 
 
 FloatArray = NDArray[np.float64]
@@ -357,6 +369,35 @@ def _is_edge(R: FloatArray, worst: FloatArray, tol: Tolerance) -> NDArray[np.boo
     return (R > tol.min_radius) & (worst <= tol.feas)
 
 
+def _exit_room(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], na: NDArray[np.intp],
+               N: FloatArray, C: FloatArray) -> FloatArray:
+    """(n,) room (m) of lateral region t's centre ``C[t]`` (4,) along its normal ``N[t]``: how
+    far the ray ``C[t] - s N[t]`` stays inside the first ``na[t]`` of its ``rlen[t]`` rows
+    (the u cell's), and ``C[t] + s N[t]`` inside the others (the v cell's), the smaller: the
+    least ``slack / rate`` over the rows the ray approaches (``rate > 0``), ``+inf`` when none,
+    NaN for a NaN centre. The same operations as the kernel's (``smalllp.lateral_regions``)."""
+    n = len(rlen)
+    room = np.full(n, np.inf)
+    if not len(b):
+        return room
+    at = np.concatenate([[0], np.cumsum(rlen)])
+    place = np.arange(len(b)) - np.repeat(at[:-1], rlen)  # each row's place in its region
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = np.einsum("rd,rd->r", A, np.repeat(N, rlen, axis=0))
+        rate = np.where(place < np.repeat(na, rlen), -rate, rate)
+        slack = b - np.einsum("rd,rd->r", A, np.repeat(C, rlen, axis=0))
+        reach = np.where(rate > 0.0, slack / rate, np.inf)
+    has = rlen > 0
+    room[has] = np.minimum.reduceat(reach, at[:-1][has])
+    return room
+
+
+def _has_room(room: FloatArray, tol: Tolerance) -> NDArray[np.bool_]:
+    """Which lateral exit centres have room (:func:`_exit_room`, m) on both sides: more than
+    :data:`EXIT_ROOM` × ``tol.feas``."""
+    return room > EXIT_ROOM * tol.feas
+
+
 def _centres5(C: FloatArray, theta: float) -> FloatArray:
     """Exit-region centres (k, 5) from the kernel's (k, 4) centres in z = (x, y, w, h) and
     the region's θ (rad)."""
@@ -449,7 +490,8 @@ def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
     u, v, _ra, _rb, rlen, A, b, N, off, center, R, worst, redo, nredo = _lateral_call(
         tol, sel, _columns(sel), key, sid, want, sl.mid)
     if nredo:
-        ok, center, R = _redone(tol, redo, rlen, A, b, N, off, center, R, worst, sl.mid)
+        ok, center, R = _redone(tol, redo, rlen, A, b, N, off, center, R, worst, sl.mid,
+                                _rows_of_u(cells, u, redo))
         rows_ok = np.repeat(ok, rlen)
         u, v, rlen, A, b, N, off = u[ok], v[ok], rlen[ok], A[rows_ok], b[rows_ok], N[ok], off[ok]
         center, R = center[ok], R[ok]
@@ -457,6 +499,16 @@ def lateral_batch(cs: CellSource, k: int, ids: list[int], *,
 
 
 _Columns = tuple[list[FloatArray], list[FloatArray], list[FloatArray]]
+
+
+def _rows_of_u(cells: Sequence, u: NDArray[np.int64], redo: NDArray[np.bool_]
+               ) -> NDArray[np.intp]:
+    """(n,) how many of lateral region t's rows are its u cell's (``cells[u[t]]``'s rows but
+    the hyperplane's), where ``redo`` (0 elsewhere): :func:`_redone`'s ``na``."""
+    na = np.zeros(len(u), np.intp)
+    at = np.flatnonzero(redo)
+    na[at] = [len(cells[i].b) - 1 for i in u[at].tolist()]
+    return na
 
 
 def _columns(cells: Sequence) -> _Columns:
@@ -521,26 +573,30 @@ def _dense(cells: Sequence) -> _Columns:
             [d(c.vertices) for c in cells])
 
 
-def _kernel_params(tol: Tolerance) -> tuple[float, float, float, float, float, float, float]:
+def _kernel_params(tol: Tolerance
+                   ) -> tuple[float, float, float, float, float, float, float, float]:
     """The decision constants of the graph's kernels (``smalllp.lateral_regions``,
     ``rotational_regions``, ``exit_balls``) for regions decided at ``tol.min_radius``: the
     boxes' margin ``tol.feas``, the opposite-rows test's length and squared margin, the
-    decision radius, the decision band (:func:`_redone`) and the centres' margin."""
+    decision radius, the decision band (:func:`_redone`), the centres' margin and the lateral
+    centres' least room (:func:`_has_room`)."""
     d = tol.min_radius
     return (tol.feas, tol.length, opposite_rows(tol) ** 2, d, LP_DECISION_GUARD_REL,
-            DECISION_BAND * d, CENTER_FEAS_SHARE * tol.feas)
+            DECISION_BAND * d, CENTER_FEAS_SHARE * tol.feas, EXIT_ROOM * tol.feas)
 
 
 def _redone(tol: Tolerance, redo: NDArray[np.bool_], rlen: NDArray[np.int64], A: FloatArray,
             b: FloatArray, N: FloatArray | None, off: FloatArray | None, center: FloatArray,
-            R: FloatArray, worst: FloatArray, theta: float
+            R: FloatArray, worst: FloatArray, theta: float,
+            na: NDArray[np.intp] | None = None
             ) -> tuple[NDArray[np.bool_], FloatArray, FloatArray]:
     """The kernel's regions (:func:`_lateral_call`, :func:`_rotational_call`: edges, and the
     regions marked ``redo``; rows ``rlen``, ``A``, ``b``, hyperplanes ``N``/``off``, None for
     rotational ones) with the ``redo`` ones solved by HiGHS, alone
     (:func:`~corral.geometry.hpoly.chebyshev_ball`, a function of the region only): ``(ok,
     center, R)``, ``ok`` the regions that make edges (the kernel's, and the re-solved ones
-    that pass :func:`_is_edge`), ``center``/``R`` with the re-solved balls.
+    that pass :func:`_is_edge` and, lateral ones, :func:`_has_room` with ``na[t]`` rows of
+    the u cell, given where ``redo``), ``center``/``R`` with the re-solved balls.
 
     The kernel leaves a region to HiGHS when it cannot certify its LP, when its radius lies
     within the smaller of :data:`~corral.geometry.hpoly.LP_DECISION_GUARD_REL` ×
@@ -559,7 +615,12 @@ def _redone(tol: Tolerance, redo: NDArray[np.bool_], rlen: NDArray[np.int64], A:
     worst[at] = _centre_violation(A[src], b[src], rlen[at], C, None if N is None else N[at],
                                   None if off is None else off[at])
     center[at] = _centres5(C, theta)
-    return ~redo | _is_edge(R, worst, tol), center, R
+    ok = ~redo | _is_edge(R, worst, tol)
+    if N is not None:
+        assert na is not None  # given for lateral regions
+        room = _exit_room(A[src], b[src], rlen[at], na[at], N[at], C)
+        ok[at] &= _has_room(room, tol)
+    return ok, center, R
 
 
 def _regions(kind: Literal["lateral", "rotational"], u: NDArray[np.int64],
@@ -720,7 +781,8 @@ def _slice_task(shared: tuple[CSpace, list[_SliceCells]], item: tuple[str, int])
         u, v, ra, rb, rlen, A, b, N, off, center, R, worst, redo, nredo = _lateral_call(
             tol, cells, cols, sid, sid, None, sl.mid)
         if nredo:
-            ok, center, R = _redone(tol, redo, rlen, A, b, N, off, center, R, worst, sl.mid)
+            ok, center, R = _redone(tol, redo, rlen, A, b, N, off, center, R, worst, sl.mid,
+                                    _rows_of_u(cs.cells, u, redo))
             u, v, ra, rb, center, R = u[ok], v[ok], ra[ok], rb[ok], center[ok], R[ok]
         return _Found("lateral", u, v, (sl.lo, sl.hi), center, R, u, v,
                       np.column_stack([ra, rb]))
