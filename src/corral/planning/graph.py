@@ -23,8 +23,9 @@ rows and Chebyshev LP (the small-LP kernel of :mod:`corral.geometry.smalllp`, ~2
 decides every pair), and the edge test (a ball thicker than ``min_radius`` whose centre lies
 in its region; lateral: a centre with room along the normal on both sides, :data:`EXIT_ROOM`).
 A lateral pair that two opposite row pairs prove thinner than ``min_radius / 4`` skips its LP
-(no edge either way: most non-edges touch along a 2-D face). Each LP is its own block, so a region's centre depends on that region alone:
-every executor, a lazy build and a full build give it the same bits. A region the kernel
+(no edge either way: most non-edges touch along a 2-D face). Each LP is its own block, so a
+region's centre depends on that region alone: every executor, a lazy build and a full build
+give it the same bits. A region the kernel
 cannot certify, or whose radius lies in the decision band around ``min_radius``, is solved by
 HiGHS alone (:func:`_redone`), so decisions are HiGHS's where the two solvers could differ.
 
