@@ -329,9 +329,9 @@ static int eg_parse_params(PyObject *o, eg_params *E)
 
 /* graph._exit_room of one lateral region: its m rows (Ar, stride 4; br), the first ma of
    them the u cell's (left along -N), the others the v cell's (left along +N), the centre X
-   (4): how far the ray from X along -N stays inside the u cell's rows and the ray along +N
-   inside the v cell's, the smaller (the least slack / rate over the rows the ray
-   approaches, rate > 0; +inf when none; NaN wins, as np.minimum). */
+   (4): the least, over the rows, of the centre's slack and, where the ray from X (along -N
+   for the u cell's rows, +N for the v cell's) approaches the row (rate > 0), of how far the
+   ray stays inside it (slack / rate); +inf when m = 0; NaN wins, as np.minimum. */
 static double eg_room(const double *Ar, const double *br, int64_t m, int64_t ma,
                       const double *N, const double *X)
 {
@@ -341,8 +341,11 @@ static double eg_room(const double *Ar, const double *br, int64_t m, int64_t ma,
         double rate = eg_dot4(a, N);
         if (r < ma)
             rate = -rate;
+        double slack = br[r] - eg_dot4(a, X);
+        double v = slack;
         if (rate > 0.0)
-            room = eg_min(room, (br[r] - eg_dot4(a, X)) / rate);
+            v = eg_min(v, slack / rate);
+        room = eg_min(room, v);
     }
     return room;
 }

@@ -92,7 +92,11 @@ CENTER_FEAS_SHARE = 0.1
 #: has 3.5 ``tol.feas`` of room) leaves the region's Chebyshev centre, a centre inside the
 #: hyperplane, with no room on that side: a step across it that is beyond the rows' tolerance
 #: (> ``tol.feas``) would leave the cell. Such a pair is dropped, as ``min_radius`` drops thin
-#: regions. 2: the least room in which a step of more than ``tol.feas`` fits both ways.
+#: regions. 2: the least room in which a step of more than ``tol.feas`` fits both ways. The
+#: centre must also lie this far inside every other row of both cells: a near-parallel facet
+#: through the centre (a triangle ~5e-10 m off an aligned one, tests/test_control.py) left the
+#: field's ε no room, and ``build_feedback`` refused the plan ("exit centre lies on another
+#: facet").
 EXIT_ROOM = 2.0
 
 
@@ -372,11 +376,12 @@ def _is_edge(R: FloatArray, worst: FloatArray, tol: Tolerance) -> NDArray[np.boo
 
 def _exit_room(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], na: NDArray[np.intp],
                N: FloatArray, C: FloatArray) -> FloatArray:
-    """(n,) room (m) of lateral region t's centre ``C[t]`` (4,) along its normal ``N[t]``: how
-    far the ray ``C[t] - s N[t]`` stays inside the first ``na[t]`` of its ``rlen[t]`` rows
-    (the u cell's), and ``C[t] + s N[t]`` inside the others (the v cell's), the smaller: the
-    least ``slack / rate`` over the rows the ray approaches (``rate > 0``), ``+inf`` when none,
-    NaN for a NaN centre. The same operations as the kernel's (``smalllp.lateral_regions``)."""
+    """(n,) room (m) of lateral region t's centre ``C[t]`` (4,): the least, over its
+    ``rlen[t]`` rows (the first ``na[t]`` the u cell's, the others the v cell's), of the
+    centre's slack and, where the ray ``C[t] - s N[t]`` (u's rows) or ``C[t] + s N[t]`` (v's)
+    approaches the row (``rate > 0``), of how far the ray stays inside it (``slack / rate``);
+    ``+inf`` for no rows, NaN for a NaN centre. The same operations as the kernel's
+    (``smalllp.lateral_regions``)."""
     n = len(rlen)
     room = np.full(n, np.inf)
     if not len(b):
@@ -387,7 +392,7 @@ def _exit_room(A: FloatArray, b: FloatArray, rlen: NDArray[np.intp], na: NDArray
         rate = np.einsum("rd,rd->r", A, np.repeat(N, rlen, axis=0))
         rate = np.where(place < np.repeat(na, rlen), -rate, rate)
         slack = b - np.einsum("rd,rd->r", A, np.repeat(C, rlen, axis=0))
-        reach = np.where(rate > 0.0, slack / rate, np.inf)
+        reach = np.where(rate > 0.0, np.minimum(slack, slack / rate), slack)
     has = rlen > 0
     room[has] = np.minimum.reduceat(reach, at[:-1][has])
     return room
