@@ -21,7 +21,8 @@ cells' bounding boxes sorted by lower x (touching boxes for lateral pairs, then 
 opposite facet rows per pair; overlapping boxes for rotational ones), each candidate's region
 rows and Chebyshev LP (the small-LP kernel of :mod:`corral.geometry.smalllp`, ~2 µs, so it
 decides every pair), and the edge test (a ball thicker than ``min_radius`` whose centre lies
-in its region; lateral: a centre with room along the normal on both sides, :data:`EXIT_ROOM`).
+in its region; lateral: a centre with room along the normal on both sides and inside every
+other row of both cells, :data:`EXIT_ROOM`).
 A lateral pair that two opposite row pairs prove thinner than ``min_radius / 4`` skips its LP
 (no edge either way: most non-edges touch along a 2-D face). Each LP is its own block, so a
 region's centre depends on that region alone: every executor, a lazy build and a full build
