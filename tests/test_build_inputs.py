@@ -250,14 +250,14 @@ def test_contains_angle_of_a_float_is_the_array_answer():
 
 
 def test_the_memos_evict_safely_from_many_threads():
-    """``rows.remember`` (build_inputs' and the group layouts' memo) from 8 threads with 50 keys
-    each and a tiny switch interval: no thread fails and the memo keeps its limit. The former
-    unlocked eviction (``memo.pop(next(iter(memo)))``) raised "dictionary changed size during
-    iteration" or KeyError in most threads of this test."""
+    """``table.remember`` (the slice tables', build_inputs' and the group layouts' memos)
+    from 8 threads with 50 keys each and a tiny switch interval: no thread fails and the memo
+    keeps its limit. The former unlocked eviction (``memo.pop(next(iter(memo)))``) raised
+    "dictionary changed size during iteration" or KeyError in most threads of this test."""
     import sys
     import threading
 
-    from corral.cspace.rows import remember
+    from corral.table import remember
 
     memo: dict = {}
     errors: list[str] = []

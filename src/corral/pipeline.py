@@ -13,13 +13,14 @@ import numpy as np
 
 from .cspace import CSpace, build_cspace
 from .cspace.parallel import Executor
-from .cspace.rows import on_clear, remember
+from .cspace.rows import on_clear
 from .errors import NoPathError, ScenarioError
 from .planning import CellGraph, Plan, build_graph, plan_route
 from .planning.graph import edge_arrays
 from .robots.constraints import GroupLayout, describes_group, group_layout
 from .robots.frame import RobotError
 from .scenario import Scenario
+from .table import remember
 
 if TYPE_CHECKING:  # pragma: no cover
     from .planning.lazy import LazyStats

@@ -55,6 +55,7 @@ below :mod:`corral.cspace` (README, "Layers").
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -902,6 +903,22 @@ def containing_rows(n: int, rows_of: Callable[[list[int]], list[SliceCells]],
     return out
 
 
+_MEMO_LOCK = threading.Lock()
+
+
+def remember(memo: dict, key: Any, value: Any, limit: int) -> None:
+    """Put ``key: value`` into ``memo`` as its most recent entry, first dropping the least
+    recent ones (dict order) while it holds ``limit`` or more: the process's small memos
+    (:func:`slice_table`'s, :func:`corral.cspace.build.build_inputs`', the planner's group
+    layouts). One lock for all: threads that plan at once on many scenarios must not evict the
+    same key twice."""
+    with _MEMO_LOCK:
+        memo.pop(key, None)
+        while len(memo) >= limit:
+            memo.pop(next(iter(memo)))
+        memo[key] = value
+
+
 #: :func:`slice_table`'s memo: the last few slice sets' tables (a scenario's queries share
 #: theirs), keyed on the bounds (rad) and tolerances; emptied by
 #: ``corral.cspace.rows.clear_row_cache`` (registered by ``corral.cspace.build``).
@@ -930,9 +947,7 @@ def slice_table(slice_lo: ArrayLike, slice_hi: ArrayLike, *, tol_feas: float,
                         cell_b=np.zeros(0), cell_box=np.zeros((0, 2, 4)),
                         cost_to_go=np.zeros(0), tol_feas=float(tol_feas),
                         tol_angle=float(tol_angle))
-        if len(_SLICE_TABLES) >= _SLICE_TABLES_MAX:
-            _SLICE_TABLES.pop(next(iter(_SLICE_TABLES)))
-        _SLICE_TABLES[key] = tab
+        remember(_SLICE_TABLES, key, tab, _SLICE_TABLES_MAX)
     return tab
 
 

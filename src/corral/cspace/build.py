@@ -29,13 +29,14 @@ from ..table import (
     containing_rows,
     locate,
     outer_boxes,
+    remember,
     slice_membership,
 )
 from ..tolerance import Tolerance
 from .decompose import Piece, Pieces, decompose, make_piece
 from .districts import auto_districts, relevant_obstacles_many
 from .parallel import Executor, make_executor
-from .rows import SliceRows, district_rows, on_clear, remember
+from .rows import SliceRows, district_rows, on_clear
 from .slices import Slice, make_slices
 
 if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral

@@ -6,7 +6,6 @@ All functions return ``(A, b)`` with unit-normal rows, A of shape (m, 4).
 from __future__ import annotations
 
 import functools
-import threading
 import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -177,20 +176,6 @@ def on_clear(clear: Callable[[], None]) -> None:
     if clear not in _CLEARERS:
         _CLEARERS.append(clear)
 
-
-_MEMO_LOCK = threading.Lock()
-
-
-def remember(memo: dict, key: Any, value: Any, limit: int) -> None:
-    """Put ``key: value`` into ``memo`` as its most recent entry, first dropping the least
-    recent ones (dict order) while it holds ``limit`` or more: the process's small memos
-    (:func:`corral.cspace.build.build_inputs`, the planner's group layouts). One lock for
-    all: threads that plan at once on many scenarios must not evict the same key twice."""
-    with _MEMO_LOCK:
-        memo.pop(key, None)
-        while len(memo) >= limit:
-            memo.pop(next(iter(memo)))
-        memo[key] = value
 
 
 class SliceRows:
