@@ -43,6 +43,19 @@ def small_dict(**overrides: Any) -> dict[str, Any]:
     return d
 
 
+def near_degenerate_dict(tri: list, *, boundary_x: float = 11.0,
+                         goal_x: float = 9.2) -> dict[str, Any]:
+    """The random-scene tests' room (test_sim.scenes(), boundary_x x 7 m, 30° slices) with one
+    obstacle ``tri``: the template of the near-degenerate scenes Hypothesis found."""
+    return {"name": "near-degenerate",
+            "workspace": {"boundary": [[0, 0], [boundary_x, 0], [boundary_x, 7.0], [0, 7.0]],
+                          "obstacles": [tri], "clearance": 0.05},
+            "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [1.5, 3.0],
+                            "height": [1.5, 3.0], "w_plus_h": [3.0, 5.5]},
+            "start": {"x": 1.8, "y": 1.8, "theta_deg": 0, "width": 2.0, "height": 2.0},
+            "goal": {"x": goal_x, "y": 5.2, "theta_deg": 0, "width": 2.0, "height": 2.0}}
+
+
 def control_dict(**control: Any) -> dict[str, Any]:
     """SMALL with a ``[control]`` table (empty: none)."""
     return small_dict(control=control) if control else small_dict()

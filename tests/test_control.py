@@ -16,7 +16,7 @@ from corral.control import ControlConfig, build_feedback, control_config
 from corral.errors import ControlError, NoPathError
 from corral.pipeline import plan_scenario
 from corral.tolerance import REL_FEAS
-from tests.conftest import control_dict
+from tests.conftest import control_dict, near_degenerate_dict
 
 
 @pytest.fixture(scope="module")
@@ -309,16 +309,6 @@ def test_random_scenes_fields_many(d):
     test_random_scenes_fields_inward_and_no_equilibria.hypothesis.inner_test(d)
 
 
-def _near_degenerate(boundary_x: float, goal_x: float, tri: list) -> dict:
-    return {"name": "near-degenerate",
-            "workspace": {"boundary": [[0, 0], [boundary_x, 0], [boundary_x, 7.0], [0, 7.0]],
-                          "obstacles": [tri], "clearance": 0.05},
-            "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [1.5, 3.0],
-                            "height": [1.5, 3.0], "w_plus_h": [3.0, 5.5]},
-            "start": {"x": 1.8, "y": 1.8, "theta_deg": 0, "width": 2.0, "height": 2.0},
-            "goal": {"x": goal_x, "y": 5.2, "theta_deg": 0, "width": 2.0, "height": 2.0}}
-
-
 #: Two scenes Hypothesis found (2026-12-16, 300 examples of the test above): a triangle
 #: ~5e-10 and ~1e-9 m off an aligned equilateral one. In the first, an exit centre lay within
 #: feas of a near-parallel facet of its cell that the normal's ray does not approach, so
@@ -327,10 +317,10 @@ def _near_degenerate(boundary_x: float, goal_x: float, tri: list) -> dict:
 #: both, a vertex of a near-degenerate corner sits 2.5e-9 m off a facet it defines, which the
 #: facet sampling above counts as on it by the decomposition's own rule (REL_FEAS).
 _HYPOTHESIS_SCENES = [
-    _near_degenerate(12.0, 10.2, [[4.5, 3.0000000005], [3.7499999995669873, 3.433012701642219],
-                                  [3.7500000004330127, 2.566987297857781]]),
-    _near_degenerate(11.0, 9.2, [[5.0, 1.000000001], [3.4999999991339745, 1.8660254032844388],
-                                 [3.500000000866025, 0.13397459571556158]]),
+    near_degenerate_dict([[4.5, 3.0000000005], [3.7499999995669873, 3.433012701642219],
+                          [3.7500000004330127, 2.566987297857781]], boundary_x=12.0, goal_x=10.2),
+    near_degenerate_dict([[5.0, 1.000000001], [3.4999999991339745, 1.8660254032844388],
+                          [3.500000000866025, 0.13397459571556158]]),
 ]
 
 

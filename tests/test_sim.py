@@ -235,11 +235,6 @@ _NEAR_DEGENERATE = [
 
 @pytest.mark.parametrize("tri", _NEAR_DEGENERATE)
 def test_near_degenerate_triangle_plans_and_runs(tri):
-    d = {"name": "near-degenerate",
-         "workspace": {"boundary": [[0, 0], [11.0, 0], [11.0, 7.0], [0, 7.0]],
-                       "obstacles": [tri], "clearance": 0.05},
-         "abstraction": {"slice_deg": 30, "slice_offset_deg": -15, "width": [1.5, 3.0],
-                         "height": [1.5, 3.0], "w_plus_h": [3.0, 5.5]},
-         "start": {"x": 1.8, "y": 1.8, "theta_deg": 0, "width": 2.0, "height": 2.0},
-         "goal": {"x": 9.2, "y": 5.2, "theta_deg": 0, "width": 2.0, "height": 2.0}}
-    assert _run_random_scene(d)
+    from .conftest import near_degenerate_dict
+
+    assert _run_random_scene(near_degenerate_dict(tri))
