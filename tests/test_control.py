@@ -15,7 +15,7 @@ from corral import ScenarioError, scenario_from_dict
 from corral.control import ControlConfig, build_feedback, control_config
 from corral.errors import ControlError, NoPathError
 from corral.pipeline import plan_scenario
-from corral.tolerance import REL_FEAS
+from corral.tolerance import vertex_on_facet
 from tests.conftest import control_dict, near_degenerate_dict
 
 
@@ -36,11 +36,10 @@ def _facets(planned, c: int, rng: np.random.Generator, n: int):
     cell = cs.cells[c]
     sl = cs.slices[cell.slice]
     V = cell.vertices
-    # a vertex lies on a facet as the decomposition keeps facets (cspace.decompose._piece):
-    # within max(feas, REL_FEAS max(1, |b|)); a vertex of a near-degenerate corner (a triangle
+    # a vertex lies on a facet as the decomposition keeps facets (tolerance.vertex_on_facet:
+    # within max(feas, REL_FEAS max(1, |b|))); a vertex of a near-degenerate corner (a triangle
     # ~5e-10 m off an aligned one) can sit 2.5e-9 m off a facet it defines, beyond feas alone
-    tight = np.abs(V @ cell.A.T - cell.b) <= max(
-        cs.tol.feas, REL_FEAS * max(1.0, float(np.abs(cell.b).max())))
+    tight = np.abs(V @ cell.A.T - cell.b) <= vertex_on_facet(cell.b, cs.tol)
     for j in range(len(cell.b)):
         F = V[tight[:, j]]
         assert len(F) >= 4, f"cell {c} row {j}: a facet of a 4-D polytope has >= 4 vertices"

@@ -12,8 +12,13 @@ with its characteristic length, so that the tolerances keep their relative meani
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
-__all__ = ["Tolerance", "DEFAULT_TOL", "REL_FEAS"]
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+__all__ = ["Tolerance", "DEFAULT_TOL", "REL_FEAS", "vertex_on_facet", "FACET_MATCH",
+           "opposite_rows"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +74,16 @@ DEFAULT_TOL = Tolerance()
 #: not scale with the scene (``tol.feas`` does). Used by the cell construction
 #: (corral.cspace.decompose) and the adjacency test (corral.planning.graph) alike.
 REL_FEAS = 1e-9
+
+
+def vertex_on_facet(b: ArrayLike, tol: Tolerance) -> float:
+    """How far (m) a vertex of the polytope with offsets ``b`` may lie from a facet's
+    hyperplane and count as on it: ``max(tol.feas, REL_FEAS * max(1, max |b|))``
+    (:data:`REL_FEAS`). The decomposition keeps a row as a facet when d vertices lie on it by
+    this rule (corral.cspace.decompose; its compiled twin computes the same threshold)."""
+    import numpy as np  # here, not at module level: `corral --help` imports this module
+
+    return max(tol.feas, REL_FEAS * float(np.abs(np.asarray(b, float)).max(initial=1.0)))
 
 #: How far (dimensionless factor) a cell's row may lie from an exit hyperplane and still be
 #: that cell's facet: the normals within ``FACET_MATCH * tol.match``, the offsets within

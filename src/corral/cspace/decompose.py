@@ -29,7 +29,7 @@ from ..geometry.hpoly import (
     count_lps,
     vertices,
 )
-from ..tolerance import REL_FEAS, Tolerance
+from ..tolerance import REL_FEAS, Tolerance, vertex_on_facet
 
 if TYPE_CHECKING:  # the C kernels are imported on first use, not with corral
     from .fastsub import Flat
@@ -78,7 +78,7 @@ def _piece(A: FloatArray, b: FloatArray, c: FloatArray, r: float, tol: Tolerance
     """The piece ``{A z <= b}`` with Chebyshev ball ``(c, r)``, ``r > tol.min_radius``."""
     V = vertices(A, b, c, method="bases")
     d = A.shape[1]
-    tight = np.abs(V @ A.T - b) <= max(tol.feas, REL_FEAS * max(1.0, float(np.abs(b).max())))
+    tight = np.abs(V @ A.T - b) <= vertex_on_facet(b, tol)
     keep = tight.sum(axis=0) >= d
     return Piece(A=A[keep], b=b[keep], V=V, center=c, radius=float(r))
 
