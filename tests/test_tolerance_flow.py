@@ -141,3 +141,24 @@ def test_run_and_check_agree_on_robots_inside_between_the_two_tolerances(mm_run)
     assert measured["robots_inside"] is True
     assert summary["robots_inside"] is True
     assert violations == []
+
+
+@pytest.mark.parametrize("bad", [dict(length=0.0), dict(feas=-1e-9), dict(match=float("nan")),
+                                 dict(angle=float("inf")), dict(min_radius=0), dict(feas="1e-9"),
+                                 dict(feas=True)])
+def test_a_tolerance_must_be_positive_and_finite(bad):
+    """Every tolerance divides or bounds something (``opposite_rows`` divides by ``length``):
+    zero, negative, NaN, infinite or non-numeric ones are refused where they are made."""
+    from corral.tolerance import Tolerance
+
+    with pytest.raises(ValueError, match="must be a positive finite number"):
+        Tolerance(**bad)
+
+
+def test_numpy_floats_make_a_tolerance():
+    import numpy as np
+
+    from corral.tolerance import DEFAULT_TOL, Tolerance
+
+    assert Tolerance(feas=np.float64(1e-9)) == DEFAULT_TOL
+    assert DEFAULT_TOL.scaled(np.float64(37.0)).length == 37.0

@@ -278,6 +278,19 @@ def test_cspace_digest_covers_meta(files, small_planned, tmp_path, key, value):
         load_graph(f, small_planned.scenario)
 
 
+def test_forged_tolerances_are_refused_as_garbled(files, small_planned, tmp_path):
+    """A stored file whose tolerances cannot be tolerances (length 0: the graph's margin
+    divides by it), digest recomputed: refused with the loader's own error, not a traceback."""
+    data = _others(files["cspace"])
+    meta = json.loads(str(data.pop("meta")))
+    meta["tol"] = {**meta["tol"], "length": 0.0}
+    meta["digest"] = _digest(data, meta)
+    f = tmp_path / "t.npz"
+    np.savez_compressed(f, meta=np.array(json.dumps(meta)), **data)
+    with pytest.raises(ScenarioError, match="bad tolerances"):
+        load_graph(f, small_planned.scenario)
+
+
 def test_old_format_is_refused_with_rebuild(files, small_planned, tmp_path):
     assert FORMAT_VERSION == 2
     data = _others(files["cspace"])

@@ -49,6 +49,16 @@ class Tolerance:
     length: float = 1.0
     angle: float = 1e-9
 
+    def __post_init__(self) -> None:
+        # every tolerance divides or bounds something (opposite_rows divides by length, the
+        # simulator's time resolution by feas): a zero, negative, NaN or infinite one would
+        # fail far from here, or silently decide nothing
+        for name in ("feas", "min_radius", "match", "length", "angle"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                    or not 0.0 < v < float("inf"):
+                raise ValueError(f"tolerance {name} must be a positive finite number, got {v!r}")
+
     def scaled(self, length: float) -> Tolerance:
         """Return the tolerances for a scene whose characteristic length is ``length`` (m).
 

@@ -348,7 +348,7 @@ def load_graph(path: str | Path, scenario: Scenario, *, limits: Limits = DEFAULT
             source=scenario.source)
     try:
         tol = Tolerance(**meta["tol"])
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise _garbled(path, f"bad tolerances: {exc}") from None
     if tol != scenario.tol:
         raise ScenarioError(f"{path} was built with other tolerances ({tol}) than this "
